@@ -1,0 +1,43 @@
+# Front door for builds and tests. `make help` lists the targets.
+PY      ?= .venv/bin/python
+JOBS    ?= 2
+NATIVE  := build/native
+AVR     := build/avr
+
+.PHONY: help build native avr size test test-native test-python lint demo clean
+
+help:
+	@echo "build        native core, shared library, tests and the AVR firmware"
+	@echo "test         every test: native unit tests, pytest, ruff, short fuzz"
+	@echo "demo         the paper's experiments on the simulated robot -> demo-out/"
+	@echo "size         flash and SRAM report of firmware.elf"
+
+build: native avr
+
+native:
+	@cmake -S . -B $(NATIVE) -DCMAKE_BUILD_TYPE=Release >/dev/null
+	@cmake --build $(NATIVE) -j$(JOBS)
+
+avr:
+	@cmake -S . -B $(AVR) -DCMAKE_TOOLCHAIN_FILE=firmware/cmake/avr-gcc.cmake -DCMAKE_BUILD_TYPE=MinSizeRel >/dev/null
+	@cmake --build $(AVR) -j$(JOBS)
+
+size: avr
+	@$(PY) tools/size_report.py $(AVR)/firmware.elf
+
+test: build size test-native test-python lint
+
+test-native: native
+	$(NATIVE)/htetro_tests
+
+test-python: native
+	$(PY) -m pytest -q
+
+lint:
+	$(PY) -m ruff check host tests tools protocol
+
+demo: build
+	.venv/bin/htetro demo --out demo-out
+
+clean:
+	rm -rf build host/htetro/_native

@@ -1,0 +1,29 @@
+// The three CRC-16s on the robot's wires. All bitwise (no tables) to keep SRAM
+// and flash small; the longest frame is a few hundred bytes a cycle.
+#pragma once
+
+#include <stddef.h>
+#include <stdint.h>
+
+namespace htetro {
+
+// CRC-16 with polynomial 0x1021, MSB first, no reflection, no final XOR.
+// init 0x0000 is CRC-16/XMODEM (Roboclaw packet serial); init 0xFFFF is
+// CRC-16/CCITT-FALSE (the host protocol's frame check).
+uint16_t crc16_1021(uint16_t crc, const uint8_t* data, size_t len);
+uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte);
+
+constexpr uint16_t kCrcXmodemInit = 0x0000;
+constexpr uint16_t kCrcCcittFalseInit = 0xFFFF;
+
+inline uint16_t crc16_xmodem(const uint8_t* data, size_t len) {
+  return crc16_1021(kCrcXmodemInit, data, len);
+}
+inline uint16_t crc16_ccitt_false(const uint8_t* data, size_t len) {
+  return crc16_1021(kCrcCcittFalseInit, data, len);
+}
+
+// CRC-16/MODBUS: reflected polynomial 0xA001, init 0xFFFF; sent low byte first.
+uint16_t crc16_modbus(const uint8_t* data, size_t len);
+
+}  // namespace htetro

@@ -1,0 +1,29 @@
+# Native (x86) targets: the core as a static library, the C API shared library
+# that Python loads (htetro.native and the simulated robot), and the unit tests.
+add_library(htetro_core STATIC ${HTETRO_CORE_SOURCES})
+target_include_directories(htetro_core PUBLIC ${CMAKE_SOURCE_DIR}/firmware/core)
+target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
+set_target_properties(htetro_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+file(GLOB HTETRO_NATIVE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/native/*.cpp)
+add_library(htetro_native SHARED ${HTETRO_NATIVE_SOURCES})
+target_link_libraries(htetro_native PRIVATE htetro_core)
+target_compile_options(htetro_native PRIVATE -Wall -Wextra)
+# Python finds the library inside the package (an editable install sees it at once).
+add_custom_command(TARGET htetro_native POST_BUILD
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native
+  COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:htetro_native> ${CMAKE_SOURCE_DIR}/host/htetro/_native/)
+
+file(GLOB HTETRO_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/native/*.cpp)
+find_path(DOCTEST_INCLUDE_DIR doctest/doctest.h REQUIRED)
+add_executable(htetro_tests ${HTETRO_TEST_SOURCES})
+target_include_directories(htetro_tests PRIVATE ${DOCTEST_INCLUDE_DIR} ${CMAKE_SOURCE_DIR}/tests/native)
+target_compile_definitions(htetro_tests PRIVATE HTETRO_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+target_link_libraries(htetro_tests PRIVATE htetro_core)
+
+# Optional pieces added by their own folders.
+foreach(extra fuzz simavr)
+  if(EXISTS ${CMAKE_SOURCE_DIR}/firmware/${extra}/${extra}.cmake)
+    include(${CMAKE_SOURCE_DIR}/firmware/${extra}/${extra}.cmake)
+  endif()
+endforeach()
