@@ -1,0 +1,113 @@
+// Kinematics of the hTetro chain: geometry (block frames, hinge points), the
+// locomotion model (LKM), the reconfiguration model (RKM), the block wheel
+// model (BKM), wheel-speed scaling and QPPS conversion, and self-collision.
+//
+// Conventions (docs in the shared model description):
+//   - Frame i sits at the centre of block i, X along the chain when straight.
+//     Block 1 is the reference; poses are in frame 1.
+//   - Hinge i is at p_i = (a/2, s_i a/2) in frame i and q_i = (-a/2, s_i a/2)
+//     in frame i+1; frame i+1 is frame i rotated by s_i * theta_i.
+//   - Headings psi_i = sum_{k<i} s_k theta_k are NOT wrapped to (-pi, pi]:
+//     they stay continuous in theta, which is what differentiation needs.
+//   - Twists (vx, vy, omega) are in each block's OWN frame, as the BKM wants.
+//
+// Every function checks its inputs first. On bad input (NaN, infinity, an angle
+// outside [0, pi], a bad geometry) it returns an error Status and leaves the
+// outputs untouched, so a caller never drives wheels from garbage.
+#pragma once
+
+#include <stdint.h>
+
+#include "status.h"
+
+namespace htetro {
+
+constexpr uint8_t kBlockCount = 4;
+constexpr uint8_t kHingeCount = 3;
+constexpr uint8_t kWheelsPerBlock = 4;
+constexpr uint8_t kWheelCount = kBlockCount * kWheelsPerBlock;  // 16
+
+// Hinge angles may exceed [0, pi] by this much and still count as in range:
+// float(pi) itself is 8.7e-8 above pi, and an encoder reading of exactly 180
+// deg converted in float lands a few ulp either side.
+constexpr float kThetaTolerance_rad = 1.0e-5f;
+
+// Two blocks whose interiors overlap by no more than this (penetration depth
+// along the best separating axis) are "touching", not colliding. Shapes such
+// as O put blocks exactly edge to edge; float rounding of their poses is about
+// 1e-7 m, so 0.1 mm separates "touching" from real overlap with a wide margin
+// and is far below anything the mechanism can resolve (1 deg encoders).
+constexpr float kCollisionTolerance_m = 1.0e-4f;
+
+// Physical constants of the model. Defaults are the robot's nominal values;
+// the firmware fills this from its parameter table.
+struct Geometry {
+  float block_size_m = 0.25f;             // a: side of a square block
+  int8_t hinge_side[kHingeCount] = {-1, +1, +1};  // s_i, each -1 or +1
+  float wheel_radius_m = 0.028f;          // r
+  float wheel_distance_m = 0.095f;        // L: block centre to wheel centre
+};
+
+struct Pose2 {
+  float x_m;
+  float y_m;
+  float heading_rad;
+};
+
+struct Twist2 {
+  float vx_m_s;
+  float vy_m_s;
+  float omega_rad_s;
+};
+
+// kOk when the geometry is usable: a, r, L finite and > 0, sides +-1.
+Status check_geometry(const Geometry& geom);
+
+// Poses of the four block centres in frame 1 (out[0] is always (0, 0, 0)).
+Status block_poses(const Geometry& geom, const float theta_rad[kHingeCount], Pose2 out[kBlockCount]);
+
+// The three hinge points in frame 1, out_xy_m[j] = {x, y} of hinge j+1.
+Status hinge_points(const Geometry& geom, const float theta_rad[kHingeCount],
+                    float out_xy_m[kHingeCount][2]);
+
+// LKM. Block 1's twist in frame 1 as speed v_m_s (may be negative) along
+// direction phi_rad, and turn rate omega_rad_s. The chain moves as one rigid
+// body: v_ci = v1 + omega z x (c_i - c_1), rotated into frame i. One formula
+// for every omega (no division by omega, continuous through 0).
+Status locomotion_twists(const Geometry& geom, const float theta_rad[kHingeCount], float v_m_s,
+                         float phi_rad, float omega_rad_s, Twist2 out[kBlockCount]);
+
+// RKM. Hinge rates -> block twists with block 1 still. Hinge j turns blocks
+// j+1..4 about h_j at s_j * theta_rate_j; the contributions of all three
+// hinges add (one non-zero rate is the paper's one-hinge-at-a-time mode).
+Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHingeCount],
+                              const float theta_rate_rad_s[kHingeCount], Twist2 out[kBlockCount]);
+
+// out[i] = a[i] + b[i] for the four blocks: superposes a locomotion and a
+// reconfiguration twist set (twists of a serial chain add). out may alias a/b.
+Status add_twists(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount], Twist2 out[kBlockCount]);
+
+// BKM (eq. 7): one block's twist in its own frame -> its four wheel speeds.
+// Positive wheel speed turns the block clockwise (see the model description).
+Status wheel_speeds(const Geometry& geom, const Twist2& twist, float out_rad_s[kWheelsPerBlock]);
+
+// BKM for all blocks: out_rad_s[4*i + k] is wheel k+1 of block i+1.
+Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
+                        float out_rad_s[kWheelCount]);
+
+// When any |wheel| exceeds limit_rad_s, scale all 16 by one common factor so
+// the largest sits exactly at the limit (the shape is kept, only slower).
+// Returns the factor applied: 1 when none exceeds it. A non-finite wheel speed
+// or a limit that is not finite and > 0 zeroes all 16 and returns 0 (stop).
+float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s);
+
+// Wheel rad/s -> Roboclaw QPPS: rate * counts_per_rev / (2 pi), times the
+// motor's wiring sign, rounded to nearest and saturated to int32. A sign other
+// than +-1, or a non-finite/non-positive input, gives 0 (the safe command).
+int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign);
+
+// *out = true when blocks (1,3), (1,4) or (2,4) overlap by more than
+// kCollisionTolerance_m. Adjacent blocks share a hinge and cannot overlap.
+Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* out);
+
+}  // namespace htetro
