@@ -1,0 +1,149 @@
+// Non-blocking driver of up to 8 Roboclaw motor controllers sharing one UART
+// (packet serial, multi-unit mode, addresses first_address .. first_address+count-1).
+//
+// One exchange is on the wire at a time. Each one: flush stale RX bytes, send the
+// request, wait for the complete reply with a per-exchange deadline, check it (only
+// 0xFF is an ack; CRC-16/XMODEM over addr, cmd and the reply data for reads). A failed
+// exchange keeps the bus silent for retry_gap_us (the Roboclaw discards a packet whose
+// bytes are more than 10 ms apart, and asks for a 10 ms pause after an error) and is
+// retried only while the cycle's budget allows. count_fault consecutive failed exchanges
+// mark a controller missing; its first good answer clears that and re-sends its serial
+// timeout (a Roboclaw that browned out has forgotten it).
+//
+// Usage (Firmware): begin() once; start_probe(); poll() every main-loop pass; at each
+// control tick set_speed()/set_speeds() then start_cycle(); read measured_qpps() etc.
+// Nothing here ever waits on the port.
+#pragma once
+
+#include <stdint.h>
+
+#include "bus_stats.h"
+#include "hal.h"
+
+namespace htetro {
+
+constexpr uint8_t kRoboclawMax = 8;
+constexpr uint8_t kRoboclawChannels = 2;
+
+// Filled by the Firmware from the parameter table; the defaults here only serve tests.
+struct RoboclawConfig {
+  uint8_t count = kRoboclawMax;       // controllers on the bus, 1..8
+  uint8_t first_address = 0x80;       // packet-serial address of controller 0
+  uint32_t baud = 115200;             // the port's baud rate, for wire-time estimates
+  uint32_t reply_timeout_us = 5000;   // wait beyond the request+reply wire time
+  uint32_t turnaround_us = 1000;      // expected controller latency, for the budget only
+  uint32_t retry_gap_us = 10000;      // bus silence after a failed exchange (>= 10 ms)
+  uint32_t cycle_budget_us = 50000;   // bus time a cycle may use after start_cycle()
+  uint8_t retries = 2;                // extra attempts of a failed exchange, budget allowing
+  uint8_t fault_after_failures = 3;   // consecutive failed exchanges -> controller missing
+  uint8_t serial_timeout_100ms = 5;   // command 14 value: motors stop after this silence
+};
+
+// Driver-specific counters beside the common BusStats.
+struct RoboclawStats {
+  uint32_t bad_acks = 0;        // a write answered by something other than 0xFF
+  uint32_t stale_bytes = 0;     // bytes flushed from RX before a request
+  uint32_t retries = 0;         // re-sent exchanges
+  uint32_t skipped_reads = 0;   // speed reads dropped because the budget was spent
+  uint32_t cycle_overruns = 0;  // start_cycle() found the previous cycle unfinished
+};
+
+class RoboclawBus {
+ public:
+  // Keeps references to both; the port must already be opened at config.baud.
+  void begin(BytePort& port, const RoboclawConfig& config);
+
+  // Probe every controller: read its firmware version (cmd 21), then set its serial
+  // timeout (cmd 14). Cycles cannot start until the probe is done (cycle_done()).
+  void start_probe(uint32_t now_us);
+
+  // Speeds for the next cycle in QPPS; channel 0 = M1, 1 = M2. Kept until changed.
+  void set_speed(uint8_t controller, uint8_t channel, int32_t speed_qpps);
+  void set_speeds(const int32_t speed_qpps[][kRoboclawChannels]);  // config.count rows
+  void stop_all();  // every speed 0 (still sent by the next cycles)
+
+  // One control cycle: command 37 to every controller (always, even over budget), then
+  // command 79 reads round-robin while they fit in cycle_budget_us. If the previous
+  // cycle is unfinished its remaining exchanges are dropped (the one on the wire ends
+  // first). Returns false (and does nothing) while the probe is still running.
+  bool start_cycle(uint32_t now_us);
+
+  // Advance the state machine; call every main-loop pass.
+  void poll(uint32_t now_us);
+
+  bool cycle_done() const;  // probe or cycle finished, bus idle
+  bool probe_done() const { return probe_finished_; }
+
+  // Bit c set: controller c failed fault_after_failures exchanges in a row.
+  uint8_t missing_mask() const { return missing_mask_; }
+  // Bit c set: controller c answered its firmware-version probe.
+  uint8_t probed_mask() const { return probed_mask_; }
+
+  // Last speed read back with command 79 (0 until one arrived).
+  int32_t measured_qpps(uint8_t controller, uint8_t channel) const;
+  // Microseconds since that reading, 0xFFFFFFFF if none yet.
+  uint32_t measurement_age_us(uint8_t controller, uint32_t now_us) const;
+
+  uint16_t failures(uint8_t controller) const;  // failed exchanges since begin()
+  const BusStats& stats() const { return stats_; }
+  const RoboclawStats& roboclaw_stats() const { return rstats_; }
+
+ private:
+  enum class Op : uint8_t { kVersion, kSetTimeout, kSpeeds, kReadSpeeds };
+  struct Job {
+    uint8_t controller;
+    Op op;
+  };
+  enum class State : uint8_t { kIdle, kGap, kAwaitReply };
+  // Probe: 2 per controller; cycle: re-setup + speeds + read per controller.
+  static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax;
+  static constexpr uint8_t kMaxRequest = 12;
+
+  void queue(uint8_t controller, Op op);
+  void start_next(uint32_t now_us);
+  bool fits_budget(uint32_t now_us, Op op) const;
+  void send(uint32_t now_us);
+  void receive(uint32_t now_us);
+  void finish(uint32_t now_us, bool ok);
+  uint8_t build_request(uint8_t* out) const;
+  uint8_t reply_max(Op op) const;
+  bool reply_complete() const;
+  bool reply_valid();
+  void flush_rx();
+
+  BytePort* port_ = nullptr;
+  RoboclawConfig config_{};
+  BusStats stats_{};
+  RoboclawStats rstats_{};
+
+  Job jobs_[kMaxJobs] = {};
+  uint8_t job_count_ = 0;
+  uint8_t job_index_ = 0;
+  uint8_t attempt_ = 0;
+  State state_ = State::kIdle;
+  bool probe_finished_ = false;
+  bool in_cycle_ = false;
+  uint32_t cycle_end_us_ = 0;   // start_cycle time + budget
+  uint32_t deadline_us_ = 0;    // reply deadline, or end of the post-error gap
+  uint32_t quiet_until_us_ = 0; // no request before this (post-error gap)
+  bool quiet_ = false;
+
+  // Reply being assembled: CRC runs over addr, cmd and every reply byte but the CRC.
+  uint8_t reply_[kMaxRequest] = {};  // the fixed-size replies (<= 10 bytes) only
+  uint8_t reply_len_ = 0;
+  uint16_t reply_crc_ = 0;
+  bool version_nul_seen_ = false;
+
+  int32_t speed_qpps_[kRoboclawMax][kRoboclawChannels] = {};
+  int32_t measured_qpps_[kRoboclawMax][kRoboclawChannels] = {};
+  uint32_t measured_at_us_[kRoboclawMax] = {};
+  uint8_t measured_mask_ = 0;
+  uint8_t consecutive_failures_[kRoboclawMax] = {};
+  uint16_t failures_[kRoboclawMax] = {};
+  uint8_t missing_mask_ = 0;
+  uint8_t probed_mask_ = 0;
+  uint8_t needs_setup_mask_ = 0;  // serial timeout to (re-)send
+  uint8_t read_next_ = 0;         // round-robin cursor of the speed reads
+};
+
+}  // namespace htetro

@@ -1,0 +1,36 @@
+// Wrap-safe time arithmetic on the free-running 32-bit microsecond clock
+// (Board::micros() wraps every 71.6 minutes; a robot runs longer than that).
+#pragma once
+
+#include <stdint.h>
+
+namespace htetro {
+
+// True once `now_us` is at or past `at_us`, valid for intervals below 2^31 us.
+inline bool time_reached(uint32_t now_us, uint32_t at_us) {
+  return static_cast<int32_t>(now_us - at_us) >= 0;
+}
+
+// Wire time of `bytes` 8N1 characters (10 bit times each) at `baud`, rounded up.
+inline uint32_t wire_time_us(uint32_t bytes, uint32_t baud) {
+  const uint32_t kBitsPerChar = 10;
+  const uint32_t kUsPerS = 1000000;
+  if (baud == 0) return 0;
+  // bytes * 10 * 1e6 overflows u32 above 429 bytes; frames here are < 64 bytes.
+  return (bytes * kBitsPerChar * kUsPerS + baud - 1) / baud;
+}
+
+// One armed-or-not deadline.
+struct Deadline {
+  uint32_t at_us = 0;
+  bool armed = false;
+
+  void start(uint32_t now_us, uint32_t duration_us) {
+    at_us = now_us + duration_us;
+    armed = true;
+  }
+  void stop() { armed = false; }
+  bool expired(uint32_t now_us) const { return armed && time_reached(now_us, at_us); }
+};
+
+}  // namespace htetro
