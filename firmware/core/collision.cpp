@@ -1,0 +1,67 @@
+// Self-collision of the chain: do two non-adjacent blocks overlap?
+//
+// Two squares are convex, so the separating axis theorem is exact: they are
+// disjoint (or only touching) when their projections on one of the four edge
+// normals overlap by no more than kCollisionTolerance_m.
+#include "kinematics.h"
+#include "kinematics_internal.h"
+
+namespace htetro {
+
+using kin::Vec2;
+
+namespace {
+
+struct Square {
+  Vec2 centre;
+  Vec2 u;  // unit X axis of the block frame
+  Vec2 v;  // unit Y axis
+};
+
+Square square_of(const Pose2& pose) {
+  const float c = kin::cos_f(pose.heading_rad);
+  const float s = kin::sin_f(pose.heading_rad);
+  return Square{Vec2{pose.x_m, pose.y_m}, Vec2{c, s}, Vec2{-s, c}};
+}
+
+float dot(Vec2 a, Vec2 b) { return a.x * b.x + a.y * b.y; }
+
+// Half-width of a square's shadow on the unit axis n.
+float shadow_half_m(const Square& sq, Vec2 n, float half_m) {
+  return half_m * (kin::abs_f(dot(sq.u, n)) + kin::abs_f(dot(sq.v, n)));
+}
+
+// Depth of overlap of the two shadows on axis n (<= 0: a gap or contact).
+float overlap_on_m(const Square& a, const Square& b, Vec2 n, float half_m) {
+  const Vec2 d{b.centre.x - a.centre.x, b.centre.y - a.centre.y};
+  return shadow_half_m(a, n, half_m) + shadow_half_m(b, n, half_m) - kin::abs_f(dot(d, n));
+}
+
+bool squares_overlap(const Square& a, const Square& b, float half_m) {
+  const Vec2 axes[4] = {a.u, a.v, b.u, b.v};
+  for (uint8_t k = 0; k < 4; ++k) {
+    if (overlap_on_m(a, b, axes[k], half_m) <= kCollisionTolerance_m) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* out) {
+  const Status status = kin::check_shape(geom, theta_rad);
+  if (status != Status::kOk) return status;
+  kin::Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  Square sq[kBlockCount];
+  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i]);
+  const float half_m = 0.5f * geom.block_size_m;
+  // Block pairs (1,3), (1,4), (2,4) as 0-based indices; adjacent pairs share a
+  // hinge and the hinge range 0..pi keeps them side by side.
+  const uint8_t pairs[3][2] = {{0, 2}, {0, 3}, {1, 3}};
+  bool hit = false;
+  for (uint8_t k = 0; k < 3; ++k) hit = hit || squares_overlap(sq[pairs[k][0]], sq[pairs[k][1]], half_m);
+  *out = hit;
+  return Status::kOk;
+}
+
+}  // namespace htetro

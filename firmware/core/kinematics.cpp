@@ -1,0 +1,241 @@
+// Geometry, LKM, RKM and BKM of the hTetro chain (see kinematics.h). Self-
+// collision lives in collision.cpp; the chain walk is shared through
+// kinematics_internal.h.
+#include "kinematics.h"
+
+#include "kinematics_internal.h"
+
+namespace htetro {
+namespace kin {
+
+bool is_finite(float x) {
+  // x - x is 0 for every finite x and NaN for +-inf and NaN; portable where
+  // avr-libc and glibc disagree on isfinite() in C++.
+  return (x - x) == 0.0f;
+}
+
+bool all_finite(const float* values, uint8_t count) {
+  for (uint8_t k = 0; k < count; ++k) {
+    if (!is_finite(values[k])) return false;
+  }
+  return true;
+}
+
+Status check_theta(const float theta_rad[kHingeCount]) {
+  if (!all_finite(theta_rad, kHingeCount)) return Status::kNotFinite;
+  for (uint8_t j = 0; j < kHingeCount; ++j) {
+    if (theta_rad[j] < -kThetaTolerance_rad || theta_rad[j] > kPi + kThetaTolerance_rad) {
+      return Status::kOutOfRange;
+    }
+  }
+  return Status::kOk;
+}
+
+Status check_shape(const Geometry& geom, const float theta_rad[kHingeCount]) {
+  const Status geom_status = check_geometry(geom);
+  if (geom_status != Status::kOk) return geom_status;
+  return check_theta(theta_rad);
+}
+
+Vec2 rotate(float angle_rad, Vec2 v) {
+  const float c = kin::cos_f(angle_rad);
+  const float s = kin::sin_f(angle_rad);
+  return Vec2{c * v.x - s * v.y, s * v.x + c * v.y};
+}
+
+void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain* chain) {
+  const float half_m = 0.5f * geom.block_size_m;
+  chain->pose[0] = Pose2{0.0f, 0.0f, 0.0f};
+  for (uint8_t j = 0; j < kHingeCount; ++j) {
+    const Pose2& here = chain->pose[j];
+    const float side_y_m = static_cast<float>(geom.hinge_side[j]) * half_m;
+    // Hinge j at p_j = (a/2, s a/2) in frame j, expressed in frame 1.
+    const Vec2 p = rotate(here.heading_rad, Vec2{half_m, side_y_m});
+    const Vec2 hinge{here.x_m + p.x, here.y_m + p.y};
+    chain->hinge[j] = hinge;
+    // Frame j+1 turns by s_j theta_j and has the hinge at q_j = (-a/2, s a/2).
+    const float heading_rad = here.heading_rad + static_cast<float>(geom.hinge_side[j]) * theta_rad[j];
+    const Vec2 q = rotate(heading_rad, Vec2{-half_m, side_y_m});
+    chain->pose[j + 1] = Pose2{hinge.x - q.x, hinge.y - q.y, heading_rad};
+  }
+}
+
+}  // namespace kin
+
+using kin::Chain;
+using kin::Vec2;
+
+namespace {
+
+bool positive_finite(float x) { return kin::is_finite(x) && x > 0.0f; }
+
+// A velocity given in frame 1 and a turn rate, as a twist in a frame with the
+// given heading: the rotation R(heading)^T.
+Twist2 to_own_frame(float heading_rad, Vec2 v_frame1_m_s, float omega_rad_s) {
+  const Vec2 v = kin::rotate(-heading_rad, v_frame1_m_s);
+  return Twist2{v.x, v.y, omega_rad_s};
+}
+
+// Velocity of a point at offset r from a centre of rotation turning at omega:
+// omega z x r.
+Vec2 cross_z(float omega_rad_s, float rx_m, float ry_m) {
+  return Vec2{-omega_rad_s * ry_m, omega_rad_s * rx_m};
+}
+
+}  // namespace
+
+Status check_geometry(const Geometry& geom) {
+  if (!kin::is_finite(geom.block_size_m) || !kin::is_finite(geom.wheel_radius_m) ||
+      !kin::is_finite(geom.wheel_distance_m)) {
+    return Status::kNotFinite;
+  }
+  if (!positive_finite(geom.block_size_m) || !positive_finite(geom.wheel_radius_m) ||
+      !positive_finite(geom.wheel_distance_m)) {
+    return Status::kOutOfRange;
+  }
+  for (uint8_t j = 0; j < kHingeCount; ++j) {
+    if (geom.hinge_side[j] != 1 && geom.hinge_side[j] != -1) return Status::kOutOfRange;
+  }
+  return Status::kOk;
+}
+
+Status block_poses(const Geometry& geom, const float theta_rad[kHingeCount], Pose2 out[kBlockCount]) {
+  const Status status = kin::check_shape(geom, theta_rad);
+  if (status != Status::kOk) return status;
+  Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  for (uint8_t i = 0; i < kBlockCount; ++i) out[i] = chain.pose[i];
+  return Status::kOk;
+}
+
+Status hinge_points(const Geometry& geom, const float theta_rad[kHingeCount],
+                    float out_xy_m[kHingeCount][2]) {
+  const Status status = kin::check_shape(geom, theta_rad);
+  if (status != Status::kOk) return status;
+  Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  for (uint8_t j = 0; j < kHingeCount; ++j) {
+    out_xy_m[j][0] = chain.hinge[j].x;
+    out_xy_m[j][1] = chain.hinge[j].y;
+  }
+  return Status::kOk;
+}
+
+Status locomotion_twists(const Geometry& geom, const float theta_rad[kHingeCount], float v_m_s,
+                         float phi_rad, float omega_rad_s, Twist2 out[kBlockCount]) {
+  const Status status = kin::check_shape(geom, theta_rad);
+  if (status != Status::kOk) return status;
+  const float motion[3] = {v_m_s, phi_rad, omega_rad_s};
+  if (!kin::all_finite(motion, 3)) return Status::kNotFinite;
+  Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  const Vec2 v1{v_m_s * kin::cos_f(phi_rad), v_m_s * kin::sin_f(phi_rad)};
+  // c_1 is the origin of frame 1, so c_i - c_1 is c_i itself.
+  for (uint8_t i = 0; i < kBlockCount; ++i) {
+    const Pose2& c = chain.pose[i];
+    const Vec2 spin = cross_z(omega_rad_s, c.x_m, c.y_m);
+    out[i] = to_own_frame(c.heading_rad, Vec2{v1.x + spin.x, v1.y + spin.y}, omega_rad_s);
+  }
+  return Status::kOk;
+}
+
+Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHingeCount],
+                              const float theta_rate_rad_s[kHingeCount], Twist2 out[kBlockCount]) {
+  const Status status = kin::check_shape(geom, theta_rad);
+  if (status != Status::kOk) return status;
+  if (!kin::all_finite(theta_rate_rad_s, kHingeCount)) return Status::kNotFinite;
+  Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  for (uint8_t i = 0; i < kBlockCount; ++i) {
+    const Pose2& c = chain.pose[i];
+    Vec2 v{0.0f, 0.0f};
+    float omega_rad_s = 0.0f;
+    // Block i (0-based) is carried by hinges 0..i-1; each turns it about its
+    // present hinge point at s_j * rate_j. Block 0 gets no term: it stays still.
+    for (uint8_t j = 0; j < i; ++j) {
+      const float w_rad_s = static_cast<float>(geom.hinge_side[j]) * theta_rate_rad_s[j];
+      const Vec2 dv = cross_z(w_rad_s, c.x_m - chain.hinge[j].x, c.y_m - chain.hinge[j].y);
+      v.x += dv.x;
+      v.y += dv.y;
+      omega_rad_s += w_rad_s;
+    }
+    out[i] = to_own_frame(c.heading_rad, v, omega_rad_s);
+  }
+  return Status::kOk;
+}
+
+Status add_twists(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount], Twist2 out[kBlockCount]) {
+  Twist2 sum[kBlockCount];
+  for (uint8_t i = 0; i < kBlockCount; ++i) {
+    sum[i] = Twist2{a[i].vx_m_s + b[i].vx_m_s, a[i].vy_m_s + b[i].vy_m_s,
+                    a[i].omega_rad_s + b[i].omega_rad_s};
+    const float parts[3] = {sum[i].vx_m_s, sum[i].vy_m_s, sum[i].omega_rad_s};
+    if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
+  }
+  for (uint8_t i = 0; i < kBlockCount; ++i) out[i] = sum[i];
+  return Status::kOk;
+}
+
+Status wheel_speeds(const Geometry& geom, const Twist2& twist, float out_rad_s[kWheelsPerBlock]) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  const float parts[3] = {twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s};
+  if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
+  // Eq. 7: wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X.
+  const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
+  const float spin_m_s = geom.wheel_distance_m * twist.omega_rad_s;
+  out_rad_s[0] = (twist.vy_m_s - spin_m_s) * inv_r_per_m;
+  out_rad_s[1] = (twist.vx_m_s - spin_m_s) * inv_r_per_m;
+  out_rad_s[2] = (-twist.vy_m_s - spin_m_s) * inv_r_per_m;
+  out_rad_s[3] = (-twist.vx_m_s - spin_m_s) * inv_r_per_m;
+  return Status::kOk;
+}
+
+Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
+                        float out_rad_s[kWheelCount]) {
+  float wheels_rad_s[kWheelCount];
+  for (uint8_t i = 0; i < kBlockCount; ++i) {
+    const Status status = wheel_speeds(geom, twists[i], &wheels_rad_s[i * kWheelsPerBlock]);
+    if (status != Status::kOk) return status;
+  }
+  for (uint8_t k = 0; k < kWheelCount; ++k) out_rad_s[k] = wheels_rad_s[k];
+  return Status::kOk;
+}
+
+float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s) {
+  float largest_rad_s = 0.0f;
+  bool usable = positive_finite(limit_rad_s);
+  for (uint8_t k = 0; k < kWheelCount && usable; ++k) {
+    usable = kin::is_finite(wheel_rad_s[k]);
+    const float magnitude = kin::abs_f(wheel_rad_s[k]);
+    if (magnitude > largest_rad_s) largest_rad_s = magnitude;
+  }
+  const float factor = !usable ? 0.0f : (largest_rad_s > limit_rad_s ? limit_rad_s / largest_rad_s : 1.0f);
+  if (factor == 1.0f) return factor;
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    // The clamp only absorbs the last-ulp rounding of the product.
+    const float scaled = wheel_rad_s[k] * factor;
+    wheel_rad_s[k] = scaled > limit_rad_s ? limit_rad_s : (scaled < -limit_rad_s ? -limit_rad_s : scaled);
+  }
+  return factor;
+}
+
+int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign) {
+  if ((sign != 1 && sign != -1) || !kin::is_finite(rate_rad_s) || !positive_finite(counts_per_rev)) {
+    return 0;
+  }
+  const float qpps = static_cast<float>(sign) * rate_rad_s * counts_per_rev / (2.0f * kin::kPi);
+  // 2^31 is exact in float; anything at or beyond it saturates.
+  constexpr float kInt32Edge = 2147483648.0f;
+  if (!kin::is_finite(qpps) || qpps >= kInt32Edge) return qpps < 0.0f ? INT32_MIN : INT32_MAX;
+  if (qpps <= -kInt32Edge) return INT32_MIN;
+  // Round half away from zero without lroundf (not in every libm): truncate,
+  // then look at the remainder, which is exact for |qpps| < 2^24.
+  int32_t count = static_cast<int32_t>(qpps);
+  const float remainder = qpps - static_cast<float>(count);
+  if (remainder >= 0.5f) ++count;
+  if (remainder <= -0.5f) --count;
+  return count;
+}
+
+}  // namespace htetro
