@@ -1,0 +1,101 @@
+#include "sim_board.h"
+
+namespace htetro {
+namespace sim {
+
+void SimPort::begin(uint32_t baud) {
+  baud_ = baud;
+  rx_.clear();
+}
+
+uint64_t SimPort::byte_time_ns() const {
+  if (baud_ == 0) return 0;
+  return (kBitsPerByte * kNsPerS + baud_ / 2u) / baud_;
+}
+
+int SimPort::read() {
+  if (rx_.empty()) return -1;
+  const uint8_t value = rx_.front();
+  rx_.pop_front();
+  return value;
+}
+
+size_t SimPort::tx_free() const {
+  // Bytes still to finish; the oldest of them sits in the shift register, not in the ring.
+  size_t unfinished = 0;
+  for (auto it = tx_.rbegin(); it != tx_.rend() && it->time_ns > now_ns_; ++it) ++unfinished;
+  const size_t in_ring = unfinished > 0 ? unfinished - 1 : 0;
+  return in_ring >= kUartBufferBytes ? 0 : kUartBufferBytes - in_ring;
+}
+
+size_t SimPort::write(const uint8_t* data, size_t len) {
+  if (baud_ == 0 || data == nullptr) return 0;  // transmitter not enabled
+  const size_t accepted = len < tx_free() ? len : tx_free();
+  const uint64_t byte_ns = byte_time_ns();
+  for (size_t i = 0; i < accepted; ++i) {
+    const uint64_t start_ns = tx_last_done_ns_ > now_ns_ ? tx_last_done_ns_ : now_ns_;
+    tx_last_done_ns_ = start_ns + byte_ns;
+    tx_.push_back(TimedByte{tx_last_done_ns_, data[i]});
+  }
+  return accepted;
+}
+
+bool SimPort::queue_rx(const uint8_t* data, size_t len, uint64_t start_ns) {
+  if (baud_ == 0) return false;
+  const uint64_t byte_ns = byte_time_ns();
+  for (size_t i = 0; i < len; ++i) {
+    const uint64_t begin_ns = rx_line_free_ns_ > start_ns ? rx_line_free_ns_ : start_ns;
+    rx_line_free_ns_ = begin_ns + byte_ns;
+    pending_rx_.push_back(TimedByte{rx_line_free_ns_, data[i]});
+  }
+  return true;
+}
+
+void SimPort::deliver_rx() {
+  while (!pending_rx_.empty() && pending_rx_.front().time_ns <= now_ns_) {
+    if (rx_.size() < kUartBufferBytes) {
+      rx_.push_back(pending_rx_.front().value);
+    } else {
+      ++rx_overruns_;  // the ISR finds the ring full and drops the byte, as HardwareSerial does
+    }
+    pending_rx_.pop_front();
+  }
+}
+
+size_t SimPort::take_tx(uint8_t* data, uint64_t* done_ns, size_t max) {
+  size_t n = 0;
+  while (n < max && !tx_.empty() && tx_.front().time_ns <= now_ns_) {
+    data[n] = tx_.front().value;
+    done_ns[n] = tx_.front().time_ns;
+    tx_.pop_front();
+    ++n;
+  }
+  return n;
+}
+
+void SimPort::hardware_reset() {
+  baud_ = 0;
+  rx_.clear();  // bytes still on the wire arrive after the new begin(), as on the board
+  // Finished bytes stay for the peer to read; the rest never reaches the wire.
+  while (!tx_.empty() && tx_.back().time_ns > now_ns_) tx_.pop_back();
+  tx_last_done_ns_ = tx_.empty() ? 0 : tx_.back().time_ns;
+}
+
+void SimEeprom::update(uint16_t addr, uint8_t value) {
+  if (addr >= kEepromBytes || cells_[addr] == value) return;
+  cells_[addr] = value;
+  ++writes_;
+}
+
+SimBoard::SimBoard()
+    : host_(now_ns_), roboclaw_(now_ns_), encoder_(now_ns_), ports_{&host_, &roboclaw_, &encoder_} {}
+
+void SimBoard::hardware_reset(ResetCause cause) {
+  for (SimPort* p : ports_) p->hardware_reset();
+  reset_cause_ = cause;
+  last_feed_ns_ = now_ns_;
+  reboot_requested_ = false;
+}
+
+}  // namespace sim
+}  // namespace htetro
