@@ -1,0 +1,472 @@
+// Handlers, selector and state machine. See controller.h and docs/state_machine.md.
+#include "controller.h"
+
+#include <math.h>
+
+namespace htetro {
+namespace {
+
+constexpr float kMsPerS = 1000.0f;
+
+float absf(float v) { return v < 0.0f ? -v : v; }
+
+uint16_t hinge_fault_bit(uint8_t hinge) { return static_cast<uint16_t>(kFaultHinge1 << hinge); }
+
+bool finite3(const float v[kHingeCount]) {
+  return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- configuration
+
+bool make_controller_config(const Params& p, ControllerConfig& c) {
+  c.geom.block_size_m = p.get(kBlockSizeM);
+  c.geom.hinge_side[0] = static_cast<int8_t>(p.get_int(kHinge1Side));
+  c.geom.hinge_side[1] = static_cast<int8_t>(p.get_int(kHinge2Side));
+  c.geom.hinge_side[2] = static_cast<int8_t>(p.get_int(kHinge3Side));
+  c.geom.wheel_radius_m = p.get(kWheelRadiusM);
+  c.geom.wheel_distance_m = p.get(kWheelDistM);
+  const ParamId gains[kHingeCount][3] = {
+      {kPid1Kp, kPid1Ki, kPid1Kd}, {kPid2Kp, kPid2Ki, kPid2Kd}, {kPid3Kp, kPid3Ki, kPid3Kd}};
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    c.gains[h].kp = p.get(gains[h][0]);
+    c.gains[h].ki = p.get(gains[h][1]);
+    c.gains[h].kd = p.get(gains[h][2]);
+  }
+  c.rate_max_rad_s = p.get(kRateMaxRadS);
+  const float period_ms = p.get(kLoopPeriodMs);
+  c.dt_s = period_ms / kMsPerS;
+  c.settle_band_rad = p.get(kSettleBandRad);
+  // t_T in whole cycles, rounded up: "stayed in the band for at least t_T".
+  c.settle_cycles = static_cast<uint16_t>(ceilf(p.get(kSettleMs) / period_ms));
+  c.handback_rad = p.get(kHandbackRad);
+  c.simultaneous = p.get_bool(kSimultaneous);
+  c.move_correct = p.get_bool(kMoveCorrect);
+  c.path_step_rad = p.get(kPathStepRad);
+  c.theta_min_rad = p.get(kThetaMinRad);
+  c.theta_max_rad = p.get(kThetaMaxRad);
+  c.v_max_m_s = p.get(kVMaxMS);
+  c.w_max_rad_s = p.get(kWMaxRadS);
+  c.motor_max_rad_s = p.get(kMotorMaxRadS);
+  c.wheel_cpr = p.get(kWheelCpr);
+  // The encoders get stale_cycles to deliver a first reading, plus one cycle
+  // for the reading to arrive (angles come one cycle late).
+  c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
+
+  bool ok = decode_hinge_order(p.get(kHingeOrder), c.order);
+  uint16_t used = 0;  // bit 2*controller+channel: slot already taken
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    WheelRoute& r = c.route[w];
+    if (!decode_wheel_map(p.get(static_cast<ParamId>(kWheelMapB1W1 + w)), r)) {
+      r = WheelRoute{0, 0, 0};
+      ok = false;
+      continue;
+    }
+    const uint16_t bit = static_cast<uint16_t>(1u << (2 * r.controller + r.channel));
+    if (used & bit) ok = false;
+    used = static_cast<uint16_t>(used | bit);
+  }
+  c.routes_ok = ok && check_geometry(c.geom) == Status::kOk && c.theta_min_rad < c.theta_max_rad;
+  return c.routes_ok;
+}
+
+// ---------------------------------------------------------------- path check
+
+void PathCheck::start(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
+                      const ControllerConfig& config) {
+  float max_delta = 0.0f;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    start_[h] = start_rad[h];
+    target_[h] = target_rad[h];
+    sample_[h] = start_rad[h];
+    const float d = absf(target_rad[h] - start_rad[h]);
+    if (d > max_delta) max_delta = d;
+  }
+  count_ = static_cast<uint16_t>(ceilf(max_delta / config.path_step_rad));
+  index_ = 0;
+  leg_ = 0;
+  checked_ = 0;
+  running_ = true;
+}
+
+bool PathCheck::next_sample(const ControllerConfig& config) {
+  if (config.simultaneous) {
+    if (index_ >= count_) return false;
+    ++index_;
+    const float f = static_cast<float>(index_) / static_cast<float>(count_);
+    for (uint8_t h = 0; h < kHingeCount; ++h) sample_[h] = start_[h] + (target_[h] - start_[h]) * f;
+    return true;
+  }
+  // Paper mode: one hinge at a time, in order, the others where they are.
+  while (leg_ < kHingeCount) {
+    const uint8_t h = config.order[leg_];
+    const float remaining = target_[h] - sample_[h];
+    if (absf(remaining) > 0.0f) {
+      const float step = absf(remaining) < config.path_step_rad
+                             ? remaining
+                             : (remaining > 0.0f ? config.path_step_rad : -config.path_step_rad);
+      sample_[h] += step;
+      if (absf(target_[h] - sample_[h]) < 1.0e-6f) sample_[h] = target_[h];
+      return true;
+    }
+    ++leg_;
+  }
+  return false;
+}
+
+Status PathCheck::advance(const ControllerConfig& config, uint16_t max_samples) {
+  for (uint16_t n = 0; running_ && n < max_samples; ++n) {
+    if (!next_sample(config)) {
+      running_ = false;
+      break;
+    }
+    ++checked_;
+    bool hit = false;
+    // Samples stay inside [start, target], both already range-checked.
+    const Status s = collides(config.geom, sample_, &hit);
+    if (s != Status::kOk || hit) {
+      running_ = false;
+      return Status::kCollision;
+    }
+  }
+  return Status::kOk;
+}
+
+// ---------------------------------------------------------------- controller
+
+Controller::Controller() {
+  Params defaults;
+  configure(defaults);
+  for (uint8_t i = 0; i < kEventQueue; ++i) events_[i] = EventRecord{ControllerEvent::kNone, 0};
+}
+
+void Controller::configure(const Params& params) {
+  make_controller_config(params, config_);
+}
+
+Status Controller::command_allowed() const {
+  if (state_ == RobotState::kFault || state_ == RobotState::kEstop) return Status::kFaulted;
+  if (state_ == RobotState::kBoot || !theta_known_) return Status::kBusy;
+  return Status::kOk;
+}
+
+Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inline_samples) {
+  if (!finite3(target_rad)) return Status::kNotFinite;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (target_rad[h] < config_.theta_min_rad || target_rad[h] > config_.theta_max_rad) {
+      return Status::kOutOfRange;
+    }
+  }
+  const Status allowed = command_allowed();
+  if (allowed != Status::kOk) return allowed;
+  bool hit = false;
+  const Status s = collides(config_.geom, target_rad, &hit);
+  if (s != Status::kOk) return s;
+  if (hit) return Status::kCollision;
+
+  PathCheck check;
+  check.start(theta_rad_, target_rad, config_);
+  if (check.advance(config_, inline_samples) != Status::kOk) return Status::kCollision;
+
+  path_ = check;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    target_rad_[h] = target_rad[h];
+    settle_[h] = 0;
+  }
+  has_target_ = true;
+  reset_pids();
+  enter(RobotState::kReconfiguring);
+  return Status::kOk;
+}
+
+Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
+  if (!isfinite(v_m_s) || !isfinite(phi_rad) || !isfinite(omega_rad_s)) return Status::kNotFinite;
+  if (absf(v_m_s) > config_.v_max_m_s || absf(omega_rad_s) > config_.w_max_rad_s) {
+    return Status::kOutOfRange;
+  }
+  const Status allowed = command_allowed();
+  if (allowed != Status::kOk) return allowed;
+  if (v_m_s == 0.0f && omega_rad_s == 0.0f) {
+    motion_active_ = false;
+    if (state_ == RobotState::kLocomoting) enter(RobotState::kIdle);
+    return Status::kOk;
+  }
+  v_m_s_ = v_m_s;
+  phi_rad_ = phi_rad;
+  omega_rad_s_ = omega_rad_s;
+  motion_active_ = true;
+  if (!has_target_) {
+    // Hold the shape the robot has now; it is settled by definition.
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      target_rad_[h] = theta_rad_[h];
+      settle_[h] = config_.settle_cycles;
+    }
+    has_target_ = true;
+  }
+  // The selector decides between the handlers at the next cycle.
+  if (state_ == RobotState::kIdle) enter(RobotState::kReconfiguring);
+  return Status::kOk;
+}
+
+Status Controller::stop() {
+  if (state_ == RobotState::kReconfiguring || state_ == RobotState::kLocomoting) {
+    enter(RobotState::kIdle);
+  }
+  drop_targets();
+  return Status::kOk;
+}
+
+Status Controller::estop() {
+  if (state_ != RobotState::kEstop) {
+    enter(RobotState::kEstop);
+    push_event(ControllerEvent::kEstopEntered, 0);
+  }
+  drop_targets();
+  return Status::kOk;
+}
+
+Status Controller::clear() {
+  if (state_ != RobotState::kFault && state_ != RobotState::kEstop) {
+    faults_ = live_faults_;
+    return Status::kOk;
+  }
+  if (live_faults_ != 0) {
+    // The cause is still there: stay (an e-stop with a live fault becomes FAULT).
+    faults_ = static_cast<uint16_t>(faults_ | live_faults_);
+    if (state_ == RobotState::kEstop) enter(RobotState::kFault);
+    return Status::kFaulted;
+  }
+  faults_ = 0;
+  enter(RobotState::kIdle);
+  push_event(ControllerEvent::kCleared, 0);
+  return Status::kOk;
+}
+
+bool Controller::background(uint16_t max_samples) {
+  if (!path_.running()) return false;
+  if (path_.advance(config_, max_samples) != Status::kOk) {
+    push_event(ControllerEvent::kPathRefused, static_cast<uint8_t>(Status::kCollision));
+    drop_targets();
+    if (state_ == RobotState::kReconfiguring) enter(RobotState::kIdle);
+  }
+  return path_.running();
+}
+
+bool Controller::pop_event(EventRecord& out) {
+  if (event_count_ == 0) return false;
+  out = events_[event_head_];
+  event_head_ = static_cast<uint8_t>((event_head_ + 1) % kEventQueue);
+  --event_count_;
+  return true;
+}
+
+void Controller::push_event(ControllerEvent event, uint8_t detail) {
+  if (event_count_ == kEventQueue) {  // keep the newest: drop the oldest
+    event_head_ = static_cast<uint8_t>((event_head_ + 1) % kEventQueue);
+    --event_count_;
+  }
+  events_[(event_head_ + event_count_) % kEventQueue] = EventRecord{event, detail};
+  ++event_count_;
+}
+
+void Controller::enter(RobotState next) {
+  if (next == state_) return;
+  state_ = next;
+  reset_pids();
+  active_hinge_ = kHingeCount;
+  if (next != RobotState::kReconfiguring && next != RobotState::kLocomoting) path_.cancel();
+}
+
+void Controller::drop_targets() {
+  has_target_ = false;
+  motion_active_ = false;
+  path_.cancel();
+  for (uint8_t h = 0; h < kHingeCount; ++h) settle_[h] = 0;
+}
+
+void Controller::reset_pids() {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    pid_[h].reset();
+    rate_cmd_rad_s_[h] = 0.0f;
+  }
+}
+
+void Controller::update_faults(const ControllerInput& in) {
+  uint16_t live = 0;
+  const bool booting = state_ == RobotState::kBoot;
+  // While booting the encoders get a grace period for their first readings.
+  if (!booting || boot_cycles_ > config_.boot_grace_cycles) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      if (in.hinge_invalid_mask & (1u << h)) live = static_cast<uint16_t>(live | hinge_fault_bit(h));
+    }
+  }
+  if (in.roboclaw_ready && in.roboclaw_missing_mask != 0) live |= kFaultRoboclaw;
+  if (in.overrun_fault) live |= kFaultOverrun;
+  if (!config_.routes_ok) live |= kFaultConfig;
+  live_faults_ = live;
+  if (live == 0) return;
+  faults_ = static_cast<uint16_t>(faults_ | live);
+  if (state_ != RobotState::kFault && state_ != RobotState::kEstop) {
+    enter(RobotState::kFault);
+    drop_targets();
+    push_event(ControllerEvent::kFaultEntered, static_cast<uint8_t>(live));
+  }
+}
+
+void Controller::update_settle(const float error_rad[kHingeCount]) {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (absf(error_rad[h]) <= config_.settle_band_rad) {
+      if (settle_[h] < 0xFFFF) ++settle_[h];
+    } else {
+      settle_[h] = 0;
+    }
+  }
+}
+
+bool Controller::all_settled() const {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (settle_[h] < config_.settle_cycles) return false;
+  }
+  return true;
+}
+
+// PID rates. Paper mode: only the first hinge in the order not yet settled
+// moves. Simultaneous (all_hinges): every hinge moves and each one's cap is its
+// share of the largest error, so a saturated move is a straight line in angle
+// space (the path PathCheck sampled) instead of a staircase.
+void Controller::reconfigure_rates(const float error_rad[kHingeCount],
+                                   float rate_rad_s[kHingeCount], bool all_hinges) {
+  float max_err = 0.0f;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    rate_rad_s[h] = 0.0f;
+    if (absf(error_rad[h]) > max_err) max_err = absf(error_rad[h]);
+  }
+  if (all_hinges) {
+    active_hinge_ = kHingeCount;
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      const float share = max_err > 0.0f ? absf(error_rad[h]) / max_err : 1.0f;
+      // A tiny floor keeps the cap valid (> 0) for a hinge with no error.
+      const float cap = config_.rate_max_rad_s * (share > 1.0e-3f ? share : 1.0e-3f);
+      rate_rad_s[h] = pid_[h].update(error_rad[h], theta_rad_[h], config_.dt_s, config_.gains[h], cap);
+    }
+    return;
+  }
+  uint8_t active = kHingeCount;
+  for (uint8_t k = 0; k < kHingeCount && active == kHingeCount; ++k) {
+    if (settle_[config_.order[k]] < config_.settle_cycles) active = config_.order[k];
+  }
+  if (active != active_hinge_) reset_pids();  // a hinge starts from a clean integrator
+  active_hinge_ = active;
+  if (active == kHingeCount) return;
+  rate_rad_s[active] = pid_[active].update(error_rad[active], theta_rad_[active], config_.dt_s,
+                                           config_.gains[active], config_.rate_max_rad_s);
+}
+
+bool Controller::reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all_hinges,
+                                            const float error_rad[kHingeCount]) {
+  float rate[kHingeCount];
+  reconfigure_rates(error_rad, rate, all_hinges);
+  for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = rate[h];
+  return reconfiguration_twists(config_.geom, theta_rad_, rate, twists) == Status::kOk;
+}
+
+bool Controller::locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount]) {
+  if (locomotion_twists(config_.geom, theta_rad_, v_m_s_, phi_rad_, omega_rad_s_, twists) != Status::kOk) {
+    return false;
+  }
+  if (!config_.move_correct) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;
+    return true;
+  }
+  // Past the paper: superpose the hinge corrections on the rigid-body motion.
+  Twist2 correction[kBlockCount];
+  if (!reconfiguration_twists_now(correction, true, error_rad)) return false;
+  return add_twists(twists, correction, twists) == Status::kOk;
+}
+
+void Controller::zero(ControllerOutput& out) {
+  for (uint8_t w = 0; w < kWheelCount; ++w) out.wheel_rad_s[w] = 0.0f;
+  for (uint8_t c = 0; c < kRoboclawCount; ++c) {
+    for (uint8_t ch = 0; ch < kRoboclawChannelCount; ++ch) out.speed_qpps[c][ch] = 0;
+  }
+  out.scale = 1.0f;
+}
+
+void Controller::drive(const Twist2 twists[kBlockCount], ControllerOutput& out) {
+  zero(out);
+  if (all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
+    zero(out);
+    return;
+  }
+  out.scale = scale_to_limit(out.wheel_rad_s, config_.motor_max_rad_s);
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    const WheelRoute& r = config_.route[w];
+    out.speed_qpps[r.controller][r.channel] =
+        wheel_rad_s_to_qpps(out.wheel_rad_s[w], config_.wheel_cpr, r.sign);
+  }
+}
+
+void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
+  zero(out);
+  if (finite3(in.theta_rad)) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad_[h] = in.theta_rad[h];
+    theta_known_ = theta_known_ || in.hinge_invalid_mask == 0;
+  }
+  if (state_ == RobotState::kBoot) ++boot_cycles_;
+  update_faults(in);
+
+  float error_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  if (has_target_) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) error_rad[h] = target_rad_[h] - theta_rad_[h];
+    update_settle(error_rad);
+  }
+
+  if (in.host_timeout && (state_ == RobotState::kReconfiguring || state_ == RobotState::kLocomoting)) {
+    enter(RobotState::kIdle);
+    drop_targets();
+    push_event(ControllerEvent::kHostTimeout, 0);
+  }
+
+  Twist2 twists[kBlockCount];
+  switch (state_) {
+    case RobotState::kBoot:
+      if (in.roboclaw_ready && in.hinge_invalid_mask == 0 && live_faults_ == 0) {
+        enter(RobotState::kIdle);
+        push_event(ControllerEvent::kBootDone, 0);
+      }
+      return;
+    case RobotState::kReconfiguring:
+      if (path_.running()) return;  // nothing moves before the path is known clear
+      if (all_settled()) {
+        if (motion_active_) {
+          enter(RobotState::kLocomoting);
+          push_event(ControllerEvent::kLocomotionStarted, 0);
+          if (locomotion_twists_now(error_rad, twists)) drive(twists, out);
+        } else {
+          enter(RobotState::kIdle);
+          push_event(ControllerEvent::kReconfigured, 0);
+        }
+        return;
+      }
+      if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
+      return;
+    case RobotState::kLocomoting:
+      for (uint8_t h = 0; h < kHingeCount; ++h) {
+        if (absf(error_rad[h]) > config_.handback_rad) {
+          enter(RobotState::kReconfiguring);
+          push_event(ControllerEvent::kHandBack, h);
+          if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
+          return;
+        }
+      }
+      if (locomotion_twists_now(error_rad, twists)) drive(twists, out);
+      return;
+    case RobotState::kIdle:
+    case RobotState::kFault:
+    case RobotState::kEstop:
+      return;  // every wheel at zero
+  }
+}
+
+}  // namespace htetro

@@ -1,0 +1,229 @@
+// The controller of section 2.4 of the paper, past it where marked:
+//   - reconfiguration handler: PID per hinge -> theta_dot* -> RKM -> BKM;
+//   - locomotion handler: block 1 twist -> LKM -> BKM (optionally plus the RKM
+//     hinge correction while moving, "reconfigure-while-moving");
+//   - controller selector and the robot's state machine (docs/state_machine.md);
+//   - all 16 wheel speeds scaled down together to the motor limit, then mapped to
+//     Roboclaw (controller, channel, sign) and converted to QPPS.
+//
+// The controller never touches a port: the Firmware feeds it one ControllerInput
+// per control cycle and sends the ControllerOutput. Host commands arrive through
+// set_shape / set_motion / stop / estop / clear and are validated before any
+// state changes.
+#pragma once
+
+#include <stdint.h>
+
+#include "kinematics.h"
+#include "params.h"
+#include "pid.h"
+#include "status.h"
+
+namespace htetro {
+
+constexpr uint8_t kRoboclawCount = 8;       // controllers 0x80..0x87 on the bus
+constexpr uint8_t kRoboclawChannelCount = 2;
+
+enum class RobotState : uint8_t {
+  kBoot = 0,
+  kIdle = 1,
+  kReconfiguring = 2,
+  kLocomoting = 3,
+  kFault = 4,
+  kEstop = 5,
+};
+
+// Fault bits (faults()). Latched on entry to FAULT; clear() is refused while a
+// live one persists (docs/state_machine.md).
+constexpr uint16_t kFaultHinge1 = 1u << 0;    // hinge encoder 1 stale / implausible
+constexpr uint16_t kFaultHinge2 = 1u << 1;
+constexpr uint16_t kFaultHinge3 = 1u << 2;
+constexpr uint16_t kFaultRoboclaw = 1u << 3;  // a motor controller stopped answering
+constexpr uint16_t kFaultOverrun = 1u << 4;   // overrun_limit control cycles late in a row
+constexpr uint16_t kFaultConfig = 1u << 5;    // parameters inconsistent (wheel map not 1:1)
+constexpr uint16_t kFaultHingeMask = kFaultHinge1 | kFaultHinge2 | kFaultHinge3;
+
+// Things the host should hear about (the Firmware turns them into events).
+enum class ControllerEvent : uint8_t {
+  kNone = 0,
+  kReconfigured = 1,       // every hinge settled at the target
+  kLocomotionStarted = 2,  // the selector handed over to locomotion
+  kHandBack = 3,           // a hinge error passed handback_rad while moving
+  kPathRefused = 4,        // the path to the target collides (detail: kCollision)
+  kHostTimeout = 5,        // motion stopped: no valid host frame in time
+  kFaultEntered = 6,       // detail: the fault bits (low byte)
+  kEstopEntered = 7,
+  kCleared = 8,
+  kBootDone = 9,
+};
+
+struct EventRecord {
+  ControllerEvent event;
+  uint8_t detail;
+};
+
+// Everything the controller learns from the world in one cycle.
+struct ControllerInput {
+  float theta_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};  // last accepted hinge angles
+  uint8_t hinge_invalid_mask = 0;    // bit i: hinge i has no good, fresh reading
+  bool roboclaw_ready = true;        // the start-up probe has finished
+  uint8_t roboclaw_missing_mask = 0; // bit c: controller c not answering
+  bool host_timeout = false;         // no valid host frame for host_timeout_ms
+  bool overrun_fault = false;        // overrun_limit late cycles in a row
+};
+
+struct ControllerOutput {
+  float wheel_rad_s[kWheelCount];    // after the common scaling, wheel 4*b+k
+  int32_t speed_qpps[kRoboclawCount][kRoboclawChannelCount];
+  float scale;                       // factor scale_to_limit applied (1 = none)
+};
+
+// Values derived from the parameter table (refreshed by configure()).
+struct ControllerConfig {
+  Geometry geom;
+  PidGains gains[kHingeCount];
+  float rate_max_rad_s = 0.09f;
+  float dt_s = 0.066f;
+  float settle_band_rad = 0.026f;
+  uint16_t settle_cycles = 16;
+  float handback_rad = 0.07f;
+  uint8_t order[kHingeCount] = {0, 1, 2};
+  bool simultaneous = false;
+  bool move_correct = false;
+  float path_step_rad = 0.035f;
+  float theta_min_rad = 0.0f;
+  float theta_max_rad = kPi;
+  float v_max_m_s = 0.2f;
+  float w_max_rad_s = 1.0f;
+  float motor_max_rad_s = 5.86f;
+  float wheel_cpr = 8256.0f;
+  uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
+  WheelRoute route[kWheelCount];
+  bool routes_ok = false;
+};
+
+// Fill `out` from the parameters; false when they are inconsistent (a wheel map
+// that is not one-to-one, a bad hinge order).
+bool make_controller_config(const Params& params, ControllerConfig& out);
+
+// Walks the path the controller will take from `start` to `target`, a few
+// samples at a time, looking for self-collision. Paper mode: hinge by hinge in
+// the configured order; simultaneous mode: a straight line in angle space.
+class PathCheck {
+ public:
+  void start(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
+             const ControllerConfig& config);
+  // Check up to max_samples more samples. Returns kOk while running or when the
+  // path is clear (see done()), kCollision when a sample collides.
+  Status advance(const ControllerConfig& config, uint16_t max_samples);
+  bool running() const { return running_; }
+  void cancel() { running_ = false; }
+  uint16_t samples_checked() const { return checked_; }
+
+ private:
+  bool next_sample(const ControllerConfig& config);  // false when the path is exhausted
+  float start_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float target_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float sample_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  uint16_t index_ = 0;   // simultaneous: sample number; paper: step within the hinge
+  uint16_t count_ = 0;   // simultaneous: samples on the line
+  uint8_t leg_ = 0;      // paper mode: position in the hinge order
+  uint16_t checked_ = 0;
+  bool running_ = false;
+};
+
+class Controller {
+ public:
+  Controller();
+
+  // Take the parameters in force (call again whenever they change).
+  void configure(const Params& params);
+
+  // Host commands. Refused (state unchanged) with: kBusy in BOOT or without a
+  // hinge reading, kFaulted in FAULT/ESTOP, kNotFinite / kOutOfRange for bad
+  // numbers, kCollision when the target shape itself collides. A clear target
+  // starts RECONFIGURING with the path check; inline_samples of it run at once
+  // (a collision found there is returned as kCollision and nothing changes), the
+  // rest runs in background() and a collision found there ends in IDLE with a
+  // kPathRefused event. Wheels stay at zero until the whole path is clear.
+  Status set_shape(const float target_rad[kHingeCount], uint16_t inline_samples);
+  // Block 1 twist. (0, any, 0) ends locomotion. Starts with reconfiguration if the
+  // shape is not settled (the selector), holding the present shape when no
+  // target was ever given.
+  Status set_motion(float v_m_s, float phi_rad, float omega_rad_s);
+  Status stop();    // RECONFIGURING/LOCOMOTING -> IDLE, targets dropped
+  Status estop();   // any state -> ESTOP
+  Status clear();   // FAULT/ESTOP -> IDLE unless a fault persists (kFaulted)
+
+  // Work between control cycles (the path check); true while some remains.
+  bool background(uint16_t max_samples);
+
+  // One control cycle.
+  void cycle(const ControllerInput& in, ControllerOutput& out);
+
+  RobotState state() const { return state_; }
+  uint16_t faults() const { return faults_; }          // latched
+  uint16_t live_faults() const { return live_faults_; } // as of the last cycle
+  bool has_target() const { return has_target_; }
+  const float* target_rad() const { return target_rad_; }
+  const float* theta_rad() const { return theta_rad_; }
+  const float* rate_cmd_rad_s() const { return rate_cmd_rad_s_; }
+  float motion_v_m_s() const { return motion_active_ ? v_m_s_ : 0.0f; }
+  float motion_phi_rad() const { return motion_active_ ? phi_rad_ : 0.0f; }
+  float motion_omega_rad_s() const { return motion_active_ ? omega_rad_s_ : 0.0f; }
+  bool motion_pending() const { return motion_active_; }
+  bool checking_path() const { return path_.running(); }
+  // Hinge being moved in paper mode (0..2), kHingeCount when none / all.
+  uint8_t active_hinge() const { return active_hinge_; }
+  uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }
+  const ControllerConfig& config() const { return config_; }
+
+  // Oldest unread event; false when none. Holds the last kEventQueue events.
+  bool pop_event(EventRecord& out);
+
+ private:
+  static constexpr uint8_t kEventQueue = 4;
+
+  Status command_allowed() const;
+  void enter(RobotState next);
+  void push_event(ControllerEvent event, uint8_t detail);
+  void drop_targets();
+  void update_faults(const ControllerInput& in);
+  void update_settle(const float error_rad[kHingeCount]);
+  bool all_settled() const;
+  void reset_pids();
+  void reconfigure_rates(const float error_rad[kHingeCount], float rate_rad_s[kHingeCount],
+                         bool all_hinges);
+  bool reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all_hinges,
+                                  const float error_rad[kHingeCount]);
+  bool locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount]);
+  void drive(const Twist2 twists[kBlockCount], ControllerOutput& out);
+  void zero(ControllerOutput& out);
+
+  ControllerConfig config_;
+  RobotState state_ = RobotState::kBoot;
+  uint16_t faults_ = 0;
+  uint16_t live_faults_ = 0;
+  uint16_t boot_cycles_ = 0;
+
+  float theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  bool theta_known_ = false;
+  float target_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  bool has_target_ = false;
+  float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  uint16_t settle_[kHingeCount] = {0, 0, 0};
+  uint8_t active_hinge_ = kHingeCount;
+  Pid pid_[kHingeCount];
+  PathCheck path_;
+
+  bool motion_active_ = false;
+  float v_m_s_ = 0.0f;
+  float phi_rad_ = 0.0f;
+  float omega_rad_s_ = 0.0f;
+
+  EventRecord events_[kEventQueue];
+  uint8_t event_head_ = 0;
+  uint8_t event_count_ = 0;
+};
+
+}  // namespace htetro

@@ -1,0 +1,205 @@
+// The parameter table: the one place a tunable of the firmware lives.
+//
+// Every parameter has a name, a display type, a default, a range and a unit,
+// all kept in flash (one row of HTETRO_PARAM_TABLE below). The values in force
+// sit in one float array in SRAM (integers up to 2^24 are exact in float32).
+// The store persists that array in EEPROM with a magic, a layout version, the
+// table hash, the count and a CRC; anything else found there loads defaults and
+// is reported. The EEPROM is written only on an explicit save().
+#pragma once
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "hal.h"
+#include "status.h"
+
+namespace htetro {
+
+enum class ParamType : uint8_t {
+  kBool = 0,
+  kU8 = 1,
+  kI8 = 2,
+  kU16 = 3,
+  kI16 = 4,
+  kU32 = 5,
+  kI32 = 6,
+  kFloat = 7,
+};
+
+// Extra checks on top of [min, max]; integer types must also be integral.
+enum ParamCheck : uint8_t {
+  kCheckNone = 0,
+  kCheckSign = 1,      // exactly -1 or +1 (hinge sides, directions)
+  kCheckOrder = 2,     // three digits, a permutation of 1, 2, 3 (e.g. 123, 312)
+  kCheckWheelMap = 3,  // sign * (10 * controller + channel), controller 0..7, channel 1..2
+};
+
+constexpr float kPi = 3.14159265f;
+
+// X(id, name, type, check, default, min, max, unit). Names are at most 15
+// characters, units at most 7. Changing a row changes the table hash, which
+// makes an EEPROM image of the old table load defaults (reported).
+#define HTETRO_WHEEL_MAP_ROW(X, b, w) \
+  X(kWheelMapB##b##W##w, "wheel_b" #b "w" #w, kI8, kCheckWheelMap, \
+    ((b) - 1) * 20 + (((w) - 1) / 2) * 10 + ((w) - 1) % 2 + 1, -72, 72, "code")
+
+#define HTETRO_PARAM_TABLE(X)                                                        \
+  /* timing and ports (ports take effect after a reboot) */                          \
+  X(kLoopPeriodMs, "loop_period_ms", kU16, kCheckNone, 66, 10, 1000, "ms")           \
+  X(kHostBaud, "host_baud", kU32, kCheckNone, 250000, 9600, 1000000, "baud")         \
+  X(kRoboclawBaud, "rc_baud", kU32, kCheckNone, 115200, 2400, 460800, "baud")        \
+  X(kEncoderBaud, "enc_baud", kU32, kCheckNone, 38400, 1200, 115200, "baud")         \
+  X(kHostTimeoutMs, "host_timeout_ms", kU16, kCheckNone, 500, 50, 10000, "ms")       \
+  X(kOverrunLimit, "overrun_limit", kU8, kCheckNone, 3, 0, 255, "cycles")            \
+  /* geometry (model.md) */                                                          \
+  X(kBlockSizeM, "block_size_m", kFloat, kCheckNone, 0.25f, 0.05f, 1.0f, "m")        \
+  X(kHinge1Side, "hinge1_side", kI8, kCheckSign, -1, -1, 1, "sign")                  \
+  X(kHinge2Side, "hinge2_side", kI8, kCheckSign, 1, -1, 1, "sign")                   \
+  X(kHinge3Side, "hinge3_side", kI8, kCheckSign, 1, -1, 1, "sign")                   \
+  X(kWheelRadiusM, "wheel_radius_m", kFloat, kCheckNone, 0.028f, 0.005f, 0.2f, "m")  \
+  X(kWheelDistM, "wheel_dist_m", kFloat, kCheckNone, 0.095f, 0.01f, 0.5f, "m")       \
+  X(kWheelCpr, "wheel_cpr", kU32, kCheckNone, 8256, 1, 1000000, "count")             \
+  X(kMotorMaxRadS, "motor_max_rad_s", kFloat, kCheckNone, 5.86f, 0.1f, 50.0f, "rad/s") \
+  /* hinge encoders */                                                               \
+  X(kEncCpr, "enc_cpr", kU32, kCheckNone, 360, 2, 1048576, "count")                  \
+  X(kEncRegister, "enc_register", kU16, kCheckNone, 0, 0, 65535, "reg")              \
+  X(kEnc1Addr, "enc1_addr", kU8, kCheckNone, 1, 1, 247, "addr")                      \
+  X(kEnc2Addr, "enc2_addr", kU8, kCheckNone, 2, 1, 247, "addr")                      \
+  X(kEnc3Addr, "enc3_addr", kU8, kCheckNone, 3, 1, 247, "addr")                      \
+  X(kEnc1Zero, "enc1_zero", kU32, kCheckNone, 0, 0, 1048575, "count")                \
+  X(kEnc2Zero, "enc2_zero", kU32, kCheckNone, 0, 0, 1048575, "count")                \
+  X(kEnc3Zero, "enc3_zero", kU32, kCheckNone, 0, 0, 1048575, "count")                \
+  X(kEnc1Dir, "enc1_dir", kI8, kCheckSign, 1, -1, 1, "sign")                         \
+  X(kEnc2Dir, "enc2_dir", kI8, kCheckSign, 1, -1, 1, "sign")                         \
+  X(kEnc3Dir, "enc3_dir", kI8, kCheckSign, 1, -1, 1, "sign")                         \
+  X(kEncTimeoutMs, "enc_timeout_ms", kU8, kCheckNone, 10, 2, 50, "ms")               \
+  X(kEncMaxStepRad, "enc_max_step", kFloat, kCheckNone, 0.1f, 0.02f, 3.2f, "rad") \
+  X(kEncStaleCycles, "enc_stale_cyc", kU8, kCheckNone, 3, 1, 100, "cycles")          \
+  /* hinge PIDs: output theta_dot* in rad/s from an error in rad */                  \
+  X(kPid1Kp, "pid1_kp", kFloat, kCheckNone, 0.6f, 0, 100, "1/s")                     \
+  X(kPid1Ki, "pid1_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
+  X(kPid1Kd, "pid1_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
+  X(kPid2Kp, "pid2_kp", kFloat, kCheckNone, 0.6f, 0, 100, "1/s")                     \
+  X(kPid2Ki, "pid2_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
+  X(kPid2Kd, "pid2_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
+  X(kPid3Kp, "pid3_kp", kFloat, kCheckNone, 0.6f, 0, 100, "1/s")                     \
+  X(kPid3Ki, "pid3_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
+  X(kPid3Kd, "pid3_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
+  X(kRateMaxRadS, "rate_max_rad_s", kFloat, kCheckNone, 0.09f, 0.001f, 2.0f, "rad/s") \
+  /* controller selector */                                                          \
+  X(kSettleBandRad, "settle_band_rad", kFloat, kCheckNone, 0.026f, 0.001f, 0.5f, "rad") \
+  X(kSettleMs, "settle_ms", kU16, kCheckNone, 1000, 0, 60000, "ms")                  \
+  X(kHandbackRad, "handback_rad", kFloat, kCheckNone, 0.07f, 0.002f, 1.0f, "rad")    \
+  X(kHingeOrder, "hinge_order", kU16, kCheckOrder, 123, 123, 321, "digits")          \
+  X(kSimultaneous, "simultaneous", kBool, kCheckNone, 0, 0, 1, "bool")               \
+  X(kMoveCorrect, "move_correct", kBool, kCheckNone, 0, 0, 1, "bool")                \
+  X(kPathStepRad, "path_step_rad", kFloat, kCheckNone, 0.035f, 0.005f, 0.2f, "rad")  \
+  /* command limits */                                                               \
+  X(kThetaMinRad, "theta_min_rad", kFloat, kCheckNone, 0, -3.2f, 3.2f, "rad")        \
+  X(kThetaMaxRad, "theta_max_rad", kFloat, kCheckNone, kPi, -3.2f, 3.2f, "rad")      \
+  X(kVMaxMS, "v_max_m_s", kFloat, kCheckNone, 0.2f, 0, 2.0f, "m/s")                  \
+  X(kWMaxRadS, "w_max_rad_s", kFloat, kCheckNone, 1.0f, 0, 10.0f, "rad/s")           \
+  /* Roboclaw bus */                                                                 \
+  X(kRcTimeoutMs, "rc_timeout_ms", kU8, kCheckNone, 5, 1, 100, "ms")                 \
+  X(kRcRetries, "rc_retries", kU8, kCheckNone, 2, 0, 5, "count")                     \
+  X(kRcBudgetMs, "rc_budget_ms", kU16, kCheckNone, 50, 5, 1000, "ms")                \
+  X(kRcFailsafeMs, "rc_failsafe_ms", kU16, kCheckNone, 500, 0, 25500, "ms")          \
+  X(kRcMissLimit, "rc_miss_limit", kU8, kCheckNone, 3, 1, 100, "cycles")             \
+  /* telemetry: send every N control cycles after boot, 0 = until subscribed */      \
+  X(kTelemetryEvery, "tlm_every", kU8, kCheckNone, 0, 0, 255, "cycles")              \
+  /* wheel map: one per (block, wheel), see kCheckWheelMap */                        \
+  HTETRO_WHEEL_MAP_ROW(X, 1, 1) HTETRO_WHEEL_MAP_ROW(X, 1, 2)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 1, 3) HTETRO_WHEEL_MAP_ROW(X, 1, 4)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 2, 1) HTETRO_WHEEL_MAP_ROW(X, 2, 2)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 2, 3) HTETRO_WHEEL_MAP_ROW(X, 2, 4)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 3, 1) HTETRO_WHEEL_MAP_ROW(X, 3, 2)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 3, 3) HTETRO_WHEEL_MAP_ROW(X, 3, 4)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 4, 1) HTETRO_WHEEL_MAP_ROW(X, 4, 2)                        \
+  HTETRO_WHEEL_MAP_ROW(X, 4, 3) HTETRO_WHEEL_MAP_ROW(X, 4, 4)
+
+#define HTETRO_PARAM_ENUM(id, name, type, check, def, lo, hi, unit) id,
+enum ParamId : uint8_t { HTETRO_PARAM_TABLE(HTETRO_PARAM_ENUM) kParamCount };
+#undef HTETRO_PARAM_ENUM
+
+constexpr uint8_t kParamNameMax = 15;  // characters, without the NUL
+constexpr uint8_t kParamUnitMax = 7;
+
+// A row of the table, in flash. Read it with param_info().
+struct ParamInfo {
+  char name[kParamNameMax + 1];
+  char unit[kParamUnitMax + 1];
+  ParamType type;
+  uint8_t check;
+  float def;
+  float min;
+  float max;
+};
+
+// Copy row `id` of the flash table into `out`; false for an unknown id.
+bool param_info(uint8_t id, ParamInfo& out);
+// Index of the parameter called `name`, or kParamCount when there is none.
+uint8_t param_find(const char* name);
+// CRC-16 over every row (names, units, types, checks, defaults, ranges): the
+// host and the EEPROM image use it to notice a different table.
+uint16_t param_table_hash();
+
+// Why the values in force are what they are after load().
+enum class ParamLoad : uint8_t {
+  kLoaded = 0,      // the EEPROM image was valid
+  kBlank = 1,       // erased EEPROM (never saved): defaults
+  kCorrupt = 2,     // bad CRC, bad count or a value out of range: defaults
+  kOldVersion = 3,  // written by a firmware with another layout or table: defaults
+  kTooSmall = 4,    // the EEPROM cannot hold the image: defaults
+};
+
+// Where the image lives in the EEPROM and how big it is.
+constexpr uint16_t kParamImageAddr = 0;
+constexpr uint8_t kParamLayoutVersion = 1;
+constexpr uint16_t kParamMagic = 0x4854;  // "HT"
+constexpr uint16_t kParamImageHeader = 6;  // magic(2) version(1) count(1) hash(2)
+constexpr uint16_t kParamImageSize = kParamImageHeader + 4u * kParamCount + 2u;  // + CRC
+
+class Params {
+ public:
+  Params() { reset_defaults(); }
+
+  float get(ParamId id) const { return values_[id]; }
+  // Integer parameters are stored exactly; this rounds for safety.
+  int32_t get_int(ParamId id) const;
+  bool get_bool(ParamId id) const { return values_[id] != 0.0f; }
+
+  // Value of parameter `id` (any index); false when out of the table.
+  bool get(uint8_t id, float& value) const;
+  // Refuses (and leaves the value unchanged) when id is unknown (kNoSuchItem),
+  // the value is not finite (kNotFinite) or breaks the row's range or check
+  // (kOutOfRange).
+  Status set(uint8_t id, float value);
+  // Would `value` be accepted for `id`?
+  static Status validate(uint8_t id, float value);
+
+  void reset_defaults();
+  ParamLoad load(const Eeprom& eeprom);  // always leaves valid values in force
+  Status save(Eeprom& eeprom) const;     // kOutOfRange when the EEPROM is too small
+
+  // Bumped on every change of a value (set, load, reset) so users of derived
+  // data (geometry, wheel map) know when to refresh it.
+  uint16_t generation() const { return generation_; }
+
+ private:
+  float values_[kParamCount];
+  uint16_t generation_ = 0;
+};
+
+// Decoded wheel map entry (kCheckWheelMap): Roboclaw index 0..7 (address
+// 0x80 + index), channel 0 (M1) or 1 (M2), sign +1/-1.
+struct WheelRoute {
+  uint8_t controller;
+  uint8_t channel;
+  int8_t sign;
+};
+bool decode_wheel_map(float code, WheelRoute& out);
+// Hinge order digits (kCheckOrder) to three hinge indices 0..2.
+bool decode_hinge_order(float code, uint8_t order[3]);
+
+}  // namespace htetro

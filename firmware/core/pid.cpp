@@ -1,0 +1,44 @@
+#include "pid.h"
+
+#include <math.h>
+
+namespace htetro {
+namespace {
+
+float clampf(float v, float lo, float hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+}  // namespace
+
+void Pid::reset() {
+  integral_rad_s_ = 0.0f;
+  prev_measured_rad_ = 0.0f;
+  output_rad_s_ = 0.0f;
+  has_prev_ = false;
+}
+
+float Pid::update(float error_rad, float measured_rad, float dt_s, const PidGains& gains,
+                  float out_max_rad_s) {
+  if (!isfinite(error_rad) || !isfinite(measured_rad) || !isfinite(dt_s) || dt_s <= 0.0f ||
+      !isfinite(out_max_rad_s) || out_max_rad_s <= 0.0f) {
+    reset();
+    return 0.0f;
+  }
+  const float p = gains.kp * error_rad;
+  // Derivative on measurement: d(error)/dt = -d(measured)/dt for a fixed target.
+  const float d = has_prev_ ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
+  prev_measured_rad_ = measured_rad;
+  has_prev_ = true;
+
+  const float step = gains.ki * error_rad * dt_s;
+  const float unsat = p + integral_rad_s_ + d;
+  // Integrate only while unsaturated, or when the step pulls the output back in.
+  const bool saturated_high = unsat >= out_max_rad_s && step > 0.0f;
+  const bool saturated_low = unsat <= -out_max_rad_s && step < 0.0f;
+  if (!saturated_high && !saturated_low) {
+    integral_rad_s_ = clampf(integral_rad_s_ + step, -out_max_rad_s, out_max_rad_s);
+  }
+  output_rad_s_ = clampf(p + integral_rad_s_ + d, -out_max_rad_s, out_max_rad_s);
+  return output_rad_s_;
+}
+
+}  // namespace htetro

@@ -1,0 +1,40 @@
+// One PID loop per hinge: hinge angle error (rad) -> hinge rate command (rad/s).
+//
+// - Derivative on the measurement, not the error, so a new target gives no kick.
+// - The integrator holds ki * integral(e dt) (rad/s), so changing ki live does not
+//   bump the output, and it is clamped to the output cap.
+// - Conditional integration: while the output is saturated, the integrator only
+//   moves in the direction that takes it out of saturation (no windup).
+// - The output is capped at +-out_max_rad_s (the rate parameter, 0.09 rad/s).
+// - dt comes from the loop period; a non-positive or non-finite dt, or non-finite
+//   inputs, give 0 and reset the loop (the safe command).
+#pragma once
+
+namespace htetro {
+
+struct PidGains {
+  float kp = 0.0f;  // (rad/s) per rad of error
+  float ki = 0.0f;  // (rad/s) per rad*s of error
+  float kd = 0.0f;  // (rad/s) per rad/s of measured rate
+};
+
+class Pid {
+ public:
+  // Forget history: zero integrator, no previous measurement.
+  void reset();
+
+  // One step. error_rad = target - measured; measured_rad for the derivative.
+  float update(float error_rad, float measured_rad, float dt_s, const PidGains& gains,
+               float out_max_rad_s);
+
+  float integral_rad_s() const { return integral_rad_s_; }
+  float last_output_rad_s() const { return output_rad_s_; }
+
+ private:
+  float integral_rad_s_ = 0.0f;
+  float prev_measured_rad_ = 0.0f;
+  float output_rad_s_ = 0.0f;
+  bool has_prev_ = false;
+};
+
+}  // namespace htetro
