@@ -210,8 +210,13 @@ float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s) {
     const float magnitude = kin::abs_f(wheel_rad_s[k]);
     if (magnitude > largest_rad_s) largest_rad_s = magnitude;
   }
-  const float factor = !usable ? 0.0f : (largest_rad_s > limit_rad_s ? limit_rad_s / largest_rad_s : 1.0f);
-  if (factor == 1.0f) return factor;
+  if (!usable) {
+    // Garbage in: stop every wheel rather than scale NaN or trust a bad limit.
+    for (uint8_t k = 0; k < kWheelCount; ++k) wheel_rad_s[k] = 0.0f;
+    return 0.0f;
+  }
+  if (largest_rad_s <= limit_rad_s) return 1.0f;
+  const float factor = limit_rad_s / largest_rad_s;
   for (uint8_t k = 0; k < kWheelCount; ++k) {
     // The clamp only absorbs the last-ulp rounding of the product.
     const float scaled = wheel_rad_s[k] * factor;
