@@ -1,0 +1,494 @@
+#include "link.h"
+
+#include "crc.h"
+
+namespace htetro {
+
+// The nack reasons 1..31 are the core's Status codes, number for number (protocol/htetro.json).
+#define HTETRO_SAME(a, b) static_cast<uint8_t>(a) == static_cast<uint8_t>(b)
+static_assert(HTETRO_SAME(Status::kNotFinite, proto::NackReason::kNotFinite), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kOutOfRange, proto::NackReason::kOutOfRange), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kCollision, proto::NackReason::kCollision), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kBusy, proto::NackReason::kBusy), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kFaulted, proto::NackReason::kFaulted), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kNoSuchItem, proto::NackReason::kNoSuchItem), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kStorageCorrupt, proto::NackReason::kStorageCorrupt), "Status/NackReason");
+static_assert(HTETRO_SAME(Status::kBadLength, proto::NackReason::kBadLength), "Status/NackReason");
+// The hello reports hal.h's reset cause as the protocol's, value for value.
+static_assert(HTETRO_SAME(ResetCause::kPowerOn, proto::ResetCause::kPowerOn), "ResetCause");
+static_assert(HTETRO_SAME(ResetCause::kExternal, proto::ResetCause::kExternal), "ResetCause");
+static_assert(HTETRO_SAME(ResetCause::kBrownOut, proto::ResetCause::kBrownOut), "ResetCause");
+static_assert(HTETRO_SAME(ResetCause::kWatchdog, proto::ResetCause::kWatchdog), "ResetCause");
+static_assert(HTETRO_SAME(ResetCause::kSoftware, proto::ResetCause::kSoftware), "ResetCause");
+static_assert(HTETRO_SAME(ResetCause::kUnknown, proto::ResetCause::kUnknown), "ResetCause");
+#undef HTETRO_SAME
+static_assert(Link::kTxCapacity == 256, "the TX ring's uint8_t index wraps at 256");
+static_assert(proto::kMaxPayload + proto::kFrameHeaderBytes + proto::kFrameCrcBytes < 254,
+              "one COBS block per frame keeps the size arithmetic exact");
+
+constexpr size_t Link::kRxCapacity;
+constexpr size_t Link::kTxCapacity;
+constexpr uint8_t Link::kEventQueue;
+
+namespace {
+
+constexpr uint8_t kDelimiter = 0x00;
+constexpr uint8_t kCobsFullBlock = 0xFF;  // code of a 254-byte block not followed by a zero
+constexpr size_t kMinRawFrame = proto::kFrameHeaderBytes + proto::kFrameCrcBytes;
+constexpr size_t kReplyRoom = proto::encoded_frame_bytes(proto::kMaxReplyPayload);
+// Sequence numbers within this many behind the last command are old retransmissions.
+constexpr uint8_t kSeqHalfWindow = 128;
+
+// Decodes COBS in place (the output is never longer than the input); returns false on a code
+// that runs past the end or a zero inside the frame.
+bool cobs_decode(uint8_t* buf, size_t len, size_t* out_len) {
+  size_t in = 0;
+  size_t out = 0;
+  while (in < len) {
+    const uint8_t code = buf[in++];
+    if (code == 0) return false;
+    const size_t block = static_cast<size_t>(code - 1);
+    if (in + block > len) return false;
+    for (size_t i = 0; i < block; ++i) buf[out++] = buf[in++];
+    if (code != kCobsFullBlock && in < len) buf[out++] = 0;
+  }
+  *out_len = out;
+  return true;
+}
+
+bool is_query(uint8_t id) {
+  return id == static_cast<uint8_t>(proto::MsgId::kHelloReq) ||
+         id == static_cast<uint8_t>(proto::MsgId::kParamInfoReq) ||
+         id == static_cast<uint8_t>(proto::MsgId::kParamGet);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------- frame writer
+
+Link::FrameWriter::FrameWriter(Link& link)
+    : link_(link), crc_(kCrcCcittFalseInit), code_index_(link.tx_head_), code_(1) {
+  link_.tx_push(0);  // placeholder for the first COBS code
+}
+
+void Link::FrameWriter::raw(uint8_t byte) {
+  if (byte == 0) {
+    link_.tx_[code_index_] = code_;
+    code_index_ = link_.tx_head_;
+    link_.tx_push(0);
+    code_ = 1;
+    return;
+  }
+  link_.tx_push(byte);
+  if (++code_ == kCobsFullBlock) {
+    link_.tx_[code_index_] = code_;
+    code_index_ = link_.tx_head_;
+    link_.tx_push(0);
+    code_ = 1;
+  }
+}
+
+void Link::FrameWriter::put(uint8_t byte) {
+  crc_ = crc16_1021_byte(crc_, byte);
+  raw(byte);
+}
+
+void Link::FrameWriter::finish() {
+  const uint16_t crc = crc_;
+  raw(static_cast<uint8_t>(crc >> 8));
+  raw(static_cast<uint8_t>(crc));
+  link_.tx_[code_index_] = code_;
+  link_.tx_push(kDelimiter);
+}
+
+template <class M>
+bool Link::send(const M& msg) {
+  if (tx_free() < proto::encoded_frame_bytes(M::kPayloadBytes)) return false;
+  FrameWriter w(*this);
+  w.put(tx_seq_++);
+  w.put(static_cast<uint8_t>(M::id()));
+  encode(msg, w);
+  w.finish();
+  ++stats_.tx_frames;
+  return true;
+}
+
+size_t Link::tx_free() const { return kTxCapacity - tx_count_; }
+
+void Link::flush_tx() {
+  while (tx_count_ > 0) {
+    const uint8_t tail = static_cast<uint8_t>(tx_head_ - tx_count_);
+    size_t chunk = kTxCapacity - tail;  // contiguous bytes up to the end of the ring
+    if (chunk > tx_count_) chunk = tx_count_;
+    const size_t room = port_->tx_free();
+    if (chunk > room) chunk = room;
+    if (chunk == 0) return;
+    const size_t written = port_->write(&tx_[tail], chunk);
+    tx_count_ = static_cast<uint16_t>(tx_count_ - written);
+    if (written < chunk) return;
+  }
+}
+
+// ---------------------------------------------------------------------------------- public
+
+void Link::begin(BytePort& port, App& app) {
+  port_ = &port;
+  app_ = &app;
+  hello_pending_ = true;  // tells a host waiting through the DTR reset that we are up
+}
+
+void Link::poll(uint32_t now_us) {
+  if (port_ == nullptr) return;
+  flush_tx();
+  if (hello_pending_ && tx_free() >= kReplyRoom) {
+    send_hello(0);
+    hello_pending_ = false;
+  }
+  const uint32_t frames_before = stats_.rx_frames + stats_.rx_errors;
+  // One frame at most per pass, and only with room for its answer: the rest waits in the UART.
+  while (stats_.rx_frames + stats_.rx_errors == frames_before && tx_free() >= kReplyRoom) {
+    const int byte = port_->read();
+    if (byte < 0) break;
+    take_byte(static_cast<uint8_t>(byte), now_us);
+  }
+  flush_events();
+  if (heartbeat_period_us_ != 0) {
+    if (!heartbeat_started_) {
+      heartbeat_started_ = true;
+      last_heartbeat_us_ = now_us;
+    } else if (now_us - last_heartbeat_us_ >= heartbeat_period_us_) {
+      last_heartbeat_us_ = now_us;
+      send_heartbeat(now_us);
+    }
+  }
+  flush_tx();
+}
+
+void Link::on_control_cycle(uint32_t now_us) {
+  if (telemetry_period_cycles_ == 0) return;
+  if (++cycles_since_telemetry_ < telemetry_period_cycles_) return;
+  cycles_since_telemetry_ = 0;
+  send_telemetry(now_us);
+}
+
+bool Link::send_telemetry(uint32_t /*now_us*/) {
+  if (app_ == nullptr) return false;
+  if (tx_free() < proto::encoded_frame_bytes(proto::Telemetry::kPayloadBytes)) {
+    ++stats_.tx_dropped;
+    return false;
+  }
+  proto::Telemetry t;
+  app_->fill_telemetry(t);
+  t.link_rx_frames = stats_.rx_frames;
+  t.link_rx_errors = stats_.rx_errors;
+  t.link_rx_duplicates = stats_.rx_duplicates;
+  t.link_tx_frames = stats_.tx_frames + 1;  // this one included
+  t.link_tx_dropped = stats_.tx_dropped;
+  t.link_rx_overruns = port_->rx_overruns();
+  const bool sent = send(t);
+  flush_tx();
+  return sent;
+}
+
+bool Link::send_event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1,
+                      uint32_t now_us) {
+  if (event_count_ >= kEventQueue) {
+    ++stats_.tx_dropped;
+    return false;
+  }
+  proto::Event& e = events_[event_count_++];
+  e.time_us = now_us;
+  e.code = static_cast<uint8_t>(code);
+  e.level = static_cast<uint8_t>(level);
+  e.arg0 = arg0;
+  e.arg1 = arg1;
+  return true;
+}
+
+void Link::flush_events() {
+  uint8_t sent = 0;
+  while (sent < event_count_ && send(events_[sent])) ++sent;
+  for (uint8_t i = sent; i < event_count_; ++i) events_[i - sent] = events_[i];
+  event_count_ = static_cast<uint8_t>(event_count_ - sent);
+}
+
+void Link::send_heartbeat(uint32_t now_us) {
+  proto::Heartbeat hb;
+  app_->fill_heartbeat(hb);
+  hb.time_us = now_us;
+  if (!send(hb)) ++stats_.tx_dropped;
+}
+
+// ---------------------------------------------------------------------------------- receive
+
+void Link::take_byte(uint8_t byte, uint32_t now_us) {
+  if (byte == kDelimiter) {
+    if (rx_discarding_) {
+      rx_discarding_ = false;  // the oversize frame ends here; resynchronised
+    } else if (rx_len_ > 0) {
+      handle_frame(rx_len_, now_us);
+    }
+    rx_len_ = 0;
+    return;
+  }
+  if (rx_discarding_) return;
+  if (rx_len_ >= kRxCapacity) {
+    ++stats_.rx_errors;
+    ++stats_.rx_oversize;
+    rx_discarding_ = true;
+    rx_len_ = 0;
+    return;
+  }
+  rx_[rx_len_++] = byte;
+}
+
+void Link::handle_frame(size_t encoded_len, uint32_t now_us) {
+  size_t n = 0;
+  if (!cobs_decode(rx_, encoded_len, &n) || n < kMinRawFrame ||
+      n - kMinRawFrame > proto::kMaxPayload) {
+    ++stats_.rx_errors;
+    return;
+  }
+  const uint16_t wire_crc = static_cast<uint16_t>((rx_[n - 2] << 8) | rx_[n - 1]);
+  if (crc16_ccitt_false(rx_, n - proto::kFrameCrcBytes) != wire_crc) {
+    ++stats_.rx_errors;  // seq and id cannot be trusted: the host's retransmit covers it
+    return;
+  }
+  ++stats_.rx_frames;
+  host_seen_ = true;
+  last_valid_frame_us_ = now_us;
+  dispatch(rx_[0], rx_[1], rx_ + proto::kFrameHeaderBytes, n - kMinRawFrame);
+}
+
+void Link::dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) {
+  if (id & proto::kFromFirmwareBit) {
+    send_nack(seq, id, static_cast<uint8_t>(proto::NackReason::kNotACommand), 0);
+    return;
+  }
+  if (id == static_cast<uint8_t>(proto::MsgId::kHelloReq)) {
+    // A hello starts a session whatever its sequence number: no duplicate check.
+    proto::HelloReq req;
+    if (!decode(payload, len, req)) {
+      send_nack(seq, id, static_cast<uint8_t>(proto::NackReason::kBadLength), 0);
+      return;
+    }
+    mismatch_ = req.protocol_hash != proto::kProtocolHash;
+    telemetry_period_cycles_ = 0;  // each session subscribes afresh
+    have_last_ = true;
+    last_seq_ = seq;
+    last_id_ = id;
+    last_kind_ = ReplyKind::kReexecute;
+    send_hello(seq);
+    return;
+  }
+  if (mismatch_) {
+    send_nack(seq, id, static_cast<uint8_t>(proto::NackReason::kProtocolMismatch), 0);
+    return;
+  }
+  if (have_last_) {
+    const uint8_t ahead = static_cast<uint8_t>(seq - last_seq_);
+    if (ahead == 0 && id == last_id_) {
+      ++stats_.rx_duplicates;
+      replay(seq, id, payload, len);
+      return;
+    }
+    if (ahead >= kSeqHalfWindow) {
+      // Older than the last command: its answer went out long ago. Ack, never run it again.
+      ++stats_.rx_duplicates;
+      send_ack(seq, id);
+      return;
+    }
+  }
+  have_last_ = true;
+  last_seq_ = seq;
+  last_id_ = id;
+  execute(seq, id, payload, len);
+}
+
+void Link::replay(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) {
+  switch (last_kind_) {
+    case ReplyKind::kAck:
+      send_ack(seq, id);
+      break;
+    case ReplyKind::kNack:
+      send_nack(seq, id, last_reason_, last_detail_);
+      break;
+    case ReplyKind::kParamValue:
+      send_param_value(seq, id, payload[0], nullptr);  // a parameter set: answer the value in force
+      break;
+    case ReplyKind::kReexecute:
+      run_query(seq, id, payload, len);  // queries have no effect: run them again
+      break;
+  }
+}
+
+void Link::execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) {
+  if (is_query(id)) {
+    last_kind_ = ReplyKind::kReexecute;
+    run_query(seq, id, payload, len);
+    return;
+  }
+  const Status bad_length = Status::kBadLength;
+  switch (static_cast<proto::MsgId>(id)) {
+    case proto::MsgId::kSetShape: {
+      proto::SetShape m;
+      answer(seq, id, decode(payload, len, m) ? app_->set_shape(m.theta_rad) : bad_length, 0);
+      return;
+    }
+    case proto::MsgId::kSetMotion: {
+      proto::SetMotion m;
+      answer(seq, id,
+             decode(payload, len, m) ? app_->set_motion(m.v_m_s, m.phi_rad, m.omega_rad_s)
+                                     : bad_length,
+             0);
+      return;
+    }
+    case proto::MsgId::kStop:
+      answer(seq, id, len == 0 ? app_->stop() : bad_length, 0);
+      return;
+    case proto::MsgId::kEstop:
+    {
+      // An e-stop is obeyed even when malformed: the host clearly wanted the robot stopped.
+      const Status s = app_->estop();
+      answer(seq, id, len == 0 ? s : bad_length, 0);
+      return;
+    }
+    case proto::MsgId::kClearFault:
+      answer(seq, id, len == 0 ? app_->clear_fault() : bad_length, 0);
+      return;
+    case proto::MsgId::kHostHeartbeat:
+      answer(seq, id, len == 0 ? Status::kOk : bad_length, 0);
+      return;
+    case proto::MsgId::kTelemetrySubscribe: {
+      proto::TelemetrySubscribe m;
+      if (decode(payload, len, m)) {
+        telemetry_period_cycles_ = m.period_cycles;
+        cycles_since_telemetry_ = 0;
+      }
+      answer(seq, id, len == proto::TelemetrySubscribe::kPayloadBytes ? Status::kOk : bad_length, 0);
+      return;
+    }
+    case proto::MsgId::kParamSet: {
+      proto::ParamSet m;
+      if (!decode(payload, len, m)) {
+        answer(seq, id, bad_length, 0);
+        return;
+      }
+      float in_force = 0.0f;
+      const Status s = app_->param_set(m.index, m.value, &in_force);
+      if (s != Status::kOk) {
+        answer(seq, id, s, m.index);
+        return;
+      }
+      last_kind_ = ReplyKind::kParamValue;
+      send_param_value(seq, id, m.index, &in_force);
+      return;
+    }
+    case proto::MsgId::kParamSave:
+      answer(seq, id, len == 0 ? app_->param_save() : bad_length, 0);
+      return;
+    case proto::MsgId::kParamLoad:
+      answer(seq, id, len == 0 ? app_->param_load() : bad_length, 0);
+      return;
+    case proto::MsgId::kParamReset:
+      answer(seq, id, len == 0 ? app_->param_reset() : bad_length, 0);
+      return;
+    default:
+      last_kind_ = ReplyKind::kNack;
+      last_reason_ = static_cast<uint8_t>(proto::NackReason::kUnknownMessage);
+      last_detail_ = id;
+      send_nack(seq, id, last_reason_, last_detail_);
+      return;
+  }
+}
+
+bool Link::run_query(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) {
+  const uint8_t bad_length = static_cast<uint8_t>(proto::NackReason::kBadLength);
+  switch (static_cast<proto::MsgId>(id)) {
+    case proto::MsgId::kHelloReq:
+      send_hello(seq);
+      return true;
+    case proto::MsgId::kParamGet: {
+      proto::ParamGet m;
+      if (!decode(payload, len, m)) {
+        send_nack(seq, id, bad_length, 0);
+        return false;
+      }
+      return send_param_value(seq, id, m.index, nullptr);
+    }
+    case proto::MsgId::kParamInfoReq: {
+      proto::ParamInfoReq m;
+      if (!decode(payload, len, m)) {
+        send_nack(seq, id, bad_length, 0);
+        return false;
+      }
+      proto::ParamInfo info;
+      const Status s = app_->param_info(m.index, info);
+      if (s != Status::kOk) {
+        send_nack(seq, id, static_cast<uint8_t>(s), m.index);
+        return false;
+      }
+      info.re_seq = seq;
+      info.index = m.index;
+      info.count = app_->param_count();
+      send(info);
+      return true;
+    }
+    default:
+      return false;
+  }
+}
+
+void Link::answer(uint8_t seq, uint8_t id, Status status, uint8_t detail) {
+  if (status == Status::kOk) {
+    last_kind_ = ReplyKind::kAck;
+    send_ack(seq, id);
+    return;
+  }
+  last_kind_ = ReplyKind::kNack;
+  last_reason_ = static_cast<uint8_t>(status);
+  last_detail_ = detail;
+  send_nack(seq, id, last_reason_, detail);
+}
+
+void Link::send_ack(uint8_t seq, uint8_t id) {
+  proto::Ack a;
+  a.re_seq = seq;
+  a.msg_id = id;
+  if (send(a)) ++stats_.acks;
+}
+
+void Link::send_nack(uint8_t seq, uint8_t id, uint8_t reason, uint8_t detail) {
+  proto::Nack k;
+  k.re_seq = seq;
+  k.msg_id = id;
+  k.reason = reason;
+  k.detail = detail;
+  if (send(k)) ++stats_.nacks;
+}
+
+bool Link::send_param_value(uint8_t seq, uint8_t id, uint8_t index, const float* in_force) {
+  proto::ParamValue v;
+  proto::ParamType type = proto::ParamType::kFloat;
+  const Status s = app_->param_get(index, &v.value, &type);
+  if (s != Status::kOk) {
+    send_nack(seq, id, static_cast<uint8_t>(s), index);
+    return false;
+  }
+  if (in_force != nullptr) v.value = *in_force;
+  v.re_seq = seq;
+  v.index = index;
+  v.type = static_cast<uint8_t>(type);
+  return send(v);
+}
+
+void Link::send_hello(uint8_t seq) {
+  proto::Hello h;
+  app_->fill_hello(h);
+  h.re_seq = seq;
+  h.protocol_hash = proto::kProtocolHash;
+  h.max_payload = proto::kMaxPayload;
+  send(h);
+}
+
+}  // namespace htetro
