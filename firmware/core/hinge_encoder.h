@@ -103,14 +103,15 @@ class HingeEncoderBus {
   uint32_t stale_bytes() const { return stale_bytes_; }
 
  private:
-  enum class State : uint8_t { kIdle, kGap, kAwaitReply };
-  void begin_read(uint32_t now_us);
+  enum class State : uint8_t { kIdle, kAwaitReply };
+  bool flush_rx();  // true if any byte was waiting
   void send(uint32_t now_us);
   void receive(uint32_t now_us);
-  void finish_read(uint32_t now_us, uint8_t fault);
-  void accept(uint8_t hinge, uint32_t counts);
+  void complete(uint32_t now_us);
+  bool plausible(uint8_t hinge, float angle) const;
+  void note_failure(uint8_t hinge, uint8_t fault);
+  void end_read(uint8_t fault);
   float counts_to_rad(uint8_t hinge, uint32_t counts) const;
-  void flush_rx();
 
   BytePort* port_ = nullptr;
   const EncoderProtocol* protocol_ = nullptr;
@@ -127,8 +128,9 @@ class HingeEncoderBus {
 
   float angle_rad_[kHingeCount] = {};
   uint32_t raw_counts_[kHingeCount] = {};
-  bool has_reference_[kHingeCount] = {};
-  uint8_t cycles_since_good_[kHingeCount] = {};
+  bool has_reference_[kHingeCount] = {};  // jump check against angle_rad_
+  bool has_reading_[kHingeCount] = {};    // angle_rad_ holds an accepted reading
+  uint8_t failed_cycles_[kHingeCount] = {};  // reads without an accepted reading
   uint8_t faults_[kHingeCount] = {};
   HingeCounters counters_[kHingeCount] = {};
   uint32_t overruns_ = 0;

@@ -76,6 +76,9 @@ class RoboclawBus {
 
   // Bit c set: controller c failed fault_after_failures exchanges in a row.
   uint8_t missing_mask() const { return missing_mask_; }
+  // Bit c set: the last speed command to controller c was not acknowledged (after its
+  // retries). A controller can answer reads and still refuse writes.
+  uint8_t unacked_mask() const { return unacked_mask_; }
   // Bit c set: controller c answered its firmware-version probe.
   uint8_t probed_mask() const { return probed_mask_; }
 
@@ -94,22 +97,27 @@ class RoboclawBus {
     uint8_t controller;
     Op op;
   };
-  enum class State : uint8_t { kIdle, kGap, kAwaitReply };
+  enum class State : uint8_t { kIdle, kAwaitReply };
+  enum class Progress : uint8_t { kMore, kDone, kBadFrame };
   // Probe: 2 per controller; cycle: re-setup + speeds + read per controller.
   static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax;
   static constexpr uint8_t kMaxRequest = 12;
 
   void queue(uint8_t controller, Op op);
-  void start_next(uint32_t now_us);
+  bool take_next_job(uint32_t now_us);
   bool fits_budget(uint32_t now_us, Op op) const;
+  uint32_t exchange_us(Op op) const;
+  static uint8_t request_length(Op op);
+  uint8_t reply_max(Op op) const;
+  uint8_t build_request(uint8_t* out) const;
+  void flush_rx();
   void send(uint32_t now_us);
   void receive(uint32_t now_us);
+  Progress take_byte(uint8_t byte);
+  Progress take_version_byte(uint8_t byte);
+  static bool crc_matches(uint16_t crc, const uint8_t* wire);
   void finish(uint32_t now_us, bool ok);
-  uint8_t build_request(uint8_t* out) const;
-  uint8_t reply_max(Op op) const;
-  bool reply_complete() const;
-  bool reply_valid();
-  void flush_rx();
+  void apply_reply(uint32_t now_us);
 
   BytePort* port_ = nullptr;
   RoboclawConfig config_{};
@@ -119,18 +127,21 @@ class RoboclawBus {
   Job jobs_[kMaxJobs] = {};
   uint8_t job_count_ = 0;
   uint8_t job_index_ = 0;
-  uint8_t attempt_ = 0;
+  Job current_{0, Op::kVersion};  // the exchange on the wire, or to be retried
+  uint8_t attempt_ = 0;           // 0 = first try
+  bool retry_pending_ = false;    // send current_ again once the bus is quiet
   State state_ = State::kIdle;
+  bool in_probe_ = false;
   bool probe_finished_ = false;
-  bool in_cycle_ = false;
-  uint32_t cycle_end_us_ = 0;   // start_cycle time + budget
-  uint32_t deadline_us_ = 0;    // reply deadline, or end of the post-error gap
-  uint32_t quiet_until_us_ = 0; // no request before this (post-error gap)
+  uint32_t cycle_end_us_ = 0;     // start_cycle time + budget
+  uint32_t deadline_us_ = 0;      // reply deadline
+  uint32_t quiet_until_us_ = 0;   // no request before this (post-error gap)
   bool quiet_ = false;
 
-  // Reply being assembled: CRC runs over addr, cmd and every reply byte but the CRC.
-  uint8_t reply_[kMaxRequest] = {};  // the fixed-size replies (<= 10 bytes) only
+  // Reply being assembled; the CRC runs over addr, cmd and the reply data.
+  uint8_t reply_[kMaxRequest] = {};
   uint8_t reply_len_ = 0;
+  uint8_t reply_tail_ = 0;        // CRC bytes seen after the version text's NUL
   uint16_t reply_crc_ = 0;
   bool version_nul_seen_ = false;
 
@@ -142,7 +153,8 @@ class RoboclawBus {
   uint16_t failures_[kRoboclawMax] = {};
   uint8_t missing_mask_ = 0;
   uint8_t probed_mask_ = 0;
-  uint8_t needs_setup_mask_ = 0;  // serial timeout to (re-)send
+  uint8_t unacked_mask_ = 0;
+  uint8_t needs_setup_mask_ = 0;  // serial timeout still to (re-)send
   uint8_t read_next_ = 0;         // round-robin cursor of the speed reads
 };
 

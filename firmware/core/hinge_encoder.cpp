@@ -1,0 +1,216 @@
+#include "hinge_encoder.h"
+
+#include <math.h>
+
+#include "timeout.h"
+
+namespace htetro {
+
+namespace {
+
+constexpr float kTwoPi = 6.28318531f;
+constexpr float kPi = 3.14159265f;
+constexpr uint8_t kU8Max = 0xFF;
+constexpr uint16_t kU16Max = 0xFFFF;
+
+// x wrapped into [low, low + 2 pi).
+float wrap_from(float x, float low) {
+  // avr-libc declares floorf/fabsf as the double versions (double is 32-bit there).
+  return x - kTwoPi * static_cast<float>(floorf((x - low) / kTwoPi));
+}
+
+void bump(uint16_t& counter) {
+  if (counter < kU16Max) ++counter;
+}
+
+}  // namespace
+
+void HingeEncoderBus::begin(BytePort& port, const EncoderProtocol& protocol, const EncoderConfig& config) {
+  port_ = &port;
+  protocol_ = &protocol;
+  config_ = config;
+  if (config_.stale_after_cycles == 0) config_.stale_after_cycles = 1;
+  state_ = State::kIdle;
+  hinge_ = kHingeCount;
+  pending_cycle_ = false;
+  for (uint8_t i = 0; i < kHingeCount; ++i) {
+    has_reference_[i] = false;
+    has_reading_[i] = false;
+    failed_cycles_[i] = config_.stale_after_cycles;
+    faults_[i] = kHingeFaultStale;
+  }
+}
+
+void HingeEncoderBus::start_cycle(uint32_t now_us) {
+  (void)now_us;
+  if (!cycle_done()) {
+    ++overruns_;
+    // The reads of the old cycle that never happened count as missed readings.
+    for (uint8_t i = static_cast<uint8_t>(hinge_ + 1); i < kHingeCount; ++i) note_failure(i, 0);
+  }
+  if (state_ == State::kAwaitReply) {
+    pending_cycle_ = true;  // the read on the wire ends (reply or timeout) first
+    return;
+  }
+  hinge_ = 0;
+}
+
+bool HingeEncoderBus::cycle_done() const {
+  return state_ == State::kIdle && hinge_ >= kHingeCount && !pending_cycle_;
+}
+
+void HingeEncoderBus::poll(uint32_t now_us) {
+  if (port_ == nullptr) return;
+  if (state_ == State::kAwaitReply) {
+    receive(now_us);
+    if (state_ == State::kAwaitReply) return;
+  }
+  if (hinge_ >= kHingeCount) return;
+  const uint32_t gap_us = protocol_->inter_frame_gap_us(config_.baud);
+  if (!time_reached(now_us, last_activity_us_ + gap_us)) return;
+  // Bytes that arrived since the last frame are stale; the line was not silent, so
+  // the silence starts again.
+  if (flush_rx()) {
+    last_activity_us_ = now_us;
+    return;
+  }
+  send(now_us);
+}
+
+bool HingeEncoderBus::flush_rx() {
+  bool any = false;
+  while (port_->available() > 0) {
+    if (port_->read() < 0) break;
+    ++stale_bytes_;
+    ++stats_.bytes_rx;
+    any = true;
+  }
+  return any;
+}
+
+void HingeEncoderBus::send(uint32_t now_us) {
+  uint8_t request[EncoderProtocol::kMaxFrame];
+  const uint8_t len = protocol_->build_request(config_.address[hinge_], request);
+  if (port_->tx_free() < len) return;  // never put half a frame on the wire
+  port_->write(request, len);
+  ++stats_.transactions;
+  stats_.bytes_tx += len;
+  frame_len_ = 0;
+  const uint32_t wire_us =
+      wire_time_us(static_cast<uint32_t>(len + protocol_->max_reply_length()), config_.baud);
+  deadline_us_ = now_us + wire_us + config_.reply_timeout_us;
+  last_activity_us_ = now_us + wire_time_us(len, config_.baud);  // end of our frame
+  state_ = State::kAwaitReply;
+}
+
+void HingeEncoderBus::receive(uint32_t now_us) {
+  while (port_->available() > 0) {
+    const int value = port_->read();
+    if (value < 0) break;
+    ++stats_.bytes_rx;
+    last_activity_us_ = now_us;
+    if (frame_len_ < EncoderProtocol::kMaxFrame) frame_[frame_len_++] = static_cast<uint8_t>(value);
+    const uint8_t expected = protocol_->reply_length(frame_, frame_len_);
+    if (expected != 0 && frame_len_ >= expected) {
+      complete(now_us);
+      return;
+    }
+  }
+  if (time_reached(now_us, deadline_us_)) {
+    ++stats_.timeouts;
+    bump(counters_[hinge_].timeouts);
+    // A partial frame is a framing error too, but the cause reported is the timeout.
+    end_read(kHingeFaultTimeout);
+  }
+}
+
+void HingeEncoderBus::complete(uint32_t now_us) {
+  (void)now_us;
+  uint32_t counts = 0;
+  const EncoderReply r = protocol_->parse_reply(config_.address[hinge_], frame_, frame_len_, &counts);
+  if (r != EncoderReply::kOk) {
+    ++stats_.crc_errors;
+    bump(counters_[hinge_].bad_replies);
+    end_read(kHingeFaultBadReply);
+    return;
+  }
+  raw_counts_[hinge_] = counts;
+  const float angle = counts_to_rad(hinge_, counts);
+  if (has_reference_[hinge_] && !plausible(hinge_, angle)) {
+    bump(counters_[hinge_].jumps);
+    end_read(kHingeFaultJump);
+    return;
+  }
+  angle_rad_[hinge_] = angle;
+  has_reference_[hinge_] = true;
+  has_reading_[hinge_] = true;
+  failed_cycles_[hinge_] = 0;
+  faults_[hinge_] = 0;
+  end_read(0);
+}
+
+// A move no hinge can make: more than max_step_rad for every cycle since the last
+// accepted reading.
+bool HingeEncoderBus::plausible(uint8_t hinge, float angle) const {
+  const float step = wrap_from(angle - angle_rad_[hinge], -kPi);
+  const float allowed = config_.max_step_rad * static_cast<float>(failed_cycles_[hinge] + 1u);
+  return static_cast<float>(fabsf(step)) <= allowed;
+}
+
+void HingeEncoderBus::note_failure(uint8_t hinge, uint8_t fault) {
+  if (failed_cycles_[hinge] < kU8Max) ++failed_cycles_[hinge];
+  uint8_t bits = fault;
+  if (failed_cycles_[hinge] >= config_.stale_after_cycles) bits |= kHingeFaultStale;
+  faults_[hinge] = bits;
+}
+
+void HingeEncoderBus::end_read(uint8_t fault) {
+  if (fault != 0) note_failure(hinge_, fault);
+  state_ = State::kIdle;
+  if (pending_cycle_) {
+    pending_cycle_ = false;
+    hinge_ = 0;
+  } else {
+    ++hinge_;
+  }
+}
+
+float HingeEncoderBus::counts_to_rad(uint8_t hinge, uint32_t counts) const {
+  const int32_t cpr = static_cast<int32_t>(config_.counts_per_rev);
+  if (cpr <= 0) return 0.0f;
+  int32_t steps = (static_cast<int32_t>(counts) - config_.zero_offset_counts[hinge]) % cpr;
+  if (config_.direction[hinge] < 0) steps = -steps;
+  if (steps < 0) steps += cpr;
+  const float angle = static_cast<float>(steps) * (kTwoPi / static_cast<float>(cpr));
+  return wrap_from(angle, config_.angle_min_rad);
+}
+
+bool HingeEncoderBus::valid(uint8_t hinge) const {
+  return hinge < kHingeCount && has_reading_[hinge] && failed_cycles_[hinge] < config_.stale_after_cycles;
+}
+
+float HingeEncoderBus::angle_rad(uint8_t hinge) const { return hinge < kHingeCount ? angle_rad_[hinge] : 0.0f; }
+
+uint32_t HingeEncoderBus::raw_counts(uint8_t hinge) const {
+  return hinge < kHingeCount ? raw_counts_[hinge] : 0;
+}
+
+uint8_t HingeEncoderBus::fault_bits(uint8_t hinge) const { return hinge < kHingeCount ? faults_[hinge] : 0; }
+
+uint8_t HingeEncoderBus::fault_mask() const {
+  uint8_t mask = 0;
+  for (uint8_t i = 0; i < kHingeCount; ++i) {
+    if (!valid(i)) mask |= static_cast<uint8_t>(1u << i);
+  }
+  return mask;
+}
+
+void HingeEncoderBus::clear_faults() {
+  for (uint8_t i = 0; i < kHingeCount; ++i) has_reference_[i] = false;
+}
+
+const HingeCounters& HingeEncoderBus::counters(uint8_t hinge) const {
+  return counters_[hinge < kHingeCount ? hinge : 0];
+}
+
+}  // namespace htetro

@@ -1,0 +1,361 @@
+#include "roboclaw.h"
+
+#include "crc.h"
+#include "timeout.h"
+
+namespace htetro {
+
+namespace {
+
+// Packet-serial command numbers and frame sizes (Roboclaw user manual).
+constexpr uint8_t kCmdSetSerialTimeout = 14;
+constexpr uint8_t kCmdReadVersion = 21;
+constexpr uint8_t kCmdSpeedM1M2 = 37;
+constexpr uint8_t kCmdReadSpeeds = 79;
+constexpr uint8_t kAck = 0xFF;
+constexpr uint8_t kCrcBytes = 2;
+constexpr uint8_t kReadSpeedsData = 8;                      // two s32
+constexpr uint8_t kVersionReplyMax = 50;                    // text, LF, NUL, CRC
+constexpr uint8_t kLenSpeeds = 12;
+constexpr uint8_t kLenSetTimeout = 5;
+constexpr uint8_t kLenRead = 2;
+// avr-libc hides the <stdint.h> limit macros from C++.
+constexpr uint8_t kU8Max = 0xFF;
+constexpr uint16_t kU16Max = 0xFFFF;
+constexpr uint32_t kNoMeasurement = 0xFFFFFFFFu;
+
+uint8_t bit_of(uint8_t controller) { return static_cast<uint8_t>(1u << controller); }
+
+void put_be32(uint8_t* out, int32_t value) {
+  const uint32_t u = static_cast<uint32_t>(value);
+  out[0] = static_cast<uint8_t>(u >> 24);
+  out[1] = static_cast<uint8_t>(u >> 16);
+  out[2] = static_cast<uint8_t>(u >> 8);
+  out[3] = static_cast<uint8_t>(u);
+}
+
+int32_t get_be32(const uint8_t* in) {
+  const uint32_t u = (static_cast<uint32_t>(in[0]) << 24) | (static_cast<uint32_t>(in[1]) << 16) |
+                     (static_cast<uint32_t>(in[2]) << 8) | static_cast<uint32_t>(in[3]);
+  return static_cast<int32_t>(u);
+}
+
+// Appends the CRC-16/XMODEM of out[0..len) big-endian; returns the new length.
+uint8_t seal(uint8_t* out, uint8_t len) {
+  const uint16_t crc = crc16_xmodem(out, len);
+  out[len] = static_cast<uint8_t>(crc >> 8);
+  out[len + 1] = static_cast<uint8_t>(crc);
+  return static_cast<uint8_t>(len + kCrcBytes);
+}
+
+}  // namespace
+
+void RoboclawBus::begin(BytePort& port, const RoboclawConfig& config) {
+  port_ = &port;
+  config_ = config;
+  if (config_.count > kRoboclawMax) config_.count = kRoboclawMax;
+  state_ = State::kIdle;
+  job_count_ = job_index_ = 0;
+  retry_pending_ = false;
+  probe_finished_ = false;
+  in_probe_ = false;
+}
+
+void RoboclawBus::queue(uint8_t controller, Op op) {
+  if (job_count_ < kMaxJobs) jobs_[job_count_++] = Job{controller, op};
+}
+
+void RoboclawBus::start_probe(uint32_t now_us) {
+  (void)now_us;
+  job_count_ = job_index_ = 0;
+  retry_pending_ = false;
+  for (uint8_t c = 0; c < config_.count; ++c) {
+    queue(c, Op::kVersion);
+    queue(c, Op::kSetTimeout);
+  }
+  probed_mask_ = 0;
+  missing_mask_ = 0;
+  needs_setup_mask_ = static_cast<uint8_t>((1u << config_.count) - 1u);
+  probe_finished_ = false;
+  in_probe_ = true;
+}
+
+void RoboclawBus::set_speed(uint8_t controller, uint8_t channel, int32_t speed_qpps) {
+  if (controller < kRoboclawMax && channel < kRoboclawChannels) {
+    speed_qpps_[controller][channel] = speed_qpps;
+  }
+}
+
+void RoboclawBus::set_speeds(const int32_t speed_qpps[][kRoboclawChannels]) {
+  for (uint8_t c = 0; c < config_.count; ++c) {
+    speed_qpps_[c][0] = speed_qpps[c][0];
+    speed_qpps_[c][1] = speed_qpps[c][1];
+  }
+}
+
+void RoboclawBus::stop_all() {
+  for (uint8_t c = 0; c < kRoboclawMax; ++c) speed_qpps_[c][0] = speed_qpps_[c][1] = 0;
+}
+
+bool RoboclawBus::start_cycle(uint32_t now_us) {
+  if (!probe_finished_) return false;
+  if (!cycle_done()) ++rstats_.cycle_overruns;
+  job_count_ = job_index_ = 0;
+  retry_pending_ = false;  // a retry of the old cycle is dropped with it
+  cycle_end_us_ = now_us + config_.cycle_budget_us;
+  // A controller back from the missing list gets its serial timeout first.
+  for (uint8_t c = 0; c < config_.count; ++c) {
+    if ((needs_setup_mask_ & ~missing_mask_) & bit_of(c)) queue(c, Op::kSetTimeout);
+  }
+  for (uint8_t c = 0; c < config_.count; ++c) queue(c, Op::kSpeeds);
+  for (uint8_t k = 0; k < config_.count; ++k) {
+    const uint8_t c = static_cast<uint8_t>((read_next_ + k) % config_.count);
+    if (!(missing_mask_ & bit_of(c))) queue(c, Op::kReadSpeeds);
+  }
+  return true;
+}
+
+bool RoboclawBus::cycle_done() const {
+  return probe_finished_ && state_ == State::kIdle && !retry_pending_ && job_index_ >= job_count_;
+}
+
+uint8_t RoboclawBus::reply_max(Op op) const {
+  switch (op) {
+    case Op::kVersion: return kVersionReplyMax;
+    case Op::kReadSpeeds: return kReadSpeedsData + kCrcBytes;
+    default: return 1;
+  }
+}
+
+uint8_t RoboclawBus::request_length(Op op) {
+  switch (op) {
+    case Op::kSpeeds: return kLenSpeeds;
+    case Op::kSetTimeout: return kLenSetTimeout;
+    default: return kLenRead;
+  }
+}
+
+// Bus time of one exchange of `op`, for the budget: both frames plus the latency.
+uint32_t RoboclawBus::exchange_us(Op op) const {
+  return wire_time_us(static_cast<uint32_t>(request_length(op) + reply_max(op)), config_.baud) +
+         config_.turnaround_us;
+}
+
+bool RoboclawBus::fits_budget(uint32_t now_us, Op op) const {
+  const uint32_t start_us = (quiet_ && !time_reached(now_us, quiet_until_us_)) ? quiet_until_us_ : now_us;
+  return time_reached(cycle_end_us_, start_us + exchange_us(op));
+}
+
+void RoboclawBus::poll(uint32_t now_us) {
+  if (port_ == nullptr) return;
+  if (state_ == State::kAwaitReply) {
+    receive(now_us);
+    if (state_ == State::kAwaitReply) return;
+  }
+  if (quiet_ && !time_reached(now_us, quiet_until_us_)) return;
+  quiet_ = false;
+  if (!retry_pending_ && !take_next_job(now_us)) {
+    if (in_probe_) {
+      in_probe_ = false;
+      probe_finished_ = true;
+    }
+    return;
+  }
+  send(now_us);
+}
+
+// Moves the next job worth doing into current_; false when the list is used up.
+bool RoboclawBus::take_next_job(uint32_t now_us) {
+  while (job_index_ < job_count_) {
+    const Job job = jobs_[job_index_++];
+    const uint8_t b = bit_of(job.controller);
+    if (job.op == Op::kSetTimeout && in_probe_ && !(probed_mask_ & b)) continue;  // absent
+    if (job.op == Op::kSetTimeout && !(needs_setup_mask_ & b)) continue;
+    if (job.op == Op::kReadSpeeds && (missing_mask_ & b)) continue;  // went missing this cycle
+    if (job.op == Op::kReadSpeeds && !fits_budget(now_us, job.op)) {
+      ++rstats_.skipped_reads;
+      continue;
+    }
+    if (job.op == Op::kReadSpeeds) read_next_ = static_cast<uint8_t>((job.controller + 1) % config_.count);
+    current_ = job;
+    attempt_ = 0;
+    return true;
+  }
+  return false;
+}
+
+uint8_t RoboclawBus::build_request(uint8_t* out) const {
+  const uint8_t c = current_.controller;
+  out[0] = static_cast<uint8_t>(config_.first_address + c);
+  switch (current_.op) {
+    case Op::kVersion:
+      out[1] = kCmdReadVersion;
+      return kLenRead;
+    case Op::kReadSpeeds:
+      out[1] = kCmdReadSpeeds;
+      return kLenRead;
+    case Op::kSetTimeout:
+      out[1] = kCmdSetSerialTimeout;
+      out[2] = config_.serial_timeout_100ms;
+      return seal(out, 3);
+    case Op::kSpeeds:
+      out[1] = kCmdSpeedM1M2;
+      put_be32(out + 2, speed_qpps_[c][0]);
+      put_be32(out + 6, speed_qpps_[c][1]);
+      return seal(out, 10);
+  }
+  return 0;
+}
+
+void RoboclawBus::flush_rx() {
+  while (port_->available() > 0) {
+    if (port_->read() < 0) break;
+    ++rstats_.stale_bytes;
+    ++stats_.bytes_rx;
+  }
+}
+
+void RoboclawBus::send(uint32_t now_us) {
+  uint8_t request[kMaxRequest];
+  const uint8_t len = build_request(request);
+  // The port is ours alone and idle between exchanges, so this wait is at most one
+  // pass; never hand the UART a partial packet.
+  if (port_->tx_free() < len) {
+    retry_pending_ = true;
+    return;
+  }
+  retry_pending_ = false;
+  flush_rx();
+  port_->write(request, len);
+  if (attempt_ > 0) ++rstats_.retries;
+  ++stats_.transactions;
+  stats_.bytes_tx += len;
+  reply_len_ = 0;
+  version_nul_seen_ = false;
+  reply_crc_ = crc16_xmodem(request, kLenRead);  // reads: CRC starts over addr, cmd
+  deadline_us_ = now_us + wire_time_us(static_cast<uint32_t>(len + reply_max(current_.op)), config_.baud) +
+                 config_.reply_timeout_us;
+  state_ = State::kAwaitReply;
+}
+
+void RoboclawBus::receive(uint32_t now_us) {
+  while (port_->available() > 0) {
+    const int value = port_->read();
+    if (value < 0) break;
+    ++stats_.bytes_rx;
+    const Progress p = take_byte(static_cast<uint8_t>(value));
+    if (p == Progress::kMore) continue;
+    if (p == Progress::kBadFrame) ++stats_.crc_errors;
+    finish(now_us, p == Progress::kDone);
+    return;
+  }
+  if (time_reached(now_us, deadline_us_)) {
+    ++stats_.timeouts;
+    finish(now_us, false);
+  }
+}
+
+// Feeds one reply byte to the frame being assembled.
+RoboclawBus::Progress RoboclawBus::take_byte(uint8_t byte) {
+  switch (current_.op) {
+    case Op::kSetTimeout:
+    case Op::kSpeeds:
+      if (byte == kAck) return Progress::kDone;
+      ++rstats_.bad_acks;
+      return Progress::kBadFrame;
+    case Op::kReadSpeeds:
+      reply_[reply_len_++] = byte;
+      if (reply_len_ < kReadSpeedsData + kCrcBytes) return Progress::kMore;
+      return crc_matches(crc16_1021(reply_crc_, reply_, kReadSpeedsData), reply_ + kReadSpeedsData)
+                 ? Progress::kDone
+                 : Progress::kBadFrame;
+    case Op::kVersion:
+      return take_version_byte(byte);
+  }
+  return Progress::kBadFrame;
+}
+
+// The version text has no fixed length: it ends with LF, NUL, then the CRC.
+RoboclawBus::Progress RoboclawBus::take_version_byte(uint8_t byte) {
+  ++reply_len_;
+  if (!version_nul_seen_) {
+    reply_crc_ = crc16_1021_byte(reply_crc_, byte);
+    version_nul_seen_ = (byte == 0);
+    reply_tail_ = 0;
+  } else {
+    reply_[reply_tail_++] = byte;
+    if (reply_tail_ == kCrcBytes) {
+      return crc_matches(reply_crc_, reply_) ? Progress::kDone : Progress::kBadFrame;
+    }
+  }
+  return reply_len_ < kVersionReplyMax ? Progress::kMore : Progress::kBadFrame;
+}
+
+bool RoboclawBus::crc_matches(uint16_t crc, const uint8_t* wire) {
+  return wire[0] == static_cast<uint8_t>(crc >> 8) && wire[1] == static_cast<uint8_t>(crc);
+}
+
+void RoboclawBus::finish(uint32_t now_us, bool ok) {
+  state_ = State::kIdle;
+  const uint8_t c = current_.controller;
+  const uint8_t b = bit_of(c);
+  if (ok) {
+    consecutive_failures_[c] = 0;
+    if (missing_mask_ & b) {
+      missing_mask_ = static_cast<uint8_t>(missing_mask_ & ~b);
+      needs_setup_mask_ |= b;  // it may have reset and forgotten its serial timeout
+    }
+    apply_reply(now_us);
+    return;
+  }
+  if (failures_[c] < kU16Max) ++failures_[c];
+  if (consecutive_failures_[c] < kU8Max) ++consecutive_failures_[c];
+  if (consecutive_failures_[c] >= config_.fault_after_failures) missing_mask_ |= b;
+  quiet_ = true;
+  quiet_until_us_ = now_us + config_.retry_gap_us;
+  const bool budget_ok = in_probe_ || fits_budget(now_us, current_.op);
+  retry_pending_ = attempt_ < config_.retries && !(missing_mask_ & b) && budget_ok;
+  if (retry_pending_) {
+    ++attempt_;
+  } else if (current_.op == Op::kSpeeds) {
+    unacked_mask_ |= b;  // its motors may not be doing what this cycle asked
+  }
+}
+
+void RoboclawBus::apply_reply(uint32_t now_us) {
+  const uint8_t c = current_.controller;
+  const uint8_t b = bit_of(c);
+  switch (current_.op) {
+    case Op::kVersion:
+      probed_mask_ |= b;
+      break;
+    case Op::kSetTimeout:
+      needs_setup_mask_ = static_cast<uint8_t>(needs_setup_mask_ & ~b);
+      break;
+    case Op::kReadSpeeds:
+      measured_qpps_[c][0] = get_be32(reply_);
+      measured_qpps_[c][1] = get_be32(reply_ + 4);
+      measured_at_us_[c] = now_us;
+      measured_mask_ |= b;
+      break;
+    case Op::kSpeeds:
+      unacked_mask_ = static_cast<uint8_t>(unacked_mask_ & ~b);
+      break;
+  }
+}
+
+int32_t RoboclawBus::measured_qpps(uint8_t controller, uint8_t channel) const {
+  if (controller >= kRoboclawMax || channel >= kRoboclawChannels) return 0;
+  return measured_qpps_[controller][channel];
+}
+
+uint32_t RoboclawBus::measurement_age_us(uint8_t controller, uint32_t now_us) const {
+  if (controller >= kRoboclawMax || !(measured_mask_ & bit_of(controller))) return kNoMeasurement;
+  return now_us - measured_at_us_[controller];
+}
+
+uint16_t RoboclawBus::failures(uint8_t controller) const {
+  return controller < kRoboclawMax ? failures_[controller] : 0;
+}
+
+}  // namespace htetro

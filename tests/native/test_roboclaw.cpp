@@ -1,0 +1,380 @@
+// RoboclawBus against byte-level emulated controllers (packet serial as documented:
+// writes acked with 0xFF, reads answered with data + CRC-16/XMODEM, bad packets
+// ignored) and against the public vectors of hardware.md.
+#include <doctest/doctest.h>
+
+#include <random>
+#include <vector>
+
+#include "crc.h"
+#include "fake_port.h"
+#include "roboclaw.h"
+
+using namespace htetro;
+using namespace htetro::test;
+
+namespace {
+
+using Bytes = std::vector<uint8_t>;
+
+enum class Fault { kNone, kSilent, kWrongAck, kBadCrc, kPartial, kExtraBytes, kGarbage };
+
+struct EmulatedRoboclaw {
+  bool present = true;
+  Fault fault = Fault::kNone;
+  int32_t m1_qpps = 0, m2_qpps = 0;        // last commanded
+  int32_t meas1_qpps = 0, meas2_qpps = 0;  // what command 79 reports
+  uint8_t serial_timeout = 0xEE;           // unset marker
+  int speed_commands = 0;
+  int reads = 0;
+  int versions = 0;
+};
+
+int32_t be32(const uint8_t* p) {
+  return static_cast<int32_t>((uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | p[3]);
+}
+void put32(Bytes& out, int32_t v) {
+  const uint32_t u = static_cast<uint32_t>(v);
+  for (int s = 24; s >= 0; s -= 8) out.push_back(static_cast<uint8_t>(u >> s));
+}
+void put_crc(Bytes& out, uint16_t crc) {
+  out.push_back(static_cast<uint8_t>(crc >> 8));
+  out.push_back(static_cast<uint8_t>(crc));
+}
+bool write_crc_ok(const Bytes& f) {
+  if (f.size() < 4) return false;
+  const uint16_t crc = crc16_xmodem(f.data(), f.size() - 2);
+  return f[f.size() - 2] == (crc >> 8) && f[f.size() - 1] == (crc & 0xFF);
+}
+
+// Eight controllers on one bus; answers after latency_us.
+struct EmulatedBus {
+  EmulatedRoboclaw units[8];
+  uint32_t latency_us = 300;
+  std::mt19937 rng{1234};
+
+  void attach(FakePort& port) {
+    port.set_responder([this](FakePort& p, const Bytes& f) { on_frame(p, f); });
+  }
+
+  void on_frame(FakePort& port, const Bytes& f) {
+    if (f.size() < 2 || f[0] < 0x80 || f[0] > 0x87) return;
+    EmulatedRoboclaw& u = units[f[0] - 0x80];
+    if (!u.present) return;
+    Bytes reply;
+    const uint8_t cmd = f[1];
+    if (cmd == 37 && f.size() == 12 && write_crc_ok(f)) {
+      u.m1_qpps = be32(&f[2]);
+      u.m2_qpps = be32(&f[6]);
+      ++u.speed_commands;
+      reply.push_back(0xFF);
+    } else if (cmd == 14 && f.size() == 5 && write_crc_ok(f)) {
+      u.serial_timeout = f[2];
+      reply.push_back(0xFF);
+    } else if (cmd == 79 && f.size() == 2) {
+      ++u.reads;
+      reply = {f[0], f[1]};
+      put32(reply, u.meas1_qpps);
+      put32(reply, u.meas2_qpps);
+      put_crc(reply, crc16_xmodem(reply.data(), reply.size()));
+      reply.erase(reply.begin(), reply.begin() + 2);
+    } else if (cmd == 21 && f.size() == 2) {
+      ++u.versions;
+      const char text[] = "USB Roboclaw 2x7a v4.1.34\n";
+      reply = {f[0], f[1]};
+      reply.insert(reply.end(), text, text + sizeof text);  // includes the NUL
+      put_crc(reply, crc16_xmodem(reply.data(), reply.size()));
+      reply.erase(reply.begin(), reply.begin() + 2);
+    } else {
+      return;  // a bad packet gets no answer
+    }
+    switch (u.fault) {
+      case Fault::kNone: break;
+      case Fault::kSilent: return;
+      case Fault::kWrongAck:
+        if (reply.size() == 1) reply[0] = 0xFE;
+        break;
+      case Fault::kBadCrc: reply.back() ^= 0x01; break;
+      case Fault::kPartial: reply.resize(reply.size() / 2); break;
+      case Fault::kExtraBytes: reply.push_back(0x55); reply.push_back(0xAA); break;
+      case Fault::kGarbage: {
+        const size_t n = rng() % 14;
+        reply.assign(n, 0);
+        for (auto& b : reply) b = static_cast<uint8_t>(rng());
+        break;
+      }
+    }
+    const uint32_t request_end = port.tx_end_us();
+    port.inject(reply, request_end + latency_us);
+  }
+};
+
+struct Rig {
+  FakeClock clock;
+  FakePort port{clock, 115200};
+  EmulatedBus bus;
+  RoboclawConfig config;
+  RoboclawBus driver;
+
+  explicit Rig(uint8_t count = 8, uint32_t baud = 115200) : port(clock, baud) {
+    config.count = count;
+    config.baud = baud;
+    clock.now_us = 1000;
+    bus.attach(port);
+  }
+  void begin() { driver.begin(port, config); }
+  bool run(uint32_t max_us) {
+    return run_until(clock, [this](uint32_t now) { driver.poll(now); }, [this] { return driver.cycle_done(); },
+                     max_us);
+  }
+  void probe() {
+    begin();
+    driver.start_probe(clock.now_us);
+    REQUIRE(run(2000000));
+  }
+  bool cycle(uint32_t max_us = 66000) {
+    if (!driver.start_cycle(clock.now_us)) return false;
+    return run(max_us);
+  }
+};
+
+std::vector<Bytes> frames_with_cmd(const FakePort& port, uint8_t cmd) {
+  std::vector<Bytes> out;
+  for (const Written& w : port.log()) {
+    if (w.bytes.size() >= 2 && w.bytes[1] == cmd) out.push_back(w.bytes);
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("SpeedM1M2(1000, -1000) at 0x80 is the documented packet") {
+  Rig rig(1);
+  rig.probe();
+  rig.port.clear_log();
+  rig.driver.set_speed(0, 0, 1000);
+  rig.driver.set_speed(0, 1, -1000);
+  REQUIRE(rig.cycle());
+  const auto speeds = frames_with_cmd(rig.port, 37);
+  REQUIRE(speeds.size() == 1);
+  CHECK(speeds[0] == Bytes{0x80, 0x25, 0x00, 0x00, 0x03, 0xE8, 0xFF, 0xFF, 0xFC, 0x18, 0x82, 0x90});
+  CHECK(rig.bus.units[0].m1_qpps == 1000);
+  CHECK(rig.bus.units[0].m2_qpps == -1000);
+}
+
+TEST_CASE("the probe reads every version and sets the serial timeout: SetTimeout(1.0 s) vector") {
+  Rig rig;
+  rig.config.serial_timeout_100ms = 10;
+  rig.probe();
+  CHECK(rig.driver.probed_mask() == 0xFF);
+  CHECK(rig.driver.missing_mask() == 0);
+  for (const auto& u : rig.bus.units) {
+    CHECK(u.versions == 1);
+    CHECK(u.serial_timeout == 10);
+  }
+  const auto timeouts = frames_with_cmd(rig.port, 14);
+  REQUIRE(timeouts.size() == 8);
+  CHECK(timeouts[0] == Bytes{0x80, 0x0E, 0x0A, 0xB9, 0x1F});
+  // Every version request is the bare addr, cmd pair (no CRC on reads).
+  const auto versions = frames_with_cmd(rig.port, 21);
+  REQUIRE(versions.size() == 8);
+  CHECK(versions[7] == Bytes{0x87, 0x15});
+}
+
+TEST_CASE("cycles cannot start before the probe has finished") {
+  Rig rig;
+  rig.begin();
+  CHECK_FALSE(rig.driver.start_cycle(rig.clock.now_us));
+  rig.driver.start_probe(rig.clock.now_us);
+  CHECK_FALSE(rig.driver.start_cycle(rig.clock.now_us));
+  REQUIRE(rig.run(2000000));
+  CHECK(rig.driver.start_cycle(rig.clock.now_us));
+}
+
+TEST_CASE("a cycle at 115200 commands all eight and reads all eight back within the budget") {
+  Rig rig;
+  rig.probe();
+  for (uint8_t c = 0; c < 8; ++c) {
+    rig.bus.units[c].meas1_qpps = 100 * c + 1;
+    rig.bus.units[c].meas2_qpps = -(100 * c + 2);
+    rig.driver.set_speed(c, 0, 1000 + c);
+    rig.driver.set_speed(c, 1, -2000 - c);
+  }
+  const uint32_t t0 = rig.clock.now_us;
+  REQUIRE(rig.cycle());
+  CHECK(rig.clock.now_us - t0 < rig.config.cycle_budget_us);
+  for (uint8_t c = 0; c < 8; ++c) {
+    CHECK(rig.bus.units[c].m1_qpps == 1000 + c);
+    CHECK(rig.bus.units[c].m2_qpps == -2000 - c);
+    CHECK(rig.driver.measured_qpps(c, 0) == 100 * c + 1);
+    CHECK(rig.driver.measured_qpps(c, 1) == -(100 * c + 2));
+    CHECK(rig.driver.measurement_age_us(c, rig.clock.now_us) < 66000u);
+  }
+  CHECK(rig.driver.stats().timeouts == 0);
+  CHECK(rig.driver.stats().crc_errors == 0);
+  CHECK(rig.driver.roboclaw_stats().skipped_reads == 0);
+}
+
+TEST_CASE("only 0xFF is an ack: a wrong ack byte fails, is retried, then marks the controller missing") {
+  Rig rig;
+  rig.config.retries = 2;
+  rig.config.fault_after_failures = 3;
+  rig.probe();
+  rig.bus.units[2].fault = Fault::kWrongAck;
+  REQUIRE(rig.cycle());
+  CHECK(rig.driver.roboclaw_stats().bad_acks == 3);   // first try + 2 retries
+  CHECK(rig.driver.roboclaw_stats().retries == 2);
+  CHECK(rig.driver.missing_mask() == (1u << 2));
+  CHECK(rig.driver.unacked_mask() == (1u << 2));
+  CHECK(rig.driver.failures(2) == 3);
+  CHECK(rig.bus.units[2].reads == 0);  // no reads of a controller gone missing
+  CHECK(rig.driver.failures(1) == 0);
+}
+
+TEST_CASE("a silent controller times out, is retried only after a 10 ms gap, and becomes missing") {
+  Rig rig;
+  rig.config.reply_timeout_us = 2000;  // three tries and their gaps fit the 50 ms budget
+  rig.probe();
+  rig.bus.units[5].present = false;
+  rig.port.clear_log();
+  REQUIRE(rig.cycle(200000));
+  CHECK(rig.driver.missing_mask() == (1u << 5));
+  CHECK(rig.driver.stats().timeouts == 3);
+  // Every request that follows a failed exchange starts >= 10 ms after the failure,
+  // i.e. >= reply deadline + gap after the failing request.
+  const auto& log = rig.port.log();
+  for (size_t i = 1; i < log.size(); ++i) {
+    if (log[i - 1].bytes[0] == 0x85 && log[i - 1].bytes[1] == 37) {
+      CHECK(log[i].at_us - log[i - 1].at_us >= rig.config.reply_timeout_us + rig.config.retry_gap_us);
+    }
+  }
+  // The other seven still got their speeds.
+  for (uint8_t c = 0; c < 8; ++c) {
+    if (c != 5) CHECK(rig.bus.units[c].speed_commands == 1);
+  }
+  // While missing it is still commanded each cycle, but without retries or reads.
+  rig.port.clear_log();
+  REQUIRE(rig.cycle(200000));
+  int to_5 = 0;
+  for (const Written& w : rig.port.log()) to_5 += (w.bytes[0] == 0x85);
+  CHECK(to_5 == 1);
+}
+
+TEST_CASE("a controller that answers again is cleared and given its serial timeout again") {
+  Rig rig;
+  rig.config.serial_timeout_100ms = 7;
+  rig.config.reply_timeout_us = 2000;
+  rig.probe();
+  rig.bus.units[4].present = false;
+  REQUIRE(rig.cycle(200000));
+  REQUIRE(rig.driver.missing_mask() == (1u << 4));
+  rig.bus.units[4] = EmulatedRoboclaw{};  // power-cycled: timeout forgotten
+  REQUIRE(rig.cycle(200000));             // the speed command's ack clears it
+  CHECK(rig.driver.missing_mask() == 0);
+  REQUIRE(rig.cycle(200000));             // the next cycle re-sends command 14
+  CHECK(rig.bus.units[4].serial_timeout == 7);
+}
+
+TEST_CASE("a read reply with a bad CRC is refused and leaves the old measurement") {
+  Rig rig;
+  rig.probe();
+  rig.bus.units[1].meas1_qpps = 4242;
+  REQUIRE(rig.cycle());
+  REQUIRE(rig.driver.measured_qpps(1, 0) == 4242);
+  rig.bus.units[1].meas1_qpps = 9999;
+  rig.bus.units[1].fault = Fault::kBadCrc;
+  const uint32_t crc_before = rig.driver.stats().crc_errors;
+  REQUIRE(rig.cycle(200000));
+  CHECK(rig.driver.stats().crc_errors > crc_before);
+  CHECK(rig.driver.measured_qpps(1, 0) == 4242);
+}
+
+TEST_CASE("a partial reply ends in a timeout, not in a misread") {
+  Rig rig;
+  rig.probe();
+  rig.bus.units[0].meas1_qpps = 77;
+  rig.bus.units[0].fault = Fault::kPartial;
+  REQUIRE(rig.cycle(200000));
+  CHECK(rig.driver.stats().timeouts >= 1);
+  CHECK(rig.driver.measured_qpps(0, 0) == 0);
+  CHECK(rig.driver.measurement_age_us(0, rig.clock.now_us) == 0xFFFFFFFFu);
+}
+
+TEST_CASE("extra bytes after a reply are flushed before the next request and do not desync") {
+  Rig rig;
+  rig.probe();
+  rig.bus.units[3].fault = Fault::kExtraBytes;
+  for (uint8_t c = 0; c < 8; ++c) rig.bus.units[c].meas2_qpps = 10 + c;
+  const uint32_t stale_before = rig.driver.roboclaw_stats().stale_bytes;
+  REQUIRE(rig.cycle());
+  CHECK(rig.driver.roboclaw_stats().stale_bytes >= stale_before + 4);  // after the ack and the read
+  CHECK(rig.driver.missing_mask() == 0);
+  for (uint8_t c = 0; c < 8; ++c) CHECK(rig.driver.measured_qpps(c, 1) == 10 + c);
+}
+
+TEST_CASE("stale bytes waiting in RX before a cycle are flushed, not taken as the reply") {
+  Rig rig;
+  rig.probe();
+  rig.port.inject_now({0xFF, 0x00, 0x12, 0x34, 0xFF, 0xFF});
+  rig.clock.advance(2000);
+  rig.bus.units[0].meas1_qpps = 31337;
+  REQUIRE(rig.cycle());
+  CHECK(rig.driver.roboclaw_stats().stale_bytes >= 6);
+  CHECK(rig.driver.measured_qpps(0, 0) == 31337);
+  CHECK(rig.driver.stats().crc_errors == 0);
+}
+
+TEST_CASE("garbage replies never produce a measurement and never hang the bus") {
+  Rig rig(2);
+  rig.config.retries = 1;
+  rig.probe();
+  rig.bus.units[0].fault = Fault::kGarbage;
+  rig.bus.units[0].meas1_qpps = 5;
+  for (int i = 0; i < 200; ++i) {
+    REQUIRE(rig.cycle(200000));
+    CHECK(rig.driver.measured_qpps(0, 0) == 0);
+  }
+  CHECK(rig.driver.missing_mask() == 1u);
+  CHECK(rig.driver.missing_mask() != 3u);
+  CHECK(rig.bus.units[1].speed_commands == 200);
+}
+
+TEST_CASE("at 38400 the reads do not all fit; round robin reads every controller over a few cycles") {
+  Rig rig(8, 38400);
+  rig.config.baud = 38400;
+  rig.config.cycle_budget_us = 50000;
+  rig.probe();
+  for (auto& u : rig.bus.units) u.reads = 0;
+  for (int i = 0; i < 4; ++i) REQUIRE(rig.cycle());
+  CHECK(rig.driver.roboclaw_stats().skipped_reads > 0);
+  int total = 0;
+  for (const auto& u : rig.bus.units) {
+    CHECK(u.reads >= 1);
+    total += u.reads;
+  }
+  CHECK(total < 32);
+  // Every speed command still went out every cycle.
+  for (const auto& u : rig.bus.units) CHECK(u.speed_commands == 4);
+}
+
+TEST_CASE("starting a cycle before the last ended counts an overrun and lets the exchange on the wire end") {
+  Rig rig;
+  rig.probe();
+  REQUIRE(rig.driver.start_cycle(rig.clock.now_us));
+  rig.driver.poll(rig.clock.now_us);  // first request on the wire
+  REQUIRE_FALSE(rig.driver.cycle_done());
+  REQUIRE(rig.driver.start_cycle(rig.clock.now_us));
+  CHECK(rig.driver.roboclaw_stats().cycle_overruns == 1);
+  REQUIRE(rig.run(66000));
+  CHECK(rig.driver.stats().timeouts == 0);
+  CHECK(rig.driver.missing_mask() == 0);
+}
+
+TEST_CASE("a version reply with a bad CRC does not count as probed, and no timeout is sent to it") {
+  Rig rig(2);
+  rig.bus.units[1].fault = Fault::kBadCrc;
+  rig.probe();
+  CHECK(rig.driver.probed_mask() == 1u);
+  CHECK(rig.bus.units[1].serial_timeout == 0xEE);
+  CHECK(rig.driver.stats().crc_errors == 3);  // first try + 2 retries
+}
