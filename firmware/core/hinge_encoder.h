@@ -18,7 +18,11 @@
 
 namespace htetro {
 
+// Also defined by kinematics.h: one definition when a file includes both.
+#ifndef HTETRO_HINGE_COUNT_DEFINED
+#define HTETRO_HINGE_COUNT_DEFINED
 constexpr uint8_t kHingeCount = 3;
+#endif
 
 enum class EncoderReply : uint8_t {
   kOk = 0,

@@ -23,7 +23,11 @@
 namespace htetro {
 
 constexpr uint8_t kBlockCount = 4;
+// Also defined by hinge_encoder.h: one definition when a file includes both.
+#ifndef HTETRO_HINGE_COUNT_DEFINED
+#define HTETRO_HINGE_COUNT_DEFINED
 constexpr uint8_t kHingeCount = 3;
+#endif
 constexpr uint8_t kWheelsPerBlock = 4;
 constexpr uint8_t kWheelCount = kBlockCount * kWheelsPerBlock;  // 16
 
