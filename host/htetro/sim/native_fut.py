@@ -1,0 +1,163 @@
+"""The native back end of the twin: the firmware core compiled for the host, via the hts_* C API."""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+from pathlib import Path
+
+from .fut import PORT_NAMES
+
+RESET_CAUSES = {"power_on": 0, "external": 1, "brown_out": 2, "watchdog": 3, "software": 4}
+_READ_CHUNK = 4096
+
+
+class NativeLibraryError(RuntimeError):
+    """The shared library is missing or lacks the simulator API."""
+
+
+def _library_path() -> Path:
+    env = os.environ.get("HTETRO_NATIVE_LIB")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "_native" / "libhtetro_native.so"
+
+
+_lib: ctypes.CDLL | None = None
+
+
+def load_library() -> ctypes.CDLL:
+    global _lib
+    if _lib is not None:
+        return _lib
+    path = _library_path()
+    if not path.exists():
+        raise NativeLibraryError(f"{path} not found: build it with `make native`")
+    lib = ctypes.CDLL(str(path))
+    if not hasattr(lib, "hts_create"):
+        raise NativeLibraryError(f"{path} has no simulator API (hts_create): rebuild with `make native`")
+    p = ctypes.c_void_p
+    u8, u32, dbl, sz = ctypes.c_uint8, ctypes.c_uint32, ctypes.c_double, ctypes.c_size_t
+    sigs: dict[str, tuple[type | None, list[type]]] = {
+        "hts_create": (p, [u32]),
+        "hts_destroy": (None, [p]),
+        "hts_now_us": (dbl, [p]),
+        "hts_advance": (dbl, [p, dbl]),
+        "hts_read_tx": (ctypes.c_int64, [p, u8, ctypes.POINTER(u8), ctypes.POINTER(dbl), sz]),
+        "hts_write_rx": (ctypes.c_int, [p, u8, ctypes.c_char_p, sz, dbl]),
+        "hts_baud": (u32, [p, u8]),
+        "hts_rx_overruns": (u32, [p, u8]),
+        "hts_reset": (ctypes.c_int, [p, u8]),
+        "hts_reset_cause": (u8, [p]),
+        "hts_reset_count": (u32, [p]),
+        "hts_eeprom_size": (u32, [p]),
+        "hts_eeprom_get": (sz, [p, ctypes.POINTER(u8), sz]),
+        "hts_eeprom_set": (ctypes.c_int, [p, ctypes.c_char_p, sz]),
+        "hts_eeprom_writes": (u32, [p]),
+    }
+    for name, (res, args) in sigs.items():
+        fn = getattr(lib, name)
+        fn.restype = res
+        fn.argtypes = args
+    _lib = lib
+    return lib
+
+
+def _check_port(port: int) -> None:
+    if port not in (0, 1, 2):
+        raise ValueError(f"no such port {port}: expected 0 ({PORT_NAMES[0]}), 1 ({PORT_NAMES[1]}) "
+                         f"or 2 ({PORT_NAMES[2]})")
+
+
+class NativeFirmware:
+    """One simulated board running one firmware instance (FirmwareUnderTest)."""
+
+    def __init__(self, poll_quantum_us: int = 25, eeprom: bytes | None = None) -> None:
+        self._lib = load_library()
+        self._h = self._lib.hts_create(poll_quantum_us)
+        if not self._h:
+            raise NativeLibraryError("hts_create failed")
+        self._data = (ctypes.c_uint8 * _READ_CHUNK)()
+        self._times = (ctypes.c_double * _READ_CHUNK)()
+        if eeprom is not None:
+            self.set_eeprom(eeprom)
+            self.reset("power_on")
+
+    def _handle(self) -> int:
+        if not self._h:
+            raise RuntimeError("the simulated board is closed")
+        return self._h
+
+    def now_s(self) -> float:
+        return float(self._lib.hts_now_us(self._handle())) * 1e-6
+
+    def advance(self, until_s: float) -> float:
+        return float(self._lib.hts_advance(self._handle(), until_s * 1e6)) * 1e-6
+
+    def read(self, port: int) -> list[tuple[float, int]]:
+        _check_port(port)
+        out: list[tuple[float, int]] = []
+        while True:
+            n = self._lib.hts_read_tx(self._handle(), port, self._data, self._times, _READ_CHUNK)
+            if n <= 0:
+                return out
+            data = ctypes.string_at(self._data, n)
+            times = self._times[:n]
+            out.extend(zip([t * 1e-6 for t in times], data, strict=True))
+            if n < _READ_CHUNK:
+                return out
+
+    def write(self, port: int, data: bytes, start_s: float) -> None:
+        _check_port(port)
+        if not data:
+            return
+        rc = self._lib.hts_write_rx(self._handle(), port, bytes(data), len(data), start_s * 1e6)
+        if rc == -2:
+            return  # the firmware has not enabled this UART: the bytes are lost, as on the board
+        if rc != 0:
+            raise RuntimeError(f"hts_write_rx failed ({rc})")
+
+    def baud(self, port: int) -> int:
+        _check_port(port)
+        return int(self._lib.hts_baud(self._handle(), port))
+
+    def rx_overruns(self, port: int) -> int:
+        _check_port(port)
+        return int(self._lib.hts_rx_overruns(self._handle(), port))
+
+    def reset(self, cause: str = "power_on") -> None:
+        code = RESET_CAUSES.get(cause)
+        if code is None:
+            raise ValueError(f"unknown reset cause {cause!r}: expected one of {', '.join(RESET_CAUSES)}")
+        self._lib.hts_reset(self._handle(), code)
+
+    def reset_cause(self) -> str:
+        code = int(self._lib.hts_reset_cause(self._handle()))
+        return next((k for k, v in RESET_CAUSES.items() if v == code), "unknown")
+
+    def reset_count(self) -> int:
+        return int(self._lib.hts_reset_count(self._handle()))
+
+    def eeprom(self) -> bytes:
+        size = int(self._lib.hts_eeprom_size(self._handle()))
+        buf = (ctypes.c_uint8 * size)()
+        n = self._lib.hts_eeprom_get(self._handle(), buf, size)
+        return bytes(buf[:n])
+
+    def set_eeprom(self, image: bytes) -> None:
+        if self._lib.hts_eeprom_set(self._handle(), bytes(image), len(image)) != 0:
+            raise ValueError(f"EEPROM image of {len(image)} bytes does not fit "
+                             f"{self._lib.hts_eeprom_size(self._handle())} bytes")
+
+    def eeprom_writes(self) -> int:
+        return int(self._lib.hts_eeprom_writes(self._handle()))
+
+    def close(self) -> None:
+        if self._h:
+            self._lib.hts_destroy(self._h)
+            self._h = 0
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):
+            self.close()

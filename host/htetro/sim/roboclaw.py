@@ -1,0 +1,195 @@
+"""Eight Roboclaw motor controllers in packet-serial multi-unit mode on one bus, byte for byte.
+
+From the packet-serial facts in hardware.md: addresses 0x80..0x87, CRC-16/XMODEM, write commands
+answered with 0xFF, read commands (addr, cmd only) answered with data and a CRC over addr, cmd and the
+data; a bad packet (bad CRC, unknown command) gets no answer at all, and a gap of more than 10 ms between
+bytes of one packet discards it. A reply starts ``roboclaw_reply_latency_s`` after the request's last byte.
+
+Each controller closes the velocity loop of its two motors as the real one does, seen from outside: the
+speed follows the command with a first-order response, no faster than the acceleration limit, and never
+beyond the motor's top speed; the encoder counts integrate the speed. With a serial timeout set (command
+14), a controller that hears no valid packet for that long stops both motors.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import PlantConfig
+
+
+def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+# Write commands: data bytes between (addr, cmd) and the CRC.
+WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 28: 16, 29: 16}
+READ_COMMANDS = frozenset({16, 17, 18, 19, 21, 24, 49, 55, 56, 78, 79, 90})
+
+
+@dataclass
+class Controller:
+    address: int
+    cmd_qpps: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    timeout_s: float = 0.0        # 0 = failsafe off (the power-up default)
+    last_packet_s: float = 0.0
+    failsafe_tripped: bool = False
+    pid: list[tuple[int, int, int, int]] = field(
+        default_factory=lambda: [(0x00010000, 0x00008000, 0x00004000, 7706)] * 2)
+    packets_ok: int = 0
+
+
+class RoboclawBusEmulator:
+    """All controllers on the bus. ``feed`` takes the firmware's bytes with their wire times and calls
+    ``reply(data, start_s)`` with the answer, if any; ``step`` moves the motors on."""
+
+    def __init__(self, cfg: PlantConfig, rng: np.random.Generator,
+                 reply: Callable[[bytes, float], None]) -> None:
+        self.cfg = cfg
+        self.rng = rng
+        self.reply = reply
+        n = cfg.roboclaw_count
+        self.controllers = [Controller(cfg.roboclaw_first_address + i) for i in range(n)]
+        self.speed_qpps = np.zeros((n, 2))     # actual motor speeds (what the encoders see)
+        self.counts = np.zeros((n, 2))         # encoder counts (float, read out as int32)
+        self.top_qpps = cfg.motor_top_speed_qpps
+        self.accel_qpps_s2 = cfg.motor_accel_limit_rad_s2 * cfg.wheel_counts_per_rev / (2.0 * math.pi)
+        self.noise_qpps = cfg.wheel_speed_noise_std * cfg.wheel_counts_per_rev / (2.0 * math.pi)
+        self._buf = bytearray()
+        self._last_byte_s = -1.0
+        self.bad_packets = 0
+        self.ok_packets = 0
+        self.baud_mismatch = False
+        self._cmd = np.zeros((n, 2))
+
+    # ---- bytes ----
+    def feed(self, data: list[tuple[float, int]]) -> None:
+        for t, byte in data:
+            if self.baud_mismatch:  # framing errors: nothing the controllers could decode
+                continue
+            if self._buf and t - self._last_byte_s > self.cfg.roboclaw_gap_discard_s:
+                self._buf.clear()
+            self._last_byte_s = t
+            self._buf.append(byte)
+            self._parse(t)
+
+    def _parse(self, t: float) -> None:
+        buf = self._buf
+        first = self.cfg.roboclaw_first_address
+        if not first <= buf[0] < first + len(self.controllers):
+            buf.clear()  # not a packet start for anyone on this bus
+            return
+        if len(buf) < 2:
+            return
+        cmd = buf[1]
+        if cmd in READ_COMMANDS:
+            ctrl = self.controllers[buf[0] - first]
+            buf.clear()
+            self._touch(ctrl, t)
+            self._read(ctrl, cmd, t)
+            return
+        data_len = WRITE_DATA_BYTES.get(cmd)
+        if data_len is None:
+            buf.clear()
+            self.bad_packets += 1
+            return
+        if len(buf) < 2 + data_len + 2:
+            return
+        packet = bytes(buf)
+        buf.clear()
+        if crc16_xmodem(packet[:-2]) != int.from_bytes(packet[-2:], "big"):
+            self.bad_packets += 1  # silence: the host finds out by its timeout
+            return
+        ctrl = self.controllers[packet[0] - first]
+        self._touch(ctrl, t)
+        self._write(ctrl, cmd, packet[2:-2])
+        self.reply(b"\xff", t + self.cfg.roboclaw_reply_latency_s)
+
+    def _touch(self, ctrl: Controller, t: float) -> None:
+        ctrl.last_packet_s = t
+        ctrl.failsafe_tripped = False
+        ctrl.packets_ok += 1
+        self.ok_packets += 1
+
+    def _write(self, ctrl: Controller, cmd: int, data: bytes) -> None:
+        i = ctrl.address - self.cfg.roboclaw_first_address
+        if cmd == 35:
+            ctrl.cmd_qpps[0] = float(struct.unpack(">i", data)[0])
+        elif cmd == 36:
+            ctrl.cmd_qpps[1] = float(struct.unpack(">i", data)[0])
+        elif cmd == 37:
+            m1, m2 = struct.unpack(">ii", data)
+            ctrl.cmd_qpps[:] = [float(m1), float(m2)]
+        elif cmd in (38, 39):
+            _accel, speed = struct.unpack(">Ii", data)
+            ctrl.cmd_qpps[cmd - 38] = float(speed)
+        elif cmd == 40:
+            _accel, m1, m2 = struct.unpack(">Iii", data)
+            ctrl.cmd_qpps[:] = [float(m1), float(m2)]
+        elif cmd == 14:
+            ctrl.timeout_s = data[0] * 0.1
+        elif cmd in (28, 29):
+            d, p, i_gain, qpps = struct.unpack(">IIII", data)
+            ctrl.pid[cmd - 28] = (p, i_gain, d, qpps)
+        self._cmd[i] = ctrl.cmd_qpps
+
+    def _read(self, ctrl: Controller, cmd: int, t: float) -> None:
+        i = ctrl.address - self.cfg.roboclaw_first_address
+        speeds = [round(v) for v in self.speed_qpps[i]]
+        counts = [round(c) & 0xFFFFFFFF for c in self.counts[i]]
+        if cmd in (16, 17):
+            ch = cmd - 16
+            status = 0x02 if speeds[ch] < 0 else 0x00  # bit 1: direction backwards
+            data = struct.pack(">IB", counts[ch], status)
+        elif cmd in (18, 19):
+            ch = cmd - 18
+            data = struct.pack(">IB", abs(speeds[ch]), 1 if speeds[ch] < 0 else 0)
+        elif cmd == 78:
+            data = struct.pack(">II", *counts)
+        elif cmd == 79:
+            data = struct.pack(">ii", *speeds)
+        elif cmd == 24:
+            data = struct.pack(">H", round(self.cfg.roboclaw_battery_v * 10))
+        elif cmd == 49:
+            data = struct.pack(">hh", *(int(min(750, abs(s) / self.top_qpps * 50)) for s in speeds))
+        elif cmd == 90:
+            data = struct.pack(">I", 0)
+        elif cmd == 21:
+            data = self.cfg.roboclaw_version.encode("ascii")[:47] + b"\n\x00"
+        else:  # 55, 56: P, I, D, QPPS
+            data = struct.pack(">IIII", *ctrl.pid[cmd - 55])
+        head = bytes((ctrl.address, cmd))
+        crc = crc16_xmodem(head + data)
+        self.reply(data + crc.to_bytes(2, "big"), t + self.cfg.roboclaw_reply_latency_s)
+
+    # ---- motors ----
+    def commanded_qpps(self) -> np.ndarray:
+        return self._cmd.copy()
+
+    def step(self, t: float, dt: float) -> None:
+        """Velocity loops and failsafe from t - dt to t."""
+        for i, ctrl in enumerate(self.controllers):
+            if ctrl.timeout_s > 0.0 and not ctrl.failsafe_tripped and t - ctrl.last_packet_s > ctrl.timeout_s:
+                ctrl.failsafe_tripped = True
+                ctrl.cmd_qpps[:] = [0.0, 0.0]
+                self._cmd[i] = 0.0
+        target = np.clip(self._cmd, -self.top_qpps, self.top_qpps)
+        tau = self.cfg.motor_time_constant_s
+        alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+        dv = np.clip((target - self.speed_qpps) * alpha, -self.accel_qpps_s2 * dt, self.accel_qpps_s2 * dt)
+        new = self.speed_qpps + dv
+        if self.noise_qpps > 0.0:
+            moving = (target != 0.0) | (np.abs(new) > 1.0)  # a motor held at zero does not jitter
+            new = new + moving * self.rng.normal(0.0, self.noise_qpps, new.shape)
+        new = np.clip(new, -self.top_qpps, self.top_qpps)
+        self.counts += (self.speed_qpps + new) * (0.5 * dt)
+        self.speed_qpps = new

@@ -1,0 +1,190 @@
+"""The lockstep runner: firmware under test, both buses with their emulators, and the plant, on one clock.
+
+The firmware runs until its next TX burst ends (or the next plant step is due); the bytes it sent go
+to the emulator on that bus, whose answer is queued back at the time the real device would start it;
+every ``plant_step_s`` the motors and the chain move on. Nothing here looks at the wall clock, so a run
+is a pure function of the plant file, the seed and the host's bytes with their times.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import IO
+
+import numpy as np
+
+from .config import PlantConfig, load_plant_config
+from .encoders import EncoderBusEmulator
+from .fut import ENCODER_PORT, HOST_PORT, PORT_NAMES, ROBOCLAW_PORT, FirmwareUnderTest
+from .plant import Plant
+from .roboclaw import RoboclawBusEmulator
+
+
+@dataclass
+class Sample:
+    t_s: float
+    pose: np.ndarray         # block 1 (x, y, psi)
+    theta_rad: np.ndarray    # true hinge angles
+    centres: np.ndarray      # (4, 2)
+
+
+@dataclass
+class Trace:
+    """The plant's truth, one sample every ``every`` plant steps."""
+
+    every: int = 1
+    samples: list[Sample] = field(default_factory=list)
+
+    def times(self) -> np.ndarray:
+        return np.array([s.t_s for s in self.samples])
+
+    def thetas_deg(self) -> np.ndarray:
+        return np.degrees(np.array([s.theta_rad for s in self.samples])).reshape(-1, 3)
+
+    def centres(self) -> np.ndarray:
+        return np.array([s.centres for s in self.samples]).reshape(-1, 4, 2)
+
+    def poses(self) -> np.ndarray:
+        return np.array([s.pose for s in self.samples]).reshape(-1, 3)
+
+
+def make_firmware(avr: bool = False) -> FirmwareUnderTest:
+    if avr:
+        from .avr_fut import AvrFirmware  # type: ignore[import-not-found,unused-ignore]
+
+        fut: FirmwareUnderTest = AvrFirmware()
+        return fut
+    from .native_fut import NativeFirmware
+
+    return NativeFirmware()
+
+
+class Capture:
+    """Every byte on every port with its simulated wire time, as text:
+    ``time_s port direction byte`` with direction ``fw>`` (sent by the firmware) or ``>fw``."""
+
+    def __init__(self, out: IO[str]) -> None:
+        self.out = out
+        self.out.write("# htetro bus capture: time_s port direction byte_hex\n")
+
+    def record(self, port: int, direction: str, items: list[tuple[float, int]]) -> None:
+        name = PORT_NAMES[port]
+        self.out.writelines(f"{t:.9f} {name} {direction} {b:02x}\n" for t, b in items)
+
+    def close(self) -> None:
+        self.out.flush()
+
+
+class World:
+    def __init__(self, cfg: PlantConfig | None = None, fut: FirmwareUnderTest | None = None,
+                 avr: bool = False, capture: IO[str] | None = None, trace_every: int = 1) -> None:
+        self.cfg = cfg if cfg is not None else load_plant_config()
+        self.rng = np.random.default_rng(self.cfg.seed)
+        self.plant = Plant(self.cfg, self.rng)
+        self.fut = fut if fut is not None else make_firmware(avr)
+        self.capture = Capture(capture) if capture is not None else None
+        self.roboclaws = RoboclawBusEmulator(self.cfg, self.rng,
+                                             lambda d, t: self._to_fw(ROBOCLAW_PORT, d, t))
+        self.encoders = EncoderBusEmulator(self.cfg, lambda j: float(self.plant.theta[j]),
+                                           lambda d, t: self._to_fw(ENCODER_PORT, d, t))
+        self.host_rx = bytearray()              # bytes the firmware sent on its USB port, not yet taken
+        self.on_host_bytes: Callable[[list[tuple[float, int]]], None] | None = None
+        self.trace = Trace(every=max(1, trace_every))
+        self._dt = self.cfg.plant_step_s
+        self._step_index = 0
+        self._line_free = [0.0, 0.0, 0.0]      # for capture times of bytes towards the firmware
+        # Motor (controller, channel, sign) of each wheel, block-major.
+        codes = [c for row in self.cfg.wheel_map for c in row]
+        self._wheel_ctrl = np.array([abs(c) // 10 for c in codes])
+        self._wheel_ch = np.array([abs(c) % 10 - 1 for c in codes])
+        self._wheel_sign = np.array([1.0 if c > 0 else -1.0 for c in codes])
+        self._qpps_to_rad_s = 2.0 * math.pi / self.cfg.wheel_counts_per_rev
+        self._record()
+
+    # ---- host side ----
+    def now_s(self) -> float:
+        return self.fut.now_s()
+
+    def write_host(self, data: bytes, start_s: float | None = None) -> None:
+        """Bytes from the host towards the firmware's USB port, starting now (or at start_s)."""
+        t = self.fut.now_s() if start_s is None else start_s
+        self._to_fw(HOST_PORT, data, t)
+
+    def take_host(self) -> bytes:
+        out = bytes(self.host_rx)
+        self.host_rx.clear()
+        return out
+
+    # ---- stepping ----
+    def run_until(self, t_s: float, stop: Callable[[], bool] | None = None) -> float:
+        """Run the whole world to t_s (or until ``stop()`` is true after a step of the firmware)."""
+        fut = self.fut
+        now = fut.now_s()
+        while now < t_s - 1e-12:
+            next_plant = (self._step_index + 1) * self._dt
+            now = fut.advance(min(t_s, next_plant))
+            self._service()
+            if now >= next_plant - 1e-9:
+                self._plant_step(next_plant)
+            if stop is not None and stop():
+                break
+        return now
+
+    def _service(self) -> None:
+        fut = self.fut
+        host = fut.read(HOST_PORT)
+        if host:
+            self.host_rx.extend(b for _, b in host)
+            if self.capture:
+                self.capture.record(HOST_PORT, "fw>", host)
+            if self.on_host_bytes is not None:
+                self.on_host_bytes(host)
+        rc = fut.read(ROBOCLAW_PORT)
+        if rc:
+            if self.capture:
+                self.capture.record(ROBOCLAW_PORT, "fw>", rc)
+            self.roboclaws.baud_mismatch = fut.baud(ROBOCLAW_PORT) != self.cfg.roboclaw_baud
+            self.roboclaws.feed(rc)
+        enc = fut.read(ENCODER_PORT)
+        if enc:
+            if self.capture:
+                self.capture.record(ENCODER_PORT, "fw>", enc)
+            self.encoders.baud_mismatch = fut.baud(ENCODER_PORT) != self.cfg.encoder_baud
+            self.encoders.feed(enc)
+
+    def _to_fw(self, port: int, data: bytes, start_s: float) -> None:
+        self.fut.write(port, data, start_s)
+        if self.capture:
+            baud = self.fut.baud(port) or 1
+            byte_s = 10.0 / baud
+            t = max(start_s, self._line_free[port])
+            items = []
+            for b in data:
+                t += byte_s
+                items.append((t, b))
+            self._line_free[port] = t
+            self.capture.record(port, ">fw", items)
+
+    def wheel_speeds_rad_s(self) -> np.ndarray:
+        """Actual motor speeds per wheel (16, block-major, rad/s, model sign convention)."""
+        q = self.roboclaws.speed_qpps[self._wheel_ctrl, self._wheel_ch]
+        return q * self._wheel_sign * self._qpps_to_rad_s
+
+    def _plant_step(self, t: float) -> None:
+        self._step_index += 1
+        self.roboclaws.step(t, self._dt)
+        self.plant.step(self.wheel_speeds_rad_s(), self._dt)
+        if self._step_index % self.trace.every == 0:
+            self._record()
+
+    def _record(self) -> None:
+        cp = self.plant.chain()
+        self.trace.samples.append(Sample(self._step_index * self._dt, self.plant.pose.copy(),
+                                         self.plant.theta.copy(), cp.centres))
+
+    def close(self) -> None:
+        if self.capture:
+            self.capture.close()
+        self.fut.close()
