@@ -10,7 +10,6 @@ constexpr float kMsPerS = 1000.0f;
 
 float absf(float v) { return v < 0.0f ? -v : v; }
 
-uint16_t hinge_fault_bit(uint8_t hinge) { return static_cast<uint16_t>(kFaultHinge1 << hinge); }
 
 bool finite3(const float v[kHingeCount]) {
   return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
@@ -63,6 +62,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
       ok = false;
       continue;
     }
+    if (r.sign == 0) continue;  // not driven
     const uint16_t bit = static_cast<uint16_t>(1u << (2 * r.controller + r.channel));
     if (used & bit) ok = false;
     used = static_cast<uint16_t>(used | bit);
@@ -218,35 +218,29 @@ Status Controller::stop() {
 }
 
 Status Controller::estop() {
-  if (state_ != RobotState::kEstop) {
-    enter(RobotState::kEstop);
-    push_event(ControllerEvent::kEstopEntered, 0);
-  }
+  enter(RobotState::kEstop);
   drop_targets();
   return Status::kOk;
 }
 
 Status Controller::clear() {
-  if (state_ != RobotState::kFault && state_ != RobotState::kEstop) {
-    faults_ = live_faults_;
-    return Status::kOk;
-  }
-  if (live_faults_ != 0) {
+  const uint32_t persisting = live_faults_ & kFaultPersistentMask;
+  if (persisting != 0) {
     // The cause is still there: stay (an e-stop with a live fault becomes FAULT).
-    faults_ = static_cast<uint16_t>(faults_ | live_faults_);
+    faults_ |= persisting;
     if (state_ == RobotState::kEstop) enter(RobotState::kFault);
     return Status::kFaulted;
   }
+  // Transient causes (a jump, late cycles, the host timeout) are over once seen.
   faults_ = 0;
-  enter(RobotState::kIdle);
-  push_event(ControllerEvent::kCleared, 0);
+  if (state_ == RobotState::kFault || state_ == RobotState::kEstop) enter(RobotState::kIdle);
   return Status::kOk;
 }
 
 bool Controller::background(uint16_t max_samples) {
   if (!path_.running()) return false;
   if (path_.advance(config_, max_samples) != Status::kOk) {
-    push_event(ControllerEvent::kPathRefused, static_cast<uint8_t>(Status::kCollision));
+    push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kCollision));
     drop_targets();
     if (state_ == RobotState::kReconfiguring) enter(RobotState::kIdle);
   }
@@ -261,7 +255,7 @@ bool Controller::pop_event(EventRecord& out) {
   return true;
 }
 
-void Controller::push_event(ControllerEvent event, uint8_t detail) {
+void Controller::push_event(ControllerEvent event, uint32_t detail) {
   if (event_count_ == kEventQueue) {  // keep the newest: drop the oldest
     event_head_ = static_cast<uint8_t>((event_head_ + 1) % kEventQueue);
     --event_count_;
@@ -274,6 +268,7 @@ void Controller::enter(RobotState next) {
   if (next == state_) return;
   state_ = next;
   reset_pids();
+  reconfig_cycles_ = 0;
   active_hinge_ = kHingeCount;
   if (next != RobotState::kReconfiguring && next != RobotState::kLocomoting) path_.cancel();
 }
@@ -293,24 +288,31 @@ void Controller::reset_pids() {
 }
 
 void Controller::update_faults(const ControllerInput& in) {
-  uint16_t live = 0;
+  uint32_t live = 0;
   const bool booting = state_ == RobotState::kBoot;
   // While booting the encoders get a grace period for their first readings.
   if (!booting || boot_cycles_ > config_.boot_grace_cycles) {
-    for (uint8_t h = 0; h < kHingeCount; ++h) {
-      if (in.hinge_invalid_mask & (1u << h)) live = static_cast<uint16_t>(live | hinge_fault_bit(h));
-    }
+    live |= static_cast<uint32_t>(in.hinge_invalid_mask & 0x7u)
+            << static_cast<uint8_t>(proto::FaultBit::kHinge1Stale);
   }
-  if (in.roboclaw_ready && in.roboclaw_missing_mask != 0) live |= kFaultRoboclaw;
+  live |= static_cast<uint32_t>(in.hinge_jump_mask & 0x7u)
+          << static_cast<uint8_t>(proto::FaultBit::kHinge1Implausible);
+  if (in.roboclaw_ready) {
+    live |= static_cast<uint32_t>(in.roboclaw_missing_mask)
+            << static_cast<uint8_t>(proto::FaultBit::kRoboclaw80Missing);
+  }
   if (in.overrun_fault) live |= kFaultOverrun;
-  if (!config_.routes_ok) live |= kFaultConfig;
+  // The host link matters only while something moves (the host may be away in IDLE).
+  if (in.host_timeout && (state_ == RobotState::kReconfiguring || state_ == RobotState::kLocomoting)) {
+    live |= kFaultHostTimeout;
+    push_event(ControllerEvent::kHostTimeout, 0);
+  }
   live_faults_ = live;
   if (live == 0) return;
-  faults_ = static_cast<uint16_t>(faults_ | live);
+  faults_ |= live;
   if (state_ != RobotState::kFault && state_ != RobotState::kEstop) {
     enter(RobotState::kFault);
     drop_targets();
-    push_event(ControllerEvent::kFaultEntered, static_cast<uint8_t>(live));
   }
 }
 
@@ -395,13 +397,14 @@ void Controller::zero(ControllerOutput& out) {
 
 void Controller::drive(const Twist2 twists[kBlockCount], ControllerOutput& out) {
   zero(out);
-  if (all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
+  if (!config_.routes_ok || all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
     zero(out);
     return;
   }
   out.scale = scale_to_limit(out.wheel_rad_s, config_.motor_max_rad_s);
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = config_.route[w];
+    if (r.sign == 0) continue;  // not driven
     out.speed_qpps[r.controller][r.channel] =
         wheel_rad_s_to_qpps(out.wheel_rad_s[w], config_.wheel_cpr, r.sign);
   }
@@ -422,30 +425,21 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
     update_settle(error_rad);
   }
 
-  if (in.host_timeout && (state_ == RobotState::kReconfiguring || state_ == RobotState::kLocomoting)) {
-    enter(RobotState::kIdle);
-    drop_targets();
-    push_event(ControllerEvent::kHostTimeout, 0);
-  }
-
   Twist2 twists[kBlockCount];
   switch (state_) {
     case RobotState::kBoot:
-      if (in.roboclaw_ready && in.hinge_invalid_mask == 0 && live_faults_ == 0) {
-        enter(RobotState::kIdle);
-        push_event(ControllerEvent::kBootDone, 0);
-      }
+      if (in.roboclaw_ready && in.hinge_invalid_mask == 0 && live_faults_ == 0) enter(RobotState::kIdle);
       return;
     case RobotState::kReconfiguring:
       if (path_.running()) return;  // nothing moves before the path is known clear
+      ++reconfig_cycles_;
       if (all_settled()) {
+        push_event(ControllerEvent::kSettled, reconfig_cycles_);
         if (motion_active_) {
           enter(RobotState::kLocomoting);
-          push_event(ControllerEvent::kLocomotionStarted, 0);
           if (locomotion_twists_now(error_rad, twists)) drive(twists, out);
         } else {
           enter(RobotState::kIdle);
-          push_event(ControllerEvent::kReconfigured, 0);
         }
         return;
       }
@@ -455,7 +449,7 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
       for (uint8_t h = 0; h < kHingeCount; ++h) {
         if (absf(error_rad[h]) > config_.handback_rad) {
           enter(RobotState::kReconfiguring);
-          push_event(ControllerEvent::kHandBack, h);
+          push_event(ControllerEvent::kHandBack, h + 1u);
           if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
           return;
         }

@@ -16,6 +16,7 @@
 
 #include "kinematics.h"
 #include "params.h"
+#include "protocol_gen.h"
 #include "pid.h"
 #include "status.h"
 
@@ -24,48 +25,40 @@ namespace htetro {
 constexpr uint8_t kRoboclawCount = 8;       // controllers 0x80..0x87 on the bus
 constexpr uint8_t kRoboclawChannelCount = 2;
 
-enum class RobotState : uint8_t {
-  kBoot = 0,
-  kIdle = 1,
-  kReconfiguring = 2,
-  kLocomoting = 3,
-  kFault = 4,
-  kEstop = 5,
-};
+// The state machine's states, numbered as the protocol reports them.
+using RobotState = proto::RobotState;
 
-// Fault bits (faults()). Latched on entry to FAULT; clear() is refused while a
-// live one persists (docs/state_machine.md).
-constexpr uint16_t kFaultHinge1 = 1u << 0;    // hinge encoder 1 stale / implausible
-constexpr uint16_t kFaultHinge2 = 1u << 1;
-constexpr uint16_t kFaultHinge3 = 1u << 2;
-constexpr uint16_t kFaultRoboclaw = 1u << 3;  // a motor controller stopped answering
-constexpr uint16_t kFaultOverrun = 1u << 4;   // overrun_limit control cycles late in a row
-constexpr uint16_t kFaultConfig = 1u << 5;    // parameters inconsistent (wheel map not 1:1)
-constexpr uint16_t kFaultHingeMask = kFaultHinge1 | kFaultHinge2 | kFaultHinge3;
+// Fault bits use the protocol's numbering (proto::FaultBit) so telemetry carries
+// them as they are. Which ones persist (block clear) is in docs/state_machine.md.
+constexpr uint32_t fault_mask(proto::FaultBit bit) { return proto::mask_of(bit); }
+constexpr uint32_t kFaultHingeStaleMask = 0x7ul << static_cast<uint8_t>(proto::FaultBit::kHinge1Stale);
+constexpr uint32_t kFaultHingeJumpMask = 0x7ul << static_cast<uint8_t>(proto::FaultBit::kHinge1Implausible);
+constexpr uint32_t kFaultRoboclawMask = 0xFFul << static_cast<uint8_t>(proto::FaultBit::kRoboclaw80Missing);
+constexpr uint32_t kFaultHostTimeout = proto::mask_of(proto::FaultBit::kHostLinkTimeout);
+constexpr uint32_t kFaultOverrun = proto::mask_of(proto::FaultBit::kLoopOverrun);
+// Causes that clear() waits out: still there means still faulted.
+constexpr uint32_t kFaultPersistentMask = kFaultHingeStaleMask | kFaultRoboclawMask;
 
-// Things the host should hear about (the Firmware turns them into events).
+// Things the host should hear about beyond state and fault changes (which the
+// Firmware reports by comparing before and after).
 enum class ControllerEvent : uint8_t {
   kNone = 0,
-  kReconfigured = 1,       // every hinge settled at the target
-  kLocomotionStarted = 2,  // the selector handed over to locomotion
-  kHandBack = 3,           // a hinge error passed handback_rad while moving
-  kPathRefused = 4,        // the path to the target collides (detail: kCollision)
-  kHostTimeout = 5,        // motion stopped: no valid host frame in time
-  kFaultEntered = 6,       // detail: the fault bits (low byte)
-  kEstopEntered = 7,
-  kCleared = 8,
-  kBootDone = 9,
+  kSettled = 1,       // every hinge settled at the target; detail = cycles it took
+  kHandBack = 2,      // a hinge error passed handback_rad while moving; detail = hinge 1..3
+  kPathRefused = 3,   // the path to the target collides; detail = Status
+  kHostTimeout = 4,   // motion stopped: no valid host frame in time
 };
 
 struct EventRecord {
   ControllerEvent event;
-  uint8_t detail;
+  uint32_t detail;
 };
 
 // Everything the controller learns from the world in one cycle.
 struct ControllerInput {
   float theta_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};  // last accepted hinge angles
   uint8_t hinge_invalid_mask = 0;    // bit i: hinge i has no good, fresh reading
+  uint8_t hinge_jump_mask = 0;       // bit i: hinge i's last reading was an implausible jump
   bool roboclaw_ready = true;        // the start-up probe has finished
   uint8_t roboclaw_missing_mask = 0; // bit c: controller c not answering
   bool host_timeout = false;         // no valid host frame for host_timeout_ms
@@ -102,8 +95,8 @@ struct ControllerConfig {
   bool routes_ok = false;
 };
 
-// Fill `out` from the parameters; false when they are inconsistent (a wheel map
-// that is not one-to-one, a bad hinge order).
+// Fill `out` from the parameters; false when they cannot be used (the store's
+// checks make that impossible; the controller then commands zero).
 bool make_controller_config(const Params& params, ControllerConfig& out);
 
 // Walks the path the controller will take from `start` to `target`, a few
@@ -162,8 +155,8 @@ class Controller {
   void cycle(const ControllerInput& in, ControllerOutput& out);
 
   RobotState state() const { return state_; }
-  uint16_t faults() const { return faults_; }          // latched
-  uint16_t live_faults() const { return live_faults_; } // as of the last cycle
+  uint32_t faults() const { return faults_; }          // latched
+  uint32_t live_faults() const { return live_faults_; } // as of the last cycle
   bool has_target() const { return has_target_; }
   const float* target_rad() const { return target_rad_; }
   const float* theta_rad() const { return theta_rad_; }
@@ -186,7 +179,7 @@ class Controller {
 
   Status command_allowed() const;
   void enter(RobotState next);
-  void push_event(ControllerEvent event, uint8_t detail);
+  void push_event(ControllerEvent event, uint32_t detail);
   void drop_targets();
   void update_faults(const ControllerInput& in);
   void update_settle(const float error_rad[kHingeCount]);
@@ -202,8 +195,9 @@ class Controller {
 
   ControllerConfig config_;
   RobotState state_ = RobotState::kBoot;
-  uint16_t faults_ = 0;
-  uint16_t live_faults_ = 0;
+  uint32_t faults_ = 0;
+  uint32_t live_faults_ = 0;
+  uint32_t reconfig_cycles_ = 0;  // cycles since the present reconfiguration began
   uint16_t boot_cycles_ = 0;
 
   float theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};

@@ -2,46 +2,110 @@
 // the controller and the fixed-period control loop. The Arduino layer makes one
 // static instance and calls setup() once, then poll() forever; the native
 // simulator makes one per simulated robot. Nothing in here blocks.
+//
+// Timing of one control cycle (period loop_period_ms, from Board::micros()):
+//   read the hinge angles the encoder bus finished during the last cycle,
+//   run the controller, hand the 16 wheel speeds to the Roboclaw bus and start
+//   its cycle (command 37 to all 8, then speed reads), start the next encoder
+//   cycle, send telemetry if subscribed. The measured angles are therefore one
+//   cycle (66 ms) old when used; at the 0.09 rad/s rate cap that is 0.34 deg,
+//   a third of the encoders' 1 deg resolution.
 #pragma once
 
 #include <stdint.h>
 
 #include "app.h"
+#include "controller.h"
+#include "encoder_modbus.h"
 #include "hal.h"
+#include "hinge_encoder.h"
+#include "link.h"
+#include "params.h"
+#include "roboclaw.h"
 
 namespace htetro {
+
+constexpr uint8_t kFirmwareVersion[3] = {0, 1, 0};
 
 // Loop timing figures reported in telemetry.
 struct LoopStats {
   uint32_t exec_last_us = 0;   // execution time of the last control cycle
-  uint32_t exec_max_us = 0;    // worst execution time since boot (or last clear)
-  uint32_t overruns = 0;       // cycles that started a full period late or more
+  uint32_t exec_max_us = 0;    // worst execution time since boot
+  uint32_t overruns = 0;       // ticks missed (a cycle started a full period late)
   uint32_t cycles = 0;         // control cycles run since boot
+  uint8_t late_in_row = 0;     // consecutive late cycles (overrun_limit -> FAULT)
 };
 
-class Firmware : public App {
+class Firmware final : public App {
  public:
-  Firmware();
-
   // Once after reset: read the reset cause, load parameters (defaults when the
   // EEPROM is blank/corrupt, reported), begin the ports at the parameter bauds,
   // start the Roboclaw probe and the host link.
   void setup(Board& board);
 
   // One pass of the main loop: service the ports, run a control cycle when its
-  // period is due, feed the watchdog.
+  // period is due, use spare passes for the path check, feed the watchdog.
   void poll();
 
-  // Introspection for tests and the simulator (definitions in firmware.cpp).
-  uint8_t state() const;                 // a ControllerState value
+  // Introspection for tests and the simulator.
+  RobotState state() const { return controller_.state(); }
+  uint32_t faults() const;  // controller faults + reset/parameter/saturation flags
   const LoopStats& loop_stats() const { return loop_; }
+  const Controller& controller() const { return controller_; }
+  const Params& params() const { return params_; }
+  ParamLoad param_load_result() const { return param_load_; }
+  const RoboclawBus& roboclaw() const { return roboclaw_; }
+  const HingeEncoderBus& encoders() const { return encoders_; }
+  const Link& link() const { return link_; }
+  const ControllerOutput& last_output() const { return out_; }
 
-  // App (called by the link) is implemented in firmware.cpp.
+  // App: host commands and reports (called by the link).
+  Status set_shape(const float theta_rad[3]) override;
+  Status set_motion(float v_m_s, float phi_rad, float omega_rad_s) override;
+  Status stop() override;
+  Status estop() override;
+  Status clear_fault() override;
+  void fill_hello(proto::Hello& out) override;
+  void fill_telemetry(proto::Telemetry& out) override;
+  void fill_heartbeat(proto::Heartbeat& out) override;
+  uint8_t param_count() const override { return kParamCount; }
+  Status param_info(uint8_t index, proto::ParamInfo& out) override;
+  Status param_get(uint8_t index, float* value, proto::ParamType* type) override;
+  Status param_set(uint8_t index, float value, float* in_force) override;
+  Status param_save() override;
+  Status param_load() override;
+  Status param_reset() override;
 
  private:
+  void begin_buses(uint32_t now_us);
+  void begin_encoders();
+  void control_cycle(uint32_t now_us);
+  void update_timing(uint32_t now_us);
+  ControllerInput gather_input(uint32_t now_us) const;
+  void send_outputs(uint32_t now_us);
+  void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
+  void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);
+  uint32_t period_us() const;
+  bool moving() const;
+
   Board* board_ = nullptr;
+  Params params_;
+  ParamLoad param_load_ = ParamLoad::kBlank;
+  uint16_t params_seen_ = 0;        // Params::generation() the controller has
+  ResetCause reset_cause_ = ResetCause::kUnknown;
+  uint32_t info_flags_ = 0;         // watchdog reset / parameters defaulted, until cleared
+
+  Controller controller_;
+  ControllerOutput out_{};
+  RoboclawBus roboclaw_;
+  ModbusEncoderProtocol modbus_;
+  HingeEncoderBus encoders_;
+  Link link_;
+
   LoopStats loop_;
   uint32_t next_tick_us_ = 0;
+  RobotState reported_state_ = RobotState::kBoot;
+  uint32_t reported_faults_ = 0;
 };
 
 }  // namespace htetro

@@ -78,8 +78,12 @@ uint16_t param_table_hash() {
 }
 
 bool decode_wheel_map(float code, WheelRoute& out) {
-  if (!isfinite(code) || !is_integral(code) || code == 0.0f) return false;
-  const int32_t c = static_cast<int32_t>(fabsf(code));
+  if (!isfinite(code) || !is_integral(code)) return false;
+  if (code == 0.0f) {
+    out = WheelRoute{0, 0, 0};
+    return true;
+  }
+  const int32_t c = static_cast<int32_t>(fabsf(code));  // exact: integral and <= 72
   const int32_t controller = c / 10;
   const int32_t channel = c % 10;
   if (controller > 7 || channel < 1 || channel > 2) return false;
@@ -125,9 +129,20 @@ Status Params::validate(uint8_t id, float value) {
   return Status::kOk;
 }
 
+uint8_t Params::wheel_map_clash(uint8_t id, float code) const {
+  if (code == 0.0f) return kParamCount;
+  for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) {
+    if (w != id && fabsf(values_[w]) == fabsf(code)) return w;
+  }
+  return kParamCount;
+}
+
 Status Params::set(uint8_t id, float value) {
   const Status s = validate(id, value);
   if (s != Status::kOk) return s;
+  if (id >= kWheelMapB1W1 && id < kWheelMapB1W1 + 16 && wheel_map_clash(id, value) != kParamCount) {
+    return Status::kOutOfRange;  // two wheels on one motor output: unmap one first (code 0)
+  }
   if (values_[id] != value) {
     values_[id] = value;
     ++generation_;
@@ -175,6 +190,12 @@ ParamLoad Params::load(const Eeprom& eeprom) {
     if (validate(id, loaded[id]) != Status::kOk) return ParamLoad::kCorrupt;
   }
   memcpy(values_, loaded, sizeof(values_));
+  for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) {
+    if (wheel_map_clash(w, values_[w]) != kParamCount) {
+      reset_defaults();
+      return ParamLoad::kCorrupt;
+    }
+  }
   ++generation_;
   return ParamLoad::kLoaded;
 }

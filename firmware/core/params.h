@@ -32,7 +32,8 @@ enum ParamCheck : uint8_t {
   kCheckNone = 0,
   kCheckSign = 1,      // exactly -1 or +1 (hinge sides, directions)
   kCheckOrder = 2,     // three digits, a permutation of 1, 2, 3 (e.g. 123, 312)
-  kCheckWheelMap = 3,  // sign * (10 * controller + channel), controller 0..7, channel 1..2
+  kCheckWheelMap = 3,  // sign * (10 * controller + channel), controller 0..7, channel 1..2;
+                       // 0 = wheel not driven. No two wheels may share a (controller, channel).
 };
 
 constexpr float kPi = 3.14159265f;
@@ -41,7 +42,7 @@ constexpr float kPi = 3.14159265f;
 // characters, units at most 7. Changing a row changes the table hash, which
 // makes an EEPROM image of the old table load defaults (reported).
 #define HTETRO_WHEEL_MAP_ROW(X, b, w) \
-  X(kWheelMapB##b##W##w, "wheel_b" #b "w" #w, kI8, kCheckWheelMap, \
+  X(kWheelMapB##b##W##w, "wheel_b" #b "w" #w, kI8, kCheckWheelMap,    \
     ((b) - 1) * 20 + (((w) - 1) / 2) * 10 + ((w) - 1) % 2 + 1, -72, 72, "code")
 
 #define HTETRO_PARAM_TABLE(X)                                                        \
@@ -95,6 +96,8 @@ constexpr float kPi = 3.14159265f;
   X(kSimultaneous, "simultaneous", kBool, kCheckNone, 0, 0, 1, "bool")               \
   X(kMoveCorrect, "move_correct", kBool, kCheckNone, 0, 0, 1, "bool")                \
   X(kPathStepRad, "path_step_rad", kFloat, kCheckNone, 0.035f, 0.005f, 0.2f, "rad")  \
+  /* path samples checked inside the set-shape command (the rest between cycles) */  \
+  X(kPathInline, "path_inline", kU16, kCheckNone, 24, 0, 2000, "count")              \
   /* command limits */                                                               \
   X(kThetaMinRad, "theta_min_rad", kFloat, kCheckNone, 0, -3.2f, 3.2f, "rad")        \
   X(kThetaMaxRad, "theta_max_rad", kFloat, kCheckNone, kPi, -3.2f, 3.2f, "rad")      \
@@ -106,8 +109,8 @@ constexpr float kPi = 3.14159265f;
   X(kRcBudgetMs, "rc_budget_ms", kU16, kCheckNone, 50, 5, 1000, "ms")                \
   X(kRcFailsafeMs, "rc_failsafe_ms", kU16, kCheckNone, 500, 0, 25500, "ms")          \
   X(kRcMissLimit, "rc_miss_limit", kU8, kCheckNone, 3, 1, 100, "cycles")             \
-  /* telemetry: send every N control cycles after boot, 0 = until subscribed */      \
-  X(kTelemetryEvery, "tlm_every", kU8, kCheckNone, 0, 0, 255, "cycles")              \
+  /* host link: unsolicited heartbeat period (telemetry is subscribed by the host) */ \
+  X(kHeartbeatMs, "heartbeat_ms", kU16, kCheckNone, 1000, 0, 60000, "ms")            \
   /* wheel map: one per (block, wheel), see kCheckWheelMap */                        \
   HTETRO_WHEEL_MAP_ROW(X, 1, 1) HTETRO_WHEEL_MAP_ROW(X, 1, 2)                        \
   HTETRO_WHEEL_MAP_ROW(X, 1, 3) HTETRO_WHEEL_MAP_ROW(X, 1, 4)                        \
@@ -175,8 +178,11 @@ class Params {
   // the value is not finite (kNotFinite) or breaks the row's range or check
   // (kOutOfRange).
   Status set(uint8_t id, float value);
-  // Would `value` be accepted for `id`?
+  // Would `value` be accepted for `id` on its own (range and row check)?
   static Status validate(uint8_t id, float value);
+  // Index of another wheel mapped to the same (controller, channel) as `code`
+  // would be if given to wheel parameter `id`; kParamCount when none.
+  uint8_t wheel_map_clash(uint8_t id, float code) const;
 
   void reset_defaults();
   ParamLoad load(const Eeprom& eeprom);  // always leaves valid values in force
@@ -193,6 +199,7 @@ class Params {
 
 // Decoded wheel map entry (kCheckWheelMap): Roboclaw index 0..7 (address
 // 0x80 + index), channel 0 (M1) or 1 (M2), sign +1/-1.
+// sign 0: the wheel is not driven (code 0).
 struct WheelRoute {
   uint8_t controller;
   uint8_t channel;

@@ -1,0 +1,405 @@
+// The main loop and the App side of the host link. See firmware.h.
+#include "firmware.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "timeout.h"
+
+#ifndef HTETRO_BUILD_ID
+#define HTETRO_BUILD_ID 0ul  // the build system passes e.g. the commit hash prefix
+#endif
+
+namespace htetro {
+namespace {
+
+constexpr uint32_t kUsPerMs = 1000;
+constexpr uint32_t kMsPer100Ms = 100;
+// The path check uses the spare time between control cycles one sample a pass
+// (a sample is about 3 ms of soft float on the Mega), so the UARTs are serviced.
+constexpr uint16_t kPathSamplesPerPass = 1;
+
+uint32_t ms_param(const Params& p, ParamId id) { return static_cast<uint32_t>(p.get_int(id)); }
+
+int16_t saturate_i16(int32_t v) {
+  return static_cast<int16_t>(v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v));
+}
+
+proto::ParamType wire_type(ParamType t) {
+  switch (t) {
+    case ParamType::kFloat: return proto::ParamType::kFloat;
+    case ParamType::kBool: return proto::ParamType::kBool;
+    default: return proto::ParamType::kInt;
+  }
+}
+
+// NUL-padded copy of a NUL-terminated (or full) text of at most src_size chars.
+void copy_text(char* dst, size_t dst_size, const char* src, size_t src_size) {
+  size_t i = 0;
+  for (; i + 1 < dst_size && i < src_size && src[i] != '\0'; ++i) dst[i] = src[i];
+  for (; i < dst_size; ++i) dst[i] = '\0';
+}
+
+bool is_encoder_param(uint8_t id) { return id >= kEncCpr && id <= kEncStaleCycles; }
+
+}  // namespace
+
+// ---------------------------------------------------------------- start-up
+
+void Firmware::setup(Board& board) {
+  board_ = &board;
+  reset_cause_ = board.reset_cause();
+  if (reset_cause_ == ResetCause::kWatchdog) info_flags_ |= proto::mask_of(proto::FaultBit::kWatchdogReset);
+  param_load_ = params_.load(board.eeprom());
+  if (param_load_ != ParamLoad::kLoaded) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
+  controller_.configure(params_);
+  params_seen_ = params_.generation();
+
+  board.port(PortId::kHost).begin(static_cast<uint32_t>(params_.get_int(kHostBaud)));
+  board.port(PortId::kRoboclaw).begin(static_cast<uint32_t>(params_.get_int(kRoboclawBaud)));
+  board.port(PortId::kEncoder).begin(static_cast<uint32_t>(params_.get_int(kEncoderBaud)));
+
+  const uint32_t now_us = board.micros();
+  begin_buses(now_us);
+  link_.begin(board.port(PortId::kHost), *this);
+  link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
+  event(proto::EventCode::kBooted, proto::EventLevel::kInfo, static_cast<int32_t>(reset_cause_),
+        static_cast<int32_t>(param_table_hash()));
+  if (param_load_ != ParamLoad::kLoaded) {
+    event(proto::EventCode::kParamsDefaulted, proto::EventLevel::kWarning,
+          static_cast<int32_t>(Status::kStorageCorrupt), static_cast<int32_t>(param_load_));
+  }
+  next_tick_us_ = now_us + period_us();
+  board.feed_watchdog();
+}
+
+void Firmware::begin_buses(uint32_t now_us) {
+  RoboclawConfig rc;
+  rc.count = kRoboclawMax;
+  rc.baud = static_cast<uint32_t>(params_.get_int(kRoboclawBaud));
+  rc.reply_timeout_us = ms_param(params_, kRcTimeoutMs) * kUsPerMs;
+  rc.cycle_budget_us = ms_param(params_, kRcBudgetMs) * kUsPerMs;
+  rc.retries = static_cast<uint8_t>(params_.get_int(kRcRetries));
+  rc.fault_after_failures = static_cast<uint8_t>(params_.get_int(kRcMissLimit));
+  // Command 14 counts in 100 ms; round up so the motors never stop earlier than asked.
+  rc.serial_timeout_100ms =
+      static_cast<uint8_t>((ms_param(params_, kRcFailsafeMs) + kMsPer100Ms - 1) / kMsPer100Ms);
+  roboclaw_.begin(board_->port(PortId::kRoboclaw), rc);
+  roboclaw_.start_probe(now_us);
+  begin_encoders();
+}
+
+void Firmware::begin_encoders() {
+  const uint32_t cpr = static_cast<uint32_t>(params_.get_int(kEncCpr));
+  modbus_.configure(static_cast<uint16_t>(params_.get_int(kEncRegister)), cpr);
+  EncoderConfig ec;
+  const ParamId addr[kHingeCount] = {kEnc1Addr, kEnc2Addr, kEnc3Addr};
+  const ParamId zero[kHingeCount] = {kEnc1Zero, kEnc2Zero, kEnc3Zero};
+  const ParamId dir[kHingeCount] = {kEnc1Dir, kEnc2Dir, kEnc3Dir};
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    ec.address[h] = static_cast<uint8_t>(params_.get_int(addr[h]));
+    ec.zero_offset_counts[h] = params_.get_int(zero[h]);
+    ec.direction[h] = static_cast<int8_t>(params_.get_int(dir[h]));
+  }
+  ec.baud = static_cast<uint32_t>(params_.get_int(kEncoderBaud));
+  ec.counts_per_rev = cpr;
+  ec.reply_timeout_us = ms_param(params_, kEncTimeoutMs) * kUsPerMs;
+  ec.max_step_rad = params_.get(kEncMaxStepRad);
+  ec.stale_after_cycles = static_cast<uint8_t>(params_.get_int(kEncStaleCycles));
+  encoders_.begin(board_->port(PortId::kEncoder), modbus_, ec);
+}
+
+// ---------------------------------------------------------------- main loop
+
+uint32_t Firmware::period_us() const { return ms_param(params_, kLoopPeriodMs) * kUsPerMs; }
+
+bool Firmware::moving() const {
+  return state() == RobotState::kReconfiguring || state() == RobotState::kLocomoting;
+}
+
+void Firmware::poll() {
+  if (board_ == nullptr) return;
+  const uint32_t now_us = board_->micros();
+  link_.poll(now_us);
+  roboclaw_.poll(now_us);
+  encoders_.poll(now_us);
+  if (time_reached(now_us, next_tick_us_)) {
+    control_cycle(now_us);
+  } else if (controller_.checking_path()) {
+    const RobotState before = state();
+    controller_.background(kPathSamplesPerPass);
+    report_changes(now_us, before, faults());
+  }
+  board_->feed_watchdog();  // only here: a hung loop lets the watchdog reset the board
+}
+
+// Fixed period without drift: the next tick is the last tick plus the period.
+// When a whole period or more was missed, the missed ticks are skipped (not run
+// back to back) and counted as overruns.
+void Firmware::update_timing(uint32_t now_us) {
+  const uint32_t period = period_us();
+  const uint32_t late_us = now_us - next_tick_us_;
+  if (late_us >= period) {
+    const uint32_t missed = late_us / period;
+    loop_.overruns += missed;
+    next_tick_us_ += missed * period;
+    if (loop_.late_in_row < 0xFF) ++loop_.late_in_row;
+  } else {
+    loop_.late_in_row = 0;
+  }
+  next_tick_us_ += period;
+}
+
+ControllerInput Firmware::gather_input(uint32_t now_us) const {
+  ControllerInput in;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    in.theta_rad[h] = encoders_.angle_rad(h);
+    if (!encoders_.valid(h)) in.hinge_invalid_mask = static_cast<uint8_t>(in.hinge_invalid_mask | (1u << h));
+    if (encoders_.fault_bits(h) & kHingeFaultJump) {
+      in.hinge_jump_mask = static_cast<uint8_t>(in.hinge_jump_mask | (1u << h));
+    }
+  }
+  in.roboclaw_ready = roboclaw_.probe_done();
+  in.roboclaw_missing_mask = roboclaw_.missing_mask();
+  const uint32_t timeout_us = ms_param(params_, kHostTimeoutMs) * kUsPerMs;
+  in.host_timeout = link_.host_seen() && now_us - link_.last_valid_frame_us() > timeout_us;
+  const uint8_t limit = static_cast<uint8_t>(params_.get_int(kOverrunLimit));
+  in.overrun_fault = limit != 0 && loop_.late_in_row >= limit;
+  return in;
+}
+
+void Firmware::control_cycle(uint32_t now_us) {
+  const uint32_t start_us = board_->micros();
+  update_timing(now_us);
+  if (params_.generation() != params_seen_) {
+    controller_.configure(params_);
+    link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
+    params_seen_ = params_.generation();
+  }
+  const RobotState before = state();
+  const uint32_t faults_before = faults();
+  controller_.cycle(gather_input(now_us), out_);
+  send_outputs(now_us);
+  encoders_.start_cycle(now_us);
+  report_changes(now_us, before, faults_before);
+  link_.on_control_cycle(now_us);
+  ++loop_.cycles;
+  loop_.exec_last_us = board_->micros() - start_us;
+  if (loop_.exec_last_us > loop_.exec_max_us) loop_.exec_max_us = loop_.exec_last_us;
+}
+
+void Firmware::send_outputs(uint32_t now_us) {
+  // The controller zeroes the output outside RECONFIGURING/LOCOMOTING; the
+  // explicit stop makes FAULT/ESTOP independent of that.
+  if (!moving()) {
+    roboclaw_.stop_all();
+  } else {
+    roboclaw_.set_speeds(out_.speed_qpps);
+  }
+  roboclaw_.start_cycle(now_us);
+}
+
+void Firmware::event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1) {
+  link_.send_event(code, level, arg0, arg1, board_ != nullptr ? board_->micros() : 0);
+}
+
+void Firmware::report_changes(uint32_t now_us, RobotState before, uint32_t faults_before) {
+  const uint32_t raised = controller_.faults() & ~faults_before & ~info_flags_;
+  for (uint8_t bit = 0; bit < 32; ++bit) {
+    if (raised & (1ul << bit)) event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, bit, 0);
+  }
+  EventRecord e;
+  while (controller_.pop_event(e)) {
+    switch (e.event) {
+      case ControllerEvent::kSettled:
+        event(proto::EventCode::kSettled, proto::EventLevel::kInfo,
+              static_cast<int32_t>(e.detail * (period_us() / kUsPerMs)), 0);
+        break;
+      case ControllerEvent::kHandBack:
+        event(proto::EventCode::kLocomotionAborted, proto::EventLevel::kWarning,
+              static_cast<int32_t>(e.detail), 0);
+        break;
+      case ControllerEvent::kPathRefused:
+        event(proto::EventCode::kShapeRefused, proto::EventLevel::kError, static_cast<int32_t>(e.detail), 0);
+        break;
+      case ControllerEvent::kHostTimeout:
+        event(proto::EventCode::kHostTimeout, proto::EventLevel::kError,
+              static_cast<int32_t>((now_us - link_.last_valid_frame_us()) / kUsPerMs), 0);
+        break;
+      case ControllerEvent::kNone:
+        break;
+    }
+  }
+  if (state() != before) {
+    event(proto::EventCode::kStateChanged, proto::EventLevel::kInfo, static_cast<int32_t>(state()),
+          static_cast<int32_t>(before));
+  }
+  reported_state_ = state();
+  reported_faults_ = faults();
+}
+
+uint32_t Firmware::faults() const {
+  uint32_t f = controller_.faults() | info_flags_;
+  if (out_.scale < 1.0f) f |= proto::mask_of(proto::FaultBit::kWheelSaturated);
+  return f;
+}
+
+// ---------------------------------------------------------------- App: commands
+
+Status Firmware::set_shape(const float theta_rad[3]) {
+  const RobotState before = state();
+  const Status s = controller_.set_shape(theta_rad, static_cast<uint16_t>(params_.get_int(kPathInline)));
+  if (s == Status::kCollision) {
+    event(proto::EventCode::kShapeRefused, proto::EventLevel::kError, static_cast<int32_t>(s), 0);
+  }
+  if (board_ != nullptr) report_changes(board_->micros(), before, faults());
+  return s;
+}
+
+Status Firmware::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
+  const RobotState before = state();
+  const Status s = controller_.set_motion(v_m_s, phi_rad, omega_rad_s);
+  if (board_ != nullptr) report_changes(board_->micros(), before, faults());
+  return s;
+}
+
+Status Firmware::stop() {
+  const RobotState before = state();
+  const Status s = controller_.stop();
+  if (board_ != nullptr) report_changes(board_->micros(), before, faults());
+  return s;
+}
+
+Status Firmware::estop() {
+  const RobotState before = state();
+  roboclaw_.stop_all();  // the very next command 37 carries zeros
+  const Status s = controller_.estop();
+  if (before != RobotState::kEstop) event(proto::EventCode::kEstop, proto::EventLevel::kWarning, 0, 0);
+  if (board_ != nullptr) report_changes(board_->micros(), before, faults());
+  return s;
+}
+
+Status Firmware::clear_fault() {
+  const RobotState before = state();
+  const uint32_t cleared = faults();
+  encoders_.clear_faults();  // the next good reading is the new jump reference
+  const Status s = controller_.clear();
+  if (s == Status::kOk) {
+    info_flags_ = 0;
+    loop_.late_in_row = 0;
+    event(proto::EventCode::kFaultsCleared, proto::EventLevel::kInfo, static_cast<int32_t>(cleared), 0);
+  }
+  if (board_ != nullptr) report_changes(board_->micros(), before, faults());
+  return s;
+}
+
+// ---------------------------------------------------------------- App: reports
+
+void Firmware::fill_hello(proto::Hello& out) {
+  for (uint8_t i = 0; i < 3; ++i) out.fw_version[i] = kFirmwareVersion[i];
+  out.build_id = static_cast<uint32_t>(HTETRO_BUILD_ID);
+  out.param_table_hash = param_table_hash();
+  out.reset_cause = static_cast<uint8_t>(reset_cause_);
+  out.state = static_cast<uint8_t>(state());
+  out.param_count = kParamCount;
+  out.control_period_us = period_us();
+}
+
+void Firmware::fill_heartbeat(proto::Heartbeat& out) {
+  out.time_us = board_ != nullptr ? board_->micros() : 0;
+  out.state = static_cast<uint8_t>(state());
+  out.faults = faults();
+}
+
+void Firmware::fill_telemetry(proto::Telemetry& out) {
+  out.time_us = board_ != nullptr ? board_->micros() : 0;
+  out.cycle = loop_.cycles;
+  out.state = static_cast<uint8_t>(state());
+  out.faults = faults();
+  const ControllerConfig& cfg = controller_.config();
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    out.theta_rad[h] = controller_.theta_rad()[h];
+    out.theta_target_rad[h] = controller_.has_target() ? controller_.target_rad()[h] : out.theta_rad[h];
+  }
+  // Block 1 in its own frame: the locomotion command (it never moves while reconfiguring).
+  const bool loco = state() == RobotState::kLocomoting;
+  out.block1_twist_cmd[0] = loco ? controller_.motion_v_m_s() * static_cast<float>(cosf(controller_.motion_phi_rad())) : 0.0f;
+  out.block1_twist_cmd[1] = loco ? controller_.motion_v_m_s() * static_cast<float>(sinf(controller_.motion_phi_rad())) : 0.0f;
+  out.block1_twist_cmd[2] = loco ? controller_.motion_omega_rad_s() : 0.0f;
+  // Both wheel arrays in the wheel's own sense (wiring sign taken out), block-major.
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    const WheelRoute& r = cfg.route[w];
+    out.wheel_cmd_qpps[w] = saturate_i16(wheel_rad_s_to_qpps(out_.wheel_rad_s[w], cfg.wheel_cpr, 1));
+    out.wheel_meas_qpps[w] =
+        r.sign == 0 ? 0 : saturate_i16(r.sign * roboclaw_.measured_qpps(r.controller, r.channel));
+  }
+  out.loop_last_us = loop_.exec_last_us;
+  out.loop_max_us = loop_.exec_max_us;
+  out.overruns = loop_.overruns;
+  const BusStats* bus[2] = {&roboclaw_.stats(), &encoders_.stats()};
+  for (uint8_t b = 0; b < 2; ++b) {
+    out.bus_transactions[b] = bus[b]->transactions;
+    out.bus_crc_errors[b] = bus[b]->crc_errors;
+    out.bus_timeouts[b] = bus[b]->timeouts;
+  }
+}
+
+// ---------------------------------------------------------------- App: parameters
+
+Status Firmware::param_info(uint8_t index, proto::ParamInfo& out) {
+  ParamInfo row;
+  if (!htetro::param_info(index, row)) return Status::kNoSuchItem;
+  out.type = static_cast<uint8_t>(wire_type(row.type));
+  out.value = params_.get(static_cast<ParamId>(index));
+  out.default_value = row.def;
+  out.min_value = row.min;
+  out.max_value = row.max;
+  copy_text(out.name, sizeof(out.name), row.name, sizeof(row.name));
+  copy_text(out.unit, sizeof(out.unit), row.unit, sizeof(row.unit));
+  return Status::kOk;
+}
+
+Status Firmware::param_get(uint8_t index, float* value, proto::ParamType* type) {
+  ParamInfo row;
+  if (!htetro::param_info(index, row)) return Status::kNoSuchItem;
+  *value = params_.get(static_cast<ParamId>(index));
+  *type = wire_type(row.type);
+  return Status::kOk;
+}
+
+Status Firmware::param_set(uint8_t index, float value, float* in_force) {
+  // Recalibrating an encoder under a moving robot would make the hinges jump.
+  if (is_encoder_param(index) && moving()) return Status::kBusy;
+  const Status s = params_.set(index, value);
+  if (s != Status::kOk) return s;
+  *in_force = params_.get(static_cast<ParamId>(index));
+  if (is_encoder_param(index)) begin_encoders();
+  return Status::kOk;
+}
+
+Status Firmware::param_save() {
+  if (board_ == nullptr) return Status::kBusy;
+  const Status s = params_.save(board_->eeprom());
+  if (s == Status::kOk) event(proto::EventCode::kParamsSaved, proto::EventLevel::kInfo, 0, 0);
+  return s;
+}
+
+Status Firmware::param_load() {
+  if (board_ == nullptr) return Status::kBusy;
+  if (moving()) return Status::kBusy;
+  Params loaded;
+  if (loaded.load(board_->eeprom()) != ParamLoad::kLoaded) return Status::kStorageCorrupt;
+  for (uint8_t id = 0; id < kParamCount; ++id) params_.set(id, loaded.get(static_cast<ParamId>(id)));
+  begin_encoders();
+  event(proto::EventCode::kParamsLoaded, proto::EventLevel::kInfo, 0, 0);
+  return Status::kOk;
+}
+
+Status Firmware::param_reset() {
+  if (moving()) return Status::kBusy;
+  params_.reset_defaults();
+  begin_encoders();
+  return Status::kOk;
+}
+
+}  // namespace htetro
