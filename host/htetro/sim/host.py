@@ -1,0 +1,122 @@
+"""A host on simulated time: drives the firmware through its USB port with the project's own link code.
+
+Frames are built and parsed by :mod:`htetro._link` (COBS, CRC, sequence numbers) and messages by
+:mod:`htetro._protocol`; only the clock differs from :class:`htetro.Robot`: waiting, retransmission and
+heartbeats run on the world's simulated time, so a scenario is deterministic and as fast as the CPU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from .. import _protocol as p
+from .._link import FrameDecoder, encode_frame
+from .world import World
+
+
+class SimHostError(RuntimeError):
+    """The firmware refused a command, or did not answer it in time."""
+
+
+@dataclass
+class TelemetrySample:
+    t_s: float          # simulated time the frame finished arriving
+    msg: p.Telemetry
+
+
+@dataclass
+class HostLog:
+    telemetry: list[TelemetrySample] = field(default_factory=list)
+    events: list[tuple[float, p.Event]] = field(default_factory=list)
+    hellos: list[p.Hello] = field(default_factory=list)
+    decode_errors: int = 0
+
+
+class SimHost:
+    def __init__(self, world: World, *, heartbeat_s: float = 0.2, retransmit_s: float = 0.1) -> None:
+        self.world = world
+        self.heartbeat_s = heartbeat_s
+        self.retransmit_s = retransmit_s
+        self.log = HostLog()
+        self._decoder = FrameDecoder()
+        self._seq = 0
+        self._replies: dict[int, p.Message] = {}
+        self._last_sent_s = -1.0
+        self.last_state: int | None = None
+        self.last_faults = 0
+        world.on_host_bytes = self._on_bytes
+
+    # ---- receiving ----
+    def _on_bytes(self, items: list[tuple[float, int]]) -> None:
+        frames = self._decoder.feed(bytes(b for _, b in items))
+        self.log.decode_errors = self._decoder.errors
+        t = items[-1][0]
+        for _seq, msg_id, payload in frames:
+            try:
+                msg = p.decode_payload(msg_id, payload)
+            except p.ProtocolError:
+                self.log.decode_errors += 1
+                continue
+            if isinstance(msg, p.Telemetry):
+                self.log.telemetry.append(TelemetrySample(t, msg))
+                self.last_state, self.last_faults = msg.state, msg.faults
+            elif isinstance(msg, p.Heartbeat):
+                self.last_state, self.last_faults = msg.state, msg.faults
+            elif isinstance(msg, p.Event):
+                self.log.events.append((t, msg))
+            elif isinstance(msg, p.Hello):
+                self.log.hellos.append(msg)
+                self.last_state = msg.state
+                if msg.re_seq:
+                    self._replies[msg.re_seq] = msg
+            else:
+                re_seq = getattr(msg, "re_seq", None)
+                if re_seq is not None:
+                    self._replies[re_seq] = msg
+
+    # ---- sending ----
+    def _send(self, seq: int, msg: p.Message) -> None:
+        self.world.write_host(encode_frame(seq, msg))
+        self._last_sent_s = self.world.now_s()
+
+    def request(self, msg: p.Message, timeout_s: float = 2.0) -> p.Message:
+        """Send a command or query and run the world until its answer; raises on nack or timeout."""
+        self._seq = self._seq % 255 + 1  # 1..255: 0 is the firmware's unsolicited hello
+        seq = self._seq
+        self._replies.pop(seq, None)
+        world = self.world
+        deadline = world.now_s() + timeout_s
+        while True:
+            self._send(seq, msg)
+            resend_at = min(deadline, world.now_s() + self.retransmit_s)
+            world.run_until(resend_at, stop=lambda: seq in self._replies)
+            reply = self._replies.pop(seq, None)
+            if reply is not None:
+                if isinstance(reply, p.Nack):
+                    reason = p.describe("NackReason", reply.reason)
+                    raise SimHostError(f"{msg.NAME} refused: {reason} (detail {reply.detail})")
+                return reply
+            if world.now_s() >= deadline - 1e-9:
+                raise SimHostError(f"{msg.NAME}: no answer within {timeout_s} s of simulated time")
+
+    def connect(self, telemetry_every_cycles: int = 1) -> p.Hello:
+        hello = self.request(p.HelloReq(protocol_hash=p.PROTOCOL_HASH))
+        assert isinstance(hello, p.Hello)
+        if telemetry_every_cycles:
+            self.request(p.TelemetrySubscribe(period_cycles=telemetry_every_cycles))
+        return hello
+
+    def run(self, duration_s: float, until: Callable[[], bool] | None = None) -> float:
+        """Let the world run for ``duration_s`` (or until ``until()``), sending heartbeats as a host must."""
+        world = self.world
+        end = world.now_s() + duration_s
+        while world.now_s() < end - 1e-9:
+            beat_at = self._last_sent_s + self.heartbeat_s
+            if world.now_s() >= beat_at - 1e-9:
+                self.request(p.HostHeartbeat())
+                continue
+            world.run_until(min(end, beat_at), stop=until)
+            if until is not None and until():
+                break
+        return world.now_s()

@@ -1,0 +1,169 @@
+"""A pyserial-like port whose far end is a whole simulated robot (the firmware's USB port).
+
+Two clocks are possible:
+
+- ``speed=1.0`` (default) or any positive factor: a background thread runs the world at that many
+  simulated seconds per wall second, so a host that keeps time by the wall clock (heartbeats,
+  timeouts) sees a robot that behaves like the real one. ``.timeout`` is wall seconds.
+- ``speed=None``: no thread; the world runs only inside ``read()``, as far as needed to produce the
+  bytes asked for or until ``.timeout`` *simulated* seconds have passed. Fully deterministic.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import IO, Any
+
+from .config import PlantConfig, load_plant_config
+from .fut import FirmwareUnderTest
+from .world import World
+
+_SLICE_S = 0.005  # simulated time the background thread runs between looks at the wall clock
+
+
+class SimSerialPort:
+    def __init__(self, *, plant: str | None = None, seed: int | None = None, avr: bool = False,
+                 speed: float | None = 1.0, timeout: float | None = None,
+                 capture: IO[str] | None = None, cfg: PlantConfig | None = None,
+                 fut: FirmwareUnderTest | None = None, **_ignored: Any) -> None:
+        if cfg is None:
+            cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
+        if speed is not None and not speed > 0:
+            raise ValueError(f"speed must be a positive factor or None, got {speed!r}")
+        self.world = World(cfg, fut=fut, avr=avr, capture=capture)
+        self.timeout = timeout
+        self.write_timeout: float | None = None
+        self.port = "sim"
+        self.name = "sim"
+        self.is_open = True
+        self._speed = speed
+        self._rx = bytearray()
+        self._tx: list[bytes] = []
+        self._cond = threading.Condition()
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        if speed is not None:
+            self._thread = threading.Thread(target=self._run, name="htetro-sim", daemon=True)
+            self._thread.start()
+
+    # ---- background clock ----
+    def _run(self) -> None:
+        world = self.world
+        assert self._speed is not None
+        wall0 = time.monotonic()
+        sim0 = world.now_s()
+        try:
+            while True:
+                with self._cond:
+                    if not self.is_open:
+                        return
+                    pending, self._tx = self._tx, []
+                for chunk in pending:
+                    world.write_host(chunk)
+                target = world.now_s() + _SLICE_S
+                world.run_until(target)
+                got = world.take_host()
+                if got:
+                    with self._cond:
+                        self._rx.extend(got)
+                        self._cond.notify_all()
+                ahead = (target - sim0) / self._speed - (time.monotonic() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+        except BaseException as exc:  # surfaced to the reader instead of dying silently
+            with self._cond:
+                self._error = exc
+                self._cond.notify_all()
+
+    def _check(self) -> None:
+        if not self.is_open:
+            raise OSError("the simulated port is closed")
+        if self._error is not None:
+            raise OSError(f"the simulated robot stopped: {self._error!r}") from self._error
+
+    # ---- pyserial surface ----
+    @property
+    def in_waiting(self) -> int:
+        if self._thread is None:
+            self._pump(0.0)
+        with self._cond:
+            return len(self._rx)
+
+    def read(self, size: int = 1) -> bytes:
+        self._check()
+        if self._thread is None:
+            self._pump_until(size)
+        else:
+            deadline = None if self.timeout is None else time.monotonic() + self.timeout
+            with self._cond:
+                while len(self._rx) < size and self._error is None and self.is_open:
+                    left = None if deadline is None else deadline - time.monotonic()
+                    if left is not None and left <= 0:
+                        break
+                    self._cond.wait(left)
+        with self._cond:
+            out = bytes(self._rx[:size])
+            del self._rx[:size]
+        if not out:
+            self._check()
+        return out
+
+    def read_all(self) -> bytes:
+        return self.read(self.in_waiting)
+
+    def write(self, data: bytes) -> int:
+        self._check()
+        data = bytes(data)
+        if self._thread is None:
+            self.world.write_host(data)
+        else:
+            with self._cond:
+                self._tx.append(data)
+        return len(data)
+
+    def flush(self) -> None:
+        self._check()
+
+    def reset_input_buffer(self) -> None:
+        with self._cond:
+            self._rx.clear()
+
+    def reset_output_buffer(self) -> None:
+        with self._cond:
+            self._tx.clear()
+
+    def close(self) -> None:
+        with self._cond:
+            if not self.is_open:
+                return
+            self.is_open = False
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self.world.close()
+
+    def __enter__(self) -> SimSerialPort:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- stepped clock ----
+    def _pump(self, sim_s: float) -> None:
+        world = self.world
+        world.run_until(world.now_s() + sim_s)
+        self._rx.extend(world.take_host())
+
+    def _pump_until(self, size: int) -> None:
+        world = self.world
+        limit = None if self.timeout is None else world.now_s() + self.timeout
+        self._rx.extend(world.take_host())
+        while len(self._rx) < size:
+            step_end = world.now_s() + _SLICE_S
+            if limit is not None:
+                if world.now_s() >= limit:
+                    return
+                step_end = min(step_end, limit)
+            world.run_until(step_end, stop=lambda: bool(world.host_rx))
+            self._rx.extend(world.take_host())

@@ -1,0 +1,185 @@
+"""Runs one scenario on a fresh simulated robot and measures it the way the paper does.
+
+Figures (all from the plant's true state, not from what the firmware believes):
+
+- ``final_deg``: hinge angles when the firmware reports the shape settled;
+- ``rmse_deg``: root mean square over the three hinges of final minus target;
+- ``block1_drift_m``: how far block 1's centre moved from where it started while reconfiguring;
+- ``reconfig_time_s``: set-shape command to the firmware's "settled" event;
+- ``max_dev_deg``: the largest |hinge - target| while moving (locomotion only);
+- ``path_error_m``: the largest distance, over the motion, between a block centre and where the commanded
+  rigid motion from the start of the motion puts it (locomotion only).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+import numpy as np
+
+from .. import _protocol as p
+from .config import PlantConfig, load_plant_config
+from .host import SimHost, SimHostError
+from .plant import rigid_motion
+from .scenarios import Scenario
+from .world import World
+
+BOOT_WAIT_S = 1.0             # the Roboclaw probe and first encoder reads
+SETTLE_TIMEOUT_S = 150.0      # a 180 deg move at 0.09 rad/s takes 35 s per hinge
+AFTER_STOP_S = 0.5
+
+
+@dataclass
+class CaseResult:
+    name: str
+    kind: str
+    target_deg: list[float]
+    final_deg: list[float] | None = None
+    rmse_deg: float | None = None
+    max_dev_deg: float | None = None
+    block1_drift_m: float | None = None
+    reconfig_time_s: float | None = None
+    path_error_m: float | None = None
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    ok: bool = True
+    error: str | None = None
+    handbacks: int = 0
+    # Traces for the plots (not in report.json).
+    t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    theta_deg: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    centres: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 2)))
+    t_cmd_s: float = 0.0
+    t_settled_s: float | None = None
+    t_motion_s: float | None = None
+    t_motion_end_s: float | None = None
+    expected_centres: np.ndarray | None = None   # (n, 4, 2) over the motion samples
+    tlm_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tlm_theta_deg: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def report(self) -> dict[str, Any]:
+        def r(x: float | None, nd: int) -> float | None:
+            return None if x is None else round(float(x), nd)
+
+        return {"name": self.name, "final_deg": None if self.final_deg is None else [round(v, 2) for v in
+                                                                                      self.final_deg],
+                "rmse_deg": r(self.rmse_deg, 3), "max_dev_deg": r(self.max_dev_deg, 3),
+                "block1_drift_m": r(self.block1_drift_m, 4), "reconfig_time_s": r(self.reconfig_time_s, 2),
+                "path_error_m": r(self.path_error_m, 4)}
+
+
+def _settled(host: SimHost, since: int) -> bool:
+    return any(e.code == p.EventCode.SETTLED for _, e in host.log.events[since:])
+
+
+def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = False,
+                 capture: IO[str] | None = None, trace_every: int = 5) -> CaseResult:
+    base = cfg if cfg is not None else load_plant_config()
+    world = World(base.replace(start_theta_deg=sc.start_deg), avr=avr, capture=capture,
+                  trace_every=trace_every)
+    res = CaseResult(sc.name, sc.kind, list(sc.shape_deg))
+    wall0 = time.perf_counter()
+    try:
+        _run(sc, world, res)
+    except SimHostError as exc:
+        res.ok = False
+        res.error = str(exc)
+    finally:
+        res.sim_s = world.now_s()
+        res.wall_s = time.perf_counter() - wall0
+        tr = world.trace
+        res.t_s, res.theta_deg, res.centres = tr.times(), tr.thetas_deg(), tr.centres()
+        world.close()
+    return res
+
+
+def _run(sc: Scenario, world: World, res: CaseResult) -> None:
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=1)
+    host.run(BOOT_WAIT_S)
+    target = np.array(sc.shape_deg)
+    start_xy = world.plant.pose[:2].copy()
+    drift = 0.0
+
+    def track_drift() -> bool:
+        nonlocal drift
+        drift = max(drift, float(np.hypot(*(world.plant.pose[:2] - start_xy))))
+        return _settled(host, n_events)
+
+    n_events = len(host.log.events)
+    res.t_cmd_s = world.now_s()
+    host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in sc.shape_deg)))
+    host.run(SETTLE_TIMEOUT_S, until=track_drift)
+    if not _settled(host, n_events):
+        res.ok = False
+        res.error = f"not settled within {SETTLE_TIMEOUT_S} s (state {host.last_state}, faults {host.last_faults:#x})"
+    res.t_settled_s = world.now_s()
+    res.reconfig_time_s = res.t_settled_s - res.t_cmd_s
+    final = np.degrees(world.plant.theta)
+    res.final_deg = [float(v) for v in final]
+    res.rmse_deg = float(math.sqrt(float(np.mean((final - target) ** 2))))
+    res.block1_drift_m = drift
+
+    m = sc.motion
+    if m is not None:
+        pose0 = world.plant.pose.copy()
+        cp0 = world.plant.chain()
+        # Block centres in block 1's frame at the start: the rigid body the command should carry.
+        c0, s0 = math.cos(pose0[2]), math.sin(pose0[2])
+        rel = (cp0.centres - pose0[:2]) @ np.array([[c0, -s0], [s0, c0]])
+        max_dev = 0.0
+        path_err = 0.0
+
+        def watch() -> bool:
+            nonlocal max_dev, path_err
+            max_dev = max(max_dev, float(np.degrees(np.abs(world.plant.theta - np.radians(target))).max()))
+            tt = world.now_s() - t0
+            pose = rigid_motion(pose0, m.v, m.phi, m.omega, tt)
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            expected = rel @ np.array([[c, s], [-s, c]]) + pose[:2]
+            path_err = max(path_err, float(np.hypot(*(world.plant.chain().centres - expected).T).max()))
+            return False
+
+        n_events = len(host.log.events)
+        host.request(p.SetMotion(v_m_s=m.v, phi_rad=m.phi, omega_rad_s=m.omega))
+        t0 = world.now_s()
+        res.t_motion_s = t0
+        _run_watched(host, m.duration_s, watch)
+        res.t_motion_end_s = world.now_s()
+        host.request(p.Stop())
+        res.handbacks = sum(1 for _, e in host.log.events[n_events:] if e.code == p.EventCode.LOCOMOTION_ABORTED)
+        res.max_dev_deg = max_dev
+        res.path_error_m = path_err
+        host.run(AFTER_STOP_S)
+        res.expected_centres = _expected(res, world, rel, pose0, m.v, m.phi, m.omega)
+    else:
+        host.run(AFTER_STOP_S)
+    tl = host.log.telemetry
+    res.tlm_t_s = np.array([s.t_s for s in tl])
+    res.tlm_theta_deg = np.degrees(np.array([s.msg.theta_rad for s in tl])).reshape(-1, 3)
+
+
+def _run_watched(host: SimHost, duration_s: float, watch: Any) -> None:
+    """host.run with ``watch`` called at every plant sample (cheap enough: a few per control cycle)."""
+    world = host.world
+    end = world.now_s() + duration_s
+    step = world.cfg.plant_step_s * 2
+    while world.now_s() < end - 1e-9:
+        host.run(min(step, end - world.now_s()))
+        watch()
+
+
+def _expected(res: CaseResult, world: World, rel: np.ndarray, pose0: np.ndarray, v: float, phi: float,
+              omega: float) -> np.ndarray:
+    assert res.t_motion_s is not None and res.t_motion_end_s is not None
+    times = world.trace.times()
+    out = np.full((len(times), 4, 2), np.nan)
+    for k, t in enumerate(times):
+        if res.t_motion_s <= t <= res.t_motion_end_s:
+            pose = rigid_motion(pose0, v, phi, omega, t - res.t_motion_s)
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            out[k] = rel @ np.array([[c, s], [-s, c]]) + pose[:2]
+    return out
