@@ -193,6 +193,37 @@ def cpp_message(m: dict[str, Any]) -> list[str]:
     return out
 
 
+def cpp_reflection(msgs: list[dict[str, Any]]) -> list[str]:
+    out = [
+        "// Field-by-field access for tests and tools (templates: nothing of this reaches the AVR",
+        "// image unless used). v.scalar(name, ref), v.array(name, ptr, count), v.text(name, ptr, count).",
+    ]
+    for m in msgs:
+        sname = camel(m["name"])
+        if not m["fields"]:
+            out.append(f"template <class V> void visit_fields({sname}& /*m*/, V& /*v*/) {{}}")
+            continue
+        out.append(f"template <class V> void visit_fields({sname}& m, V& v) {{")
+        for f in m["fields"]:
+            if f["type"] == "char":
+                out.append(f'  v.text("{f["name"]}", m.{f["name"]}, {f["count"]});')
+            elif "count" in f:
+                out.append(f'  v.array("{f["name"]}", m.{f["name"]}, {f["count"]});')
+            else:
+                out.append(f'  v.scalar("{f["name"]}", m.{f["name"]});')
+        out.append("}")
+    out += [
+        "",
+        "// Calls f(message) with a default-constructed message of the type named by id; false if none.",
+        "template <class F> bool with_message_type(uint8_t id, F&& f) {",
+        "  switch (id) {",
+    ]
+    for m in msgs:
+        out.append(f"    case 0x{m['id']:02X}: {{ {camel(m['name'])} m; f(m); return true; }}")
+    out += ["    default: return false;", "  }", "}", ""]
+    return out
+
+
 CPP_PRIMITIVES = """\
 // Byte sink the encoders write a payload into (the link streams it through CRC and COBS, no copy).
 class Sink {
@@ -292,6 +323,7 @@ def gen_cpp(d: dict[str, Any], h: int) -> str:
     out.append(CPP_PRIMITIVES)
     for m in msgs:
         out += [*cpp_message(m), ""]
+    out += cpp_reflection(msgs)
     out += ["}  // namespace proto", "}  // namespace htetro", ""]
     return "\n".join(out)
 

@@ -686,5 +686,143 @@ inline bool decode(const uint8_t* p, size_t n, Event& m) {
   return true;
 }
 
+// Field-by-field access for tests and tools (templates: nothing of this reaches the AVR
+// image unless used). v.scalar(name, ref), v.array(name, ptr, count), v.text(name, ptr, count).
+template <class V> void visit_fields(HelloReq& m, V& v) {
+  v.scalar("protocol_hash", m.protocol_hash);
+}
+template <class V> void visit_fields(SetShape& m, V& v) {
+  v.array("theta_rad", m.theta_rad, 3);
+}
+template <class V> void visit_fields(SetMotion& m, V& v) {
+  v.scalar("v_m_s", m.v_m_s);
+  v.scalar("phi_rad", m.phi_rad);
+  v.scalar("omega_rad_s", m.omega_rad_s);
+}
+template <class V> void visit_fields(Stop& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(Estop& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(ClearFault& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(HostHeartbeat& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(TelemetrySubscribe& m, V& v) {
+  v.scalar("period_cycles", m.period_cycles);
+}
+template <class V> void visit_fields(ParamInfoReq& m, V& v) {
+  v.scalar("index", m.index);
+}
+template <class V> void visit_fields(ParamGet& m, V& v) {
+  v.scalar("index", m.index);
+}
+template <class V> void visit_fields(ParamSet& m, V& v) {
+  v.scalar("index", m.index);
+  v.scalar("value", m.value);
+}
+template <class V> void visit_fields(ParamSave& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(ParamLoad& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(ParamReset& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(Hello& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("protocol_hash", m.protocol_hash);
+  v.array("fw_version", m.fw_version, 3);
+  v.scalar("build_id", m.build_id);
+  v.scalar("param_table_hash", m.param_table_hash);
+  v.scalar("reset_cause", m.reset_cause);
+  v.scalar("state", m.state);
+  v.scalar("param_count", m.param_count);
+  v.scalar("max_payload", m.max_payload);
+  v.scalar("control_period_us", m.control_period_us);
+}
+template <class V> void visit_fields(Ack& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("msg_id", m.msg_id);
+}
+template <class V> void visit_fields(Nack& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("msg_id", m.msg_id);
+  v.scalar("reason", m.reason);
+  v.scalar("detail", m.detail);
+}
+template <class V> void visit_fields(ParamInfo& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("index", m.index);
+  v.scalar("count", m.count);
+  v.scalar("type", m.type);
+  v.scalar("value", m.value);
+  v.scalar("default_value", m.default_value);
+  v.scalar("min_value", m.min_value);
+  v.scalar("max_value", m.max_value);
+  v.text("name", m.name, 24);
+  v.text("unit", m.unit, 8);
+}
+template <class V> void visit_fields(ParamValue& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("index", m.index);
+  v.scalar("type", m.type);
+  v.scalar("value", m.value);
+}
+template <class V> void visit_fields(Telemetry& m, V& v) {
+  v.scalar("time_us", m.time_us);
+  v.scalar("cycle", m.cycle);
+  v.scalar("state", m.state);
+  v.scalar("faults", m.faults);
+  v.array("theta_rad", m.theta_rad, 3);
+  v.array("theta_target_rad", m.theta_target_rad, 3);
+  v.array("block1_twist_cmd", m.block1_twist_cmd, 3);
+  v.array("wheel_cmd_qpps", m.wheel_cmd_qpps, 16);
+  v.array("wheel_meas_qpps", m.wheel_meas_qpps, 16);
+  v.scalar("loop_last_us", m.loop_last_us);
+  v.scalar("loop_max_us", m.loop_max_us);
+  v.scalar("overruns", m.overruns);
+  v.array("bus_transactions", m.bus_transactions, 2);
+  v.array("bus_crc_errors", m.bus_crc_errors, 2);
+  v.array("bus_timeouts", m.bus_timeouts, 2);
+  v.scalar("link_rx_frames", m.link_rx_frames);
+  v.scalar("link_rx_errors", m.link_rx_errors);
+  v.scalar("link_rx_duplicates", m.link_rx_duplicates);
+  v.scalar("link_tx_frames", m.link_tx_frames);
+  v.scalar("link_tx_dropped", m.link_tx_dropped);
+  v.scalar("link_rx_overruns", m.link_rx_overruns);
+}
+template <class V> void visit_fields(Heartbeat& m, V& v) {
+  v.scalar("time_us", m.time_us);
+  v.scalar("state", m.state);
+  v.scalar("faults", m.faults);
+}
+template <class V> void visit_fields(Event& m, V& v) {
+  v.scalar("time_us", m.time_us);
+  v.scalar("code", m.code);
+  v.scalar("level", m.level);
+  v.scalar("arg0", m.arg0);
+  v.scalar("arg1", m.arg1);
+}
+
+// Calls f(message) with a default-constructed message of the type named by id; false if none.
+template <class F> bool with_message_type(uint8_t id, F&& f) {
+  switch (id) {
+    case 0x01: { HelloReq m; f(m); return true; }
+    case 0x10: { SetShape m; f(m); return true; }
+    case 0x11: { SetMotion m; f(m); return true; }
+    case 0x12: { Stop m; f(m); return true; }
+    case 0x13: { Estop m; f(m); return true; }
+    case 0x14: { ClearFault m; f(m); return true; }
+    case 0x15: { HostHeartbeat m; f(m); return true; }
+    case 0x16: { TelemetrySubscribe m; f(m); return true; }
+    case 0x20: { ParamInfoReq m; f(m); return true; }
+    case 0x21: { ParamGet m; f(m); return true; }
+    case 0x22: { ParamSet m; f(m); return true; }
+    case 0x23: { ParamSave m; f(m); return true; }
+    case 0x24: { ParamLoad m; f(m); return true; }
+    case 0x25: { ParamReset m; f(m); return true; }
+    case 0x81: { Hello m; f(m); return true; }
+    case 0x82: { Ack m; f(m); return true; }
+    case 0x83: { Nack m; f(m); return true; }
+    case 0x84: { ParamInfo m; f(m); return true; }
+    case 0x85: { ParamValue m; f(m); return true; }
+    case 0x90: { Telemetry m; f(m); return true; }
+    case 0x91: { Heartbeat m; f(m); return true; }
+    case 0x92: { Event m; f(m); return true; }
+    default: return false;
+  }
+}
+
 }  // namespace proto
 }  // namespace htetro

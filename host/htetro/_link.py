@@ -1,0 +1,343 @@
+"""Host side of the link: COBS framing, CRC-16/CCITT-FALSE, sequence numbers, retransmission of
+unanswered commands, and a background reader thread that hands reports to listeners.
+
+Wire format: ``COBS(seq, msg_id, payload..., crc_hi, crc_lo) 0x00`` (protocol/README.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from . import _protocol as p
+from .errors import LinkTimeout, PortError, nack_error
+
+DELIMITER = 0
+MAX_ENCODED = p.encoded_frame_bytes(p.MAX_PAYLOAD) - 1  # without the delimiter
+FRAME_OVERHEAD = p.encoded_frame_bytes(0)  # bytes a frame adds to its payload (COBS, CRC, seq, id, 0x00)
+
+
+class FrameError(ValueError):
+    """Bytes between two delimiters that are not a valid frame."""
+
+
+class SerialLike(Protocol):
+    """What the link needs of a port: pyserial's Serial, a URL handler, or the simulated robot."""
+
+    timeout: float | None
+
+    def read(self, size: int = 1) -> bytes: ...
+    def write(self, data: bytes) -> int | None: ...
+    def close(self) -> None: ...
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def cobs_encode(data: bytes) -> bytes:
+    out = bytearray()
+    block = bytearray()
+    for byte in data:
+        if byte == 0:
+            out.append(len(block) + 1)
+            out += block
+            block.clear()
+        else:
+            block.append(byte)
+            if len(block) == 254:
+                out.append(255)
+                out += block
+                block.clear()
+    out.append(len(block) + 1)
+    out += block
+    return bytes(out)
+
+
+def cobs_decode(data: bytes) -> bytes:
+    out = bytearray()
+    i = 0
+    while i < len(data):
+        code = data[i]
+        i += 1
+        if code == 0:
+            raise FrameError("zero byte inside a COBS frame")
+        end = i + code - 1
+        if end > len(data):
+            raise FrameError("COBS code runs past the end of the frame")
+        out += data[i:end]
+        i = end
+        if code != 255 and i < len(data):
+            out.append(0)
+    return bytes(out)
+
+
+def encode_frame(seq: int, msg: p.Message) -> bytes:
+    """The wire bytes of one message, delimiter included."""
+    payload = msg.encode()
+    if len(payload) > p.MAX_PAYLOAD:
+        raise FrameError(f"{msg.NAME}: payload of {len(payload)} bytes exceeds {p.MAX_PAYLOAD}")
+    raw = bytes([seq & 0xFF, msg.ID]) + payload
+    crc = crc16_ccitt_false(raw)
+    return cobs_encode(raw + bytes([crc >> 8, crc & 0xFF])) + bytes([DELIMITER])
+
+
+def decode_frame(encoded: bytes) -> tuple[int, int, bytes]:
+    """(seq, msg_id, payload) of one frame given without its delimiter."""
+    if len(encoded) > MAX_ENCODED:
+        raise FrameError(f"frame of {len(encoded)} bytes is longer than any valid frame")
+    raw = cobs_decode(encoded)
+    if len(raw) < p.FRAME_HEADER_BYTES + p.FRAME_CRC_BYTES:
+        raise FrameError(f"frame of {len(raw)} bytes is too short")
+    body, crc = raw[:-2], (raw[-2] << 8) | raw[-1]
+    if crc16_ccitt_false(body) != crc:
+        raise FrameError("CRC mismatch")
+    return body[0], body[1], body[2:]
+
+
+class FrameDecoder:
+    """Splits a byte stream at delimiters; survives garbage, lost bytes and oversize frames."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._discarding = False
+        self.errors = 0
+
+    def feed(self, data: bytes) -> list[tuple[int, int, bytes]]:
+        frames = []
+        for byte in data:
+            if byte == DELIMITER:
+                if self._discarding:
+                    self._discarding = False
+                elif self._buf:
+                    try:
+                        frames.append(decode_frame(bytes(self._buf)))
+                    except FrameError:
+                        self.errors += 1
+                self._buf.clear()
+            elif not self._discarding:
+                if len(self._buf) >= MAX_ENCODED:
+                    self.errors += 1
+                    self._discarding = True
+                    self._buf.clear()
+                else:
+                    self._buf.append(byte)
+        return frames
+
+
+@dataclass
+class LinkStats:
+    tx_frames: int = 0
+    rx_frames: int = 0
+    rx_errors: int = 0  # frames that failed COBS/CRC/decoding
+    rx_lost: int = 0  # gaps in the firmware's sequence numbers
+    retransmits: int = 0
+    rtt_last_s: float = 0.0
+    rtt_min_s: float = 0.0
+    srtt_s: float = 0.0
+
+
+Listener = Callable[[p.Message], None]
+
+
+class _Pending:
+    def __init__(self, seq: int) -> None:
+        self.seq = seq
+        self.event = threading.Event()
+        self.reply: p.Message | None = None
+
+
+class Link:
+    """One session over one port. ``request`` is thread-safe and waits for the answer.
+
+    Commands are sent one at a time (stop-and-wait): a command is retransmitted with the same sequence
+    number until its answer arrives, with a timer that starts at ``rto_min_s`` above the smoothed
+    round-trip time and doubles on each retry (Karn's rule: retried exchanges do not update the RTT).
+    """
+
+    def __init__(self, port: SerialLike, *, rto_min_s: float = 0.025, rto_max_s: float = 1.0) -> None:
+        self._port = port
+        self._decoder = FrameDecoder()
+        self._listeners: list[Listener] = []
+        self._listeners_lock = threading.Lock()
+        self._request_lock = threading.Lock()
+        self._write_lock = threading.Lock()
+        self._pending: _Pending | None = None
+        self._seq = random.randint(1, 255)
+        self._rx_seq: int | None = None
+        self._rto_min_s = rto_min_s
+        self._rto_max_s = rto_max_s
+        self._rttvar_s = 0.0
+        self.stats = LinkStats()
+        self._closed = threading.Event()
+        self._error: BaseException | None = None
+        self._decode_errors = 0
+        self.listener_error: BaseException | None = None
+        self._thread = threading.Thread(target=self._reader, name="htetro-link-reader", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------------------------ public
+
+    def add_listener(self, fn: Listener) -> None:
+        with self._listeners_lock:
+            self._listeners.append(fn)
+
+    def remove_listener(self, fn: Listener) -> None:
+        with self._listeners_lock, contextlib.suppress(ValueError):
+            self._listeners.remove(fn)
+
+    def send_raw(self, data: bytes) -> None:
+        with self._write_lock:
+            try:
+                self._port.write(data)
+            except Exception as exc:  # pyserial raises SerialException, sockets OSError
+                raise PortError(f"write failed: {exc}") from exc
+
+    def request(self, msg: p.Message, *, timeout_s: float = 2.0) -> p.Message:
+        """Send a command or query and return its answer (ack, param_value, hello...).
+
+        Raises the NackError subclass for the firmware's reason, or LinkTimeout.
+        """
+        with self._request_lock:
+            self._check_alive()
+            self._seq = (self._seq + 1) & 0xFF
+            pending = _Pending(self._seq)
+            frame = encode_frame(self._seq, msg)
+            self._pending = pending
+            try:
+                reply = self._exchange(pending, frame, msg, timeout_s)
+            finally:
+                self._pending = None
+        if isinstance(reply, p.Nack):
+            raise nack_error(msg.NAME, reply.reason, reply.detail)
+        return reply
+
+    def close(self) -> None:
+        self._closed.set()
+        with contextlib.suppress(Exception):
+            self._port.close()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
+
+    @property
+    def rto_s(self) -> float:
+        return min(self._rto_max_s, max(self._rto_min_s, self.stats.srtt_s + 4 * self._rttvar_s))
+
+    # ----------------------------------------------------------------------------------- private
+
+    def _exchange(self, pending: _Pending, frame: bytes, msg: p.Message, timeout_s: float) -> p.Message:
+        deadline = time.monotonic() + timeout_s
+        rto = self.rto_s
+        tries = 0
+        while True:
+            sent_at = time.monotonic()
+            self.send_raw(frame)
+            self.stats.tx_frames += 1
+            tries += 1
+            remaining = deadline - sent_at
+            if remaining <= 0:
+                break
+            if pending.event.wait(min(rto, remaining)):
+                if tries == 1:
+                    self._update_rtt(time.monotonic() - sent_at)
+                assert pending.reply is not None
+                return pending.reply
+            self._check_alive()
+            if time.monotonic() >= deadline:
+                break
+            self.stats.retransmits += 1
+            rto = min(rto * 2, self._rto_max_s)
+        raise LinkTimeout(f"no answer to {msg.NAME} within {timeout_s:g} s ({tries} tries)")
+
+    def _update_rtt(self, rtt: float) -> None:
+        s = self.stats
+        s.rtt_last_s = rtt
+        s.rtt_min_s = rtt if s.rtt_min_s == 0 else min(s.rtt_min_s, rtt)
+        if s.srtt_s == 0:
+            s.srtt_s, self._rttvar_s = rtt, rtt / 2
+        else:
+            self._rttvar_s = 0.75 * self._rttvar_s + 0.25 * abs(s.srtt_s - rtt)
+            s.srtt_s = 0.875 * s.srtt_s + 0.125 * rtt
+
+    def _check_alive(self) -> None:
+        if self._error is not None:
+            raise PortError(f"port failed: {self._error}")
+        if self._closed.is_set():
+            raise PortError("link closed")
+
+    def _reader(self) -> None:
+        while not self._closed.is_set():
+            try:
+                waiting = getattr(self._port, "in_waiting", 0)
+                data = self._port.read(max(1, min(int(waiting), 4096)))
+            except Exception as exc:
+                if not self._closed.is_set():
+                    self._error = exc
+                    pending = self._pending
+                    if pending is not None:
+                        pending.event.set()
+                return
+            if not data:
+                continue
+            for seq, msg_id, payload in self._decoder.feed(data):
+                self._on_frame(seq, msg_id, payload)
+            self.stats.rx_errors = self._decoder.errors + self._decode_errors
+
+    def _on_frame(self, seq: int, msg_id: int, payload: bytes) -> None:
+        try:
+            msg = p.decode_payload(msg_id, payload)
+        except p.ProtocolError:
+            self._decode_errors += 1
+            return
+        self.stats.rx_frames += 1
+        if self._rx_seq is not None:
+            self.stats.rx_lost += (seq - self._rx_seq - 1) & 0xFF
+        self._rx_seq = seq
+        if msg.KIND == "reply":
+            pending = self._pending
+            re_seq = getattr(msg, "re_seq", None)
+            if pending is not None and re_seq == pending.seq and not pending.event.is_set():
+                pending.reply = msg
+                pending.event.set()
+                if not isinstance(msg, p.Hello):
+                    return
+            elif not isinstance(msg, p.Hello):
+                return  # the answer to a retransmission we no longer wait for
+        with self._listeners_lock:
+            listeners = list(self._listeners)
+        for fn in listeners:
+            try:
+                fn(msg)
+            except Exception as exc:  # a listener's bug must not kill the reader
+                self.listener_error = exc
+
+
+def open_port(url: str, *, baudrate: int, **kwargs: Any) -> SerialLike:
+    """Open a pyserial URL or device path (exclusively for real devices), or the in-process sim."""
+    if url == "sim":
+        try:
+            from .sim import open_sim_port
+        except ImportError as exc:
+            raise PortError(f"the simulated robot is not available: {exc}") from exc
+        return open_sim_port(**kwargs)  # type: ignore[no-any-return]
+    import serial
+
+    real = "://" not in url
+    try:
+        opts: dict[str, Any] = {"baudrate": baudrate, "timeout": 0.05}
+        if real:
+            opts["exclusive"] = True
+        port = serial.serial_for_url(url, **opts)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise PortError(f"cannot open {url}: {exc}") from exc
+    return port  # type: ignore[no-any-return]

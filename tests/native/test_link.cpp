@@ -1,0 +1,357 @@
+// The firmware side of the host link: acks, nacks, duplicates, resynchronisation, back-pressure.
+#include <doctest/doctest.h>
+
+#include <random>
+
+#include "test_link_support.h"
+
+using namespace htetro;
+using namespace htetro::linktest;
+
+namespace {
+
+proto::SetShape shape_msg(float a, float b, float c) {
+  proto::SetShape m;
+  m.theta_rad[0] = a;
+  m.theta_rad[1] = b;
+  m.theta_rad[2] = c;
+  return m;
+}
+
+proto::HelloReq hello_req(uint32_t hash = proto::kProtocolHash) {
+  proto::HelloReq m;
+  m.protocol_hash = hash;
+  return m;
+}
+
+// Exactly one reply of type M answering seq, or the test fails.
+template <class M>
+M only_reply(Rig& rig, uint8_t seq) {
+  std::vector<Frame> frames = rig.take();
+  REQUIRE(frames.size() == 1);
+  M m;
+  REQUIRE(as(frames[0], &m));
+  CHECK(m.re_seq == seq);
+  return m;
+}
+
+}  // namespace
+
+TEST_CASE("link: a hello goes out at boot, and again in answer to hello_req, with the protocol hash") {
+  Rig rig;
+  rig.app.hello.build_id = 0x1234;
+  rig.app.hello.state = static_cast<uint8_t>(proto::RobotState::kIdle);
+  rig.pump();
+  const proto::Hello boot = only_reply<proto::Hello>(rig, 0);
+  CHECK(boot.protocol_hash == proto::kProtocolHash);
+  CHECK(boot.build_id == 0x1234);
+  CHECK(boot.max_payload == proto::kMaxPayload);
+  rig.send(frame_of(42, hello_req()));
+  const proto::Hello h = only_reply<proto::Hello>(rig, 42);
+  CHECK(h.state == static_cast<uint8_t>(proto::RobotState::kIdle));
+  CHECK_FALSE(rig.link.protocol_mismatch());
+}
+
+TEST_CASE("link: a command is executed once and acked; its retransmission is acked, not executed") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  const Bytes f = frame_of(7, shape_msg(0.61f, 0.35f, 1.57f));
+  rig.send(f);
+  proto::Ack ack = only_reply<proto::Ack>(rig, 7);
+  CHECK(ack.msg_id == static_cast<uint8_t>(proto::MsgId::kSetShape));
+  CHECK(rig.app.shape_calls == 1);
+  CHECK(rig.app.shape[2] == doctest::Approx(1.57f));
+  rig.send(f);  // the ack was lost, the host sends again
+  ack = only_reply<proto::Ack>(rig, 7);
+  CHECK(rig.app.shape_calls == 1);
+  CHECK(rig.link.stats().rx_duplicates == 1);
+  rig.send(frame_of(8, shape_msg(0.0f, 0.0f, 0.0f)));
+  only_reply<proto::Ack>(rig, 8);
+  CHECK(rig.app.shape_calls == 2);
+}
+
+TEST_CASE("link: a refused command is nacked with the Status as reason, and so is its duplicate") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.app.shape_status = Status::kCollision;
+  const Bytes f = frame_of(9, shape_msg(3.0f, 3.0f, 3.0f));
+  rig.send(f);
+  proto::Nack n = only_reply<proto::Nack>(rig, 9);
+  CHECK(n.reason == static_cast<uint8_t>(proto::NackReason::kCollision));
+  rig.app.shape_status = Status::kOk;  // even if it would now succeed, a duplicate is not re-run
+  rig.send(f);
+  n = only_reply<proto::Nack>(rig, 9);
+  CHECK(n.reason == static_cast<uint8_t>(proto::NackReason::kCollision));
+  CHECK(rig.app.shape_calls == 1);
+}
+
+TEST_CASE("link: reordered and late duplicates of older commands are acked and never re-run") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  const Bytes stop5 = frame_of(5, proto::Stop{});
+  const Bytes stop6 = frame_of(6, proto::Stop{});
+  rig.send(stop5);
+  rig.send(stop6);
+  rig.take();
+  CHECK(rig.app.stop_calls == 2);
+  rig.send(stop5);  // arrives late, after 6
+  const proto::Ack ack = only_reply<proto::Ack>(rig, 5);
+  CHECK(ack.msg_id == static_cast<uint8_t>(proto::MsgId::kStop));
+  CHECK(rig.app.stop_calls == 2);
+  // Up to 127 ahead is new, and sequence numbers wrap: 6 -> 120 -> 240 -> 0 are all new.
+  rig.send(frame_of(120, proto::Stop{}));
+  rig.send(frame_of(240, proto::Stop{}));
+  rig.send(frame_of(0, proto::Stop{}));
+  CHECK(rig.app.stop_calls == 5);
+  rig.send(frame_of(250, proto::Stop{}));  // behind 0: an old one
+  CHECK(rig.app.stop_calls == 5);
+}
+
+TEST_CASE("link: parameter set answers the value in force; a duplicate set answers it again") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  proto::ParamSet set;
+  set.index = 2;  // an int parameter: 4.4 becomes 4
+  set.value = 4.4f;
+  const Bytes f = frame_of(11, set);
+  rig.send(f);
+  proto::ParamValue v = only_reply<proto::ParamValue>(rig, 11);
+  CHECK(v.index == 2);
+  CHECK(v.value == 4.0f);
+  CHECK(v.type == static_cast<uint8_t>(proto::ParamType::kInt));
+  rig.send(f);
+  v = only_reply<proto::ParamValue>(rig, 11);
+  CHECK(v.value == 4.0f);
+  CHECK(rig.app.param_set_calls == 1);
+
+  set.value = 99.0f;
+  rig.send(frame_of(12, set));
+  const proto::Nack n = only_reply<proto::Nack>(rig, 12);
+  CHECK(n.reason == static_cast<uint8_t>(proto::NackReason::kOutOfRange));
+  CHECK(n.detail == 2);
+  CHECK(rig.app.params[2] == 4.0f);
+
+  proto::ParamInfoReq req;
+  req.index = 1;
+  rig.send(frame_of(13, req));
+  const proto::ParamInfo info = only_reply<proto::ParamInfo>(rig, 13);
+  CHECK(info.count == RecordingApp::kParams);
+  CHECK(info.value == 2.0f);
+  CHECK(info.name[0] == 'p');
+  req.index = 9;
+  rig.send(frame_of(14, req));
+  CHECK(only_reply<proto::Nack>(rig, 14).reason == static_cast<uint8_t>(proto::NackReason::kNoSuchItem));
+}
+
+TEST_CASE("link: unknown ids, firmware ids and wrong lengths are nacked with their reason") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame(1, 0x7E, {}));
+  CHECK(only_reply<proto::Nack>(rig, 1).reason == static_cast<uint8_t>(proto::NackReason::kUnknownMessage));
+  rig.send(frame(2, static_cast<uint8_t>(proto::MsgId::kTelemetry), {}));
+  CHECK(only_reply<proto::Nack>(rig, 2).reason == static_cast<uint8_t>(proto::NackReason::kNotACommand));
+  rig.send(frame(3, static_cast<uint8_t>(proto::MsgId::kSetShape), {1, 2, 3}));
+  CHECK(only_reply<proto::Nack>(rig, 3).reason == static_cast<uint8_t>(proto::NackReason::kBadLength));
+  CHECK(rig.app.shape_calls == 0);
+  rig.send(frame(4, static_cast<uint8_t>(proto::MsgId::kStop), {0}));
+  CHECK(only_reply<proto::Nack>(rig, 4).reason == static_cast<uint8_t>(proto::NackReason::kBadLength));
+  CHECK(rig.app.stop_calls == 0);
+}
+
+TEST_CASE("link: a host with another protocol hash is refused until it says hello with ours") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame_of(1, hello_req(proto::kProtocolHash ^ 1u)));
+  CHECK(only_reply<proto::Hello>(rig, 1).protocol_hash == proto::kProtocolHash);
+  CHECK(rig.link.protocol_mismatch());
+  rig.send(frame_of(2, shape_msg(0.1f, 0.1f, 0.1f)));
+  CHECK(only_reply<proto::Nack>(rig, 2).reason ==
+        static_cast<uint8_t>(proto::NackReason::kProtocolMismatch));
+  CHECK(rig.app.shape_calls == 0);
+  rig.send(frame_of(3, hello_req()));
+  only_reply<proto::Hello>(rig, 3);
+  rig.send(frame_of(4, shape_msg(0.1f, 0.1f, 0.1f)));
+  only_reply<proto::Ack>(rig, 4);
+  CHECK(rig.app.shape_calls == 1);
+}
+
+TEST_CASE("link: garbage, an oversize frame and a bad CRC are dropped; the next frame is taken") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  Bytes junk(600, 0x55);  // longer than any frame, no delimiter
+  rig.send(junk);
+  rig.send(frame_of(19, proto::Stop{}));  // ends the junk: lost with it (the host will resend)
+  CHECK(rig.app.stop_calls == 0);
+  Bytes good = frame_of(20, proto::Stop{});
+  Bytes bad = good;
+  bad[3] ^= 0x01;  // one bit flipped
+  rig.send(bad);
+  rig.send(good);
+  only_reply<proto::Ack>(rig, 20);
+  CHECK(rig.app.stop_calls == 1);
+  CHECK(rig.link.stats().rx_oversize == 1);
+  CHECK(rig.link.stats().rx_errors == 2);
+  CHECK(rig.link.stats().rx_frames == 1);
+}
+
+TEST_CASE("link: a corrupted stream never runs a command that was not sent, and resynchronises") {
+  std::mt19937 rng(1234);
+  for (int round = 0; round < 200; ++round) {
+    Rig rig;
+    rig.pump();
+    rig.take();
+    Bytes stream;
+    const int n_frames = 8;
+    for (int k = 0; k < n_frames; ++k) {
+      proto::SetMotion m;
+      m.v_m_s = 0.01f * static_cast<float>(k);
+      m.phi_rad = 0.5f;
+      m.omega_rad_s = -0.25f;
+      Bytes f = frame_of(static_cast<uint8_t>(k + 1), m);
+      stream.insert(stream.end(), f.begin(), f.end());
+    }
+    // Damage: flip bits, drop bytes, insert bytes, duplicate a frame.
+    const int damage = static_cast<int>(rng() % 6) + 1;
+    for (int d = 0; d < damage && !stream.empty(); ++d) {
+      const size_t at = rng() % stream.size();
+      switch (rng() % 3) {
+        case 0: stream[at] ^= static_cast<uint8_t>(1u << (rng() % 8)); break;
+        case 1: stream.erase(stream.begin() + static_cast<long>(at)); break;
+        default: stream.insert(stream.begin() + static_cast<long>(at), static_cast<uint8_t>(rng())); break;
+      }
+    }
+    rig.send(stream);
+    // Whatever got through was one of the commands sent, bit for bit.
+    if (rig.app.motion_calls > 0) {
+      const float v = rig.app.motion[0];
+      bool known = false;
+      for (int k = 0; k < n_frames; ++k) known = known || v == 0.01f * static_cast<float>(k);
+      CHECK(known);
+      CHECK(rig.app.motion[1] == 0.5f);
+      CHECK(rig.app.motion[2] == -0.25f);
+    }
+    CHECK(rig.app.motion_calls <= n_frames);
+    // And a clean frame after the damage is always taken.
+    const int before = rig.app.stop_calls;
+    rig.send(Bytes{0});
+    rig.send(frame_of(100, proto::Stop{}));
+    CHECK(rig.app.stop_calls == before + 1);
+    bool all_good = false;
+    frames_in(rig.port.tx, &all_good);
+    CHECK(all_good);  // everything the firmware sent is well formed
+  }
+}
+
+TEST_CASE("link: with no TX room the link leaves commands in the UART instead of running them unanswered") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.port.tx_room = 0;
+  // Fill the link's own ring (a telemetry frame and an event) until it cannot take a reply.
+  REQUIRE(rig.link.send_telemetry(rig.now_us));
+  REQUIRE(rig.link.send_event(proto::EventCode::kSettled, proto::EventLevel::kInfo, 0, 0, rig.now_us));
+  rig.link.poll(rig.now_us);
+  rig.port.push(frame_of(30, proto::Stop{}));
+  for (int i = 0; i < 50; ++i) rig.link.poll(rig.now_us);
+  CHECK(rig.app.stop_calls == 0);
+  CHECK_FALSE(rig.port.rx.empty());
+  CHECK(rig.link.stats().tx_dropped == 0);
+  CHECK_FALSE(rig.link.send_telemetry(rig.now_us));  // no room: dropped and counted
+  CHECK(rig.link.stats().tx_dropped == 1);
+  rig.port.tx_room = InstantPort::kUnlimited;
+  rig.pump(40);
+  CHECK(rig.app.stop_calls == 1);
+  std::vector<Frame> frames = rig.take();
+  REQUIRE(frames.size() == 3);
+  proto::Ack ack;
+  CHECK(as(frames[2], &ack));
+  CHECK(ack.re_seq == 30);
+}
+
+TEST_CASE("link: telemetry follows the subscription and carries the link statistics") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.app.telemetry.cycle = 77;
+  proto::TelemetrySubscribe sub;
+  sub.period_cycles = 3;
+  rig.send(frame_of(1, sub));
+  only_reply<proto::Ack>(rig, 1);
+  for (int i = 0; i < 9; ++i) rig.link.on_control_cycle(rig.now_us);
+  rig.pump();
+  std::vector<Frame> frames = rig.take();
+  REQUIRE(frames.size() == 3);
+  proto::Telemetry t;
+  REQUIRE(as(frames[0], &t));
+  CHECK(t.cycle == 77);
+  CHECK(t.link_rx_frames == 1);
+  CHECK(t.link_tx_frames == rig.link.stats().tx_frames - 2);
+  // Firmware frames are numbered, so the host can count what it lost.
+  CHECK(static_cast<uint8_t>(frames[1].seq - frames[0].seq) == 1);
+  sub.period_cycles = 0;
+  rig.send(frame_of(2, sub));
+  rig.take();
+  for (int i = 0; i < 9; ++i) rig.link.on_control_cycle(rig.now_us);
+  rig.pump();
+  CHECK(rig.take().empty());
+  // A new session (hello) starts with telemetry off.
+  sub.period_cycles = 1;
+  rig.send(frame_of(3, sub));
+  rig.send(frame_of(4, hello_req()));
+  rig.take();
+  rig.link.on_control_cycle(rig.now_us);
+  rig.pump();
+  CHECK(rig.take().empty());
+}
+
+TEST_CASE("link: heartbeat at its period, events queued, last valid frame time for the failsafe") {
+  Rig rig;
+  rig.link.set_heartbeat_period_us(1000000);
+  rig.pump();
+  rig.take();
+  CHECK_FALSE(rig.link.host_seen());
+  rig.now_us += 1000000;
+  rig.pump(1);
+  std::vector<Frame> frames = rig.take();
+  REQUIRE(frames.size() == 1);
+  proto::Heartbeat hb;
+  CHECK(as(frames[0], &hb));
+  CHECK(hb.time_us == rig.now_us - 100);
+
+  for (int i = 0; i < Link::kEventQueue; ++i)
+    CHECK(rig.link.send_event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, i, 0, 5));
+  CHECK_FALSE(rig.link.send_event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, 9, 0, 5));
+  rig.pump(1);
+  frames = rig.take();
+  REQUIRE(frames.size() == Link::kEventQueue);
+  proto::Event e;
+  REQUIRE(as(frames[3], &e));
+  CHECK(e.arg0 == 3);
+  CHECK(e.code == static_cast<uint8_t>(proto::EventCode::kFaultRaised));
+
+  Bytes bad = frame_of(1, proto::Stop{});
+  bad[2] ^= 0x40;
+  rig.send(bad);
+  CHECK_FALSE(rig.link.host_seen());
+  const uint32_t t = rig.now_us;
+  rig.send(frame_of(1, proto::HostHeartbeat{}));
+  CHECK(rig.link.host_seen());
+  CHECK(rig.link.last_valid_frame_us() >= t);
+  only_reply<proto::Ack>(rig, 1);
+}
+
+TEST_CASE("link: an e-stop is obeyed even when its frame has a wrong length") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame(5, static_cast<uint8_t>(proto::MsgId::kEstop), {1}));
+  CHECK(rig.app.estop_calls == 1);
+  CHECK(only_reply<proto::Nack>(rig, 5).reason == static_cast<uint8_t>(proto::NackReason::kBadLength));
+}
