@@ -107,7 +107,20 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
   for (uint8_t c = 0; c < config_.count; ++c) {
     if ((needs_setup_mask_ & ~missing_mask_) & bit_of(c)) queue(c, Op::kSetTimeout);
   }
-  for (uint8_t c = 0; c < config_.count; ++c) queue(c, Op::kSpeeds);
+  // Answering controllers first: a dead one costs a timeout and a 10 ms gap, and must
+  // not push the live ones' commands out of the cycle.
+  for (uint8_t c = 0; c < config_.count; ++c) {
+    if (!(missing_mask_ & bit_of(c))) queue(c, Op::kSpeeds);
+  }
+  // One missing controller per cycle, in turn, is tried again (budget allowing).
+  for (uint8_t k = 0; k < config_.count; ++k) {
+    const uint8_t c = static_cast<uint8_t>((recover_next_ + k) % config_.count);
+    if (missing_mask_ & bit_of(c)) {
+      queue(c, Op::kSpeeds);
+      recover_next_ = static_cast<uint8_t>((c + 1) % config_.count);
+      break;
+    }
+  }
   for (uint8_t k = 0; k < config_.count; ++k) {
     const uint8_t c = static_cast<uint8_t>((read_next_ + k) % config_.count);
     if (!(missing_mask_ & bit_of(c))) queue(c, Op::kReadSpeeds);
@@ -172,6 +185,7 @@ bool RoboclawBus::take_next_job(uint32_t now_us) {
     if (job.op == Op::kSetTimeout && in_probe_ && !(probed_mask_ & b)) continue;  // absent
     if (job.op == Op::kSetTimeout && !(needs_setup_mask_ & b)) continue;
     if (job.op == Op::kReadSpeeds && (missing_mask_ & b)) continue;  // went missing this cycle
+    if (job.op == Op::kSpeeds && (missing_mask_ & b) && !fits_budget(now_us, job.op)) continue;
     if (job.op == Op::kReadSpeeds && !fits_budget(now_us, job.op)) {
       ++rstats_.skipped_reads;
       continue;

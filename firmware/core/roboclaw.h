@@ -62,8 +62,11 @@ class RoboclawBus {
   void set_speeds(const int32_t speed_qpps[][kRoboclawChannels]);  // config.count rows
   void stop_all();  // every speed 0 (still sent by the next cycles)
 
-  // One control cycle: command 37 to every controller (always, even over budget), then
-  // command 79 reads round-robin while they fit in cycle_budget_us. If the previous
+  // One control cycle: command 37 to every answering controller (always, even over
+  // budget), then the same to one missing controller in turn (a recovery attempt, if it
+  // fits), then command 79 reads round-robin while they fit in cycle_budget_us. Missing
+  // controllers get no retries and no reads, so dead units cost at most one timeout
+  // per cycle and never starve the live ones. If the previous
   // cycle is unfinished its remaining exchanges are dropped (the one on the wire ends
   // first). Returns false (and does nothing) while the probe is still running.
   bool start_cycle(uint32_t now_us);
@@ -156,6 +159,7 @@ class RoboclawBus {
   uint8_t unacked_mask_ = 0;
   uint8_t needs_setup_mask_ = 0;  // serial timeout still to (re-)send
   uint8_t read_next_ = 0;         // round-robin cursor of the speed reads
+  uint8_t recover_next_ = 0;      // round-robin cursor of the missing controllers' retries
 };
 
 }  // namespace htetro

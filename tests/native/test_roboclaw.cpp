@@ -260,6 +260,29 @@ TEST_CASE("a silent controller times out, is retried only after a 10 ms gap, and
   CHECK(to_5 == 1);
 }
 
+TEST_CASE("four dead controllers never starve the four live ones, and each dead one is retried in turn") {
+  Rig rig;
+  rig.config.reply_timeout_us = 10000;
+  rig.probe();
+  for (uint8_t c = 0; c < 4; ++c) rig.bus.units[c].present = false;
+  for (int i = 0; i < 6; ++i) REQUIRE(rig.cycle(200000));  // until all four are missing
+  REQUIRE(rig.driver.missing_mask() == 0x0F);
+  for (auto& u : rig.bus.units) u.speed_commands = 0;
+  rig.port.clear_log();
+  for (int i = 0; i < 8; ++i) {
+    const uint32_t t0 = rig.clock.now_us;
+    REQUIRE(rig.cycle(66000));
+    CHECK(rig.clock.now_us - t0 <= rig.config.cycle_budget_us);
+    rig.clock.now_us = t0 + 66000;  // the next tick
+  }
+  for (uint8_t c = 4; c < 8; ++c) CHECK(rig.bus.units[c].speed_commands == 8);
+  int attempts[4] = {0, 0, 0, 0};
+  for (const Written& w : rig.port.log()) {
+    if (w.bytes[0] < 0x84 && w.bytes[1] == 37) ++attempts[w.bytes[0] - 0x80];
+  }
+  for (int a : attempts) CHECK(a == 2);
+}
+
 TEST_CASE("a controller that answers again is cleared and given its serial timeout again") {
   Rig rig;
   rig.config.serial_timeout_100ms = 7;

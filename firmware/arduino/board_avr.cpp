@@ -1,0 +1,130 @@
+#include "board_avr.h"
+
+#include <Arduino.h>  // micros() from the core's wiring.c (timer 0)
+#include <avr/eeprom.h>
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/wdt.h>
+
+#include "uart.h"
+
+// Linker-script symbols: the end of the static data (.data, .bss, .noinit) and the
+// top of SRAM. With no heap, everything between them belongs to the stack.
+extern uint8_t _end;
+extern uint8_t __stack;
+
+namespace {
+
+constexpr uint8_t kStackPaint = 0xC5;
+// Left in .noinit by reboot() so that the watchdog reset it causes is told apart
+// from a hang.
+constexpr uint8_t kSoftwareResetMagic = 0xA5;
+
+// Buffer sizes: the host link carries frames of a few hundred bytes at 250 kBd; the
+// drivers put one frame on their bus at a time (Roboclaw <= 50 bytes, Modbus 8).
+constexpr uint16_t kHostRx = 256, kHostTx = 256;
+constexpr uint16_t kRoboclawRx = 64, kRoboclawTx = 64;
+constexpr uint16_t kEncoderRx = 32, kEncoderTx = 32;
+
+uint8_t host_rx[kHostRx], host_tx[kHostTx];
+uint8_t roboclaw_rx[kRoboclawRx], roboclaw_tx[kRoboclawTx];
+uint8_t encoder_rx[kEncoderRx], encoder_tx[kEncoderTx];
+
+htetro::avr::Uart uart0({&UCSR0A, &UCSR0B, &UCSR0C, &UBRR0L, &UBRR0H, &UDR0}, host_rx, kHostRx, host_tx,
+                        kHostTx);
+htetro::avr::Uart uart1({&UCSR1A, &UCSR1B, &UCSR1C, &UBRR1L, &UBRR1H, &UDR1}, roboclaw_rx, kRoboclawRx,
+                        roboclaw_tx, kRoboclawTx);
+htetro::avr::Uart uart2({&UCSR2A, &UCSR2B, &UCSR2C, &UBRR2L, &UBRR2H, &UDR2}, encoder_rx, kEncoderRx,
+                        encoder_tx, kEncoderTx);
+
+}  // namespace
+
+// Survive the C runtime's .bss clearing; written in .init3, before it.
+uint8_t htetro_mcusr_at_boot __attribute__((section(".noinit")));
+uint8_t htetro_reset_magic __attribute__((section(".noinit")));
+
+// Runs before .data/.bss are set up and before main(): keep the reset flags before
+// anything clears them, stop a watchdog left running by a watchdog reset (it stays
+// enabled through the reset with the shortest period, and the C start-up alone could
+// outlast it), and paint the future stack so its high-water mark can be measured.
+// Naked, no calls, no stack: the stack pointer is set (.init2) but nothing is on it.
+extern "C" void htetro_early_init() __attribute__((naked, used, section(".init3")));
+extern "C" void htetro_early_init() {
+  htetro_mcusr_at_boot = MCUSR;
+  MCUSR = 0;
+  wdt_disable();
+  for (uint8_t* p = &_end; p <= &__stack; ++p) *p = kStackPaint;
+}
+
+ISR(USART0_RX_vect) { uart0.on_rx_complete(); }
+ISR(USART0_UDRE_vect) { uart0.on_data_register_empty(); }
+ISR(USART1_RX_vect) { uart1.on_rx_complete(); }
+ISR(USART1_UDRE_vect) { uart1.on_data_register_empty(); }
+ISR(USART2_RX_vect) { uart2.on_rx_complete(); }
+ISR(USART2_UDRE_vect) { uart2.on_data_register_empty(); }
+
+namespace htetro {
+namespace avr {
+
+namespace {
+ResetCause decode_reset(uint8_t mcusr, bool software) {
+  if (mcusr & _BV(WDRF)) return software ? ResetCause::kSoftware : ResetCause::kWatchdog;
+  if (mcusr & _BV(BORF)) return ResetCause::kBrownOut;
+  if (mcusr & _BV(EXTRF)) return ResetCause::kExternal;
+  if (mcusr & _BV(PORF)) return ResetCause::kPowerOn;
+  return ResetCause::kUnknown;  // e.g. a bootloader cleared MCUSR, or a jump to 0
+}
+}  // namespace
+
+uint16_t AvrEeprom::size() const { return static_cast<uint16_t>(E2END + 1); }
+
+uint8_t AvrEeprom::read(uint16_t addr) const {
+  if (addr > E2END) return 0xFF;
+  return eeprom_read_byte(reinterpret_cast<const uint8_t*>(addr));
+}
+
+void AvrEeprom::update(uint16_t addr, uint8_t value) {
+  if (addr > E2END) return;
+  eeprom_update_byte(reinterpret_cast<uint8_t*>(addr), value);
+}
+
+AvrBoard::AvrBoard()
+    : cause_(decode_reset(htetro_mcusr_at_boot, htetro_reset_magic == kSoftwareResetMagic)) {
+  htetro_reset_magic = 0;
+}
+
+BytePort& AvrBoard::port(PortId id) {
+  switch (id) {
+    case PortId::kRoboclaw: return uart1;
+    case PortId::kEncoder: return uart2;
+    case PortId::kHost:
+    default: return uart0;
+  }
+}
+
+uint32_t AvrBoard::micros() { return ::micros(); }
+
+void AvrBoard::feed_watchdog() { wdt_reset(); }
+
+void AvrBoard::start_watchdog() {
+  wdt_reset();
+  wdt_enable(WDTO_250MS);
+}
+
+void AvrBoard::reboot() {
+  htetro_reset_magic = kSoftwareResetMagic;
+  cli();
+  wdt_enable(WDTO_15MS);
+  for (;;) {
+  }
+}
+
+uint16_t AvrBoard::stack_unused_bytes() {
+  // The stack grows down from RAMEND; the paint left below its deepest point is unused.
+  uint16_t n = 0;
+  for (const uint8_t* p = &_end; p <= &__stack && *p == kStackPaint; ++p) ++n;
+  return n;
+}
+
+}  // namespace avr
+}  // namespace htetro

@@ -1,0 +1,113 @@
+#include "uart.h"
+
+#include <avr/io.h>
+#include <util/atomic.h>
+
+namespace htetro {
+namespace avr {
+
+namespace {
+// UCSRnA flags are cleared by writing 1 (TXC) or must be written 0 (FE, DOR, UPE);
+// only U2X and MPCM are settings worth keeping in a read-modify-write.
+constexpr uint8_t kUcsraKeep = _BV(U2X0) | _BV(MPCM0);
+}  // namespace
+
+void Uart::begin(uint32_t baud) {
+  if (baud == 0) return;
+  // U2X: UBRR = F_CPU / (8 baud) - 1, rounded to the nearest divisor.
+  const uint32_t divisor = (F_CPU + 4UL * baud) / (8UL * baud);
+  const uint16_t ubrr = static_cast<uint16_t>(divisor > 0 ? divisor - 1 : 0);
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    *regs_.ucsrb = 0;  // stop the port while it is reconfigured
+    *regs_.ucsra = _BV(U2X0);
+    *regs_.ubrrh = static_cast<uint8_t>(ubrr >> 8);
+    *regs_.ubrrl = static_cast<uint8_t>(ubrr);
+    *regs_.ucsrc = _BV(UCSZ01) | _BV(UCSZ00);  // 8 data bits, no parity, 1 stop bit
+    rx_head_ = rx_tail_ = 0;
+    tx_head_ = tx_tail_ = 0;
+    written_ = false;
+    *regs_.ucsrb = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
+  }
+}
+
+size_t Uart::available() const { return static_cast<uint8_t>(rx_head_ - rx_tail_) & rx_mask_; }
+
+int Uart::read() {
+  const uint8_t tail = rx_tail_;
+  if (tail == rx_head_) return -1;
+  const uint8_t byte = rx_buf_[tail];
+  rx_tail_ = static_cast<uint8_t>((tail + 1) & rx_mask_);
+  return byte;
+}
+
+size_t Uart::tx_free() const {
+  // One slot stays empty so that head == tail means empty.
+  return static_cast<uint8_t>(tx_mask_ - (static_cast<uint8_t>(tx_head_ - tx_tail_) & tx_mask_));
+}
+
+size_t Uart::write(const uint8_t* data, size_t len) {
+  const size_t room = tx_free();
+  const size_t n = len < room ? len : room;
+  if (n == 0) return 0;
+  uint8_t head = tx_head_;
+  for (size_t i = 0; i < n; ++i) {
+    tx_buf_[head] = data[i];
+    head = static_cast<uint8_t>((head + 1) & tx_mask_);
+  }
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    tx_head_ = head;
+    // Clear a stale "transmit complete" so tx_idle() waits for these bytes.
+    *regs_.ucsra = static_cast<uint8_t>((*regs_.ucsra & kUcsraKeep) | _BV(TXC0));
+    written_ = true;
+    *regs_.ucsrb |= _BV(UDRIE0);
+  }
+  return n;
+}
+
+bool Uart::tx_idle() const {
+  if (!written_) return true;
+  return tx_head_ == tx_tail_ && (*regs_.ucsra & _BV(TXC0));
+}
+
+uint32_t Uart::rx_overruns() const {
+  uint32_t n;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { n = rx_overruns_; }
+  return n;
+}
+
+uint32_t Uart::framing_errors() const {
+  uint32_t n;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { n = framing_errors_; }
+  return n;
+}
+
+void Uart::on_rx_complete() {
+  // The status flags belong to the byte in UDR: read them first.
+  const uint8_t status = *regs_.ucsra;
+  const uint8_t byte = *regs_.udr;
+  if (status & _BV(DOR0)) ++rx_overruns_;  // the hardware lost a byte before this one
+  if (status & _BV(FE0)) ++framing_errors_;
+  const uint8_t head = rx_head_;
+  const uint8_t next = static_cast<uint8_t>((head + 1) & rx_mask_);
+  if (next == rx_tail_) {
+    ++rx_overruns_;  // ring full: drop the new byte, keep the old ones in order
+    return;
+  }
+  rx_buf_[head] = byte;
+  rx_head_ = next;
+}
+
+void Uart::on_data_register_empty() {
+  const uint8_t tail = tx_tail_;
+  if (tail == tx_head_) {
+    *regs_.ucsrb &= static_cast<uint8_t>(~_BV(UDRIE0));
+    return;
+  }
+  *regs_.udr = tx_buf_[tail];
+  // TXC is set only once this byte and any after it have left the shift register.
+  *regs_.ucsra = static_cast<uint8_t>((*regs_.ucsra & kUcsraKeep) | _BV(TXC0));
+  tx_tail_ = static_cast<uint8_t>((tail + 1) & tx_mask_);
+}
+
+}  // namespace avr
+}  // namespace htetro

@@ -1,0 +1,69 @@
+// Interrupt-driven, ring-buffered USART driver for the ATmega2560 (USART0..3).
+//
+// Replaces the Arduino core's HardwareSerial, whose write() blocks when its 64-byte
+// TX buffer is full and whose RX buffer is 64 bytes on every port. Here each port
+// gets its own power-of-two buffers (sized by the caller, at most 256 bytes so the
+// indices are single bytes and therefore atomic between ISR and main loop), write()
+// takes only what fits and never waits, and lost bytes are counted.
+#pragma once
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "hal.h"
+
+namespace htetro {
+namespace avr {
+
+// The six registers of one USART. Bit positions are the same on USART0..3.
+struct UartRegisters {
+  volatile uint8_t* ucsra;
+  volatile uint8_t* ucsrb;
+  volatile uint8_t* ucsrc;
+  volatile uint8_t* ubrrl;
+  volatile uint8_t* ubrrh;
+  volatile uint8_t* udr;
+};
+
+class Uart final : public BytePort {
+ public:
+  // Buffer sizes must be powers of two, 2..256.
+  Uart(const UartRegisters& regs, uint8_t* rx_buffer, uint16_t rx_size, uint8_t* tx_buffer,
+       uint16_t tx_size)
+      : regs_(regs),
+        rx_buf_(rx_buffer),
+        tx_buf_(tx_buffer),
+        rx_mask_(static_cast<uint8_t>(rx_size - 1)),
+        tx_mask_(static_cast<uint8_t>(tx_size - 1)) {}
+
+  // 8N1 with the double-speed (U2X) divisor, the closest to `baud` at F_CPU.
+  void begin(uint32_t baud) override;
+  size_t available() const override;
+  int read() override;
+  size_t write(const uint8_t* data, size_t len) override;
+  size_t tx_free() const override;
+  bool tx_idle() const override;
+  uint32_t rx_overruns() const override;
+  uint32_t framing_errors() const;
+
+  // Called only from the port's interrupt vectors.
+  void on_rx_complete();
+  void on_data_register_empty();
+
+ private:
+  UartRegisters regs_;
+  uint8_t* rx_buf_;
+  uint8_t* tx_buf_;
+  uint8_t rx_mask_;
+  uint8_t tx_mask_;
+  volatile uint8_t rx_head_ = 0;  // written by the RX ISR
+  volatile uint8_t rx_tail_ = 0;  // written by read()
+  volatile uint8_t tx_head_ = 0;  // written by write()
+  volatile uint8_t tx_tail_ = 0;  // written by the UDRE ISR
+  volatile uint32_t rx_overruns_ = 0;  // ring full or hardware overrun (DOR)
+  volatile uint32_t framing_errors_ = 0;
+  bool written_ = false;  // TXC means nothing before the first byte
+};
+
+}  // namespace avr
+}  // namespace htetro

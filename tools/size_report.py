@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""Flash and static SRAM of an AVR firmware ELF, checked against the budgets.
+
+Prints one JSON object on stdout (and, with --human, a one-line summary on stderr);
+exits 1 when static SRAM (.data + .bss + .noinit) or flash (.text + .data, the data
+initialisers live in flash) exceed their limits, 2 when the file is not a usable ELF.
+Reads the ELF section and symbol tables itself: no binutils needed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+SRAM_LIMIT_BYTES = 4096  # half of the ATmega2560's 8 KB: the rest is stack
+FLASH_LIMIT_BYTES = 64 * 1024  # well under the 256 KB, and under the 64 KiB word-pointer reach
+
+_RAM_SECTIONS = (".data", ".bss", ".noinit")
+_FLASH_SECTIONS = (".text", ".data")
+_SHT_SYMTAB = 2
+_STT_OBJECT = 1
+
+
+@dataclass(frozen=True)
+class Section:
+    name: str
+    size: int
+    kind: int
+    offset: int
+    link: int
+    entsize: int
+
+
+class ElfError(ValueError):
+    """The file is not a 32-bit little-endian ELF with a section table."""
+
+
+def _sections(data: bytes) -> list[Section]:
+    if data[:4] != b"\x7fELF" or data[4] != 1 or data[5] != 1:
+        raise ElfError("not a 32-bit little-endian ELF file")
+    shoff, = struct.unpack_from("<I", data, 0x20)
+    shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x2E)
+    if shoff == 0 or shnum == 0:
+        raise ElfError("ELF file has no section table")
+    raw = [struct.unpack_from("<IIIIIIIIII", data, shoff + i * shentsize) for i in range(shnum)]
+    names_off = raw[shstrndx][4]
+
+    def name_at(off: int) -> str:
+        end = data.index(b"\0", names_off + off)
+        return data[names_off + off:end].decode("ascii", "replace")
+
+    return [Section(name_at(r[0]), r[5], r[1], r[4], r[6], r[9]) for r in raw]
+
+
+def _largest_ram_symbols(data: bytes, sections: list[Section], count: int) -> list[dict[str, object]]:
+    ram_index = {i for i, s in enumerate(sections) if s.name in _RAM_SECTIONS}
+    symtab = next((s for s in sections if s.kind == _SHT_SYMTAB), None)
+    if symtab is None or symtab.entsize == 0:
+        return []
+    strtab = sections[symtab.link]
+    found: list[dict[str, object]] = []
+    for i in range(symtab.size // symtab.entsize):
+        name_off, _value, size, info, _other, shndx = struct.unpack_from(
+            "<IIIBBH", data, symtab.offset + i * symtab.entsize)
+        if shndx in ram_index and size > 0 and (info & 0xF) == _STT_OBJECT:
+            start = strtab.offset + name_off
+            name = data[start:data.index(b"\0", start)].decode("ascii", "replace")
+            found.append({"symbol": name, "bytes": size, "section": sections[shndx].name})
+    found.sort(key=lambda s: -int(str(s["bytes"])))
+    return found[:count]
+
+
+def report(elf: Path, sram_limit: int = SRAM_LIMIT_BYTES, flash_limit: int = FLASH_LIMIT_BYTES,
+           top: int = 8) -> dict[str, object]:
+    """Sizes of `elf` and whether they are within the limits."""
+    data = elf.read_bytes()
+    sections = _sections(data)
+    by_name = {s.name: s.size for s in sections}
+    flash = sum(by_name.get(n, 0) for n in _FLASH_SECTIONS)
+    sram = sum(by_name.get(n, 0) for n in _RAM_SECTIONS)
+    return {
+        "elf": elf.name,
+        "flash_bytes": flash,
+        "flash_limit_bytes": flash_limit,
+        "sram_static_bytes": sram,
+        "sram_limit_bytes": sram_limit,
+        "sections": {n: by_name.get(n, 0) for n in (".text", ".data", ".bss", ".noinit", ".eeprom")},
+        "largest_ram_symbols": _largest_ram_symbols(data, sections, top),
+        "ok": flash <= flash_limit and sram <= sram_limit,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("elf", type=Path)
+    parser.add_argument("--sram-limit", type=int, default=SRAM_LIMIT_BYTES)
+    parser.add_argument("--flash-limit", type=int, default=FLASH_LIMIT_BYTES)
+    parser.add_argument("--top", type=int, default=8, help="largest RAM symbols to list")
+    parser.add_argument("--human", action="store_true", help="also print a summary line on stderr")
+    args = parser.parse_args(argv)
+    try:
+        r = report(args.elf, args.sram_limit, args.flash_limit, args.top)
+    except (OSError, ElfError, struct.error, IndexError, ValueError) as exc:
+        print(f"size_report: {args.elf}: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(r))
+    flash, sram = int(str(r["flash_bytes"])), int(str(r["sram_static_bytes"]))
+    line = (f"{r['elf']}: flash {flash} B ({100.0 * flash / args.flash_limit:.1f}% of {args.flash_limit}), "
+            f"static SRAM {sram} B ({100.0 * sram / args.sram_limit:.1f}% of {args.sram_limit})")
+    if args.human or not r["ok"]:
+        print(line + ("" if r["ok"] else "  OVER BUDGET"), file=sys.stderr)
+    return 0 if r["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
