@@ -21,6 +21,10 @@ target_include_directories(htetro_tests PRIVATE ${DOCTEST_INCLUDE_DIR} ${CMAKE_S
 target_compile_definitions(htetro_tests PRIVATE HTETRO_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 target_link_libraries(htetro_tests PRIVATE htetro_core)
 
+# Benchmark: one LKM + RKM + BKM evaluation, counted by bench/kinematics_callgrind.py.
+add_executable(htetro_kinematics_eval ${CMAKE_SOURCE_DIR}/bench/kinematics_eval.cpp)
+target_link_libraries(htetro_kinematics_eval PRIVATE htetro_core)
+
 # Optional pieces added by their own folders.
 foreach(extra fuzz simavr)
   if(EXISTS ${CMAKE_SOURCE_DIR}/firmware/${extra}/${extra}.cmake)
