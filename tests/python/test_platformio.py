@@ -1,0 +1,129 @@
+"""platformio.ini, read by PlatformIO's own config reader (offline), names real sources.
+
+PlatformIO's registry is not needed: `pio project config --json-output` only parses
+the file. The checks pin what a user of `pio run -e mega` / `pio test -e native` relies
+on: both environments exist, their source filters and test folder point at real
+folders with the files CMake builds, and the Mega flags match the CMake toolchain.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+Config = dict[str, dict[str, object]]
+
+
+def _pio_command() -> list[str] | None:
+    exe = shutil.which("pio") or shutil.which("platformio")
+    if exe:
+        return [exe]
+    try:
+        import platformio  # noqa: F401
+    except ImportError:
+        return None
+    return [sys.executable, "-m", "platformio"]
+
+
+def _load(project_dir: Path) -> Config:
+    cmd = _pio_command()
+    if cmd is None:
+        pytest.skip("PlatformIO is not installed (pip install -e .[dev])")
+    out = subprocess.run([*cmd, "project", "config", "-d", str(project_dir), "--json-output"],
+                         check=True, capture_output=True, text=True, timeout=120).stdout
+    return {section: dict(options) for section, options in json.loads(out)}
+
+
+def _as_list(value: object) -> list[str]:
+    if isinstance(value, list):
+        return [str(v) for v in value]
+    return [] if value is None else str(value).split()
+
+
+def _filter_dirs(value: object) -> list[str]:
+    """Folders included by a build_src_filter such as `-<*> +<core/*.cpp>`."""
+    return re.findall(r"\+<([^>*]+)/\*\.cpp>", " ".join(_as_list(value)))
+
+
+def _toolchain_cxx_flags() -> set[str]:
+    text = (ROOT / "firmware/cmake/avr-gcc.cmake").read_text()
+    common = re.search(r'set\(_avr_common "([^"]*)"\)', text)
+    cxx = re.search(r'set\(CMAKE_CXX_FLAGS_INIT "\$\{_avr_common\} ([^"]*)"\)', text)
+    assert common and cxx, "toolchain file layout changed: update this test"
+    flags = set(common.group(1).split()) | set(cxx.group(1).split())
+    # -mmcu and the -D board macros come from PlatformIO's board definition.
+    return {f for f in flags if not f.startswith(("-mmcu", "-D"))}
+
+
+def problems(config: Config, project_dir: Path) -> list[str]:
+    """Everything wrong with the two environments; empty when all is well."""
+    found: list[str] = []
+    top = config.get("platformio", {})
+    src_dir = Path(str(top.get("src_dir", project_dir / "src")))
+    test_dir = Path(str(top.get("test_dir", project_dir / "test")))
+    mega, native = config.get("env:mega"), config.get("env:native")
+    if mega is None or native is None:
+        return [f"missing environment(s): {sorted(k for k in config if k.startswith('env:'))}"]
+
+    if mega.get("platform") != "atmelavr" or mega.get("board") != "megaatmega2560":
+        found.append("env:mega is not atmelavr / megaatmega2560")
+    if "arduino" not in _as_list(mega.get("framework")):
+        found.append("env:mega does not use the arduino framework")
+    if native.get("platform") != "native":
+        found.append("env:native is not platform native")
+
+    for name, env, wanted in (("mega", mega, {"core", "arduino"}), ("native", native, {"core"})):
+        dirs = set(_filter_dirs(env.get("build_src_filter")))
+        if dirs != wanted:
+            found.append(f"env:{name} builds {sorted(dirs)}, expected {sorted(wanted)}")
+        for d in dirs:
+            if not any((src_dir / d).glob("*.cpp")):
+                found.append(f"env:{name}: {src_dir / d} has no .cpp files")
+        includes = re.findall(r"-I\s*(\S+)", " ".join(_as_list(env.get("build_flags"))))
+        for inc in includes:
+            if not (project_dir / inc).is_dir():
+                found.append(f"env:{name}: include folder {inc} does not exist")
+
+    mega_flags = set(" ".join(_as_list(mega.get("build_flags"))).split())
+    missing = _toolchain_cxx_flags() - mega_flags
+    if missing:
+        found.append(f"env:mega lacks the CMake toolchain flags {sorted(missing)}")
+    if "-std=gnu++11" not in _as_list(mega.get("build_unflags")):
+        found.append("env:mega does not unflag the framework's -std=gnu++11")
+
+    if native.get("test_framework") != "doctest":
+        found.append("env:native does not use doctest")
+    tests = sorted(p.name for p in test_dir.glob("test_*.cpp"))
+    if not tests or not (test_dir / "main.cpp").is_file():
+        found.append(f"test_dir {test_dir} holds no doctest runner and test_*.cpp files")
+    return found
+
+
+def test_both_envs_name_real_sources_tests_and_the_cmake_flags() -> None:
+    config = _load(ROOT)
+    assert problems(config, ROOT) == []
+    top = config["platformio"]
+    assert Path(str(top["src_dir"])) == ROOT / "firmware"
+    assert Path(str(top["test_dir"])) == ROOT / "tests/native"
+
+
+def test_the_check_catches_a_config_pointing_at_missing_folders(tmp_path: Path) -> None:
+    # The same file in an empty project: every folder it names is missing.
+    shutil.copy(ROOT / "platformio.ini", tmp_path / "platformio.ini")
+    found = problems(_load(tmp_path), tmp_path)
+    assert any("has no .cpp files" in p for p in found)
+    assert any("test_dir" in p for p in found)
+    assert any("include folder" in p for p in found)
+
+
+def test_the_check_catches_a_missing_env(tmp_path: Path) -> None:
+    text = (ROOT / "platformio.ini").read_text()
+    (tmp_path / "platformio.ini").write_text(text.replace("[env:native]", "[env:pc]"))
+    assert any("missing environment" in p for p in problems(_load(tmp_path), tmp_path))
