@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Flash and static SRAM of an AVR firmware ELF, checked against the budgets.
 
-Prints one JSON object on stdout (and, with --human, a one-line summary on stderr);
-exits 1 when static SRAM (.data + .bss + .noinit) or flash (.text + .data, the data
-initialisers live in flash) exceed their limits, 2 when the file is not a usable ELF.
+Prints one JSON object on stdout or to --out (and, with --human, a one-line summary on
+stderr); exits 1 when static SRAM (.data + .bss + .noinit) or flash (.text + .data: the
+data initialisers live in flash) exceed their limits, 2 when the file is not an ELF.
 Reads the ELF section and symbol tables itself: no binutils needed.
 """
 
@@ -101,13 +101,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--flash-limit", type=int, default=FLASH_LIMIT_BYTES)
     parser.add_argument("--top", type=int, default=8, help="largest RAM symbols to list")
     parser.add_argument("--human", action="store_true", help="also print a summary line on stderr")
+    parser.add_argument("--out", type=Path, help="write the JSON to this file instead of stdout")
     args = parser.parse_args(argv)
     try:
         r = report(args.elf, args.sram_limit, args.flash_limit, args.top)
     except (OSError, ElfError, struct.error, IndexError, ValueError) as exc:
         print(f"size_report: {args.elf}: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(r))
+    if args.out is not None:
+        args.out.write_text(json.dumps(r, indent=2) + "\n")
+    else:
+        print(json.dumps(r))
     flash, sram = int(str(r["flash_bytes"])), int(str(r["sram_static_bytes"]))
     line = (f"{r['elf']}: flash {flash} B ({100.0 * flash / args.flash_limit:.1f}% of {args.flash_limit}), "
             f"static SRAM {sram} B ({100.0 * sram / args.sram_limit:.1f}% of {args.sram_limit})")

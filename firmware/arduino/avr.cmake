@@ -57,7 +57,8 @@ add_custom_command(TARGET firmware POST_BUILD
 if(Python3_Interpreter_FOUND)
   # Fails the build when static SRAM or flash exceed their budgets.
   add_custom_command(TARGET firmware POST_BUILD
-    COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/tools/size_report.py --human $<TARGET_FILE:firmware>
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/tools/size_report.py --human
+            --out ${CMAKE_BINARY_DIR}/size.json $<TARGET_FILE:firmware>
     COMMENT "size report")
 endif()
 add_custom_target(size

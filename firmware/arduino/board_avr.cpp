@@ -85,6 +85,11 @@ uint8_t AvrEeprom::read(uint16_t addr) const {
 
 void AvrEeprom::update(uint16_t addr, uint8_t value) {
   if (addr > E2END) return;
+  // A byte write takes 3.4 ms, and a parameter save of a few hundred changed bytes
+  // outlasts the 250 ms watchdog. The wait is bounded by the hardware, not by the
+  // program, and happens inside the main loop's call, so feeding the dog here cannot
+  // hide a hang.
+  while (!eeprom_is_ready()) wdt_reset();
   eeprom_update_byte(reinterpret_cast<uint8_t*>(addr), value);
 }
 

@@ -14,7 +14,8 @@ class AvrEeprom final : public Eeprom {
  public:
   uint16_t size() const override;
   uint8_t read(uint16_t addr) const override;
-  void update(uint16_t addr, uint8_t value) override;  // busy-waits ~3.4 ms per changed byte
+  // Waits (feeding the watchdog) for the previous write, ~3.4 ms per changed byte.
+  void update(uint16_t addr, uint8_t value) override;
 };
 
 class AvrBoard final : public Board {
