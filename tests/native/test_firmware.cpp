@@ -1,0 +1,311 @@
+// The whole Firmware on a fake board: three scripted UARTs (byte-level Roboclaw
+// and Modbus encoder emulators), a RAM EEPROM and a fake clock.
+#include <doctest/doctest.h>
+
+#include <math.h>
+
+#include <memory>
+#include <vector>
+
+#include "crc.h"
+#include "fake_port.h"
+#include "firmware.h"
+
+using namespace htetro;
+using namespace htetro::test;
+
+namespace {
+
+using Bytes = std::vector<uint8_t>;
+constexpr float kDeg = kPi / 180.0f;
+
+class RamEeprom final : public Eeprom {
+ public:
+  RamEeprom() : bytes_(4096, 0xFF) {}
+  uint16_t size() const override { return static_cast<uint16_t>(bytes_.size()); }
+  uint8_t read(uint16_t addr) const override { return bytes_.at(addr); }
+  void update(uint16_t addr, uint8_t value) override {
+    if (bytes_.at(addr) != value) {
+      bytes_[addr] = value;
+      ++writes;
+    }
+  }
+  Bytes bytes_;
+  uint32_t writes = 0;
+};
+
+int32_t be32(const uint8_t* p) {
+  return static_cast<int32_t>((uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | p[3]);
+}
+void put_xmodem(Bytes& out) {
+  const uint16_t crc = crc16_xmodem(out.data(), out.size());
+  out.push_back(static_cast<uint8_t>(crc >> 8));
+  out.push_back(static_cast<uint8_t>(crc));
+}
+bool xmodem_ok(const Bytes& f) {
+  if (f.size() < 4) return false;
+  const uint16_t crc = crc16_xmodem(f.data(), f.size() - 2);
+  return f[f.size() - 2] == (crc >> 8) && f[f.size() - 1] == (crc & 0xFF);
+}
+
+// Eight Roboclaws in packet serial: 0xFF acks, read replies with CRC, silence for bad packets.
+struct RoboclawFarm {
+  struct Unit {
+    bool present = true;
+    int versions = 0;
+    int speed_commands = 0;
+    uint8_t serial_timeout = 0xEE;
+    int32_t m1 = 0, m2 = 0;
+  } units[8];
+  std::vector<Bytes> speed_frames;  // every command 37 received, whole
+
+  void attach(FakePort& port) {
+    port.set_responder([this](FakePort& p, const Bytes& f) { on_frame(p, f); });
+  }
+  void on_frame(FakePort& port, const Bytes& f) {
+    if (f.size() < 2 || f[0] < 0x80 || f[0] > 0x87) return;
+    Unit& u = units[f[0] - 0x80];
+    if (!u.present) return;
+    Bytes reply;
+    if (f[1] == 21 && f.size() == 2) {
+      ++u.versions;
+      const char text[] = "USB Roboclaw 2x7a v4.1.34\n";
+      reply = {f[0], f[1]};
+      reply.insert(reply.end(), text, text + sizeof text);
+      put_xmodem(reply);
+      reply.erase(reply.begin(), reply.begin() + 2);
+    } else if (f[1] == 14 && f.size() == 5 && xmodem_ok(f)) {
+      u.serial_timeout = f[2];
+      reply = {0xFF};
+    } else if (f[1] == 37 && f.size() == 12 && xmodem_ok(f)) {
+      ++u.speed_commands;
+      u.m1 = be32(&f[2]);
+      u.m2 = be32(&f[6]);
+      speed_frames.push_back(f);
+      reply = {0xFF};
+    } else if (f[1] == 79 && f.size() == 2) {
+      reply = {f[0], f[1]};
+      for (int32_t v : {u.m1, u.m2}) {
+        for (int s = 24; s >= 0; s -= 8) reply.push_back(static_cast<uint8_t>(static_cast<uint32_t>(v) >> s));
+      }
+      put_xmodem(reply);
+      reply.erase(reply.begin(), reply.begin() + 2);
+    } else {
+      return;
+    }
+    port.inject(reply, port.tx_end_us() + 300);
+  }
+};
+
+// Three Modbus RTU absolute encoders (addresses 1..3), 360 counts a turn.
+struct EncoderFarm {
+  uint16_t counts[3] = {45, 45, 180};
+  bool silent[3] = {false, false, false};
+  int requests = 0;
+
+  void attach(FakePort& port) {
+    port.set_responder([this](FakePort& p, const Bytes& f) { on_frame(p, f); });
+  }
+  void on_frame(FakePort& port, const Bytes& f) {
+    if (f.size() != 8 || f[1] != 0x03 || f[0] < 1 || f[0] > 3) return;
+    const uint16_t crc = crc16_modbus(f.data(), 6);
+    if (f[6] != (crc & 0xFF) || f[7] != (crc >> 8)) return;
+    ++requests;
+    const int h = f[0] - 1;
+    if (silent[h]) return;
+    Bytes reply{f[0], 0x03, 0x02, static_cast<uint8_t>(counts[h] >> 8), static_cast<uint8_t>(counts[h])};
+    const uint16_t rc = crc16_modbus(reply.data(), reply.size());
+    reply.push_back(static_cast<uint8_t>(rc & 0xFF));
+    reply.push_back(static_cast<uint8_t>(rc >> 8));
+    port.inject(reply, port.tx_end_us() + 500);
+  }
+};
+
+class FakeBoard final : public Board {
+ public:
+  FakeBoard()
+      : host(clock, 250000, 256, 256), rc(clock, 115200, 64, 64), enc(clock, 38400, 64, 64) {
+    roboclaws.attach(rc);
+    encoders.attach(enc);
+  }
+  BytePort& port(PortId id) override {
+    switch (id) {
+      case PortId::kHost: return host;
+      case PortId::kRoboclaw: return rc;
+      default: return enc;
+    }
+  }
+  Eeprom& eeprom() override { return rom; }
+  uint32_t micros() override { return clock.now_us; }
+  void feed_watchdog() override { ++feeds; }
+  ResetCause reset_cause() const override { return cause; }
+  void reboot() override {}
+
+  FakeClock clock;
+  FakePort host, rc, enc;
+  RamEeprom rom;
+  RoboclawFarm roboclaws;
+  EncoderFarm encoders;
+  ResetCause cause = ResetCause::kPowerOn;
+  uint32_t feeds = 0;
+};
+
+// Runs the main loop for `us` microseconds of fake time, one pass every 100 us.
+void run(Firmware& fw, FakeBoard& b, uint32_t us) {
+  const uint32_t end = b.clock.now_us + us;
+  while (static_cast<int32_t>(b.clock.now_us - end) < 0) {
+    fw.poll();
+    b.clock.advance(100);
+  }
+}
+
+bool all_speed_frames_zero_since(const RoboclawFarm& farm, size_t from) {
+  for (size_t i = from; i < farm.speed_frames.size(); ++i) {
+    if (be32(&farm.speed_frames[i][2]) != 0 || be32(&farm.speed_frames[i][6]) != 0) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+TEST_CASE("firmware: boot probes every Roboclaw, reads the hinges and goes IDLE") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  CHECK(fw->state() == RobotState::kBoot);
+  CHECK(fw->param_load_result() == ParamLoad::kBlank);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kParamsDefaulted)) != 0);
+  CHECK(b->host.byte_time_us() == 40);   // begun at host_baud 250000
+  CHECK(b->rc.byte_time_us() == 87);     // rc_baud 115200
+  CHECK(b->enc.byte_time_us() == 261);   // enc_baud 38400
+  run(*fw, *b, 1000000);
+  CHECK(fw->state() == RobotState::kIdle);
+  for (const auto& u : b->roboclaws.units) {
+    CHECK(u.versions >= 1);
+    CHECK(u.serial_timeout == 5);  // rc_failsafe_ms 500 in 100 ms units
+    CHECK(u.speed_commands > 0);
+    CHECK(u.m1 == 0);
+    CHECK(u.m2 == 0);
+  }
+  CHECK(fw->controller().theta_rad()[2] == doctest::Approx(180.0f * kDeg));
+  // 66 ms period: 15 cycles in the first second (the first tick is at 66 ms).
+  CHECK(fw->loop_stats().cycles == 15);
+  CHECK(fw->loop_stats().overruns == 0);
+  CHECK(b->feeds > 1000);
+}
+
+TEST_CASE("firmware: set_shape through the App drives wheels with command 37") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  const size_t before = b->roboclaws.speed_frames.size();
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  App& app = *fw;
+  CHECK(app.set_shape(target) == Status::kOk);
+  CHECK(fw->state() == RobotState::kReconfiguring);
+  run(*fw, *b, 300000);
+  CHECK(fw->state() == RobotState::kReconfiguring);
+  CHECK_FALSE(all_speed_frames_zero_since(b->roboclaws, before));
+  // The bytes on the wire are what the controller computed, wheel by wheel.
+  const ControllerOutput& out = fw->last_output();
+  for (uint8_t c = 0; c < 8; ++c) {
+    CHECK(b->roboclaws.units[c].m1 == out.speed_qpps[c][0]);
+    CHECK(b->roboclaws.units[c].m2 == out.speed_qpps[c][1]);
+  }
+  // Block 1 (controllers 0 and 1) stands still while hinge 1 turns the rest.
+  CHECK(out.speed_qpps[0][0] == 0);
+  CHECK(out.speed_qpps[1][1] == 0);
+  CHECK(out.speed_qpps[2][0] != 0);
+  proto::Telemetry t;
+  app.fill_telemetry(t);
+  CHECK(t.state == static_cast<uint8_t>(RobotState::kReconfiguring));
+  CHECK(t.theta_target_rad[0] == doctest::Approx(55 * kDeg));
+  CHECK(t.bus_transactions[0] > 0);
+  CHECK(t.bus_transactions[1] > 0);
+  CHECK(t.loop_max_us >= t.loop_last_us);
+}
+
+TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  REQUIRE(fw->set_shape(target) == Status::kOk);
+  run(*fw, *b, 300000);
+  REQUIRE_FALSE(all_speed_frames_zero_since(b->roboclaws, 0));
+  b->encoders.silent[1] = true;
+  run(*fw, *b, 400000);  // enc_stale_cyc = 3 cycles without a reading
+  CHECK(fw->state() == RobotState::kFault);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kHinge2Stale)) != 0);
+  const size_t mark = b->roboclaws.speed_frames.size();
+  run(*fw, *b, 500000);
+  CHECK(b->roboclaws.speed_frames.size() > mark);  // still commanded, every cycle
+  CHECK(all_speed_frames_zero_since(b->roboclaws, mark));
+  CHECK(fw->clear_fault() == Status::kFaulted);  // the encoder is still silent
+  b->encoders.silent[1] = false;
+  run(*fw, *b, 300000);
+  CHECK(fw->clear_fault() == Status::kOk);
+  CHECK(fw->state() == RobotState::kIdle);
+}
+
+TEST_CASE("firmware: a Roboclaw that never answers is a named fault after the probe") {
+  auto b = std::make_unique<FakeBoard>();
+  b->roboclaws.units[3].present = false;
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 2000000);
+  CHECK(fw->state() == RobotState::kFault);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kRoboclaw83Missing)) != 0);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kRoboclaw82Missing)) == 0);
+}
+
+TEST_CASE("firmware: parameters survive a reboot only when saved; watchdog reset is reported") {
+  auto b = std::make_unique<FakeBoard>();
+  {
+    auto fw = std::make_unique<Firmware>();
+    fw->setup(*b);
+    float in_force = 0;
+    CHECK(fw->param_set(kSettleMs, 1500.0f, &in_force) == Status::kOk);
+    CHECK(in_force == 1500.0f);
+    CHECK(fw->param_set(kSettleMs, -1.0f, &in_force) == Status::kOutOfRange);
+    CHECK(b->rom.writes == 0);  // nothing written before an explicit save
+    CHECK(fw->param_save() == Status::kOk);
+    CHECK(b->rom.writes > 0);
+  }
+  b->cause = ResetCause::kWatchdog;
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  CHECK(fw->param_load_result() == ParamLoad::kLoaded);
+  CHECK(fw->params().get_int(kSettleMs) == 1500);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kParamsDefaulted)) == 0);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kWatchdogReset)) != 0);
+  proto::Hello h;
+  fw->fill_hello(h);
+  CHECK(h.reset_cause == static_cast<uint8_t>(ResetCause::kWatchdog));
+  CHECK(h.param_table_hash == param_table_hash());
+  CHECK(h.param_count == kParamCount);
+  CHECK(h.control_period_us == 66000);
+  // A corrupt image: param_load refuses and keeps the values in force.
+  b->rom.bytes_[10] ^= 0x01;
+  CHECK(fw->param_load() == Status::kStorageCorrupt);
+  CHECK(fw->params().get_int(kSettleMs) == 1500);
+}
+
+TEST_CASE("firmware: the loop keeps its period without drift and counts missed ticks") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 66000 * 100 + 50);
+  CHECK(fw->loop_stats().cycles == 100);
+  CHECK(fw->loop_stats().overruns == 0);
+  b->clock.advance(3 * 66000);  // the main loop stalls for three periods
+  run(*fw, *b, 1000);
+  // Three ticks fell due during the stall: one runs (late), two are missed.
+  CHECK(fw->loop_stats().overruns == 2);
+  CHECK(fw->loop_stats().cycles == 101);  // missed ticks are skipped, not bunched
+  run(*fw, *b, 66000 * 10);
+  CHECK(fw->loop_stats().cycles == 111);
+}
