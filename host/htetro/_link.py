@@ -297,8 +297,12 @@ class Link:
         try:
             msg = p.decode_payload(msg_id, payload)
         except p.ProtocolError:
-            self._decode_errors += 1
-            return
+            if msg_id != p.Hello.ID or len(payload) < 5:
+                self._decode_errors += 1
+                return
+            # A hello of another protocol version: its frozen prefix still says who it is, so the
+            # caller can refuse it with a clear message instead of timing out.
+            msg = p.Hello(re_seq=payload[0], protocol_hash=int.from_bytes(payload[1:5], "little"))
         self.stats.rx_frames += 1
         if self._rx_seq is not None:
             self.stats.rx_lost += (seq - self._rx_seq - 1) & 0xFF

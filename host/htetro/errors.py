@@ -101,3 +101,11 @@ _BY_REASON: dict[int, type[NackError]] = {
 def nack_error(command: str, reason: int, detail: int = 0) -> NackError:
     """The most specific exception for a nack reason."""
     return _BY_REASON.get(int(reason), NackError)(command, reason, detail)
+
+
+class InvalidArgument(HtetroError, ValueError):
+    """A bad value given by the caller, refused before anything was sent."""
+
+
+class SettleTimeout(HtetroError, TimeoutError):
+    """The robot did not reach the target shape in the time allowed (it keeps trying)."""
