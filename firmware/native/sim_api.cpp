@@ -108,6 +108,29 @@ int64_t hts_read_tx(hts_sim* sim, uint8_t port, uint8_t* data, double* done_us, 
   return static_cast<int64_t>(total);
 }
 
+int64_t hts_read_all(hts_sim* sim, uint8_t* data, double* done_us, uint8_t* ports, size_t max) {
+  if (data == nullptr) return -1;
+  size_t total = 0;
+  for (uint8_t p = 0; p < htetro::kPortCount && total < max; ++p) {
+    const int64_t got = hts_read_tx(sim, p, data + total, done_us != nullptr ? done_us + total : nullptr,
+                                    max - total);
+    if (got < 0) return got;
+    if (ports != nullptr) {
+      for (int64_t i = 0; i < got; ++i) ports[total + static_cast<size_t>(i)] = p;
+    }
+    total += static_cast<size_t>(got);
+  }
+  return static_cast<int64_t>(total);
+}
+
+uint32_t hts_tx_ready(const hts_sim* sim) {
+  uint32_t mask = 0;
+  for (uint8_t p = 0; p < htetro::kPortCount; ++p) {
+    if (sim->board.sim_port(p).tx_ready()) mask |= 1u << p;
+  }
+  return mask;
+}
+
 int hts_write_rx(hts_sim* sim, uint8_t port, const uint8_t* data, size_t n, double start_us) {
   if (!valid_port(port) || (data == nullptr && n > 0)) return -1;
   SimBoard& board = sim->board;

@@ -50,6 +50,13 @@ double hts_advance(hts_sim* sim, double until_us);
  * -1 for a bad port. */
 int64_t hts_read_tx(hts_sim* sim, uint8_t port, uint8_t* data, double* done_us, size_t max);
 
+/* hts_read_tx for every port at once, in port order: ports[] (may be NULL) gets each byte's port.
+ * Saves the caller one call per port on the simulator's hot path. */
+int64_t hts_read_all(hts_sim* sim, uint8_t* data, double* done_us, uint8_t* ports, size_t max);
+
+/* Bit p set: port p has finished TX bytes not read yet (one call instead of three empty reads). */
+uint32_t hts_tx_ready(const hts_sim* sim);
+
 /* Bytes towards the firmware: the first starts on the wire at start_us (or when the line is free),
  * each takes 10 bit times at the port's present baud. Returns 0, -1 for a bad port, -2 when the
  * firmware has not enabled that UART (the bytes are lost, as on the board). */

@@ -57,6 +57,7 @@ class SimPort final : public BytePort {
   uint64_t next_rx_ns() const { return pending_rx_.empty() ? UINT64_MAX : pending_rx_.front().time_ns; }
   // Wire-finished TX bytes not yet handed to the peer.
   size_t take_tx(uint8_t* data, uint64_t* done_ns, size_t max);
+  bool tx_ready() const { return !tx_.empty() && tx_.front().time_ns <= now_ns_; }
   bool tx_busy() const { return tx_last_done_ns_ > now_ns_; }
   uint64_t tx_last_done_ns() const { return tx_last_done_ns_; }
   // A reset of the MCU: the UART is disabled, its rings are lost, a byte in flight is cut off.

@@ -43,6 +43,7 @@ class SimHost:
         self._seq = 0
         self._replies: dict[int, p.Message] = {}
         self._last_sent_s = -1.0
+        self.settled_count = 0  # "settled" events seen: a cheap flag for stop conditions
         self.last_state: int | None = None
         self.last_faults = 0
         world.on_host_bytes = self._on_bytes
@@ -65,6 +66,8 @@ class SimHost:
                 self.last_state, self.last_faults = msg.state, msg.faults
             elif isinstance(msg, p.Event):
                 self.log.events.append((t, msg))
+                if msg.code == p.EventCode.SETTLED:
+                    self.settled_count += 1
             elif isinstance(msg, p.Hello):
                 self.log.hellos.append(msg)
                 self.last_state = msg.state

@@ -45,6 +45,9 @@ def load_library() -> ctypes.CDLL:
         "hts_now_us": (dbl, [p]),
         "hts_advance": (dbl, [p, dbl]),
         "hts_read_tx": (ctypes.c_int64, [p, u8, ctypes.POINTER(u8), ctypes.POINTER(dbl), sz]),
+        "hts_tx_ready": (u32, [p]),
+        "hts_read_all": (ctypes.c_int64,
+                         [p, ctypes.POINTER(u8), ctypes.POINTER(dbl), ctypes.POINTER(u8), sz]),
         "hts_write_rx": (ctypes.c_int, [p, u8, ctypes.c_char_p, sz, dbl]),
         "hts_baud": (u32, [p, u8]),
         "hts_rx_overruns": (u32, [p, u8]),
@@ -80,6 +83,7 @@ class NativeFirmware:
             raise NativeLibraryError("hts_create failed")
         self._data = (ctypes.c_uint8 * _READ_CHUNK)()
         self._times = (ctypes.c_double * _READ_CHUNK)()
+        self._ports = (ctypes.c_uint8 * _READ_CHUNK)()
         if eeprom is not None:
             self.set_eeprom(eeprom)
             self.reset("power_on")
@@ -107,6 +111,25 @@ class NativeFirmware:
             out.extend(zip([t * 1e-6 for t in times], data, strict=True))
             if n < _READ_CHUNK:
                 return out
+
+    def read_all(self) -> list[list[tuple[float, int]]]:
+        """read() of the three ports in one call (an optional extra of this back end)."""
+        out: list[list[tuple[float, int]]] = [[], [], []]
+        while True:
+            n = self._lib.hts_read_all(self._handle(), self._data, self._times, self._ports, _READ_CHUNK)
+            if n <= 0:
+                return out
+            data = ctypes.string_at(self._data, n)
+            ports = ctypes.string_at(self._ports, n)
+            times = self._times[:n]
+            for i in range(n):
+                out[ports[i]].append((times[i] * 1e-6, data[i]))
+            if n < _READ_CHUNK:
+                return out
+
+    def tx_ready(self) -> int:
+        """Bit p set: port p has bytes for read(p) (an optional extra of this back end)."""
+        return int(self._lib.hts_tx_ready(self._handle()))
 
     def write(self, port: int, data: bytes, start_s: float) -> None:
         _check_port(port)

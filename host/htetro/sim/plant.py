@@ -27,6 +27,7 @@ from .config import PlantConfig
 
 WHEEL_POS_UNIT = np.array([[-1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, -1.0]])  # times L
 WHEEL_DIR = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, -1.0], [-1.0, 0.0]])
+_RESOLVE_RAD = math.radians(0.1)  # hinge motion after which the plant rebuilds its least-squares fit
 _BLOCK_OF_WHEEL = np.repeat(np.arange(4), 4)  # wheel row -> block index (block-major order)
 # _HINGE_MASK[w, j]: hinge j (0..2) turns the block carrying wheel row w (blocks after the hinge).
 _HINGE_MASK = (_BLOCK_OF_WHEEL[:, None] > np.arange(3)[None, :]).astype(float)
@@ -44,22 +45,36 @@ def _rot(angle: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def _chain_lists(cfg: PlantConfig, x: float, y: float, psi: float,
+                 theta: tuple[float, float, float] | np.ndarray | list[float],
+                 ) -> tuple[list[tuple[float, float]], list[float], list[tuple[float, float]]]:
+    """Centres, headings and hinge points as plain floats (the plant's hot path: no small arrays)."""
+    half = cfg.block_size_m / 2.0
+    centres = [(x, y)]
+    headings = [psi]
+    hinges = []
+    cx, cy, h = x, y, psi
+    for i in range(3):
+        s = cfg.hinge_sides[i]
+        c, sn = math.cos(h), math.sin(h)
+        hx = cx + c * half - sn * s * half
+        hy = cy + sn * half + c * s * half
+        hinges.append((hx, hy))
+        h = h + s * float(theta[i])
+        c, sn = math.cos(h), math.sin(h)
+        # centre = hinge - R(h) q with q = (-a/2, s a/2)
+        cx = hx - (c * -half - sn * s * half)
+        cy = hy - (sn * -half + c * s * half)
+        centres.append((cx, cy))
+        headings.append(h)
+    return centres, headings, hinges
+
+
 def chain_pose(cfg: PlantConfig, pose: tuple[float, float, float] | np.ndarray,
                theta_rad: tuple[float, float, float] | np.ndarray) -> ChainPose:
     """Block centres, headings and hinge points in the world for block 1 at ``pose``."""
-    half = cfg.block_size_m / 2.0
-    centres = np.empty((4, 2))
-    headings = np.empty(4)
-    hinges = np.empty((3, 2))
-    centres[0] = (pose[0], pose[1])
-    headings[0] = pose[2]
-    for i in range(3):
-        s = cfg.hinge_sides[i]
-        h = centres[i] + _rot(headings[i]) @ np.array([half, s * half])
-        hinges[i] = h
-        headings[i + 1] = headings[i] + s * theta_rad[i]
-        centres[i + 1] = h - _rot(headings[i + 1]) @ np.array([-half, s * half])
-    return ChainPose(centres, headings, hinges)
+    centres, headings, hinges = _chain_lists(cfg, float(pose[0]), float(pose[1]), float(pose[2]), theta_rad)
+    return ChainPose(np.array(centres), np.array(headings), np.array(hinges))
 
 
 def wheel_geometry(cfg: PlantConfig, cp: ChainPose) -> tuple[np.ndarray, np.ndarray]:
@@ -74,21 +89,40 @@ def wheel_geometry(cfg: PlantConfig, cp: ChainPose) -> tuple[np.ndarray, np.ndar
     return pos, drive
 
 
+_WHEELS = ((-1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 1.0, 0.0), (1.0, 0.0, 0.0, -1.0), (0.0, -1.0, -1.0, 0.0))
+
+
+def _constraint_rows(cfg: PlantConfig, centres: list[tuple[float, float]], headings: list[float],
+                     hinges: list[tuple[float, float]]) -> list[list[float]]:
+    L = cfg.wheel_dist_m
+    sides = cfg.hinge_sides
+    x1, y1 = centres[0]
+    rows = []
+    for i in range(4):
+        cx, cy = centres[i]
+        c, s = math.cos(headings[i]), math.sin(headings[i])
+        for px, py, dx, dy in _WHEELS:
+            wx = cx + L * (c * px - s * py)
+            wy = cy + L * (s * px + c * py)
+            ex = c * dx - s * dy
+            ey = s * dx + c * dy
+            row = [ex, ey, (wx - x1) * ey - (wy - y1) * ex, 0.0, 0.0, 0.0]
+            for j in range(i):
+                hx, hy = hinges[j]
+                row[3 + j] = sides[j] * ((wx - hx) * ey - (wy - hy) * ex)
+            rows.append(row)
+    return rows
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
 def constraint_matrix(cfg: PlantConfig, cp: ChainPose) -> np.ndarray:
     """A (16, 6): rim speed of each wheel (m/s) = A @ (x_dot, y_dot, psi_dot, theta_dot[3])."""
-    pos, drive = wheel_geometry(cfg, cp)
-    a = np.empty((16, 6))
-    a[:, 0] = drive[:, 0]
-    a[:, 1] = drive[:, 1]
-    a[:, 2] = _cross(pos - cp.centres[0], drive)
-    sides = np.asarray(cfg.hinge_sides, dtype=float)
-    for j in range(3):
-        a[:, 3 + j] = sides[j] * _cross(pos - cp.hinges[j], drive) * _HINGE_MASK[:, j]
-    return a
+    centres = [(float(a), float(b)) for a, b in cp.centres]
+    hinges = [(float(a), float(b)) for a, b in cp.hinges]
+    return np.array(_constraint_rows(cfg, centres, [float(h) for h in cp.headings], hinges))
 
 
 def rigid_wheel_speeds(cfg: PlantConfig, theta_rad: np.ndarray | tuple[float, float, float],
@@ -121,10 +155,14 @@ class Plant:
         self.theta = np.radians(np.array(cfg.start_theta_deg, dtype=float))
         # Per-wheel floor gain, fixed for the run (block-major, 16).
         self.gain = 1.0 + rng.normal(0.0, cfg.motor_gain_error_std, 16)
+        self._theta_min = math.radians(cfg.theta_min_deg)
+        self._theta_max = math.radians(cfg.theta_max_deg)
         self._theta_lo = math.radians(cfg.theta_min_deg + cfg.hinge_limit_margin_deg)
         self._theta_hi = math.radians(cfg.theta_max_deg - cfg.hinge_limit_margin_deg)
         self._friction = np.diag([0.0, 0.0, 0.0, cfg.hinge_friction, cfg.hinge_friction, cfg.hinge_friction])
         self.last_slip_m_s = 0.0  # rms residual of the last step, for reports
+        self._solver: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._solver_theta = np.zeros(3)
 
     def chain(self) -> ChainPose:
         return chain_pose(self.cfg, self.pose, self.theta)
@@ -132,16 +170,33 @@ class Plant:
     def set_state(self, pose: tuple[float, float, float], theta_rad: tuple[float, float, float]) -> None:
         self.pose = np.array(pose, dtype=float)
         self.theta = np.array(theta_rad, dtype=float)
+        self._solver = None
+
+    def _body_solver(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, A^T A + F, K) in block 1's frame for the present hinge angles, K = (A^T A + F)^-1 A^T.
+
+        In block 1's frame the fit depends on the hinge angles only, so K is reused until a hinge has
+        moved more than ``_RESOLVE_RAD``: a 0.1 deg stale K changes the rates by well under 0.1 %."""
+        th = self.theta
+        cached = self._solver
+        if cached is not None and float(np.abs(th - self._solver_theta).max()) < _RESOLVE_RAD:
+            return cached
+        a = np.array(_constraint_rows(self.cfg, *_chain_lists(self.cfg, 0.0, 0.0, 0.0, th)))
+        ata = a.T @ a + self._friction
+        k = np.linalg.solve(ata, a.T)
+        self._solver = (a, ata, k)
+        self._solver_theta = th.copy()
+        return self._solver
 
     def rates(self, rim_m_s: np.ndarray) -> np.ndarray:
         """(x_dot, y_dot, psi_dot, theta_dot[3]) that best fit the wheels' rim speeds (16, m/s)."""
-        a = constraint_matrix(self.cfg, self.chain())
-        ata = a.T @ a + self._friction
-        atb = a.T @ rim_m_s
-        free = np.ones(6, dtype=bool)
-        qdot = np.linalg.solve(ata, atb)
+        a, ata, k = self._body_solver()
+        qdot = k @ rim_m_s
         # A hinge at a stop pushed further: hold it and solve again (at most three times).
-        for _ in range(3):
+        lo, hi = self._theta_lo, self._theta_hi
+        at_stop = any(t <= lo or t >= hi for t in self.theta)
+        free = np.ones(6, dtype=bool)
+        for _ in range(3 if at_stop else 0):
             blocked = False
             for j in range(3):
                 t = self.theta[j]
@@ -152,10 +207,16 @@ class Plant:
             if not blocked:
                 break
             idx = np.flatnonzero(free)
+            atb = a.T @ rim_m_s
             qdot = np.zeros(6)
             qdot[idx] = np.linalg.solve(ata[np.ix_(idx, idx)], atb[idx])
         resid = a @ qdot - rim_m_s
         self.last_slip_m_s = float(math.sqrt(float(resid @ resid) / 16.0))
+        # Block 1's velocity from its own frame into the world.
+        c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
+        vx, vy = qdot[0], qdot[1]
+        qdot[0] = c * vx - s * vy
+        qdot[1] = s * vx + c * vy
         return qdot
 
     def step(self, wheel_rad_s: np.ndarray, dt: float) -> None:
@@ -168,8 +229,9 @@ class Plant:
             return
         qdot = self.rates(rim)
         self.pose += qdot[:3] * dt
-        self.theta = np.clip(self.theta + qdot[3:] * dt, math.radians(cfg.theta_min_deg),
-                             math.radians(cfg.theta_max_deg))
+        th = self.theta + qdot[3:] * dt
+        lo, hi = self._theta_min, self._theta_max
+        self.theta = np.array([lo if t < lo else hi if t > hi else t for t in th])
 
 
 def rigid_motion(pose0: np.ndarray | tuple[float, float, float], v: float, phi: float, omega: float,

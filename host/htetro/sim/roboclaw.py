@@ -23,11 +23,24 @@ import numpy as np
 from .config import PlantConfig
 
 
-def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
-    for byte in data:
-        crc ^= byte << 8
+def _xmodem_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 8
         for _ in range(8):
             crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+        table.append(crc)
+    return tuple(table)
+
+
+_XMODEM = _xmodem_table()
+
+
+def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
+    """CRC-16/XMODEM (poly 0x1021, init 0, not reflected), table-driven: it runs for every packet."""
+    table = _XMODEM
+    for byte in data:
+        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
     return crc
 
 
@@ -66,6 +79,7 @@ class RoboclawBusEmulator:
         self.noise_qpps = cfg.wheel_speed_noise_std * cfg.wheel_counts_per_rev / (2.0 * math.pi)
         self._buf = bytearray()
         self._last_byte_s = -1.0
+        self._need = 0  # length of the write packet being assembled
         self.bad_packets = 0
         self.ok_packets = 0
         self.baud_mismatch = False
@@ -73,45 +87,49 @@ class RoboclawBusEmulator:
 
     # ---- bytes ----
     def feed(self, data: list[tuple[float, int]]) -> None:
-        for t, byte in data:
-            if self.baud_mismatch:  # framing errors: nothing the controllers could decode
-                continue
-            if self._buf and t - self._last_byte_s > self.cfg.roboclaw_gap_discard_s:
-                self._buf.clear()
-            self._last_byte_s = t
-            self._buf.append(byte)
-            self._parse(t)
-
-    def _parse(self, t: float) -> None:
+        if self.baud_mismatch:
+            return  # framing errors: nothing the controllers could decode
         buf = self._buf
         first = self.cfg.roboclaw_first_address
-        if not first <= buf[0] < first + len(self.controllers):
-            buf.clear()  # not a packet start for anyone on this bus
-            return
-        if len(buf) < 2:
-            return
-        cmd = buf[1]
-        if cmd in READ_COMMANDS:
-            ctrl = self.controllers[buf[0] - first]
-            buf.clear()
-            self._touch(ctrl, t)
-            self._read(ctrl, cmd, t)
-            return
-        data_len = WRITE_DATA_BYTES.get(cmd)
-        if data_len is None:
-            buf.clear()
-            self.bad_packets += 1
-            return
-        if len(buf) < 2 + data_len + 2:
-            return
-        packet = bytes(buf)
-        buf.clear()
-        if crc16_xmodem(packet[:-2]) != int.from_bytes(packet[-2:], "big"):
+        count = len(self.controllers)
+        gap = self.cfg.roboclaw_gap_discard_s
+        for t, byte in data:
+            if buf and t - self._last_byte_s > gap:
+                buf.clear()
+                self._need = 0
+            self._last_byte_s = t
+            buf.append(byte)
+            n = len(buf)
+            if n == 1:
+                if not first <= byte < first + count:
+                    buf.clear()  # not a packet start for anyone on this bus
+                continue
+            if n == 2:
+                if byte in READ_COMMANDS:
+                    ctrl = self.controllers[buf[0] - first]
+                    buf.clear()
+                    self._touch(ctrl, t)
+                    self._read(ctrl, byte, t)
+                    continue
+                data_len = WRITE_DATA_BYTES.get(byte)
+                if data_len is None:
+                    buf.clear()
+                    self.bad_packets += 1
+                    continue
+                self._need = 4 + data_len
+                continue
+            if n == self._need:
+                self._write_packet(bytes(buf), t)
+                buf.clear()
+                self._need = 0
+
+    def _write_packet(self, packet: bytes, t: float) -> None:
+        if crc16_xmodem(packet[:-2]) != (packet[-2] << 8 | packet[-1]):
             self.bad_packets += 1  # silence: the host finds out by its timeout
             return
-        ctrl = self.controllers[packet[0] - first]
+        ctrl = self.controllers[packet[0] - self.cfg.roboclaw_first_address]
         self._touch(ctrl, t)
-        self._write(ctrl, cmd, packet[2:-2])
+        self._write(ctrl, packet[1], packet[2:-2])
         self.reply(b"\xff", t + self.cfg.roboclaw_reply_latency_s)
 
     def _touch(self, ctrl: Controller, t: float) -> None:
@@ -182,14 +200,18 @@ class RoboclawBusEmulator:
                 ctrl.failsafe_tripped = True
                 ctrl.cmd_qpps[:] = [0.0, 0.0]
                 self._cmd[i] = 0.0
-        target = np.clip(self._cmd, -self.top_qpps, self.top_qpps)
+        if not self._cmd.any() and not self.speed_qpps.any():
+            return  # standing still: nothing moves, no noise on a motor held at zero
+        top = self.top_qpps
+        target = np.minimum(np.maximum(self._cmd, -top), top)
         tau = self.cfg.motor_time_constant_s
         alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
-        dv = np.clip((target - self.speed_qpps) * alpha, -self.accel_qpps_s2 * dt, self.accel_qpps_s2 * dt)
+        step_max = self.accel_qpps_s2 * dt
+        dv = np.minimum(np.maximum((target - self.speed_qpps) * alpha, -step_max), step_max)
         new = self.speed_qpps + dv
         if self.noise_qpps > 0.0:
-            moving = (target != 0.0) | (np.abs(new) > 1.0)  # a motor held at zero does not jitter
-            new = new + moving * self.rng.normal(0.0, self.noise_qpps, new.shape)
-        new = np.clip(new, -self.top_qpps, self.top_qpps)
+            noise = self.rng.normal(0.0, self.noise_qpps, new.shape)
+            new = np.where((target == 0.0) & (np.abs(new) < self.noise_qpps), 0.0, new + noise)
+        new = np.minimum(np.maximum(new, -top), top)
         self.counts += (self.speed_qpps + new) * (0.5 * dt)
         self.speed_qpps = new

@@ -30,6 +30,7 @@ from .world import World
 BOOT_WAIT_S = 1.0             # the Roboclaw probe and first encoder reads
 SETTLE_TIMEOUT_S = 150.0      # a 180 deg move at 0.09 rad/s takes 35 s per hinge
 AFTER_STOP_S = 0.5
+TELEMETRY_EVERY_CYCLES = 3   # 5 Hz of the firmware's own view is plenty for the plots
 
 
 @dataclass
@@ -71,10 +72,6 @@ class CaseResult:
                 "path_error_m": r(self.path_error_m, 4)}
 
 
-def _settled(host: SimHost, since: int) -> bool:
-    return any(e.code == p.EventCode.SETTLED for _, e in host.log.events[since:])
-
-
 def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = False,
                  capture: IO[str] | None = None, trace_every: int = 5) -> CaseResult:
     base = cfg if cfg is not None else load_plant_config()
@@ -98,30 +95,33 @@ def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = Fa
 
 def _run(sc: Scenario, world: World, res: CaseResult) -> None:
     host = SimHost(world)
-    host.connect(telemetry_every_cycles=1)
+    host.connect(telemetry_every_cycles=TELEMETRY_EVERY_CYCLES)
     host.run(BOOT_WAIT_S)
     target = np.array(sc.shape_deg)
     start_xy = world.plant.pose[:2].copy()
-    drift = 0.0
+    drift = [0.0]
 
-    def track_drift() -> bool:
-        nonlocal drift
-        drift = max(drift, float(np.hypot(*(world.plant.pose[:2] - start_xy))))
-        return _settled(host, n_events)
+    def track_drift() -> None:
+        d = float(np.hypot(*(world.plant.pose[:2] - start_xy)))
+        if d > drift[0]:
+            drift[0] = d
 
-    n_events = len(host.log.events)
+    settled0 = host.settled_count
     res.t_cmd_s = world.now_s()
+    world.step_hooks.append(track_drift)
     host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in sc.shape_deg)))
-    host.run(SETTLE_TIMEOUT_S, until=track_drift)
-    if not _settled(host, n_events):
+    host.run(SETTLE_TIMEOUT_S, until=lambda: host.settled_count > settled0)
+    world.step_hooks.remove(track_drift)
+    if host.settled_count == settled0:
         res.ok = False
-        res.error = f"not settled within {SETTLE_TIMEOUT_S} s (state {host.last_state}, faults {host.last_faults:#x})"
+        res.error = (f"not settled within {SETTLE_TIMEOUT_S} s (state {host.last_state}, "
+                     f"faults {host.last_faults:#x})")
     res.t_settled_s = world.now_s()
     res.reconfig_time_s = res.t_settled_s - res.t_cmd_s
     final = np.degrees(world.plant.theta)
     res.final_deg = [float(v) for v in final]
     res.rmse_deg = float(math.sqrt(float(np.mean((final - target) ** 2))))
-    res.block1_drift_m = drift
+    res.block1_drift_m = drift[0]
 
     m = sc.motion
     if m is not None:
@@ -130,29 +130,32 @@ def _run(sc: Scenario, world: World, res: CaseResult) -> None:
         # Block centres in block 1's frame at the start: the rigid body the command should carry.
         c0, s0 = math.cos(pose0[2]), math.sin(pose0[2])
         rel = (cp0.centres - pose0[:2]) @ np.array([[c0, -s0], [s0, c0]])
-        max_dev = 0.0
-        path_err = 0.0
+        target_rad = np.radians(target)
+        worst = [0.0, 0.0]  # max hinge deviation (rad), max path error (m)
+        t0 = world.now_s()
 
-        def watch() -> bool:
-            nonlocal max_dev, path_err
-            max_dev = max(max_dev, float(np.degrees(np.abs(world.plant.theta - np.radians(target))).max()))
-            tt = world.now_s() - t0
-            pose = rigid_motion(pose0, m.v, m.phi, m.omega, tt)
+        def watch() -> None:
+            dev = float(np.abs(world.plant.theta - target_rad).max())
+            pose = rigid_motion(pose0, m.v, m.phi, m.omega, world.now_s() - t0)
             c, s = math.cos(pose[2]), math.sin(pose[2])
             expected = rel @ np.array([[c, s], [-s, c]]) + pose[:2]
-            path_err = max(path_err, float(np.hypot(*(world.plant.chain().centres - expected).T).max()))
-            return False
+            err = float(np.hypot(*(world.plant.chain().centres - expected).T).max())
+            worst[0] = max(worst[0], dev)
+            worst[1] = max(worst[1], err)
 
         n_events = len(host.log.events)
         host.request(p.SetMotion(v_m_s=m.v, phi_rad=m.phi, omega_rad_s=m.omega))
         t0 = world.now_s()
         res.t_motion_s = t0
-        _run_watched(host, m.duration_s, watch)
+        world.step_hooks.append(watch)
+        host.run(m.duration_s)
+        world.step_hooks.remove(watch)
         res.t_motion_end_s = world.now_s()
         host.request(p.Stop())
-        res.handbacks = sum(1 for _, e in host.log.events[n_events:] if e.code == p.EventCode.LOCOMOTION_ABORTED)
-        res.max_dev_deg = max_dev
-        res.path_error_m = path_err
+        res.handbacks = sum(1 for _, e in host.log.events[n_events:]
+                            if e.code == p.EventCode.LOCOMOTION_ABORTED)
+        res.max_dev_deg = math.degrees(worst[0])
+        res.path_error_m = worst[1]
         host.run(AFTER_STOP_S)
         res.expected_centres = _expected(res, world, rel, pose0, m.v, m.phi, m.omega)
     else:
@@ -160,16 +163,6 @@ def _run(sc: Scenario, world: World, res: CaseResult) -> None:
     tl = host.log.telemetry
     res.tlm_t_s = np.array([s.t_s for s in tl])
     res.tlm_theta_deg = np.degrees(np.array([s.msg.theta_rad for s in tl])).reshape(-1, 3)
-
-
-def _run_watched(host: SimHost, duration_s: float, watch: Any) -> None:
-    """host.run with ``watch`` called at every plant sample (cheap enough: a few per control cycle)."""
-    world = host.world
-    end = world.now_s() + duration_s
-    step = world.cfg.plant_step_s * 2
-    while world.now_s() < end - 1e-9:
-        host.run(min(step, end - world.now_s()))
-        watch()
 
 
 def _expected(res: CaseResult, world: World, rel: np.ndarray, pose0: np.ndarray, v: float, phi: float,

@@ -108,7 +108,8 @@ def _number(entry: str, field: str, value: Any, lo: float, hi: float) -> float:
 
 def _angles(entry: str, field: str, value: Any) -> tuple[float, float, float]:
     if not isinstance(value, list) or len(value) != 3:
-        raise ScenarioError(f"{entry}: {field} must be a list of three hinge angles in degrees, got {value!r}")
+        raise ScenarioError(f"{entry}: {field} must be a list of three hinge angles in degrees, "
+                            f"got {value!r}")
     lo, hi = THETA_RANGE_DEG
     a = [_number(entry, f"{field}[{i}]", v, lo, hi) for i, v in enumerate(value)]
     return (a[0], a[1], a[2])

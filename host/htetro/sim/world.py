@@ -92,6 +92,7 @@ class World:
         self.host_rx = bytearray()              # bytes the firmware sent on its USB port, not yet taken
         self.on_host_bytes: Callable[[list[tuple[float, int]]], None] | None = None
         self.trace = Trace(every=max(1, trace_every))
+        self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
         self._dt = self.cfg.plant_step_s
         self._step_index = 0
         self._line_free = [0.0, 0.0, 0.0]      # for capture times of bytes towards the firmware
@@ -101,6 +102,10 @@ class World:
         self._wheel_ch = np.array([abs(c) % 10 - 1 for c in codes])
         self._wheel_sign = np.array([1.0 if c > 0 else -1.0 for c in codes])
         self._qpps_to_rad_s = 2.0 * math.pi / self.cfg.wheel_counts_per_rev
+        # A back end may offer read_all() (every port in one call) for speed.
+        self._read_all: Callable[[], list[list[tuple[float, int]]]] | None = getattr(
+            self.fut, "read_all", None)
+        self._tx_ready: Callable[[], int] | None = getattr(self.fut, "tx_ready", None)
         self._record()
 
     # ---- host side ----
@@ -125,34 +130,41 @@ class World:
         while now < t_s - 1e-12:
             next_plant = (self._step_index + 1) * self._dt
             now = fut.advance(min(t_s, next_plant))
-            self._service()
+            news = self._service()
             if now >= next_plant - 1e-9:
                 self._plant_step(next_plant)
-            if stop is not None and stop():
+                news = True
+            # Only the host's bytes or a plant step can change what a stop condition looks at.
+            if news and stop is not None and stop():
                 break
         return now
 
-    def _service(self) -> None:
+    def _service(self) -> bool:
+        """Hand the firmware's new bytes to their peers; True when some came on the host port."""
         fut = self.fut
-        host = fut.read(HOST_PORT)
+        if self._read_all is not None:
+            if self._tx_ready is not None and not self._tx_ready():
+                return False
+            host, rc, enc = self._read_all()
+        else:
+            host, rc, enc = fut.read(HOST_PORT), fut.read(ROBOCLAW_PORT), fut.read(ENCODER_PORT)
         if host:
             self.host_rx.extend(b for _, b in host)
             if self.capture:
                 self.capture.record(HOST_PORT, "fw>", host)
             if self.on_host_bytes is not None:
                 self.on_host_bytes(host)
-        rc = fut.read(ROBOCLAW_PORT)
         if rc:
             if self.capture:
                 self.capture.record(ROBOCLAW_PORT, "fw>", rc)
             self.roboclaws.baud_mismatch = fut.baud(ROBOCLAW_PORT) != self.cfg.roboclaw_baud
             self.roboclaws.feed(rc)
-        enc = fut.read(ENCODER_PORT)
         if enc:
             if self.capture:
                 self.capture.record(ENCODER_PORT, "fw>", enc)
             self.encoders.baud_mismatch = fut.baud(ENCODER_PORT) != self.cfg.encoder_baud
             self.encoders.feed(enc)
+        return bool(host)
 
     def _to_fw(self, port: int, data: bytes, start_s: float) -> None:
         self.fut.write(port, data, start_s)
@@ -176,6 +188,8 @@ class World:
         self._step_index += 1
         self.roboclaws.step(t, self._dt)
         self.plant.step(self.wheel_speeds_rad_s(), self._dt)
+        for hook in self.step_hooks:
+            hook()
         if self._step_index % self.trace.every == 0:
             self._record()
 
