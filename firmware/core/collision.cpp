@@ -18,10 +18,8 @@ struct Square {
   Vec2 v;  // unit Y axis
 };
 
-Square square_of(const Pose2& pose) {
-  const float c = kin::cos_f(pose.heading_rad);
-  const float s = kin::sin_f(pose.heading_rad);
-  return Square{Vec2{pose.x_m, pose.y_m}, Vec2{c, s}, Vec2{-s, c}};
+Square square_of(const Pose2& pose, kin::Rotation r) {
+  return Square{Vec2{pose.x_m, pose.y_m}, Vec2{r.c, r.s}, Vec2{-r.s, r.c}};
 }
 
 float dot(Vec2 a, Vec2 b) { return a.x * b.x + a.y * b.y; }
@@ -53,7 +51,7 @@ Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* 
   kin::Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
   Square sq[kBlockCount];
-  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i]);
+  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i], chain.turn[i]);
   const float half_m = 0.5f * geom.block_size_m;
   // Block pairs (1,3), (1,4), (2,4) as 0-based indices; adjacent pairs share a
   // hinge and the hinge range 0..pi keeps them side by side.

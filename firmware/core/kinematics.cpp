@@ -37,25 +37,29 @@ Status check_shape(const Geometry& geom, const float theta_rad[kHingeCount]) {
   return check_theta(theta_rad);
 }
 
-Vec2 rotate(float angle_rad, Vec2 v) {
-  const float c = kin::cos_f(angle_rad);
-  const float s = kin::sin_f(angle_rad);
-  return Vec2{c * v.x - s * v.y, s * v.x + c * v.y};
-}
+Rotation rotation_of(float angle_rad) { return Rotation{cos_f(angle_rad), sin_f(angle_rad)}; }
+
+Vec2 rotate(Rotation r, Vec2 v) { return Vec2{r.c * v.x - r.s * v.y, r.s * v.x + r.c * v.y}; }
+
+Vec2 rotate_back(Rotation r, Vec2 v) { return Vec2{r.c * v.x + r.s * v.y, -r.s * v.x + r.c * v.y}; }
 
 void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain* chain) {
   const float half_m = 0.5f * geom.block_size_m;
   chain->pose[0] = Pose2{0.0f, 0.0f, 0.0f};
+  chain->turn[0] = Rotation{1.0f, 0.0f};
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     const Pose2& here = chain->pose[j];
     const float side_y_m = static_cast<float>(geom.hinge_side[j]) * half_m;
     // Hinge j at p_j = (a/2, s a/2) in frame j, expressed in frame 1.
-    const Vec2 p = rotate(here.heading_rad, Vec2{half_m, side_y_m});
+    const Vec2 p = rotate(chain->turn[j], Vec2{half_m, side_y_m});
     const Vec2 hinge{here.x_m + p.x, here.y_m + p.y};
     chain->hinge[j] = hinge;
     // Frame j+1 turns by s_j theta_j and has the hinge at q_j = (-a/2, s a/2).
+    // The heading is summed (not wrapped) and its rotation computed afresh
+    // rather than composed, so rounding does not build up along the chain.
     const float heading_rad = here.heading_rad + static_cast<float>(geom.hinge_side[j]) * theta_rad[j];
-    const Vec2 q = rotate(heading_rad, Vec2{-half_m, side_y_m});
+    chain->turn[j + 1] = rotation_of(heading_rad);
+    const Vec2 q = rotate(chain->turn[j + 1], Vec2{-half_m, side_y_m});
     chain->pose[j + 1] = Pose2{hinge.x - q.x, hinge.y - q.y, heading_rad};
   }
 }
@@ -69,10 +73,10 @@ namespace {
 
 bool positive_finite(float x) { return kin::is_finite(x) && x > 0.0f; }
 
-// A velocity given in frame 1 and a turn rate, as a twist in a frame with the
-// given heading: the rotation R(heading)^T.
-Twist2 to_own_frame(float heading_rad, Vec2 v_frame1_m_s, float omega_rad_s) {
-  const Vec2 v = kin::rotate(-heading_rad, v_frame1_m_s);
+// A velocity given in frame 1 and a turn rate, as a twist in the frame of a
+// block with rotation r: the rotation R(heading)^T.
+Twist2 to_own_frame(kin::Rotation r, Vec2 v_frame1_m_s, float omega_rad_s) {
+  const Vec2 v = kin::rotate_back(r, v_frame1_m_s);
   return Twist2{v.x, v.y, omega_rad_s};
 }
 
@@ -129,12 +133,12 @@ Status locomotion_twists(const Geometry& geom, const float theta_rad[kHingeCount
   if (!kin::all_finite(motion, 3)) return Status::kNotFinite;
   Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
-  const Vec2 v1{v_m_s * kin::cos_f(phi_rad), v_m_s * kin::sin_f(phi_rad)};
+  const Vec2 v1 = kin::rotate(kin::rotation_of(phi_rad), Vec2{v_m_s, 0.0f});
   // c_1 is the origin of frame 1, so c_i - c_1 is c_i itself.
   for (uint8_t i = 0; i < kBlockCount; ++i) {
     const Pose2& c = chain.pose[i];
     const Vec2 spin = cross_z(omega_rad_s, c.x_m, c.y_m);
-    out[i] = to_own_frame(c.heading_rad, Vec2{v1.x + spin.x, v1.y + spin.y}, omega_rad_s);
+    out[i] = to_own_frame(chain.turn[i], Vec2{v1.x + spin.x, v1.y + spin.y}, omega_rad_s);
   }
   return Status::kOk;
 }
@@ -159,7 +163,7 @@ Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHinge
       v.y += dv.y;
       omega_rad_s += w_rad_s;
     }
-    out[i] = to_own_frame(c.heading_rad, v, omega_rad_s);
+    out[i] = to_own_frame(chain.turn[i], v, omega_rad_s);
   }
   return Status::kOk;
 }

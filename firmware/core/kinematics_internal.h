@@ -16,9 +16,18 @@ struct Vec2 {
   float y;
 };
 
-// Block poses and hinge points in frame 1, for an already checked shape.
+// A rotation kept as its cosine and sine: each heading's trigonometry is
+// computed once per chain walk (sinf/cosf dominate the cost on the AVR).
+struct Rotation {
+  float c;
+  float s;
+};
+
+// Block poses, their rotations and the hinge points in frame 1, for an
+// already checked shape.
 struct Chain {
   Pose2 pose[kBlockCount];
+  Rotation turn[kBlockCount];
   Vec2 hinge[kHingeCount];
 };
 
@@ -33,7 +42,9 @@ bool is_finite(float x);
 bool all_finite(const float* values, uint8_t count);
 Status check_theta(const float theta_rad[kHingeCount]);
 Status check_shape(const Geometry& geom, const float theta_rad[kHingeCount]);
-Vec2 rotate(float angle_rad, Vec2 v);
+Rotation rotation_of(float angle_rad);
+Vec2 rotate(Rotation r, Vec2 v);          // R v
+Vec2 rotate_back(Rotation r, Vec2 v);     // R^T v
 void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain* chain);
 
 }  // namespace kin
