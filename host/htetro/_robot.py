@@ -32,6 +32,7 @@ from .errors import (
     InvalidArgument,
     LinkTimeout,
     NoSuchParameter,
+    OutOfRangeError,
     PortError,
     ProtocolMismatch,
     SettleTimeout,
@@ -218,7 +219,11 @@ class Params(MutableMapping[str, float | int | bool]):
         v = float(value)
         if not math.isfinite(v):
             raise InvalidArgument(f"parameter {name}: {value!r} is not a finite number")
-        m = self._robot._request(p.ParamSet(index=spec.index, value=v))
+        try:
+            m = self._robot._request(p.ParamSet(index=spec.index, value=v))
+        except OutOfRangeError as exc:
+            exc.args = (f"{name} = {value} refused: allowed {spec.min:g} .. {spec.max:g} {spec.unit}",)
+            raise
         assert isinstance(m, p.ParamValue)
         return _typed(m.type, m.value)
 

@@ -1,0 +1,489 @@
+"""The ``htetro`` command line: talk to a robot (or the simulated one) from a shell or a script.
+
+    htetro info                                  # --port defaults to $HTETRO_PORT, else "sim"
+    htetro --port /dev/ttyACM0 shape 35 20 90    # degrees; waits with a progress bar
+    htetro --port socket://127.0.0.1:5760 move 0.045 -0.785 0 --for 10
+    htetro --json status
+
+A user error (no such port, timeout, refused shape, fault) prints one line on stderr and exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, TextIO
+
+from . import __version__
+from .errors import HtetroError, InvalidArgument
+
+EXIT_ERROR = 1
+EXIT_INTERRUPTED = 130
+
+
+class CliError(HtetroError):
+    """A problem with what the user asked for, reported as one line."""
+
+
+# --------------------------------------------------------------------------------------- output
+
+
+def _emit(args: argparse.Namespace, obj: Any, text: str | None = None, out: TextIO | None = None) -> None:
+    out = out or sys.stdout
+    if args.json:
+        out.write(json.dumps(obj, default=_json_default) + "\n")
+    else:
+        out.write((text if text is not None else str(obj)) + "\n")
+    out.flush()
+
+
+def _json_default(o: Any) -> Any:
+    if hasattr(o, "to_dict"):
+        return o.to_dict()
+    if isinstance(o, tuple | set):
+        return list(o)
+    return str(o)
+
+
+def _fmt_angles(a: Sequence[float]) -> str:
+    return " ".join(f"{x:7.2f}" for x in a)
+
+
+# ------------------------------------------------------------------------------------ connecting
+
+
+def _connect(args: argparse.Namespace) -> Any:
+    from ._robot import Robot
+
+    sim: dict[str, Any] = {}
+    if args.port == "sim":
+        if args.sim_speed is not None:
+            sim["speed"] = args.sim_speed
+            # keep the firmware's 500 ms host timeout fed in simulated time
+            sim_keepalive = min(0.2, 0.1 / args.sim_speed)
+        else:
+            sim_keepalive = 0.2
+        return Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout,
+                             keepalive_s=sim_keepalive, **sim)
+    return Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout)
+
+
+# -------------------------------------------------------------------------------------- commands
+
+
+def cmd_ports(args: argparse.Namespace) -> int:
+    from serial.tools import list_ports
+
+    rows = []
+    for info in sorted(list_ports.comports(), key=lambda i: i.device):
+        rows.append({"device": info.device, "description": info.description, "hwid": info.hwid})
+    # /dev/serial/by-id names survive re-plugging; show them when they exist.
+    try:
+        from pathlib import Path
+
+        by_id = Path("/dev/serial/by-id")
+        if by_id.is_dir():
+            for link in sorted(by_id.iterdir()):
+                target = str(link.resolve())
+                for r in rows:
+                    if r["device"] == target:
+                        r["by_id"] = str(link)
+    except OSError:
+        pass
+    if args.json:
+        _emit(args, rows)
+    elif not rows:
+        print("no serial ports found (the simulated robot is always there: --port sim)")
+    else:
+        for r in rows:
+            print(f"{r.get('by_id', r['device'])}\t{r['description']}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        info = robot.info
+        latest = robot.latest()
+        state = latest.state if latest is not None else info.state
+        text = "\n".join(
+            [
+                f"port              {info.port}",
+                f"firmware          {info.firmware_version} (build {info.build_id:08x})",
+                f"protocol          {info.protocol_hash:08x} (matches this host)",
+                f"parameter table   {info.param_table_hash:08x}, {info.param_count} parameters",
+                f"reset cause       {info.reset_cause}",
+                f"state             {state}",
+                f"control period    {info.control_period_s * 1000:g} ms",
+                f"max payload       {info.max_payload} bytes",
+            ]
+        )
+        _emit(args, {**info.to_dict(), "state": state}, text)
+    return 0
+
+
+def _status_text(t: Any) -> str:
+    faults = ", ".join(t.faults) if t.faults else "none"
+    rc, enc = t.buses["roboclaw"], t.buses["encoder"]
+    return "\n".join(
+        [
+            f"state      {t.state}   faults: {faults}",
+            f"hinges     {_fmt_angles(t.theta_deg)} deg   target {_fmt_angles(t.target_deg)} deg",
+            f"block 1    vx {t.block1_twist_cmd[0]:.3f} m/s  vy {t.block1_twist_cmd[1]:.3f} m/s  "
+            f"omega {t.block1_twist_cmd[2]:.3f} rad/s",
+            f"wheels     cmd {list(t.wheel_cmd_qpps)}",
+            f"           meas {list(t.wheel_meas_qpps)}",
+            f"loop       last {t.loop_last_us} us  max {t.loop_max_us} us  overruns {t.overruns}",
+            f"roboclaws  {rc['transactions']} transactions, {rc['crc_errors']} CRC errors, "
+            f"{rc['timeouts']} timeouts",
+            f"encoders   {enc['transactions']} transactions, {enc['crc_errors']} CRC errors, "
+            f"{enc['timeouts']} timeouts",
+            f"link       {t.link['rx_frames']} frames in, {t.link['rx_errors']} bad, "
+            f"{t.link['rx_duplicates']} duplicates, {t.link['tx_dropped']} reports dropped",
+            f"time       {t.time_s:.3f} s, cycle {t.cycle}",
+        ]
+    )
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        t = robot.status()
+        _emit(args, t.to_dict(), _status_text(t))
+    return 0
+
+
+class _ProgressBar:
+    """One line on stderr, redrawn per telemetry frame, only on a terminal (or when forced)."""
+
+    WIDTH = 30
+
+    def __init__(self, target_deg: Sequence[float], stream: TextIO, enabled: bool) -> None:
+        self.target = list(target_deg)
+        self.stream = stream
+        self.enabled = enabled
+        self.start_err: float | None = None
+
+    def __call__(self, t: Any) -> None:
+        err = max(abs(a - b) for a, b in zip(t.theta_deg, self.target, strict=True))
+        if self.start_err is None or err > self.start_err:
+            self.start_err = max(err, 1e-9)
+        frac = 1.0 - err / self.start_err
+        if not self.enabled:
+            return
+        n = round(frac * self.WIDTH)
+        bar = "#" * n + "-" * (self.WIDTH - n)
+        self.stream.write(
+            f"\r[{bar}] {frac * 100:5.1f}%  {_fmt_angles(t.theta_deg)} deg  {t.state:<13}"
+        )
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def cmd_shape(args: argparse.Namespace) -> int:
+    angles = [args.t1, args.t2, args.t3]
+    with _connect(args) as robot:
+        if args.no_wait:
+            robot.reconfigure(angles, wait=False)
+            _emit(args, {"target_deg": angles, "waited": False}, f"shape {angles} accepted")
+            return 0
+        bar = _ProgressBar(angles, sys.stderr, enabled=not args.json and sys.stderr.isatty())
+        try:
+            t = robot.reconfigure(angles, wait=True, timeout=args.wait_timeout, progress=bar)
+        finally:
+            bar.done()
+        assert t is not None
+        _emit(
+            args,
+            {"target_deg": angles, "theta_deg": list(t.theta_deg), "state": t.state, "waited": True},
+            f"settled at {_fmt_angles(t.theta_deg)} deg ({t.state})",
+        )
+    return 0
+
+
+def cmd_move(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        if args.duration is not None:
+            robot.move(args.v, args.phi, args.omega, duration=args.duration)
+            _emit(args, {"moved_s": args.duration}, f"moved for {args.duration:g} s, stopped")
+            return 0
+        # No duration: keep the link alive (and the robot moving) until Ctrl-C, then stop.
+        robot.move(args.v, args.phi, args.omega)
+        if not args.json:
+            print("moving; Ctrl-C to stop", file=sys.stderr)
+        start = time.monotonic()
+        try:
+            while True:
+                t = robot.status(timeout=2.0)
+                if t.state in ("FAULT", "ESTOP"):
+                    from .errors import FaultError
+
+                    raise FaultError(t.state, t.faults)
+        except KeyboardInterrupt:
+            robot.stop()
+            _emit(args, {"moved_s": time.monotonic() - start}, "stopped")
+    return 0
+
+
+def _simple(name: str) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        with _connect(args) as robot:
+            getattr(robot, name)()
+            _emit(args, {"ok": True, "command": name}, f"{name}: ok")
+        return 0
+
+    return run
+
+
+MONITOR_COLUMNS = [
+    "host_s", "time_s", "cycle", "state", "faults",
+    "theta1_deg", "theta2_deg", "theta3_deg", "target1_deg", "target2_deg", "target3_deg",
+    "vx_m_s", "vy_m_s", "omega_rad_s", "loop_last_us", "loop_max_us", "overruns",
+    *[f"wheel{i}_cmd_qpps" for i in range(16)], *[f"wheel{i}_meas_qpps" for i in range(16)],
+]
+
+
+def _monitor_row(t: Any, t0: float) -> list[Any]:
+    return [
+        round(t.received_s - t0, 4), t.time_s, t.cycle, t.state, "|".join(t.faults),
+        *[round(a, 3) for a in t.theta_deg], *[round(a, 3) for a in t.target_deg],
+        *[round(v, 5) for v in t.block1_twist_cmd], t.loop_last_us, t.loop_max_us, t.overruns,
+        *t.wheel_cmd_qpps, *t.wheel_meas_qpps,
+    ]
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    rows: list[list[Any]] = []
+    csv_file = open(args.csv, "w", newline="", encoding="utf-8") if args.csv else None  # noqa: SIM115
+    try:
+        writer = csv.writer(csv_file) if csv_file else None
+        if writer:
+            writer.writerow(MONITOR_COLUMNS)
+        with _connect(args) as robot:
+            robot.on_event(lambda e: print(f"event: {e}", file=sys.stderr))
+            end = None if args.duration is None else time.monotonic() + args.duration
+            t0 = time.monotonic()
+            try:
+                for t in robot.telemetry(every=args.every):
+                    row = _monitor_row(t, t0)
+                    rows.append(row)
+                    if writer:
+                        writer.writerow(row)
+                    if args.json:
+                        _emit(args, t.to_dict())
+                    elif not args.quiet:
+                        faults = ",".join(t.faults) or "-"
+                        print(f"{t.time_s:10.3f} {t.state:<13} {_fmt_angles(t.theta_deg)}  faults {faults}")
+                    if end is not None and time.monotonic() >= end:
+                        break
+            except KeyboardInterrupt:
+                pass
+    finally:
+        if csv_file:
+            csv_file.close()
+    if args.plot:
+        _plot(rows, args.plot)
+    return 0
+
+
+def _plot(rows: list[list[Any]], path: str) -> None:
+    if not rows:
+        raise CliError("no telemetry received: nothing to plot")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    col = {name: i for i, name in enumerate(MONITOR_COLUMNS)}
+    t = [r[col["time_s"]] for r in rows]
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for k in (1, 2, 3):
+        line = ax1.plot(t, [r[col[f"theta{k}_deg"]] for r in rows], label=f"theta{k}")[0]
+        ax1.plot(t, [r[col[f"target{k}_deg"]] for r in rows], "--", color=line.get_color(), lw=0.8)
+    ax1.set_ylabel("hinge angle [deg]")
+    ax1.legend(loc="best")
+    for i in range(16):
+        ax2.plot(t, [r[col[f"wheel{i}_meas_qpps"]] for r in rows], lw=0.6)
+    ax2.set_ylabel("measured wheel speed [qpps]")
+    ax2.set_xlabel("firmware time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def cmd_param(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        params = robot.params
+        if args.action == "list":
+            specs = list(params.specs().values())
+            text = "\n".join(
+                f"{s.name:<18} {s.value!s:>12} {s.unit:<7} [{s.min:g} .. {s.max:g}] default {s.default}"
+                for s in specs
+            )
+            _emit(args, [s.to_dict() for s in specs], text)
+        elif args.action == "get":
+            name = _need(args.name, "param get NAME")
+            value = params[name]
+            _emit(args, {"name": name, "value": value}, f"{name} = {value} {params.info(name).unit}")
+        elif args.action == "set":
+            name = _need(args.name, "param set NAME VALUE")
+            raw = _need(args.value, "param set NAME VALUE")
+            value = _parse_value(raw, params.info(name).type)
+            in_force = params.set(name, value)
+            text = f"{name} = {in_force} (in force; 'param save' keeps it)"
+            _emit(args, {"name": name, "value": in_force}, text)
+        elif args.action in ("save", "load", "reset"):
+            getattr(params, args.action)()
+            _emit(args, {"ok": True, "action": args.action}, f"param {args.action}: ok")
+    return 0
+
+
+def _need(value: str | None, usage: str) -> str:
+    if value is None:
+        raise CliError(f"usage: htetro {usage}")
+    return value
+
+
+def _parse_value(raw: str, type_name: str) -> float | int | bool:
+    low = raw.strip().lower()
+    if type_name == "BOOL":
+        if low in ("1", "true", "on", "yes"):
+            return True
+        if low in ("0", "false", "off", "no"):
+            return False
+        raise InvalidArgument(f"{raw!r} is not a boolean (use 0/1, true/false)")
+    try:
+        v = float(raw)
+    except ValueError:
+        raise InvalidArgument(f"{raw!r} is not a number") from None
+    if type_name == "INT":
+        if v != math.floor(v):
+            raise InvalidArgument(f"{raw!r} is not an integer")
+        return int(v)
+    return v
+
+
+def cmd_flash(args: argparse.Namespace) -> int:
+    from ._flash import flash
+
+    port = args.port if args.port != "sim" else None
+    for line in flash(port=port, hex_path=args.hex, dry_run=args.dry_run, use_pio=args.pio):
+        print(line)
+    return 0
+
+
+def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        import importlib
+
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:
+            raise CliError(f"'{what}' is not available in this installation ({exc})") from None
+        result = mod.main(list(args.rest))
+        return int(result or 0)
+
+    return run
+
+
+# ---------------------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from ._robot import DEFAULT_BAUD, default_port
+
+    ap = argparse.ArgumentParser(prog="htetro", description="Command the hTetro robot or its simulation.")
+    ap.add_argument("--port", default=default_port(),
+                    help='device, pyserial URL (socket://host:port, loop://) or "sim" '
+                         "(default: $HTETRO_PORT, else sim)")
+    ap.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="serial baud rate (default %(default)s)")
+    ap.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the firmware's hello")
+    ap.add_argument("--sim-speed", type=float, default=None,
+                    help="with --port sim: simulated seconds per wall second (default 1)")
+    ap.add_argument("--json", action="store_true", help="machine-readable output, one JSON document a line")
+    ap.add_argument("--version", action="version", version=f"htetro {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    sub.add_parser("ports", help="list serial ports").set_defaults(func=cmd_ports)
+    sub.add_parser("info", help="firmware version, protocol, reset cause").set_defaults(func=cmd_info)
+    sub.add_parser("status", help="one telemetry frame, readable").set_defaults(func=cmd_status)
+
+    sp = sub.add_parser("shape", help="reconfigure to three hinge angles (degrees)")
+    for n in ("t1", "t2", "t3"):
+        sp.add_argument(n, type=float, help=f"hinge {n[1]} angle, degrees")
+    sp.add_argument("--no-wait", action="store_true", help="return once the firmware accepted the shape")
+    sp.add_argument("--wait-timeout", type=float, default=180.0, help="seconds to wait for settling")
+    sp.set_defaults(func=cmd_shape)
+
+    mp = sub.add_parser("move", help="move as a rigid body: V m/s, PHI rad, OMEGA rad/s")
+    mp.add_argument("v", type=float)
+    mp.add_argument("phi", type=float)
+    mp.add_argument("omega", type=float)
+    mp.add_argument("--for", dest="duration", type=float, default=None,
+                    help="seconds, then stop (default: until Ctrl-C)")
+    mp.set_defaults(func=cmd_move)
+
+    for name, text in (("stop", "stop moving, hold the shape"), ("estop", "emergency stop"),
+                       ("clear", "clear a fault or e-stop")):
+        sub.add_parser(name, help=text).set_defaults(func=_simple(name))
+
+    mo = sub.add_parser("monitor", help="stream telemetry")
+    mo.add_argument("--csv", metavar="FILE", help="write every frame to a CSV file")
+    mo.add_argument("--plot", metavar="FILE", help="plot hinge angles and wheel speeds to a PNG at the end")
+    mo.add_argument("--for", dest="duration", type=float, default=None,
+                    help="seconds (default: until Ctrl-C)")
+    mo.add_argument("--every", type=int, default=1, help="keep every N-th frame")
+    mo.add_argument("--quiet", action="store_true", help="no line per frame")
+    mo.set_defaults(func=cmd_monitor)
+
+    pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset")
+    pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset"])
+    pp.add_argument("name", nargs="?")
+    pp.add_argument("value", nargs="?")
+    pp.set_defaults(func=cmd_param)
+
+    fp = sub.add_parser("flash", help="build and upload the firmware to the Mega on --port")
+    fp.add_argument("--hex", help="upload this .hex instead of building")
+    fp.add_argument("--dry-run", action="store_true", help="print the commands without running them")
+    fp.add_argument("--pio", choices=["auto", "yes", "no"], default="auto",
+                    help="use PlatformIO (auto: when pio and a platformio.ini are present)")
+    fp.set_defaults(func=cmd_flash)
+
+    simp = sub.add_parser("sim", help="simulated robot tools: sim serve [--listen HOST:PORT] ...")
+    simp.add_argument("action", choices=["serve"])
+    simp.add_argument("rest", nargs=argparse.REMAINDER,
+                      help="[--listen 127.0.0.1:PORT] [--realtime] [--avr] [--capture FILE]")
+    simp.set_defaults(func=_delegate("htetro.sim.serve", "sim serve"))
+
+    dp = sub.add_parser("demo", help="run the paper's scenarios on the simulated robot, write a report")
+    dp.add_argument("rest", nargs=argparse.REMAINDER,
+                    help="[--out DIR] [--plant FILE] [--scenarios FILE] [--seed N] [--avr]")
+    dp.set_defaults(func=_delegate("htetro.sim.demo", "demo"))
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("htetro: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except HtetroError as exc:
+        print(f"htetro: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as exc:  # files named on the command line (--csv, --plot, --hex)
+        print(f"htetro: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+if __name__ == "__main__":
+    sys.exit(main())
