@@ -1,28 +1,44 @@
 #!/usr/bin/env python3
-"""Instruction count of one full kinematic evaluation (LKM + RKM + BKM for all 16 wheels), by callgrind.
+"""Cost of one full kinematic evaluation (LKM + RKM + BKM for all 16 wheels): callgrind instruction count
+on x86-64, and (when avr-g++ and libsimavr are present) CPU cycles on a simulated ATmega2560.
 
-Builds the ``htetro_kinematics_eval`` target in the native build tree (``make native`` configures it), runs
-it under ``valgrind --tool=callgrind`` collecting only inside ``evaluate_once()``, and prints JSON.
+x86: builds the ``htetro_kinematics_eval`` target in the native build tree (``make native`` configures it)
+and runs it under ``valgrind --tool=callgrind`` collecting only inside ``evaluate_once()``. This figure tracks
+the cost of the core's code from commit to commit.
 
-Usage: python3 bench/kinematics_callgrind.py [--build-dir build/native]
-The figure is for the x86-64 build (Release flags of the native tree); it tracks the cost of the core's
-code from commit to commit, it is not an AVR cycle count.
+AVR: compiles the same program and the kinematics sources with avr-g++ -Os for the ATmega2560, runs it in
+libsimavr, and reads the cycle count the program measured with Timer1 (it writes "cycles N" to GPIOR0).
+That is the figure that matters against the 66 ms control period at 16 MHz.
+
+Usage: python3 bench/kinematics_callgrind.py [--build-dir build/native] [--no-avr]
+Prints one JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import ctypes
+import ctypes.util
 import json
+import os
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = "htetro_kinematics_eval"
 FUNCTION = "evaluate_once"
+AVR_CLOCK_HZ = 16_000_000
+CONTROL_PERIOD_S = 0.066
+AVR_SOURCES = ["bench/kinematics_eval.cpp", "firmware/core/kinematics.cpp", "firmware/core/collision.cpp"]
+AVR_FLAGS = ["-std=gnu++14", "-mmcu=atmega2560", "-Os", "-fno-exceptions", "-fno-rtti", "-Ifirmware/core"]
+GPIOR0_DATA_ADDRESS = 0x3E  # where the eval program writes its report
+CPU_DONE, CPU_CRASHED = 6, 7  # simavr's cpu_Done and cpu_Crashed states
 
 
 def build(build_dir: Path) -> Path:
@@ -67,9 +83,70 @@ def build_type(build_dir: Path) -> str:
     return match.group(1) if match else ""
 
 
+def avr_cycles() -> int | None:
+    """Cycles of evaluate_once() on the simulated Mega, or None when the AVR tools are missing."""
+    simavr_name = ctypes.util.find_library("simavr")
+    if shutil.which("avr-g++") is None or simavr_name is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        elf = Path(tmp) / "kinematics_eval.elf"
+        subprocess.run(["avr-g++", *AVR_FLAGS, *AVR_SOURCES, "-o", str(elf), "-lm"], cwd=ROOT, check=True)
+        report = _run_simavr(ctypes.CDLL(simavr_name), elf)
+    match = re.fullmatch(r"cycles (\d+)\n", report)
+    if match is None:
+        sys.exit(f"unexpected report from the AVR run: {report!r}")
+    return int(match.group(1))
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            yield
+    finally:
+        libc = ctypes.CDLL(None)
+        libc.fflush(None)  # C stdio buffers go to /dev/null too
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _run_simavr(lib: ctypes.CDLL, elf: Path) -> str:
+    vp = ctypes.c_void_p
+    on_write = ctypes.CFUNCTYPE(None, vp, ctypes.c_uint16, ctypes.c_uint8, vp)
+    lib.avr_make_mcu_by_name.restype = vp
+    lib.avr_make_mcu_by_name.argtypes = [ctypes.c_char_p]
+    lib.avr_init.argtypes = [vp]
+    lib.elf_read_firmware.argtypes = [ctypes.c_char_p, vp]
+    lib.avr_load_firmware.argtypes = [vp, vp]
+    lib.avr_run.argtypes = [vp]
+    lib.avr_register_io_write.argtypes = [vp, ctypes.c_uint16, on_write, vp]
+    firmware = ctypes.create_string_buffer(1 << 20)  # elf_firmware_t, generously sized (it is opaque here)
+    with _quiet_stdout():  # libsimavr prints "Loaded ..." on stdout, which must stay pure JSON
+        status = lib.elf_read_firmware(str(elf).encode(), firmware)
+    if status != 0:
+        sys.exit(f"libsimavr could not read {elf}")
+    avr = lib.avr_make_mcu_by_name(b"atmega2560")
+    lib.avr_init(avr)
+    lib.avr_load_firmware(avr, firmware)
+    report = bytearray()
+    callback = on_write(lambda _avr, _addr, value, _param: report.append(value))
+    lib.avr_register_io_write(avr, GPIOR0_DATA_ADDRESS, callback, None)
+    for _ in range(50_000_000):
+        state = lib.avr_run(avr)
+        if state in (CPU_DONE, CPU_CRASHED):
+            break
+    if state != CPU_DONE:
+        sys.exit(f"the AVR run did not end cleanly (state {state})")
+    return report.decode("ascii", errors="replace")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--build-dir", type=Path, default=ROOT / "build" / "native")
+    parser.add_argument("--no-avr", action="store_true", help="skip the simulated ATmega2560 run")
     args = parser.parse_args()
     exe = build(args.build_dir)
     instructions, wheels = count_instructions(exe)
@@ -84,6 +161,12 @@ def main() -> int:
         "build_type": build_type(args.build_dir),
         "wheel_rad_s": [float(x) for x in wheels.split()],
     }
+    cycles = None if args.no_avr else avr_cycles()
+    if cycles is not None:
+        result["avr_cycles"] = cycles
+        result["avr_time_ms_at_16MHz"] = round(1e3 * cycles / AVR_CLOCK_HZ, 3)
+        result["avr_share_of_66ms_period"] = round(cycles / (AVR_CLOCK_HZ * CONTROL_PERIOD_S), 4)
+        result["avr_build"] = "avr-g++ " + " ".join(AVR_FLAGS) + " (simulated in libsimavr)"
     print(json.dumps(result, indent=2))
     return 0
 
