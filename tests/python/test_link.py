@@ -1,0 +1,212 @@
+"""The host link's retransmission, matching of answers, nacks, timeouts and threading, against a
+scripted peer (the real firmware link is exercised in test_robot_e2e.py)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import pytest
+
+from htetro import _protocol as p
+from htetro._link import FrameDecoder, Link, encode_frame
+from htetro.errors import CollisionError, LinkTimeout, NackError, PortError
+
+
+class ScriptedPort:
+    """pyserial-like; every frame the host writes goes to ``respond``, which may answer with bytes."""
+
+    def __init__(self, respond: Callable[[int, int, bytes], bytes | None]) -> None:
+        self.timeout = 0.02
+        self._respond = respond
+        self._rx = bytearray()
+        self._cond = threading.Condition()
+        self._decoder = FrameDecoder()
+        self.received: list[tuple[int, int, bytes]] = []
+        self.closed = False
+
+    @property
+    def in_waiting(self) -> int:
+        with self._cond:
+            return len(self._rx)
+
+    def read(self, size: int = 1) -> bytes:
+        with self._cond:
+            if not self._rx:
+                self._cond.wait(self.timeout)
+            if self.closed:
+                raise OSError("port closed")
+            out = bytes(self._rx[:size])
+            del self._rx[:size]
+            return out
+
+    def write(self, data: bytes) -> int:
+        for frame in self._decoder.feed(data):
+            self.received.append(frame)
+            answer = self._respond(*frame)
+            if answer:
+                self.inject(answer)
+        return len(data)
+
+    def inject(self, data: bytes) -> None:
+        with self._cond:
+            self._rx += data
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        with self._cond:
+            self.closed = True
+            self._cond.notify_all()
+
+
+class Peer:
+    """A minimal firmware stand-in: acks everything, numbering its own frames."""
+
+    def __init__(self) -> None:
+        self.tx_seq = 0
+
+    def frame(self, msg: p.Message) -> bytes:
+        out = encode_frame(self.tx_seq, msg)
+        self.tx_seq = (self.tx_seq + 1) & 0xFF
+        return out
+
+    def ack(self, seq: int, msg_id: int) -> bytes:
+        return self.frame(p.Ack(re_seq=seq, msg_id=msg_id))
+
+
+def test_request_returns_the_matching_answer_and_measures_rtt() -> None:
+    peer = Peer()
+    port = ScriptedPort(lambda seq, mid, _pl: peer.ack(seq, mid))
+    link = Link(port)
+    try:
+        reply = link.request(p.Stop())
+        assert isinstance(reply, p.Ack) and reply.msg_id == p.MsgId.STOP
+        assert link.stats.retransmits == 0
+        assert link.stats.rtt_last_s > 0
+    finally:
+        link.close()
+
+
+def test_lost_answers_are_retransmitted_with_the_same_sequence_number() -> None:
+    peer = Peer()
+    calls: list[int] = []
+
+    def respond(seq: int, mid: int, _pl: bytes) -> bytes | None:
+        calls.append(seq)
+        return peer.ack(seq, mid) if len(calls) >= 3 else None  # the first two answers are lost
+
+    link = Link(ScriptedPort(respond), rto_min_s=0.01)
+    try:
+        link.request(p.Estop(), timeout_s=2.0)
+        assert len(calls) == 3 and len(set(calls)) == 1
+        assert link.stats.retransmits == 2
+    finally:
+        link.close()
+
+
+def test_an_answer_to_an_older_sequence_number_is_not_taken_for_this_one() -> None:
+    peer = Peer()
+    seen: list[int] = []
+
+    def respond(seq: int, mid: int, _pl: bytes) -> bytes | None:
+        seen.append(seq)
+        stale = peer.ack((seq - 1) & 0xFF, mid)  # a late ack of the previous command first
+        return stale + (peer.ack(seq, mid) if len(seen) > 1 else b"")
+
+    link = Link(ScriptedPort(respond), rto_min_s=0.01)
+    try:
+        link.request(p.Stop())
+        assert len(seen) == 2  # the stale ack did not end the wait
+    finally:
+        link.close()
+
+
+def test_a_nack_raises_the_specific_error_with_the_reason() -> None:
+    peer = Peer()
+    port = ScriptedPort(lambda seq, mid, _pl: peer.frame(
+        p.Nack(re_seq=seq, msg_id=mid, reason=p.NackReason.COLLISION)))
+    link = Link(port)
+    try:
+        with pytest.raises(CollisionError) as info:
+            link.request(p.SetShape(theta_rad=(3.0, 3.0, 3.0)))
+        assert info.value.reason == p.NackReason.COLLISION
+        assert "COLLISION" in str(info.value) and "overlap" in str(info.value)
+        assert isinstance(info.value, NackError)
+    finally:
+        link.close()
+
+
+def test_silence_raises_link_timeout_after_retries() -> None:
+    link = Link(ScriptedPort(lambda *_: None), rto_min_s=0.01)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(LinkTimeout):
+            link.request(p.Stop(), timeout_s=0.3)
+        assert 0.25 < time.monotonic() - t0 < 1.5
+        assert link.stats.retransmits >= 2
+    finally:
+        link.close()
+
+
+def test_reports_reach_listeners_and_lost_firmware_frames_are_counted() -> None:
+    peer = Peer()
+    port = ScriptedPort(lambda *_: None)
+    link = Link(port)
+    got: list[p.Message] = []
+    link.add_listener(got.append)
+    try:
+        port.inject(peer.frame(p.Heartbeat(state=1)))
+        peer.tx_seq += 2  # two frames lost on the wire
+        port.inject(peer.frame(p.Event(code=p.EventCode.SETTLED)))
+        port.inject(b"\x42\x42garbage\x00")
+        deadline = time.monotonic() + 2
+        while len(got) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert [type(m) for m in got] == [p.Heartbeat, p.Event]
+        assert link.stats.rx_lost == 2
+        assert link.stats.rx_errors == 1
+    finally:
+        link.close()
+
+
+def test_requests_from_many_threads_are_serialised_and_all_answered() -> None:
+    peer = Peer()
+    lock = threading.Lock()
+
+    def respond(seq: int, mid: int, _pl: bytes) -> bytes:
+        with lock:
+            return peer.ack(seq, mid)
+
+    port = ScriptedPort(respond)
+    link = Link(port)
+    errors: list[BaseException] = []
+
+    def worker() -> None:
+        try:
+            for _ in range(20):
+                link.request(p.HostHeartbeat())
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=worker) for _ in range(4)]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        assert not errors
+        assert len(port.received) == 80
+        assert link.stats.retransmits == 0
+    finally:
+        link.close()
+
+
+def test_a_dead_port_raises_port_error() -> None:
+    port = ScriptedPort(lambda *_: None)
+    link = Link(port)
+    port.close()
+    time.sleep(0.1)
+    with pytest.raises(PortError):
+        link.request(p.Stop(), timeout_s=0.5)
+    link.close()
