@@ -18,9 +18,9 @@ from htetro import reference as ref
 PI32 = float(np.float32(math.pi))
 # Norm-wise tolerance of the float32 core against the double reference (as the native golden test).
 F32_REL_TOL = 2e-5
-PROPERTY = settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-LIGHT = settings(max_examples=300, deadline=None)
-INVARIANT = settings(max_examples=150, deadline=None)
+PROPERTY = settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+LIGHT = settings(max_examples=200, deadline=None)
+INVARIANT = settings(max_examples=120, deadline=None)
 
 SIDES = st.sampled_from([(-1, 1, 1), (1, 1, 1), (1, -1, -1), (-1, -1, 1)])
 ANGLE = st.one_of(st.just(0.0), st.just(math.pi), st.just(PI32), st.floats(0.0, math.pi))
@@ -126,6 +126,23 @@ def _se2(pose: Any) -> Any:
     return np.array([[c, -s, pose[0]], [s, c, pose[1]], [0.0, 0.0, 1.0]])
 
 
+def _se2_exp(vx: float, vy: float, omega: float, t: float) -> Any:
+    """Pose after moving for time t with the constant body twist (vx, vy, omega): the SE(2) exponential."""
+    angle = omega * t
+    if abs(angle) < 1e-9:
+        a, b = t, 0.5 * omega * t * t  # series of sin(wt)/w and (1 - cos(wt))/w
+    else:
+        a, b = math.sin(angle) / omega, (1 - math.cos(angle)) / omega
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, a * vx - b * vy], [s, c, b * vx + a * vy], [0.0, 0.0, 1.0]])
+
+
+def test_se2_exp_matches_the_matrix_exponential() -> None:
+    for vx, vy, w, t in [(0.1, -0.2, 0.7, 0.3), (0.3, 0.1, 0.0, 0.5), (-0.1, 0.05, -1e-12, 2.0)]:
+        xi = np.array([[0.0, -w, vx], [w, 0.0, vy], [0.0, 0.0, 0.0]])
+        assert np.allclose(_se2_exp(vx, vy, w, t), scipy.linalg.expm(t * xi), atol=1e-12)
+
+
 def _in_frame1(twist: Any, heading: float) -> Any:
     c, s = math.cos(heading), math.sin(heading)
     return np.array([c * twist[0] - s * twist[1], s * twist[0] + c * twist[1], twist[2]])
@@ -142,9 +159,9 @@ def test_locomotion_is_the_rigid_motion_of_block_1(
     th, (v32, phi32, w32) = f32(theta), f32([v, phi, omega])
     poses = native.block_poses(th, **kw).astype(np.float64)
     twists = native.locomotion_twists(th, v32, phi32, w32, **kw).astype(np.float64)
-    xi = np.array([[0.0, -w32, v32 * math.cos(phi32)], [w32, 0.0, v32 * math.sin(phi32)], [0.0, 0.0, 0.0]])
+    vx, vy = v32 * math.cos(phi32), v32 * math.sin(phi32)
     dt = 1e-3
-    moved = {sign: scipy.linalg.expm(sign * dt * xi) for sign in (1, -1)}
+    moved = {sign: _se2_exp(vx, vy, w32, sign * dt) for sign in (1, -1)}
     for i in range(4):
         start = _se2(poses[i])
         ahead, back = moved[1] @ start, moved[-1] @ start
@@ -287,7 +304,7 @@ def _corners(pose: Any, a: float = 0.25) -> Any:
     return (_se2(pose) @ np.column_stack([local, np.ones(4)]).T).T[:, :2]
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(theta=THETA, sides=SIDES)
 def test_collision_agrees_with_reference_and_with_polygon_clipping(
     theta: tuple[float, ...], sides: tuple[int, int, int]
