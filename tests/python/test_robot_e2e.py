@@ -1,0 +1,187 @@
+"""``htetro.Robot`` end to end against the firmware's own code: the core (link, controller, drivers)
+compiled natively and run by the digital twin (htetro.sim) with emulated Roboclaws, encoders and plant.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from htetro import _protocol as p
+from htetro._link import FrameDecoder, encode_frame
+from htetro.errors import CollisionError, FaultedError, OutOfRangeError, ProtocolMismatch
+
+sim = pytest.importorskip("htetro.sim", reason="the simulated robot (htetro.sim) is not available")
+
+try:
+    from htetro.sim import open_sim_port
+
+    _probe = open_sim_port(speed=None, timeout=0.01)
+    _probe.close()
+except Exception as exc:  # the native library is not built
+    pytest.skip(f"the simulated robot cannot start: {exc}", allow_module_level=True)
+
+from htetro import Robot  # noqa: E402
+
+SPEED = 20.0  # simulated seconds per wall second
+KEEPALIVE_S = 0.1 / SPEED  # well inside the firmware's 500 ms host timeout, in simulated time
+
+
+def connect(**kw: Any) -> Robot:
+    return Robot.connect("sim", speed=SPEED, keepalive_s=KEEPALIVE_S, **kw)
+
+
+@pytest.fixture
+def robot() -> Iterator[Robot]:
+    r = connect()
+    try:
+        yield r
+    finally:
+        r.close()
+
+
+def test_connect_says_hello_with_our_protocol(robot: Robot) -> None:
+    info = robot.info
+    assert info.protocol_hash == p.PROTOCOL_HASH
+    assert info.reset_cause == "POWER_ON"
+    assert info.param_count > 0
+    assert info.control_period_s == pytest.approx(0.066)
+    assert robot.status().state == "IDLE"
+
+
+def test_reconfigure_reaches_the_papers_shape(robot: Robot) -> None:
+    frames = []
+    t = robot.reconfigure([35, 20, 90], timeout=60, progress=frames.append)
+    assert t is not None and t.state == "IDLE"
+    for got, want in zip(t.theta_deg, (35, 20, 90), strict=True):
+        assert abs(got - want) <= 2.0  # encoder resolution 1 deg, settle band 1.5 deg
+    assert any(f.state == "RECONFIGURING" for f in frames)
+    assert not [f for f in t.faults if f != "PARAMS_DEFAULTED"]
+
+
+def test_a_colliding_shape_is_refused_and_nothing_moves(robot: Robot) -> None:
+    before = robot.status()
+    with pytest.raises(CollisionError) as info:
+        robot.reconfigure([180, 180, 180])
+    assert info.value.reason == p.NackReason.COLLISION
+    after = robot.status()
+    assert after.state == "IDLE"
+    assert after.target_deg == before.target_deg
+    assert all(w == 0 for w in after.wheel_cmd_qpps)
+
+
+def test_bad_angles_are_refused_before_sending(robot: Robot) -> None:
+    with pytest.raises(ValueError):
+        robot.reconfigure([1, 2])
+    with pytest.raises(ValueError):
+        robot.reconfigure([math.nan, 0, 0])
+
+
+def test_params_are_typed_and_every_set_answers_the_value_in_force(robot: Robot) -> None:
+    assert isinstance(robot.params["loop_period_ms"], int)
+    assert robot.params["loop_period_ms"] == 66
+    assert isinstance(robot.params["simultaneous"], bool)
+    rate = robot.params["rate_max_rad_s"]
+    assert isinstance(rate, float) and rate == pytest.approx(0.09)
+    assert robot.params.set("rate_max_rad_s", 0.12) == pytest.approx(0.12)
+    assert robot.params["rate_max_rad_s"] == pytest.approx(0.12)
+    with pytest.raises(OutOfRangeError, match="allowed"):
+        robot.params["rate_max_rad_s"] = 99
+    assert robot.params["rate_max_rad_s"] == pytest.approx(0.12)
+    robot.params.reset()
+    assert robot.params["rate_max_rad_s"] == pytest.approx(0.09)
+    with pytest.raises(KeyError):
+        robot.params["no_such_param"]
+    spec = robot.params.info("rate_max_rad_s")
+    assert spec.unit == "rad/s" and spec.min < spec.default < spec.max
+
+
+def test_estop_zeroes_the_wheels_refuses_motion_until_cleared(robot: Robot) -> None:
+    robot.estop()
+    t = robot.status()
+    assert t.state == "ESTOP"
+    assert all(w == 0 for w in t.wheel_cmd_qpps)
+    with pytest.raises(FaultedError):
+        robot.move(0.05, 0.0, 0.0)
+    robot.clear()
+    deadline = time.monotonic() + 5
+    while robot.status().state != "IDLE" and time.monotonic() < deadline:
+        pass
+    assert robot.status().state == "IDLE"
+
+
+def test_move_for_a_duration_then_stops(robot: Robot) -> None:
+    robot.move(0.05, 0.0, 0.0, duration=0.3)  # 6 simulated seconds
+    t = robot.status()
+    assert t.state == "IDLE"
+    assert all(w == 0 for w in t.wheel_cmd_qpps)
+
+
+def test_telemetry_every_cycle_without_loss(robot: Robot) -> None:
+    cycles = []
+    for t in robot.telemetry():
+        cycles.append(t.cycle)
+        if len(cycles) == 60:
+            break
+    assert cycles == list(range(cycles[0], cycles[0] + 60))
+    assert robot.link_stats.rx_lost == 0
+
+
+class LossyPort:
+    """Wraps the sim's port and throws away the first answer to each command (the host must
+    retransmit and the firmware must answer the duplicate without running it twice)."""
+
+    def __init__(self, inner: Any, mangle_hello: bool = False) -> None:
+        self.inner = inner
+        self.timeout = inner.timeout
+        self.dec = FrameDecoder()
+        self.dropped: set[int] = set()
+        self.mangle_hello = mangle_hello
+        self.pending = bytearray()
+
+    @property
+    def in_waiting(self) -> int:
+        return self.inner.in_waiting
+
+    def read(self, size: int = 1) -> bytes:
+        data = self.inner.read(size)
+        out = bytearray()
+        for seq, mid, payload in self.dec.feed(data):
+            msg = p.decode_payload(mid, payload)
+            if self.mangle_hello and isinstance(msg, p.Hello):
+                msg.protocol_hash ^= 0x5A5A
+            elif isinstance(msg, p.Ack | p.ParamValue) and msg.re_seq not in self.dropped:
+                self.dropped.add(msg.re_seq)
+                continue
+            out += encode_frame(seq, msg)
+        return bytes(out)
+
+    def write(self, data: bytes) -> int:
+        return self.inner.write(data)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_lost_acks_are_recovered_by_retransmission_not_by_running_twice() -> None:
+    port = LossyPort(open_sim_port(speed=SPEED, timeout=0.05))
+    r = Robot.connect("sim", serial_port=port, keepalive_s=KEEPALIVE_S)
+    try:
+        r.params.set("rate_max_rad_s", 0.1)
+        r.stop()
+        t = r.status()
+        assert r.link_stats.retransmits >= 2
+        assert t.link["rx_duplicates"] >= 2
+        assert r.params["rate_max_rad_s"] == pytest.approx(0.1)
+    finally:
+        r.close()
+
+
+def test_a_firmware_with_another_protocol_is_refused_clearly() -> None:
+    port = LossyPort(open_sim_port(speed=SPEED, timeout=0.05), mangle_hello=True)
+    with pytest.raises(ProtocolMismatch, match="protocol mismatch"):
+        Robot.connect("sim", serial_port=port, keepalive_s=KEEPALIVE_S)
