@@ -53,13 +53,14 @@ def test_hash_ignores_docs_but_not_the_wire() -> None:
 @pytest.mark.parametrize("vec", VECTORS["vectors"], ids=lambda v: v["name"])
 def test_vectors_decode_and_encode(vec: dict) -> None:
     cls = p.MESSAGES[vec["id"]]
-    assert cls.NAME == vec["message"]
+    assert vec["message"] == cls.NAME
     payload = bytes.fromhex(vec["payload"])
     msg = p.decode_payload(vec["id"], payload)
     for name, want in vec["fields"].items():
         got = getattr(msg, name)
         assert (list(got) if isinstance(got, tuple) else got) == want, name
-    assert cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in vec["fields"].items()}).encode() == payload
+    built = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in vec["fields"].items()})
+    assert built.encode() == payload
     frame = bytes.fromhex(vec["frame"])
     assert encode_frame(vec["seq"], msg) == frame
     assert frame[-1] == 0 and 0 not in frame[:-1]

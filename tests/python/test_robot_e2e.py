@@ -27,7 +27,7 @@ except Exception as exc:  # the native library is not built
 
 from htetro import Robot  # noqa: E402
 
-SPEED = 20.0  # simulated seconds per wall second
+SPEED = 10.0  # simulated seconds per wall second (faster starves the keepalive on a busy machine)
 KEEPALIVE_S = 0.1 / SPEED  # well inside the firmware's 500 ms host timeout, in simulated time
 
 

@@ -1,0 +1,151 @@
+"""The ``htetro`` command line, against the simulated robot (the firmware's own code) where it needs one."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from htetro import _protocol as p
+from htetro.cli import main
+
+SIM = ["--port", "sim", "--sim-speed", "10"]
+
+
+def _sim_available() -> bool:
+    try:
+        from htetro.sim import open_sim_port
+
+        open_sim_port(speed=None, timeout=0.01).close()
+        return True
+    except Exception:
+        return False
+
+
+needs_sim = pytest.mark.skipif(not _sim_available(), reason="the simulated robot cannot start")
+
+
+def one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert lines[0].startswith("htetro: error: ")
+    return lines[0]
+
+
+@needs_sim
+def test_info_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "--json", "info"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["protocol_hash"] == p.PROTOCOL_HASH
+    assert info["reset_cause"] == "POWER_ON"
+    assert info["state"] == "IDLE"
+
+
+@needs_sim
+def test_status_text(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "status"]) == 0
+    out = capsys.readouterr().out
+    assert "state      IDLE" in out and "roboclaws" in out
+
+
+@needs_sim
+def test_shape_waits_until_settled(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "--json", "shape", "35", "20", "90"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["state"] == "IDLE" and res["waited"]
+    assert all(abs(a - b) <= 2 for a, b in zip(res["theta_deg"], [35, 20, 90], strict=True))
+
+
+@needs_sim
+def test_shape_no_wait(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "shape", "10", "10", "10", "--no-wait"]) == 0
+    assert "accepted" in capsys.readouterr().out
+
+
+@needs_sim
+def test_colliding_shape_is_one_line_and_exit_1(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "shape", "180", "180", "180"]) == 1
+    assert "COLLISION" in one_error_line(capsys)
+
+
+@needs_sim
+def test_move_for_and_stop_estop_clear(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "move", "0.05", "-0.785", "0", "--for", "0.2"]) == 0
+    assert "stopped" in capsys.readouterr().out
+    for cmd in ("stop", "estop", "clear"):
+        assert main([*SIM, cmd]) == 0
+        assert f"{cmd}: ok" in capsys.readouterr().out
+
+
+@needs_sim
+def test_param_list_get_set(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "--json", "param", "list"]) == 0
+    specs = json.loads(capsys.readouterr().out)
+    names = {s["name"]: s for s in specs}
+    assert names["loop_period_ms"]["type"] == "INT" and names["loop_period_ms"]["value"] == 66
+    assert main([*SIM, "--json", "param", "set", "settle_ms", "500"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"name": "settle_ms", "value": 500}
+    assert main([*SIM, "param", "set", "settle_ms", "1.5"]) == 1
+    assert "not an integer" in one_error_line(capsys)
+    assert main([*SIM, "param", "set", "rate_max_rad_s", "99"]) == 1
+    assert "allowed" in one_error_line(capsys)
+    assert main([*SIM, "param", "get", "nope"]) == 1
+    assert "no parameter named" in one_error_line(capsys)
+    assert main([*SIM, "param", "get"]) == 1
+    assert "usage" in one_error_line(capsys)
+
+
+@needs_sim
+def test_monitor_writes_csv_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv_path, png = tmp_path / "t.csv", tmp_path / "t.png"
+    assert main([*SIM, "monitor", "--for", "0.5", "--quiet", "--csv", str(csv_path), "--plot", str(png)]) == 0
+    rows = list(csv.reader(csv_path.open()))
+    assert rows[0][:4] == ["host_s", "time_s", "cycle", "state"]
+    assert len(rows) > 20  # ~0.5 s x 10 speed / 66 ms = 75
+    cycles = [int(r[2]) for r in rows[1:]]
+    assert cycles == list(range(cycles[0], cycles[0] + len(cycles)))
+    assert png.stat().st_size > 1000
+
+
+def test_no_such_port(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--port", "/dev/does-not-exist", "info"]) == 1
+    assert "cannot open /dev/does-not-exist" in one_error_line(capsys)
+
+
+def test_silent_port_times_out_with_a_hint(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--port", "loop://", "--timeout", "0.3", "info"]) == 1
+    assert "no hello" in one_error_line(capsys)
+
+
+def test_flash_dry_run_uses_avrdude_with_the_mega_bootloader(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--port", "/dev/ttyACM0", "flash", "--dry-run", "--pio", "no"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "make avr"
+    assert out[1].startswith("avrdude -p atmega2560 -c wiring -P /dev/ttyACM0")
+    assert "-D" in out[1].split() and out[1].endswith("firmware.hex:i")
+
+
+def test_flash_needs_a_serial_device(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--port", "socket://127.0.0.1:1", "flash", "--dry-run"]) == 1
+    assert "serial device" in one_error_line(capsys)
+    assert main(["--port", "/dev/ttyACM0", "flash", "--hex", "/nonexistent.hex", "--dry-run"]) == 1
+    assert "no such file" in one_error_line(capsys)
+
+
+def test_usage_error_exits_2() -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["shape", "1", "2"])
+    assert info.value.code == 2
+
+
+def test_default_port_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    from htetro.cli import build_parser
+
+    monkeypatch.setenv("HTETRO_PORT", "socket://127.0.0.1:5760")
+    assert build_parser().parse_args(["info"]).port == "socket://127.0.0.1:5760"
+    monkeypatch.delenv("HTETRO_PORT")
+    assert build_parser().parse_args(["info"]).port == "sim"
