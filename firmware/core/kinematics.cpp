@@ -73,6 +73,18 @@ namespace {
 
 bool positive_finite(float x) { return kin::is_finite(x) && x > 0.0f; }
 
+// Finite inputs can still overflow (a huge speed times a lever arm); such a
+// result is refused as out of range instead of handing inf to the wheels. On
+// success the twists are copied out, so out is untouched on error.
+Status publish(const Twist2 twists[kBlockCount], Twist2 out[kBlockCount]) {
+  for (uint8_t i = 0; i < kBlockCount; ++i) {
+    const float parts[3] = {twists[i].vx_m_s, twists[i].vy_m_s, twists[i].omega_rad_s};
+    if (!kin::all_finite(parts, 3)) return Status::kOutOfRange;
+  }
+  for (uint8_t i = 0; i < kBlockCount; ++i) out[i] = twists[i];
+  return Status::kOk;
+}
+
 // A velocity given in frame 1 and a turn rate, as a twist in the frame of a
 // block with rotation r: the rotation R(heading)^T.
 Twist2 to_own_frame(kin::Rotation r, Vec2 v_frame1_m_s, float omega_rad_s) {
@@ -134,13 +146,14 @@ Status locomotion_twists(const Geometry& geom, const float theta_rad[kHingeCount
   Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
   const Vec2 v1 = kin::rotate(kin::rotation_of(phi_rad), Vec2{v_m_s, 0.0f});
+  Twist2 twists[kBlockCount];
   // c_1 is the origin of frame 1, so c_i - c_1 is c_i itself.
   for (uint8_t i = 0; i < kBlockCount; ++i) {
     const Pose2& c = chain.pose[i];
     const Vec2 spin = cross_z(omega_rad_s, c.x_m, c.y_m);
-    out[i] = to_own_frame(chain.turn[i], Vec2{v1.x + spin.x, v1.y + spin.y}, omega_rad_s);
+    twists[i] = to_own_frame(chain.turn[i], Vec2{v1.x + spin.x, v1.y + spin.y}, omega_rad_s);
   }
-  return Status::kOk;
+  return publish(twists, out);
 }
 
 Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHingeCount],
@@ -150,6 +163,7 @@ Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHinge
   if (!kin::all_finite(theta_rate_rad_s, kHingeCount)) return Status::kNotFinite;
   Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
+  Twist2 twists[kBlockCount];
   for (uint8_t i = 0; i < kBlockCount; ++i) {
     const Pose2& c = chain.pose[i];
     Vec2 v{0.0f, 0.0f};
@@ -163,9 +177,9 @@ Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHinge
       v.y += dv.y;
       omega_rad_s += w_rad_s;
     }
-    out[i] = to_own_frame(chain.turn[i], v, omega_rad_s);
+    twists[i] = to_own_frame(chain.turn[i], v, omega_rad_s);
   }
-  return Status::kOk;
+  return publish(twists, out);
 }
 
 Status add_twists(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount], Twist2 out[kBlockCount]) {
@@ -188,10 +202,11 @@ Status wheel_speeds(const Geometry& geom, const Twist2& twist, float out_rad_s[k
   // Eq. 7: wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X.
   const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
   const float spin_m_s = geom.wheel_distance_m * twist.omega_rad_s;
-  out_rad_s[0] = (twist.vy_m_s - spin_m_s) * inv_r_per_m;
-  out_rad_s[1] = (twist.vx_m_s - spin_m_s) * inv_r_per_m;
-  out_rad_s[2] = (-twist.vy_m_s - spin_m_s) * inv_r_per_m;
-  out_rad_s[3] = (-twist.vx_m_s - spin_m_s) * inv_r_per_m;
+  const float wheels_rad_s[kWheelsPerBlock] = {
+      (twist.vy_m_s - spin_m_s) * inv_r_per_m, (twist.vx_m_s - spin_m_s) * inv_r_per_m,
+      (-twist.vy_m_s - spin_m_s) * inv_r_per_m, (-twist.vx_m_s - spin_m_s) * inv_r_per_m};
+  if (!kin::all_finite(wheels_rad_s, kWheelsPerBlock)) return Status::kOutOfRange;  // overflow
+  for (uint8_t k = 0; k < kWheelsPerBlock; ++k) out_rad_s[k] = wheels_rad_s[k];
   return Status::kOk;
 }
 

@@ -13,7 +13,8 @@
 //
 // Every function checks its inputs first. On bad input (NaN, infinity, an angle
 // outside [0, pi], a bad geometry) it returns an error Status and leaves the
-// outputs untouched, so a caller never drives wheels from garbage.
+// outputs untouched, so a caller never drives wheels from garbage. Finite
+// inputs so large that a result overflows float give kOutOfRange.
 #pragma once
 
 #include <stdint.h>

@@ -323,6 +323,12 @@ TEST_CASE("kinematics: bad input is an error and leaves outputs untouched") {
   float w[4] = {kSentinel, kSentinel, kSentinel, kSentinel};
   CHECK(wheel_speeds(geom, Twist2{0.1f, 0.0f, 0.0f}, w) == Status::kNotFinite);
   CHECK(w[0] == kSentinel);
+  geom = Geometry();
+  t[1].vx_m_s = kSentinel;
+  CHECK(locomotion_twists(geom, good, 3e38f, 0.0f, 3e38f, t) == Status::kOutOfRange);  // overflows
+  CHECK(t[1].vx_m_s == kSentinel);
+  CHECK(wheel_speeds(geom, Twist2{3e38f, 0.0f, -3e38f}, w) == Status::kOutOfRange);
+  CHECK(w[0] == kSentinel);
   Twist2 a[4] = {}, b[4] = {};
   b[2].omega_rad_s = INFINITY;
   CHECK(add_twists(a, b, t) == Status::kNotFinite);

@@ -348,6 +348,8 @@ NAN, INF = float("nan"), float("inf")
         (lambda: native.block_poses([0.1] * 3, hinge_sides=(1, 2, 1)), "out_of_range"),
         (lambda: native.block_poses([0.1] * 3, block_size_m=-0.25), "out_of_range"),
         (lambda: native.block_poses([0.1] * 3, wheel_distance_m=NAN), "not_finite"),
+        (lambda: native.locomotion_twists([0.1] * 3, 3e38, math.pi / 2, 3e38), "out_of_range"),  # overflows
+        (lambda: native.reconfiguration_twists([0.1] * 3, [3e38, -3e38, 0.0]), "out_of_range"),
     ],
 )
 def test_bad_input_raises_a_named_status(call: Any, status: str) -> None:
