@@ -3,15 +3,25 @@
 // kinematics_internal.h.
 #include "kinematics.h"
 
+#include <string.h>
+
 #include "kinematics_internal.h"
 
 namespace htetro {
 namespace kin {
 
+namespace {
+constexpr uint32_t kFloatExponentMask = 0x7F800000u;
+}  // namespace
+
 bool is_finite(float x) {
-  // x - x is 0 for every finite x and NaN for +-inf and NaN; portable where
-  // avr-libc and glibc disagree on isfinite() in C++.
-  return (x - x) == 0.0f;
+  // Exponent bits all ones means inf or NaN (IEEE 754 binary32, as on both
+  // targets). Reading the bits is a few instructions on the AVR, a float
+  // subtraction or compare is a library call.
+  static_assert(sizeof(float) == sizeof(uint32_t), "binary32 float expected");
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return (bits & kFloatExponentMask) != kFloatExponentMask;
 }
 
 bool all_finite(const float* values, uint8_t count) {
