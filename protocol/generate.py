@@ -4,7 +4,8 @@
     python3 protocol/generate.py            # rewrite the generated files
     python3 protocol/generate.py --check    # exit 1 if a generated file is out of date
 
-Outputs (committed): firmware/core/protocol_gen.h and host/htetro/_protocol.py.
+Outputs (committed): firmware/core/protocol_gen.h, host/htetro/_protocol.py and the reference part
+of protocol/README.md.
 The protocol hash is the CRC-32 (zlib) of the canonical JSON of the definition with every "doc" key
 removed, so rewording a description keeps two builds compatible while any change to an id, a field, a
 type or an enum value does not.
@@ -24,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 DEFINITION = ROOT / "protocol" / "htetro.json"
 CPP_OUT = ROOT / "firmware" / "core" / "protocol_gen.h"
 PY_OUT = ROOT / "host" / "htetro" / "_protocol.py"
+README = ROOT / "protocol" / "README.md"
 
 # type -> (bytes, C++ type, struct code, Python type)
 TYPES: dict[str, tuple[int, str, str, str]] = {
@@ -582,11 +584,67 @@ def gen_py(d: dict[str, Any], h: int) -> str:
     return "\n".join(out)
 
 
+def md_field(f: dict[str, Any]) -> str:
+    t = f["type"] + (f"[{f['count']}]" if "count" in f else "")
+    extra = []
+    if "enum" in f:
+        extra.append(f"`{f['enum']}`")
+    if "unit" in f:
+        extra.append(f["unit"])
+    if f.get("doc"):
+        extra.append(f["doc"])
+    return f"`{f['name']}` {t}" + (f" ({'; '.join(extra)})" if extra else "")
+
+
+def gen_md_reference(d: dict[str, Any], h: int) -> str:
+    out = [
+        BEGIN_REF,
+        "",
+        "## Reference (generated from htetro.json)",
+        "",
+        f"Protocol hash **0x{h:08X}**, version {d['version']}, max payload {d['max_payload']} bytes.",
+        "",
+        "### Messages",
+        "",
+        "| id | message | kind | answer | bytes | fields |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m in d["messages"]:
+        fields = "<br>".join(md_field(f) for f in m["fields"]) or "-"
+        doc = m.get("doc", "")
+        out.append(
+            f"| 0x{m['id']:02X} | `{m['name']}`<br>{doc} | {m['kind']} | {m.get('reply', '-')} | "
+            f"{payload_bytes(m)} | {fields} |"
+        )
+    out.append("")
+    for ename, e in d["enums"].items():
+        kind = "bit" if e.get("flags") else "value"
+        out += [f"### {ename}", "", e.get("doc", ""), "", f"| {kind} | name | meaning |", "|---|---|---|"]
+        out += [f"| {v['value']} | `{v['name']}` | {v.get('doc', '')} |" for v in e["values"]]
+        out.append("")
+    out.append(END_REF)
+    return "\n".join(out)
+
+
+BEGIN_REF = "<!-- BEGIN GENERATED REFERENCE -->"
+END_REF = "<!-- END GENERATED REFERENCE -->"
+
+
+def gen_readme(d: dict[str, Any], h: int) -> str:
+    text = README.read_text(encoding="utf-8")
+    start, end = text.index(BEGIN_REF), text.index(END_REF) + len(END_REF)
+    return text[:start] + gen_md_reference(d, h) + text[end:]
+
+
 def render() -> dict[Path, str]:
     definition = json.loads(DEFINITION.read_text(encoding="utf-8"))
     validate(definition)
     h = protocol_hash(definition)
-    return {CPP_OUT: gen_cpp(definition, h), PY_OUT: gen_py(definition, h)}
+    return {
+        CPP_OUT: gen_cpp(definition, h),
+        PY_OUT: gen_py(definition, h),
+        README: gen_readme(definition, h),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

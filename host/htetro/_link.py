@@ -241,7 +241,9 @@ class Link:
         tries = 0
         while True:
             sent_at = time.monotonic()
-            self.send_raw(frame)
+            # A leading delimiter ends whatever garbage (or half frame) is already on the line, so a
+            # first frame or a retransmission is not lost with it; the firmware ignores empty frames.
+            self.send_raw(b"\x00" + frame if tries > 0 or self.stats.tx_frames == 0 else frame)
             self.stats.tx_frames += 1
             tries += 1
             remaining = deadline - sent_at
