@@ -98,12 +98,20 @@ void HingeEncoderBus::send(uint32_t now_us) {
   frame_len_ = 0;
   const uint32_t wire_us =
       wire_time_us(static_cast<uint32_t>(len + protocol_->max_reply_length()), config_.baud);
-  deadline_us_ = now_us + wire_us + config_.reply_timeout_us;
+  reply_wait_us_ = wire_us + config_.reply_timeout_us;
+  deadline_armed_ = false;
   last_activity_us_ = now_us + wire_time_us(len, config_.baud);  // end of our frame
   state_ = State::kAwaitReply;
 }
 
 void HingeEncoderBus::receive(uint32_t now_us) {
+  // The reply timer starts at the first poll after the request, not at the `now` the
+  // request was sent with: a caller whose `now` went stale during a long pass (or a
+  // long gap before this poll) must not turn that into a spurious timeout.
+  if (!deadline_armed_) {
+    deadline_us_ = now_us + reply_wait_us_;
+    deadline_armed_ = true;
+  }
   while (port_->available() > 0) {
     const int value = port_->read();
     if (value < 0) break;

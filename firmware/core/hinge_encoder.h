@@ -126,6 +126,8 @@ class HingeEncoderBus {
   uint8_t hinge_ = kHingeCount;  // hinge being read; kHingeCount = cycle done
   bool pending_cycle_ = false;   // start_cycle() arrived while a read was on the wire
   uint32_t deadline_us_ = 0;
+  uint32_t reply_wait_us_ = 0;   // request + reply wire time + reply timeout
+  bool deadline_armed_ = false;   // deadline_us_ is set (first poll after the request)
   uint32_t last_activity_us_ = 0;  // last byte seen or sent: the silence counts from here
   uint8_t frame_[EncoderProtocol::kMaxFrame] = {};
   uint8_t frame_len_ = 0;

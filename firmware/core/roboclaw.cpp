@@ -174,7 +174,7 @@ void RoboclawBus::poll(uint32_t now_us) {
     }
     return;
   }
-  send(now_us);
+  send();
 }
 
 // Moves the next job worth doing into current_; false when the list is used up.
@@ -229,7 +229,7 @@ void RoboclawBus::flush_rx() {
   }
 }
 
-void RoboclawBus::send(uint32_t now_us) {
+void RoboclawBus::send() {
   uint8_t request[kMaxRequest];
   const uint8_t len = build_request(request);
   // The port is ours alone and idle between exchanges, so this wait is at most one
@@ -247,12 +247,20 @@ void RoboclawBus::send(uint32_t now_us) {
   reply_len_ = 0;
   version_nul_seen_ = false;
   reply_crc_ = crc16_xmodem(request, kLenRead);  // reads: CRC starts over addr, cmd
-  deadline_us_ = now_us + wire_time_us(static_cast<uint32_t>(len + reply_max(current_.op)), config_.baud) +
-                 config_.reply_timeout_us;
+  reply_wait_us_ = wire_time_us(static_cast<uint32_t>(len + reply_max(current_.op)), config_.baud) +
+                   config_.reply_timeout_us;
+  deadline_armed_ = false;
   state_ = State::kAwaitReply;
 }
 
 void RoboclawBus::receive(uint32_t now_us) {
+  // The reply timer starts at the first poll after the request, not at the `now` the
+  // request was sent with: a caller whose `now` went stale during a long pass (or a
+  // long gap before this poll) must not turn that into a spurious timeout.
+  if (!deadline_armed_) {
+    deadline_us_ = now_us + reply_wait_us_;
+    deadline_armed_ = true;
+  }
   while (port_->available() > 0) {
     const int value = port_->read();
     if (value < 0) break;

@@ -114,7 +114,7 @@ class RoboclawBus {
   uint8_t reply_max(Op op) const;
   uint8_t build_request(uint8_t* out) const;
   void flush_rx();
-  void send(uint32_t now_us);
+  void send();
   void receive(uint32_t now_us);
   Progress take_byte(uint8_t byte);
   Progress take_version_byte(uint8_t byte);
@@ -138,6 +138,8 @@ class RoboclawBus {
   bool probe_finished_ = false;
   uint32_t cycle_end_us_ = 0;     // start_cycle time + budget
   uint32_t deadline_us_ = 0;      // reply deadline
+  uint32_t reply_wait_us_ = 0;   // request + reply wire time + reply timeout
+  bool deadline_armed_ = false;   // deadline_us_ is set (first poll after the request)
   uint32_t quiet_until_us_ = 0;   // no request before this (post-error gap)
   bool quiet_ = false;
 

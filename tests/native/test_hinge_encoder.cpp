@@ -326,3 +326,15 @@ TEST_CASE("a cycle started before the last ended counts an overrun and restarts 
   CHECK(rig.encoders.units[0].requests == 2);
   CHECK(rig.bus.fault_mask() == 0);
 }
+
+TEST_CASE("a request sent with a stale `now` is not timed out before its reply could arrive") {
+  Rig rig;
+  rig.begin();
+  rig.encoders.units[0].counts = 12;
+  rig.bus.start_cycle(rig.clock.now_us);
+  rig.bus.poll(rig.clock.now_us - 20000);  // the caller's pass began 20 ms ago
+  REQUIRE(run_until(rig.clock, [&](uint32_t now) { rig.bus.poll(now); }, [&] { return rig.bus.cycle_done(); },
+                    66000));
+  CHECK(rig.bus.stats().timeouts == 0);
+  CHECK(rig.bus.raw_counts(0) == 12);
+}

@@ -401,3 +401,34 @@ TEST_CASE("a version reply with a bad CRC does not count as probed, and no timeo
   CHECK(rig.bus.units[1].serial_timeout == 0xEE);
   CHECK(rig.driver.stats().crc_errors == 3);  // first try + 2 retries
 }
+
+TEST_CASE("an absent controller in the probe: every try waits its full deadline, then the 10 ms gap") {
+  Rig rig(2);
+  rig.config.reply_timeout_us = 5000;
+  rig.bus.units[0].present = false;
+  rig.probe();
+  std::vector<uint32_t> tries;
+  for (const Written& w : rig.port.log()) {
+    if (w.bytes[0] == 0x80) tries.push_back(w.at_us);
+  }
+  REQUIRE(tries.size() == 3);  // version: first try + 2 retries; no timeout command
+  const uint32_t byte_us = rig.port.byte_time_us();
+  const uint32_t min_spacing = (2 + 50) * byte_us + rig.config.reply_timeout_us + rig.config.retry_gap_us;
+  CHECK(tries[1] - tries[0] >= min_spacing);
+  CHECK(tries[2] - tries[1] >= min_spacing);
+  CHECK(rig.driver.probed_mask() == 0x2);
+  CHECK(rig.driver.missing_mask() == 0x1);
+  CHECK(rig.driver.stats().timeouts == 3);
+}
+
+TEST_CASE("a request sent with a stale `now` is not timed out before its reply could arrive") {
+  Rig rig(1);
+  rig.probe();
+  rig.bus.units[0].meas1_qpps = 123;
+  REQUIRE(rig.driver.start_cycle(rig.clock.now_us));
+  // The caller's pass began 20 ms ago (a long link or control pass).
+  rig.driver.poll(rig.clock.now_us - 20000);
+  REQUIRE(rig.run(66000));
+  CHECK(rig.driver.stats().timeouts == 0);
+  CHECK(rig.driver.measured_qpps(0, 0) == 123);
+}
