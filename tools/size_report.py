@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import struct
+import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,7 +73,23 @@ def _largest_ram_symbols(data: bytes, sections: list[Section], count: int) -> li
             name = data[start:data.index(b"\0", start)].decode("ascii", "replace")
             found.append({"symbol": name, "bytes": size, "section": sections[shndx].name})
     found.sort(key=lambda s: -int(str(s["bytes"])))
-    return found[:count]
+    return _demangled(found[:count])
+
+
+def _demangled(symbols: list[dict[str, object]]) -> list[dict[str, object]]:
+    """C++ names made readable when a c++filt is installed; left as they are otherwise."""
+    tool = shutil.which("avr-c++filt") or shutil.which("c++filt")
+    if tool is None or not symbols:
+        return symbols
+    names = "\n".join(str(s["symbol"]) for s in symbols) + "\n"
+    try:
+        out = subprocess.run([tool], input=names, capture_output=True, text=True, check=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return symbols
+    readable = out.stdout.splitlines()
+    if len(readable) != len(symbols):
+        return symbols
+    return [{**s, "symbol": r} for s, r in zip(symbols, readable, strict=True)]
 
 
 def report(elf: Path, sram_limit: int = SRAM_LIMIT_BYTES, flash_limit: int = FLASH_LIMIT_BYTES,

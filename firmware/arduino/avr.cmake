@@ -64,3 +64,14 @@ endif()
 add_custom_target(size
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/tools/size_report.py $<TARGET_FILE:firmware>
   DEPENDS firmware)
+
+# Flash a Mega through its stk500v2 bootloader: cmake --build build/avr --target upload
+find_program(AVRDUDE avrdude)
+set(AVR_UPLOAD_PORT /dev/ttyACM0 CACHE STRING "serial port of the Mega for `upload`")
+if(AVRDUDE)
+  add_custom_target(upload
+    COMMAND ${AVRDUDE} -p atmega2560 -c wiring -P ${AVR_UPLOAD_PORT} -b 115200 -D
+            -U flash:w:${CMAKE_BINARY_DIR}/firmware.hex:i
+    DEPENDS firmware
+    COMMENT "avrdude -> ${AVR_UPLOAD_PORT}")
+endif()
