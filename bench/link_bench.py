@@ -1,0 +1,165 @@
+#!/usr/bin/env python3
+"""Host-link figures over a TCP socket to the simulated robot (the firmware's own link code), as JSON.
+
+    PYTHONPATH=host python3 bench/link_bench.py [--seconds 5] [--pings 200] [--port socket://HOST:PORT]
+
+Without --port it starts ``htetro sim serve`` on a free local port (simulated time follows the wall
+clock; the serial line inside runs at the firmware's 250000 baud) and stops it afterwards.
+
+- frame overhead: bytes a frame adds to its payload on the wire;
+- command round trip: host_heartbeat -> ack, as seen by htetro.Robot (min / median / p95 / max);
+- telemetry: subscribed every control cycle at several control periods (loop_period_ms); a rate is
+  "sustained without loss" when every cycle number arrived and the firmware dropped no report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "host"))
+
+from htetro import Robot  # noqa: E402
+from htetro import _protocol as p  # noqa: E402
+from htetro._link import FRAME_OVERHEAD  # noqa: E402
+
+PERIODS_MS = (66, 33, 20, 15, 12, 10)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server() -> tuple[subprocess.Popen[bytes], str]:
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "host"))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "htetro.cli", "sim", "serve", "--listen", f"127.0.0.1:{port}"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            break
+        if proc.poll() is not None:
+            raise SystemExit(f"sim serve exited: {proc.stderr.read().decode() if proc.stderr else ''}")
+        time.sleep(0.1)
+    time.sleep(0.3)  # let the probe connection's departure be noticed
+    return proc, f"socket://127.0.0.1:{port}"
+
+
+def pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, int(q * len(s)))]
+
+
+def round_trips(robot: Robot, n: int) -> dict[str, Any]:
+    rtts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        robot._request(p.HostHeartbeat())
+        rtts.append((time.perf_counter() - t0) * 1e3)
+    return {
+        "count": n,
+        "min_ms": round(min(rtts), 3),
+        "median_ms": round(statistics.median(rtts), 3),
+        "p95_ms": round(pct(rtts, 0.95), 3),
+        "max_ms": round(max(rtts), 3),
+        "retransmits": robot.link_stats.retransmits,
+    }
+
+
+def telemetry_at(robot: Robot, period_ms: int, seconds: float) -> dict[str, Any]:
+    robot.params["loop_period_ms"] = period_ms
+    it = robot.telemetry(timeout=5.0)
+    first = next(it)
+    cycles = [first.cycle]
+    dropped0 = first.link["tx_dropped"]
+    last = first
+    end = time.monotonic() + seconds
+    t0 = time.monotonic()
+    for t in it:
+        cycles.append(t.cycle)
+        last = t
+        if time.monotonic() >= end:
+            break
+    wall = time.monotonic() - t0
+    it.close()
+    expected = cycles[-1] - cycles[0] + 1
+    missing = expected - len(set(cycles))
+    fw_dropped = last.link["tx_dropped"] - dropped0
+    rate = (len(cycles) - 1) / wall if wall > 0 else 0.0
+    frame_bytes = p.encoded_frame_bytes(p.Telemetry.FORMAT.size)
+    return {
+        "loop_period_ms": period_ms,
+        "frames": len(cycles),
+        "rate_hz": round(rate, 2),
+        "missing_cycles": missing,
+        "firmware_dropped": fw_dropped,
+        "wire_bytes_per_s": round(rate * frame_bytes),
+        "lossless": missing == 0 and fw_dropped == 0,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--port", default=None, help="socket://HOST:PORT of a running 'htetro sim serve'")
+    ap.add_argument("--seconds", type=float, default=5.0, help="per telemetry rate")
+    ap.add_argument("--pings", type=int, default=200)
+    args = ap.parse_args()
+    proc = None
+    url = args.port
+    if url is None:
+        proc, url = start_server()
+    try:
+        robot = Robot.connect(url, timeout_s=10.0)
+        try:
+            rtt = round_trips(robot, args.pings)
+            rates = [telemetry_at(robot, ms, args.seconds) for ms in PERIODS_MS]
+            robot.params["loop_period_ms"] = 66
+            stats = robot.link_stats
+        finally:
+            robot.close()
+    finally:
+        if proc is not None:
+            proc.terminate()
+            proc.wait(timeout=10)
+    # The same round trip in process (no socket bridge): the link itself plus the 250000 baud line.
+    local = Robot.connect("sim", timeout_s=10.0)
+    try:
+        rtt_in_process = round_trips(local, args.pings)
+    finally:
+        local.close()
+    lossless = [r for r in rates if r["lossless"]]
+    best = max(lossless, key=lambda r: r["rate_hz"]) if lossless else None
+    out = {
+        "link": url if args.port else "socket to 'htetro sim serve' (native firmware, 250000 baud line)",
+        "frame_overhead_bytes": FRAME_OVERHEAD,
+        "telemetry_frame_bytes": p.encoded_frame_bytes(p.Telemetry.FORMAT.size),
+        "command_round_trip": rtt,
+        "command_round_trip_in_process_sim": rtt_in_process,
+        "telemetry": rates,
+        "max_lossless_telemetry_hz": best["rate_hz"] if best else 0.0,
+        "host_link_stats": {
+            "tx_frames": stats.tx_frames, "rx_frames": stats.rx_frames, "rx_errors": stats.rx_errors,
+            "rx_lost": stats.rx_lost, "retransmits": stats.retransmits,
+        },
+    }
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
