@@ -128,7 +128,23 @@ class Event:
     text: str
 
     def __str__(self) -> str:
-        return f"[{self.level}] {self.code} ({self.arg0}, {self.arg1}): {self.text}"
+        return f"[{self.level}] {self.code}: {self.summary()}"
+
+    def summary(self) -> str:
+        """The event's arguments in words (enum names where the definition says what they are)."""
+        name = p.enum_name
+        if self.code == "STATE_CHANGED":
+            return f"{name('RobotState', self.arg1)} -> {name('RobotState', self.arg0)}"
+        if self.code == "FAULT_RAISED":
+            bit = p.FaultBit(self.arg0).name if self.arg0 in p.FaultBit._value2member_map_ else self.arg0
+            return f"{bit} (detail {self.arg1})"
+        if self.code in ("PARAMS_DEFAULTED", "SHAPE_REFUSED"):
+            return f"{name('NackReason', self.arg0)}"
+        if self.code == "FAULTS_CLEARED":
+            return ", ".join(p.flag_names(p.FaultBit, self.arg0 & 0xFFFFFFFF)) or "none"
+        if self.code == "BOOTED":
+            return f"reset cause {name('ResetCause', self.arg0)}"
+        return f"{self.text} [{self.arg0}, {self.arg1}]"
 
 
 @dataclass(frozen=True)
