@@ -149,3 +149,43 @@ def test_default_port_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch
     assert build_parser().parse_args(["info"]).port == "socket://127.0.0.1:5760"
     monkeypatch.delenv("HTETRO_PORT")
     assert build_parser().parse_args(["info"]).port == "sim"
+
+
+@needs_sim
+def test_commands_work_over_a_socket_to_sim_serve(capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    host_dir = Path(__file__).resolve().parents[2] / "host"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(host_dir), os.environ.get("PYTHONPATH", "")]))
+    cmd = [sys.executable, "-m", "htetro.cli", "sim", "serve", "--listen", f"127.0.0.1:{port}"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        time.sleep(0.3)
+        url = f"socket://127.0.0.1:{port}"
+        assert main(["--port", url, "--json", "status"]) == 0
+        assert json.loads(capsys.readouterr().out)["state"] == "IDLE"
+        assert main(["--port", url, "shape", "180", "180", "180"]) == 1
+        assert "COLLISION" in one_error_line(capsys)
+        assert main(["--port", url, "shape", "30", "10", "10", "--no-wait"]) == 0
+        capsys.readouterr()
+        # the robot kept running between clients: the target is still there
+        assert main(["--port", url, "--json", "status"]) == 0
+        target = json.loads(capsys.readouterr().out)["target_deg"]
+        assert [round(a) for a in target] == [30, 10, 10]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
