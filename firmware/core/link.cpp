@@ -273,6 +273,11 @@ void Link::dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len)
       return;
     }
     mismatch_ = req.protocol_hash != proto::kProtocolHash;
+    if (have_last_ && seq == last_seq_ && id == last_id_) {
+      ++stats_.rx_duplicates;  // a retransmitted hello: answer it, keep the session as it is
+      send_hello(seq);
+      return;
+    }
     telemetry_period_cycles_ = 0;  // each session subscribes afresh
     have_last_ = true;
     last_seq_ = seq;

@@ -301,7 +301,7 @@ TEST_CASE("link: telemetry follows the subscription and carries the link statist
   for (int i = 0; i < 9; ++i) rig.link.on_control_cycle(rig.now_us);
   rig.pump();
   CHECK(rig.take().empty());
-  // A new session (hello) starts with telemetry off.
+  // A new session (hello) starts with telemetry off...
   sub.period_cycles = 1;
   rig.send(frame_of(3, sub));
   rig.send(frame_of(4, hello_req()));
@@ -309,6 +309,11 @@ TEST_CASE("link: telemetry follows the subscription and carries the link statist
   rig.link.on_control_cycle(rig.now_us);
   rig.pump();
   CHECK(rig.take().empty());
+  // A retransmitted hello is answered again and counted as a duplicate.
+  const uint32_t dups = rig.link.stats().rx_duplicates;
+  rig.send(frame_of(4, hello_req()));
+  CHECK(only_reply<proto::Hello>(rig, 4).protocol_hash == proto::kProtocolHash);
+  CHECK(rig.link.stats().rx_duplicates == dups + 1);
 }
 
 TEST_CASE("link: heartbeat at its period, events queued, last valid frame time for the failsafe") {
