@@ -462,7 +462,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="[--listen 127.0.0.1:PORT] [--realtime] [--avr] [--capture FILE]")
     simp.set_defaults(func=_delegate("htetro.sim.serve", "sim serve"))
 
-    dp = sub.add_parser("demo", help="run the paper's scenarios on the simulated robot, write a report")
+    # add_help=False: "htetro demo --help" is the demo's own help.
+    dp = sub.add_parser("demo", help="run the paper's scenarios on the simulated robot, write a report",
+                        add_help=False)
     dp.add_argument("rest", nargs=argparse.REMAINDER,
                     help="[--out DIR] [--plant FILE] [--scenarios FILE] [--seed N] [--avr]")
     dp.set_defaults(func=_delegate("htetro.sim.demo", "demo"))
