@@ -109,6 +109,14 @@ void Firmware::begin_encoders() {
   encoders_.begin(board_->port(PortId::kEncoder), modbus_, ec);
 }
 
+// Parameters that take effect at once (ports, baud rates and Roboclaw bus
+// settings only at the next boot; encoder calibration when it is set).
+void Firmware::apply_params() {
+  controller_.configure(params_);
+  link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
+  params_seen_ = params_.generation();
+}
+
 // ---------------------------------------------------------------- main loop
 
 uint32_t Firmware::period_us() const { return ms_param(params_, kLoopPeriodMs) * kUsPerMs; }
@@ -171,11 +179,7 @@ ControllerInput Firmware::gather_input(uint32_t now_us) const {
 void Firmware::control_cycle(uint32_t now_us) {
   const uint32_t start_us = board_->micros();
   update_timing(now_us);
-  if (params_.generation() != params_seen_) {
-    controller_.configure(params_);
-    link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
-    params_seen_ = params_.generation();
-  }
+  if (params_.generation() != params_seen_) apply_params();
   const RobotState before = state();
   const uint32_t faults_before = faults();
   controller_.cycle(gather_input(now_us), out_);
@@ -374,6 +378,7 @@ Status Firmware::param_set(uint8_t index, float value, float* in_force) {
   if (s != Status::kOk) return s;
   *in_force = params_.get(static_cast<ParamId>(index));
   if (is_encoder_param(index)) begin_encoders();
+  apply_params();
   return Status::kOk;
 }
 
@@ -389,8 +394,9 @@ Status Firmware::param_load() {
   if (moving()) return Status::kBusy;
   Params loaded;
   if (loaded.load(board_->eeprom()) != ParamLoad::kLoaded) return Status::kStorageCorrupt;
-  for (uint8_t id = 0; id < kParamCount; ++id) params_.set(id, loaded.get(static_cast<ParamId>(id)));
+  params_ = loaded;
   begin_encoders();
+  apply_params();
   event(proto::EventCode::kParamsLoaded, proto::EventLevel::kInfo, 0, 0);
   return Status::kOk;
 }
@@ -399,6 +405,7 @@ Status Firmware::param_reset() {
   if (moving()) return Status::kBusy;
   params_.reset_defaults();
   begin_encoders();
+  apply_params();
   return Status::kOk;
 }
 

@@ -79,6 +79,7 @@ class Firmware final : public App {
  private:
   void begin_buses(uint32_t now_us);
   void begin_encoders();
+  void apply_params();
   void control_cycle(uint32_t now_us);
   void update_timing(uint32_t now_us);
   ControllerInput gather_input(uint32_t now_us) const;
