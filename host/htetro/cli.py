@@ -458,22 +458,48 @@ def build_parser() -> argparse.ArgumentParser:
 
     simp = sub.add_parser("sim", help="simulated robot tools: sim serve [--listen HOST:PORT] ...")
     simp.add_argument("action", choices=["serve"])
-    simp.add_argument("rest", nargs=argparse.REMAINDER,
+    simp.add_argument("rest", nargs="*",
                       help="[--listen 127.0.0.1:PORT] [--realtime] [--avr] [--capture FILE]")
     simp.set_defaults(func=_delegate("htetro.sim.serve", "sim serve"))
 
     # add_help=False: "htetro demo --help" is the demo's own help.
     dp = sub.add_parser("demo", help="run the paper's scenarios on the simulated robot, write a report",
                         add_help=False)
-    dp.add_argument("rest", nargs=argparse.REMAINDER,
+    dp.add_argument("rest", nargs="*",
                     help="[--out DIR] [--plant FILE] [--scenarios FILE] [--seed N] [--avr]")
     dp.set_defaults(func=_delegate("htetro.sim.demo", "demo"))
     return ap
 
 
+_GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")
+_DELEGATED = {"demo": 1, "sim": 2}  # command -> tokens that name it ("sim serve")
+
+
+def _split_delegated(argv: list[str]) -> tuple[list[str], list[str] | None]:
+    """(our part, the delegated command's own arguments) for demo and sim serve, whose options are
+    theirs to parse; (argv, None) for every other command."""
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok in _GLOBAL_WITH_VALUE:
+            i += 2
+            continue
+        if tok.startswith("-"):
+            i += 1
+            continue
+        n = _DELEGATED.get(tok)
+        if n is None:
+            return argv, None
+        return argv[: i + n], argv[i + n :]
+    return argv, None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    ours, delegated = _split_delegated(list(sys.argv[1:] if argv is None else argv))
+    args = parser.parse_args(ours)
+    if delegated is not None:
+        args.rest = delegated
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

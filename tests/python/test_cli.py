@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -189,3 +190,19 @@ def test_commands_work_over_a_socket_to_sim_serve(capsys: pytest.CaptureFixture[
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_demo_and_sim_serve_get_their_own_options(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+    import types
+
+    seen: dict[str, list[str]] = {}
+    for module, key in (("htetro.sim.demo", "demo"), ("htetro.sim.serve", "serve")):
+        fake = types.ModuleType(module)
+        fake.main = lambda argv, key=key: seen.setdefault(key, list(argv)) and 0  # type: ignore[attr-defined]
+        monkeypatch.setitem(sys.modules, module, fake)
+    monkeypatch.setattr(importlib, "import_module", lambda name: sys.modules[name])
+    assert main(["--json", "demo", "--out", "d", "--seed", "3", "--help"]) == 0
+    assert seen["demo"] == ["--out", "d", "--seed", "3", "--help"]
+    assert main(["--port", "sim", "sim", "serve", "--listen", "127.0.0.1:0", "--realtime"]) == 0
+    assert seen["serve"] == ["--listen", "127.0.0.1:0", "--realtime"]
