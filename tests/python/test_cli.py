@@ -206,3 +206,14 @@ def test_demo_and_sim_serve_get_their_own_options(monkeypatch: pytest.MonkeyPatc
     assert seen["demo"] == ["--out", "d", "--seed", "3", "--help"]
     assert main(["--port", "sim", "sim", "serve", "--listen", "127.0.0.1:0", "--realtime"]) == 0
     assert seen["serve"] == ["--listen", "127.0.0.1:0", "--realtime"]
+
+
+def test_flash_with_platformio_uses_the_mega_env(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--port", "/dev/ttyACM0", "flash", "--dry-run", "--pio", "yes"]) == 0
+    assert capsys.readouterr().out.strip() == "pio run -e mega -t upload --upload-port /dev/ttyACM0"
+
+
+def test_ports_lists_as_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--json", "ports"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert isinstance(rows, list) and all("device" in r for r in rows)
