@@ -166,6 +166,7 @@ class Controller {
   float motion_omega_rad_s() const { return motion_active_ ? omega_rad_s_ : 0.0f; }
   bool motion_pending() const { return motion_active_; }
   bool checking_path() const { return path_.running(); }
+  uint16_t path_samples_checked() const { return path_.samples_checked(); }
   // Hinge being moved in paper mode (0..2), kHingeCount when none / all.
   uint8_t active_hinge() const { return active_hinge_; }
   uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }

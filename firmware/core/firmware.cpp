@@ -16,7 +16,8 @@ namespace {
 constexpr uint32_t kUsPerMs = 1000;
 constexpr uint32_t kMsPer100Ms = 100;
 // The path check uses the spare time between control cycles one sample a pass
-// (a sample is about 3 ms of soft float on the Mega), so the UARTs are serviced.
+// (a sample, one collides() call, takes 2.1-2.4 ms on the 16 MHz Mega), so the
+// UARTs are serviced between samples.
 constexpr uint16_t kPathSamplesPerPass = 1;
 
 uint32_t ms_param(const Params& p, ParamId id) { return static_cast<uint32_t>(p.get_int(id)); }
