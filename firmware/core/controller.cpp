@@ -39,7 +39,9 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.settle_band_rad = p.get(kSettleBandRad);
   // t_T in whole cycles, rounded up: "stayed in the band for at least t_T".
   c.settle_cycles = static_cast<uint16_t>(ceilf(p.get(kSettleMs) / period_ms));
-  c.handback_rad = p.get(kHandbackRad);
+  // A hand-back threshold inside the settle band would flap between the handlers
+  // every cycle (settled, yet past the threshold): it is never below the band.
+  c.handback_rad = fmaxf(p.get(kHandbackRad), c.settle_band_rad);
   c.simultaneous = p.get_bool(kSimultaneous);
   c.move_correct = p.get_bool(kMoveCorrect);
   c.path_step_rad = p.get(kPathStepRad);
@@ -233,7 +235,10 @@ Status Controller::clear() {
   }
   // Transient causes (a jump, late cycles, the host timeout) are over once seen.
   faults_ = 0;
-  if (state_ == RobotState::kFault || state_ == RobotState::kEstop) enter(RobotState::kIdle);
+  // A fault or e-stop during start-up returns to BOOT, which finishes it.
+  if (state_ == RobotState::kFault || state_ == RobotState::kEstop) {
+    enter(booted_ ? RobotState::kIdle : RobotState::kBoot);
+  }
   return Status::kOk;
 }
 
@@ -428,7 +433,10 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
   Twist2 twists[kBlockCount];
   switch (state_) {
     case RobotState::kBoot:
-      if (in.roboclaw_ready && in.hinge_invalid_mask == 0 && live_faults_ == 0) enter(RobotState::kIdle);
+      if (in.roboclaw_ready && in.hinge_invalid_mask == 0 && live_faults_ == 0) {
+        booted_ = true;
+        enter(RobotState::kIdle);
+      }
       return;
     case RobotState::kReconfiguring:
       if (path_.running()) return;  // nothing moves before the path is known clear

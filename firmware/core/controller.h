@@ -200,6 +200,7 @@ class Controller {
   uint32_t live_faults_ = 0;
   uint32_t reconfig_cycles_ = 0;  // cycles since the present reconfiguration began
   uint16_t boot_cycles_ = 0;
+  bool booted_ = false;  // BOOT has ended in IDLE once
 
   float theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool theta_known_ = false;

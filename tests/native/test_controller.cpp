@@ -101,6 +101,24 @@ TEST_CASE("controller: BOOT with a silent encoder ends in FAULT after the grace 
   CHECK(r.all_zero());
 }
 
+TEST_CASE("controller: an e-stop during start-up clears back to BOOT, not IDLE") {
+  Rig r;
+  r.in.roboclaw_ready = false;
+  r.cycle(false);
+  CHECK(r.ctl.estop() == Status::kOk);
+  CHECK(r.ctl.clear() == Status::kOk);
+  CHECK(r.ctl.state() == RobotState::kBoot);
+  r.in.roboclaw_ready = true;
+  r.cycle(false);
+  CHECK(r.ctl.state() == RobotState::kIdle);
+}
+
+TEST_CASE("controller: a hand-back threshold below the settle band is raised to the band") {
+  Rig r;
+  r.set(kHandbackRad, 0.005f);
+  CHECK(r.ctl.config().handback_rad == doctest::Approx(r.ctl.config().settle_band_rad));
+}
+
 TEST_CASE("controller: reconfiguration wheel speeds are the RKM+BKM of the PID rate") {
   Rig r(10, 20, 30);
   r.boot();
