@@ -159,6 +159,40 @@ void run(Firmware& fw, FakeBoard& b, uint32_t us) {
   }
 }
 
+// One host frame as protocol/README.md defines it: COBS(seq, id, payload, CRC-16/CCITT-FALSE) 0x00.
+struct Collect final : proto::Sink {
+  Bytes bytes;
+  void put(uint8_t b) override { bytes.push_back(b); }
+};
+template <class M>
+Bytes host_frame(uint8_t seq, const M& msg) {
+  Collect raw;
+  raw.put(seq);
+  raw.put(static_cast<uint8_t>(M::id()));
+  encode(msg, raw);
+  const uint16_t crc = crc16_ccitt_false(raw.bytes.data(), raw.bytes.size());
+  raw.put(static_cast<uint8_t>(crc >> 8));
+  raw.put(static_cast<uint8_t>(crc));
+  Bytes out{0};  // COBS: each code byte counts the bytes up to the next zero
+  size_t code_at = 0;
+  uint8_t code = 1;
+  for (uint8_t byte : raw.bytes) {
+    if (byte != 0) {
+      out.push_back(byte);
+      ++code;
+    }
+    if (byte == 0 || code == 0xFF) {
+      out[code_at] = code;
+      code_at = out.size();
+      out.push_back(0);
+      code = 1;
+    }
+  }
+  out[code_at] = code;
+  out.push_back(0x00);  // frame delimiter
+  return out;
+}
+
 bool all_speed_frames_zero_since(const RoboclawFarm& farm, size_t from) {
   for (size_t i = from; i < farm.speed_frames.size(); ++i) {
     if (be32(&farm.speed_frames[i][2]) != 0 || be32(&farm.speed_frames[i][6]) != 0) return false;
@@ -308,4 +342,35 @@ TEST_CASE("firmware: the loop keeps its period without drift and counts missed t
   CHECK(fw->loop_stats().cycles == 101);  // missed ticks are skipped, not bunched
   run(*fw, *b, 66000 * 10);
   CHECK(fw->loop_stats().cycles == 111);
+}
+
+TEST_CASE("firmware: host silence while moving stops every wheel (host timeout FAULT)") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  proto::HelloReq hello;
+  hello.protocol_hash = proto::kProtocolHash;
+  b->host.inject_now(host_frame(1, hello));
+  proto::SetMotion motion;
+  motion.v_m_s = 0.05f;
+  b->host.inject(host_frame(2, motion), b->clock.now_us + 2000);
+  run(*fw, *b, 100000);
+  CHECK(fw->link().stats().rx_frames == 2);
+  CHECK(fw->state() == RobotState::kLocomoting);
+  // The host keeps the link alive with heartbeats for a second...
+  for (uint8_t seq = 3; seq < 8; ++seq) {
+    b->host.inject_now(host_frame(seq, proto::HostHeartbeat{}));
+    run(*fw, *b, 200000);
+    CHECK(fw->state() == RobotState::kLocomoting);
+  }
+  REQUIRE_FALSE(all_speed_frames_zero_since(b->roboclaws, b->roboclaws.speed_frames.size() - 8));
+  // ...then goes silent: host_timeout_ms (500) later the robot is stopped.
+  run(*fw, *b, 600000);
+  CHECK(fw->state() == RobotState::kFault);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kHostLinkTimeout)) != 0);
+  const size_t mark = b->roboclaws.speed_frames.size();
+  run(*fw, *b, 300000);
+  CHECK(all_speed_frames_zero_since(b->roboclaws, mark));
 }
