@@ -14,6 +14,15 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 file(GLOB HTETRO_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/core/*.cpp)
 set(HTETRO_CORE_FLAGS -fno-exceptions -fno-rtti -Wall -Wextra -Wshadow -Wdouble-promotion)
 
+# Build id in the hello: the commit the firmware is built from (0 outside git).
+# Only firmware.cpp sees it, so a new commit recompiles one file.
+execute_process(COMMAND git rev-parse --short=8 HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+  OUTPUT_VARIABLE HTETRO_GIT_HEAD OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(HTETRO_GIT_HEAD MATCHES "^[0-9a-f]+$")
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/firmware/core/firmware.cpp PROPERTIES
+    COMPILE_DEFINITIONS "HTETRO_BUILD_ID=0x${HTETRO_GIT_HEAD}ul")
+endif()
+
 if(HTETRO_AVR)
   include(${CMAKE_SOURCE_DIR}/firmware/arduino/avr.cmake)
 else()
