@@ -78,13 +78,13 @@ constexpr float kPi = 3.14159265f;
   X(kEncMaxStepRad, "enc_max_step", kFloat, kCheckNone, 0.1f, 0.02f, 3.2f, "rad") \
   X(kEncStaleCycles, "enc_stale_cyc", kU8, kCheckNone, 3, 1, 100, "cycles")          \
   /* hinge PIDs: output theta_dot* in rad/s from an error in rad */                  \
-  X(kPid1Kp, "pid1_kp", kFloat, kCheckNone, 0.6f, 0, 100, "1/s")                     \
+  X(kPid1Kp, "pid1_kp", kFloat, kCheckNone, 1.2f, 0, 100, "1/s")                     \
   X(kPid1Ki, "pid1_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
   X(kPid1Kd, "pid1_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
-  X(kPid2Kp, "pid2_kp", kFloat, kCheckNone, 0.6f, 0, 100, "1/s")                     \
+  X(kPid2Kp, "pid2_kp", kFloat, kCheckNone, 1.2f, 0, 100, "1/s")                     \
   X(kPid2Ki, "pid2_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
   X(kPid2Kd, "pid2_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
-  X(kPid3Kp, "pid3_kp", kFloat, kCheckNone, 0.6f, 0, 100, "1/s")                     \
+  X(kPid3Kp, "pid3_kp", kFloat, kCheckNone, 1.2f, 0, 100, "1/s")                     \
   X(kPid3Ki, "pid3_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
   X(kPid3Kd, "pid3_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
   X(kRateMaxRadS, "rate_max_rad_s", kFloat, kCheckNone, 0.09f, 0.001f, 2.0f, "rad/s") \

@@ -247,5 +247,5 @@ TEST_CASE("params: reset_defaults restores the table") {
   Params p;
   REQUIRE(p.set(kPid1Kp, 3.0f) == Status::kOk);
   p.reset_defaults();
-  CHECK(p.get(kPid1Kp) == doctest::Approx(0.6f));
+  CHECK(p.get(kPid1Kp) == doctest::Approx(1.2f));
 }
