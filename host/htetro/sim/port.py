@@ -4,7 +4,9 @@ Two clocks are possible:
 
 - ``speed=1.0`` (default) or any positive factor: a background thread runs the world at that many
   simulated seconds per wall second, so a host that keeps time by the wall clock (heartbeats,
-  timeouts) sees a robot that behaves like the real one. ``.timeout`` is wall seconds.
+  timeouts) sees a robot that behaves like the real one. ``.timeout`` is wall seconds. With
+  ``catch_up`` (default) simulated time that fell behind is made up by running faster; without it
+  the lost time is dropped and the pace stays even.
 - ``speed=None``: no thread; the world runs only inside ``read()``, as far as needed to produce the
   bytes asked for or until ``.timeout`` *simulated* seconds have passed. Fully deterministic.
 """
@@ -26,7 +28,7 @@ class SimSerialPort:
     def __init__(self, *, plant: str | None = None, seed: int | None = None, avr: bool = False,
                  speed: float | None = 1.0, timeout: float | None = None,
                  capture: IO[str] | None = None, cfg: PlantConfig | None = None,
-                 fut: FirmwareUnderTest | None = None, **_ignored: Any) -> None:
+                 fut: FirmwareUnderTest | None = None, catch_up: bool = True, **_ignored: Any) -> None:
         if cfg is None:
             cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
         if speed is not None and not speed > 0:
@@ -38,6 +40,8 @@ class SimSerialPort:
         self.name = "sim"
         self.is_open = True
         self._speed = speed
+        self._catch_up = catch_up
+        self.lag_s = 0.0  # how far simulated time has fallen behind the wall clock (paced modes)
         self._rx = bytearray()
         self._tx: list[bytes] = []
         self._cond = threading.Condition()
@@ -71,6 +75,11 @@ class SimSerialPort:
                 ahead = (target - sim0) / self._speed - (time.monotonic() - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
+                elif not self._catch_up:
+                    # Behind the wall clock (a slow machine): carry on from here rather than rush.
+                    wall0, sim0 = time.monotonic(), target
+                else:
+                    self.lag_s = -ahead
         except BaseException as exc:  # surfaced to the reader instead of dying silently
             with self._cond:
                 self._error = exc

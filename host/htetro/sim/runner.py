@@ -53,6 +53,7 @@ class CaseResult:
     t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     theta_deg: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     centres: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 2)))
+    poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     t_cmd_s: float = 0.0
     t_settled_s: float | None = None
     t_motion_s: float | None = None
@@ -88,7 +89,7 @@ def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = Fa
         res.sim_s = world.now_s()
         res.wall_s = time.perf_counter() - wall0
         tr = world.trace
-        res.t_s, res.theta_deg, res.centres = tr.times(), tr.thetas_deg(), tr.centres()
+        res.t_s, res.theta_deg, res.centres, res.poses = tr.times(), tr.thetas_deg(), tr.centres(), tr.poses()
         world.close()
     return res
 

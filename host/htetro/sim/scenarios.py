@@ -77,22 +77,24 @@ RECONFIG_CASES: tuple[Scenario, ...] = (
     Scenario("reconfig S->[90,90,90]", _r(0, 90, 180), _r(90, 90, 90)),
 )
 
-# The paper's two locomotion tests (Figs. 8-10), then eight more shapes and motions.
-PAPER_TURN = Scenario("turn [45,45,180] w=0.154", _r(45, 45, 180), _r(45, 45, 180),
+# The paper's two locomotion tests (Figs. 8-10), then eight more shapes and motions. As in the paper,
+# the robot first reconfigures from the I shape, then moves once the firmware reports the shape settled.
+I_SHAPE = _r(0, 0, 0)
+PAPER_TURN = Scenario("turn [45,45,180] w=0.154", I_SHAPE, _r(45, 45, 180),
                       Motion(0.0, 0.0, 0.154, 10.0))
-PAPER_STRAIGHT = Scenario("straight [80,22,64] V=0.045 phi=-pi/4", _r(80, 22, 64), _r(80, 22, 64),
+PAPER_STRAIGHT = Scenario("straight [80,22,64] V=0.045 phi=-pi/4", I_SHAPE, _r(80, 22, 64),
                           Motion(0.045, -math.pi / 4, 0.0, 10.0))
 LOCOMOTION_CASES: tuple[Scenario, ...] = (
     PAPER_TURN,
     PAPER_STRAIGHT,
-    Scenario("straight I V=0.05", _r(0, 0, 0), _r(0, 0, 0), Motion(0.05, 0.0, 0.0, 10.0)),
-    Scenario("sideways [35,20,90]", _r(35, 20, 90), _r(35, 20, 90), Motion(0.04, math.pi / 2, 0.0, 10.0)),
-    Scenario("turn [90,90,90] w=-0.1", _r(90, 90, 90), _r(90, 90, 90), Motion(0.0, 0.0, -0.1, 10.0)),
-    Scenario("arc S", _r(0, 90, 180), _r(0, 90, 180), Motion(0.03, math.pi / 4, 0.05, 10.0)),
-    Scenario("back O", _r(0, 180, 0), _r(0, 180, 0), Motion(0.05, math.pi, 0.0, 10.0)),
-    Scenario("arc [60,30,150]", _r(60, 30, 150), _r(60, 30, 150), Motion(0.04, -math.pi / 2, -0.05, 10.0)),
-    Scenario("turn [20,60,120] w=0.154", _r(20, 60, 120), _r(20, 60, 120), Motion(0.0, 0.0, 0.154, 10.0)),
-    Scenario("diagonal Z", _r(90, 180, 90), _r(90, 180, 90), Motion(0.045, 0.5, 0.0, 10.0)),
+    Scenario("straight I V=0.05", I_SHAPE, _r(0, 0, 0), Motion(0.05, 0.0, 0.0, 10.0)),
+    Scenario("sideways [35,20,90]", I_SHAPE, _r(35, 20, 90), Motion(0.04, math.pi / 2, 0.0, 10.0)),
+    Scenario("turn [90,90,90] w=-0.1", I_SHAPE, _r(90, 90, 90), Motion(0.0, 0.0, -0.1, 10.0)),
+    Scenario("arc S", I_SHAPE, _r(0, 90, 180), Motion(0.03, math.pi / 4, 0.05, 10.0)),
+    Scenario("back O", I_SHAPE, _r(0, 180, 0), Motion(0.05, math.pi, 0.0, 10.0)),
+    Scenario("arc [60,30,150]", I_SHAPE, _r(60, 30, 150), Motion(0.04, -math.pi / 2, -0.05, 10.0)),
+    Scenario("turn [20,60,120] w=0.154", I_SHAPE, _r(20, 60, 120), Motion(0.0, 0.0, 0.154, 10.0)),
+    Scenario("diagonal Z", I_SHAPE, _r(90, 180, 90), Motion(0.045, 0.5, 0.0, 10.0)),
 )
 
 PAPER_SET: tuple[Scenario, ...] = RECONFIG_CASES + LOCOMOTION_CASES

@@ -129,8 +129,11 @@ class World:
         now = fut.now_s()
         while now < t_s - 1e-12:
             next_plant = (self._step_index + 1) * self._dt
+            before = now
             now = fut.advance(min(t_s, next_plant))
             news = self._service()
+            if now <= before and now < next_plant - 1e-9:
+                break  # t_s is within the back end's clock resolution (1 ns native, a cycle on simavr)
             if now >= next_plant - 1e-9:
                 self._plant_step(next_plant)
                 news = True

@@ -1,0 +1,175 @@
+"""``htetro sim serve``: the simulated robot's USB port as a TCP socket.
+
+    htetro sim serve [--listen 127.0.0.1:5760] [--realtime] [--avr] [--capture FILE] [--plant FILE] [--seed N]
+
+Every command of the CLI then works against it: ``htetro --port socket://127.0.0.1:5760 shape 35 20 90``.
+One client at a time; the robot keeps running between clients (like unplugging the USB cable without the
+DTR reset), so the firmware's own host-timeout failsafe stops the wheels when a client vanishes.
+
+Simulated time follows the wall clock. With ``--realtime`` it is held to it strictly: time lost to a busy
+machine is made up (and the lag reported). Without it, time lost is dropped and the pace stays even.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import socket
+import sys
+import threading
+from collections.abc import Sequence
+from typing import IO
+
+from .config import ConfigError, load_plant_config
+from .port import SimSerialPort
+
+DEFAULT_LISTEN = "127.0.0.1:5760"
+_READ_TIMEOUT_S = 0.02
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="htetro sim serve", description=__doc__.splitlines()[0])
+    ap.add_argument("--listen", default=DEFAULT_LISTEN, help="HOST:PORT to listen on (default %(default)s)")
+    ap.add_argument("--realtime", action="store_true", help="hold simulated time strictly to the wall clock")
+    ap.add_argument("--avr", action="store_true",
+                    help="run firmware.elf in simavr instead of the native build")
+    ap.add_argument("--capture", default=None, help="write every byte on every port with its time to FILE")
+    ap.add_argument("--plant", default=None, help="plant file (TOML)")
+    ap.add_argument("--seed", type=int, default=None, help="seed for the plant's disturbances")
+    return ap
+
+
+def parse_listen(text: str) -> tuple[str, int]:
+    host, sep, port_s = text.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"--listen {text!r}: expected HOST:PORT, e.g. {DEFAULT_LISTEN}")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise ValueError(f"--listen {text!r}: port {port_s!r} is not a number") from None
+    if not 0 <= port <= 65535:
+        raise ValueError(f"--listen {text!r}: port {port} is outside 0..65535")
+    return host.strip("[]"), port
+
+
+class Server:
+    """Bridges one TCP client at a time to a SimSerialPort."""
+
+    def __init__(self, port: SimSerialPort, sock: socket.socket) -> None:
+        self.port = port
+        self.sock = sock
+        self._stop = threading.Event()
+        self.clients = 0
+
+    @property
+    def address(self) -> tuple[str, int]:
+        host, port = self.sock.getsockname()[:2]
+        return host, port
+
+    def serve_forever(self) -> None:
+        self.sock.settimeout(0.2)
+        while not self._stop.is_set():
+            try:
+                conn, peer = self.sock.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    return
+                raise
+            self.clients += 1
+            print(f"htetro sim: client {peer[0]}:{peer[1]} connected", file=sys.stderr)
+            self._bridge(conn)
+            print(f"htetro sim: client {peer[0]}:{peer[1]} left", file=sys.stderr)
+
+    def _bridge(self, conn: socket.socket) -> None:
+        done = threading.Event()
+        self.port.reset_input_buffer()  # bytes from before the client are not for it
+
+        def upstream() -> None:  # client -> robot
+            try:
+                while not done.is_set():
+                    data = conn.recv(4096)
+                    if not data:
+                        break
+                    self.port.write(data)
+            except OSError:
+                pass
+            finally:
+                done.set()
+
+        t = threading.Thread(target=upstream, name="htetro-sim-upstream", daemon=True)
+        t.start()
+        try:
+            while not done.is_set() and not self._stop.is_set():
+                data = self.port.read(4096) or self.port.read(1)
+                if data:
+                    conn.sendall(data)
+        except OSError:
+            pass
+        finally:
+            done.set()
+            with contextlib.suppress(OSError):
+                conn.shutdown(socket.SHUT_RDWR)
+            conn.close()
+            t.join(timeout=1.0)
+
+    def stop(self) -> None:
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self.sock.close()
+
+
+def open_server(listen: str, *, realtime: bool = False, avr: bool = False, capture: IO[str] | None = None,
+                plant: str | None = None, seed: int | None = None) -> Server:
+    host, port_no = parse_listen(listen)
+    cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port_no))
+    except OSError as exc:
+        sock.close()
+        raise OSError(f"cannot listen on {listen}: {exc.strerror}") from None
+    sock.listen(1)
+    sim = SimSerialPort(cfg=cfg, avr=avr, speed=1.0, catch_up=realtime, timeout=_READ_TIMEOUT_S,
+                        capture=capture)
+    return Server(sim, sock)
+
+
+def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
+    if isinstance(args, argparse.Namespace):
+        ns = build_parser().parse_args([])
+        for k, v in vars(args).items():
+            setattr(ns, k, v)
+    else:
+        ns = build_parser().parse_args(list(args) if args is not None else None)
+    capture: IO[str] | None = None
+    try:
+        if ns.capture:
+            capture = open(ns.capture, "w")  # noqa: SIM115 - lives as long as the server
+        server = open_server(ns.listen, realtime=ns.realtime, avr=ns.avr, capture=capture, plant=ns.plant,
+                             seed=ns.seed)
+    except (ValueError, OSError, ConfigError, ImportError) as exc:
+        print(f"htetro sim serve: {exc}", file=sys.stderr)
+        if capture:
+            capture.close()
+        return 2
+    host, port = server.address
+    mode = "realtime" if ns.realtime else "wall-clock paced"
+    print(f"htetro sim: simulated robot ({'avr' if ns.avr else 'native'} firmware, {mode}) on "
+          f"socket://{host}:{port}  (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+        server.port.close()
+        if capture:
+            capture.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
