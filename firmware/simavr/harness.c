@@ -718,6 +718,23 @@ void htsa_sp_min_clear(htsa* h) { h->sp_min = read_sp(h); }
 int htsa_state(const htsa* h) { return h->avr->state; }
 const char* htsa_error(const htsa* h) { return h->error; }
 
+int htsa_hang_main_loop(htsa* h, uint32_t loop_pc) {
+  avr_t* avr = h->avr;
+  if (loop_pc > avr->flashend) return -1;
+  /* Wait for a point in the main line (interrupts on, no ISR running), as a hang there would be:
+   * the ISRs go on, only the main loop stops. */
+  for (int i = 0; i < 100000; i++) {
+    if (avr->sreg[S_I] && avr->interrupts.running_ptr == 0) {
+      avr->pc = loop_pc;
+      return 0;
+    }
+    int state = avr_run(avr);
+    if (h->reset_seen) finish_reset(h);
+    if (!state_ok(state)) return core_error(h, state);
+  }
+  return -1;
+}
+
 int htsa_profile_add(htsa* h, uint32_t pc) {
   for (int i = 0; i < HTSA_PROFILE_SLOTS; i++) {
     profile_slot* s = &h->profiles[i];

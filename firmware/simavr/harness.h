@@ -108,6 +108,12 @@ void htsa_sp_min_clear(htsa* h);
 int htsa_state(const htsa* h);     /* simavr cpu_* state */
 const char* htsa_error(const htsa* h);
 
+/* Simulates a main loop that hangs: once the core is in the main line (interrupts enabled, no
+ * ISR running) the PC is moved to loop_pc, which must hold a jump to itself (e.g. avr-libc's
+ * __stop_program). ISRs keep running; nothing feeds the watchdog any more. Returns 0, -1 if no
+ * such point came within 100000 instructions, or a negative HTSA_ERR_*. */
+int htsa_hang_main_loop(htsa* h, uint32_t loop_pc);
+
 /* Function profiler: counts the cycles of every call of the function starting at byte address
  * pc (interrupts taken inside included, recursion not supported). Returns a slot or -1 when all
  * HTSA_PROFILE_SLOTS are used. htsa_profile_take moves the completed calls since the last take

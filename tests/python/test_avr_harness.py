@@ -54,8 +54,10 @@ def run_for(fw: AvrFirmware, seconds: float, port: int = 0) -> list[tuple[float,
 
 
 def test_baud_and_byte_time_follow_the_registers(board: AvrFirmware) -> None:
-    assert board.baud(0) == 16_000_000 // (8 * 17)   # U2X, UBRR 16: "115200" is 117647 on the chip
-    assert board.baud(1) == board.baud(2) == 16_000_000 // (8 * 52)
+    assert board.actual_baud(0) == 16_000_000 // (8 * 17)   # U2X, UBRR 16: 115200 is 117647 on the chip
+    assert board.baud(0) == 115200                          # the standard rate it serves (+2.1%)
+    assert board.actual_baud(1) == board.actual_baud(2) == 16_000_000 // (8 * 52)
+    assert board.baud(1) == board.baud(2) == 38400
     assert board.byte_cycles(0) == 10 * 8 * 17      # 8N1 is 10 bits, not simavr's 11
 
 

@@ -23,6 +23,9 @@ from .fut import PORT_NAMES
 # The 2560 has no software reset: a firmware reboots through its watchdog, so "software" is not here.
 RESET_CAUSES = {"power_on": 0, "external": 1, "brown_out": 2, "watchdog": 3}
 DEFAULT_HZ = 16_000_000
+STANDARD_BAUDS = (2400, 4800, 9600, 14400, 19200, 28800, 38400, 57600, 76800, 115200, 230400, 250000,
+                  460800, 500000, 1000000, 2000000)
+BAUD_TOLERANCE = 0.025  # what an 8N1 link between two UARTs tolerates in total
 _READ_CHUNK = 4096
 _STAT_NAMES = ("rx_dropped_uart_off", "rx_hw_overruns", "rx_held_by_xoff", "tx_bytes", "rx_bytes")
 _ADVANCE_ERRORS = {-1: "crashed", -2: "stopped for good", -3: "stopped"}
@@ -93,6 +96,7 @@ def load_library() -> ctypes.CDLL:
         "htsa_sp_min_clear": (None, [p]),
         "htsa_state": (cint, [p]),
         "htsa_error": (ctypes.c_char_p, [p]),
+        "htsa_hang_main_loop": (cint, [p, u32]),
         "htsa_profile_add": (cint, [p, u32]),
         "htsa_profile_take": (i64, [p, cint, pu64, pu64, sz]),
         "htsa_profile_calls": (u64, [p, cint]),
@@ -267,6 +271,14 @@ class AvrFirmware:
             raise RuntimeError(f"htsa_write_rx failed ({rc})")
 
     def baud(self, port: int) -> int:
+        """The standard rate the firmware's UART setting serves: the divisor is rounded, so 115200 at
+        16 MHz is really 117647 (+2.1%, which a UART tolerates); :meth:`actual_baud` has the exact rate.
+        0 while the UART is off."""
+        actual = self.actual_baud(port)
+        nearest = min(STANDARD_BAUDS, key=lambda b: abs(b - actual))
+        return nearest if actual and abs(actual - nearest) <= BAUD_TOLERANCE * nearest else actual
+
+    def actual_baud(self, port: int) -> int:
         _check_port(port)
         return int(self._lib.htsa_baud(self._handle(), port))
 
@@ -356,6 +368,18 @@ class AvrFirmware:
 
     def clear_sp_min(self) -> None:
         self._lib.htsa_sp_min_clear(self._handle())
+
+    def hang_main_loop(self) -> None:
+        """Make the main loop hang, as a firmware bug would: the PC goes to avr-libc's
+        ``__stop_program`` (a jump to itself) from a point in the main line with interrupts enabled,
+        so the ISRs go on but nothing feeds the watchdog. Its reset ends the hang."""
+        sym = self.elf.symbols.get("__stop_program")
+        if sym is None:
+            raise KeyError(f"{self.elf_path.name} has no __stop_program (avr-libc's endless loop)")
+        rc = int(self._lib.htsa_hang_main_loop(self._handle(), sym.value))
+        if rc != 0:
+            msg = self._lib.htsa_error(self._handle()).decode(errors="replace")
+            raise AvrFirmwareError(f"could not hang the main loop ({rc}): {msg}")
 
     def profile(self, address: int) -> int:
         """Start timing every call of the function at this byte address; returns a profile slot."""

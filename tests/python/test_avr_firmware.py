@@ -1,0 +1,139 @@
+"""The real firmware.elf on the emulated ATmega2560 (simavr), driven by the twin's world and emulators.
+
+The same checks as the native back end's, now on the binary that would be flashed: it boots and answers
+hello, keeps saved parameters across a reset, stops the wheels when the host goes quiet, comes back safe
+after a watchdog reset of a hung main loop, and reconfigures and moves within the paper's bars.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from htetro import _protocol as p
+from htetro.sim.avr_fut import AvrFirmware, default_elf_path, simavr_available
+
+if not simavr_available():
+    pytest.skip("libhtetro_simavr.so not built (needs libsimavr)", allow_module_level=True)
+if not default_elf_path().exists():
+    pytest.skip(f"{default_elf_path()} not built (`make avr`)", allow_module_level=True)
+
+from htetro.sim.fut import FirmwareUnderTest  # noqa: E402
+from htetro.sim.host import SimHost  # noqa: E402
+from htetro.sim.runner import run_scenario  # noqa: E402
+from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT  # noqa: E402
+from htetro.sim.world import World  # noqa: E402
+
+# The paper's own figures (model.md, "Reported results"): the twin must do no worse.
+RECONFIG_RMSE_DEG = 2.17
+LOCOMOTION_MAX_DEV_DEG = 4.0
+BLOCK1_DRIFT_M = 0.03
+
+
+def avr_world(trace_every: int = 5) -> World:
+    return World(fut=AvrFirmware(), trace_every=trace_every)
+
+
+def param_index(host: SimHost, name: str) -> int:
+    first = host.request(p.ParamInfoReq(index=0))
+    assert isinstance(first, p.ParamInfo)
+    for i in range(first.count):
+        info = host.request(p.ParamInfoReq(index=i))
+        assert isinstance(info, p.ParamInfo)
+        if info.name == name:
+            return i
+    raise AssertionError(f"no parameter {name}")
+
+
+def test_boots_opens_its_ports_and_answers_hello() -> None:
+    world = avr_world()
+    fut = world.fut
+    assert isinstance(fut, AvrFirmware) and isinstance(fut, FirmwareUnderTest)
+    host = SimHost(world)
+    hello = host.connect(telemetry_every_cycles=0)
+    assert hello.protocol_hash == p.PROTOCOL_HASH
+    assert hello.reset_cause == p.ResetCause.POWER_ON
+    assert hello.control_period_us == 66000
+    assert [fut.baud(i) for i in range(3)] == [250000, 115200, 38400]
+    assert fut.actual_baud(1) == 117647                       # the divisor the chip really runs
+    assert world.now_s() < 0.5                                # no blocking start-up
+    for port in range(3):
+        assert fut.uart_stats(port)["rx_hw_overruns"] == 0    # the ISRs keep up with every byte
+    world.close()
+
+
+def test_saved_parameters_survive_a_reset_and_the_cause_is_reported() -> None:
+    world = avr_world()
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=0)
+    assert world.fut.eeprom() == b"\xff" * 4096                # blank at first power-up
+    idx = param_index(host, "settle_ms")
+    answer = host.request(p.ParamSet(index=idx, value=1500.0))
+    assert isinstance(answer, p.ParamValue) and answer.value == 1500.0
+    host.request(p.ParamSave(), timeout_s=5.0)
+    image = world.fut.eeprom()
+    assert image != b"\xff" * len(image)
+    world.fut.reset("external")
+    host.run(0.3)
+    hello = host.connect(telemetry_every_cycles=0)
+    assert hello.reset_cause == p.ResetCause.EXTERNAL
+    value = host.request(p.ParamGet(index=idx))
+    assert isinstance(value, p.ParamValue) and value.value == 1500.0
+    assert world.fut.eeprom() == image
+    world.close()
+
+
+def test_host_link_loss_stops_the_wheels_within_the_timeout() -> None:
+    world = avr_world(trace_every=1)
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=0)
+    host.run(1.0)
+    host.request(p.SetMotion(v_m_s=0.05, phi_rad=0.0, omega_rad_s=0.0))
+    host.run(2.0)
+    assert abs(world.wheel_speeds_rad_s()).max() > 1.0
+    lost_at = world.now_s()
+    world.run_until(lost_at + 1.0)                            # the host goes quiet: no heartbeats
+    assert abs(world.wheel_speeds_rad_s()).max() < 0.05
+    samples = [s for s in world.trace.samples if s.t_s > lost_at + 0.3]
+    moved = math.hypot(*(samples[0].pose[:2] - world.trace.samples[-1].pose[:2]))
+    assert moved < 0.05
+    world.close()
+
+
+def test_a_hung_main_loop_is_reset_by_the_watchdog_and_comes_back_safe() -> None:
+    world = avr_world(trace_every=1)
+    fut = world.fut
+    assert isinstance(fut, AvrFirmware)
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=0)
+    host.run(1.0)
+    host.request(p.SetMotion(v_m_s=0.05, phi_rad=0.0, omega_rad_s=0.0))
+    host.run(1.0)
+    assert abs(world.wheel_speeds_rad_s()).max() > 1.0
+    hung_at = world.now_s()
+    sent_before = fut.uart_stats(1)["tx_bytes"]
+    fut.hang_main_loop()
+    world.run_until(hung_at + 0.2)                            # the ISRs run, the main loop does not
+    assert fut.watchdog_resets() == 0
+    assert fut.uart_stats(1)["tx_bytes"] - sent_before < 64   # at most what was queued: no new commands
+    world.run_until(hung_at + 0.35)
+    assert fut.watchdog_resets() == 1                          # the 250 ms watchdog (256 ms on the chip)
+    assert fut.reset_cause() == "watchdog"
+    hello = host.connect(telemetry_every_cycles=0)
+    assert hello.reset_cause == p.ResetCause.WATCHDOG         # the firmware saw WDRF in MCUSR
+    assert hello.state == 0                                   # idle after the reset: nothing commanded
+    host.run(1.5)
+    assert abs(world.wheel_speeds_rad_s()).max() < 0.05        # the wheels stopped and stay stopped
+    assert world.now_s() - hung_at < 4.0
+    world.close()
+
+
+@pytest.mark.parametrize("scenario", [PAPER_RECONFIG, PAPER_STRAIGHT], ids=lambda s: s.name)
+def test_paper_scenarios_within_the_papers_bars(scenario) -> None:  # type: ignore[no-untyped-def]
+    res = run_scenario(scenario, avr=True)
+    assert res.ok, res.error
+    assert res.rmse_deg is not None and res.rmse_deg < RECONFIG_RMSE_DEG
+    assert res.block1_drift_m is not None and res.block1_drift_m < BLOCK1_DRIFT_M
+    if scenario.motion is not None:
+        assert res.max_dev_deg is not None and res.max_dev_deg < LOCOMOTION_MAX_DEV_DEG
