@@ -55,7 +55,8 @@ def test_status_text(capsys: pytest.CaptureFixture[str]) -> None:
 
 @needs_sim
 def test_shape_waits_until_settled(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([*SIM, "--json", "shape", "35", "20", "90"]) == 0
+    # 5x, not 10x: this waits ~35 simulated seconds with the firmware's 500 ms host timeout armed
+    assert main(["--port", "sim", "--sim-speed", "5", "--json", "shape", "35", "20", "90"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["state"] == "IDLE" and res["waited"]
     assert all(abs(a - b) <= 2 for a, b in zip(res["theta_deg"], [35, 20, 90], strict=True))

@@ -38,6 +38,9 @@ def connect(**kw: Any) -> Robot:
 @pytest.fixture
 def robot() -> Iterator[Robot]:
     r = connect()
+    # The keepalive runs on the wall clock and the firmware's failsafe on simulated time: on a busy
+    # machine a 10x simulation can outrun a starved thread, so give the failsafe room in these tests.
+    r.params["host_timeout_ms"] = 5000
     try:
         yield r
     finally:
@@ -185,3 +188,18 @@ def test_a_firmware_with_another_protocol_is_refused_clearly() -> None:
     port = LossyPort(open_sim_port(speed=SPEED, timeout=0.05), mangle_hello=True)
     with pytest.raises(ProtocolMismatch, match="protocol mismatch"):
         Robot.connect("sim", serial_port=port, keepalive_s=KEEPALIVE_S)
+
+
+def test_when_the_host_goes_quiet_the_firmware_stops_the_robot() -> None:
+    r = Robot.connect("sim", speed=SPEED, keepalive_s=1000.0)  # no keepalive: a hung host
+    try:
+        r.move(0.05, 0.0, 0.0)
+        t0 = r.status()
+        moving = t0.state == "LOCOMOTING" and any(w != 0 for w in t0.wheel_cmd_qpps)
+        time.sleep(0.15)  # 1.5 simulated seconds > host_timeout_ms (500)
+        t = r.status()
+        assert moving
+        assert all(w == 0 for w in t.wheel_cmd_qpps)
+        assert "HOST_LINK_TIMEOUT" in t.faults
+    finally:
+        r.close()
