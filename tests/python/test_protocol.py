@@ -100,11 +100,21 @@ def test_enum_names_and_fault_masks() -> None:
     assert p.enum_name("RobotState", 5) == "ESTOP"
     assert p.enum_name("RobotState", 99) == "RobotState(99)"
     assert "DTR" in p.describe("ResetCause", p.ResetCause.EXTERNAL)
-    # nack reasons 1..8 are the core's Status codes (status.h), number for number
+
+
+
+def test_every_core_status_is_a_nack_reason_of_the_same_number_and_name() -> None:
+    import re
+
     status_h = (ROOT / "firmware" / "core" / "status.h").read_text()
-    for name, value in (("kOutOfRange", 2), ("kCollision", 3), ("kBadLength", 8)):
-        assert f"{name} = {value}" in status_h
-    assert p.NackReason.COLLISION == 3 and p.NackReason.BAD_LENGTH == 8
+    codes = re.findall(r"\bk([A-Z][A-Za-z]*) = (\d+)", status_h)
+    assert len(codes) >= 9
+    for camel, value in codes:
+        if camel == "Ok":
+            continue
+        upper = re.sub(r"(?<!^)(?=[A-Z])", "_", camel).upper()
+        assert p.NackReason[upper] == int(value), camel
+        assert int(value) < 32  # 32.. belong to the protocol
 
 
 def test_decoder_resynchronises_after_garbage_and_oversize() -> None:
