@@ -19,11 +19,11 @@ if not simavr_available():
 if not default_elf_path().exists():
     pytest.skip(f"{default_elf_path()} not built (`make avr`)", allow_module_level=True)
 
-from htetro.sim.fut import FirmwareUnderTest  # noqa: E402
-from htetro.sim.host import SimHost  # noqa: E402
-from htetro.sim.runner import run_scenario  # noqa: E402
-from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT  # noqa: E402
-from htetro.sim.world import World  # noqa: E402
+from htetro.sim.fut import FirmwareUnderTest
+from htetro.sim.host import SimHost
+from htetro.sim.runner import run_scenario
+from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT
+from htetro.sim.world import World
 
 # The paper's own figures (model.md, "Reported results"): the twin must do no worse.
 RECONFIG_RMSE_DEG = 2.17

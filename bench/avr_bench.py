@@ -1,0 +1,221 @@
+"""What the real firmware.elf costs on the ATmega2560, measured in simavr against the emulated robot.
+
+Runs the binary in the twin (Roboclaw and encoder emulators, plant) with a host that subscribes to
+telemetry every cycle, through a locomotion phase and a reconfiguration phase, and prints JSON:
+
+- CPU cycles of each control cycle (``Firmware::control_cycle``, ISRs taken inside included): mean, max,
+  and the max as a share of the 66 ms period; and the load of the whole main loop (every ``poll()``
+  pass minus what an idle pass costs, over the run time);
+- control loop period jitter (intervals between successive control cycles, against the period);
+- per bus, bytes each way per cycle, the wire-time minimum for those bytes (10 bits each at the port's
+  rate) and the time the bus was actually busy per cycle (first byte's start to last byte's end,
+  answers' latencies included);
+- flash and static SRAM from the ELF; the stack high-water mark two ways: the paint the Arduino layer
+  leaves at boot (bytes still untouched) and the lowest stack pointer the harness saw;
+- cycles of one kinematics evaluation (the core's ``locomotion_twists``, ``reconfiguration_twists``,
+  ``all_wheel_speeds``).
+
+Targets (issue 6): CPU at most 10 % of the period, jitter under 1 ms, at least 1 KB of stack never
+touched. Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--seconds 6]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "host"))
+
+from htetro import _protocol as p  # noqa: E402
+from htetro.sim.avr_fut import AvrFirmware, default_elf_path  # noqa: E402
+from htetro.sim.config import load_plant_config  # noqa: E402
+from htetro.sim.host import SimHost  # noqa: E402
+from htetro.sim.world import World  # noqa: E402
+
+STACK_PAINT = 0xC5            # firmware/arduino/board_avr.cpp paints [_end, __stack] with this at boot
+TARGET_CPU_SHARE = 0.10
+TARGET_JITTER_MS = 1.0
+TARGET_STACK_FREE_BYTES = 1024
+PORTS = ("host", "roboclaw", "encoder")
+
+FUNCTIONS = {
+    "control_cycle": "_ZN6htetro8Firmware13control_cycleEm",
+    "poll": "_ZN6htetro8Firmware4pollEv",
+    "locomotion_twists": "_ZN6htetro17locomotion_twists",
+    "reconfiguration_twists": "_ZN6htetro22reconfiguration_twists",
+    "all_wheel_speeds": "_ZN6htetro16all_wheel_speeds",
+}
+
+
+class RecordingAvr(AvrFirmware):
+    """AvrFirmware that keeps the wire interval of every byte each way, for bus occupancy."""
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.tx: list[list[tuple[float, float]]] = [[], [], []]   # (start_s, end_s)
+        self.rx: list[list[tuple[float, float]]] = [[], [], []]
+        self._rx_free = [0.0, 0.0, 0.0]
+
+    def read_cycles(self, port: int) -> list[tuple[int, int]]:
+        got = super().read_cycles(port)
+        bt = self.byte_cycles(port) / self.freq_hz
+        self.tx[port].extend((c / self.freq_hz - bt, c / self.freq_hz) for c, _ in got)
+        return got
+
+    def write(self, port: int, data: bytes, start_s: float) -> None:
+        if self.actual_baud(port):
+            bt = self.byte_cycles(port) / self.freq_hz
+            t = max(start_s, self._rx_free[port], self.now_s())
+            for _ in data:
+                self.rx[port].append((t, t + bt))
+                t += bt
+            self._rx_free[port] = t
+        super().write(port, data, start_s)
+
+
+def symbol(fw: AvrFirmware, prefix: str) -> int:
+    hits = sorted(s for name, s in fw.elf.symbols.items() if name.startswith(prefix) and s.kind == 2
+                  and ".part" not in name and ".constprop" not in name)
+    if not hits:
+        raise SystemExit(f"{fw.elf_path}: no function {prefix}")
+    return hits[0].value
+
+
+def stats_cycles(values: list[int], freq: float) -> dict[str, Any]:
+    if not values:
+        return {"calls": 0}
+    return {"calls": len(values), "mean_cycles": round(statistics.fmean(values)), "max_cycles": max(values),
+            "mean_us": round(statistics.fmean(values) / freq * 1e6, 1), "max_us": round(max(values) / freq * 1e6, 1)}
+
+
+def bus_occupancy(fw: RecordingAvr, port: int, starts_s: list[float], period_s: float) -> dict[str, Any]:
+    baud = fw.actual_baud(port)
+    byte_s = 10.0 / baud if baud else 0.0
+    per_cycle_tx, per_cycle_rx, busy = [], [], []
+    for a, b in zip(starts_s, starts_s[1:], strict=False):
+        tx = [iv for iv in fw.tx[port] if a <= iv[0] < b]
+        rx = [iv for iv in fw.rx[port] if a <= iv[0] < b]
+        per_cycle_tx.append(len(tx))
+        per_cycle_rx.append(len(rx))
+        both = tx + rx
+        busy.append(max(e for _, e in both) - min(s for s, _ in both) if both else 0.0)
+    n_tx = statistics.fmean(per_cycle_tx) if per_cycle_tx else 0.0
+    n_rx = statistics.fmean(per_cycle_rx) if per_cycle_rx else 0.0
+    return {
+        "baud": fw.baud(port), "actual_baud": baud,
+        "tx_bytes_per_cycle": round(n_tx, 1), "rx_bytes_per_cycle": round(n_rx, 1),
+        "wire_min_ms_per_cycle": round((n_tx + n_rx) * byte_s * 1e3, 2),
+        "busy_ms_per_cycle_mean": round(statistics.fmean(busy) * 1e3, 2) if busy else 0.0,
+        "busy_ms_per_cycle_max": round(max(busy) * 1e3, 2) if busy else 0.0,
+        "busy_share_of_period_max": round(max(busy) / period_s, 3) if busy else 0.0,
+        "hw_rx_overruns": fw.uart_stats(port)["rx_hw_overruns"],
+    }
+
+
+def stack_figures(fw: AvrFirmware) -> dict[str, Any]:
+    end = fw.elf.symbols["_end"].value & 0xFFFF
+    top = fw.ramend
+    region = fw.read_sram(end, top - end + 1)
+    untouched = 0
+    for b in region:
+        if b != STACK_PAINT:
+            break
+        untouched += 1
+    sp_min = fw.sp_min()
+    return {"region_bytes": len(region), "paint_untouched_bytes": untouched,
+            "deepest_sp": f"0x{sp_min:04x}", "sp_untouched_bytes": sp_min - end + 1,
+            "max_depth_bytes": top - sp_min}
+
+
+def run(elf: Path, seconds: float) -> dict[str, Any]:
+    wall0 = time.perf_counter()
+    cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
+    fw = RecordingAvr(elf)
+    slots = {name: fw.profile(symbol(fw, prefix)) for name, prefix in FUNCTIONS.items()}
+    world = World(cfg, fut=fw)
+    host = SimHost(world)
+    hello = host.connect(telemetry_every_cycles=1)
+    period_s = hello.control_period_us * 1e-6
+    host.run(1.0)                                            # Roboclaw probe, first hinge readings
+    host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in (80.0, 22.0, 64.0))))
+    settled = host.settled_count
+    host.run(10.0, until=lambda: host.settled_count > settled)
+    t_measure = world.now_s()
+    for slot in slots.values():
+        fw.profile_take(slot)                                # measure from here on: booted and settled
+    host.request(p.SetMotion(v_m_s=0.045, phi_rad=-math.pi / 4, omega_rad_s=0.0))
+    host.run(seconds / 2)
+    host.request(p.Stop())
+    host.run(0.5)
+    host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in (35.0, 20.0, 90.0))))
+    host.run(seconds / 2)
+    t_end = world.now_s()
+    profiles = {name: fw.profile_take(slot) for name, slot in slots.items()}
+    freq = float(fw.freq_hz)
+    period_cycles = period_s * freq
+
+    cc = profiles["control_cycle"]
+    cc_cycles = [c for _, c in cc]
+    starts = [s / freq for s, _ in cc]
+    intervals_ms = [(b - a) * 1e3 for a, b in zip(starts, starts[1:], strict=False)]
+    polls = [c for _, c in profiles["poll"]]
+    idle_poll = min(polls) if polls else 0
+    longest = max(profiles["poll"], key=lambda sc: sc[1]) if polls else (0, 0)
+    run_cycles = (t_end - t_measure) * freq
+    busy_cycles = sum(c - idle_poll for c in polls)
+    result: dict[str, Any] = {
+        "elf": str(elf),
+        "clock_hz": fw.freq_hz,
+        "control_period_ms": period_s * 1e3,
+        "measured_s": round(t_end - t_measure, 2),
+        "control_cycle": {**stats_cycles(cc_cycles, freq),
+                          "max_share_of_period": round(max(cc_cycles) / period_cycles, 4) if cc else None,
+                          "mean_share_of_period": round(statistics.fmean(cc_cycles) / period_cycles, 4)
+                          if cc else None},
+        "main_loop": {"polls": len(polls), "idle_poll_cycles": idle_poll,
+                      "max_poll_cycles": max(polls) if polls else None,
+                      "max_poll_at_s": round(longest[0] / freq - t_measure, 4),
+                      "load_share": round(busy_cycles / run_cycles, 4) if run_cycles else None},
+        "loop_period": {
+            "mean_ms": round(statistics.fmean(intervals_ms), 4) if intervals_ms else None,
+            "jitter_std_ms": round(statistics.pstdev(intervals_ms), 4) if intervals_ms else None,
+            "jitter_max_ms": round(max(abs(i - period_s * 1e3) for i in intervals_ms), 4) if intervals_ms
+            else None},
+        "buses": {PORTS[i]: bus_occupancy(fw, i, starts, period_s) for i in range(3)},
+        "memory": {"flash_bytes": fw.elf.flash_bytes, "flash_share": round(fw.elf.flash_bytes / 262144, 4),
+                   "static_sram_bytes": fw.elf.static_sram_bytes,
+                   "static_sram_share": round(fw.elf.static_sram_bytes / 8192, 4),
+                   "stack": stack_figures(fw)},
+        "kinematics": {name: stats_cycles([c for _, c in profiles[name]], freq)
+                       for name in ("locomotion_twists", "reconfiguration_twists", "all_wheel_speeds")},
+        "watchdog_resets": fw.watchdog_resets(),
+        "sim_speed_x_realtime": round(world.now_s() / (time.perf_counter() - wall0), 2),
+    }
+    stack_free = min(result["memory"]["stack"]["paint_untouched_bytes"],
+                     result["memory"]["stack"]["sp_untouched_bytes"])
+    result["targets"] = {
+        "cpu_share_max<=0.10": bool(cc and max(cc_cycles) / period_cycles <= TARGET_CPU_SHARE),
+        "main_loop_load<=0.10": bool(run_cycles and busy_cycles / run_cycles <= TARGET_CPU_SHARE),
+        "jitter_max<1ms": bool(intervals_ms and result["loop_period"]["jitter_max_ms"] < TARGET_JITTER_MS),
+        "stack_untouched>=1KB": stack_free >= TARGET_STACK_FREE_BYTES,
+    }
+    world.close()
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--elf", type=Path, default=default_elf_path())
+    ap.add_argument("--seconds", type=float, default=6.0, help="simulated seconds measured (half moving)")
+    args = ap.parse_args()
+    print(json.dumps(run(args.elf, args.seconds), indent=2))
+
+
+if __name__ == "__main__":
+    main()
