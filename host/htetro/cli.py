@@ -375,7 +375,7 @@ def cmd_flash(args: argparse.Namespace) -> int:
 
     port = args.port if args.port != "sim" else None
     for line in flash(port=port, hex_path=args.hex, dry_run=args.dry_run, use_pio=args.pio):
-        print(line)
+        _emit(args, {"step": line, "dry_run": args.dry_run}, line)
     return 0
 
 
