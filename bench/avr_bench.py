@@ -22,6 +22,7 @@ touched. Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--s
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import statistics
@@ -32,11 +33,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "host"))
 
-from htetro import _protocol as p  # noqa: E402
-from htetro.sim.avr_fut import AvrFirmware, default_elf_path  # noqa: E402
-from htetro.sim.config import load_plant_config  # noqa: E402
-from htetro.sim.host import SimHost  # noqa: E402
-from htetro.sim.world import World  # noqa: E402
+from htetro import _protocol as p
+from htetro.sim.avr_fut import AvrFirmware, default_elf_path
+from htetro.sim.config import load_plant_config
+from htetro.sim.host import SimHost
+from htetro.sim.world import World
 
 STACK_PAINT = 0xC5            # firmware/arduino/board_avr.cpp paints [_end, __stack] with this at boot
 TARGET_CPU_SHARE = 0.10
@@ -90,15 +91,16 @@ def symbol(fw: AvrFirmware, prefix: str) -> int:
 def stats_cycles(values: list[int], freq: float) -> dict[str, Any]:
     if not values:
         return {"calls": 0}
-    return {"calls": len(values), "mean_cycles": round(statistics.fmean(values)), "max_cycles": max(values),
-            "mean_us": round(statistics.fmean(values) / freq * 1e6, 1), "max_us": round(max(values) / freq * 1e6, 1)}
+    mean = statistics.fmean(values)
+    return {"calls": len(values), "mean_cycles": round(mean), "max_cycles": max(values),
+            "mean_us": round(mean / freq * 1e6, 1), "max_us": round(max(values) / freq * 1e6, 1)}
 
 
 def bus_occupancy(fw: RecordingAvr, port: int, starts_s: list[float], period_s: float) -> dict[str, Any]:
     baud = fw.actual_baud(port)
     byte_s = 10.0 / baud if baud else 0.0
     per_cycle_tx, per_cycle_rx, busy = [], [], []
-    for a, b in zip(starts_s, starts_s[1:], strict=False):
+    for a, b in itertools.pairwise(starts_s):
         tx = [iv for iv in fw.tx[port] if a <= iv[0] < b]
         rx = [iv for iv in fw.rx[port] if a <= iv[0] < b]
         per_cycle_tx.append(len(tx))
@@ -163,7 +165,7 @@ def run(elf: Path, seconds: float) -> dict[str, Any]:
     cc = profiles["control_cycle"]
     cc_cycles = [c for _, c in cc]
     starts = [s / freq for s, _ in cc]
-    intervals_ms = [(b - a) * 1e3 for a, b in zip(starts, starts[1:], strict=False)]
+    intervals_ms = [(b - a) * 1e3 for a, b in itertools.pairwise(starts)]
     polls = [c for _, c in profiles["poll"]]
     idle_poll = min(polls) if polls else 0
     longest = max(profiles["poll"], key=lambda sc: sc[1]) if polls else (0, 0)
