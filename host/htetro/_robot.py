@@ -445,7 +445,8 @@ class Robot:
                 return None
             deadline = time.monotonic() + timeout
             while True:
-                t = self._next(sub, deadline, f"shape {angles} not settled within {timeout:g} s")
+                t = self._next(sub, deadline, f"shape {angles} not settled within {timeout:g} s",
+                               SettleTimeout)
                 if t.state in _STOPPED_STATES:
                     raise FaultError(t.state, t.faults)
                 if progress is not None:
@@ -570,11 +571,12 @@ class Robot:
         with self._cond, contextlib.suppress(ValueError):
             self._subscribers.remove(q)
 
-    def _next(self, q: queue.Queue[Telemetry], deadline: float, what: str) -> Telemetry:
+    def _next(self, q: queue.Queue[Telemetry], deadline: float, what: str,
+              timeout_error: type[HtetroError] = LinkTimeout) -> Telemetry:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise SettleTimeout(what) if what.startswith("shape") else LinkTimeout(what)
+                raise timeout_error(what)
             try:
                 return q.get(timeout=min(left, 0.25))
             except queue.Empty:

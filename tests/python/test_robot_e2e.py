@@ -203,3 +203,12 @@ def test_when_the_host_goes_quiet_the_firmware_stops_the_robot() -> None:
         assert "HOST_LINK_TIMEOUT" in t.faults
     finally:
         r.close()
+
+
+def test_a_shape_that_does_not_settle_in_time_raises_settle_timeout(robot: Robot) -> None:
+    from htetro.errors import SettleTimeout
+
+    with pytest.raises(SettleTimeout, match="not settled"):
+        robot.reconfigure([90, 0, 0], timeout=0.2)  # ~2 simulated s for 90 deg at 0.09 rad/s: too short
+    assert robot.status().state == "RECONFIGURING"  # it keeps going
+    robot.stop()
