@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -212,3 +213,26 @@ def test_a_shape_that_does_not_settle_in_time_raises_settle_timeout(robot: Robot
         robot.reconfigure([90, 0, 0], timeout=0.2)  # ~2 simulated s for 90 deg at 0.09 rad/s: too short
     assert robot.status().state == "RECONFIGURING"  # it keeps going
     robot.stop()
+
+
+def test_the_avr_build_of_the_link_speaks_the_same_protocol() -> None:
+    """The same session against firmware.elf on an emulated ATmega2560 (avr-gcc's code, 16-bit ints)."""
+    avr = pytest.importorskip("htetro.sim.avr_fut")
+    elf = avr.default_elf_path()
+    if not avr.simavr_available() or not Path(elf).is_file():
+        pytest.skip("simavr harness or build/avr/firmware.elf not built")
+    r = Robot.connect("sim", avr=True, speed=2.0, keepalive_s=0.05, timeout_s=20)
+    try:
+        assert r.info.protocol_hash == p.PROTOCOL_HASH
+        assert r.params["loop_period_ms"] == 66
+        assert r.params.set("rate_max_rad_s", 0.1) == pytest.approx(0.1)
+        with pytest.raises(CollisionError):
+            r.reconfigure([180, 180, 180])
+        frames = []
+        for t in r.telemetry():
+            frames.append(t.cycle)
+            if len(frames) == 5:
+                break
+        assert frames == list(range(frames[0], frames[0] + 5))
+    finally:
+        r.close()
