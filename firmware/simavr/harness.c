@@ -268,20 +268,6 @@ static htsa* lookup(const avr_t* avr) {
 }
 
 /* Called from inside avr_reset(): by htsa_reset, or by simavr's watchdog. */
-/* Code moves SP with two byte writes, SPH first: between them SP is neither the old nor the new
- * value (up to 255 bytes too low), so the stack watermark skips that instant. */
-static void on_sph_write(struct avr_irq_t* irq, uint32_t value, void* param) {
-  (void)irq;
-  (void)value;
-  ((htsa*)param)->sp_split = 1;
-}
-
-static void on_spl_write(struct avr_irq_t* irq, uint32_t value, void* param) {
-  (void)irq;
-  (void)value;
-  ((htsa*)param)->sp_split = 0;
-}
-
 static void on_core_reset(avr_t* avr) {
   htsa* h = lookup(avr);
   if (!h) return;
@@ -395,8 +381,6 @@ htsa* htsa_open(const char* elf_path, uint32_t freq_hz, char* err, size_t err_le
   avr->sleep = no_wall_clock_sleep;
   h->core_reset = avr->reset;
   avr->reset = on_core_reset;
-  avr_irq_register_notify(avr_iomem_getirq(avr, kAddrSph, NULL, AVR_IOMEM_IRQ_ALL), on_sph_write, h);
-  avr_irq_register_notify(avr_iomem_getirq(avr, kAddrSpl, NULL, AVR_IOMEM_IRQ_ALL), on_spl_write, h);
   h->wdt = (avr_watchdog_t*)find_io(avr, "watchdog", 0);
   h->eeprom = (avr_eeprom_t*)find_io(avr, "eeprom", 0);
 
@@ -606,23 +590,43 @@ static int core_error(htsa* h, int state) {
 
 static int state_ok(int state) { return state == cpu_Running || state == cpu_Sleeping; }
 
+/* Code moves SP with two byte writes, SPH first (gcc's prologues and the C start-up): between
+ * them SP is neither the old nor the new value (up to 255 bytes too low), so the stack watermark
+ * skips that instant. The instruction just run is looked at rather than hooking the SP registers'
+ * I/O IRQs, which costs a third of the run time. */
+enum { kOutMask = 0xFE0F, kOutSph = 0xBE0E, kOutSpl = 0xBE0D }; /* OUT 0x3E / 0x3D, Rr */
+
+static void track_sp_writes(htsa* h, avr_flashaddr_t pc) {
+  if (pc + 1u > h->avr->flashend) return;
+  uint16_t op = (uint16_t)(h->avr->flash[pc] | (h->avr->flash[pc + 1u] << 8));
+  if ((op & kOutMask) == kOutSph) h->sp_split = 1;
+  else if ((op & kOutMask) == kOutSpl) h->sp_split = 0;
+}
+
 static int run_until(htsa* h, uint64_t target) {
   avr_t* avr = h->avr;
-  uint64_t now = htsa_now(h);
-  avr_cycle_timer_cancel(avr, wake_timer, h);
-  avr_cycle_timer_register(avr, target - now, wake_timer, h);
+  int wake_armed = 0;
   h->stop_inner = 0;
   while (h->cycle_base + avr->cycle < target && !h->stop_inner) {
+    if (avr->state == cpu_Sleeping && !wake_armed) {
+      /* A sleeping core jumps to its next cycle timer: make the harness's next event one. */
+      avr_cycle_timer_cancel(avr, wake_timer, h);
+      avr_cycle_timer_register(avr, target - htsa_now(h), wake_timer, h);
+      wake_armed = 1;
+    }
+    avr_flashaddr_t pc = avr->pc;
     int state = avr_run(avr);
     if (h->reset_seen) {
       finish_reset(h);
-      avr_cycle_timer_register(avr, target > htsa_now(h) ? target - htsa_now(h) : 1, wake_timer, h);
+      wake_armed = 0;
     }
     if (!state_ok(state)) return core_error(h, state);
+    track_sp_writes(h, pc);
     uint16_t sp = read_sp(h);
     if (sp < h->sp_min && !h->sp_split) h->sp_min = sp;
     if (h->profiles_active) profile_step(h, sp);
   }
+  if (wake_armed) avr_cycle_timer_cancel(avr, wake_timer, h);
   return 0;
 }
 
