@@ -81,6 +81,47 @@ def round_trips(robot: Robot, n: int) -> dict[str, Any]:
     }
 
 
+def round_trips_sim_time(n: int, avr: bool) -> dict[str, Any]:
+    """host_heartbeat -> ack in the firmware's own (simulated) time: both frames' wire time at the
+    line's baud rate plus the firmware's reaction, without any host or socket scheduling."""
+    from htetro._link import FrameDecoder, encode_frame
+    from htetro.sim.world import World
+
+    world = World(avr=avr)
+    try:
+        world.run_until(1.5)  # past boot and the bus probes
+        world.take_host()
+        dec = FrameDecoder()
+        rtts = []
+        for k in range(n):
+            seq = (k + 1) & 0xFF
+            got: list[bool] = []
+
+            def acked(seq: int = seq, got: list[bool] = got) -> bool:
+                for _s, mid, payload in dec.feed(world.take_host()):
+                    if mid == p.Ack.ID and payload[0] == seq:
+                        got.append(True)
+                return bool(got)
+
+            t0 = world.now_s()
+            world.write_host(encode_frame(seq, p.HostHeartbeat()))
+            world.run_until(t0 + 0.2, stop=acked)
+            if got:
+                rtts.append((world.now_s() - t0) * 1e3)
+            world.run_until(world.now_s() + 0.003 * (k % 7))  # vary the phase against the loop
+        return {
+            "firmware": "avr (simavr)" if avr else "native",
+            "count": len(rtts),
+            "min_ms": round(min(rtts), 3),
+            "median_ms": round(statistics.median(rtts), 3),
+            "p95_ms": round(pct(rtts, 0.95), 3),
+            "max_ms": round(max(rtts), 3),
+            "request_wire_ms": round(len(encode_frame(1, p.HostHeartbeat())) * 10 / 250000 * 1e3, 3),
+        }
+    finally:
+        world.close()
+
+
 def telemetry_at(robot: Robot, period_ms: int, seconds: float) -> dict[str, Any]:
     robot.params["loop_period_ms"] = period_ms
     it = robot.telemetry(timeout=5.0)
@@ -142,6 +183,9 @@ def main() -> int:
         rtt_in_process = round_trips(local, args.pings)
     finally:
         local.close()
+    sim_time = [round_trips_sim_time(args.pings, avr=False)]
+    with contextlib.suppress(Exception):  # the simavr back end is optional
+        sim_time.append(round_trips_sim_time(min(args.pings, 50), avr=True))
     lossless = [r for r in rates if r["lossless"]]
     best = max(lossless, key=lambda r: r["rate_hz"]) if lossless else None
     out = {
@@ -150,6 +194,7 @@ def main() -> int:
         "telemetry_frame_bytes": p.encoded_frame_bytes(p.Telemetry.FORMAT.size),
         "command_round_trip": rtt,
         "command_round_trip_in_process_sim": rtt_in_process,
+        "command_round_trip_firmware_time": sim_time,
         "telemetry": rates,
         "max_lossless_telemetry_hz": best["rate_hz"] if best else 0.0,
         "host_link_stats": {
