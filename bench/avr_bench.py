@@ -1,7 +1,8 @@
 """What the real firmware.elf costs on the ATmega2560, measured in simavr against the emulated robot.
 
 Runs the binary in the twin (Roboclaw and encoder emulators, plant) with a host that subscribes to
-telemetry every cycle, through a locomotion phase and a reconfiguration phase, and prints JSON:
+telemetry (every cycle by default), through a locomotion phase and a reconfiguration phase, and
+prints JSON:
 
 - CPU cycles of each control cycle (``Firmware::control_cycle``, ISRs taken inside included): mean, max,
   and the max as a share of the 66 ms period; and the load of the whole main loop (every ``poll()``
@@ -16,7 +17,8 @@ telemetry every cycle, through a locomotion phase and a reconfiguration phase, a
   ``all_wheel_speeds``).
 
 Targets (issue 6): CPU at most 10 % of the period, jitter under 1 ms, at least 1 KB of stack never
-touched. Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--seconds 6]``.
+touched. Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--seconds 6]
+[--telemetry-every 1]``.
 """
 
 from __future__ import annotations
@@ -135,14 +137,14 @@ def stack_figures(fw: AvrFirmware) -> dict[str, Any]:
             "max_depth_bytes": top - sp_min}
 
 
-def run(elf: Path, seconds: float) -> dict[str, Any]:
+def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
     wall0 = time.perf_counter()
     cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
     fw = RecordingAvr(elf)
     slots = {name: fw.profile(symbol(fw, prefix)) for name, prefix in FUNCTIONS.items()}
     world = World(cfg, fut=fw)
     host = SimHost(world)
-    hello = host.connect(telemetry_every_cycles=1)
+    hello = host.connect(telemetry_every_cycles=telemetry_every)
     period_s = hello.control_period_us * 1e-6
     host.run(1.0)                                            # Roboclaw probe, first hinge readings
     host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in (80.0, 22.0, 64.0))))
@@ -176,6 +178,7 @@ def run(elf: Path, seconds: float) -> dict[str, Any]:
         "clock_hz": fw.freq_hz,
         "control_period_ms": period_s * 1e3,
         "measured_s": round(t_end - t_measure, 2),
+        "telemetry_every_cycles": telemetry_every,
         "control_cycle": {**stats_cycles(cc_cycles, freq),
                           "max_share_of_period": round(max(cc_cycles) / period_cycles, 4) if cc else None,
                           "mean_share_of_period": round(statistics.fmean(cc_cycles) / period_cycles, 4)
@@ -215,8 +218,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--elf", type=Path, default=default_elf_path())
     ap.add_argument("--seconds", type=float, default=6.0, help="simulated seconds measured (half moving)")
+    ap.add_argument("--telemetry-every", type=int, default=1,
+                    help="telemetry frame every N control cycles (1, the default, is the heaviest load)")
     args = ap.parse_args()
-    print(json.dumps(run(args.elf, args.seconds), indent=2))
+    print(json.dumps(run(args.elf, args.seconds, args.telemetry_every), indent=2))
 
 
 if __name__ == "__main__":
