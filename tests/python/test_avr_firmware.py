@@ -7,6 +7,7 @@ after a watchdog reset of a hung main loop, and reconfigures and moves within th
 
 from __future__ import annotations
 
+import io
 import math
 
 import pytest
@@ -127,6 +128,23 @@ def test_a_hung_main_loop_is_reset_by_the_watchdog_and_comes_back_safe() -> None
     assert abs(world.wheel_speeds_rad_s()).max() < 0.05        # the wheels stopped and stay stopped
     assert world.now_s() - hung_at < 4.0
     world.close()
+
+
+def test_runs_are_deterministic_to_the_cycle() -> None:
+    def capture_run() -> str:
+        out = io.StringIO()
+        world = World(fut=AvrFirmware(), capture=out)
+        host = SimHost(world)
+        host.connect(telemetry_every_cycles=1)
+        host.run(1.0)
+        host.request(p.SetMotion(v_m_s=0.03, phi_rad=0.5, omega_rad_s=0.0))
+        host.run(1.0)
+        world.close()
+        return out.getvalue()
+
+    first, second = capture_run(), capture_run()
+    assert first.count("\n") > 2000                          # every byte on every bus, with its time
+    assert first == second
 
 
 @pytest.mark.parametrize("scenario", [PAPER_RECONFIG, PAPER_STRAIGHT], ids=lambda s: s.name)
