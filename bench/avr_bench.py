@@ -9,8 +9,8 @@ prints JSON:
   pass minus what an idle pass costs, over the run time);
 - control loop period jitter (intervals between successive control cycles, against the period);
 - per bus, bytes each way per cycle, the wire-time minimum for those bytes (10 bits each at the port's
-  rate) and the time the bus was actually busy per cycle (first byte's start to last byte's end,
-  answers' latencies included);
+  rate) and the span the bus was active per cycle (first byte's start to last byte's end, the peers'
+  answer latencies and the firmware's gaps included);
 - flash and static SRAM from the ELF; the stack high-water mark two ways: the paint the Arduino layer
   leaves at boot (bytes still untouched) and the lowest stack pointer the harness saw;
 - cycles of one kinematics evaluation (the core's ``locomotion_twists``, ``reconfiguration_twists``,
@@ -101,7 +101,7 @@ def stats_cycles(values: list[int], freq: float) -> dict[str, Any]:
 def bus_occupancy(fw: RecordingAvr, port: int, starts_s: list[float], period_s: float) -> dict[str, Any]:
     baud = fw.actual_baud(port)
     byte_s = 10.0 / baud if baud else 0.0
-    per_cycle_tx, per_cycle_rx, busy = [], [], []
+    per_cycle_tx, per_cycle_rx, busy = [], [], []  # busy: active span per cycle
     for a, b in itertools.pairwise(starts_s):
         tx = [iv for iv in fw.tx[port] if a <= iv[0] < b]
         rx = [iv for iv in fw.rx[port] if a <= iv[0] < b]
@@ -115,9 +115,9 @@ def bus_occupancy(fw: RecordingAvr, port: int, starts_s: list[float], period_s: 
         "baud": fw.baud(port), "actual_baud": baud,
         "tx_bytes_per_cycle": round(n_tx, 1), "rx_bytes_per_cycle": round(n_rx, 1),
         "wire_min_ms_per_cycle": round((n_tx + n_rx) * byte_s * 1e3, 2),
-        "busy_ms_per_cycle_mean": round(statistics.fmean(busy) * 1e3, 2) if busy else 0.0,
-        "busy_ms_per_cycle_max": round(max(busy) * 1e3, 2) if busy else 0.0,
-        "busy_share_of_period_max": round(max(busy) / period_s, 3) if busy else 0.0,
+        "active_span_ms_per_cycle_mean": round(statistics.fmean(busy) * 1e3, 2) if busy else 0.0,
+        "active_span_ms_per_cycle_max": round(max(busy) * 1e3, 2) if busy else 0.0,
+        "active_span_share_of_period_max": round(max(busy) / period_s, 3) if busy else 0.0,
         "hw_rx_overruns": fw.uart_stats(port)["rx_hw_overruns"],
     }
 
