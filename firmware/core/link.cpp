@@ -134,6 +134,9 @@ void Link::flush_tx() {
 void Link::begin(BytePort& port, App& app) {
   port_ = &port;
   app_ = &app;
+  // A delimiter first ends whatever the host's receiver holds (bootloader output, a frame cut by the
+  // reset), so the boot hello is not lost glued to it.
+  tx_push(kDelimiter);
   hello_pending_ = true;  // tells a host waiting through the DTR reset that we are up
 }
 

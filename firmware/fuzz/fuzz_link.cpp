@@ -44,7 +44,7 @@ class FuzzPort final : public BytePort {
       frame[frame_len++] = b;
       return;
     }
-    check_frame();
+    if (frame_len > 0) check_frame();  // a lone delimiter is allowed (sent at boot)
     frame_len = 0;
   }
   void check_frame() {

@@ -42,6 +42,7 @@ TEST_CASE("link: a hello goes out at boot, and again in answer to hello_req, wit
   rig.app.hello.build_id = 0x1234;
   rig.app.hello.state = static_cast<uint8_t>(proto::RobotState::kIdle);
   rig.pump();
+  CHECK(rig.port.tx[0] == 0);  // a delimiter first: ends any noise the host received before us
   const proto::Hello boot = only_reply<proto::Hello>(rig, 0);
   CHECK(boot.protocol_hash == proto::kProtocolHash);
   CHECK(boot.build_id == 0x1234);

@@ -210,6 +210,7 @@ inline std::vector<Frame> frames_in(const Bytes& wire, bool* all_good = nullptr)
       enc.push_back(b);
       continue;
     }
+    if (enc.empty()) continue;  // an empty frame (a lone delimiter) is allowed and means nothing
     Bytes raw;
     if (!cobs_decode(enc, &raw) || raw.size() < 4 ||
         crc16_ccitt_false(raw.data(), raw.size() - 2) !=

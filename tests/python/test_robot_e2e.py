@@ -236,3 +236,56 @@ def test_the_avr_build_of_the_link_speaks_the_same_protocol() -> None:
         assert frames == list(range(frames[0], frames[0] + 5))
     finally:
         r.close()
+
+
+class MegaAfterDtrReset:
+    """The port of a Mega that has just been reset by the DTR pulse: for ``boot_s`` the bootloader
+    owns the line (bytes sent are lost, it may print noise), then the firmware starts."""
+
+    def __init__(self, boot_s: float) -> None:
+        self.timeout = 0.05
+        self.opened = time.monotonic()
+        self.boot_s = boot_s
+        self.inner: Any = None
+        self.written_during_boot = 0
+
+    def _firmware(self) -> Any:
+        if self.inner is None and time.monotonic() - self.opened >= self.boot_s:
+            self.inner = open_sim_port(speed=SPEED, timeout=self.timeout)
+        return self.inner
+
+    @property
+    def in_waiting(self) -> int:
+        fw = self._firmware()
+        return fw.in_waiting if fw is not None else 0
+
+    def read(self, size: int = 1) -> bytes:
+        fw = self._firmware()
+        if fw is None:
+            time.sleep(self.timeout)
+            return b"\x1b\x01"  # bootloader noise
+        return bytes(fw.read(size))
+
+    def write(self, data: bytes) -> int:
+        fw = self._firmware()
+        if fw is None:
+            self.written_during_boot += len(data)
+            return len(data)
+        return int(fw.write(data))
+
+    def close(self) -> None:
+        if self.inner is not None:
+            self.inner.close()
+
+
+def test_connect_waits_out_the_dtr_reset_before_talking() -> None:
+    port = MegaAfterDtrReset(boot_s=0.6)
+    t0 = time.monotonic()
+    r = Robot.connect("/dev/ttyACM0", serial_port=port, keepalive_s=KEEPALIVE_S)
+    try:
+        assert time.monotonic() - t0 >= 0.6
+        assert port.written_during_boot == 0  # nothing was sent into the bootloader
+        assert r.info.protocol_hash == p.PROTOCOL_HASH
+        assert r.status().state == "IDLE"
+    finally:
+        r.close()
