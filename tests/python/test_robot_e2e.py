@@ -283,7 +283,9 @@ def test_connect_waits_out_the_dtr_reset_before_talking() -> None:
     t0 = time.monotonic()
     r = Robot.connect("/dev/ttyACM0", serial_port=port, keepalive_s=KEEPALIVE_S)
     try:
-        assert time.monotonic() - t0 >= 0.6
+        took = time.monotonic() - t0
+        # it waited for the boot hello, and went on when it came (not after the 2.5 s fallback)
+        assert 0.6 <= took < 2.4
         assert port.written_during_boot == 0  # nothing was sent into the bootloader
         assert r.info.protocol_hash == p.PROTOCOL_HASH
         assert r.status().state == "IDLE"
