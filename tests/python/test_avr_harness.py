@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import shutil
+import struct
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
@@ -192,3 +193,16 @@ def test_elf_reader_finds_sections_and_symbols(testprog_elf: Path) -> None:
     assert info.section_size(".text") > 500
     assert info.find("main") is not None and info.find("main").kind == 2
     assert info.flash_bytes == info.section_size(".text") + info.section_size(".data")
+
+
+def test_files_that_are_not_avr_firmware_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="make avr"):
+        AvrFirmware(tmp_path / "missing.elf")
+    garbage = tmp_path / "garbage.elf"
+    garbage.write_bytes(b"not an elf at all")
+    with pytest.raises(ValueError, match="not a little-endian 32-bit ELF"):
+        AvrFirmware(garbage)
+    host_elf = tmp_path / "host.elf"
+    host_elf.write_bytes(b"\x7fELF\x01\x01\x01" + bytes(10) + struct.pack("<H", 3) + bytes(40))
+    with pytest.raises(ValueError, match="not for the AVR"):
+        AvrFirmware(host_elf)

@@ -122,6 +122,9 @@ def simavr_available() -> bool:
 
 # ---- a small ELF32 reader: section sizes and the symbol table (enough for an AVR ELF) ----
 
+EM_AVR = 83
+
+
 @dataclass(frozen=True)
 class ElfSymbol:
     name: str
@@ -160,7 +163,10 @@ class ElfInfo:
 def read_elf(path: str | os.PathLike[str]) -> ElfInfo:
     data = Path(path).read_bytes()
     if data[:4] != b"\x7fELF" or data[4] != 1 or data[5] != 1:
-        raise ValueError(f"{path}: not a little-endian 32-bit ELF")
+        raise ValueError(f"{path}: not a little-endian 32-bit ELF (an AVR firmware is one)")
+    machine, = struct.unpack_from("<H", data, 0x12)
+    if machine != EM_AVR:
+        raise ValueError(f"{path}: an ELF for machine {machine}, not for the AVR ({EM_AVR})")
     shoff, = struct.unpack_from("<I", data, 0x20)
     shentsize, shnum, shstrndx = struct.unpack_from("<HHH", data, 0x2E)
     heads = [struct.unpack_from("<IIIIIIIIII", data, shoff + i * shentsize) for i in range(shnum)]
@@ -204,13 +210,13 @@ class AvrFirmware:
         self.elf_path = Path(elf_path) if elf_path is not None else default_elf_path()
         if not self.elf_path.exists():
             raise FileNotFoundError(f"{self.elf_path} not found: build the firmware with `make avr`")
+        self.elf = read_elf(self.elf_path)
         self._lib = load_library()
         err = ctypes.create_string_buffer(512)
         self._h = self._lib.htsa_open(str(self.elf_path).encode(), freq_hz, err, len(err))
         if not self._h:
             raise AvrLibraryError(f"cannot load {self.elf_path}: {err.value.decode(errors='replace')}")
         self.freq_hz = int(self._lib.htsa_frequency(self._h))
-        self.elf = read_elf(self.elf_path)
         self._data = (ctypes.c_uint8 * _READ_CHUNK)()
         self._times = (ctypes.c_uint64 * _READ_CHUNK)()
         if eeprom is not None:
