@@ -137,6 +137,15 @@ def stack_figures(fw: AvrFirmware) -> dict[str, Any]:
             "max_depth_bytes": top - sp_min}
 
 
+def _reported(host: SimHost) -> dict[str, Any]:
+    """What the firmware measures about itself (micros() around its control cycle), beside the above."""
+    if not host.log.telemetry:
+        return {}
+    last = host.log.telemetry[-1].msg
+    return {"loop_last_us": last.loop_last_us, "loop_max_us_since_boot": last.loop_max_us,
+            "overruns": last.overruns, "link_rx_overruns": last.link_rx_overruns}
+
+
 def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
     wall0 = time.perf_counter()
     cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
@@ -183,6 +192,7 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
                           "max_share_of_period": round(max(cc_cycles) / period_cycles, 4) if cc else None,
                           "mean_share_of_period": round(statistics.fmean(cc_cycles) / period_cycles, 4)
                           if cc else None},
+        "firmware_reported": _reported(host),
         "main_loop": {"polls": len(polls), "idle_poll_cycles": idle_poll,
                       "max_poll_cycles": max(polls) if polls else None,
                       "max_poll_at_s": round(longest[0] / freq - t_measure, 4),
