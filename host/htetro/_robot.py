@@ -21,7 +21,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator, MutableMapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from . import _protocol as p
@@ -194,7 +194,8 @@ def _typed(type_code: int, value: float) -> float | int | bool:
 
 class Params(MutableMapping[str, float | int | bool]):
     """The firmware's parameter table by name. Reads and writes go to the robot each time;
-    a write returns (and ``set`` gives) the value now in force, as the firmware answered it."""
+    ``set`` returns the value now in force, as the firmware answered it. ``specs()`` / ``info()``
+    describe the table as read once (``specs(refresh=True)`` after a reset or load)."""
 
     def __init__(self, robot: Robot) -> None:
         self._robot = robot
@@ -241,7 +242,11 @@ class Params(MutableMapping[str, float | int | bool]):
             exc.args = (f"{name} = {value} refused: allowed {spec.min:g} .. {spec.max:g} {spec.unit}",)
             raise
         assert isinstance(m, p.ParamValue)
-        return _typed(m.type, m.value)
+        in_force = _typed(m.type, m.value)
+        with self._lock:
+            if self._specs is not None:
+                self._specs[name] = replace(spec, value=in_force)
+        return in_force
 
     def __setitem__(self, name: str, value: float | int | bool) -> None:
         self.set(name, value)
