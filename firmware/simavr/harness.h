@@ -48,8 +48,8 @@ uint64_t htsa_now(const htsa* h);
 uint32_t htsa_frequency(const htsa* h);
 
 /* Runs the core up to cycle until. Returns HTSA_TX_IDLE early, at the exact cycle the last stop
- * bit of a TX burst left the wire on some port (the firmware has nothing more queued: no byte
- * being shifted out and its data-register-empty interrupt is off), so a peer can answer in time;
+ * bit of a TX burst left the wire on some port (the firmware has nothing more queued: its
+ * data-register-empty interrupt is off), so a peer can answer in time;
  * HTSA_REACHED at until; a negative HTSA_ERR_* when the core died (htsa_error() says why). The
  * cycle reached is stored in *reached. */
 int htsa_advance(htsa* h, uint64_t until, uint64_t* reached);
