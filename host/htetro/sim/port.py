@@ -171,7 +171,7 @@ class SimSerialPort:
         while len(self._rx) < size:
             step_end = world.now_s() + _SLICE_S
             if limit is not None:
-                if world.now_s() >= limit:
+                if world.now_s() >= limit - 1e-9:  # within the clock resolution
                     return
                 step_end = min(step_end, limit)
             world.run_until(step_end, stop=lambda: bool(world.host_rx))

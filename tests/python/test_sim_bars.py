@@ -1,0 +1,78 @@
+"""The firmware on the default plant must do at least as well as the paper's hardware (issue bars).
+
+Bars: reconfiguration RMSE <= 2.17 deg, hinge deviation while moving <= 4 deg, block-1 drift while
+reconfiguring <= 3 cm. A subset of the paper's set runs here; `htetro demo` runs all of it.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from htetro.sim.native_fut import NativeLibraryError, load_library
+from htetro.sim.runner import run_scenario
+from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, RECONFIG_CASES
+
+try:
+    load_library()
+except NativeLibraryError as exc:  # pragma: no cover
+    pytest.skip(f"native simulator not built: {exc}", allow_module_level=True)
+
+RMSE_BAR_DEG = 2.17
+DEV_BAR_DEG = 4.0
+DRIFT_BAR_M = 0.03
+
+
+@pytest.mark.parametrize("sc", [PAPER_RECONFIG, RECONFIG_CASES[5]], ids=lambda s: s.name)
+def test_reconfiguration_meets_the_paper(sc):
+    r = run_scenario(sc)
+    assert r.ok, r.error
+    assert r.rmse_deg is not None and r.rmse_deg <= RMSE_BAR_DEG
+    assert r.block1_drift_m is not None and r.block1_drift_m <= DRIFT_BAR_M
+    # the firmware's own hinge-by-hinge limit of 0.09 rad/s: a move this size cannot be faster than this
+    biggest = max(abs(a - b) for a, b in zip(sc.start_deg, sc.shape_deg, strict=True))
+    assert r.reconfig_time_s is not None and r.reconfig_time_s > biggest / 5.16 * 0.9
+
+
+@pytest.mark.parametrize("sc", [PAPER_TURN, PAPER_STRAIGHT], ids=lambda s: s.name)
+def test_locomotion_keeps_the_shape_and_follows_the_command(sc):
+    r = run_scenario(sc)
+    assert r.ok, r.error
+    assert r.max_dev_deg is not None and r.max_dev_deg <= DEV_BAR_DEG
+    assert r.rmse_deg is not None and r.rmse_deg <= RMSE_BAR_DEG
+    assert r.block1_drift_m is not None and r.block1_drift_m <= DRIFT_BAR_M
+    assert r.handbacks == 0
+    # the blocks went where the command says: 10 s at 0.045 m/s is 45 cm, at 0.154 rad/s 88 deg
+    assert r.path_error_m is not None and r.path_error_m < 0.05
+    c1 = r.centres[:, 0, :]
+    travelled = float(((c1[-1] - c1[0]) ** 2).sum() ** 0.5)
+    if sc is PAPER_STRAIGHT:
+        assert travelled == pytest.approx(0.45, abs=0.03)
+    else:
+        assert travelled < 0.04  # turning about c1: the paper saw c1 move 4 cm
+
+
+def test_demo_writes_the_report_in_the_issue_schema(tmp_path):
+    from htetro.sim import demo
+
+    scen = tmp_path / "s.json"
+    scen.write_text(json.dumps([
+        {"name": "small", "start_deg": [35, 20, 90], "shape_deg": [40, 20, 90], "motion": None},
+        {"name": "move", "start_deg": [40, 20, 90], "shape_deg": [40, 20, 90],
+         "motion": {"v": 0.04, "phi": 0.0, "omega": 0.0, "duration_s": 2}},
+    ]))
+    rc = demo.main(["--out", str(tmp_path / "out"), "--scenarios", str(scen), "--seed", "5"])
+    assert rc == 0
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert set(report) == {"cases", "summary"}
+    keys = {"name", "final_deg", "rmse_deg", "max_dev_deg", "block1_drift_m", "reconfig_time_s",
+            "path_error_m"}
+    assert [set(c) for c in report["cases"]] == [keys, keys]
+    assert set(report["summary"]) == {"reconfig_rmse_deg", "locomotion_max_dev_deg", "block1_drift_max_m",
+                                      "sim_speed_x_realtime"}
+    assert report["cases"][0]["max_dev_deg"] is None and report["cases"][1]["max_dev_deg"] is not None
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "paper (hardware)" in md and "2.17" in md
+    assert (tmp_path / "out" / "cases.png").stat().st_size > 1000
+    assert demo.main(["--out", str(tmp_path / "o2"), "--scenarios", str(tmp_path / "missing.json")]) == 2

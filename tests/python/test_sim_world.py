@@ -1,0 +1,118 @@
+"""The lockstep world: determinism, bus capture, the pyserial-like port and the TCP server."""
+
+from __future__ import annotations
+
+import io
+import itertools
+import threading
+
+import numpy as np
+import pytest
+
+from htetro import _protocol as p
+from htetro._link import FrameDecoder, encode_frame
+from htetro.sim import open_sim_port
+from htetro.sim.config import load_plant_config
+from htetro.sim.native_fut import NativeLibraryError, load_library
+from htetro.sim.runner import run_scenario
+from htetro.sim.scenarios import Motion, Scenario
+from htetro.sim.world import World
+
+try:
+    load_library()
+except NativeLibraryError as exc:  # pragma: no cover
+    pytest.skip(f"native simulator not built: {exc}", allow_module_level=True)
+
+SHORT = Scenario("short", (35.0, 20.0, 90.0), (40.0, 20.0, 90.0), Motion(0.03, 0.3, 0.05, 2.0))
+
+
+def test_a_run_is_a_function_of_the_seed():
+    a = run_scenario(SHORT, load_plant_config(seed=3))
+    b = run_scenario(SHORT, load_plant_config(seed=3))
+    c = run_scenario(SHORT, load_plant_config(seed=4))
+    assert a.ok and b.ok and c.ok
+    assert a.report() == b.report()
+    assert np.array_equal(a.theta_deg, b.theta_deg) and np.array_equal(a.centres, b.centres)
+    assert not np.array_equal(a.centres, c.centres)
+
+
+def test_capture_has_every_byte_with_its_time():
+    out = io.StringIO()
+    world = World(capture=out)
+    world.run_until(0.5)
+    world.close()
+    lines = [ln.split() for ln in out.getvalue().splitlines() if not ln.startswith("#")]
+    by = {}
+    for t, port, direction, byte in lines:
+        by.setdefault((port, direction), []).append((float(t), int(byte, 16)))
+    assert set(by) >= {("host", "fw>"), ("roboclaw", "fw>"), ("roboclaw", ">fw"), ("encoder", "fw>"),
+                       ("encoder", ">fw")}
+    for items in by.values():
+        times = [t for t, _ in items]
+        assert times == sorted(times)
+    rc_out = [b for _, b in by[("roboclaw", "fw>")]]
+    assert rc_out[0] == 0x80 and 0xFF in [b for _, b in by[("roboclaw", ">fw")]]
+    enc_out = bytes(b for _, b in by[("encoder", "fw>")][:8])
+    assert enc_out[:6] == bytes.fromhex("010300000001")
+    # the firmware's requests and the emulators' answers never overlap on a half-duplex bus
+    rc_times = sorted((t, d) for (port, d), items in by.items() if port == "roboclaw" for t, _ in items)
+    assert all(b[0] - a[0] >= 10 / 115200 - 1e-9 or a[1] == b[1] for a, b in itertools.pairwise(rc_times))
+
+
+def read_frames(port, n: int) -> list[p.Message]:
+    dec = FrameDecoder()
+    out: list[p.Message] = []
+    for _ in range(200):
+        for _seq, mid, pl in dec.feed(port.read(64)):
+            out.append(p.decode_payload(mid, pl))
+        if len(out) >= n:
+            break
+    return out
+
+
+def test_stepped_port_answers_a_hello_in_simulated_time():
+    port = open_sim_port(speed=None, timeout=0.2)
+    try:
+        boot = read_frames(port, 1)
+        assert isinstance(boot[0], p.Hello) and boot[0].re_seq == 0
+        port.reset_input_buffer()
+        port.write(encode_frame(9, p.HelloReq(protocol_hash=p.PROTOCOL_HASH)))
+        got = read_frames(port, 1)
+        assert any(isinstance(m, p.Hello) and m.re_seq == 9 for m in got)
+        assert port.world.now_s() < 2.0
+    finally:
+        port.close()
+    with pytest.raises(OSError):
+        port.read(1)
+
+
+def test_robot_drives_the_simulated_robot_on_the_wall_clock():
+    from htetro import Robot
+
+    with Robot.connect("sim") as robot:
+        assert robot.info.protocol_hash == p.PROTOCOL_HASH
+        settled = robot.reconfigure([4.0, 0.0, 0.0], wait=True, timeout=30.0)
+        assert settled is not None
+        assert abs(settled.theta_deg[0] - 4.0) < 1.6
+
+
+def test_sim_serve_bridges_a_tcp_client():
+    from htetro import Robot
+    from htetro.sim.serve import open_server, parse_listen
+
+    with pytest.raises(ValueError, match="HOST:PORT"):
+        parse_listen("5760")
+    server = open_server("127.0.0.1:0")
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    host, port = server.address
+    try:
+        with Robot.connect(f"socket://{host}:{port}") as robot:
+            assert robot.status().state in ("IDLE", "BOOT")
+        with Robot.connect(f"socket://{host}:{port}") as robot:  # a second client after the first left
+            assert robot.info.param_count > 0
+    finally:
+        server.stop()
+        thread.join(timeout=5)
+        server.port.close()
+    assert server.clients == 2
