@@ -385,6 +385,9 @@ Status Firmware::param_set(uint8_t index, float value, float* in_force) {
 
 Status Firmware::param_save() {
   if (board_ == nullptr) return Status::kBusy;
+  // An EEPROM save stalls the loop for up to a second (3.4 ms a byte): never while the
+  // wheels are driven, or the Roboclaws' serial failsafe and the host RX buffer overflow.
+  if (moving()) return Status::kBusy;
   const Status s = params_.save(board_->eeprom());
   if (s == Status::kOk) event(proto::EventCode::kParamsSaved, proto::EventLevel::kInfo, 0, 0);
   return s;
