@@ -4,11 +4,11 @@ JOBS    ?= 2
 NATIVE  := build/native
 AVR     := build/avr
 
-.PHONY: help build native avr size test test-native test-python lint demo clean
+.PHONY: help build native avr size test test-native test-python fuzz lint demo clean
 
 help:
 	@echo "build        native core, shared library, tests and the AVR firmware"
-	@echo "test         every test: native unit tests, pytest, ruff, short fuzz"
+	@echo "test         every test: native unit tests, short fuzz, pytest, ruff"
 	@echo "demo         the paper's experiments on the simulated robot -> demo-out/"
 	@echo "size         flash and SRAM report of firmware.elf"
 
@@ -25,16 +25,21 @@ avr:
 size: avr
 	@$(PY) tools/size_report.py $(AVR)/firmware.elf
 
-test: build size test-native test-python lint
+test: build size test-native fuzz test-python lint
 
 test-native: native
 	$(NATIVE)/htetro_tests
+
+# A short bounded libFuzzer run of the firmware's frame decoder (needs clang; skipped without it).
+fuzz: native
+	@if command -v clang++ >/dev/null; then cmake --build $(NATIVE) --target fuzz-run; \
+	else echo "fuzz: clang++ not installed, skipped"; fi
 
 test-python: native
 	$(PY) -m pytest -q
 
 lint:
-	$(PY) -m ruff check host tests tools protocol
+	$(PY) -m ruff check host tests tools protocol bench
 
 demo: build
 	.venv/bin/htetro demo --out demo-out
