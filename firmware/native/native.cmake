@@ -20,6 +20,9 @@ add_executable(htetro_tests ${HTETRO_TEST_SOURCES})
 target_include_directories(htetro_tests PRIVATE ${DOCTEST_INCLUDE_DIR} ${CMAKE_SOURCE_DIR}/tests/native)
 target_compile_definitions(htetro_tests PRIVATE HTETRO_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 target_link_libraries(htetro_tests PRIVATE htetro_core)
+# The simulated board's UART/EEPROM model is tested directly (tests/native/test_sim_board.cpp).
+target_sources(htetro_tests PRIVATE ${CMAKE_SOURCE_DIR}/firmware/native/sim_board.cpp)
+target_include_directories(htetro_tests PRIVATE ${CMAKE_SOURCE_DIR}/firmware/native)
 
 # Benchmark: one LKM + RKM + BKM evaluation, counted by bench/kinematics_callgrind.py.
 add_executable(htetro_kinematics_eval ${CMAKE_SOURCE_DIR}/bench/kinematics_eval.cpp)

@@ -123,6 +123,14 @@ int64_t hts_read_all(hts_sim* sim, uint8_t* data, double* done_us, uint8_t* port
   return static_cast<int64_t>(total);
 }
 
+double hts_advance_read(hts_sim* sim, double until_us, uint8_t* data, double* done_us, uint8_t* ports,
+                        size_t max, int64_t* count) {
+  const double reached_us = hts_advance(sim, until_us);
+  const int64_t n = hts_read_all(sim, data, done_us, ports, max);
+  if (count != nullptr) *count = n;
+  return reached_us;
+}
+
 uint32_t hts_tx_ready(const hts_sim* sim) {
   uint32_t mask = 0;
   for (uint8_t p = 0; p < htetro::kPortCount; ++p) {

@@ -54,6 +54,10 @@ int64_t hts_read_tx(hts_sim* sim, uint8_t port, uint8_t* data, double* done_us, 
  * Saves the caller one call per port on the simulator's hot path. */
 int64_t hts_read_all(hts_sim* sim, uint8_t* data, double* done_us, uint8_t* ports, size_t max);
 
+/* hts_advance then hts_read_all in one call: *count gets the number of bytes stored. */
+double hts_advance_read(hts_sim* sim, double until_us, uint8_t* data, double* done_us, uint8_t* ports,
+                        size_t max, int64_t* count);
+
 /* Bit p set: port p has finished TX bytes not read yet (one call instead of three empty reads). */
 uint32_t hts_tx_ready(const hts_sim* sim);
 

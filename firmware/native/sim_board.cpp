@@ -20,17 +20,25 @@ int SimPort::read() {
   return value;
 }
 
-size_t SimPort::tx_free() const {
-  // Bytes still to finish; the oldest of them sits in the shift register, not in the ring.
+size_t SimPort::unfinished_tx() const {
   size_t unfinished = 0;
   for (auto it = tx_.rbegin(); it != tx_.rend() && it->time_ns > now_ns_; ++it) ++unfinished;
+  return unfinished;
+}
+
+size_t SimPort::tx_free() const {
+  // Of the bytes still to finish, the oldest sits in the shift register, not in the ring.
+  const size_t unfinished = unfinished_tx();
   const size_t in_ring = unfinished > 0 ? unfinished - 1 : 0;
   return in_ring >= kUartBufferBytes ? 0 : kUartBufferBytes - in_ring;
 }
 
 size_t SimPort::write(const uint8_t* data, size_t len) {
   if (baud_ == 0 || data == nullptr) return 0;  // transmitter not enabled
-  const size_t accepted = len < tx_free() ? len : tx_free();
+  // Room: the ring plus the shift register when that is empty too (the first byte goes straight in).
+  const size_t unfinished = unfinished_tx();
+  const size_t room = unfinished > kUartBufferBytes ? 0 : kUartBufferBytes + 1 - unfinished;
+  const size_t accepted = len < room ? len : room;
   const uint64_t byte_ns = byte_time_ns();
   for (size_t i = 0; i < accepted; ++i) {
     const uint64_t start_ns = tx_last_done_ns_ > now_ns_ ? tx_last_done_ns_ : now_ns_;

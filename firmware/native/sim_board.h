@@ -64,6 +64,8 @@ class SimPort final : public BytePort {
   void hardware_reset();
 
  private:
+  size_t unfinished_tx() const;  // written bytes whose stop bit has not left yet
+
   const uint64_t& now_ns_;
   uint32_t baud_ = 0;
   std::deque<uint8_t> rx_;             // what the firmware can read()

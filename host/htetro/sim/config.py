@@ -36,7 +36,7 @@ class PlantConfig:
         (1, 2, 11, 12), (21, 22, 31, 32), (41, 42, 51, 52), (61, 62, 71, 72))
     hinge_friction: float = 0.001
     hinge_limit_margin_deg: float = 0.0
-    plant_step_s: float = 0.01
+    plant_step_s: float = 0.02
     roboclaw_baud: int = 115200
     roboclaw_first_address: int = 0x80
     roboclaw_count: int = 8

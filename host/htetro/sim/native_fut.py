@@ -46,6 +46,8 @@ def load_library() -> ctypes.CDLL:
         "hts_advance": (dbl, [p, dbl]),
         "hts_read_tx": (ctypes.c_int64, [p, u8, ctypes.POINTER(u8), ctypes.POINTER(dbl), sz]),
         "hts_tx_ready": (u32, [p]),
+        "hts_advance_read": (dbl, [p, dbl, ctypes.POINTER(u8), ctypes.POINTER(dbl), ctypes.POINTER(u8), sz,
+                                   ctypes.POINTER(ctypes.c_int64)]),
         "hts_read_all": (ctypes.c_int64,
                          [p, ctypes.POINTER(u8), ctypes.POINTER(dbl), ctypes.POINTER(u8), sz]),
         "hts_write_rx": (ctypes.c_int, [p, u8, ctypes.c_char_p, sz, dbl]),
@@ -84,6 +86,7 @@ class NativeFirmware:
         self._data = (ctypes.c_uint8 * _READ_CHUNK)()
         self._times = (ctypes.c_double * _READ_CHUNK)()
         self._ports = (ctypes.c_uint8 * _READ_CHUNK)()
+        self._count = ctypes.c_int64(0)
         if eeprom is not None:
             self.set_eeprom(eeprom)
             self.reset("power_on")
@@ -126,6 +129,24 @@ class NativeFirmware:
                 out[ports[i]].append((times[i] * 1e-6, data[i]))
             if n < _READ_CHUNK:
                 return out
+
+    def advance_read(self, until_s: float) -> tuple[float, list[list[tuple[float, int]]] | None]:
+        """advance() then read_all() in one call; None instead of three empty lists when nothing came."""
+        n = self._count
+        reached = self._lib.hts_advance_read(self._handle(), until_s * 1e6, self._data, self._times,
+                                             self._ports, _READ_CHUNK, ctypes.byref(n))
+        if n.value <= 0:
+            return reached * 1e-6, None
+        out: list[list[tuple[float, int]]] = [[], [], []]
+        data = ctypes.string_at(self._data, n.value)
+        ports = ctypes.string_at(self._ports, n.value)
+        times = self._times[:n.value]
+        for i in range(n.value):
+            out[ports[i]].append((times[i] * 1e-6, data[i]))
+        if n.value == _READ_CHUNK:  # more waiting than one chunk holds
+            for k, more in enumerate(self.read_all()):
+                out[k] += more
+        return reached * 1e-6, out
 
     def tx_ready(self) -> int:
         """Bit p set: port p has bytes for read(p) (an optional extra of this back end)."""

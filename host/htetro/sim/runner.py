@@ -30,6 +30,7 @@ from .world import World
 BOOT_WAIT_S = 1.0             # the Roboclaw probe and first encoder reads
 SETTLE_TIMEOUT_S = 150.0      # a 180 deg move at 0.09 rad/s takes 35 s per hinge
 AFTER_STOP_S = 0.5
+TRACE_PERIOD_S = 0.05        # plant samples kept for the plots
 TELEMETRY_EVERY_CYCLES = 3   # 5 Hz of the firmware's own view is plenty for the plots
 
 
@@ -74,10 +75,10 @@ class CaseResult:
 
 
 def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = False,
-                 capture: IO[str] | None = None, trace_every: int = 5) -> CaseResult:
+                 capture: IO[str] | None = None, trace_period_s: float = TRACE_PERIOD_S) -> CaseResult:
     base = cfg if cfg is not None else load_plant_config()
     world = World(base.replace(start_theta_deg=sc.start_deg), avr=avr, capture=capture,
-                  trace_every=trace_every)
+                  trace_every=max(1, round(trace_period_s / base.plant_step_s)))
     res = CaseResult(sc.name, sc.kind, list(sc.shape_deg))
     wall0 = time.perf_counter()
     try:

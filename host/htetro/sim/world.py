@@ -106,6 +106,9 @@ class World:
         self._read_all: Callable[[], list[list[tuple[float, int]]]] | None = getattr(
             self.fut, "read_all", None)
         self._tx_ready: Callable[[], int] | None = getattr(self.fut, "tx_ready", None)
+        self._advance_read: Callable[[float], tuple[float, list[list[tuple[float, int]]] | None]] | None = (
+            getattr(self.fut, "advance_read", None))
+        self._check_bauds()
         self._record()
 
     # ---- host side ----
@@ -130,8 +133,12 @@ class World:
         while now < t_s - 1e-12:
             next_plant = (self._step_index + 1) * self._dt
             before = now
-            now = fut.advance(min(t_s, next_plant))
-            news = self._service()
+            if self._advance_read is not None:
+                now, got = self._advance_read(min(t_s, next_plant))
+                news = self._deliver(*got) if got is not None else False
+            else:
+                now = fut.advance(min(t_s, next_plant))
+                news = self._service()
             if now <= before and now < next_plant - 1e-9:
                 break  # t_s is within the back end's clock resolution (1 ns native, a cycle on simavr)
             if now >= next_plant - 1e-9:
@@ -151,6 +158,10 @@ class World:
             host, rc, enc = self._read_all()
         else:
             host, rc, enc = fut.read(HOST_PORT), fut.read(ROBOCLAW_PORT), fut.read(ENCODER_PORT)
+        return self._deliver(host, rc, enc)
+
+    def _deliver(self, host: list[tuple[float, int]], rc: list[tuple[float, int]],
+                 enc: list[tuple[float, int]]) -> bool:
         if host:
             self.host_rx.extend(b for _, b in host)
             if self.capture:
@@ -160,12 +171,10 @@ class World:
         if rc:
             if self.capture:
                 self.capture.record(ROBOCLAW_PORT, "fw>", rc)
-            self.roboclaws.baud_mismatch = fut.baud(ROBOCLAW_PORT) != self.cfg.roboclaw_baud
             self.roboclaws.feed(rc)
         if enc:
             if self.capture:
                 self.capture.record(ENCODER_PORT, "fw>", enc)
-            self.encoders.baud_mismatch = fut.baud(ENCODER_PORT) != self.cfg.encoder_baud
             self.encoders.feed(enc)
         return bool(host)
 
@@ -187,8 +196,14 @@ class World:
         q = self.roboclaws.speed_qpps[self._wheel_ctrl, self._wheel_ch]
         return q * self._wheel_sign * self._qpps_to_rad_s
 
+    def _check_bauds(self) -> None:
+        # A peripheral at another baud rate than the firmware's UART sees only framing errors.
+        self.roboclaws.baud_mismatch = self.fut.baud(ROBOCLAW_PORT) != self.cfg.roboclaw_baud
+        self.encoders.baud_mismatch = self.fut.baud(ENCODER_PORT) != self.cfg.encoder_baud
+
     def _plant_step(self, t: float) -> None:
         self._step_index += 1
+        self._check_bauds()  # cheap, and a reset (new begin()) is noticed within one plant step
         self.roboclaws.step(t, self._dt)
         self.plant.step(self.wheel_speeds_rad_s(), self._dt)
         for hook in self.step_hooks:
