@@ -108,11 +108,12 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
         print(f"[{i}/{len(scenarios)}] {_line(res)}", file=sys.stderr)
     wall = time.perf_counter() - wall0
     sim_s = sum(r.sim_s for r in results)
-    report = {"cases": [r.report() for r in results], "summary": summarise(results, sim_s, wall)}
+    summary = summarise(results, sim_s, wall)
+    report: dict[str, Any] = {"cases": [r.report() for r in results], "summary": summary}
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     plots = [] if ns.no_plots else write_plots(out, results, cfg)
     (out / "report.md").write_text(render_markdown(report, results, cfg, backend, plots, scenarios))
-    s = report["summary"]
+    s = summary
     print(f"htetro demo: {len(results)} scenarios, reconfiguration RMSE {s['reconfig_rmse_deg']} deg "
           f"(paper {PAPER['reconfig_overall_rmse_deg']}), max hinge deviation moving "
           f"{s['locomotion_max_dev_deg']} deg (paper {PAPER['locomotion_max_dev_deg']}), block-1 drift "
