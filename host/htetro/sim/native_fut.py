@@ -122,11 +122,8 @@ class NativeFirmware:
             n = self._lib.hts_read_all(self._handle(), self._data, self._times, self._ports, _READ_CHUNK)
             if n <= 0:
                 return out
-            data = ctypes.string_at(self._data, n)
-            ports = ctypes.string_at(self._ports, n)
-            times = self._times[:n]
-            for i in range(n):
-                out[ports[i]].append((times[i] * 1e-6, data[i]))
+            for k, part in enumerate(self._split(n)):
+                out[k] += part
             if n < _READ_CHUNK:
                 return out
 
@@ -137,16 +134,25 @@ class NativeFirmware:
                                              self._ports, _READ_CHUNK, ctypes.byref(n))
         if n.value <= 0:
             return reached * 1e-6, None
-        out: list[list[tuple[float, int]]] = [[], [], []]
-        data = ctypes.string_at(self._data, n.value)
-        ports = ctypes.string_at(self._ports, n.value)
-        times = self._times[:n.value]
-        for i in range(n.value):
-            out[ports[i]].append((times[i] * 1e-6, data[i]))
+        out = self._split(n.value)
         if n.value == _READ_CHUNK:  # more waiting than one chunk holds
             for k, more in enumerate(self.read_all()):
                 out[k] += more
         return reached * 1e-6, out
+
+    def _split(self, n: int) -> list[list[tuple[float, int]]]:
+        # hts_read_all stores the ports one after another: cut at the counts, no per-byte dispatch.
+        data = ctypes.string_at(self._data, n)
+        ports = ctypes.string_at(self._ports, n)
+        times = self._times[:n]
+        out: list[list[tuple[float, int]]] = []
+        start = 0
+        for port in range(3):
+            end = start + ports.count(port)
+            out.append(list(zip([t * 1e-6 for t in times[start:end]], data[start:end], strict=True))
+                       if end > start else [])
+            start = end
+        return out
 
     def tx_ready(self) -> int:
         """Bit p set: port p has bytes for read(p) (an optional extra of this back end)."""

@@ -162,8 +162,13 @@ class RoboclawBusEmulator:
 
     def _read(self, ctrl: Controller, cmd: int, t: float) -> None:
         i = ctrl.address - self.cfg.roboclaw_first_address
-        speeds = [round(v) for v in self.speed_qpps[i]]
-        counts = [round(c) & 0xFFFFFFFF for c in self.counts[i]]
+        m1, m2 = self.speed_qpps[i].tolist()
+        speeds = [round(m1), round(m2)]
+        if cmd == 79:  # the firmware's every-cycle read first
+            data = struct.pack(">ii", *speeds)
+            self._send_read(ctrl.address, cmd, data, t)
+            return
+        counts = [round(c) & 0xFFFFFFFF for c in self.counts[i].tolist()]
         if cmd in (16, 17):
             ch = cmd - 16
             status = 0x02 if speeds[ch] < 0 else 0x00  # bit 1: direction backwards
@@ -185,8 +190,10 @@ class RoboclawBusEmulator:
             data = self.cfg.roboclaw_version.encode("ascii")[:47] + b"\n\x00"
         else:  # 55, 56: P, I, D, QPPS
             data = struct.pack(">IIII", *ctrl.pid[cmd - 55])
-        head = bytes((ctrl.address, cmd))
-        crc = crc16_xmodem(head + data)
+        self._send_read(ctrl.address, cmd, data, t)
+
+    def _send_read(self, address: int, cmd: int, data: bytes, t: float) -> None:
+        crc = crc16_xmodem(data, crc16_xmodem(bytes((address, cmd))))
         self.reply(data + crc.to_bytes(2, "big"), t + self.cfg.roboclaw_reply_latency_s)
 
     # ---- motors ----
