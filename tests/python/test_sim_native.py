@@ -18,7 +18,7 @@ except NativeLibraryError as exc:  # pragma: no cover - only without `make nativ
 import itertools
 
 from htetro.sim.fut import FirmwareUnderTest
-from htetro.sim.host import SimHost
+from htetro.sim.host import SimHost, SimHostError
 from htetro.sim.world import World
 
 HOST_BYTE_S = 10 / 250000
@@ -126,4 +126,25 @@ def test_host_link_loss_stops_the_wheels_within_the_timeout():
     samples = [s for s in world.trace.samples if s.t_s > lost_at + 0.3]
     moved = math.hypot(*(samples[0].pose[:2] - world.trace.samples[-1].pose[:2]))
     assert moved < 0.05
+    world.close()
+
+
+def test_an_unplugged_roboclaw_or_encoder_is_named_in_the_faults_and_the_wheels_stop():
+    world = World()
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=1)
+    host.run(1.0)
+    assert host.last_state == p.RobotState.IDLE
+    world.roboclaws.silent.add(0x83)
+    host.run(1.0)
+    assert host.last_faults & (1 << p.FaultBit.ROBOCLAW_83_MISSING)
+    assert not host.last_faults & (1 << p.FaultBit.ROBOCLAW_82_MISSING)
+    world.roboclaws.silent.clear()
+    world.encoders.silent.add(2)
+    host.run(1.0)
+    assert host.last_faults & (1 << p.FaultBit.HINGE2_STALE)
+    assert host.last_state == p.RobotState.FAULT
+    assert abs(world.wheel_speeds_rad_s()).max() == 0.0
+    with pytest.raises(SimHostError, match="set_shape refused"):
+        host.request(p.SetShape(theta_rad=(0.1, 0.0, 0.0)))
     world.close()

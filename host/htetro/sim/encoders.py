@@ -47,6 +47,7 @@ class EncoderBusEmulator:
         self.baud_mismatch = False
         self.requests_ok = 0
         self.bad_frames = 0
+        self.silent: set[int] = set()  # fault injection: addresses whose encoder is unplugged
 
     def counts(self, hinge: int) -> int:
         cfg = self.cfg
@@ -78,8 +79,8 @@ class EncoderBusEmulator:
             self.bad_frames += 1
             return
         addr, func = frame[0], frame[1]
-        if addr not in self.cfg.encoder_addresses:
-            return  # another slave's request (or broadcast 0): stay silent
+        if addr not in self.cfg.encoder_addresses or addr in self.silent:
+            return  # another slave's request (or broadcast 0), or an unplugged one: no answer
         hinge = self.cfg.encoder_addresses.index(addr)
         reg = int.from_bytes(frame[2:4], "big")
         count = int.from_bytes(frame[4:6], "big")

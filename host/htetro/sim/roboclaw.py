@@ -82,6 +82,7 @@ class RoboclawBusEmulator:
         self._need = 0  # length of the write packet being assembled
         self.bad_packets = 0
         self.ok_packets = 0
+        self.silent: set[int] = set()  # fault injection: addresses whose controller is unplugged
         self.baud_mismatch = False
         self._cmd = np.zeros((n, 2))
 
@@ -101,8 +102,8 @@ class RoboclawBusEmulator:
             buf.append(byte)
             n = len(buf)
             if n == 1:
-                if not first <= byte < first + count:
-                    buf.clear()  # not a packet start for anyone on this bus
+                if not first <= byte < first + count or byte in self.silent:
+                    buf.clear()  # not a packet start for anyone (still) on this bus
                 continue
             if n == 2:
                 if byte in READ_COMMANDS:
