@@ -3,6 +3,18 @@
 // Two squares are convex, so the separating axis theorem is exact: they are
 // disjoint (or only touching) when their projections on one of the four edge
 // normals overlap by no more than kCollisionTolerance_m.
+//
+// Most pairs are decided before the SAT by the distance d of the centres (a
+// dot product instead of sixteen): a square of side a lies between its
+// inscribed circle (radius a/2) and its circumscribed one (a/sqrt 2).
+//   - d > a sqrt 2: the circumscribed circles are apart, so are the squares;
+//     the SAT's best axis shows a gap (overlap <= 0 < tolerance).
+//   - d < a - 2 tolerance: on every axis each shadow is at least a/2 either
+//     side of its centre, the centres' shadows at most d apart, so every axis
+//     overlaps by a - d > 2 tolerance and the SAT says "overlap".
+// Both bounds sit at least one tolerance (1e-4 m, ~1000x float rounding here)
+// from the SAT's own decision, so the answer is the SAT's, bit for bit in
+// practice; only the band in between runs the SAT.
 #include "kinematics.h"
 #include "kinematics_internal.h"
 
@@ -43,6 +55,25 @@ bool squares_overlap(const Square& a, const Square& b, float half_m) {
   return true;
 }
 
+// The circle bounds above; squared, so no sqrtf.
+struct CentreBounds {
+  float apart_above_m2;     // d^2 beyond this: disjoint (circumscribed circles apart)
+  float overlap_below_m2;   // d^2 below this: overlapping (inscribed circles deep in)
+};
+
+CentreBounds centre_bounds(float block_size_m) {
+  const float deep_m = block_size_m - 2.0f * kCollisionTolerance_m;
+  return CentreBounds{2.0f * block_size_m * block_size_m, deep_m > 0.0f ? deep_m * deep_m : 0.0f};
+}
+
+bool pair_overlaps(const Square& a, const Square& b, const CentreBounds& bounds, float half_m) {
+  const Vec2 d{b.centre.x - a.centre.x, b.centre.y - a.centre.y};
+  const float d2_m2 = dot(d, d);
+  if (d2_m2 > bounds.apart_above_m2) return false;
+  if (d2_m2 < bounds.overlap_below_m2) return true;
+  return squares_overlap(a, b, half_m);
+}
+
 }  // namespace
 
 Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* out) {
@@ -50,14 +81,21 @@ Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* 
   if (status != Status::kOk) return status;
   kin::Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
+  return collides(geom, chain, out);
+}
+
+Status collides(const Geometry& geom, const ChainPoses& chain, bool* out) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
   Square sq[kBlockCount];
-  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i], chain.turn[i]);
+  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i], kin::turn_of(chain, i));
   const float half_m = 0.5f * geom.block_size_m;
+  const CentreBounds bounds = centre_bounds(geom.block_size_m);
   // Block pairs (1,3), (1,4), (2,4) as 0-based indices; adjacent pairs share a
   // hinge and the hinge range 0..pi keeps them side by side.
   const uint8_t pairs[3][2] = {{0, 2}, {0, 3}, {1, 3}};
   bool hit = false;
-  for (uint8_t k = 0; k < 3; ++k) hit = hit || squares_overlap(sq[pairs[k][0]], sq[pairs[k][1]], half_m);
+  for (uint8_t k = 0; k < 3 && !hit; ++k) hit = pair_overlaps(sq[pairs[k][0]], sq[pairs[k][1]], bounds, half_m);
   *out = hit;
   return Status::kOk;
 }

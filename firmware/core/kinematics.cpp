@@ -31,6 +31,31 @@ bool all_finite(const float* values, uint8_t count) {
   return true;
 }
 
+int32_t round_half_away_i32(float magnitude, bool negative) {
+  // magnitude = mantissa * 2^(exponent - 23), the hidden bit in the mantissa.
+  constexpr uint8_t kMantissaBits = 23;
+  constexpr int16_t kExponentBias = 127;
+  constexpr uint32_t kMantissaMask = 0x007FFFFFu;
+  constexpr uint32_t kHiddenBit = 0x00800000u;
+  constexpr int16_t kInt32Exponent = 31;  // 2^31 and up (inf included) is past int32
+  uint32_t bits;
+  memcpy(&bits, &magnitude, sizeof bits);
+  const int16_t exponent = static_cast<int16_t>((bits >> kMantissaBits) & 0xFFu) - kExponentBias;
+  if (exponent >= kInt32Exponent) return negative ? INT32_MIN : INT32_MAX;
+  if (exponent < -1) return 0;  // below 0.5, zero and subnormals included
+  const uint32_t mantissa = (bits & kMantissaMask) | kHiddenBit;
+  uint32_t count;
+  if (exponent >= kMantissaBits) {
+    count = mantissa << (exponent - kMantissaBits);  // already an integer, below 2^31
+  } else {
+    // Half of the last kept unit added, then truncated: floor(m + 0.5), exact.
+    const uint8_t shift = static_cast<uint8_t>(kMantissaBits - exponent);  // 1..24
+    count = (mantissa + (1ul << (shift - 1))) >> shift;
+  }
+  const int32_t rounded = static_cast<int32_t>(count);
+  return negative ? -rounded : rounded;
+}
+
 Status check_theta(const float theta_rad[kHingeCount]) {
   if (!all_finite(theta_rad, kHingeCount)) return Status::kNotFinite;
   for (uint8_t j = 0; j < kHingeCount; ++j) {
@@ -56,20 +81,25 @@ Vec2 rotate_back(Rotation r, Vec2 v) { return Vec2{r.c * v.x + r.s * v.y, -r.s *
 void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain* chain) {
   const float half_m = 0.5f * geom.block_size_m;
   chain->pose[0] = Pose2{0.0f, 0.0f, 0.0f};
-  chain->turn[0] = Rotation{1.0f, 0.0f};
+  Rotation turn{1.0f, 0.0f};
+  chain->cos_heading[0] = turn.c;
+  chain->sin_heading[0] = turn.s;
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     const Pose2& here = chain->pose[j];
     const float side_y_m = static_cast<float>(geom.hinge_side[j]) * half_m;
     // Hinge j at p_j = (a/2, s a/2) in frame j, expressed in frame 1.
-    const Vec2 p = rotate(chain->turn[j], Vec2{half_m, side_y_m});
+    const Vec2 p = rotate(turn, Vec2{half_m, side_y_m});
     const Vec2 hinge{here.x_m + p.x, here.y_m + p.y};
-    chain->hinge[j] = hinge;
+    chain->hinge_x_m[j] = hinge.x;
+    chain->hinge_y_m[j] = hinge.y;
     // Frame j+1 turns by s_j theta_j and has the hinge at q_j = (-a/2, s a/2).
     // The heading is summed (not wrapped) and its rotation computed afresh
     // rather than composed, so rounding does not build up along the chain.
     const float heading_rad = here.heading_rad + static_cast<float>(geom.hinge_side[j]) * theta_rad[j];
-    chain->turn[j + 1] = rotation_of(heading_rad);
-    const Vec2 q = rotate(chain->turn[j + 1], Vec2{-half_m, side_y_m});
+    turn = rotation_of(heading_rad);
+    chain->cos_heading[j + 1] = turn.c;
+    chain->sin_heading[j + 1] = turn.s;
+    const Vec2 q = rotate(turn, Vec2{-half_m, side_y_m});
     chain->pose[j + 1] = Pose2{hinge.x - q.x, hinge.y - q.y, heading_rad};
   }
 }
@@ -102,6 +132,21 @@ Twist2 to_own_frame(kin::Rotation r, Vec2 v_frame1_m_s, float omega_rad_s) {
   return Twist2{v.x, v.y, omega_rad_s};
 }
 
+// BKM (eq. 7) for a checked geometry given as 1/r and L.
+Status block_wheels(float inv_r_per_m, float wheel_distance_m, const Twist2& twist,
+                    float out_rad_s[kWheelsPerBlock]) {
+  const float parts[3] = {twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s};
+  if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
+  // Eq. 7: wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X.
+  const float spin_m_s = wheel_distance_m * twist.omega_rad_s;
+  const float wheels_rad_s[kWheelsPerBlock] = {
+      (twist.vy_m_s - spin_m_s) * inv_r_per_m, (twist.vx_m_s - spin_m_s) * inv_r_per_m,
+      (-twist.vy_m_s - spin_m_s) * inv_r_per_m, (-twist.vx_m_s - spin_m_s) * inv_r_per_m};
+  if (!kin::all_finite(wheels_rad_s, kWheelsPerBlock)) return Status::kOutOfRange;  // overflow
+  for (uint8_t k = 0; k < kWheelsPerBlock; ++k) out_rad_s[k] = wheels_rad_s[k];
+  return Status::kOk;
+}
+
 // Velocity of a point at offset r from a centre of rotation turning at omega:
 // omega z x r.
 Vec2 cross_z(float omega_rad_s, float rx_m, float ry_m) {
@@ -125,6 +170,13 @@ Status check_geometry(const Geometry& geom) {
   return Status::kOk;
 }
 
+Status chain_poses(const Geometry& geom, const float theta_rad[kHingeCount], ChainPoses* out) {
+  const Status status = kin::check_shape(geom, theta_rad);
+  if (status != Status::kOk) return status;
+  kin::walk_chain(geom, theta_rad, out);
+  return Status::kOk;
+}
+
 Status block_poses(const Geometry& geom, const float theta_rad[kHingeCount], Pose2 out[kBlockCount]) {
   const Status status = kin::check_shape(geom, theta_rad);
   if (status != Status::kOk) return status;
@@ -141,8 +193,8 @@ Status hinge_points(const Geometry& geom, const float theta_rad[kHingeCount],
   Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
   for (uint8_t j = 0; j < kHingeCount; ++j) {
-    out_xy_m[j][0] = chain.hinge[j].x;
-    out_xy_m[j][1] = chain.hinge[j].y;
+    out_xy_m[j][0] = chain.hinge_x_m[j];
+    out_xy_m[j][1] = chain.hinge_y_m[j];
   }
   return Status::kOk;
 }
@@ -156,12 +208,21 @@ Status locomotion_twists(const Geometry& geom, const float theta_rad[kHingeCount
   Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
   const Vec2 v1 = kin::rotate(kin::rotation_of(phi_rad), Vec2{v_m_s, 0.0f});
+  return locomotion_twists(geom, chain, v1.x, v1.y, omega_rad_s, out);
+}
+
+Status locomotion_twists(const Geometry& geom, const ChainPoses& chain, float v1x_m_s, float v1y_m_s,
+                         float omega_rad_s, Twist2 out[kBlockCount]) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  const float motion[3] = {v1x_m_s, v1y_m_s, omega_rad_s};
+  if (!kin::all_finite(motion, 3)) return Status::kNotFinite;
   Twist2 twists[kBlockCount];
   // c_1 is the origin of frame 1, so c_i - c_1 is c_i itself.
   for (uint8_t i = 0; i < kBlockCount; ++i) {
     const Pose2& c = chain.pose[i];
     const Vec2 spin = cross_z(omega_rad_s, c.x_m, c.y_m);
-    twists[i] = to_own_frame(chain.turn[i], Vec2{v1.x + spin.x, v1.y + spin.y}, omega_rad_s);
+    twists[i] = to_own_frame(kin::turn_of(chain, i), Vec2{v1x_m_s + spin.x, v1y_m_s + spin.y}, omega_rad_s);
   }
   return publish(twists, out);
 }
@@ -173,6 +234,14 @@ Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHinge
   if (!kin::all_finite(theta_rate_rad_s, kHingeCount)) return Status::kNotFinite;
   Chain chain;
   kin::walk_chain(geom, theta_rad, &chain);
+  return reconfiguration_twists(geom, chain, theta_rate_rad_s, out);
+}
+
+Status reconfiguration_twists(const Geometry& geom, const ChainPoses& chain,
+                              const float theta_rate_rad_s[kHingeCount], Twist2 out[kBlockCount]) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  if (!kin::all_finite(theta_rate_rad_s, kHingeCount)) return Status::kNotFinite;
   Twist2 twists[kBlockCount];
   for (uint8_t i = 0; i < kBlockCount; ++i) {
     const Pose2& c = chain.pose[i];
@@ -182,12 +251,12 @@ Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHinge
     // present hinge point at s_j * rate_j. Block 0 gets no term: it stays still.
     for (uint8_t j = 0; j < i; ++j) {
       const float w_rad_s = static_cast<float>(geom.hinge_side[j]) * theta_rate_rad_s[j];
-      const Vec2 dv = cross_z(w_rad_s, c.x_m - chain.hinge[j].x, c.y_m - chain.hinge[j].y);
+      const Vec2 dv = cross_z(w_rad_s, c.x_m - chain.hinge_x_m[j], c.y_m - chain.hinge_y_m[j]);
       v.x += dv.x;
       v.y += dv.y;
       omega_rad_s += w_rad_s;
     }
-    twists[i] = to_own_frame(chain.turn[i], v, omega_rad_s);
+    twists[i] = to_own_frame(kin::turn_of(chain, i), v, omega_rad_s);
   }
   return publish(twists, out);
 }
@@ -207,25 +276,19 @@ Status add_twists(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount], Twis
 Status wheel_speeds(const Geometry& geom, const Twist2& twist, float out_rad_s[kWheelsPerBlock]) {
   const Status status = check_geometry(geom);
   if (status != Status::kOk) return status;
-  const float parts[3] = {twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s};
-  if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
-  // Eq. 7: wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X.
-  const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
-  const float spin_m_s = geom.wheel_distance_m * twist.omega_rad_s;
-  const float wheels_rad_s[kWheelsPerBlock] = {
-      (twist.vy_m_s - spin_m_s) * inv_r_per_m, (twist.vx_m_s - spin_m_s) * inv_r_per_m,
-      (-twist.vy_m_s - spin_m_s) * inv_r_per_m, (-twist.vx_m_s - spin_m_s) * inv_r_per_m};
-  if (!kin::all_finite(wheels_rad_s, kWheelsPerBlock)) return Status::kOutOfRange;  // overflow
-  for (uint8_t k = 0; k < kWheelsPerBlock; ++k) out_rad_s[k] = wheels_rad_s[k];
-  return Status::kOk;
+  return block_wheels(1.0f / geom.wheel_radius_m, geom.wheel_distance_m, twist, out_rad_s);
 }
 
 Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
                         float out_rad_s[kWheelCount]) {
+  // One geometry check and one division (~440 cycles on the AVR) for all four blocks.
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
   float wheels_rad_s[kWheelCount];
   for (uint8_t i = 0; i < kBlockCount; ++i) {
-    const Status status = wheel_speeds(geom, twists[i], &wheels_rad_s[i * kWheelsPerBlock]);
-    if (status != Status::kOk) return status;
+    const Status s = block_wheels(inv_r_per_m, geom.wheel_distance_m, twists[i], &wheels_rad_s[i * kWheelsPerBlock]);
+    if (s != Status::kOk) return s;
   }
   for (uint8_t k = 0; k < kWheelCount; ++k) out_rad_s[k] = wheels_rad_s[k];
   return Status::kOk;
@@ -258,18 +321,14 @@ int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign)
   if ((sign != 1 && sign != -1) || !kin::is_finite(rate_rad_s) || !positive_finite(counts_per_rev)) {
     return 0;
   }
-  const float qpps = static_cast<float>(sign) * rate_rad_s * counts_per_rev / (2.0f * kin::kPi);
-  // 2^31 is exact in float; anything at or beyond it saturates.
-  constexpr float kInt32Edge = 2147483648.0f;
-  if (!kin::is_finite(qpps) || qpps >= kInt32Edge) return qpps < 0.0f ? INT32_MIN : INT32_MAX;
-  if (qpps <= -kInt32Edge) return INT32_MIN;
-  // Round half away from zero without lroundf (not in every libm): truncate,
-  // then look at the remainder, which is exact for |qpps| < 2^24.
-  int32_t count = static_cast<int32_t>(qpps);
-  const float remainder = qpps - static_cast<float>(count);
-  if (remainder >= 0.5f) ++count;
-  if (remainder <= -0.5f) --count;
-  return count;
+  // IEEE rounding is symmetric, so |sign * rate * cpr / (2 pi)| is |rate| * cpr
+  // / (2 pi) bit for bit: work on the magnitude and put the sign back at the
+  // end. The rounding and saturation below are integer work on the float's
+  // bits (each float compare or conversion is a library call on the AVR; this
+  // cuts the cost, ~1500 -> ~1170 cycles, 16 of them a cycle).
+  const float magnitude = kin::abs_f(rate_rad_s) * counts_per_rev / (2.0f * kin::kPi);
+  const bool negative = (rate_rad_s < 0.0f) != (sign < 0);
+  return kin::round_half_away_i32(magnitude, negative);
 }
 
 }  // namespace htetro

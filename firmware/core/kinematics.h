@@ -68,6 +68,23 @@ struct Twist2 {
 // kOk when the geometry is usable: a, r, L finite and > 0, sides +-1.
 Status check_geometry(const Geometry& geom);
 
+// One shape's block poses, the cosine and sine of each block heading and the
+// hinge points, all in frame 1. The chain walk is where the trigonometry is
+// (six sinf/cosf, ~11k of ~20k cycles on the AVR): a control cycle walks it
+// once with chain_poses() and hands the result to the LKM, the RKM and the
+// collision check below, instead of each walking it again from the angles.
+struct ChainPoses {
+  Pose2 pose[kBlockCount];
+  float cos_heading[kBlockCount];
+  float sin_heading[kBlockCount];
+  float hinge_x_m[kHingeCount];
+  float hinge_y_m[kHingeCount];
+};
+
+// Checks the geometry and the angles like every function here; *out is
+// untouched on error.
+Status chain_poses(const Geometry& geom, const float theta_rad[kHingeCount], ChainPoses* out);
+
 // Poses of the four block centres in frame 1 (out[0] is always (0, 0, 0)).
 Status block_poses(const Geometry& geom, const float theta_rad[kHingeCount], Pose2 out[kBlockCount]);
 
@@ -82,10 +99,21 @@ Status hinge_points(const Geometry& geom, const float theta_rad[kHingeCount],
 Status locomotion_twists(const Geometry& geom, const float theta_rad[kHingeCount], float v_m_s,
                          float phi_rad, float omega_rad_s, Twist2 out[kBlockCount]);
 
+// The LKM on a walked chain, block 1's velocity given in frame 1 as
+// (v cos phi, v sin phi): a caller that keeps the direction's cosine and sine
+// from the motion command spares two more trig calls a cycle. Same numbers,
+// bit for bit, as the form above.
+Status locomotion_twists(const Geometry& geom, const ChainPoses& chain, float v1x_m_s, float v1y_m_s,
+                         float omega_rad_s, Twist2 out[kBlockCount]);
+
 // RKM. Hinge rates -> block twists with block 1 still. Hinge j turns blocks
 // j+1..4 about h_j at s_j * theta_rate_j; the contributions of all three
 // hinges add (one non-zero rate is the paper's one-hinge-at-a-time mode).
 Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHingeCount],
+                              const float theta_rate_rad_s[kHingeCount], Twist2 out[kBlockCount]);
+
+// The RKM on a walked chain (same numbers as the form above).
+Status reconfiguration_twists(const Geometry& geom, const ChainPoses& chain,
                               const float theta_rate_rad_s[kHingeCount], Twist2 out[kBlockCount]);
 
 // out[i] = a[i] + b[i] for the four blocks: superposes a locomotion and a
@@ -114,5 +142,8 @@ int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign)
 // *out = true when blocks (1,3), (1,4) or (2,4) overlap by more than
 // kCollisionTolerance_m. Adjacent blocks share a hinge and cannot overlap.
 Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* out);
+
+// The same test on a walked chain.
+Status collides(const Geometry& geom, const ChainPoses& chain, bool* out);
 
 }  // namespace htetro

@@ -23,13 +23,14 @@ struct Rotation {
   float s;
 };
 
-// Block poses, their rotations and the hinge points in frame 1, for an
-// already checked shape.
-struct Chain {
-  Pose2 pose[kBlockCount];
-  Rotation turn[kBlockCount];
-  Vec2 hinge[kHingeCount];
-};
+// The public ChainPoses is the walked chain; these read it as the vector types.
+using Chain = ChainPoses;
+inline Rotation turn_of(const Chain& chain, uint8_t block) {
+  return Rotation{chain.cos_heading[block], chain.sin_heading[block]};
+}
+inline Vec2 hinge_of(const Chain& chain, uint8_t hinge) {
+  return Vec2{chain.hinge_x_m[hinge], chain.hinge_y_m[hinge]};
+}
 
 // avr-libc maps sinf/cosf/fabsf onto the double functions (double is 32 bits
 // there), which -Wdouble-promotion flags in float expressions; these casts
@@ -43,8 +44,12 @@ bool all_finite(const float* values, uint8_t count);
 Status check_theta(const float theta_rad[kHingeCount]);
 Status check_shape(const Geometry& geom, const float theta_rad[kHingeCount]);
 Rotation rotation_of(float angle_rad);
+// A finite or infinite magnitude >= 0 rounded half away from zero, the sign
+// applied, saturated to int32: integer work on the float's bits.
+int32_t round_half_away_i32(float magnitude, bool negative);
 Vec2 rotate(Rotation r, Vec2 v);          // R v
 Vec2 rotate_back(Rotation r, Vec2 v);     // R^T v
+// For an already checked shape.
 void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain* chain);
 
 }  // namespace kin

@@ -1,0 +1,197 @@
+// The walked-chain forms of the kinematics (what the controller calls once per
+// cycle) give the very same bits as the forms that take the angles (what the
+// golden vectors pin), and the integer rounding of wheel_rad_s_to_qpps equals
+// the float definition it replaced, ties and saturation included.
+#include <doctest/doctest.h>
+
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "kinematics.h"
+
+using namespace htetro;
+
+namespace {
+
+// Deterministic uniform floats without <random> state differences across libcs.
+struct Lcg {
+  uint32_t x = 20261213u;
+  float uniform(float lo, float hi) {
+    x = x * 1664525u + 1013904223u;
+    return lo + (hi - lo) * static_cast<float>(x >> 8) / 16777216.0f;
+  }
+};
+
+bool same_bits(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount]) {
+  return memcmp(a, b, sizeof(Twist2) * kBlockCount) == 0;
+}
+
+// The definition as it was written in float: sign * rate * cpr / (2 pi),
+// truncated, then the remainder decides (exact below 2^24), saturated.
+int32_t qpps_by_float(float rate_rad_s, float counts_per_rev, int8_t sign) {
+  if ((sign != 1 && sign != -1) || !isfinite(rate_rad_s) || !(isfinite(counts_per_rev) && counts_per_rev > 0.0f)) {
+    return 0;
+  }
+  const float qpps = static_cast<float>(sign) * rate_rad_s * counts_per_rev / (2.0f * 3.14159265358979f);
+  const float edge = 2147483648.0f;
+  if (!isfinite(qpps) || qpps >= edge) return qpps < 0.0f ? INT32_MIN : INT32_MAX;
+  if (qpps <= -edge) return INT32_MIN;
+  int32_t count = static_cast<int32_t>(qpps);
+  const float remainder = qpps - static_cast<float>(count);
+  if (remainder >= 0.5f) ++count;
+  if (remainder <= -0.5f) --count;
+  return count;
+}
+
+}  // namespace
+
+TEST_CASE("kinematics: LKM, RKM and collision on a walked chain equal the forms on the angles") {
+  const Geometry geom;
+  Lcg rng;
+  for (int n = 0; n < 2000; ++n) {
+    const float theta[kHingeCount] = {rng.uniform(0.0f, 3.14159f), rng.uniform(0.0f, 3.14159f),
+                                      rng.uniform(0.0f, 3.14159f)};
+    ChainPoses chain;
+    REQUIRE(chain_poses(geom, theta, &chain) == Status::kOk);
+    Pose2 poses[kBlockCount];
+    REQUIRE(block_poses(geom, theta, poses) == Status::kOk);
+    CHECK(memcmp(poses, chain.pose, sizeof poses) == 0);
+
+    const float v = rng.uniform(-0.2f, 0.2f);
+    const float phi = rng.uniform(-4.0f, 4.0f);
+    const float w = rng.uniform(-1.0f, 1.0f);
+    Twist2 by_angles[kBlockCount];
+    Twist2 by_chain[kBlockCount];
+    REQUIRE(locomotion_twists(geom, theta, v, phi, w, by_angles) == Status::kOk);
+    REQUIRE(locomotion_twists(geom, chain, v * cosf(phi), v * sinf(phi), w, by_chain) == Status::kOk);
+    CHECK(same_bits(by_angles, by_chain));
+
+    const float rate[kHingeCount] = {rng.uniform(-0.1f, 0.1f), rng.uniform(-0.1f, 0.1f), rng.uniform(-0.1f, 0.1f)};
+    REQUIRE(reconfiguration_twists(geom, theta, rate, by_angles) == Status::kOk);
+    REQUIRE(reconfiguration_twists(geom, chain, rate, by_chain) == Status::kOk);
+    CHECK(same_bits(by_angles, by_chain));
+
+    bool hit_angles = false;
+    bool hit_chain = true;
+    REQUIRE(collides(geom, theta, &hit_angles) == Status::kOk);
+    REQUIRE(collides(geom, chain, &hit_chain) == Status::kOk);
+    CHECK(hit_angles == hit_chain);
+  }
+}
+
+TEST_CASE("kinematics: the chain forms refuse bad input and leave the output alone") {
+  Geometry geom;
+  const float theta[kHingeCount] = {0.5f, 0.6f, 0.7f};
+  ChainPoses chain;
+  REQUIRE(chain_poses(geom, theta, &chain) == Status::kOk);
+  const float bad_theta[kHingeCount] = {0.5f, NAN, 0.7f};
+  ChainPoses untouched = chain;
+  CHECK(chain_poses(geom, bad_theta, &untouched) == Status::kNotFinite);
+  CHECK(memcmp(&untouched, &chain, sizeof chain) == 0);
+  Twist2 out[kBlockCount] = {};
+  const Twist2 zero[kBlockCount] = {};
+  CHECK(locomotion_twists(geom, chain, INFINITY, 0.0f, 0.0f, out) == Status::kNotFinite);
+  const float bad_rate[kHingeCount] = {0.0f, NAN, 0.0f};
+  CHECK(reconfiguration_twists(geom, chain, bad_rate, out) == Status::kNotFinite);
+  CHECK(locomotion_twists(geom, chain, 3.0e38f, 3.0e38f, 3.0e38f, out) == Status::kOutOfRange);
+  CHECK(same_bits(out, zero));
+  geom.block_size_m = -1.0f;
+  bool hit = false;
+  CHECK(collides(geom, chain, &hit) == Status::kOutOfRange);
+}
+
+TEST_CASE("kinematics: all_wheel_speeds equals wheel_speeds block by block") {
+  const Geometry geom;
+  Lcg rng;
+  for (int n = 0; n < 500; ++n) {
+    Twist2 t[kBlockCount];
+    for (Twist2& b : t) b = Twist2{rng.uniform(-0.3f, 0.3f), rng.uniform(-0.3f, 0.3f), rng.uniform(-1.0f, 1.0f)};
+    float all[kWheelCount];
+    REQUIRE(all_wheel_speeds(geom, t, all) == Status::kOk);
+    for (uint8_t i = 0; i < kBlockCount; ++i) {
+      float one[kWheelsPerBlock];
+      REQUIRE(wheel_speeds(geom, t[i], one) == Status::kOk);
+      CHECK(memcmp(one, &all[i * kWheelsPerBlock], sizeof one) == 0);
+    }
+  }
+}
+
+TEST_CASE("kinematics: wheel_rad_s_to_qpps rounds exactly as the float definition") {
+  Lcg rng;
+  const int8_t signs[2] = {1, -1};
+  uint32_t mismatches = 0;
+  for (int n = 0; n < 200000; ++n) {
+    const float rate = rng.uniform(-12.0f, 12.0f);
+    const int8_t sign = signs[n & 1];
+    if (wheel_rad_s_to_qpps(rate, 8256.0f, sign) != qpps_by_float(rate, 8256.0f, sign)) ++mismatches;
+  }
+  CHECK(mismatches == 0);
+  // Exact halves (cpr = 2 pi makes qpps == rate), tiny, huge and saturating values.
+  const float cpr_2pi = 2.0f * 3.14159265358979f;
+  const float special[] = {0.0f, -0.0f, 0.49999997f, 0.5f, 1.5f, 2.5f, -0.5f, -2.5f, 1.0e-30f, 8388607.5f,
+                           8388608.0f, 16777217.0f, 1.0e9f, 2147483520.0f, 2147483648.0f, 3.0e38f,
+                           INFINITY, -INFINITY, -2147483648.0f, -1.0e12f};
+  for (const float r : special) {
+    for (const int8_t s : signs) {
+      CAPTURE(r);
+      CAPTURE(s);
+      CHECK(wheel_rad_s_to_qpps(r, cpr_2pi, s) == qpps_by_float(r, cpr_2pi, s));
+      CHECK(wheel_rad_s_to_qpps(r, 8256.0f, s) == qpps_by_float(r, 8256.0f, s));
+    }
+  }
+  CHECK(wheel_rad_s_to_qpps(NAN, 8256.0f, 1) == 0);
+  CHECK(wheel_rad_s_to_qpps(1.0f, 8256.0f, 0) == 0);
+  CHECK(wheel_rad_s_to_qpps(1.0f, -1.0f, 1) == 0);
+}
+
+namespace {
+
+// Penetration depth of two squares by the plain SAT in double (no shortcuts).
+double sat_depth(const Pose2& a, const Pose2& b, double side_m) {
+  const double ha[2] = {a.heading_rad, a.heading_rad + M_PI / 2};
+  const double hb[2] = {b.heading_rad, b.heading_rad + M_PI / 2};
+  const double axes[4] = {ha[0], ha[1], hb[0], hb[1]};
+  double depth = 1e9;
+  for (const double ang : axes) {
+    const double nx = cos(ang), ny = sin(ang);
+    auto shadow = [&](const Pose2& p) {
+      return 0.5 * side_m * (fabs(cos(p.heading_rad) * nx + sin(p.heading_rad) * ny) +
+                             fabs(-sin(p.heading_rad) * nx + cos(p.heading_rad) * ny));
+    };
+    const double d = fabs((b.x_m - a.x_m) * nx + (b.y_m - a.y_m) * ny);
+    const double o = shadow(a) + shadow(b) - d;
+    if (o < depth) depth = o;
+  }
+  return depth;
+}
+
+}  // namespace
+
+TEST_CASE("collision: the centre-distance shortcuts agree with the plain SAT") {
+  const Geometry geom;
+  Lcg rng;
+  int hits = 0;
+  int compared = 0;
+  for (int n = 0; n < 20000; ++n) {
+    const float theta[kHingeCount] = {rng.uniform(0.0f, 3.14159f), rng.uniform(0.0f, 3.14159f),
+                                      rng.uniform(0.0f, 3.14159f)};
+    Pose2 p[kBlockCount];
+    REQUIRE(block_poses(geom, theta, p) == Status::kOk);
+    const uint8_t pairs[3][2] = {{0, 2}, {0, 3}, {1, 3}};
+    double worst = -1e9;
+    for (const auto& pr : pairs) {
+      const double d = sat_depth(p[pr[0]], p[pr[1]], geom.block_size_m);
+      if (d > worst) worst = d;
+    }
+    if (fabs(worst - kCollisionTolerance_m) < 1e-6) continue;  // float rounding may decide either way
+    bool hit = false;
+    REQUIRE(collides(geom, theta, &hit) == Status::kOk);
+    CAPTURE(n);
+    CHECK(hit == (worst > kCollisionTolerance_m));
+    hits += hit ? 1 : 0;
+    ++compared;
+  }
+  CHECK(hits > 1000);              // both answers well represented
+  CHECK(compared - hits > 1000);
+}
