@@ -2,6 +2,7 @@
 #include "controller.h"
 
 #include <math.h>
+#include <string.h>
 
 namespace htetro {
 namespace {
@@ -145,6 +146,7 @@ Controller::Controller() {
 
 void Controller::configure(const Params& params) {
   make_controller_config(params, config_);
+  chain_valid_ = false;  // the geometry may have changed
 }
 
 Status Controller::command_allowed() const {
@@ -197,6 +199,8 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
   v_m_s_ = v_m_s;
   phi_rad_ = phi_rad;
   omega_rad_s_ = omega_rad_s;
+  v1x_m_s_ = v_m_s * static_cast<float>(cosf(phi_rad));
+  v1y_m_s_ = v_m_s * static_cast<float>(sinf(phi_rad));
   motion_active_ = true;
   if (!has_target_) {
     // Hold the shape the robot has now; it is settled by definition.
@@ -370,16 +374,25 @@ void Controller::reconfigure_rates(const float error_rad[kHingeCount],
                                            config_.gains[active], config_.rate_max_rad_s);
 }
 
+bool Controller::walk_chain_now() {
+  // Bitwise: the walk is a pure function of the angles' bits.
+  if (chain_valid_ && memcmp(chain_theta_rad_, theta_rad_, sizeof chain_theta_rad_) == 0) return true;
+  chain_valid_ = chain_poses(config_.geom, theta_rad_, &chain_) == Status::kOk;
+  memcpy(chain_theta_rad_, theta_rad_, sizeof chain_theta_rad_);
+  return chain_valid_;
+}
+
 bool Controller::reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all_hinges,
                                             const float error_rad[kHingeCount]) {
   float rate[kHingeCount];
   reconfigure_rates(error_rad, rate, all_hinges);
   for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = rate[h];
-  return reconfiguration_twists(config_.geom, theta_rad_, rate, twists) == Status::kOk;
+  return walk_chain_now() && reconfiguration_twists(config_.geom, chain_, rate, twists) == Status::kOk;
 }
 
 bool Controller::locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount]) {
-  if (locomotion_twists(config_.geom, theta_rad_, v_m_s_, phi_rad_, omega_rad_s_, twists) != Status::kOk) {
+  if (!walk_chain_now() ||
+      locomotion_twists(config_.geom, chain_, v1x_m_s_, v1y_m_s_, omega_rad_s_, twists) != Status::kOk) {
     return false;
   }
   if (!config_.move_correct) {

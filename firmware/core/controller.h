@@ -164,6 +164,10 @@ class Controller {
   float motion_v_m_s() const { return motion_active_ ? v_m_s_ : 0.0f; }
   float motion_phi_rad() const { return motion_active_ ? phi_rad_ : 0.0f; }
   float motion_omega_rad_s() const { return motion_active_ ? omega_rad_s_ : 0.0f; }
+  // Block 1's commanded velocity in frame 1, (v cos phi, v sin phi), computed
+  // once when the command came (trig costs ~1.8k cycles a call on the AVR).
+  float motion_vx_m_s() const { return motion_active_ ? v1x_m_s_ : 0.0f; }
+  float motion_vy_m_s() const { return motion_active_ ? v1y_m_s_ : 0.0f; }
   bool motion_pending() const { return motion_active_; }
   bool checking_path() const { return path_.running(); }
   uint16_t path_samples_checked() const { return path_.samples_checked(); }
@@ -192,6 +196,7 @@ class Controller {
                                   const float error_rad[kHingeCount]);
   bool locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount]);
   void drive(const Twist2 twists[kBlockCount], ControllerOutput& out);
+  bool walk_chain_now();
   void zero(ControllerOutput& out);
 
   ControllerConfig config_;
@@ -216,6 +221,15 @@ class Controller {
   float v_m_s_ = 0.0f;
   float phi_rad_ = 0.0f;
   float omega_rad_s_ = 0.0f;
+  float v1x_m_s_ = 0.0f;
+  float v1y_m_s_ = 0.0f;
+
+  // The chain walked at chain_theta_rad_ (valid when chain_valid_): one walk a
+  // cycle serves the LKM and the RKM, and none when the angles read the same
+  // as last cycle (the encoders resolve 1 deg, so a still hinge repeats).
+  ChainPoses chain_{};
+  float chain_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  bool chain_valid_ = false;
 
   EventRecord events_[kEventQueue];
   uint8_t event_head_ = 0;

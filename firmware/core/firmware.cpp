@@ -43,6 +43,19 @@ void copy_text(char* dst, size_t dst_size, const char* src, size_t src_size) {
 
 bool is_encoder_param(uint8_t id) { return id >= kEncCpr && id <= kEncStaleCycles; }
 
+// A wheel's commanded QPPS in its own sense. A routed wheel's is the command the
+// controller already converted, its wiring sign taken back out (the rounding
+// is symmetric, so this is the conversion with sign +1 exactly; the int32 edge
+// maps to the other edge, beyond int16 either way). Saves 16 conversions of
+// ~1200 cycles each per telemetry frame on the AVR.
+int32_t own_sense_qpps(const ControllerOutput& out, const ControllerConfig& cfg, uint8_t wheel) {
+  const WheelRoute& r = cfg.route[wheel];
+  if (r.sign == 0) return wheel_rad_s_to_qpps(out.wheel_rad_s[wheel], cfg.wheel_cpr, 1);
+  const int32_t wired = out.speed_qpps[r.controller][r.channel];
+  if (r.sign > 0) return wired;
+  return wired == INT32_MIN ? INT32_MAX : -wired;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- start-up
@@ -328,13 +341,13 @@ void Firmware::fill_telemetry(proto::Telemetry& out) {
   }
   // Block 1 in its own frame: the locomotion command (it never moves while reconfiguring).
   const bool loco = state() == RobotState::kLocomoting;
-  out.block1_twist_cmd[0] = loco ? controller_.motion_v_m_s() * static_cast<float>(cosf(controller_.motion_phi_rad())) : 0.0f;
-  out.block1_twist_cmd[1] = loco ? controller_.motion_v_m_s() * static_cast<float>(sinf(controller_.motion_phi_rad())) : 0.0f;
+  out.block1_twist_cmd[0] = loco ? controller_.motion_vx_m_s() : 0.0f;
+  out.block1_twist_cmd[1] = loco ? controller_.motion_vy_m_s() : 0.0f;
   out.block1_twist_cmd[2] = loco ? controller_.motion_omega_rad_s() : 0.0f;
   // Both wheel arrays in the wheel's own sense (wiring sign taken out), block-major.
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = cfg.route[w];
-    out.wheel_cmd_qpps[w] = saturate_i16(wheel_rad_s_to_qpps(out_.wheel_rad_s[w], cfg.wheel_cpr, 1));
+    out.wheel_cmd_qpps[w] = saturate_i16(own_sense_qpps(out_, cfg, w));
     out.wheel_meas_qpps[w] =
         r.sign == 0 ? 0 : saturate_i16(r.sign * roboclaw_.measured_qpps(r.controller, r.channel));
   }
