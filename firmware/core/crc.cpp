@@ -39,18 +39,20 @@ uint16_t crc1021_entry(uint8_t index) {
   return static_cast<uint16_t>(htetro_flash_u8(p) | (static_cast<uint16_t>(htetro_flash_u8(p + 1)) << 8));
 }
 
-}  // namespace
-
 // The register's top byte meets the data byte; what falls out of the top is
 // the table's remainder, and the low byte shifts up unchanged.
 // Measured on the 16 MHz Mega: ~110 cycles a byte bitwise, ~30 with the table.
-uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte) {
+inline uint16_t crc1021_step(uint16_t crc, uint8_t byte) {
   const uint8_t index = static_cast<uint8_t>((crc >> 8) ^ byte);
   return static_cast<uint16_t>((crc << 8) ^ crc1021_entry(index));
 }
 
+}  // namespace
+
+uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte) { return crc1021_step(crc, byte); }
+
 uint16_t crc16_1021(uint16_t crc, const uint8_t* data, size_t len) {
-  for (size_t i = 0; i < len; ++i) crc = crc16_1021_byte(crc, data[i]);
+  for (size_t i = 0; i < len; ++i) crc = crc1021_step(crc, data[i]);  // inlined: no call a byte
   return crc;
 }
 

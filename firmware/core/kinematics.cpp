@@ -48,9 +48,10 @@ int32_t round_half_away_i32(float magnitude, bool negative) {
   if (exponent >= kMantissaBits) {
     count = mantissa << (exponent - kMantissaBits);  // already an integer, below 2^31
   } else {
-    // Half of the last kept unit added, then truncated: floor(m + 0.5), exact.
-    const uint8_t shift = static_cast<uint8_t>(kMantissaBits - exponent);  // 1..24
-    count = (mantissa + (1ul << (shift - 1))) >> shift;
+    // floor(m + 0.5), exact: keep one bit below the units, add it, drop it.
+    // (One variable shift: each is a loop of up to 24 steps on the AVR.)
+    const uint8_t shift = static_cast<uint8_t>(kMantissaBits - 1 - exponent);  // 0..23
+    count = ((mantissa >> shift) + 1u) >> 1;
   }
   const int32_t rounded = static_cast<int32_t>(count);
   return negative ? -rounded : rounded;

@@ -66,38 +66,50 @@ bool is_query(uint8_t id) {
 
 // ---------------------------------------------------------------------------- frame writer
 
+// put() only appends the raw byte; finish() runs the CRC and COBS over the frame once, in place. Per byte
+// behind the virtual put that is an append, not a CRC step and COBS bookkeeping (the Mega spent ~200
+// cycles a byte, ~36k a telemetry frame, on the streaming version).
 Link::FrameWriter::FrameWriter(Link& link)
     : link_(link), crc_(kCrcCcittFalseInit), code_index_(link.tx_head_), code_(1) {
   link_.tx_push(0);  // placeholder for the first COBS code
 }
 
-void Link::FrameWriter::raw(uint8_t byte) {
-  if (byte == 0) {
-    link_.tx_[code_index_] = code_;
-    code_index_ = link_.tx_head_;
-    link_.tx_push(0);
-    code_ = 1;
-    return;
-  }
-  link_.tx_push(byte);
-  if (++code_ == kCobsFullBlock) {
-    link_.tx_[code_index_] = code_;
-    code_index_ = link_.tx_head_;
-    link_.tx_push(0);
-    code_ = 1;
-  }
-}
+void Link::FrameWriter::raw(uint8_t byte) { link_.tx_push(byte); }
 
-void Link::FrameWriter::put(uint8_t byte) {
-  crc_ = crc16_1021_byte(crc_, byte);
-  raw(byte);
-}
+void Link::FrameWriter::put(uint8_t byte) { raw(byte); }
 
 void Link::FrameWriter::finish() {
-  const uint16_t crc = crc_;
-  raw(static_cast<uint8_t>(crc >> 8));
-  raw(static_cast<uint8_t>(crc));
-  link_.tx_[code_index_] = code_;
+  // The raw frame is the ring from just after the code placeholder to the head, in one run or two when
+  // it wraps (uint8_t positions wrap with the 256-byte ring).
+  const uint8_t first = static_cast<uint8_t>(code_index_ + 1);
+  const uint8_t end = link_.tx_head_;
+  if (end >= first) {
+    crc_ = crc16_1021(crc_, &link_.tx_[first], static_cast<size_t>(end - first));
+  } else {
+    crc_ = crc16_1021(crc_, &link_.tx_[first], kTxCapacity - first);
+    crc_ = crc16_1021(crc_, link_.tx_, end);
+  }
+  raw(static_cast<uint8_t>(crc_ >> 8));
+  raw(static_cast<uint8_t>(crc_));
+  // COBS in place: the placeholder and each zero become the distance to the next zero (or to the end).
+  // A frame is one block (< 254 bytes, asserted above), so no code ever reaches kCobsFullBlock.
+  // Locals: a store through a uint8_t pointer may alias any member, so members would be re-read per byte.
+  uint8_t* const ring = link_.tx_;
+  const uint8_t stop = link_.tx_head_;
+  uint8_t code_at = code_index_;
+  uint8_t code = 1;
+  for (uint8_t i = first; i != stop; ++i) {
+    if (ring[i] == 0) {
+      ring[code_at] = code;
+      code_at = i;
+      code = 1;
+    } else {
+      ++code;
+    }
+  }
+  ring[code_at] = code;
+  code_index_ = code_at;
+  code_ = code;
   link_.tx_push(kDelimiter);
 }
 
