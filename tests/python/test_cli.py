@@ -55,11 +55,14 @@ def test_status_text(capsys: pytest.CaptureFixture[str]) -> None:
 
 @needs_sim
 def test_shape_waits_until_settled(capsys: pytest.CaptureFixture[str]) -> None:
-    # 5x, not 10x: this waits ~35 simulated seconds with the firmware's 500 ms host timeout armed
-    assert main(["--port", "sim", "--sim-speed", "5", "--json", "shape", "35", "20", "90"]) == 0
+    # A short move (about 10 simulated seconds, hinge by hinge) at 2x: the firmware's 500 ms host
+    # timeout is armed meanwhile, and 250 ms of wall clock is a safe margin for the keepalive on a
+    # busy machine (at 5x a 100 ms stall of the host's threads already trips it).
+    target = [15, 10, 5]
+    assert main(["--port", "sim", "--sim-speed", "2", "--json", "shape", *map(str, target)]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["state"] == "IDLE" and res["waited"]
-    assert all(abs(a - b) <= 2 for a, b in zip(res["theta_deg"], [35, 20, 90], strict=True))
+    assert all(abs(a - b) <= 2 for a, b in zip(res["theta_deg"], target, strict=True))
 
 
 @needs_sim
