@@ -40,6 +40,7 @@ test-python: native
 
 lint:
 	$(PY) -m ruff check host tests tools protocol bench
+	$(PY) -m mypy
 
 demo: build
 	.venv/bin/htetro demo --out demo-out
