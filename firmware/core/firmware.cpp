@@ -16,9 +16,17 @@ namespace {
 constexpr uint32_t kUsPerMs = 1000;
 constexpr uint32_t kMsPer100Ms = 100;
 // The path check uses the spare time between control cycles one sample a pass
-// (a sample, one collides() call, takes 2.1-2.4 ms on the 16 MHz Mega), so the
-// UARTs are serviced between samples.
+// (a sample, one collides() call, takes up to ~2.2 ms on the 16 MHz Mega), so
+// the UARTs are serviced between samples.
 constexpr uint16_t kPathSamplesPerPass = 1;
+// No pass starts work that could still run when the control tick is due: a
+// path sample, or a host command (set_shape runs one collides() inline). The
+// longest such unit is ~2.2 ms on the Mega; with less than this left before
+// the tick a pass only services the buses and sends (byte-level work, < 0.5
+// ms): the link reads no frame, the host's bytes wait in the UART's 256-byte
+// RX buffer (75 bytes at 250 kbaud).
+// Without it a unit begun just before the tick delays the cycle by its length.
+constexpr uint32_t kTickGuardUs = 3000;
 
 uint32_t ms_param(const Params& p, ParamId id) { return static_cast<uint32_t>(p.get_int(id)); }
 
@@ -75,7 +83,8 @@ void Firmware::setup(Board& board) {
 
   const uint32_t now_us = board.micros();
   begin_buses(now_us);
-  link_.begin(board.port(PortId::kHost), *this);
+  host_port_.attach(board.port(PortId::kHost));
+  link_.begin(host_port_, *this);
   link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
   event(proto::EventCode::kBooted, proto::EventLevel::kInfo, static_cast<int32_t>(reset_cause_),
         static_cast<int32_t>(param_table_hash()));
@@ -142,17 +151,24 @@ bool Firmware::moving() const {
 void Firmware::poll() {
   if (board_ == nullptr) return;
   const uint32_t now_us = board_->micros();
+  const bool room = time_to_spare(now_us);
+  host_port_.hold(!room);  // the link still sends; it starts no command in the guard
   link_.poll(now_us);
   roboclaw_.poll(now_us);
   encoders_.poll(now_us);
   if (time_reached(now_us, next_tick_us_)) {
     control_cycle(now_us);
-  } else if (controller_.checking_path()) {
+  } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
     report_changes(now_us, before, faults());
   }
   board_->feed_watchdog();  // only here: a hung loop lets the watchdog reset the board
+}
+
+bool Firmware::time_to_spare(uint32_t now_us) const {
+  // A due (or overdue) tick leaves no time either: the cycle runs first.
+  return !time_reached(now_us, next_tick_us_) && next_tick_us_ - now_us > kTickGuardUs;
 }
 
 // Fixed period without drift: the next tick is the last tick plus the period.

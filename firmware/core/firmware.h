@@ -36,6 +36,26 @@ struct LoopStats {
   uint8_t late_in_row = 0;     // consecutive late cycles (overrun_limit -> FAULT)
 };
 
+// The host port as the link sees it. While held (just before a control tick)
+// it reads as empty, so the link starts no command that could delay the
+// cycle; sending and everything else pass straight through.
+class HeldPort final : public BytePort {
+ public:
+  void attach(BytePort& port) { port_ = &port; }
+  void hold(bool on) { held_ = on; }
+  void begin(uint32_t baud) override { port_->begin(baud); }
+  size_t available() const override { return held_ ? 0 : port_->available(); }
+  int read() override { return held_ ? -1 : port_->read(); }
+  size_t write(const uint8_t* data, size_t len) override { return port_->write(data, len); }
+  size_t tx_free() const override { return port_->tx_free(); }
+  bool tx_idle() const override { return port_->tx_idle(); }
+  uint32_t rx_overruns() const override { return port_->rx_overruns(); }
+
+ private:
+  BytePort* port_ = nullptr;
+  bool held_ = false;
+};
+
 class Firmware final : public App {
  public:
   // Once after reset: read the reset cause, load parameters (defaults when the
@@ -87,6 +107,7 @@ class Firmware final : public App {
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
   void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);
   uint32_t period_us() const;
+  bool time_to_spare(uint32_t now_us) const;  // room before the tick for a command or a path sample
   bool moving() const;
 
   Board* board_ = nullptr;
@@ -101,6 +122,7 @@ class Firmware final : public App {
   RoboclawBus roboclaw_;
   ModbusEncoderProtocol modbus_;
   HingeEncoderBus encoders_;
+  HeldPort host_port_;
   Link link_;
 
   LoopStats loop_;

@@ -96,8 +96,9 @@ constexpr float kPi = 3.14159265f;
   X(kSimultaneous, "simultaneous", kBool, kCheckNone, 0, 0, 1, "bool")               \
   X(kMoveCorrect, "move_correct", kBool, kCheckNone, 0, 0, 1, "bool")                \
   X(kPathStepRad, "path_step_rad", kFloat, kCheckNone, 0.035f, 0.005f, 0.2f, "rad")  \
-  /* path samples checked inside the set-shape command (the rest between cycles) */  \
-  X(kPathInline, "path_inline", kU16, kCheckNone, 8, 0, 2000, "count")               \
+  /* path samples checked inside the set-shape command, each ~2 ms of main loop on */ \
+  /* the Mega (the rest run between cycles, clear of the tick; the target is always) */ \
+  X(kPathInline, "path_inline", kU16, kCheckNone, 0, 0, 2000, "count")               \
   /* command limits */                                                               \
   X(kThetaMinRad, "theta_min_rad", kFloat, kCheckNone, 0, -3.2f, 3.2f, "rad")        \
   X(kThetaMaxRad, "theta_max_rad", kFloat, kCheckNone, kPi, -3.2f, 3.2f, "rad")      \
