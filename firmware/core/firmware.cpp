@@ -238,9 +238,11 @@ void Firmware::event(proto::EventCode code, proto::EventLevel level, int32_t arg
 }
 
 void Firmware::report_changes(uint32_t now_us, RobotState before, uint32_t faults_before) {
-  const uint32_t raised = controller_.faults() & ~faults_before & ~info_flags_;
-  for (uint8_t bit = 0; bit < 32; ++bit) {
-    if (raised & (1ul << bit)) event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, bit, 0);
+  // Walk the raised bits by shifting them down: a variable 32-bit shift is a
+  // loop on the AVR, and 32 of them cost ~4.5k cycles every cycle for nothing.
+  uint32_t raised = controller_.faults() & ~faults_before & ~info_flags_;
+  for (uint8_t bit = 0; raised != 0; ++bit, raised >>= 1) {
+    if (raised & 1u) event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, bit, 0);
   }
   EventRecord e;
   while (controller_.pop_event(e)) {

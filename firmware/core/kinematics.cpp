@@ -12,6 +12,7 @@ namespace kin {
 
 namespace {
 constexpr uint32_t kFloatExponentMask = 0x7F800000u;
+constexpr uint32_t kFloatSignMask = 0x80000000u;
 }  // namespace
 
 bool is_finite(float x) {
@@ -22,6 +23,12 @@ bool is_finite(float x) {
   uint32_t bits;
   memcpy(&bits, &x, sizeof bits);
   return (bits & kFloatExponentMask) != kFloatExponentMask;
+}
+
+bool sign_bit(float x) {
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return (bits & kFloatSignMask) != 0;
 }
 
 bool all_finite(const float* values, uint8_t count) {
@@ -49,9 +56,19 @@ int32_t round_half_away_i32(float magnitude, bool negative) {
     count = mantissa << (exponent - kMantissaBits);  // already an integer, below 2^31
   } else {
     // floor(m + 0.5), exact: keep one bit below the units, add it, drop it.
-    // (One variable shift: each is a loop of up to 24 steps on the AVR.)
-    const uint8_t shift = static_cast<uint8_t>(kMantissaBits - 1 - exponent);  // 0..23
-    count = ((mantissa >> shift) + 1u) >> 1;
+    uint8_t shift = static_cast<uint8_t>(kMantissaBits - 1 - exponent);  // 0..23
+    uint32_t kept = mantissa;
+    // Whole bytes first: a constant 8/16-bit shift is register moves, a
+    // variable one a loop of single-bit steps.
+    if (shift >= 16) {
+      kept >>= 16;
+      shift = static_cast<uint8_t>(shift - 16);
+    }
+    if (shift >= 8) {
+      kept >>= 8;
+      shift = static_cast<uint8_t>(shift - 8);
+    }
+    count = ((kept >> shift) + 1u) >> 1;
   }
   const int32_t rounded = static_cast<int32_t>(count);
   return negative ? -rounded : rounded;
@@ -112,7 +129,13 @@ using kin::Vec2;
 
 namespace {
 
-bool positive_finite(float x) { return kin::is_finite(x) && x > 0.0f; }
+// x > 0 for a finite x is "sign bit clear and not zero": bit tests, where a
+// float compare is a library call on the AVR.
+bool positive_finite(float x) {
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return kin::is_finite(x) && !kin::sign_bit(x) && bits != 0;
+}
 
 // Finite inputs can still overflow (a huge speed times a lever arm); such a
 // result is refused as out of range instead of handing inf to the wheels. On
@@ -326,9 +349,9 @@ int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign)
   // / (2 pi) bit for bit: work on the magnitude and put the sign back at the
   // end. The rounding and saturation below are integer work on the float's
   // bits (each float compare or conversion is a library call on the AVR; this
-  // cuts the cost, ~1500 -> ~1170 cycles, 16 of them a cycle).
+  // cuts the cost, ~1500 -> ~950 cycles, 16 of them a cycle).
   const float magnitude = kin::abs_f(rate_rad_s) * counts_per_rev / (2.0f * kin::kPi);
-  const bool negative = (rate_rad_s < 0.0f) != (sign < 0);
+  const bool negative = kin::sign_bit(rate_rad_s) != (sign < 0);  // -0 gives magnitude 0 anyway
   return kin::round_half_away_i32(magnitude, negative);
 }
 

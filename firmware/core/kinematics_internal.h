@@ -40,6 +40,7 @@ inline float cos_f(float x) { return static_cast<float>(cosf(x)); }
 inline float abs_f(float x) { return static_cast<float>(fabsf(x)); }
 
 bool is_finite(float x);
+bool sign_bit(float x);  // set for negative numbers and -0
 bool all_finite(const float* values, uint8_t count);
 Status check_theta(const float theta_rad[kHingeCount]);
 Status check_shape(const Geometry& geom, const float theta_rad[kHingeCount]);
