@@ -131,6 +131,22 @@ double hts_advance_read(hts_sim* sim, double until_us, uint8_t* data, double* do
   return reached_us;
 }
 
+double hts_advance_take(hts_sim* sim, double until_s, uint8_t* data, double* done_s, size_t max,
+                        int64_t* counts) {
+  constexpr double kUsPerS = 1e6;
+  constexpr double kSPerUs = 1e-6;
+  const double reached_us = hts_advance(sim, until_s * kUsPerS);
+  size_t total = 0;
+  for (uint8_t p = 0; p < htetro::kPortCount; ++p) {
+    const int64_t got =
+        data == nullptr || done_s == nullptr ? 0 : hts_read_tx(sim, p, data + total, done_s + total, max - total);
+    for (int64_t i = 0; i < got; ++i) done_s[total + static_cast<size_t>(i)] *= kSPerUs;
+    if (counts != nullptr) counts[p] = got;
+    total += static_cast<size_t>(got);
+  }
+  return reached_us * kSPerUs;
+}
+
 uint32_t hts_tx_ready(const hts_sim* sim) {
   uint32_t mask = 0;
   for (uint8_t p = 0; p < htetro::kPortCount; ++p) {

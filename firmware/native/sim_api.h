@@ -58,6 +58,13 @@ int64_t hts_read_all(hts_sim* sim, uint8_t* data, double* done_us, uint8_t* port
 double hts_advance_read(hts_sim* sim, double until_us, uint8_t* data, double* done_us, uint8_t* ports,
                         size_t max, int64_t* count);
 
+/* The simulator's hot path in one call, times in seconds: hts_advance(until_s * 1e6), then every
+ * port's unread TX bytes in port order, counts[p] (3 entries) of them for port p, the finish time of
+ * each in done_s[] (the same doubles as hts_read_tx's done_us times 1e-6). Returns the time reached in
+ * seconds. When the three counts add up to max, more may be waiting: read them with hts_read_all. */
+double hts_advance_take(hts_sim* sim, double until_s, uint8_t* data, double* done_s, size_t max,
+                        int64_t* counts);
+
 /* Bit p set: port p has finished TX bytes not read yet (one call instead of three empty reads). */
 uint32_t hts_tx_ready(const hts_sim* sim);
 

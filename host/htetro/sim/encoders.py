@@ -12,17 +12,30 @@ the moment the request ends, quantised to ``hinge_encoder_resolution_deg``, in c
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from .config import PlantConfig
 
 
-def crc16_modbus(data: bytes | bytearray) -> int:
-    crc = 0xFFFF
-    for byte in data:
-        crc ^= byte
+def _modbus_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
         for _ in range(8):
             crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+        table.append(crc)
+    return tuple(table)
+
+
+_MODBUS = _modbus_table()
+
+
+def crc16_modbus(data: bytes | bytearray) -> int:
+    """CRC-16/MODBUS (reflected poly 0xA001, init 0xFFFF), table-driven: it runs for every frame."""
+    table = _MODBUS
+    crc = 0xFFFF
+    for byte in data:
+        crc = (crc >> 8) ^ table[(crc ^ byte) & 0xFF]
     return crc
 
 
@@ -60,18 +73,26 @@ class EncoderBusEmulator:
         return signed % cfg.encoder_counts_per_rev
 
     def feed(self, data: list[tuple[float, int]]) -> None:
-        for t, byte in data:
-            if self.baud_mismatch:
-                continue
+        """The firmware's bytes as (time the byte finished on the wire, byte) pairs."""
+        if data:
+            self.feed_bytes(bytes(b for _, b in data), [t for t, _ in data])
+
+    def feed_bytes(self, data: bytes, times: Sequence[float]) -> None:
+        """The firmware's bytes and the time each finished on the wire."""
+        if self.baud_mismatch:
+            return
+        buf = self._buf
+        char_s, frame_gap_s = self._char_s, self._frame_gap_s
+        for t, byte in zip(times, data, strict=True):
             # The byte's start bit came one character before its stop bit finished at t.
-            if self._buf and (t - self._char_s) - self._last_byte_s >= self._frame_gap_s:
+            if buf and (t - char_s) - self._last_byte_s >= frame_gap_s:
                 self.bad_frames += 1
-                self._buf.clear()
+                buf.clear()
             self._last_byte_s = t
-            self._buf.append(byte)
-            if len(self._buf) == self.REQUEST_BYTES:
-                frame = bytes(self._buf)
-                self._buf.clear()
+            buf.append(byte)
+            if len(buf) == self.REQUEST_BYTES:
+                frame = bytes(buf)
+                buf.clear()
                 self._answer(frame, t)
 
     def _answer(self, frame: bytes, t: float) -> None:

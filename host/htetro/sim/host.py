@@ -49,10 +49,10 @@ class SimHost:
         world.on_host_bytes = self._on_bytes
 
     # ---- receiving ----
-    def _on_bytes(self, items: list[tuple[float, int]]) -> None:
-        frames = self._decoder.feed(bytes(b for _, b in items))
+    def _on_bytes(self, data: bytes, times: list[float]) -> None:
+        frames = self._decoder.feed(data)
         self.log.decode_errors = self._decoder.errors
-        t = items[-1][0]
+        t = times[-1]
         for _seq, msg_id, payload in frames:
             try:
                 msg = p.decode_payload(msg_id, payload)

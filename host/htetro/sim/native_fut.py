@@ -11,6 +11,8 @@ from .fut import PORT_NAMES
 
 RESET_CAUSES = {"power_on": 0, "external": 1, "brown_out": 2, "watchdog": 3, "software": 4}
 _READ_CHUNK = 4096
+_PORTS = (0, 1, 2)
+_NOTHING: tuple[bytes, list[float]] = (b"", [])  # a port with no new bytes (never appended to)
 
 
 class NativeLibraryError(RuntimeError):
@@ -37,6 +39,9 @@ def load_library() -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
     if not hasattr(lib, "hts_create"):
         raise NativeLibraryError(f"{path} has no simulator API (hts_create): rebuild with `make native`")
+    if not hasattr(lib, "hts_advance_take"):
+        raise NativeLibraryError(f"{path} is older than this package (no hts_advance_take): rebuild with "
+                                 "`make native`")
     p = ctypes.c_void_p
     u8, u32, dbl, sz = ctypes.c_uint8, ctypes.c_uint32, ctypes.c_double, ctypes.c_size_t
     sigs: dict[str, tuple[type | None, list[type]]] = {
@@ -47,6 +52,8 @@ def load_library() -> ctypes.CDLL:
         "hts_read_tx": (ctypes.c_int64, [p, u8, ctypes.POINTER(u8), ctypes.POINTER(dbl), sz]),
         "hts_tx_ready": (u32, [p]),
         "hts_advance_read": (dbl, [p, dbl, ctypes.POINTER(u8), ctypes.POINTER(dbl), ctypes.POINTER(u8), sz,
+                                   ctypes.POINTER(ctypes.c_int64)]),
+        "hts_advance_take": (dbl, [p, dbl, ctypes.POINTER(u8), ctypes.POINTER(dbl), sz,
                                    ctypes.POINTER(ctypes.c_int64)]),
         "hts_read_all": (ctypes.c_int64,
                          [p, ctypes.POINTER(u8), ctypes.POINTER(dbl), ctypes.POINTER(u8), sz]),
@@ -87,6 +94,11 @@ class NativeFirmware:
         self._times = (ctypes.c_double * _READ_CHUNK)()
         self._ports = (ctypes.c_uint8 * _READ_CHUNK)()
         self._count = ctypes.c_int64(0)
+        self._counts = (ctypes.c_int64 * 3)()
+        self._data_view = memoryview(self._data)
+        self._advance_take = self._lib.hts_advance_take
+        self._write_rx = self._lib.hts_write_rx
+        self._baud = self._lib.hts_baud
         if eeprom is not None:
             self.set_eeprom(eeprom)
             self.reset("power_on")
@@ -140,6 +152,30 @@ class NativeFirmware:
                 out[k] += more
         return reached * 1e-6, out
 
+    def advance_take(self, until_s: float) -> tuple[float, list[tuple[bytes, list[float]]] | None]:
+        """advance() then every port's new bytes, as ``(data, finish times in s)`` per port, in one C call;
+        None instead of three empty parts when nothing came (an optional extra of this back end: the
+        twin's hot path, free of per-byte Python objects)."""
+        counts = self._counts
+        reached = self._advance_take(self._handle(), until_s, self._data, self._times, _READ_CHUNK, counts)
+        n0, n1, n2 = counts
+        n = n0 + n1 + n2
+        if n <= 0:
+            return reached, None
+        data = self._data_view[:n].tobytes()
+        times = self._times[:n]
+        if n1 == n:  # the usual case: only the Roboclaw bus spoke
+            out = [_NOTHING, (data, times), _NOTHING]
+        else:
+            a, b = n0, n0 + n1
+            out = [(data[:a], times[:a]) if n0 else _NOTHING, (data[a:b], times[a:b]) if n1 else _NOTHING,
+                   (data[b:], times[b:]) if n2 else _NOTHING]
+        if n == _READ_CHUNK:  # more waiting than one chunk holds
+            for k, more in enumerate(self.read_all()):
+                if more:
+                    out[k] = (out[k][0] + bytes(x for _, x in more), out[k][1] + [t for t, _ in more])
+        return reached, out
+
     def _split(self, n: int) -> list[list[tuple[float, int]]]:
         # hts_read_all stores the ports one after another: cut at the counts, no per-byte dispatch.
         data = ctypes.string_at(self._data, n)
@@ -159,18 +195,21 @@ class NativeFirmware:
         return int(self._lib.hts_tx_ready(self._handle()))
 
     def write(self, port: int, data: bytes, start_s: float) -> None:
-        _check_port(port)
+        if port not in _PORTS:
+            _check_port(port)
         if not data:
             return
-        rc = self._lib.hts_write_rx(self._handle(), port, bytes(data), len(data), start_s * 1e6)
+        rc = self._write_rx(self._handle(), port, data if type(data) is bytes else bytes(data), len(data),
+                            start_s * 1e6)
         if rc == -2:
             return  # the firmware has not enabled this UART: the bytes are lost, as on the board
         if rc != 0:
             raise RuntimeError(f"hts_write_rx failed ({rc})")
 
     def baud(self, port: int) -> int:
-        _check_port(port)
-        return int(self._lib.hts_baud(self._handle(), port))
+        if port not in _PORTS:
+            _check_port(port)
+        return int(self._baud(self._handle(), port))
 
     def rx_overruns(self, port: int) -> int:
         _check_port(port)

@@ -114,6 +114,31 @@ def _constraint_rows(cfg: PlantConfig, centres: list[tuple[float, float]], headi
     return rows
 
 
+def _constraint_flat(cfg: PlantConfig, centres: list[tuple[float, float]], headings: list[float],
+                     hinges: list[tuple[float, float]]) -> list[float]:
+    """_constraint_rows() row after row in one flat list, the four wheels of a block written out
+    (the same arithmetic, so the same numbers): the plant's hot path when the hinges move."""
+    L = cfg.wheel_dist_m
+    sides = cfg.hinge_sides
+    x1, y1 = centres[0]
+    out: list[float] = []
+    for i in range(4):
+        cx, cy = centres[i]
+        c, s = math.cos(headings[i]), math.sin(headings[i])
+        lc, ls = L * c, L * s
+        # (position, drive) of the wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X.
+        for wx, wy, ex, ey in ((cx - lc, cy - ls, -s, c), (cx - ls, cy + lc, c, s),
+                               (cx + lc, cy + ls, s, -c), (cx + ls, cy - lc, -c, -s)):
+            out += (ex, ey, (wx - x1) * ey - (wy - y1) * ex)
+            for j in range(3):
+                if j < i:
+                    hx, hy = hinges[j]
+                    out.append(sides[j] * ((wx - hx) * ey - (wy - hy) * ex))
+                else:
+                    out.append(0.0)
+    return out
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
@@ -160,9 +185,20 @@ class Plant:
         self._theta_lo = math.radians(cfg.theta_min_deg + cfg.hinge_limit_margin_deg)
         self._theta_hi = math.radians(cfg.theta_max_deg - cfg.hinge_limit_margin_deg)
         self._friction = np.diag([0.0, 0.0, 0.0, cfg.hinge_friction, cfg.hinge_friction, cfg.hinge_friction])
-        self.last_slip_m_s = 0.0  # rms residual of the last step, for reports
+        self._gain_of: np.ndarray | None = None
+        self._gain_r = self.gain
+        self._slip_fit: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (A, body rates, rim)
         self._solver: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._solver_theta = np.zeros(3)
+        self._solver_theta = (0.0, 0.0, 0.0)
+
+    @property
+    def last_slip_m_s(self) -> float:
+        """RMS slip of the wheels (m/s) in the last step's fit, for reports (0 before any motion)."""
+        if self._slip_fit is None:
+            return 0.0
+        a, qdot, rim = self._slip_fit
+        resid = a @ qdot - rim
+        return float(math.sqrt(float(resid @ resid) / 16.0))
 
     def chain(self) -> ChainPose:
         return chain_pose(self.cfg, self.pose, self.theta)
@@ -172,36 +208,43 @@ class Plant:
         self.theta = np.array(theta_rad, dtype=float)
         self._solver = None
 
-    def _body_solver(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(A, A^T A + F, K) in block 1's frame for the present hinge angles, K = (A^T A + F)^-1 A^T.
+    def _body_solver(self, th: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, A^T A + F, K) in block 1's frame for hinge angles ``th``, K = (A^T A + F)^-1 A^T.
 
         In block 1's frame the fit depends on the hinge angles only, so K is reused until a hinge has
         moved more than ``_RESOLVE_RAD``: a 0.1 deg stale K changes the rates by well under 0.1 %."""
-        th = self.theta
         cached = self._solver
-        if cached is not None and float(np.abs(th - self._solver_theta).max()) < _RESOLVE_RAD:
-            return cached
-        a = np.array(_constraint_rows(self.cfg, *_chain_lists(self.cfg, 0.0, 0.0, 0.0, th)))
+        if cached is not None:
+            s0, s1, s2 = self._solver_theta
+            r = _RESOLVE_RAD
+            if abs(th[0] - s0) < r and abs(th[1] - s1) < r and abs(th[2] - s2) < r:
+                return cached
+        a = np.fromiter(_constraint_flat(self.cfg, *_chain_lists(self.cfg, 0.0, 0.0, 0.0, th)), float,
+                        96).reshape(16, 6)
         ata = a.T @ a + self._friction
         k = np.linalg.solve(ata, a.T)
         self._solver = (a, ata, k)
-        self._solver_theta = th.copy()
+        self._solver_theta = (th[0], th[1], th[2])
         return self._solver
 
     def rates(self, rim_m_s: np.ndarray) -> np.ndarray:
         """(x_dot, y_dot, psi_dot, theta_dot[3]) that best fit the wheels' rim speeds (16, m/s)."""
-        a, ata, k = self._body_solver()
+        return np.array(self._rates(rim_m_s, self.theta.tolist()))
+
+    def _rates(self, rim_m_s: np.ndarray, th: list[float]) -> list[float]:
+        """rates() as plain floats, for hinge angles ``th`` (the plant's own, as a list)."""
+        a, ata, k = self._body_solver(th)
         qdot = k @ rim_m_s
         # A hinge at a stop pushed further: hold it and solve again (at most three times).
         lo, hi = self._theta_lo, self._theta_hi
-        at_stop = any(t <= lo or t >= hi for t in self.theta)
-        free = np.ones(6, dtype=bool)
+        at_stop = any(t <= lo or t >= hi for t in th)
+        free = np.ones(6, dtype=bool) if at_stop else None
         for _ in range(3 if at_stop else 0):
+            assert free is not None
             blocked = False
             for j in range(3):
-                t = self.theta[j]
-                if free[3 + j] and ((t <= self._theta_lo and qdot[3 + j] < 0.0)
-                                    or (t >= self._theta_hi and qdot[3 + j] > 0.0)):
+                t = th[j]
+                if free[3 + j] and ((t <= lo and qdot[3 + j] < 0.0) or (t >= hi and qdot[3 + j] > 0.0)):
                     free[3 + j] = False
                     blocked = True
             if not blocked:
@@ -210,28 +253,40 @@ class Plant:
             atb = a.T @ rim_m_s
             qdot = np.zeros(6)
             qdot[idx] = np.linalg.solve(ata[np.ix_(idx, idx)], atb[idx])
-        resid = a @ qdot - rim_m_s
-        self.last_slip_m_s = float(math.sqrt(float(resid @ resid) / 16.0))
+        self._slip_fit = (a, qdot, rim_m_s)  # the slip is worked out only when someone asks
         # Block 1's velocity from its own frame into the world.
-        c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
-        vx, vy = qdot[0], qdot[1]
-        qdot[0] = c * vx - s * vy
-        qdot[1] = s * vx + c * vy
-        return qdot
+        q = qdot.tolist()
+        psi = float(self.pose[2])
+        c, s = math.cos(psi), math.sin(psi)
+        vx, vy = q[0], q[1]
+        q[0] = c * vx - s * vy
+        q[1] = s * vx + c * vy
+        return q
 
     def step(self, wheel_rad_s: np.ndarray, dt: float) -> None:
         """Move the plant by ``dt`` with the motors turning at ``wheel_rad_s`` (16, block-major)."""
         cfg = self.cfg
-        rim = wheel_rad_s * (self.gain * cfg.wheel_radius_m)
+        if self._gain_of is not self.gain:  # gain * radius once per gain array, not once per step
+            self._gain_of = self.gain
+            self._gain_r = self.gain * cfg.wheel_radius_m
+        rim = wheel_rad_s * self._gain_r
         if cfg.wheel_slip_std > 0.0:
-            rim = rim * (1.0 - np.abs(self.rng.normal(0.0, cfg.wheel_slip_std, 16)))
+            grip = self.rng.normal(0.0, cfg.wheel_slip_std, 16)
+            np.abs(grip, out=grip)
+            np.subtract(1.0, grip, out=grip)
+            rim *= grip
         if not rim.any():
             return
-        qdot = self.rates(rim)
-        self.pose += qdot[:3] * dt
-        th = self.theta + qdot[3:] * dt
+        th = self.theta.tolist()
+        q = self._rates(rim, th)
+        pose = self.pose
+        x, y, psi = pose.tolist()
+        pose[0] = x + q[0] * dt
+        pose[1] = y + q[1] * dt
+        pose[2] = psi + q[2] * dt
         lo, hi = self._theta_min, self._theta_max
-        self.theta = np.array([lo if t < lo else hi if t > hi else t for t in th])
+        new = [t + r * dt for t, r in zip(th, q[3:], strict=True)]
+        self.theta = np.array([lo if t < lo else hi if t > hi else t for t in new])
 
 
 def rigid_motion(pose0: np.ndarray | tuple[float, float, float], v: float, phi: float, omega: float,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +43,8 @@ def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
         crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
     return crc
 
+
+_PACK_II = struct.Struct(">ii").pack
 
 # Write commands: data bytes between (addr, cmd) and the CRC.
 WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 28: 16, 29: 16}
@@ -85,44 +87,94 @@ class RoboclawBusEmulator:
         self.silent: set[int] = set()  # fault injection: addresses whose controller is unplugged
         self.baud_mismatch = False
         self._cmd = np.zeros((n, 2))
+        self._latency_s = cfg.roboclaw_reply_latency_s
+        self._alpha_dt = -1.0  # the step the first-order factor below was worked out for
+        self._alpha = 1.0
+        self._crc_head: dict[int, int] = {}  # CRC of (address, command), where every read reply starts
 
     # ---- bytes ----
     def feed(self, data: list[tuple[float, int]]) -> None:
-        if self.baud_mismatch:
+        """The firmware's bytes as (time the byte finished on the wire, byte) pairs."""
+        if data:
+            self.feed_bytes(bytes(b for _, b in data), [t for t, _ in data])
+
+    def feed_bytes(self, data: bytes, times: Sequence[float]) -> None:
+        """The firmware's bytes and the time each finished on the wire (non-decreasing)."""
+        if self.baud_mismatch or not data:
             return  # framing errors: nothing the controllers could decode
         buf = self._buf
-        first = self.cfg.roboclaw_first_address
-        count = len(self.controllers)
         gap = self.cfg.roboclaw_gap_discard_s
-        for t, byte in data:
+        if times[-1] - times[0] > gap or (buf and times[0] - self._last_byte_s > gap):
+            self._feed_each(data, times)  # a gap somewhere: byte by byte
+            return
+        # No gap that discards anything: a write packet's body is taken in one slice.
+        self._last_byte_s = times[-1]
+        n = len(data)
+        if not buf and n >= 2:  # the usual case: exactly one whole packet
+            first = self.cfg.roboclaw_first_address
+            addr, cmd = data[0], data[1]
+            if first <= addr < first + len(self.controllers) and addr not in self.silent:
+                if n == 2 and cmd in READ_COMMANDS:
+                    ctrl = self.controllers[addr - first]
+                    self._touch(ctrl, times[1])
+                    self._read(ctrl, cmd, times[1])
+                    return
+                if n == 4 + WRITE_DATA_BYTES.get(cmd, -9):
+                    self._write_packet(data, times[-1])
+                    return
+        i = 0
+        while i < n:
+            have = len(buf)
+            if have < 2:
+                self._header_byte(data[i], times[i])
+                i += 1
+                continue
+            end = min(n, i + self._need - have)
+            buf += data[i:end]
+            i = end
+            if len(buf) == self._need:
+                self._write_packet(bytes(buf), times[i - 1])
+                buf.clear()
+                self._need = 0
+
+    def _feed_each(self, data: bytes, times: Sequence[float]) -> None:
+        buf = self._buf
+        gap = self.cfg.roboclaw_gap_discard_s
+        for t, byte in zip(times, data, strict=True):
             if buf and t - self._last_byte_s > gap:
                 buf.clear()
                 self._need = 0
             self._last_byte_s = t
+            if len(buf) < 2:
+                self._header_byte(byte, t)
+                continue
             buf.append(byte)
-            n = len(buf)
-            if n == 1:
-                if not first <= byte < first + count or byte in self.silent:
-                    buf.clear()  # not a packet start for anyone (still) on this bus
-                continue
-            if n == 2:
-                if byte in READ_COMMANDS:
-                    ctrl = self.controllers[buf[0] - first]
-                    buf.clear()
-                    self._touch(ctrl, t)
-                    self._read(ctrl, byte, t)
-                    continue
-                data_len = WRITE_DATA_BYTES.get(byte)
-                if data_len is None:
-                    buf.clear()
-                    self.bad_packets += 1
-                    continue
-                self._need = 4 + data_len
-                continue
-            if n == self._need:
+            if len(buf) == self._need:
                 self._write_packet(bytes(buf), t)
                 buf.clear()
                 self._need = 0
+
+    def _header_byte(self, byte: int, t: float) -> None:
+        """The address or the command byte of a packet."""
+        buf = self._buf
+        first = self.cfg.roboclaw_first_address
+        if not buf:
+            if first <= byte < first + len(self.controllers) and byte not in self.silent:
+                buf.append(byte)  # anything else is not a packet start for anyone (still) on this bus
+            return
+        if byte in READ_COMMANDS:
+            ctrl = self.controllers[buf[0] - first]
+            buf.clear()
+            self._touch(ctrl, t)
+            self._read(ctrl, byte, t)
+            return
+        data_len = WRITE_DATA_BYTES.get(byte)
+        if data_len is None:
+            buf.clear()
+            self.bad_packets += 1
+            return
+        buf.append(byte)
+        self._need = 4 + data_len
 
     def _write_packet(self, packet: bytes, t: float) -> None:
         if crc16_xmodem(packet[:-2]) != (packet[-2] << 8 | packet[-1]):
@@ -131,7 +183,7 @@ class RoboclawBusEmulator:
         ctrl = self.controllers[packet[0] - self.cfg.roboclaw_first_address]
         self._touch(ctrl, t)
         self._write(ctrl, packet[1], packet[2:-2])
-        self.reply(b"\xff", t + self.cfg.roboclaw_reply_latency_s)
+        self.reply(b"\xff", t + self._latency_s)
 
     def _touch(self, ctrl: Controller, t: float) -> None:
         ctrl.last_packet_s = t
@@ -166,8 +218,7 @@ class RoboclawBusEmulator:
         m1, m2 = self.speed_qpps[i].tolist()
         speeds = [round(m1), round(m2)]
         if cmd == 79:  # the firmware's every-cycle read first
-            data = struct.pack(">ii", *speeds)
-            self._send_read(ctrl.address, cmd, data, t)
+            self._send_read(ctrl.address, cmd, _PACK_II(*speeds), t)
             return
         counts = [round(c) & 0xFFFFFFFF for c in self.counts[i].tolist()]
         if cmd in (16, 17):
@@ -194,8 +245,12 @@ class RoboclawBusEmulator:
         self._send_read(ctrl.address, cmd, data, t)
 
     def _send_read(self, address: int, cmd: int, data: bytes, t: float) -> None:
-        crc = crc16_xmodem(data, crc16_xmodem(bytes((address, cmd))))
-        self.reply(data + crc.to_bytes(2, "big"), t + self.cfg.roboclaw_reply_latency_s)
+        key = address << 8 | cmd
+        start = self._crc_head.get(key)
+        if start is None:
+            start = self._crc_head[key] = crc16_xmodem(bytes((address, cmd)))
+        crc = crc16_xmodem(data, start)
+        self.reply(data + crc.to_bytes(2, "big"), t + self._latency_s)
 
     # ---- motors ----
     def commanded_qpps(self) -> np.ndarray:
@@ -210,16 +265,29 @@ class RoboclawBusEmulator:
                 self._cmd[i] = 0.0
         if not self._cmd.any() and not self.speed_qpps.any():
             return  # standing still: nothing moves, no noise on a motor held at zero
+        # Sixteen motors: plain floats beat a score of tiny numpy calls (same arithmetic, same numbers).
+        if dt != self._alpha_dt:
+            tau = self.cfg.motor_time_constant_s
+            self._alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+            self._alpha_dt = dt
+        alpha = self._alpha
         top = self.top_qpps
-        target = np.minimum(np.maximum(self._cmd, -top), top)
-        tau = self.cfg.motor_time_constant_s
-        alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
         step_max = self.accel_qpps_s2 * dt
-        dv = np.minimum(np.maximum((target - self.speed_qpps) * alpha, -step_max), step_max)
-        new = self.speed_qpps + dv
-        if self.noise_qpps > 0.0:
-            noise = self.rng.normal(0.0, self.noise_qpps, new.shape)
-            new = np.where((target == 0.0) & (np.abs(new) < self.noise_qpps), 0.0, new + noise)
-        new = np.minimum(np.maximum(new, -top), top)
-        self.counts += (self.speed_qpps + new) * (0.5 * dt)
-        self.speed_qpps = new
+        noise_std = self.noise_qpps
+        shape = self.speed_qpps.shape
+        noise = self.rng.normal(0.0, noise_std, shape).ravel().tolist() if noise_std > 0.0 else None
+        speed = self.speed_qpps.ravel().tolist()
+        new = []
+        for k, cmd in enumerate(self._cmd.ravel().tolist()):
+            target = -top if cmd < -top else top if cmd > top else cmd
+            s = speed[k]
+            dv = (target - s) * alpha
+            v = s + (-step_max if dv < -step_max else step_max if dv > step_max else dv)
+            if noise is not None:
+                v = 0.0 if target == 0.0 and abs(v) < noise_std else v + noise[k]
+            new.append(-top if v < -top else top if v > top else v)
+        half_dt = 0.5 * dt
+        counts = self.counts.ravel().tolist()
+        self.counts = np.array([c + (s + v) * half_dt for c, s, v in zip(counts, speed, new, strict=True)]
+                               ).reshape(shape)
+        self.speed_qpps = np.array(new).reshape(shape)

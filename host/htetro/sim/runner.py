@@ -103,8 +103,11 @@ def _run(sc: Scenario, world: World, res: CaseResult) -> None:
     start_xy = world.plant.pose[:2].copy()
     drift = [0.0]
 
-    def track_drift() -> None:
-        d = float(np.hypot(*(world.plant.pose[:2] - start_xy)))
+    x0, y0 = start_xy.tolist()
+
+    def track_drift() -> None:  # every plant step: plain floats
+        x, y, _ = world.plant.pose.tolist()
+        d = math.hypot(x - x0, y - y0)
         if d > drift[0]:
             drift[0] = d
 

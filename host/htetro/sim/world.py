@@ -8,8 +8,9 @@ is a pure function of the plant file, the seed and the host's bytes with their t
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import IO
 
@@ -50,6 +51,11 @@ class Trace:
         return np.array([s.pose for s in self.samples]).reshape(-1, 3)
 
 
+def _split_items(items: list[tuple[float, int]]) -> tuple[bytes, list[float]]:
+    """(time, byte) pairs as the bytes and their times."""
+    return bytes(b for _, b in items), [t for t, _ in items]
+
+
 def make_firmware(avr: bool = False) -> FirmwareUnderTest:
     if avr:
         from .avr_fut import AvrFirmware  # type: ignore[import-not-found,unused-ignore]
@@ -69,9 +75,9 @@ class Capture:
         self.out = out
         self.out.write("# htetro bus capture: time_s port direction byte_hex\n")
 
-    def record(self, port: int, direction: str, items: list[tuple[float, int]]) -> None:
+    def record(self, port: int, direction: str, data: bytes, times: Sequence[float]) -> None:
         name = PORT_NAMES[port]
-        self.out.writelines(f"{t:.9f} {name} {direction} {b:02x}\n" for t, b in items)
+        self.out.writelines(f"{t:.9f} {name} {direction} {b:02x}\n" for t, b in zip(times, data, strict=True))
 
     def close(self) -> None:
         self.out.flush()
@@ -84,13 +90,14 @@ class World:
         self.rng = np.random.default_rng(self.cfg.seed)
         self.plant = Plant(self.cfg, self.rng)
         self.fut = fut if fut is not None else make_firmware(avr)
+        self._write = self.fut.write
         self.capture = Capture(capture) if capture is not None else None
-        self.roboclaws = RoboclawBusEmulator(self.cfg, self.rng,
-                                             lambda d, t: self._to_fw(ROBOCLAW_PORT, d, t))
+        self.roboclaws = RoboclawBusEmulator(self.cfg, self.rng, self._replier(ROBOCLAW_PORT))
         self.encoders = EncoderBusEmulator(self.cfg, lambda j: float(self.plant.theta[j]),
-                                           lambda d, t: self._to_fw(ENCODER_PORT, d, t))
+                                           self._replier(ENCODER_PORT))
         self.host_rx = bytearray()              # bytes the firmware sent on its USB port, not yet taken
-        self.on_host_bytes: Callable[[list[tuple[float, int]]], None] | None = None
+        # Called with the firmware's USB bytes and the time each finished on the wire.
+        self.on_host_bytes: Callable[[bytes, list[float]], None] | None = None
         self.trace = Trace(every=max(1, trace_every))
         self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
         self._dt = self.cfg.plant_step_s
@@ -102,7 +109,14 @@ class World:
         self._wheel_ch = np.array([abs(c) % 10 - 1 for c in codes])
         self._wheel_sign = np.array([1.0 if c > 0 else -1.0 for c in codes])
         self._qpps_to_rad_s = 2.0 * math.pi / self.cfg.wheel_counts_per_rev
-        # A back end may offer read_all() (every port in one call) for speed.
+        # One index into the flat (controller, channel) speeds and one factor: sign * qpps_to_rad_s is
+        # exact (the sign is +-1), so q * factor equals q * sign * qpps_to_rad_s to the bit.
+        self._wheel_flat = self._wheel_ctrl * 2 + self._wheel_ch
+        self._wheel_factor = self._wheel_sign * self._qpps_to_rad_s
+        # A back end may offer, for speed: advance_take() (advance and every port's bytes as
+        # (bytes, times) in one call), advance_read() (the same as (time, byte) lists), read_all().
+        self._advance_take: Callable[[float], tuple[float, list[tuple[bytes, list[float]]] | None]] | None = (
+            getattr(self.fut, "advance_take", None))
         self._read_all: Callable[[], list[list[tuple[float, int]]]] | None = getattr(
             self.fut, "read_all", None)
         self._tx_ready: Callable[[], int] | None = getattr(self.fut, "tx_ready", None)
@@ -128,6 +142,8 @@ class World:
     # ---- stepping ----
     def run_until(self, t_s: float, stop: Callable[[], bool] | None = None) -> float:
         """Run the whole world to t_s (or until ``stop()`` is true after a step of the firmware)."""
+        if self._advance_take is not None:
+            return self._run_take(t_s, stop)
         fut = self.fut
         now = fut.now_s()
         while now < t_s - 1e-12:
@@ -135,7 +151,7 @@ class World:
             before = now
             if self._advance_read is not None:
                 now, got = self._advance_read(min(t_s, next_plant))
-                news = self._deliver(*got) if got is not None else False
+                news = self._deliver([_split_items(items) for items in got]) if got is not None else False
             else:
                 now = fut.advance(min(t_s, next_plant))
                 news = self._service()
@@ -144,6 +160,29 @@ class World:
             if now >= next_plant - 1e-9:
                 self._plant_step(next_plant)
                 news = True
+            # Only the host's bytes or a plant step can change what a stop condition looks at.
+            if news and stop is not None and stop():
+                break
+        return now
+
+    def _run_take(self, t_s: float, stop: Callable[[], bool] | None) -> float:
+        """run_until() over a back end's advance_take(): the twin's hot loop, kept lean."""
+        take = self._advance_take
+        assert take is not None
+        deliver = self._deliver
+        dt = self._dt
+        now = self.fut.now_s()
+        end = t_s - 1e-12
+        while now < end:
+            next_plant = (self._step_index + 1) * dt
+            before = now
+            now, parts = take(t_s if t_s < next_plant else next_plant)
+            news = deliver(parts) if parts is not None else False
+            if now >= next_plant - 1e-9:
+                self._plant_step(next_plant)
+                news = True
+            elif now <= before:
+                break  # t_s is within the back end's clock resolution
             # Only the host's bytes or a plant step can change what a stop condition looks at.
             if news and stop is not None and stop():
                 break
@@ -158,43 +197,50 @@ class World:
             host, rc, enc = self._read_all()
         else:
             host, rc, enc = fut.read(HOST_PORT), fut.read(ROBOCLAW_PORT), fut.read(ENCODER_PORT)
-        return self._deliver(host, rc, enc)
+        return self._deliver([_split_items(host), _split_items(rc), _split_items(enc)])
 
-    def _deliver(self, host: list[tuple[float, int]], rc: list[tuple[float, int]],
-                 enc: list[tuple[float, int]]) -> bool:
+    def _deliver(self, parts: list[tuple[bytes, list[float]]]) -> bool:
+        """Hand each port's (bytes, finish times) to its peer; True when some came on the host port."""
+        (host, host_t), (rc, rc_t), (enc, enc_t) = parts
+        capture = self.capture
         if host:
-            self.host_rx.extend(b for _, b in host)
-            if self.capture:
-                self.capture.record(HOST_PORT, "fw>", host)
+            self.host_rx += host
+            if capture:
+                capture.record(HOST_PORT, "fw>", host, host_t)
             if self.on_host_bytes is not None:
-                self.on_host_bytes(host)
+                self.on_host_bytes(host, host_t)
         if rc:
-            if self.capture:
-                self.capture.record(ROBOCLAW_PORT, "fw>", rc)
-            self.roboclaws.feed(rc)
+            if capture:
+                capture.record(ROBOCLAW_PORT, "fw>", rc, rc_t)
+            self.roboclaws.feed_bytes(rc, rc_t)
         if enc:
-            if self.capture:
-                self.capture.record(ENCODER_PORT, "fw>", enc)
-            self.encoders.feed(enc)
+            if capture:
+                capture.record(ENCODER_PORT, "fw>", enc, enc_t)
+            self.encoders.feed_bytes(enc, enc_t)
         return bool(host)
 
+    def _replier(self, port: int) -> Callable[[bytes, float], None]:
+        """What an emulator calls to answer on ``port``: straight to the firmware unless captured."""
+        if self.capture is None:
+            return functools.partial(self._write, port)
+        return lambda d, t: self._to_fw(port, d, t)
+
     def _to_fw(self, port: int, data: bytes, start_s: float) -> None:
-        self.fut.write(port, data, start_s)
+        self._write(port, data, start_s)
         if self.capture:
             baud = self.fut.baud(port) or 1
             byte_s = 10.0 / baud
             t = max(start_s, self._line_free[port])
-            items = []
-            for b in data:
+            times = []
+            for _ in data:
                 t += byte_s
-                items.append((t, b))
+                times.append(t)
             self._line_free[port] = t
-            self.capture.record(port, ">fw", items)
+            self.capture.record(port, ">fw", bytes(data), times)
 
     def wheel_speeds_rad_s(self) -> np.ndarray:
         """Actual motor speeds per wheel (16, block-major, rad/s, model sign convention)."""
-        q = self.roboclaws.speed_qpps[self._wheel_ctrl, self._wheel_ch]
-        return q * self._wheel_sign * self._qpps_to_rad_s
+        return self.roboclaws.speed_qpps.take(self._wheel_flat) * self._wheel_factor
 
     def _check_bauds(self) -> None:
         # A peripheral at another baud rate than the firmware's UART sees only framing errors.
