@@ -98,12 +98,19 @@ class Server:
             finally:
                 done.set()
 
+        with contextlib.suppress(OSError):  # a serial line: small frames go out at once, not batched
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         t = threading.Thread(target=upstream, name="htetro-sim-upstream", daemon=True)
         t.start()
         try:
             while not done.is_set() and not self._stop.is_set():
-                data = self.port.read(4096) or self.port.read(1)
+                # Wait (up to the port's timeout) for the first byte only, then take all that came
+                # with it: asking for a full buffer would sit out the timeout on every reply.
+                data = self.port.read(1)
                 if data:
+                    waiting = self.port.in_waiting
+                    if waiting:
+                        data += self.port.read(waiting)
                     conn.sendall(data)
         except OSError:
             pass
