@@ -104,7 +104,7 @@ void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain*
   chain->sin_heading[0] = turn.s;
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     const Pose2& here = chain->pose[j];
-    const float side_y_m = static_cast<float>(geom.hinge_side[j]) * half_m;
+    const float side_y_m = with_side(geom.hinge_side[j], half_m);
     // Hinge j at p_j = (a/2, s a/2) in frame j, expressed in frame 1.
     const Vec2 p = rotate(turn, Vec2{half_m, side_y_m});
     const Vec2 hinge{here.x_m + p.x, here.y_m + p.y};
@@ -113,7 +113,7 @@ void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain*
     // Frame j+1 turns by s_j theta_j and has the hinge at q_j = (-a/2, s a/2).
     // The heading is summed (not wrapped) and its rotation computed afresh
     // rather than composed, so rounding does not build up along the chain.
-    const float heading_rad = here.heading_rad + static_cast<float>(geom.hinge_side[j]) * theta_rad[j];
+    const float heading_rad = here.heading_rad + with_side(geom.hinge_side[j], theta_rad[j]);
     turn = rotation_of(heading_rad);
     chain->cos_heading[j + 1] = turn.c;
     chain->sin_heading[j + 1] = turn.s;
@@ -274,7 +274,7 @@ Status reconfiguration_twists(const Geometry& geom, const ChainPoses& chain,
     // Block i (0-based) is carried by hinges 0..i-1; each turns it about its
     // present hinge point at s_j * rate_j. Block 0 gets no term: it stays still.
     for (uint8_t j = 0; j < i; ++j) {
-      const float w_rad_s = static_cast<float>(geom.hinge_side[j]) * theta_rate_rad_s[j];
+      const float w_rad_s = kin::with_side(geom.hinge_side[j], theta_rate_rad_s[j]);
       const Vec2 dv = cross_z(w_rad_s, c.x_m - chain.hinge_x_m[j], c.y_m - chain.hinge_y_m[j]);
       v.x += dv.x;
       v.y += dv.y;

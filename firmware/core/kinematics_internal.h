@@ -39,6 +39,10 @@ inline float sin_f(float x) { return static_cast<float>(sinf(x)); }
 inline float cos_f(float x) { return static_cast<float>(cosf(x)); }
 inline float abs_f(float x) { return static_cast<float>(fabsf(x)); }
 
+// side * x for a hinge side of +-1: a negation, bit for bit the product, where
+// the int-to-float conversion and the multiply are two library calls on the AVR.
+inline float with_side(int8_t side, float x) { return side < 0 ? -x : x; }
+
 bool is_finite(float x);
 bool sign_bit(float x);  // set for negative numbers and -0
 bool all_finite(const float* values, uint8_t count);
