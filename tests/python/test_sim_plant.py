@@ -129,3 +129,48 @@ def test_disturbances_are_seeded_and_make_an_open_loop_shape_drift():
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
     assert 0.01 < np.abs(a).max() < 20.0
+
+
+def test_wheel_map_code_0_is_a_free_rolling_wheel():
+    # As the firmware's wheel map: 0 = no motor drives that wheel. It rolls freely, so whatever
+    # "speed" is given for it, the other 15 wheels alone decide the motion.
+    free = IDEAL.replace(wheel_map=((0, 2, 11, 12), (21, 22, 31, 32), (41, 42, 51, 52), (61, 62, 71, 72)))
+    th = np.radians([40.0, 30.0, 70.0])
+    v, phi, w = 0.05, 0.4, 0.1
+    speeds = rigid_wheel_speeds(IDEAL, th, v, phi, w).ravel()
+    speeds[0] += 5.0  # nonsense on the undriven wheel
+    plant = Plant(free, np.random.default_rng(0))
+    plant.set_state((0.0, 0.0, 0.0), tuple(th))
+    run(plant, speeds, 1.0)
+    assert np.abs(plant.theta - th).max() < 1e-9
+    assert plant.pose == pytest.approx(rigid_motion((0.0, 0.0, 0.0), v, phi, w, 1.0), abs=1e-4)
+    assert plant.last_slip_m_s < 1e-9
+    # The same nonsense on a driven wheel fights the others: slip, and the chain bends.
+    driven = Plant(IDEAL, np.random.default_rng(0))
+    driven.set_state((0.0, 0.0, 0.0), tuple(th))
+    run(driven, speeds, 1.0)
+    assert driven.last_slip_m_s > 1e-3
+    assert np.abs(driven.theta - th).max() > 1e-3
+
+
+def test_wheel_map_needs_enough_driven_wheels():
+    only_two = [[1, 2, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]]
+    cfg = load_plant_config(wheel_map=only_two)  # a valid map...
+    with pytest.raises(ConfigError, match="cannot fix block 1's motion"):
+        Plant(cfg, np.random.default_rng(0))    # ...but a plant it cannot move
+    with pytest.raises(ConfigError, match=r"wheel_map\[0\]\[0\] = 3"):
+        load_plant_config(wheel_map=[[3, 2, 11, 12], [21, 22, 31, 32], [41, 42, 51, 52], [61, 62, 71, 72]])
+
+
+def test_world_gives_an_undriven_wheel_no_speed():
+    from htetro.sim.world import World
+
+    cfg = CFG.replace(wheel_map=((1, 2, 11, 12), (21, 0, 31, 32), (41, 42, 51, 52), (61, 62, 71, 72)))
+    world = World(cfg)
+    try:
+        world.roboclaws.speed_qpps[:] = 1000.0
+        speeds = world.wheel_speeds_rad_s()
+        assert speeds[5] == 0.0
+        assert np.count_nonzero(speeds) == 15
+    finally:
+        world.close()

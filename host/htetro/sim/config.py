@@ -133,10 +133,12 @@ def _validate(cfg: PlantConfig) -> None:
     seen: set[tuple[int, int]] = set()
     for b, row in enumerate(cfg.wheel_map):
         for w, code in enumerate(row):
-            mag = abs(code)
-            controller, channel = divmod(mag, 10)
-            if code == 0 or controller >= cfg.roboclaw_count or channel not in (1, 2):
-                raise ConfigError(f"wheel_map[{b}][{w}] = {code}: expected sign*(10*controller+channel)")
+            if code == 0:
+                continue  # not driven (as the firmware's wheel map): a free-rolling wheel
+            controller, channel = divmod(abs(code), 10)
+            if controller >= cfg.roboclaw_count or channel not in (1, 2):
+                raise ConfigError(f"wheel_map[{b}][{w}] = {code}: expected sign*(10*controller+channel), "
+                                  "or 0 for a wheel no motor drives")
             if (controller, channel) in seen:
                 raise ConfigError(f"wheel_map[{b}][{w}] = {code}: motor already used by another wheel")
             seen.add((controller, channel))

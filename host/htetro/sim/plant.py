@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import PlantConfig
+from .config import ConfigError, PlantConfig
 
 WHEEL_POS_UNIT = np.array([[-1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, -1.0]])  # times L
 WHEEL_DIR = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, -1.0], [-1.0, 0.0]])
@@ -185,6 +185,10 @@ class Plant:
         self._theta_lo = math.radians(cfg.theta_min_deg + cfg.hinge_limit_margin_deg)
         self._theta_hi = math.radians(cfg.theta_max_deg - cfg.hinge_limit_margin_deg)
         self._friction = np.diag([0.0, 0.0, 0.0, cfg.hinge_friction, cfg.hinge_friction, cfg.hinge_friction])
+        # Wheels no motor drives (wheel_map code 0) roll freely: their rows leave the fit.
+        self._driven = np.array([c != 0 for row in cfg.wheel_map for c in row])
+        self._n_driven = int(self._driven.sum())
+        self._check_driven()
         self._gain_of: np.ndarray | None = None
         self._gain_r = self.gain
         self._slip_fit: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (A, body rates, rim)
@@ -198,7 +202,24 @@ class Plant:
             return 0.0
         a, qdot, rim = self._slip_fit
         resid = a @ qdot - rim
-        return float(math.sqrt(float(resid @ resid) / 16.0))
+        return float(math.sqrt(float(resid @ resid) / self._n_driven))
+
+    def _check_driven(self) -> None:
+        if self._n_driven == 16:
+            return
+        a = self._fit_matrix(self.theta.tolist())
+        if np.linalg.matrix_rank(a[:, :3]) < 3:
+            rows = self.cfg.wheel_map
+            raise ConfigError(f"wheel_map {[list(r) for r in rows]}: the driven wheels cannot fix block 1's "
+                              f"motion (x, y and heading); drive at least three wheels that do")
+
+    def _fit_matrix(self, th: list[float]) -> np.ndarray:
+        """A (16, 6) in block 1's frame for hinge angles ``th``, with zero rows for undriven wheels."""
+        a = np.fromiter(_constraint_flat(self.cfg, *_chain_lists(self.cfg, 0.0, 0.0, 0.0, th)), float,
+                        96).reshape(16, 6)
+        if self._n_driven < 16:
+            a[~self._driven] = 0.0
+        return a
 
     def chain(self) -> ChainPose:
         return chain_pose(self.cfg, self.pose, self.theta)
@@ -219,8 +240,7 @@ class Plant:
             r = _RESOLVE_RAD
             if abs(th[0] - s0) < r and abs(th[1] - s1) < r and abs(th[2] - s2) < r:
                 return cached
-        a = np.fromiter(_constraint_flat(self.cfg, *_chain_lists(self.cfg, 0.0, 0.0, 0.0, th)), float,
-                        96).reshape(16, 6)
+        a = self._fit_matrix(th)
         ata = a.T @ a + self._friction
         k = np.linalg.solve(ata, a.T)
         self._solver = (a, ata, k)
@@ -275,6 +295,8 @@ class Plant:
             np.abs(grip, out=grip)
             np.subtract(1.0, grip, out=grip)
             rim *= grip
+        if self._n_driven < 16:
+            rim[~self._driven] = 0.0  # no motor: a speed given for that wheel means nothing
         if not rim.any():
             return
         th = self.theta.tolist()

@@ -113,6 +113,9 @@ class World:
         # exact (the sign is +-1), so q * factor equals q * sign * qpps_to_rad_s to the bit.
         self._wheel_flat = self._wheel_ctrl * 2 + self._wheel_ch
         self._wheel_factor = self._wheel_sign * self._qpps_to_rad_s
+        undriven = np.array([c == 0 for c in codes])  # wheel_map code 0: no motor, no speed
+        self._wheel_flat[undriven] = 0
+        self._wheel_factor[undriven] = 0.0
         # A back end may offer, for speed: advance_take() (advance and every port's bytes as
         # (bytes, times) in one call), advance_read() (the same as (time, byte) lists), read_all().
         self._advance_take: Callable[[float], tuple[float, list[tuple[bytes, list[float]]] | None]] | None = (
