@@ -1,5 +1,6 @@
-// The three CRC-16s on the robot's wires. All bitwise (no tables) to keep SRAM
-// and flash small; the longest frame is a few hundred bytes a cycle.
+// The three CRC-16s on the robot's wires. The 0x1021 CRCs (Roboclaw, host link) use a
+// 512-byte table in flash (about 4x faster than bitwise on the Mega, no SRAM); the Modbus
+// CRC covers a few dozen bytes a cycle and stays bitwise.
 #pragma once
 
 #include <stddef.h>

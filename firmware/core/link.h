@@ -63,7 +63,8 @@ class Link {
  private:
   enum class ReplyKind : uint8_t { kAck, kNack, kReexecute, kParamValue };
 
-  // Streams one frame into the TX ring: CRC over the raw bytes, COBS on the fly, no copy.
+  // Builds one frame in the TX ring: put() appends raw bytes, finish() runs the CRC and the
+  // COBS encoding over them once, in place (no second buffer).
   class FrameWriter : public proto::Sink {
    public:
     explicit FrameWriter(Link& link);
