@@ -13,8 +13,11 @@ prints JSON:
   answer latencies and the firmware's gaps included);
 - flash and static SRAM from the ELF; the stack high-water mark two ways: the paint the Arduino layer
   leaves at boot (bytes still untouched) and the lowest stack pointer the harness saw;
-- cycles of one kinematics evaluation (the core's ``locomotion_twists``, ``reconfiguration_twists``,
-  ``all_wheel_speeds``).
+- cycles of one kinematics evaluation (the core's ``chain_poses`` chain walk, ``locomotion_twists``,
+  ``reconfiguration_twists``, ``all_wheel_speeds``).
+
+The harness's profiler keeps every call however long the run, so the main-loop load and all
+per-function figures are exact over the whole measured span.
 
 Targets (issue 6): CPU at most 10 % of the period, jitter under 1 ms, at least 1 KB of stack never
 touched. Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--seconds 6]
@@ -50,6 +53,7 @@ PORTS = ("host", "roboclaw", "encoder")
 FUNCTIONS = {
     "control_cycle": "_ZN6htetro8Firmware13control_cycleEm",
     "poll": "_ZN6htetro8Firmware4pollEv",
+    "chain_poses": "_ZN6htetro11chain_poses",
     "locomotion_twists": "_ZN6htetro17locomotion_twists",
     "reconfiguration_twists": "_ZN6htetro22reconfiguration_twists",
     "all_wheel_speeds": "_ZN6htetro16all_wheel_speeds",
@@ -208,7 +212,8 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
                    "static_sram_share": round(fw.elf.static_sram_bytes / 8192, 4),
                    "stack": stack_figures(fw)},
         "kinematics": {name: stats_cycles([c for _, c in profiles[name]], freq)
-                       for name in ("locomotion_twists", "reconfiguration_twists", "all_wheel_speeds")},
+                       for name in ("chain_poses", "locomotion_twists", "reconfiguration_twists",
+                                    "all_wheel_speeds")},
         "watchdog_resets": fw.watchdog_resets(),
         "sim_speed_x_realtime": round(world.now_s() / (time.perf_counter() - wall0), 2),
     }

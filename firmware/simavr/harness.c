@@ -95,7 +95,10 @@ typedef struct profile_slot {
   uint64_t calls;
   uint64_t* starts;
   uint64_t* durations;
-  size_t count; /* stored, not taken yet */
+  size_t capacity; /* records the buffers hold; they grow, so no call is ever lost */
+  size_t head;     /* first record not taken yet */
+  size_t count;    /* records stored, taken ones included until the buffer is emptied */
+  int oom;         /* a record could not be stored (out of memory): take reports it */
 } profile_slot;
 
 struct htsa {
@@ -547,16 +550,17 @@ static avr_cycle_count_t wake_timer(avr_t* avr, avr_cycle_count_t when, void* pa
 
 static void profile_record(profile_slot* s, uint64_t start, uint64_t cycles) {
   s->calls++;
-  if (!s->starts) {
-    s->starts = malloc(HTSA_PROFILE_KEEP * sizeof *s->starts);
-    s->durations = malloc(HTSA_PROFILE_KEEP * sizeof *s->durations);
-    if (!s->starts || !s->durations) return;
-  }
-  if (s->count == HTSA_PROFILE_KEEP) { /* drop the oldest half */
-    size_t half = HTSA_PROFILE_KEEP / 2;
-    memmove(s->starts, s->starts + half, half * sizeof *s->starts);
-    memmove(s->durations, s->durations + half, half * sizeof *s->durations);
-    s->count = half;
+  if (s->count == s->capacity) { /* grow: a long run keeps every call, the bench needs them all */
+    size_t cap = s->capacity ? 2 * s->capacity : HTSA_PROFILE_INITIAL;
+    uint64_t* st = realloc(s->starts, cap * sizeof *st);
+    if (st) s->starts = st;
+    uint64_t* du = st ? realloc(s->durations, cap * sizeof *du) : NULL;
+    if (du) s->durations = du;
+    if (!st || !du) {
+      s->oom = 1;
+      return;
+    }
+    s->capacity = cap;
   }
   s->starts[s->count] = start;
   s->durations[s->count] = cycles;
@@ -755,14 +759,15 @@ int htsa_profile_add(htsa* h, uint32_t pc) {
 int64_t htsa_profile_take(htsa* h, int slot, uint64_t* start, uint64_t* cycles, size_t max) {
   if (slot < 0 || slot >= HTSA_PROFILE_SLOTS || !h->profiles[slot].used) return -1;
   profile_slot* s = &h->profiles[slot];
-  size_t n = s->count < max ? s->count : max;
+  if (s->oom) return -2;
+  size_t left = s->count - s->head;
+  size_t n = left < max ? left : max;
   if (n) {
-    memcpy(start, s->starts, n * sizeof *start);
-    memcpy(cycles, s->durations, n * sizeof *cycles);
-    memmove(s->starts, s->starts + n, (s->count - n) * sizeof *s->starts);
-    memmove(s->durations, s->durations + n, (s->count - n) * sizeof *s->durations);
-    s->count -= n;
+    memcpy(start, s->starts + s->head, n * sizeof *start);
+    memcpy(cycles, s->durations + s->head, n * sizeof *cycles);
+    s->head += n;
   }
+  if (s->head == s->count) s->head = s->count = 0; /* all taken: refill from the start */
   return (int64_t)n;
 }
 

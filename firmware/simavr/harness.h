@@ -117,10 +117,12 @@ int htsa_hang_main_loop(htsa* h, uint32_t loop_pc);
 /* Function profiler: counts the cycles of every call of the function starting at byte address
  * pc (interrupts taken inside included, recursion not supported). Returns a slot or -1 when all
  * HTSA_PROFILE_SLOTS are used. htsa_profile_take moves the completed calls since the last take
- * (start cycle, duration) out; returns the count (older calls are dropped when more than
- * HTSA_PROFILE_KEEP accumulate; htsa_profile_calls counts all). */
-#define HTSA_PROFILE_SLOTS 6
-#define HTSA_PROFILE_KEEP 65536
+ * (start cycle, duration) out, oldest first, up to max of them; returns the count, -1 for a bad
+ * slot, -2 when a record could not be stored (out of memory). No call is ever dropped: the
+ * record buffers grow as needed (16 bytes a call), so a run of any length is measured exactly.
+ * htsa_profile_calls counts all calls since the slot was added. */
+#define HTSA_PROFILE_SLOTS 8
+#define HTSA_PROFILE_INITIAL 65536
 int htsa_profile_add(htsa* h, uint32_t pc);
 int64_t htsa_profile_take(htsa* h, int slot, uint64_t* start, uint64_t* cycles, size_t max);
 uint64_t htsa_profile_calls(const htsa* h, int slot);

@@ -401,12 +401,16 @@ class AvrFirmware:
         return self.profile(sym.value)
 
     def profile_take(self, slot: int) -> list[tuple[int, int]]:
-        """Calls completed since the last take: (start cycle, cycles taken, interrupts included)."""
+        """Calls completed since the last take: (start cycle, cycles taken, interrupts included).
+
+        Every call is kept however long the run, so figures over the list are exact."""
         out: list[tuple[int, int]] = []
         starts = (ctypes.c_uint64 * _READ_CHUNK)()
         cycles = (ctypes.c_uint64 * _READ_CHUNK)()
         while True:
             n = int(self._lib.htsa_profile_take(self._handle(), slot, starts, cycles, _READ_CHUNK))
+            if n == -2:
+                raise MemoryError(f"profiler slot {slot} lost a record: out of memory")
             if n < 0:
                 raise ValueError(f"no profiler slot {slot}")
             out.extend(zip(starts[:n], cycles[:n], strict=True))
