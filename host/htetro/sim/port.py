@@ -22,6 +22,7 @@ from .fut import FirmwareUnderTest
 from .world import World
 
 _SLICE_S = 0.005  # simulated time the background thread runs between looks at the wall clock
+_NUDGE_S = 0.001  # wall time to wait before going on with a slice cut short after host bytes
 
 
 class SimSerialPort:
@@ -65,8 +66,14 @@ class SimSerialPort:
                     pending, self._tx = self._tx, []
                 for chunk in pending:
                     world.write_host(chunk)
-                target = world.now_s() + _SLICE_S
-                world.run_until(target)
+                # At most one slice ahead of the wall clock, also when a write ended the wait early.
+                now = world.now_s()
+                target = min(now + _SLICE_S, sim0 + (time.monotonic() - wall0) * self._speed + _SLICE_S)
+                cut_short = bool(pending) and target < now + _SLICE_S
+                if target > now:
+                    world.run_until(target)
+                else:
+                    target = now
                 got = world.take_host()
                 if got:
                     with self._cond:
@@ -74,7 +81,12 @@ class SimSerialPort:
                         self._cond.notify_all()
                 ahead = (target - sim0) / self._speed - (time.monotonic() - wall0)
                 if ahead > 0:
-                    time.sleep(ahead)
+                    # Bytes from the host end the wait early, so their answer need not sit out the
+                    # rest of the slice; a slice that the lead cut short right after such bytes goes
+                    # on as soon as the wall clock allows a little more, not a whole slice later.
+                    with self._cond:
+                        self._cond.wait_for(lambda: bool(self._tx) or not self.is_open,
+                                            timeout=min(ahead, _NUDGE_S) if cut_short else ahead)
                 elif not self._catch_up:
                     # Behind the wall clock (a slow machine): carry on from here rather than rush.
                     wall0, sim0 = time.monotonic(), target
@@ -129,6 +141,7 @@ class SimSerialPort:
         else:
             with self._cond:
                 self._tx.append(data)
+                self._cond.notify_all()
         return len(data)
 
     def flush(self) -> None:
