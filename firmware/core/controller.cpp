@@ -45,6 +45,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.handback_rad = fmaxf(p.get(kHandbackRad), c.settle_band_rad);
   c.simultaneous = p.get_bool(kSimultaneous);
   c.move_correct = p.get_bool(kMoveCorrect);
+  c.morph_moving = p.get_bool(kMorphMoving);
   c.path_step_rad = p.get(kPathStepRad);
   c.theta_min_rad = p.get(kThetaMinRad);
   c.theta_max_rad = p.get(kThetaMaxRad);
@@ -77,7 +78,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
 // ---------------------------------------------------------------- path check
 
 void PathCheck::start(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
-                      const ControllerConfig& config) {
+                      const ControllerConfig& config, bool straight) {
   float max_delta = 0.0f;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     start_[h] = start_rad[h];
@@ -90,11 +91,12 @@ void PathCheck::start(const float start_rad[kHingeCount], const float target_rad
   index_ = 0;
   leg_ = 0;
   checked_ = 0;
+  straight_ = straight;
   running_ = true;
 }
 
 bool PathCheck::next_sample(const ControllerConfig& config) {
-  if (config.simultaneous) {
+  if (straight_) {
     if (index_ >= count_) return false;
     ++index_;
     const float f = static_cast<float>(index_) / static_cast<float>(count_);
@@ -169,9 +171,15 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
   if (s != Status::kOk) return s;
   if (hit) return Status::kCollision;
 
+  // Morph on the move: the path is the straight line the morph's rates follow.
+  const bool morph = config_.morph_moving && state_ == RobotState::kLocomoting;
   PathCheck check;
-  check.start(theta_rad_, target_rad, config_);
+  check.start(theta_rad_, target_rad, config_, morph || config_.simultaneous);
   if (check.advance(config_, inline_samples) != Status::kOk) return Status::kCollision;
+  if (morph) {
+    stage_morph(check);
+    return Status::kOk;
+  }
 
   path_ = check;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
@@ -192,8 +200,12 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
   const Status allowed = command_allowed();
   if (allowed != Status::kOk) return allowed;
   if (v_m_s == 0.0f && omega_rad_s == 0.0f) {
+    // Stopped half-way through a morph, the target is dropped: reaching it later
+    // from where the hinges stopped would take a path nobody checked.
+    const bool mid_morph = morphing_;
     motion_active_ = false;
     if (state_ == RobotState::kLocomoting) enter(RobotState::kIdle);
+    if (mid_morph) drop_targets();
     return Status::kOk;
   }
   v_m_s_ = v_m_s;
@@ -248,12 +260,91 @@ Status Controller::clear() {
 
 bool Controller::background(uint16_t max_samples) {
   if (!path_.running()) return false;
-  if (path_.advance(config_, max_samples) != Status::kOk) {
-    push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kCollision));
+  const bool refused = path_.advance(config_, max_samples) != Status::kOk;
+  if (refused) push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kCollision));
+  if (morph_pending_) {
+    // A refused morph changes nothing: the robot keeps moving in its shape.
+    if (refused) {
+      morph_pending_ = false;
+    } else if (!path_.running()) {
+      begin_morph();
+    }
+    return path_.running();
+  }
+  if (refused) {
     drop_targets();
     if (state_ == RobotState::kReconfiguring) enter(RobotState::kIdle);
   }
   return path_.running();
+}
+
+// ---------------------------------------------------------------- morph while moving
+
+void Controller::stage_morph(const PathCheck& check) {
+  path_ = check;
+  morph_pending_ = true;
+  if (!path_.running()) begin_morph();  // checked whole inside the command
+}
+
+void Controller::begin_morph() {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    target_rad_[h] = path_.target_rad()[h];
+    morph_start_rad_[h] = path_.start_rad()[h];
+    settle_[h] = 0;
+  }
+  has_target_ = true;
+  morph_pending_ = false;
+  morphing_ = true;
+  reconfig_cycles_ = 0;
+  reset_pids();
+}
+
+void Controller::end_morph() {
+  morph_pending_ = false;
+  morphing_ = false;
+}
+
+// The morph's hand-back measure (in place of the error to the target, which is
+// large by intent): how far each hinge is from the nearest point of the checked
+// straight line start..target. Leaving that line by more than handback_rad
+// means the hinges are where no collision check looked. Returns the first such
+// hinge, kHingeCount when none.
+uint8_t Controller::off_path_hinge() const {
+  float delta_rad[kHingeCount];
+  float len2 = 0.0f;
+  float along = 0.0f;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    delta_rad[h] = target_rad_[h] - morph_start_rad_[h];
+    len2 += delta_rad[h] * delta_rad[h];
+    along += (theta_rad_[h] - morph_start_rad_[h]) * delta_rad[h];
+  }
+  // Fraction of the line covered, clamped to the segment; a zero-length line is
+  // its target (the plain error rule).
+  float f = len2 > 0.0f ? along / len2 : 1.0f;
+  f = f < 0.0f ? 0.0f : (f > 1.0f ? 1.0f : f);
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    const float on_line_rad = morph_start_rad_[h] + f * delta_rad[h];
+    if (absf(theta_rad_[h] - on_line_rad) > config_.handback_rad) return h;
+  }
+  return kHingeCount;
+}
+
+void Controller::morph_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
+  ++reconfig_cycles_;
+  if (all_settled()) {
+    push_event(ControllerEvent::kSettled, reconfig_cycles_);
+    end_morph();
+    reset_pids();
+    locomote(error_rad, out);
+    return;
+  }
+  const uint8_t off = off_path_hinge();
+  if (off < kHingeCount) {
+    hand_back(off, error_rad, out);
+    return;
+  }
+  Twist2 twists[kBlockCount];
+  if (locomotion_twists_now(error_rad, twists, true)) drive(twists, out);
 }
 
 bool Controller::pop_event(EventRecord& out) {
@@ -276,6 +367,7 @@ void Controller::push_event(ControllerEvent event, uint32_t detail) {
 void Controller::enter(RobotState next) {
   if (next == state_) return;
   state_ = next;
+  if (next != RobotState::kLocomoting) end_morph();
   reset_pids();
   reconfig_cycles_ = 0;
   active_hinge_ = kHingeCount;
@@ -390,19 +482,47 @@ bool Controller::reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all
   return walk_chain_now() && reconfiguration_twists(config_.geom, chain_, rate, twists) == Status::kOk;
 }
 
-bool Controller::locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount]) {
+bool Controller::locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount],
+                                       bool with_hinges) {
   if (!walk_chain_now() ||
       locomotion_twists(config_.geom, chain_, v1x_m_s_, v1y_m_s_, omega_rad_s_, twists) != Status::kOk) {
     return false;
   }
-  if (!config_.move_correct) {
+  if (!with_hinges) {
     for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;
     return true;
   }
-  // Past the paper: superpose the hinge corrections on the rigid-body motion.
+  // Past the paper: superpose the hinge rates (all hinges, straight line in
+  // angle space) on the rigid-body motion; drive() then scales all 16 wheels by
+  // one factor, which slows both parts alike and keeps the shape.
   Twist2 correction[kBlockCount];
   if (!reconfiguration_twists_now(correction, true, error_rad)) return false;
   return add_twists(twists, correction, twists) == Status::kOk;
+}
+
+void Controller::locomote(const float error_rad[kHingeCount], ControllerOutput& out) {
+  Twist2 twists[kBlockCount];
+  if (locomotion_twists_now(error_rad, twists, config_.move_correct)) drive(twists, out);
+}
+
+// LOCOMOTING -> RECONFIGURING (the selector's hand-back). A shape whose path is
+// still being checked is dropped (ShapeRefused(Busy)): the robot is no longer
+// where that check started. After a morph the way to the target starts off the
+// checked line, so it is checked again before anything moves.
+void Controller::hand_back(uint8_t hinge, const float error_rad[kHingeCount], ControllerOutput& out) {
+  const bool was_morphing = morphing_;
+  if (morph_pending_) {
+    path_.cancel();
+    push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kBusy));
+  }
+  enter(RobotState::kReconfiguring);
+  push_event(ControllerEvent::kHandBack, hinge + 1u);
+  if (was_morphing) {
+    path_.start(theta_rad_, target_rad_, config_, config_.simultaneous);
+    return;  // wheels at zero until the path is clear
+  }
+  Twist2 twists[kBlockCount];
+  if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
 }
 
 void Controller::zero(ControllerOutput& out) {
@@ -458,7 +578,7 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
         push_event(ControllerEvent::kSettled, reconfig_cycles_);
         if (motion_active_) {
           enter(RobotState::kLocomoting);
-          if (locomotion_twists_now(error_rad, twists)) drive(twists, out);
+          locomote(error_rad, out);
         } else {
           enter(RobotState::kIdle);
         }
@@ -467,15 +587,17 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
       if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
       return;
     case RobotState::kLocomoting:
+      if (morphing_) {
+        morph_cycle(error_rad, out);
+        return;
+      }
       for (uint8_t h = 0; h < kHingeCount; ++h) {
         if (absf(error_rad[h]) > config_.handback_rad) {
-          enter(RobotState::kReconfiguring);
-          push_event(ControllerEvent::kHandBack, h + 1u);
-          if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
+          hand_back(h, error_rad, out);
           return;
         }
       }
-      if (locomotion_twists_now(error_rad, twists)) drive(twists, out);
+      locomote(error_rad, out);
       return;
     case RobotState::kIdle:
     case RobotState::kFault:

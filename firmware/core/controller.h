@@ -2,6 +2,9 @@
 //   - reconfiguration handler: PID per hinge -> theta_dot* -> RKM -> BKM;
 //   - locomotion handler: block 1 twist -> LKM -> BKM (optionally plus the RKM
 //     hinge correction while moving, "reconfigure-while-moving");
+//   - morph while moving (morph_moving = 1, past the paper's main limitation): a
+//     shape set while LOCOMOTING is reached on the move, LKM at the measured
+//     shape + RKM of every hinge's PID rate (model.md, superposition);
 //   - controller selector and the robot's state machine (docs/state_machine.md);
 //   - all 16 wheel speeds scaled down together to the motor limit, then mapped to
 //     Roboclaw (controller, channel, sign) and converted to QPPS.
@@ -83,6 +86,7 @@ struct ControllerConfig {
   uint8_t order[kHingeCount] = {0, 1, 2};
   bool simultaneous = false;
   bool move_correct = false;
+  bool morph_moving = false;
   float path_step_rad = 0.035f;
   float theta_min_rad = 0.0f;
   float theta_max_rad = kPi;
@@ -100,18 +104,21 @@ struct ControllerConfig {
 bool make_controller_config(const Params& params, ControllerConfig& out);
 
 // Walks the path the controller will take from `start` to `target`, a few
-// samples at a time, looking for self-collision. Paper mode: hinge by hinge in
-// the configured order; simultaneous mode: a straight line in angle space.
+// samples at a time, looking for self-collision. `straight`: a straight line in
+// angle space (simultaneous mode, morph while moving); otherwise hinge by hinge
+// in the configured order (paper mode).
 class PathCheck {
  public:
   void start(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
-             const ControllerConfig& config);
+             const ControllerConfig& config, bool straight);
   // Check up to max_samples more samples. Returns kOk while running or when the
   // path is clear (see done()), kCollision when a sample collides.
   Status advance(const ControllerConfig& config, uint16_t max_samples);
   bool running() const { return running_; }
   void cancel() { running_ = false; }
   uint16_t samples_checked() const { return checked_; }
+  const float* start_rad() const { return start_; }
+  const float* target_rad() const { return target_; }
 
  private:
   bool next_sample(const ControllerConfig& config);  // false when the path is exhausted
@@ -122,6 +129,7 @@ class PathCheck {
   uint16_t count_ = 0;   // simultaneous: samples on the line
   uint8_t leg_ = 0;      // paper mode: position in the hinge order
   uint16_t checked_ = 0;
+  bool straight_ = false;
   bool running_ = false;
 };
 
@@ -139,6 +147,10 @@ class Controller {
   // (a collision found there is returned as kCollision and nothing changes), the
   // rest runs in background() and a collision found there ends in IDLE with a
   // kPathRefused event. Wheels stay at zero until the whole path is clear.
+  // With morph_moving, a shape set while LOCOMOTING keeps the robot moving in its
+  // present shape while the straight-line path is checked (same refusals; a
+  // collision found between cycles is a kPathRefused event and nothing changes),
+  // then morphs on the move and stays LOCOMOTING (docs/state_machine.md).
   Status set_shape(const float target_rad[kHingeCount], uint16_t inline_samples);
   // Block 1 twist. (0, any, 0) ends locomotion. Starts with reconfiguration if the
   // shape is not settled (the selector), holding the present shape when no
@@ -170,6 +182,10 @@ class Controller {
   float motion_vy_m_s() const { return motion_active_ ? v1y_m_s_ : 0.0f; }
   bool motion_pending() const { return motion_active_; }
   bool checking_path() const { return path_.running(); }
+  // Morph while moving: path of a shape set while LOCOMOTING being checked /
+  // hinges on their way to it.
+  bool morph_pending() const { return morph_pending_; }
+  bool morphing() const { return morphing_; }
   uint16_t path_samples_checked() const { return path_.samples_checked(); }
   // Hinge being moved in paper mode (0..2), kHingeCount when none / all.
   uint8_t active_hinge() const { return active_hinge_; }
@@ -194,7 +210,15 @@ class Controller {
                          bool all_hinges);
   bool reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all_hinges,
                                   const float error_rad[kHingeCount]);
-  bool locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount]);
+  bool locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount],
+                             bool with_hinges);
+  void locomote(const float error_rad[kHingeCount], ControllerOutput& out);
+  void hand_back(uint8_t hinge, const float error_rad[kHingeCount], ControllerOutput& out);
+  void stage_morph(const PathCheck& check);
+  void begin_morph();
+  void end_morph();
+  uint8_t off_path_hinge() const;
+  void morph_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
   void drive(const Twist2 twists[kBlockCount], ControllerOutput& out);
   bool walk_chain_now();
   void zero(ControllerOutput& out);
@@ -203,7 +227,7 @@ class Controller {
   RobotState state_ = RobotState::kBoot;
   uint32_t faults_ = 0;
   uint32_t live_faults_ = 0;
-  uint32_t reconfig_cycles_ = 0;  // cycles since the present reconfiguration began
+  uint32_t reconfig_cycles_ = 0;  // cycles since the present reconfiguration (or morph) began
   uint16_t boot_cycles_ = 0;
   bool booted_ = false;  // BOOT has ended in IDLE once
 
@@ -216,6 +240,13 @@ class Controller {
   uint8_t active_hinge_ = kHingeCount;
   Pid pid_[kHingeCount];
   PathCheck path_;
+  // Morph while moving: morph_pending_ while path_ checks the path of a shape set
+  // while LOCOMOTING (target_rad_ is still the old shape); morphing_ from a clear
+  // path until the new target settles. morph_start_rad_ is the start of the
+  // checked straight line, the reference of the morph's hand-back rule.
+  bool morph_pending_ = false;
+  bool morphing_ = false;
+  float morph_start_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
 
   bool motion_active_ = false;
   float v_m_s_ = 0.0f;

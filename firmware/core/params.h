@@ -95,6 +95,8 @@ constexpr float kPi = 3.14159265f;
   X(kHingeOrder, "hinge_order", kU16, kCheckOrder, 123, 123, 321, "digits")          \
   X(kSimultaneous, "simultaneous", kBool, kCheckNone, 0, 0, 1, "bool")               \
   X(kMoveCorrect, "move_correct", kBool, kCheckNone, 0, 0, 1, "bool")                \
+  /* 1: a shape set while moving morphs on the move (LKM + RKM); 0: stop, reconfigure */ \
+  X(kMorphMoving, "morph_moving", kBool, kCheckNone, 0, 0, 1, "bool")                \
   X(kPathStepRad, "path_step_rad", kFloat, kCheckNone, 0.035f, 0.005f, 0.2f, "rad")  \
   /* path samples checked inside the set-shape command, each ~2 ms of main loop on */ \
   /* the Mega (the rest run between cycles, clear of the tick; the target is always) */ \

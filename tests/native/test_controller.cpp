@@ -422,6 +422,17 @@ void reconfiguring(Rig& r) {
   REQUIRE(r.shape_deg(50, 45, 180) == Status::kOk);
   r.cycle(false);
 }
+// morph_moving = 1, moving in the rig's shape / and morphing to [60,30,150].
+void locomoting_morph(Rig& r) {
+  r.set(kMorphMoving, 1.0f);
+  locomoting(r);
+}
+void morphing(Rig& r) {
+  locomoting_morph(r);
+  REQUIRE(r.shape_deg(60, 30, 150) == Status::kOk);
+  r.cycle();
+  REQUIRE(r.ctl.morphing());
+}
 void faulted(Rig& r) {
   r.boot();
   r.in.hinge_jump_mask = 1;
@@ -457,6 +468,27 @@ TEST_CASE("controller: selector and state transitions (table)") {
        [](Rig& r) { return r.ctl.set_motion(0, 0, 0); }, Status::kOk, RobotState::kIdle},
       {"LOCOMOTING + new shape -> RECONFIGURING", locomoting,
        [](Rig& r) { return r.shape_deg(50, 45, 180); }, Status::kOk, RobotState::kReconfiguring},
+      {"morph_moving: LOCOMOTING + new shape stays LOCOMOTING (morphs)", locomoting_morph,
+       [](Rig& r) { return r.shape_deg(60, 30, 150); }, Status::kOk, RobotState::kLocomoting},
+      {"morph_moving: LOCOMOTING + colliding shape refused, keeps moving", locomoting_morph,
+       [](Rig& r) { return r.shape_deg(0, 180, 180); }, Status::kCollision, RobotState::kLocomoting},
+      {"morph_moving: IDLE + shape -> RECONFIGURING as ever", [](Rig& r) { r.set(kMorphMoving, 1.0f); r.boot(); },
+       [](Rig& r) { return r.shape_deg(50, 45, 180); }, Status::kOk, RobotState::kReconfiguring},
+      {"morphing, error to the new target past threshold stays", morphing, no_command, Status::kOk,
+       RobotState::kLocomoting},
+      {"morphing + motion stays LOCOMOTING", morphing, [](Rig& r) { return r.ctl.set_motion(0.03f, 0, 0); },
+       Status::kOk, RobotState::kLocomoting},
+      {"morphing + zero motion -> IDLE", morphing, [](Rig& r) { return r.ctl.set_motion(0, 0, 0); },
+       Status::kOk, RobotState::kIdle},
+      {"morphing + stop -> IDLE", morphing, [](Rig& r) { return r.ctl.stop(); }, Status::kOk,
+       RobotState::kIdle},
+      {"morphing + estop -> ESTOP", morphing, [](Rig& r) { return r.ctl.estop(); }, Status::kOk,
+       RobotState::kEstop},
+      {"morphing + Roboclaw lost -> FAULT", morphing,
+       [](Rig& r) { r.in.roboclaw_missing_mask = 1; return Status::kOk; }, Status::kOk, RobotState::kFault},
+      {"morphing, off the checked line past threshold hands back", morphing,
+       [](Rig& r) { r.in.theta_rad[1] += 8.0f * kDeg; return Status::kOk; }, Status::kOk,
+       RobotState::kReconfiguring},
       {"LOCOMOTING + stop -> IDLE", locomoting, [](Rig& r) { return r.ctl.stop(); }, Status::kOk,
        RobotState::kIdle},
       {"LOCOMOTING + Roboclaw lost -> FAULT", locomoting,
