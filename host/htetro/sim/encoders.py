@@ -39,6 +39,9 @@ def crc16_modbus(data: bytes | bytearray) -> int:
     return crc
 
 
+_GAP_MARGIN_S = 1e-8  # far above the ns rounding of wire times, far below any frame gap
+
+
 def with_crc(frame: bytes) -> bytes:
     return frame + crc16_modbus(frame).to_bytes(2, "little")
 
@@ -83,6 +86,15 @@ class EncoderBusEmulator:
             return
         buf = self._buf
         char_s, frame_gap_s = self._char_s, self._frame_gap_s
+        n = len(data)
+        if not buf and n == self.REQUEST_BYTES and n > 1:
+            # The usual case, one whole request back to back. Bytes on a line are at least a character
+            # apart (to the ns), so a span this short leaves no room for a frame gap between two.
+            t = times[-1]
+            if t - times[0] < (n - 1) * char_s + frame_gap_s - _GAP_MARGIN_S:
+                self._last_byte_s = t
+                self._answer(data, t)
+                return
         for t, byte in zip(times, data, strict=True):
             # The byte's start bit came one character before its stop bit finished at t.
             if buf and (t - char_s) - self._last_byte_s >= frame_gap_s:

@@ -157,7 +157,8 @@ class NativeFirmware:
         None instead of three empty parts when nothing came (an optional extra of this back end: the
         twin's hot path, free of per-byte Python objects)."""
         counts = self._counts
-        reached = self._advance_take(self._handle(), until_s, self._data, self._times, _READ_CHUNK, counts)
+        reached = self._advance_take(self._h or self._handle(), until_s, self._data, self._times, _READ_CHUNK,
+                                     counts)
         n0, n1, n2 = counts
         n = n0 + n1 + n2
         if n <= 0:
@@ -199,8 +200,8 @@ class NativeFirmware:
             _check_port(port)
         if not data:
             return
-        rc = self._write_rx(self._handle(), port, data if type(data) is bytes else bytes(data), len(data),
-                            start_s * 1e6)
+        rc = self._write_rx(self._h or self._handle(), port, data if type(data) is bytes else bytes(data),
+                            len(data), start_s * 1e6)
         if rc == -2:
             return  # the firmware has not enabled this UART: the bytes are lost, as on the board
         if rc != 0:

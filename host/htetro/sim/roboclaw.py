@@ -13,6 +13,7 @@ beyond the motor's top speed; the encoder counts integrate the speed. With a ser
 
 from __future__ import annotations
 
+import binascii
 import math
 import struct
 from collections.abc import Callable, Sequence
@@ -23,25 +24,12 @@ import numpy as np
 from .config import PlantConfig
 
 
-def _xmodem_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-        table.append(crc)
-    return tuple(table)
-
-
-_XMODEM = _xmodem_table()
-
-
 def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
-    """CRC-16/XMODEM (poly 0x1021, init 0, not reflected), table-driven: it runs for every packet."""
-    table = _XMODEM
-    for byte in data:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    """CRC-16/XMODEM (poly 0x1021, init 0, not reflected; ``crc`` carries on from earlier bytes).
+
+    That is the standard library's CRC-CCITT (binascii.crc_hqx) started at 0: C speed for a CRC
+    that runs on every packet."""
+    return binascii.crc_hqx(data, crc)
 
 
 _PACK_II = struct.Struct(">ii").pack
