@@ -39,6 +39,16 @@ void HingeEncoderBus::begin(BytePort& port, const EncoderProtocol& protocol, con
     failed_cycles_[i] = config_.stale_after_cycles;
     faults_[i] = kHingeFaultStale;
   }
+  gap_us_ = protocol.inter_frame_gap_us(config_.baud);
+  uint8_t request[EncoderProtocol::kMaxFrame];
+  set_request_length(protocol.build_request(config_.address[0], request));
+}
+
+void HingeEncoderBus::set_request_length(uint8_t len) {
+  request_len_ = len;
+  request_wire_us_ = wire_time_us(len, config_.baud);
+  request_wait_us_ = wire_time_us(static_cast<uint32_t>(len + protocol_->max_reply_length()), config_.baud) +
+                     config_.reply_timeout_us;
 }
 
 void HingeEncoderBus::start_cycle(uint32_t now_us) {
@@ -59,15 +69,14 @@ bool HingeEncoderBus::cycle_done() const {
   return state_ == State::kIdle && hinge_ >= kHingeCount && !pending_cycle_;
 }
 
-void HingeEncoderBus::poll(uint32_t now_us) {
+void HingeEncoderBus::poll_step(uint32_t now_us) {
   if (port_ == nullptr) return;
   if (state_ == State::kAwaitReply) {
     receive(now_us);
     if (state_ == State::kAwaitReply) return;
   }
   if (hinge_ >= kHingeCount) return;
-  const uint32_t gap_us = protocol_->inter_frame_gap_us(config_.baud);
-  if (!time_reached(now_us, last_activity_us_ + gap_us)) return;
+  if (!time_reached(now_us, last_activity_us_ + gap_us_)) return;
   // Bytes that arrived since the last frame are stale; the line was not silent, so
   // the silence starts again.
   if (flush_rx()) {
@@ -96,11 +105,10 @@ void HingeEncoderBus::send(uint32_t now_us) {
   ++stats_.transactions;
   stats_.bytes_tx += len;
   frame_len_ = 0;
-  const uint32_t wire_us =
-      wire_time_us(static_cast<uint32_t>(len + protocol_->max_reply_length()), config_.baud);
-  reply_wait_us_ = wire_us + config_.reply_timeout_us;
+  if (len != request_len_) set_request_length(len);
+  reply_wait_us_ = request_wait_us_;
   deadline_armed_ = false;
-  last_activity_us_ = now_us + wire_time_us(len, config_.baud);  // end of our frame
+  last_activity_us_ = now_us + request_wire_us_;  // end of our frame
   state_ = State::kAwaitReply;
 }
 

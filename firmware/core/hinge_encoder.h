@@ -15,6 +15,7 @@
 
 #include "bus_stats.h"
 #include "hal.h"
+#include "timeout.h"
 
 namespace htetro {
 
@@ -90,7 +91,13 @@ class HingeEncoderBus {
   // Read the three hinges once more. If the previous cycle is unfinished, its remaining
   // reads are dropped (the one on the wire ends first) and counted as an overrun.
   void start_cycle(uint32_t now_us);
-  void poll(uint32_t now_us);
+  // Inline: a pass with nothing to do (cycle done, inter-frame silence still running,
+  // or a reply still on its way) costs a few compares, not a call that saves a dozen
+  // registers.
+  void poll(uint32_t now_us) {
+    if (nothing_due(now_us)) return;
+    poll_step(now_us);
+  }
   bool cycle_done() const;
 
   bool valid(uint8_t hinge) const;          // has a good, non-stale reading
@@ -108,6 +115,15 @@ class HingeEncoderBus {
 
  private:
   enum class State : uint8_t { kIdle, kAwaitReply };
+  // What poll_step() would do nothing about at now_us.
+  bool nothing_due(uint32_t now_us) const {
+    if (state_ == State::kIdle) {
+      return hinge_ >= kHingeCount || !time_reached(now_us, last_activity_us_ + gap_us_);
+    }
+    return deadline_armed_ && !time_reached(now_us, deadline_us_) && port_->available() == 0;
+  }
+  void poll_step(uint32_t now_us);
+  void set_request_length(uint8_t len);
   bool flush_rx();  // true if any byte was waiting
   void send(uint32_t now_us);
   void receive(uint32_t now_us);
@@ -129,6 +145,12 @@ class HingeEncoderBus {
   uint32_t reply_wait_us_ = 0;   // request + reply wire time + reply timeout
   bool deadline_armed_ = false;   // deadline_us_ is set (first poll after the request)
   uint32_t last_activity_us_ = 0;  // last byte seen or sent: the silence counts from here
+  // Worked out at begin() (again only if a request's length changes) so that no pass
+  // divides by the baud rate; the protocol's gap and reply length are fixed by then.
+  uint32_t gap_us_ = 0;            // protocol's inter-frame silence at config.baud
+  uint8_t request_len_ = 0;        // request length the two times below are for
+  uint32_t request_wire_us_ = 0;   // wire time of that request
+  uint32_t request_wait_us_ = 0;   // request + longest reply wire time + reply timeout
   uint8_t frame_[EncoderProtocol::kMaxFrame] = {};
   uint8_t frame_len_ = 0;
 

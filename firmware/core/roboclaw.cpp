@@ -59,6 +59,13 @@ void RoboclawBus::begin(BytePort& port, const RoboclawConfig& config) {
   retry_pending_ = false;
   probe_finished_ = false;
   in_probe_ = false;
+  for (uint8_t i = 0; i < kOpCount; ++i) {
+    const Op op = static_cast<Op>(i);
+    const uint32_t wire_us =
+        wire_time_us(static_cast<uint32_t>(request_length(op) + reply_max(op)), config_.baud);
+    exchange_us_[i] = wire_us + config_.turnaround_us;
+    wait_us_[i] = wire_us + config_.reply_timeout_us;
+  }
 }
 
 void RoboclawBus::queue(uint8_t controller, Op op) {
@@ -148,18 +155,12 @@ uint8_t RoboclawBus::request_length(Op op) {
   }
 }
 
-// Bus time of one exchange of `op`, for the budget: both frames plus the latency.
-uint32_t RoboclawBus::exchange_us(Op op) const {
-  return wire_time_us(static_cast<uint32_t>(request_length(op) + reply_max(op)), config_.baud) +
-         config_.turnaround_us;
-}
-
 bool RoboclawBus::fits_budget(uint32_t now_us, Op op) const {
   const uint32_t start_us = (quiet_ && !time_reached(now_us, quiet_until_us_)) ? quiet_until_us_ : now_us;
   return time_reached(cycle_end_us_, start_us + exchange_us(op));
 }
 
-void RoboclawBus::poll(uint32_t now_us) {
+void RoboclawBus::poll_step(uint32_t now_us) {
   if (port_ == nullptr) return;
   if (state_ == State::kAwaitReply) {
     receive(now_us);
@@ -247,8 +248,7 @@ void RoboclawBus::send() {
   reply_len_ = 0;
   version_nul_seen_ = false;
   reply_crc_ = crc16_xmodem(request, kLenRead);  // reads: CRC starts over addr, cmd
-  reply_wait_us_ = wire_time_us(static_cast<uint32_t>(len + reply_max(current_.op)), config_.baud) +
-                   config_.reply_timeout_us;
+  reply_wait_us_ = wait_us_[static_cast<uint8_t>(current_.op)];  // len is request_length(op)
   deadline_armed_ = false;
   state_ = State::kAwaitReply;
 }

@@ -19,6 +19,7 @@
 
 #include "bus_stats.h"
 #include "hal.h"
+#include "timeout.h"
 
 namespace htetro {
 
@@ -71,8 +72,13 @@ class RoboclawBus {
   // first). Returns false (and does nothing) while the probe is still running.
   bool start_cycle(uint32_t now_us);
 
-  // Advance the state machine; call every main-loop pass.
-  void poll(uint32_t now_us);
+  // Advance the state machine; call every main-loop pass. Inline: a pass with nothing
+  // to do (bus idle and no job left, or a reply still on its way) costs a few compares,
+  // not a call that saves a dozen registers.
+  void poll(uint32_t now_us) {
+    if (idle_with_nothing_due() || awaiting_quietly(now_us)) return;
+    poll_step(now_us);
+  }
 
   bool cycle_done() const;  // probe or cycle finished, bus idle
   bool probe_done() const { return probe_finished_; }
@@ -106,10 +112,23 @@ class RoboclawBus {
   static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax;
   static constexpr uint8_t kMaxRequest = 12;
 
+  static constexpr uint8_t kOpCount = 4;
+
+  // What poll_step() would do nothing about: no exchange, gap, retry, job or probe end.
+  bool idle_with_nothing_due() const {
+    return state_ == State::kIdle && !quiet_ && !retry_pending_ && job_index_ >= job_count_ &&
+           !in_probe_;
+  }
+  // A reply is awaited, its timer runs, no byte has come and the deadline is ahead.
+  bool awaiting_quietly(uint32_t now_us) const {
+    return state_ == State::kAwaitReply && deadline_armed_ &&
+           !time_reached(now_us, deadline_us_) && port_->available() == 0;
+  }
+  void poll_step(uint32_t now_us);
   void queue(uint8_t controller, Op op);
   bool take_next_job(uint32_t now_us);
   bool fits_budget(uint32_t now_us, Op op) const;
-  uint32_t exchange_us(Op op) const;
+  uint32_t exchange_us(Op op) const { return exchange_us_[static_cast<uint8_t>(op)]; }
   static uint8_t request_length(Op op);
   uint8_t reply_max(Op op) const;
   uint8_t build_request(uint8_t* out) const;
@@ -139,6 +158,9 @@ class RoboclawBus {
   uint32_t cycle_end_us_ = 0;     // start_cycle time + budget
   uint32_t deadline_us_ = 0;      // reply deadline
   uint32_t reply_wait_us_ = 0;   // request + reply wire time + reply timeout
+  // Per Op, worked out at begin() so that no pass divides by the baud rate:
+  uint32_t exchange_us_[kOpCount] = {};    // both frames' wire time + turnaround (budget)
+  uint32_t wait_us_[kOpCount] = {};        // both frames' wire time + reply timeout
   bool deadline_armed_ = false;   // deadline_us_ is set (first poll after the request)
   uint32_t quiet_until_us_ = 0;   // no request before this (post-error gap)
   bool quiet_ = false;

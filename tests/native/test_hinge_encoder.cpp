@@ -338,3 +338,36 @@ TEST_CASE("a request sent with a stale `now` is not timed out before its reply c
   CHECK(rig.bus.stats().timeouts == 0);
   CHECK(rig.bus.raw_counts(0) == 12);
 }
+
+TEST_CASE("at 9600 baud the reply deadline and the 3.5-character gap hold to the microsecond") {
+  // Wire times and the gap are worked out at begin(); these are their exact values:
+  // 8 + 7 bytes = ceil(150e6 / 9600) us, the gap (3.5 chars) 3646 us.
+  Rig rig;
+  rig.port.begin(9600);
+  rig.config.baud = 9600;
+  rig.encoders.units[0].fault = Fault::kSilent;
+  rig.begin();
+  rig.bus.start_cycle(rig.clock.now_us);
+  const uint32_t t0 = rig.clock.now_us;
+  rig.bus.poll(t0);  // hinge 1's request goes out
+  REQUIRE(rig.port.log().size() == 1);
+  rig.bus.poll(t0);  // the reply timer starts
+  const uint32_t wait_us = (150u * 1000000u + 9599u) / 9600u + rig.config.reply_timeout_us;
+  rig.clock.now_us = t0 + wait_us - 1;
+  rig.bus.poll(rig.clock.now_us);
+  CHECK(rig.bus.stats().timeouts == 0);
+  // Noise on the line just before the deadline restarts the silence.
+  rig.port.inject_now(Bytes{0x00});
+  rig.clock.advance(rig.port.byte_time_us());
+  const uint32_t noise_seen = rig.clock.now_us;
+  rig.bus.poll(noise_seen);  // the byte is taken into the frame, then the deadline passes
+  CHECK(rig.bus.stats().timeouts == 1);
+  CHECK(rig.port.log().size() == 1);
+  rig.clock.now_us = noise_seen + 3646 - 1;
+  rig.bus.poll(rig.clock.now_us);
+  CHECK(rig.port.log().size() == 1);
+  rig.clock.now_us = noise_seen + 3646;
+  rig.bus.poll(rig.clock.now_us);
+  CHECK(rig.port.log().size() == 2);  // hinge 2's request
+  CHECK(rig.port.log()[1].bytes[0] == 2);
+}

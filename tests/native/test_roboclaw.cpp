@@ -432,3 +432,53 @@ TEST_CASE("a request sent with a stale `now` is not timed out before its reply c
   CHECK(rig.driver.stats().timeouts == 0);
   CHECK(rig.driver.measured_qpps(0, 0) == 123);
 }
+
+TEST_CASE("a reply deadline is the exact wire time of both frames plus reply_timeout, after any begin()") {
+  // The wire times are worked out once at begin(); a later begin() at another baud must
+  // use the new rate. Version read: 2 request + 50 reply bytes, 10 bits each, rounded up.
+  for (const uint32_t baud : {9600u, 38400u, 115200u}) {
+    CAPTURE(baud);
+    Rig rig(1, baud);
+    rig.bus.units[0].present = false;
+    rig.config.baud = 9600u + 115200u - baud;  // some other rate first
+    rig.begin();
+    rig.config.baud = baud;
+    rig.begin();
+    rig.driver.start_probe(rig.clock.now_us);
+    const uint32_t t0 = rig.clock.now_us;
+    rig.driver.poll(t0);  // the request goes out
+    REQUIRE(rig.port.log().size() == 1);
+    rig.driver.poll(t0);  // the reply timer starts
+    const uint32_t wait_us = (52u * 10u * 1000000u + baud - 1u) / baud + rig.config.reply_timeout_us;
+    rig.clock.now_us = t0 + wait_us - 1;
+    rig.driver.poll(rig.clock.now_us);
+    CHECK(rig.driver.stats().timeouts == 0);
+    rig.clock.now_us = t0 + wait_us;
+    rig.driver.poll(rig.clock.now_us);
+    CHECK(rig.driver.stats().timeouts == 1);
+    // The retry waits out the gap to the microsecond, then goes out.
+    rig.clock.now_us = t0 + wait_us + rig.config.retry_gap_us - 1;
+    rig.driver.poll(rig.clock.now_us);
+    CHECK(rig.port.log().size() == 1);
+    rig.clock.now_us = t0 + wait_us + rig.config.retry_gap_us;
+    rig.driver.poll(rig.clock.now_us);
+    CHECK(rig.port.log().size() == 2);
+  }
+}
+
+TEST_CASE("passes with nothing due change nothing: an idle bus sends nothing until the next cycle") {
+  Rig rig(2);
+  rig.probe();
+  REQUIRE(rig.cycle());
+  const size_t sent = rig.port.log().size();
+  const uint32_t transactions = rig.driver.stats().transactions;
+  for (int i = 0; i < 1000; ++i) {
+    rig.clock.advance(100);
+    rig.driver.poll(rig.clock.now_us);
+  }
+  CHECK(rig.port.log().size() == sent);
+  CHECK(rig.driver.stats().transactions == transactions);
+  CHECK(rig.driver.cycle_done());
+  REQUIRE(rig.cycle());
+  CHECK(rig.port.log().size() == sent + 4);  // speeds and a read for each of the two
+}
