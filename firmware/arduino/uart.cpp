@@ -6,12 +6,6 @@
 namespace htetro {
 namespace avr {
 
-namespace {
-// UCSRnA flags are cleared by writing 1 (TXC) or must be written 0 (FE, DOR, UPE);
-// only U2X and MPCM are settings worth keeping in a read-modify-write.
-constexpr uint8_t kUcsraKeep = _BV(U2X0) | _BV(MPCM0);
-}  // namespace
-
 void Uart::begin(uint32_t baud) {
   if (baud == 0) return;
   // U2X: UBRR = F_CPU / (8 baud) - 1, rounded to the nearest divisor.
@@ -79,34 +73,6 @@ uint32_t Uart::framing_errors() const {
   uint32_t n;
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { n = framing_errors_; }
   return n;
-}
-
-void Uart::on_rx_complete() {
-  // The status flags belong to the byte in UDR: read them first.
-  const uint8_t status = *regs_.ucsra;
-  const uint8_t byte = *regs_.udr;
-  if (status & _BV(DOR0)) ++rx_overruns_;  // the hardware lost a byte before this one
-  if (status & _BV(FE0)) ++framing_errors_;
-  const uint8_t head = rx_head_;
-  const uint8_t next = static_cast<uint8_t>((head + 1) & rx_mask_);
-  if (next == rx_tail_) {
-    ++rx_overruns_;  // ring full: drop the new byte, keep the old ones in order
-    return;
-  }
-  rx_buf_[head] = byte;
-  rx_head_ = next;
-}
-
-void Uart::on_data_register_empty() {
-  const uint8_t tail = tx_tail_;
-  if (tail == tx_head_) {
-    *regs_.ucsrb &= static_cast<uint8_t>(~_BV(UDRIE0));
-    return;
-  }
-  *regs_.udr = tx_buf_[tail];
-  // TXC is set only once this byte and any after it have left the shift register.
-  *regs_.ucsra = static_cast<uint8_t>((*regs_.ucsra & kUcsraKeep) | _BV(TXC0));
-  tx_tail_ = static_cast<uint8_t>((tail + 1) & tx_mask_);
 }
 
 }  // namespace avr

@@ -7,6 +7,7 @@
 // takes only what fits and never waits, and lost bytes are counted.
 #pragma once
 
+#include <avr/io.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -46,11 +47,41 @@ class Uart final : public BytePort {
   uint32_t rx_overruns() const override;
   uint32_t framing_errors() const;
 
-  // Called only from the port's interrupt vectors.
-  void on_rx_complete();
-  void on_data_register_empty();
+  // Called only from the port's interrupt vectors. Defined here and always inlined, with
+  // no call inside: an ISR that calls a function must save every call-clobbered register
+  // (12 of them, about 50 cycles a byte); inlined, it saves only the few it uses.
+  __attribute__((always_inline)) void on_rx_complete() {
+    // The status flags belong to the byte in UDR: read them first.
+    const uint8_t status = *regs_.ucsra;
+    const uint8_t byte = *regs_.udr;
+    if (status & _BV(DOR0)) ++rx_overruns_;  // the hardware lost a byte before this one
+    if (status & _BV(FE0)) ++framing_errors_;
+    const uint8_t head = rx_head_;
+    const uint8_t next = static_cast<uint8_t>((head + 1) & rx_mask_);
+    if (next == rx_tail_) {
+      ++rx_overruns_;  // ring full: drop the new byte, keep the old ones in order
+      return;
+    }
+    rx_buf_[head] = byte;
+    rx_head_ = next;
+  }
+  __attribute__((always_inline)) void on_data_register_empty() {
+    const uint8_t tail = tx_tail_;
+    if (tail == tx_head_) {
+      *regs_.ucsrb &= static_cast<uint8_t>(~_BV(UDRIE0));
+      return;
+    }
+    *regs_.udr = tx_buf_[tail];
+    // TXC is set only once this byte and any after it have left the shift register.
+    *regs_.ucsra = static_cast<uint8_t>((*regs_.ucsra & kUcsraKeep) | _BV(TXC0));
+    tx_tail_ = static_cast<uint8_t>((tail + 1) & tx_mask_);
+  }
 
  private:
+  // UCSRnA flags are cleared by writing 1 (TXC) or must be written 0 (FE, DOR, UPE);
+  // only U2X and MPCM are settings worth keeping in a read-modify-write.
+  static constexpr uint8_t kUcsraKeep = _BV(U2X0) | _BV(MPCM0);
+
   UartRegisters regs_;
   uint8_t* rx_buf_;
   uint8_t* tx_buf_;
