@@ -17,6 +17,7 @@ import pytest
 
 from htetro import _protocol as p
 from htetro import native
+from htetro.sim.avr_fut import default_elf_path, simavr_available
 from htetro.sim.config import load_plant_config
 from htetro.sim.host import SimHost, SimHostError
 from htetro.sim.plant import rigid_motion
@@ -44,8 +45,8 @@ class Record:
 class MovingRobot:
     """A simulated robot moving straight at V in ``start_deg``, with a record of its true state."""
 
-    def __init__(self, start_deg: tuple[float, float, float]) -> None:
-        self.world = World(load_plant_config().replace(start_theta_deg=start_deg))
+    def __init__(self, start_deg: tuple[float, float, float], *, avr: bool = False) -> None:
+        self.world = World(load_plant_config().replace(start_theta_deg=start_deg), avr=avr)
         self.host = SimHost(self.world)
         self.host.connect(telemetry_every_cycles=3)
         self.host.run(BOOT_WAIT_S)
@@ -122,9 +123,9 @@ def rmse_deg(theta_rad: np.ndarray, target_deg: tuple[float, float, float]) -> f
     return float(np.sqrt(np.mean((np.degrees(theta_rad) - np.array(target_deg)) ** 2)))
 
 
-def test_I_to_35_20_90_while_moving_at_0_04() -> None:
-    target = (35.0, 20.0, 90.0)
-    robot = MovingRobot((0.0, 0.0, 0.0))
+def morph_on_the_move(target: tuple[float, float, float], *, avr: bool = False) -> MovingRobot:
+    """From I moving at V: set ``target`` mid-motion, run until settled and on; checks what must hold."""
+    robot = MovingRobot((0.0, 0.0, 0.0), avr=avr)
     try:
         robot.host.run(MOVE_BEFORE_S)
         settled = robot.host.settled_count
@@ -136,8 +137,9 @@ def test_I_to_35_20_90_while_moving_at_0_04() -> None:
         final = rmse_deg(robot.world.plant.theta, target)
         speeds = robot.speeds_m_s()
         path = robot.path_error_m()
-        print(f"morph I->[35,20,90] at {V_M_S} m/s: rmse at settle {at_settle:.2f} deg, at end {final:.2f} "
-              f"deg, block-1 speed {speeds.min():.4f}..{speeds.max():.4f} m/s, path error {path:.4f} m")
+        print(f"morph I->{list(target)} at {V_M_S} m/s: rmse at settle {at_settle:.2f} deg, at end "
+              f"{final:.2f} deg, block-1 speed {speeds.min():.4f}..{speeds.max():.4f} m/s, "
+              f"path error {path:.4f} m")
         assert at_settle <= PAPER_RECONFIG_RMSE_DEG
         assert final <= PAPER_RECONFIG_RMSE_DEG
         assert np.all(np.abs(speeds - V_M_S) <= SPEED_TOLERANCE * V_M_S), "block 1 slowed or stopped"
@@ -145,11 +147,24 @@ def test_I_to_35_20_90_while_moving_at_0_04() -> None:
         assert not robot.rec.collided
         assert robot.states() == {p.RobotState.LOCOMOTING}
         assert robot.events(p.EventCode.LOCOMOTION_ABORTED) == []
-        # The hinges really moved on the way (not a stop, reconfigure, go).
-        thetas = np.degrees(np.array(robot.rec.theta_rad))
-        assert thetas[0, 2] < 5.0 and thetas[-1, 2] > 85.0
     finally:
         robot.close()
+    return robot
+
+
+def test_I_to_35_20_90_while_moving_at_0_04() -> None:
+    robot = morph_on_the_move((35.0, 20.0, 90.0))
+    # The hinges moved while block 1 kept going (not a stop, reconfigure, go).
+    thetas = np.degrees(np.array(robot.rec.theta_rad))
+    assert thetas[0, 2] < 5.0 and thetas[-1, 2] > 85.0
+
+
+@pytest.mark.skipif(not simavr_available() or not default_elf_path().exists(),
+                    reason="needs libhtetro_simavr.so and build/avr/firmware.elf (`make avr`)")
+def test_the_avr_binary_morphs_while_moving() -> None:
+    robot = morph_on_the_move((0.0, 0.0, 30.0), avr=True)
+    thetas = np.degrees(np.array(robot.rec.theta_rad))
+    assert thetas[0, 2] < 5.0 and thetas[-1, 2] > 28.0
 
 
 def test_colliding_target_while_moving_is_refused_and_the_robot_keeps_moving() -> None:
