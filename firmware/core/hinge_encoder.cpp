@@ -13,10 +13,17 @@ constexpr float kPi = 3.14159265f;
 constexpr uint8_t kU8Max = 0xFF;
 constexpr uint16_t kU16Max = 0xFFFF;
 
+// Below 2 pi by far more than the rounding of (x - low) / kTwoPi could ever add.
+constexpr float kTwoPiInside = 6.28f;
+
 // x wrapped into [low, low + 2 pi).
 float wrap_from(float x, float low) {
+  const float offset = x - low;
+  // Already inside (the usual case): the floor below is exactly +0, so the result is x
+  // bit for bit; skip the float division (~500 cycles on the AVR).
+  if (offset > 0.0f && offset < kTwoPiInside) return x;
   // avr-libc declares floorf/fabsf as the double versions (double is 32-bit there).
-  return x - kTwoPi * static_cast<float>(floorf((x - low) / kTwoPi));
+  return x - kTwoPi * static_cast<float>(floorf(offset / kTwoPi));
 }
 
 void bump(uint16_t& counter) {
@@ -40,6 +47,8 @@ void HingeEncoderBus::begin(BytePort& port, const EncoderProtocol& protocol, con
     faults_[i] = kHingeFaultStale;
   }
   gap_us_ = protocol.inter_frame_gap_us(config_.baud);
+  const int32_t cpr = static_cast<int32_t>(config_.counts_per_rev);
+  rad_per_count_ = cpr > 0 ? kTwoPi / static_cast<float>(cpr) : 0.0f;
   uint8_t request[EncoderProtocol::kMaxFrame];
   set_request_length(protocol.build_request(config_.address[0], request));
 }
@@ -194,10 +203,13 @@ void HingeEncoderBus::end_read(uint8_t fault) {
 float HingeEncoderBus::counts_to_rad(uint8_t hinge, uint32_t counts) const {
   const int32_t cpr = static_cast<int32_t>(config_.counts_per_rev);
   if (cpr <= 0) return 0.0f;
-  int32_t steps = (static_cast<int32_t>(counts) - config_.zero_offset_counts[hinge]) % cpr;
+  int32_t steps = static_cast<int32_t>(counts) - config_.zero_offset_counts[hinge];
+  // Within one turn already (the usual case) the remainder is the value itself: no
+  // 32-bit division.
+  if (steps >= cpr || steps <= -cpr) steps %= cpr;
   if (config_.direction[hinge] < 0) steps = -steps;
   if (steps < 0) steps += cpr;
-  const float angle = static_cast<float>(steps) * (kTwoPi / static_cast<float>(cpr));
+  const float angle = static_cast<float>(steps) * rad_per_count_;
   return wrap_from(angle, config_.angle_min_rad);
 }
 

@@ -151,6 +151,7 @@ class HingeEncoderBus {
   uint8_t request_len_ = 0;        // request length the two times below are for
   uint32_t request_wire_us_ = 0;   // wire time of that request
   uint32_t request_wait_us_ = 0;   // request + longest reply wire time + reply timeout
+  float rad_per_count_ = 0.0f;     // 2 pi / counts_per_rev
   uint8_t frame_[EncoderProtocol::kMaxFrame] = {};
   uint8_t frame_len_ = 0;
 

@@ -3,6 +3,7 @@
 #include <doctest/doctest.h>
 
 #include <math.h>
+#include <string.h>
 
 #include <random>
 #include <vector>
@@ -370,4 +371,39 @@ TEST_CASE("at 9600 baud the reply deadline and the 3.5-character gap hold to the
   rig.bus.poll(rig.clock.now_us);
   CHECK(rig.port.log().size() == 2);  // hinge 2's request
   CHECK(rig.port.log()[1].bytes[0] == 2);
+}
+
+TEST_CASE("angles are bit for bit the calibration formula for every count, offset, direction and window") {
+  // The reference is the plain formula: ((counts - zero) mod cpr, signed by direction, into
+  // [0, cpr)) * (2 pi / cpr), wrapped into [angle_min, angle_min + 2 pi) with floorf.
+  struct Case {
+    int32_t zero;
+    int8_t direction;
+    float angle_min_rad;
+  };
+  const Case cases[] = {{0, 1, -1.5707964f}, {90, -1, -1.5707964f}, {-400, 1, 0.0f},
+                        {725, -1, -3.14159265f}, {359, 1, 1.0f}, {-1, -1, -0.5f}};
+  for (const Case& c : cases) {
+    CAPTURE(c.zero);
+    CAPTURE(static_cast<int>(c.direction));
+    Rig rig;
+    rig.config.zero_offset_counts[0] = c.zero;
+    rig.config.direction[0] = c.direction;
+    rig.config.angle_min_rad = c.angle_min_rad;
+    rig.begin();
+    for (uint16_t counts = 0; counts < 360; ++counts) {
+      rig.encoders.units[0].counts = counts;
+      REQUIRE(rig.cycle());
+      REQUIRE(rig.bus.valid(0));
+      int32_t steps = (static_cast<int32_t>(counts) - c.zero) % 360;
+      if (c.direction < 0) steps = -steps;
+      if (steps < 0) steps += 360;
+      const float two_pi = 6.28318531f;
+      const float raw = static_cast<float>(steps) * (two_pi / 360.0f);
+      const float expected = raw - two_pi * floorf((raw - c.angle_min_rad) / two_pi);
+      const float got = rig.bus.angle_rad(0);
+      CAPTURE(counts);
+      CHECK(memcmp(&got, &expected, sizeof got) == 0);
+    }
+  }
 }
