@@ -16,6 +16,10 @@ prints JSON:
 - cycles of one kinematics evaluation (the core's ``chain_poses`` chain walk, ``locomotion_twists``,
   ``reconfiguration_twists``, ``all_wheel_speeds``).
 
+- where the main loop's time goes (``run_share``): calls, cycles and share of the run of the host
+  link's poll, the two bus drivers' poll steps (the part past their inline early out) and the
+  six UART interrupts.
+
 The harness's profiler keeps every call however long the run, so the main-loop load and all
 per-function figures are exact over the whole measured span.
 
@@ -59,6 +63,20 @@ FUNCTIONS = {
     "all_wheel_speeds": "_ZN6htetro16all_wheel_speeds",
 }
 
+# Where the main loop's time goes: share of the measured run spent in each (interrupts taken
+# inside included). Functions missing from an ELF (another build's names) are left out.
+SHARES = {
+    "link_poll": "_ZN6htetro4Link4pollEm",
+    "roboclaw_poll_step": "_ZN6htetro11RoboclawBus9poll_stepEm",
+    "hinge_poll_step": "_ZN6htetro15HingeEncoderBus9poll_stepEm",
+    "uart0_rx_isr": "__vector_25",
+    "uart0_udre_isr": "__vector_26",
+    "uart1_rx_isr": "__vector_36",
+    "uart1_udre_isr": "__vector_37",
+    "uart2_rx_isr": "__vector_51",
+    "uart2_udre_isr": "__vector_52",
+}
+
 
 class RecordingAvr(AvrFirmware):
     """AvrFirmware that keeps the wire interval of every byte each way, for bus occupancy."""
@@ -92,6 +110,12 @@ def symbol(fw: AvrFirmware, prefix: str) -> int:
     if not hits:
         raise SystemExit(f"{fw.elf_path}: no function {prefix}")
     return hits[0].value
+
+
+def find_symbol(fw: AvrFirmware, prefix: str) -> int | None:
+    hits = sorted(s for name, s in fw.elf.symbols.items() if name.startswith(prefix) and s.kind == 2
+                  and ".part" not in name and ".constprop" not in name)
+    return hits[0].value if hits else None
 
 
 def stats_cycles(values: list[int], freq: float) -> dict[str, Any]:
@@ -155,6 +179,10 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
     cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
     fw = RecordingAvr(elf)
     slots = {name: fw.profile(symbol(fw, prefix)) for name, prefix in FUNCTIONS.items()}
+    for name, prefix in SHARES.items():
+        address = find_symbol(fw, prefix)
+        if address is not None:
+            slots[name] = fw.profile(address)
     world = World(cfg, fut=fw)
     host = SimHost(world)
     hello = host.connect(telemetry_every_cycles=telemetry_every)
@@ -211,6 +239,9 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
                    "static_sram_bytes": fw.elf.static_sram_bytes,
                    "static_sram_share": round(fw.elf.static_sram_bytes / 8192, 4),
                    "stack": stack_figures(fw)},
+        "run_share": {name: {**stats_cycles([c for _, c in profiles[name]], freq),
+                             "share_of_run": round(sum(c for _, c in profiles[name]) / run_cycles, 4)}
+                      for name in SHARES if name in profiles},
         "kinematics": {name: stats_cycles([c for _, c in profiles[name]], freq)
                        for name in ("chain_poses", "locomotion_twists", "reconfiguration_twists",
                                     "all_wheel_speeds")},

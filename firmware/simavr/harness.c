@@ -118,7 +118,7 @@ struct htsa {
   uint32_t reset_count;
   uint32_t watchdog_resets;
   uint16_t sp_min;
-  int profiles_active;
+  int profiles_active; /* slots in use: always the first ones, none is ever freed */
   profile_slot profiles[HTSA_PROFILE_SLOTS];
   char error[512];
 };
@@ -569,9 +569,8 @@ static void profile_record(profile_slot* s, uint64_t start, uint64_t cycles) {
 
 static void profile_step(htsa* h, uint16_t sp) {
   avr_t* avr = h->avr;
-  for (int i = 0; i < HTSA_PROFILE_SLOTS; i++) {
+  for (int i = 0; i < h->profiles_active; i++) {
     profile_slot* s = &h->profiles[i];
-    if (!s->used) continue;
     if (s->in_call && sp > s->entry_sp) { /* returned: the return address is off the stack */
       uint64_t now = htsa_now(h);
       profile_record(s, s->start, now - s->start);
@@ -750,7 +749,7 @@ int htsa_profile_add(htsa* h, uint32_t pc) {
     memset(s, 0, sizeof *s);
     s->used = 1;
     s->pc = pc;
-    h->profiles_active = 1;
+    h->profiles_active = i + 1;
     return i;
   }
   return -1;
