@@ -6,6 +6,7 @@ Wire format: ``COBS(seq, msg_id, payload..., crc_hi, crc_lo) 0x00`` (protocol/RE
 
 from __future__ import annotations
 
+import binascii
 import contextlib
 import random
 import threading
@@ -37,12 +38,8 @@ class SerialLike(Protocol):
 
 
 def crc16_ccitt_false(data: bytes) -> int:
-    crc = 0xFFFF
-    for byte in data:
-        crc ^= byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
-    return crc
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF): binascii's CRC-CCITT at C speed."""
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 def cobs_encode(data: bytes) -> bytes:
