@@ -115,20 +115,13 @@ void HingeEncoderBus::send(uint32_t now_us) {
   stats_.bytes_tx += len;
   frame_len_ = 0;
   if (len != request_len_) set_request_length(len);
-  reply_wait_us_ = request_wait_us_;
-  deadline_armed_ = false;
+  reply_deadline_.prepare(request_wait_us_);
   last_activity_us_ = now_us + request_wire_us_;  // end of our frame
   state_ = State::kAwaitReply;
 }
 
 void HingeEncoderBus::receive(uint32_t now_us) {
-  // The reply timer starts at the first poll after the request, not at the `now` the
-  // request was sent with: a caller whose `now` went stale during a long pass (or a
-  // long gap before this poll) must not turn that into a spurious timeout.
-  if (!deadline_armed_) {
-    deadline_us_ = now_us + reply_wait_us_;
-    deadline_armed_ = true;
-  }
+  reply_deadline_.arm_once(now_us);
   while (port_->available() > 0) {
     const int value = port_->read();
     if (value < 0) break;
@@ -141,7 +134,7 @@ void HingeEncoderBus::receive(uint32_t now_us) {
       return;
     }
   }
-  if (time_reached(now_us, deadline_us_)) {
+  if (reply_deadline_.expired(now_us)) {
     ++stats_.timeouts;
     bump(counters_[hinge_].timeouts);
     // A partial frame is a framing error too, but the cause reported is the timeout.

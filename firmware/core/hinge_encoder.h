@@ -120,7 +120,10 @@ class HingeEncoderBus {
     if (state_ == State::kIdle) {
       return hinge_ >= kHingeCount || !time_reached(now_us, last_activity_us_ + gap_us_);
     }
-    return deadline_armed_ && !time_reached(now_us, deadline_us_) && port_->available() == 0;
+    // reply_deadline_.running(now_us), written out: one call level less keeps poll()
+    // inlined into Firmware::poll() by avr-gcc 5.
+    return reply_deadline_.armed && !time_reached(now_us, reply_deadline_.at_us) &&
+           port_->available() == 0;
   }
   void poll_step(uint32_t now_us);
   void set_request_length(uint8_t len);
@@ -141,9 +144,7 @@ class HingeEncoderBus {
   State state_ = State::kIdle;
   uint8_t hinge_ = kHingeCount;  // hinge being read; kHingeCount = cycle done
   bool pending_cycle_ = false;   // start_cycle() arrived while a read was on the wire
-  uint32_t deadline_us_ = 0;
-  uint32_t reply_wait_us_ = 0;   // request + reply wire time + reply timeout
-  bool deadline_armed_ = false;   // deadline_us_ is set (first poll after the request)
+  ReplyDeadline reply_deadline_;
   uint32_t last_activity_us_ = 0;  // last byte seen or sent: the silence counts from here
   // Worked out at begin() (again only if a request's length changes) so that no pass
   // divides by the baud rate; the protocol's gap and reply length are fixed by then.

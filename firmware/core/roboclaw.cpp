@@ -248,19 +248,13 @@ void RoboclawBus::send() {
   reply_len_ = 0;
   version_nul_seen_ = false;
   reply_crc_ = crc16_xmodem(request, kLenRead);  // reads: CRC starts over addr, cmd
-  reply_wait_us_ = wait_us_[static_cast<uint8_t>(current_.op)];  // len is request_length(op)
-  deadline_armed_ = false;
+  // len is request_length(op), so the wait worked out at begin() for op applies
+  reply_deadline_.prepare(wait_us_[static_cast<uint8_t>(current_.op)]);
   state_ = State::kAwaitReply;
 }
 
 void RoboclawBus::receive(uint32_t now_us) {
-  // The reply timer starts at the first poll after the request, not at the `now` the
-  // request was sent with: a caller whose `now` went stale during a long pass (or a
-  // long gap before this poll) must not turn that into a spurious timeout.
-  if (!deadline_armed_) {
-    deadline_us_ = now_us + reply_wait_us_;
-    deadline_armed_ = true;
-  }
+  reply_deadline_.arm_once(now_us);
   while (port_->available() > 0) {
     const int value = port_->read();
     if (value < 0) break;
@@ -271,7 +265,7 @@ void RoboclawBus::receive(uint32_t now_us) {
     finish(now_us, p == Progress::kDone);
     return;
   }
-  if (time_reached(now_us, deadline_us_)) {
+  if (reply_deadline_.expired(now_us)) {
     ++stats_.timeouts;
     finish(now_us, false);
   }

@@ -121,8 +121,8 @@ class RoboclawBus {
   }
   // A reply is awaited, its timer runs, no byte has come and the deadline is ahead.
   bool awaiting_quietly(uint32_t now_us) const {
-    return state_ == State::kAwaitReply && deadline_armed_ &&
-           !time_reached(now_us, deadline_us_) && port_->available() == 0;
+    return state_ == State::kAwaitReply && reply_deadline_.running(now_us) &&
+           port_->available() == 0;
   }
   void poll_step(uint32_t now_us);
   void queue(uint8_t controller, Op op);
@@ -156,12 +156,10 @@ class RoboclawBus {
   bool in_probe_ = false;
   bool probe_finished_ = false;
   uint32_t cycle_end_us_ = 0;     // start_cycle time + budget
-  uint32_t deadline_us_ = 0;      // reply deadline
-  uint32_t reply_wait_us_ = 0;   // request + reply wire time + reply timeout
+  ReplyDeadline reply_deadline_;
   // Per Op, worked out at begin() so that no pass divides by the baud rate:
   uint32_t exchange_us_[kOpCount] = {};    // both frames' wire time + turnaround (budget)
   uint32_t wait_us_[kOpCount] = {};        // both frames' wire time + reply timeout
-  bool deadline_armed_ = false;   // deadline_us_ is set (first poll after the request)
   uint32_t quiet_until_us_ = 0;   // no request before this (post-error gap)
   bool quiet_ = false;
 

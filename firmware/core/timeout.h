@@ -33,4 +33,30 @@ struct Deadline {
   bool expired(uint32_t now_us) const { return armed && time_reached(now_us, at_us); }
 };
 
+// The reply deadline of one request/reply exchange on a bus. The timer starts at the
+// first poll after the request (arm_once), not at the `now` the request was sent with:
+// a caller whose `now` went stale during a long pass (or a long gap before this poll)
+// must not turn that into a spurious timeout.
+struct ReplyDeadline {
+  uint32_t at_us = 0;    // valid once armed
+  uint32_t wait_us = 0;  // request + reply wire time + reply timeout
+  bool armed = false;    // at_us is set (first poll after the request)
+
+  // At send: how long the reply may take; the timer waits for the next poll.
+  void prepare(uint32_t reply_wait_us) {
+    wait_us = reply_wait_us;
+    armed = false;
+  }
+  // At every poll while the reply is awaited: starts the timer the first time only.
+  void arm_once(uint32_t now_us) {
+    if (armed) return;
+    at_us = now_us + wait_us;
+    armed = true;
+  }
+  // After arm_once(): the reply is late. (No armed test: receive() armed it first.)
+  bool expired(uint32_t now_us) const { return time_reached(now_us, at_us); }
+  // The timer runs and its end is still ahead.
+  bool running(uint32_t now_us) const { return armed && !time_reached(now_us, at_us); }
+};
+
 }  // namespace htetro
