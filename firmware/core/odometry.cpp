@@ -1,0 +1,102 @@
+// Wheel odometry of block 1. See odometry.h.
+#include "odometry.h"
+
+#include <math.h>
+
+namespace htetro {
+namespace {
+
+constexpr float kTwoPi = 2.0f * kPi;
+constexpr float kUsPerS = 1.0e6f;
+
+}  // namespace
+
+float wheel_qpps_to_rad_s(int32_t speed_qpps, float counts_per_rev, int8_t sign) {
+  if (sign == 0 || !(counts_per_rev > 0.0f)) return 0.0f;
+  const float rate_rad_s = static_cast<float>(speed_qpps) * (kTwoPi / counts_per_rev);
+  return sign < 0 ? -rate_rad_s : rate_rad_s;
+}
+
+Twist2 block_twist_from_wheels(const Geometry& geom, const float wheel_rad_s[kWheelsPerBlock]) {
+  const float r = geom.wheel_radius_m;
+  const float sum_rad_s = wheel_rad_s[0] + wheel_rad_s[1] + wheel_rad_s[2] + wheel_rad_s[3];
+  Twist2 t;
+  t.vx_m_s = 0.5f * r * (wheel_rad_s[1] - wheel_rad_s[3]);
+  t.vy_m_s = 0.5f * r * (wheel_rad_s[0] - wheel_rad_s[2]);
+  t.omega_rad_s = -r * sum_rad_s / (4.0f * geom.wheel_distance_m);
+  return t;
+}
+
+float wrap_angle_rad(float angle_rad) {
+  // In range (every cycle but the one crossing +-pi) costs two compares; floorf
+  // brings any finite value back, however far out (a reset to 100 rad).
+  if (angle_rad >= -kPi && angle_rad < kPi) return angle_rad;
+  return angle_rad - kTwoPi * static_cast<float>(floorf((angle_rad + kPi) / kTwoPi));
+}
+
+Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {
+  const float mid_rad = pose.heading_rad + 0.5f * twist.omega_rad_s * dt_s;
+  const float c = static_cast<float>(cosf(mid_rad));  // avr-libc's cosf is double (= float)
+  const float s = static_cast<float>(sinf(mid_rad));
+  Pose2 out;
+  out.x_m = pose.x_m + (c * twist.vx_m_s - s * twist.vy_m_s) * dt_s;
+  out.y_m = pose.y_m + (s * twist.vx_m_s + c * twist.vy_m_s) * dt_s;
+  out.heading_rad = wrap_angle_rad(pose.heading_rad + twist.omega_rad_s * dt_s);
+  return out;
+}
+
+void Odometry::configure(const OdometryConfig& config) {
+  config_ = config;
+  mapped_ = true;
+  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
+    if (config_.route[w].sign == 0) mapped_ = false;
+  }
+}
+
+void Odometry::reset(const Pose2& pose, uint32_t now_us) {
+  pose_ = pose;
+  pose_.heading_rad = wrap_angle_rad(pose.heading_rad);
+  last_us_ = now_us;
+  timed_ = true;
+  tracking_ = true;
+  gap_ = false;
+}
+
+bool Odometry::fresh(const WheelSample& sample) const {
+  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
+    if (!sample.present[w] || sample.age_us[w] > config_.stale_after_us) return false;
+  }
+  return true;
+}
+
+void Odometry::update(const WheelSample& sample, uint32_t now_us) {
+  // The first cycle only starts the clock: the pose refers to no earlier time.
+  const float dt_s = timed_ ? static_cast<float>(now_us - last_us_) / kUsPerS : 0.0f;
+  last_us_ = now_us;
+  timed_ = true;
+  integrated_ = mapped_ && fresh(sample);
+  if (!integrated_) {
+    twist_ = Twist2{0.0f, 0.0f, 0.0f};
+    ++skipped_cycles_;
+    gap_ = gap_ || tracking_;  // before the first reading (the boot probe) nothing is lost
+    return;
+  }
+  tracking_ = true;
+  float wheel_rad_s[kWheelsPerBlock];
+  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
+    wheel_rad_s[w] =
+        wheel_qpps_to_rad_s(sample.measured_qpps[w], config_.counts_per_rev, config_.route[w].sign);
+  }
+  twist_ = block_twist_from_wheels(config_.geom, wheel_rad_s);
+  pose_ = integrate_pose(pose_, twist_, dt_s);
+}
+
+uint8_t Odometry::flags() const {
+  uint8_t f = 0;
+  if (integrated_) f |= kOdomValid;
+  if (gap_) f |= kOdomGap;
+  if (!mapped_) f |= kOdomUnmapped;
+  return f;
+}
+
+}  // namespace htetro
