@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "controller.h"
+#include "support_controller.h"
 
 using namespace htetro;
 
@@ -15,40 +16,13 @@ namespace {
 
 constexpr float kDeg = kPi / 180.0f;
 
-// A controller with its parameters and an ideal hinge plant: each cycle the
-// hinges move by the commanded rate times dt (what perfect wheels would do).
-struct Rig {
-  Params params;
-  Controller ctl;
-  ControllerInput in;
-  ControllerOutput out{};
-  std::vector<EventRecord> events;
+// The shared rig plus what only these tests ask of it.
+struct Rig : test::ControllerRig {
+  using ControllerRig::ControllerRig;
 
-  explicit Rig(float t1_deg = 0, float t2_deg = 0, float t3_deg = 0) {
-    in.theta_rad[0] = t1_deg * kDeg;
-    in.theta_rad[1] = t2_deg * kDeg;
-    in.theta_rad[2] = t3_deg * kDeg;
-    ctl.configure(params);
-  }
-  void set(ParamId id, float v) {
-    REQUIRE(params.set(id, v) == Status::kOk);
-    ctl.configure(params);
-  }
-  void cycle(bool move_plant = true) {
-    ctl.cycle(in, out);
-    if (move_plant) {
-      for (uint8_t h = 0; h < kHingeCount; ++h) in.theta_rad[h] += ctl.rate_cmd_rad_s()[h] * ctl.config().dt_s;
-    }
-    EventRecord e;
-    while (ctl.pop_event(e)) events.push_back(e);
-  }
   void boot() {
     cycle(false);
     REQUIRE(ctl.state() == RobotState::kIdle);
-  }
-  Status shape_deg(float a, float b, float c, uint16_t inline_samples = 2000) {
-    const float t[3] = {a * kDeg, b * kDeg, c * kDeg};
-    return ctl.set_shape(t, inline_samples);
   }
   // Runs cycles until the state is `s` (true) or max_cycles pass (false).
   bool run_until(RobotState s, int max_cycles) {
@@ -66,12 +40,6 @@ struct Rig {
       if (out.speed_qpps[c][0] != 0 || out.speed_qpps[c][1] != 0) return false;
     }
     return true;
-  }
-  bool saw(ControllerEvent e) const {
-    for (const EventRecord& r : events) {
-      if (r.event == e) return true;
-    }
-    return false;
   }
 };
 

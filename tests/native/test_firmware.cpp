@@ -10,6 +10,9 @@
 #include "crc.h"
 #include "fake_port.h"
 #include "firmware.h"
+#include "support_board.h"
+#include "support_roboclaw_wire.h"
+#include "test_link_support.h"
 
 using namespace htetro;
 using namespace htetro::test;
@@ -18,35 +21,6 @@ namespace {
 
 using Bytes = std::vector<uint8_t>;
 constexpr float kDeg = kPi / 180.0f;
-
-class RamEeprom final : public Eeprom {
- public:
-  RamEeprom() : bytes_(4096, 0xFF) {}
-  uint16_t size() const override { return static_cast<uint16_t>(bytes_.size()); }
-  uint8_t read(uint16_t addr) const override { return bytes_.at(addr); }
-  void update(uint16_t addr, uint8_t value) override {
-    if (bytes_.at(addr) != value) {
-      bytes_[addr] = value;
-      ++writes;
-    }
-  }
-  Bytes bytes_;
-  uint32_t writes = 0;
-};
-
-int32_t be32(const uint8_t* p) {
-  return static_cast<int32_t>((uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | p[3]);
-}
-void put_xmodem(Bytes& out) {
-  const uint16_t crc = crc16_xmodem(out.data(), out.size());
-  out.push_back(static_cast<uint8_t>(crc >> 8));
-  out.push_back(static_cast<uint8_t>(crc));
-}
-bool xmodem_ok(const Bytes& f) {
-  if (f.size() < 4) return false;
-  const uint16_t crc = crc16_xmodem(f.data(), f.size() - 2);
-  return f[f.size() - 2] == (crc >> 8) && f[f.size() - 1] == (crc & 0xFF);
-}
 
 // Eight Roboclaws in packet serial: 0xFF acks, read replies with CRC, silence for bad packets.
 struct RoboclawFarm {
@@ -85,9 +59,8 @@ struct RoboclawFarm {
       reply = {0xFF};
     } else if (f[1] == 79 && f.size() == 2) {
       reply = {f[0], f[1]};
-      for (int32_t v : {u.m1, u.m2}) {
-        for (int s = 24; s >= 0; s -= 8) reply.push_back(static_cast<uint8_t>(static_cast<uint32_t>(v) >> s));
-      }
+      put_be32(reply, u.m1);
+      put_be32(reply, u.m2);
       put_xmodem(reply);
       reply.erase(reply.begin(), reply.begin() + 2);
     } else {
@@ -121,33 +94,15 @@ struct EncoderFarm {
   }
 };
 
-class FakeBoard final : public Board {
+// The shared three-port board with the emulated devices on its buses.
+class FakeBoard final : public ThreePortBoard {
  public:
-  FakeBoard()
-      : host(clock, 250000, 256, 256), rc(clock, 115200, 64, 64), enc(clock, 38400, 64, 64) {
+  FakeBoard() {
     roboclaws.attach(rc);
     encoders.attach(enc);
   }
-  BytePort& port(PortId id) override {
-    switch (id) {
-      case PortId::kHost: return host;
-      case PortId::kRoboclaw: return rc;
-      default: return enc;
-    }
-  }
-  Eeprom& eeprom() override { return rom; }
-  uint32_t micros() override { return clock.now_us; }
-  void feed_watchdog() override { ++feeds; }
-  ResetCause reset_cause() const override { return cause; }
-  void reboot() override {}
-
-  FakeClock clock;
-  FakePort host, rc, enc;
-  RamEeprom rom;
   RoboclawFarm roboclaws;
   EncoderFarm encoders;
-  ResetCause cause = ResetCause::kPowerOn;
-  uint32_t feeds = 0;
 };
 
 // Runs the main loop for `us` microseconds of fake time, one pass every 100 us.
@@ -157,40 +112,6 @@ void run(Firmware& fw, FakeBoard& b, uint32_t us) {
     fw.poll();
     b.clock.advance(100);
   }
-}
-
-// One host frame as protocol/README.md defines it: COBS(seq, id, payload, CRC-16/CCITT-FALSE) 0x00.
-struct Collect final : proto::Sink {
-  Bytes bytes;
-  void put(uint8_t b) override { bytes.push_back(b); }
-};
-template <class M>
-Bytes host_frame(uint8_t seq, const M& msg) {
-  Collect raw;
-  raw.put(seq);
-  raw.put(static_cast<uint8_t>(M::id()));
-  encode(msg, raw);
-  const uint16_t crc = crc16_ccitt_false(raw.bytes.data(), raw.bytes.size());
-  raw.put(static_cast<uint8_t>(crc >> 8));
-  raw.put(static_cast<uint8_t>(crc));
-  Bytes out{0};  // COBS: each code byte counts the bytes up to the next zero
-  size_t code_at = 0;
-  uint8_t code = 1;
-  for (uint8_t byte : raw.bytes) {
-    if (byte != 0) {
-      out.push_back(byte);
-      ++code;
-    }
-    if (byte == 0 || code == 0xFF) {
-      out[code_at] = code;
-      code_at = out.size();
-      out.push_back(0);
-      code = 1;
-    }
-  }
-  out[code_at] = code;
-  out.push_back(0x00);  // frame delimiter
-  return out;
 }
 
 bool all_speed_frames_zero_since(const RoboclawFarm& farm, size_t from) {
@@ -352,16 +273,16 @@ TEST_CASE("firmware: host silence while moving stops every wheel (host timeout F
   REQUIRE(fw->state() == RobotState::kIdle);
   proto::HelloReq hello;
   hello.protocol_hash = proto::kProtocolHash;
-  b->host.inject_now(host_frame(1, hello));
+  b->host.inject_now(linktest::frame_of(1, hello));
   proto::SetMotion motion;
   motion.v_m_s = 0.05f;
-  b->host.inject(host_frame(2, motion), b->clock.now_us + 2000);
+  b->host.inject(linktest::frame_of(2, motion), b->clock.now_us + 2000);
   run(*fw, *b, 100000);
   CHECK(fw->link().stats().rx_frames == 2);
   CHECK(fw->state() == RobotState::kLocomoting);
   // The host keeps the link alive with heartbeats for a second...
   for (uint8_t seq = 3; seq < 8; ++seq) {
-    b->host.inject_now(host_frame(seq, proto::HostHeartbeat{}));
+    b->host.inject_now(linktest::frame_of(seq, proto::HostHeartbeat{}));
     run(*fw, *b, 200000);
     CHECK(fw->state() == RobotState::kLocomoting);
   }

@@ -10,6 +10,7 @@
 
 #include "fake_port.h"
 #include "firmware.h"
+#include "support_board.h"
 #include "test_link_support.h"
 
 using namespace htetro;
@@ -25,25 +26,11 @@ class BlankEeprom final : public Eeprom {
   void update(uint16_t, uint8_t) override {}
 };
 
-class QuietBoard final : public Board {
+// The shared three-port board with an EEPROM that stays blank: every setup loads defaults.
+class QuietBoard final : public ThreePortBoard {
  public:
-  QuietBoard() : host(clock, 250000, 256, 256), rc(clock, 115200, 64, 64), enc(clock, 38400, 64, 64) {}
-  BytePort& port(PortId id) override {
-    switch (id) {
-      case PortId::kHost: return host;
-      case PortId::kRoboclaw: return rc;
-      default: return enc;
-    }
-  }
-  Eeprom& eeprom() override { return rom; }
-  uint32_t micros() override { return clock.now_us; }
-  void feed_watchdog() override {}
-  ResetCause reset_cause() const override { return ResetCause::kPowerOn; }
-  void reboot() override {}
-
-  FakeClock clock;
-  FakePort host, rc, enc;
-  BlankEeprom rom;
+  Eeprom& eeprom() override { return blank; }
+  BlankEeprom blank;
 };
 
 constexpr uint32_t kPeriodUs = 66000;  // loop_period_ms default

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "controller.h"
+#include "support_controller.h"
 
 using namespace htetro;
 
@@ -17,28 +18,10 @@ namespace {
 constexpr float kDeg = kPi / 180.0f;
 constexpr float kV = 0.04f;  // m/s, the twin test's speed
 
-// Controller + ideal hinge plant (each cycle a hinge moves by its rate * dt).
-struct MorphRig {
-  Params params;
-  Controller ctl;
-  ControllerInput in;
-  ControllerOutput out{};
-  std::vector<EventRecord> events;
-
-  MorphRig(float t1_deg, float t2_deg, float t3_deg) {
-    in.theta_rad[0] = t1_deg * kDeg;
-    in.theta_rad[1] = t2_deg * kDeg;
-    in.theta_rad[2] = t3_deg * kDeg;
-    REQUIRE(params.set(kMorphMoving, 1.0f) == Status::kOk);
-    ctl.configure(params);
-  }
-  void cycle(bool move_plant = true) {
-    ctl.cycle(in, out);
-    if (move_plant) {
-      for (uint8_t h = 0; h < kHingeCount; ++h) in.theta_rad[h] += ctl.rate_cmd_rad_s()[h] * ctl.config().dt_s;
-    }
-    EventRecord e;
-    while (ctl.pop_event(e)) events.push_back(e);
+// The shared rig with morph_moving = 1.
+struct MorphRig : test::ControllerRig {
+  MorphRig(float t1_deg, float t2_deg, float t3_deg) : ControllerRig(t1_deg, t2_deg, t3_deg) {
+    set(kMorphMoving, 1.0f);
   }
   // Boot, then move at kV straight ahead in the start shape.
   void moving() {
@@ -47,15 +30,6 @@ struct MorphRig {
     REQUIRE(ctl.set_motion(kV, 0.0f, 0.0f) == Status::kOk);
     for (int i = 0; i < 3 && ctl.state() != RobotState::kLocomoting; ++i) cycle();
     REQUIRE(ctl.state() == RobotState::kLocomoting);
-  }
-  Status shape_deg(float a, float b, float c, uint16_t inline_samples = 2000) {
-    const float t[3] = {a * kDeg, b * kDeg, c * kDeg};
-    return ctl.set_shape(t, inline_samples);
-  }
-  int count(ControllerEvent ev) const {
-    int n = 0;
-    for (const EventRecord& r : events) n += r.event == ev ? 1 : 0;
-    return n;
   }
 };
 

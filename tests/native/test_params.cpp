@@ -9,26 +9,13 @@
 
 #include "crc.h"
 #include "params.h"
+#include "support_board.h"
 
 using namespace htetro;
 
 namespace {
 
-// RAM EEPROM that counts real writes (update() of an unchanged byte is free).
-class RamEeprom final : public Eeprom {
- public:
-  explicit RamEeprom(uint16_t size = 4096) : bytes_(size, 0xFF) {}
-  uint16_t size() const override { return static_cast<uint16_t>(bytes_.size()); }
-  uint8_t read(uint16_t addr) const override { return bytes_.at(addr); }
-  void update(uint16_t addr, uint8_t value) override {
-    if (bytes_.at(addr) != value) {
-      bytes_[addr] = value;
-      ++writes;
-    }
-  }
-  std::vector<uint8_t> bytes_;
-  uint32_t writes = 0;
-};
+using test::RamEeprom;
 
 void fix_crc(RamEeprom& e) {
   const uint16_t crc = crc16_ccitt_false(e.bytes_.data(), kParamImageSize - 2);

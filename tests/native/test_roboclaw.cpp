@@ -9,6 +9,7 @@
 #include "crc.h"
 #include "fake_port.h"
 #include "roboclaw.h"
+#include "support_roboclaw_wire.h"
 
 using namespace htetro;
 using namespace htetro::test;
@@ -30,23 +31,6 @@ struct EmulatedRoboclaw {
   int versions = 0;
 };
 
-int32_t be32(const uint8_t* p) {
-  return static_cast<int32_t>((uint32_t(p[0]) << 24) | (uint32_t(p[1]) << 16) | (uint32_t(p[2]) << 8) | p[3]);
-}
-void put32(Bytes& out, int32_t v) {
-  const uint32_t u = static_cast<uint32_t>(v);
-  for (int s = 24; s >= 0; s -= 8) out.push_back(static_cast<uint8_t>(u >> s));
-}
-void put_crc(Bytes& out, uint16_t crc) {
-  out.push_back(static_cast<uint8_t>(crc >> 8));
-  out.push_back(static_cast<uint8_t>(crc));
-}
-bool write_crc_ok(const Bytes& f) {
-  if (f.size() < 4) return false;
-  const uint16_t crc = crc16_xmodem(f.data(), f.size() - 2);
-  return f[f.size() - 2] == (crc >> 8) && f[f.size() - 1] == (crc & 0xFF);
-}
-
 // Eight controllers on one bus; answers after latency_us.
 struct EmulatedBus {
   EmulatedRoboclaw units[8];
@@ -63,27 +47,27 @@ struct EmulatedBus {
     if (!u.present) return;
     Bytes reply;
     const uint8_t cmd = f[1];
-    if (cmd == 37 && f.size() == 12 && write_crc_ok(f)) {
+    if (cmd == 37 && f.size() == 12 && xmodem_ok(f)) {
       u.m1_qpps = be32(&f[2]);
       u.m2_qpps = be32(&f[6]);
       ++u.speed_commands;
       reply.push_back(0xFF);
-    } else if (cmd == 14 && f.size() == 5 && write_crc_ok(f)) {
+    } else if (cmd == 14 && f.size() == 5 && xmodem_ok(f)) {
       u.serial_timeout = f[2];
       reply.push_back(0xFF);
     } else if (cmd == 79 && f.size() == 2) {
       ++u.reads;
       reply = {f[0], f[1]};
-      put32(reply, u.meas1_qpps);
-      put32(reply, u.meas2_qpps);
-      put_crc(reply, crc16_xmodem(reply.data(), reply.size()));
+      put_be32(reply, u.meas1_qpps);
+      put_be32(reply, u.meas2_qpps);
+      put_xmodem(reply);
       reply.erase(reply.begin(), reply.begin() + 2);
     } else if (cmd == 21 && f.size() == 2) {
       ++u.versions;
       const char text[] = "USB Roboclaw 2x7a v4.1.34\n";
       reply = {f[0], f[1]};
       reply.insert(reply.end(), text, text + sizeof text);  // includes the NUL
-      put_crc(reply, crc16_xmodem(reply.data(), reply.size()));
+      put_xmodem(reply);
       reply.erase(reply.begin(), reply.begin() + 2);
     } else {
       return;  // a bad packet gets no answer
