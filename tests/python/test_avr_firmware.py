@@ -8,7 +8,6 @@ after a watchdog reset of a hung main loop, and reconfigures and moves within th
 from __future__ import annotations
 
 import io
-import math
 
 import pytest
 
@@ -20,6 +19,7 @@ if not simavr_available():
 if not default_elf_path().exists():
     pytest.skip(f"{default_elf_path()} not built (`make avr`)", allow_module_level=True)
 
+from _support import check_host_link_loss_stops_the_wheels, check_saved_parameter_survives_a_reset
 from htetro.sim.fut import FirmwareUnderTest
 from htetro.sim.host import SimHost
 from htetro.sim.runner import run_scenario
@@ -34,17 +34,6 @@ BLOCK1_DRIFT_M = 0.03
 
 def avr_world(trace_every: int = 5) -> World:
     return World(fut=AvrFirmware(), trace_every=trace_every)
-
-
-def param_index(host: SimHost, name: str) -> int:
-    first = host.request(p.ParamInfoReq(index=0))
-    assert isinstance(first, p.ParamInfo)
-    for i in range(first.count):
-        info = host.request(p.ParamInfoReq(index=i))
-        assert isinstance(info, p.ParamInfo)
-        if info.name == name:
-            return i
-    raise AssertionError(f"no parameter {name}")
 
 
 def test_boots_opens_its_ports_and_answers_hello() -> None:
@@ -69,36 +58,13 @@ def test_saved_parameters_survive_a_reset_and_the_cause_is_reported() -> None:
     host = SimHost(world)
     host.connect(telemetry_every_cycles=0)
     assert world.fut.eeprom() == b"\xff" * 4096                # blank at first power-up
-    idx = param_index(host, "settle_ms")
-    answer = host.request(p.ParamSet(index=idx, value=1500.0))
-    assert isinstance(answer, p.ParamValue) and answer.value == 1500.0
-    host.request(p.ParamSave(), timeout_s=5.0)
-    image = world.fut.eeprom()
-    assert image != b"\xff" * len(image)
-    world.fut.reset("external")
-    host.run(0.3)
-    hello = host.connect(telemetry_every_cycles=0)
-    assert hello.reset_cause == p.ResetCause.EXTERNAL
-    value = host.request(p.ParamGet(index=idx))
-    assert isinstance(value, p.ParamValue) and value.value == 1500.0
-    assert world.fut.eeprom() == image
+    check_saved_parameter_survives_a_reset(world, host, save_timeout_s=5.0)
     world.close()
 
 
 def test_host_link_loss_stops_the_wheels_within_the_timeout() -> None:
     world = avr_world(trace_every=1)
-    host = SimHost(world)
-    host.connect(telemetry_every_cycles=0)
-    host.run(1.0)
-    host.request(p.SetMotion(v_m_s=0.05, phi_rad=0.0, omega_rad_s=0.0))
-    host.run(2.0)
-    assert abs(world.wheel_speeds_rad_s()).max() > 1.0
-    lost_at = world.now_s()
-    world.run_until(lost_at + 1.0)                            # the host goes quiet: no heartbeats
-    assert abs(world.wheel_speeds_rad_s()).max() < 0.05
-    samples = [s for s in world.trace.samples if s.t_s > lost_at + 0.3]
-    moved = math.hypot(*(samples[0].pose[:2] - world.trace.samples[-1].pose[:2]))
-    assert moved < 0.05
+    check_host_link_loss_stops_the_wheels(world)
     world.close()
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 
 from htetro import _protocol as p
@@ -17,6 +15,7 @@ except NativeLibraryError as exc:  # pragma: no cover - only without `make nativ
 
 import itertools
 
+from _support import check_host_link_loss_stops_the_wheels, check_saved_parameter_survives_a_reset
 from htetro.sim.fut import FirmwareUnderTest
 from htetro.sim.host import SimHost, SimHostError
 from htetro.sim.world import World
@@ -78,54 +77,19 @@ def test_host_bytes_arrive_paced_and_the_answer_follows_the_last_one():
     fut.close()
 
 
-def param_index(host: SimHost, name: str) -> int:
-    first = host.request(p.ParamInfoReq(index=0))
-    assert isinstance(first, p.ParamInfo)
-    for i in range(first.count):
-        info = host.request(p.ParamInfoReq(index=i))
-        assert isinstance(info, p.ParamInfo)
-        if info.name == name:
-            return i
-    raise AssertionError(f"no parameter {name}")
-
-
 def test_saved_parameters_survive_a_reset_and_the_cause_is_reported():
     world = World()
     host = SimHost(world)
     hello = host.connect(telemetry_every_cycles=0)
     assert hello.reset_cause == p.ResetCause.POWER_ON
     assert world.fut.eeprom() == b"\xff" * len(world.fut.eeprom())  # blank at first power-up
-    idx = param_index(host, "settle_ms")
-    answer = host.request(p.ParamSet(index=idx, value=1500.0))
-    assert isinstance(answer, p.ParamValue) and answer.value == 1500.0
-    host.request(p.ParamSave())
-    image = world.fut.eeprom()
-    assert image != b"\xff" * len(image)
-    world.fut.reset("external")
-    host.run(0.3)
-    hello = host.connect(telemetry_every_cycles=0)
-    assert hello.reset_cause == p.ResetCause.EXTERNAL
-    value = host.request(p.ParamGet(index=idx))
-    assert isinstance(value, p.ParamValue) and value.value == 1500.0
-    assert world.fut.eeprom() == image
+    check_saved_parameter_survives_a_reset(world, host, save_timeout_s=2.0)  # SimHost's default
     world.close()
 
 
 def test_host_link_loss_stops_the_wheels_within_the_timeout():
     world = World(trace_every=1)
-    host = SimHost(world)
-    host.connect(telemetry_every_cycles=0)
-    host.run(1.0)
-    host.request(p.SetMotion(v_m_s=0.05, phi_rad=0.0, omega_rad_s=0.0))
-    host.run(2.0)
-    assert abs(world.wheel_speeds_rad_s()).max() > 1.0
-    lost_at = world.now_s()
-    world.run_until(lost_at + 1.0)  # the host goes quiet: no heartbeats
-    assert abs(world.wheel_speeds_rad_s()).max() < 0.05
-    # and it stopped because of the host timeout, not on its own: the wheels ran past 0.3 s
-    samples = [s for s in world.trace.samples if s.t_s > lost_at + 0.3]
-    moved = math.hypot(*(samples[0].pose[:2] - world.trace.samples[-1].pose[:2]))
-    assert moved < 0.05
+    check_host_link_loss_stops_the_wheels(world)
     world.close()
 
 

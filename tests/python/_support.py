@@ -1,0 +1,57 @@
+"""Checks shared by the native (hts_*) and simavr back ends' tests: the same firmware behaviour,
+asserted the same way, whichever back end runs the firmware under the world."""
+
+from __future__ import annotations
+
+import math
+
+from htetro import _protocol as p
+from htetro.sim.host import SimHost
+from htetro.sim.world import World
+
+
+def param_index(host: SimHost, name: str) -> int:
+    first = host.request(p.ParamInfoReq(index=0))
+    assert isinstance(first, p.ParamInfo)
+    for i in range(first.count):
+        info = host.request(p.ParamInfoReq(index=i))
+        assert isinstance(info, p.ParamInfo)
+        if info.name == name:
+            return i
+    raise AssertionError(f"no parameter {name}")
+
+
+def check_saved_parameter_survives_a_reset(world: World, host: SimHost, save_timeout_s: float) -> None:
+    """From a connected host and a blank EEPROM: a saved settle_ms is still in force after an
+    external reset, the image is unchanged, and the new hello reports the cause."""
+    idx = param_index(host, "settle_ms")
+    answer = host.request(p.ParamSet(index=idx, value=1500.0))
+    assert isinstance(answer, p.ParamValue) and answer.value == 1500.0
+    host.request(p.ParamSave(), timeout_s=save_timeout_s)
+    image = world.fut.eeprom()
+    assert image != b"\xff" * len(image)
+    world.fut.reset("external")
+    host.run(0.3)
+    hello = host.connect(telemetry_every_cycles=0)
+    assert hello.reset_cause == p.ResetCause.EXTERNAL
+    value = host.request(p.ParamGet(index=idx))
+    assert isinstance(value, p.ParamValue) and value.value == 1500.0
+    assert world.fut.eeprom() == image
+
+
+def check_host_link_loss_stops_the_wheels(world: World) -> None:
+    """On a fresh world traced every cycle: moving at 0.05 m/s, the wheels stop within the host
+    timeout once the heartbeats stop."""
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=0)
+    host.run(1.0)
+    host.request(p.SetMotion(v_m_s=0.05, phi_rad=0.0, omega_rad_s=0.0))
+    host.run(2.0)
+    assert abs(world.wheel_speeds_rad_s()).max() > 1.0
+    lost_at = world.now_s()
+    world.run_until(lost_at + 1.0)  # the host goes quiet: no heartbeats
+    assert abs(world.wheel_speeds_rad_s()).max() < 0.05
+    # and it stopped because of the host timeout, not on its own: the wheels ran past 0.3 s
+    samples = [s for s in world.trace.samples if s.t_s > lost_at + 0.3]
+    moved = math.hypot(*(samples[0].pose[:2] - world.trace.samples[-1].pose[:2]))
+    assert moved < 0.05
