@@ -1,13 +1,30 @@
-"""Checks shared by the native (hts_*) and simavr back ends' tests: the same firmware behaviour,
-asserted the same way, whichever back end runs the firmware under the world."""
+"""Helpers shared by several test files: the native (hts_*) and simavr back ends' checks (the same
+firmware behaviour, asserted the same way whichever back end runs the firmware under the world) and
+the kinematics vector generator as a module."""
 
 from __future__ import annotations
 
+import importlib.util
 import math
+from pathlib import Path
+from types import ModuleType
 
 from htetro import _protocol as p
 from htetro.sim.host import SimHost
 from htetro.sim.world import World
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def kinematics_generator() -> ModuleType:
+    """tools/gen_kinematics_vectors.py, imported (it is a script, not part of the package)."""
+    spec = importlib.util.spec_from_file_location(
+        "gen_kinematics_vectors", ROOT / "tools" / "gen_kinematics_vectors.py"
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def param_index(host: SimHost, name: str) -> int:

@@ -3,16 +3,15 @@ htetro.native) agrees with them. The native C++ tests read the same file."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 import pytest
 
+from _support import kinematics_generator
 from htetro import native
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -22,16 +21,6 @@ GOLDEN = ROOT / "tests" / "vectors" / "kinematics_golden.json"
 DRIFT_TOL = 1e-9
 # float32 core against the double reference, norm-wise per case (see tests/native/test_kinematics.cpp).
 F32_REL_TOL = 2e-5
-
-
-def _generator() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "gen_kinematics_vectors", ROOT / "tools" / "gen_kinematics_vectors.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +35,7 @@ def _same_inputs(a: list[float], b: list[float]) -> bool:
 
 
 def test_regenerated_vectors_match_the_committed_file(committed: dict[str, Any]) -> None:
-    fresh = _generator().build()
+    fresh = kinematics_generator().build()
     assert {k: v for k, v in fresh.items() if k != "cases"} == {
         k: v for k, v in committed.items() if k != "cases"
     }

@@ -12,6 +12,7 @@ import scipy.linalg
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from _support import kinematics_generator
 from htetro import native
 from htetro import reference as ref
 
@@ -225,16 +226,10 @@ def test_reconfiguration_twists_are_the_derivative_of_block_poses(
 
 # ---------------------------------------------------------------- self-collision
 
-TETROMINOES_DEG = {
-    "I": (0, 0, 0),
-    "L": (0, 0, 180),
-    "S": (0, 90, 180),
-    "O": (0, 180, 0),
-    "Z": (90, 180, 90),
-    "J": (180, 90, 180),
-    "T": (180, 180, 90),
-}
-PAPER_SHAPES_DEG = [(35, 20, 90), (45, 45, 180), (80, 22, 64)]
+# The named shapes the golden vectors are generated over, from the generator itself.
+_GEN = kinematics_generator()
+TETROMINOES_DEG: dict[str, tuple[int, int, int]] = _GEN.TETROMINOES_DEG
+PAPER_SHAPES_DEG: list[tuple[int, int, int]] = _GEN.PAPER_SHAPES_DEG
 
 
 @pytest.mark.parametrize("deg", [*TETROMINOES_DEG.values(), *PAPER_SHAPES_DEG])
