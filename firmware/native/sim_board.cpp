@@ -3,6 +3,21 @@
 namespace htetro {
 namespace sim {
 
+namespace {
+
+// Puts bytes on one direction of a line, back to back: each starts once the line has
+// finished the one before (and not before start_ns) and is stamped with its finish time.
+void queue_on_line(std::deque<TimedByte>& line, uint64_t& line_free_ns, const uint8_t* data, size_t len,
+                   uint64_t start_ns, uint64_t byte_ns) {
+  for (size_t i = 0; i < len; ++i) {
+    const uint64_t begin_ns = line_free_ns > start_ns ? line_free_ns : start_ns;
+    line_free_ns = begin_ns + byte_ns;
+    line.push_back(TimedByte{line_free_ns, data[i]});
+  }
+}
+
+}  // namespace
+
 void SimPort::begin(uint32_t baud) {
   baud_ = baud;
   rx_.clear();
@@ -39,23 +54,13 @@ size_t SimPort::write(const uint8_t* data, size_t len) {
   const size_t unfinished = unfinished_tx();
   const size_t room = unfinished > kUartBufferBytes ? 0 : kUartBufferBytes + 1 - unfinished;
   const size_t accepted = len < room ? len : room;
-  const uint64_t byte_ns = byte_time_ns();
-  for (size_t i = 0; i < accepted; ++i) {
-    const uint64_t start_ns = tx_last_done_ns_ > now_ns_ ? tx_last_done_ns_ : now_ns_;
-    tx_last_done_ns_ = start_ns + byte_ns;
-    tx_.push_back(TimedByte{tx_last_done_ns_, data[i]});
-  }
+  queue_on_line(tx_, tx_last_done_ns_, data, accepted, now_ns_, byte_time_ns());
   return accepted;
 }
 
 bool SimPort::queue_rx(const uint8_t* data, size_t len, uint64_t start_ns) {
   if (baud_ == 0) return false;
-  const uint64_t byte_ns = byte_time_ns();
-  for (size_t i = 0; i < len; ++i) {
-    const uint64_t begin_ns = rx_line_free_ns_ > start_ns ? rx_line_free_ns_ : start_ns;
-    rx_line_free_ns_ = begin_ns + byte_ns;
-    pending_rx_.push_back(TimedByte{rx_line_free_ns_, data[i]});
-  }
+  queue_on_line(pending_rx_, rx_line_free_ns_, data, len, start_ns, byte_time_ns());
   return true;
 }
 
