@@ -19,6 +19,14 @@ class App {
   virtual Status stop() = 0;
   virtual Status estop() = 0;
   virtual Status clear_fault() = 0;
+  // Set block 1's odometry pose (odometry frame). An App without odometry (a test double
+  // of the link) refuses it as not possible: kBusy.
+  virtual Status reset_pose(float x_m, float y_m, float heading_rad) {
+    (void)x_m;
+    (void)y_m;
+    (void)heading_rad;
+    return Status::kBusy;
+  }
 
   // Reports. The link fills re_seq, protocol_hash and max_payload of the hello, and the link_*
   // statistics of the telemetry, after these return.

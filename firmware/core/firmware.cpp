@@ -49,6 +49,16 @@ void copy_text(char* dst, size_t dst_size, const char* src, size_t src_size) {
   for (; i < dst_size; ++i) dst[i] = '\0';
 }
 
+static_assert(kOdomValid == proto::mask_of(proto::OdomFlag::kValid) &&
+                  kOdomGap == proto::mask_of(proto::OdomFlag::kGap) &&
+                  kOdomUnmapped == proto::mask_of(proto::OdomFlag::kUnmapped),
+              "odometry flag bits must match the protocol's OdomFlag");
+
+// Odometry skips a cycle whose block-1 readings are older than this many
+// control periods: the round-robin speed reads reach every controller at least
+// once a cycle when the bus is healthy, so two periods means reads were lost.
+constexpr uint32_t kOdomStaleCycles = 2;
+
 bool is_encoder_param(uint8_t id) { return id >= kEncCpr && id <= kEncStaleCycles; }
 
 // A wheel's commanded QPPS in its own sense. A routed wheel's is the command the
@@ -75,6 +85,7 @@ void Firmware::setup(Board& board) {
   param_load_ = params_.load(board.eeprom());
   if (param_load_ != ParamLoad::kLoaded) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
   controller_.configure(params_);
+  configure_odometry();
   params_seen_ = params_.generation();
 
   board.port(PortId::kHost).begin(static_cast<uint32_t>(params_.get_int(kHostBaud)));
@@ -136,6 +147,7 @@ void Firmware::begin_encoders() {
 // settings only at the next boot; encoder calibration when it is set).
 void Firmware::apply_params() {
   controller_.configure(params_);
+  configure_odometry();
   link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
   params_seen_ = params_.generation();
 }
@@ -212,6 +224,7 @@ void Firmware::control_cycle(uint32_t now_us) {
   if (params_.generation() != params_seen_) apply_params();
   const RobotState before = state();
   const uint32_t faults_before = faults();
+  update_odometry(now_us);
   controller_.cycle(gather_input(now_us), out_);
   send_outputs(now_us);
   encoders_.start_cycle(now_us);
@@ -220,6 +233,38 @@ void Firmware::control_cycle(uint32_t now_us) {
   ++loop_.cycles;
   loop_.exec_last_us = board_->micros() - start_us;
   if (loop_.exec_last_us > loop_.exec_max_us) loop_.exec_max_us = loop_.exec_last_us;
+}
+
+// Odometry follows the controller's view of the robot: its geometry, counts per
+// revolution and block 1's wheel routes (the parameter table's wheel map).
+void Firmware::configure_odometry() {
+  const ControllerConfig& cfg = controller_.config();
+  OdometryConfig oc;
+  oc.wheel_radius_m = cfg.geom.wheel_radius_m;
+  oc.wheel_distance_m = cfg.geom.wheel_distance_m;
+  oc.counts_per_rev = cfg.wheel_cpr;
+  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) oc.route[w] = cfg.route[w];  // block 1 is wheels 0..3
+  // Routes that failed to decode are unusable: treat the wheels as not driven.
+  if (!cfg.routes_ok) {
+    for (uint8_t w = 0; w < kWheelsPerBlock; ++w) oc.route[w].sign = 0;
+  }
+  oc.stale_after_us = kOdomStaleCycles * period_us();
+  odometry_.configure(oc);
+}
+
+// Block 1's wheel speeds as the Roboclaw bus last read them (during the previous
+// cycle), before this cycle's start_cycle() begins new reads.
+void Firmware::update_odometry(uint32_t now_us) {
+  const ControllerConfig& cfg = controller_.config();
+  WheelSample sample;
+  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
+    const WheelRoute& r = cfg.route[w];
+    const bool driven = r.sign != 0 && r.controller < kRoboclawMax;
+    sample.measured_qpps[w] = driven ? roboclaw_.measured_qpps(r.controller, r.channel) : 0;
+    sample.age_us[w] = driven ? roboclaw_.measurement_age_us(r.controller, now_us) : 0xFFFFFFFFu;
+    sample.present[w] = driven && (roboclaw_.missing_mask() & (1u << r.controller)) == 0;
+  }
+  odometry_.update(sample, now_us);
 }
 
 void Firmware::send_outputs(uint32_t now_us) {
@@ -329,6 +374,12 @@ Status Firmware::clear_fault() {
   return s;
 }
 
+Status Firmware::reset_pose(float x_m, float y_m, float heading_rad) {
+  if (!isfinite(x_m) || !isfinite(y_m) || !isfinite(heading_rad)) return Status::kNotFinite;
+  odometry_.reset(Pose2{x_m, y_m, heading_rad}, board_ != nullptr ? board_->micros() : 0);
+  return Status::kOk;
+}
+
 // ---------------------------------------------------------------- App: reports
 
 void Firmware::fill_hello(proto::Hello& out) {
@@ -362,6 +413,11 @@ void Firmware::fill_telemetry(proto::Telemetry& out) {
   out.block1_twist_cmd[0] = loco ? controller_.motion_vx_m_s() : 0.0f;
   out.block1_twist_cmd[1] = loco ? controller_.motion_vy_m_s() : 0.0f;
   out.block1_twist_cmd[2] = loco ? controller_.motion_omega_rad_s() : 0.0f;
+  const Pose2& pose = odometry_.pose();
+  out.odom_x_m = pose.x_m;
+  out.odom_y_m = pose.y_m;
+  out.odom_heading_rad = pose.heading_rad;
+  out.odom_flags = odometry_.flags();
   // Both wheel arrays in the wheel's own sense (wiring sign taken out), block-major.
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = cfg.route[w];

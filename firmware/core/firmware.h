@@ -20,6 +20,7 @@
 #include "hal.h"
 #include "hinge_encoder.h"
 #include "link.h"
+#include "odometry.h"
 #include "params.h"
 #include "roboclaw.h"
 
@@ -78,6 +79,7 @@ class Firmware final : public App {
   const HingeEncoderBus& encoders() const { return encoders_; }
   const Link& link() const { return link_; }
   const ControllerOutput& last_output() const { return out_; }
+  const Odometry& odometry() const { return odometry_; }
 
   // App: host commands and reports (called by the link).
   Status set_shape(const float theta_rad[3]) override;
@@ -85,6 +87,7 @@ class Firmware final : public App {
   Status stop() override;
   Status estop() override;
   Status clear_fault() override;
+  Status reset_pose(float x_m, float y_m, float heading_rad) override;
   void fill_hello(proto::Hello& out) override;
   void fill_telemetry(proto::Telemetry& out) override;
   void fill_heartbeat(proto::Heartbeat& out) override;
@@ -104,6 +107,8 @@ class Firmware final : public App {
   void update_timing(uint32_t now_us);
   ControllerInput gather_input(uint32_t now_us) const;
   void send_outputs(uint32_t now_us);
+  void configure_odometry();
+  void update_odometry(uint32_t now_us);
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
   void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);
   uint32_t period_us() const;
@@ -119,6 +124,7 @@ class Firmware final : public App {
 
   Controller controller_;
   ControllerOutput out_{};
+  Odometry odometry_;
   RoboclawBus roboclaw_;
   ModbusEncoderProtocol modbus_;
   HingeEncoderBus encoders_;

@@ -376,6 +376,13 @@ void Link::execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) 
     case proto::MsgId::kClearFault:
       answer(seq, id, len == 0 ? app_->clear_fault() : bad_length, 0);
       return;
+    case proto::MsgId::kResetPose: {
+      proto::ResetPose m;
+      answer(seq, id,
+             decode(payload, len, m) ? app_->reset_pose(m.x_m, m.y_m, m.heading_rad) : bad_length,
+             0);
+      return;
+    }
     case proto::MsgId::kHostHeartbeat:
       answer(seq, id, len == 0 ? Status::kOk : bad_length, 0);
       return;

@@ -17,13 +17,14 @@ float wheel_qpps_to_rad_s(int32_t speed_qpps, float counts_per_rev, int8_t sign)
   return sign < 0 ? -rate_rad_s : rate_rad_s;
 }
 
-Twist2 block_twist_from_wheels(const Geometry& geom, const float wheel_rad_s[kWheelsPerBlock]) {
-  const float r = geom.wheel_radius_m;
+Twist2 block_twist_from_wheels(float wheel_radius_m, float wheel_distance_m,
+                               const float wheel_rad_s[kWheelsPerBlock]) {
+  const float r = wheel_radius_m;
   const float sum_rad_s = wheel_rad_s[0] + wheel_rad_s[1] + wheel_rad_s[2] + wheel_rad_s[3];
   Twist2 t;
   t.vx_m_s = 0.5f * r * (wheel_rad_s[1] - wheel_rad_s[3]);
   t.vy_m_s = 0.5f * r * (wheel_rad_s[0] - wheel_rad_s[2]);
-  t.omega_rad_s = -r * sum_rad_s / (4.0f * geom.wheel_distance_m);
+  t.omega_rad_s = -r * sum_rad_s / (4.0f * wheel_distance_m);
   return t;
 }
 
@@ -76,7 +77,6 @@ void Odometry::update(const WheelSample& sample, uint32_t now_us) {
   timed_ = true;
   integrated_ = mapped_ && fresh(sample);
   if (!integrated_) {
-    twist_ = Twist2{0.0f, 0.0f, 0.0f};
     ++skipped_cycles_;
     gap_ = gap_ || tracking_;  // before the first reading (the boot probe) nothing is lost
     return;
@@ -87,8 +87,9 @@ void Odometry::update(const WheelSample& sample, uint32_t now_us) {
     wheel_rad_s[w] =
         wheel_qpps_to_rad_s(sample.measured_qpps[w], config_.counts_per_rev, config_.route[w].sign);
   }
-  twist_ = block_twist_from_wheels(config_.geom, wheel_rad_s);
-  pose_ = integrate_pose(pose_, twist_, dt_s);
+  const Twist2 twist =
+      block_twist_from_wheels(config_.wheel_radius_m, config_.wheel_distance_m, wheel_rad_s);
+  pose_ = integrate_pose(pose_, twist, dt_s);
 }
 
 uint8_t Odometry::flags() const {

@@ -35,11 +35,15 @@ constexpr uint8_t kOdomValid = 1u << 0;  // the pose tracks the robot (last cycl
 constexpr uint8_t kOdomGap = 1u << 1;    // a cycle was skipped while tracking (since the last reset): motion may be lost
 constexpr uint8_t kOdomUnmapped = 1u << 2;  // a block-1 wheel is not driven (wheel map 0): never valid
 
+// No default member values on purpose: on the AVR an initialised struct is
+// copied from an image in SRAM (.rodata lives there), 35 bytes for nothing;
+// the firmware fills every field from the parameter table.
 struct OdometryConfig {
-  Geometry geom;                          // r and L are used
-  float counts_per_rev = 8256.0f;         // wheel encoder counts per wheel revolution
-  WheelRoute route[kWheelsPerBlock] = {{0, 0, 1}, {0, 1, 1}, {1, 0, 1}, {1, 1, 1}};  // block 1's wheels
-  uint32_t stale_after_us = 132000;       // two 66 ms control cycles
+  float wheel_radius_m;                   // r
+  float wheel_distance_m;                 // L: block centre to wheel centre
+  float counts_per_rev;                   // wheel encoder counts per wheel revolution
+  WheelRoute route[kWheelsPerBlock];      // block 1's wheels 1..4 (wheel map)
+  uint32_t stale_after_us;                // older readings skip the cycle
 };
 
 // One cycle's readings of block 1's four wheels as the Roboclaw bus holds them.
@@ -54,7 +58,8 @@ struct WheelSample {
 float wheel_qpps_to_rad_s(int32_t speed_qpps, float counts_per_rev, int8_t sign);
 
 // Inverse BKM: block twist in the block's own frame from its four wheel speeds.
-Twist2 block_twist_from_wheels(const Geometry& geom, const float wheel_rad_s[kWheelsPerBlock]);
+Twist2 block_twist_from_wheels(float wheel_radius_m, float wheel_distance_m,
+                               const float wheel_rad_s[kWheelsPerBlock]);
 
 // The angle in [-pi, pi).
 float wrap_angle_rad(float angle_rad);
@@ -64,7 +69,7 @@ Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s);
 
 class Odometry {
  public:
-  // New geometry, counts or routes; the pose is kept.
+  // New geometry, counts or routes; the pose is kept. Until the first call odometry is invalid.
   void configure(const OdometryConfig& config);
   // Set the pose at now_us; the next update integrates from then. Clears the gap flag.
   void reset(const Pose2& pose, uint32_t now_us);
@@ -72,7 +77,6 @@ class Odometry {
   void update(const WheelSample& sample, uint32_t now_us);
 
   const Pose2& pose() const { return pose_; }
-  const Twist2& twist() const { return twist_; }  // last measured block-1 twist (0 when skipped)
   uint8_t flags() const;
   bool valid() const { return (flags() & kOdomValid) != 0; }
   uint32_t skipped_cycles() const { return skipped_cycles_; }
@@ -81,9 +85,8 @@ class Odometry {
   bool fresh(const WheelSample& sample) const;
 
   OdometryConfig config_{};
-  bool mapped_ = true;          // all four block-1 wheels are driven
+  bool mapped_ = false;         // configured, and all four block-1 wheels are driven
   Pose2 pose_{0.0f, 0.0f, 0.0f};
-  Twist2 twist_{0.0f, 0.0f, 0.0f};
   uint32_t last_us_ = 0;        // time the pose refers to
   bool timed_ = false;          // last_us_ is set (after the first update or a reset)
   bool integrated_ = false;     // the last update integrated

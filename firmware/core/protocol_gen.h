@@ -9,9 +9,9 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x888CBAAFul;
+constexpr uint32_t kProtocolHash = 0x2E686D2Bul;
 constexpr uint8_t kProtocolVersion = 1;
-// Largest payload the firmware accepts or sends; the largest defined message has 173.
+// Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
 constexpr uint8_t kFrameHeaderBytes = 2;  // seq, msg id
 constexpr uint8_t kFrameCrcBytes = 2;     // CRC-16/CCITT-FALSE, big-endian
@@ -116,6 +116,14 @@ enum class EventCode : uint8_t {
   kLocomotionAborted = 13,  // a hinge error passed the threshold while moving; arg0 = hinge 1..3
 };
 
+// Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).
+enum class OdomFlag : uint8_t {  // values are bit numbers
+  kValid = 0,  // the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated
+  kGap = 1,  // a cycle was skipped (stale or missing readings) since the last reset_pose: motion may be lost
+  kUnmapped = 2,  // a block-1 wheel is not driven (wheel map 0): odometry never valid
+};
+constexpr uint32_t mask_of(OdomFlag bit) { return 1ul << static_cast<uint8_t>(bit); }
+
 // Index into the per-bus arrays of telemetry.
 enum class BusIndex : uint8_t {
   kRoboclaw = 0,  // Serial1, the 8 Roboclaws
@@ -131,6 +139,7 @@ enum class MsgId : uint8_t {
   kClearFault = 0x14,  // command
   kHostHeartbeat = 0x15,  // command
   kTelemetrySubscribe = 0x16,  // command
+  kResetPose = 0x17,  // command
   kParamInfoReq = 0x20,  // query
   kParamGet = 0x21,  // query
   kParamSet = 0x22,  // command
@@ -315,6 +324,28 @@ inline bool decode(const uint8_t* p, size_t n, TelemetrySubscribe& m) {
   if (n != TelemetrySubscribe::kPayloadBytes) return false;
   Reader r(p);
   m.period_cycles = r.u16();
+  return true;
+}
+
+// command 0x17: Set the odometry pose of block 1 (odometry frame); the pose integrates on from it.
+struct ResetPose {
+  static constexpr MsgId id() { return MsgId::kResetPose; }
+  enum : uint8_t { kPayloadBytes = 12 };
+  float x_m = 0;  // [m]
+  float y_m = 0;  // [m]
+  float heading_rad = 0;  // [rad] any finite value, wrapped to [-pi, pi)
+};
+inline void encode(const ResetPose& m, Sink& s) {
+  put_f32(s, m.x_m);
+  put_f32(s, m.y_m);
+  put_f32(s, m.heading_rad);
+}
+inline bool decode(const uint8_t* p, size_t n, ResetPose& m) {
+  if (n != ResetPose::kPayloadBytes) return false;
+  Reader r(p);
+  m.x_m = r.f32();
+  m.y_m = r.f32();
+  m.heading_rad = r.f32();
   return true;
 }
 
@@ -563,7 +594,7 @@ inline bool decode(const uint8_t* p, size_t n, ParamValue& m) {
 // report 0x90: One control cycle's state, sent at the subscribed rate.
 struct Telemetry {
   static constexpr MsgId id() { return MsgId::kTelemetry; }
-  enum : uint8_t { kPayloadBytes = 173 };
+  enum : uint8_t { kPayloadBytes = 186 };
   uint32_t time_us = 0;  // [us] firmware clock, wraps at 2^32
   uint32_t cycle = 0;  // [cycles] control cycles since boot
   uint8_t state = 0;
@@ -571,6 +602,10 @@ struct Telemetry {
   float theta_rad[3] = {};  // [rad] measured hinge angles
   float theta_target_rad[3] = {};  // [rad]
   float block1_twist_cmd[3] = {};  // [m/s,m/s,rad/s] commanded vx, vy, omega of block 1 in its own frame
+  float odom_x_m = 0;  // [m] block 1's position in the odometry frame, from its wheels
+  float odom_y_m = 0;  // [m]
+  float odom_heading_rad = 0;  // [rad] block 1's heading in the odometry frame, [-pi, pi)
+  uint8_t odom_flags = 0;  // one bit per OdomFlag
   int16_t wheel_cmd_qpps[16] = {};  // [qpps] commanded wheel speeds, block-major
   int16_t wheel_meas_qpps[16] = {};  // [qpps] measured wheel speeds (latest read)
   uint32_t loop_last_us = 0;  // [us]
@@ -594,6 +629,10 @@ inline void encode(const Telemetry& m, Sink& s) {
   for (uint8_t i = 0; i < 3; ++i) put_f32(s, m.theta_rad[i]);
   for (uint8_t i = 0; i < 3; ++i) put_f32(s, m.theta_target_rad[i]);
   for (uint8_t i = 0; i < 3; ++i) put_f32(s, m.block1_twist_cmd[i]);
+  put_f32(s, m.odom_x_m);
+  put_f32(s, m.odom_y_m);
+  put_f32(s, m.odom_heading_rad);
+  put_u8(s, m.odom_flags);
   for (uint8_t i = 0; i < 16; ++i) put_i16(s, m.wheel_cmd_qpps[i]);
   for (uint8_t i = 0; i < 16; ++i) put_i16(s, m.wheel_meas_qpps[i]);
   put_u32(s, m.loop_last_us);
@@ -619,6 +658,10 @@ inline bool decode(const uint8_t* p, size_t n, Telemetry& m) {
   for (uint8_t i = 0; i < 3; ++i) m.theta_rad[i] = r.f32();
   for (uint8_t i = 0; i < 3; ++i) m.theta_target_rad[i] = r.f32();
   for (uint8_t i = 0; i < 3; ++i) m.block1_twist_cmd[i] = r.f32();
+  m.odom_x_m = r.f32();
+  m.odom_y_m = r.f32();
+  m.odom_heading_rad = r.f32();
+  m.odom_flags = r.u8();
   for (uint8_t i = 0; i < 16; ++i) m.wheel_cmd_qpps[i] = r.i16();
   for (uint8_t i = 0; i < 16; ++i) m.wheel_meas_qpps[i] = r.i16();
   m.loop_last_us = r.u32();
@@ -706,6 +749,11 @@ template <class V> void visit_fields(HostHeartbeat& /*m*/, V& /*v*/) {}
 template <class V> void visit_fields(TelemetrySubscribe& m, V& v) {
   v.scalar("period_cycles", m.period_cycles);
 }
+template <class V> void visit_fields(ResetPose& m, V& v) {
+  v.scalar("x_m", m.x_m);
+  v.scalar("y_m", m.y_m);
+  v.scalar("heading_rad", m.heading_rad);
+}
 template <class V> void visit_fields(ParamInfoReq& m, V& v) {
   v.scalar("index", m.index);
 }
@@ -767,6 +815,10 @@ template <class V> void visit_fields(Telemetry& m, V& v) {
   v.array("theta_rad", m.theta_rad, 3);
   v.array("theta_target_rad", m.theta_target_rad, 3);
   v.array("block1_twist_cmd", m.block1_twist_cmd, 3);
+  v.scalar("odom_x_m", m.odom_x_m);
+  v.scalar("odom_y_m", m.odom_y_m);
+  v.scalar("odom_heading_rad", m.odom_heading_rad);
+  v.scalar("odom_flags", m.odom_flags);
   v.array("wheel_cmd_qpps", m.wheel_cmd_qpps, 16);
   v.array("wheel_meas_qpps", m.wheel_meas_qpps, 16);
   v.scalar("loop_last_us", m.loop_last_us);
@@ -806,6 +858,7 @@ template <class F> bool with_message_type(uint8_t id, F&& f) {
     case 0x14: { ClearFault m; f(m); return true; }
     case 0x15: { HostHeartbeat m; f(m); return true; }
     case 0x16: { TelemetrySubscribe m; f(m); return true; }
+    case 0x17: { ResetPose m; f(m); return true; }
     case 0x20: { ParamInfoReq m; f(m); return true; }
     case 0x21: { ParamGet m; f(m); return true; }
     case 0x22: { ParamSet m; f(m); return true; }

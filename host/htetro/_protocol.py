@@ -11,7 +11,7 @@ import struct
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-PROTOCOL_HASH = 0x888CBAAF
+PROTOCOL_HASH = 0x2E686D2B
 PROTOCOL_VERSION = 1
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 2
@@ -116,6 +116,14 @@ class EventCode(enum.IntEnum):
     LOCOMOTION_ABORTED = 13
 
 
+class OdomFlag(enum.IntEnum):
+    """Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry). Values are bit numbers: mask = 1 << value."""
+
+    VALID = 0
+    GAP = 1
+    UNMAPPED = 2
+
+
 class BusIndex(enum.IntEnum):
     """Index into the per-bus arrays of telemetry."""
 
@@ -134,6 +142,7 @@ class MsgId(enum.IntEnum):
     CLEAR_FAULT = 0x14
     HOST_HEARTBEAT = 0x15
     TELEMETRY_SUBSCRIBE = 0x16
+    RESET_POSE = 0x17
     PARAM_INFO_REQ = 0x20
     PARAM_GET = 0x21
     PARAM_SET = 0x22
@@ -227,6 +236,11 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         12: "emergency stop commanded",
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
     },
+    "OdomFlag": {
+        0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
+        1: "a cycle was skipped (stale or missing readings) since the last reset_pose: motion may be lost",
+        2: "a block-1 wheel is not driven (wheel map 0): odometry never valid",
+    },
     "BusIndex": {
         0: "Serial1, the 8 Roboclaws",
         1: "Serial2, the 3 hinge encoders",
@@ -241,9 +255,10 @@ ENUMS: dict[str, type[enum.IntEnum]] = {
     "ParamType": ParamType,
     "EventLevel": EventLevel,
     "EventCode": EventCode,
+    "OdomFlag": OdomFlag,
     "BusIndex": BusIndex,
 }
-FLAG_ENUMS = frozenset({"FaultBit"})
+FLAG_ENUMS = frozenset({"FaultBit", "OdomFlag"})
 
 
 class ProtocolError(ValueError):
@@ -475,6 +490,26 @@ class TelemetrySubscribe(Message):
 
 
 @dataclass
+class ResetPose(Message):
+    """command 0x17. Set the odometry pose of block 1 (odometry frame); the pose integrates on from it."""
+
+    ID: ClassVar[int] = 0x17
+    NAME: ClassVar[str] = "reset_pose"
+    KIND: ClassVar[str] = "command"
+    REPLY: ClassVar[str | None] = "ack"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<fff")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("x_m", "f32", 0, "m", None),
+        FieldSpec("y_m", "f32", 0, "m", None),
+        FieldSpec("heading_rad", "f32", 0, "rad", None),
+    )
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    heading_rad: float = 0.0
+
+
+@dataclass
 class ParamInfoReq(Message):
     """query 0x20. Describe one parameter (list them by index 0 .. count-1)."""
 
@@ -700,7 +735,7 @@ class Telemetry(Message):
     NAME: ClassVar[str] = "telemetry"
     KIND: ClassVar[str] = "report"
     REPLY: ClassVar[str | None] = None
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IIBI3f3f3f16h16hIII2I2I2IIIIIII")
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IIBI3f3f3ffffB16h16hIII2I2I2IIIIIII")
     FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
         FieldSpec("time_us", "u32", 0, "us", None),
         FieldSpec("cycle", "u32", 0, "cycles", None),
@@ -709,6 +744,10 @@ class Telemetry(Message):
         FieldSpec("theta_rad", "f32", 3, "rad", None),
         FieldSpec("theta_target_rad", "f32", 3, "rad", None),
         FieldSpec("block1_twist_cmd", "f32", 3, "m/s,m/s,rad/s", None),
+        FieldSpec("odom_x_m", "f32", 0, "m", None),
+        FieldSpec("odom_y_m", "f32", 0, "m", None),
+        FieldSpec("odom_heading_rad", "f32", 0, "rad", None),
+        FieldSpec("odom_flags", "u8", 0, "", "OdomFlag"),
         FieldSpec("wheel_cmd_qpps", "i16", 16, "qpps", None),
         FieldSpec("wheel_meas_qpps", "i16", 16, "qpps", None),
         FieldSpec("loop_last_us", "u32", 0, "us", None),
@@ -732,6 +771,10 @@ class Telemetry(Message):
     theta_rad: tuple[float, ...] = (0.0, 0.0, 0.0)
     theta_target_rad: tuple[float, ...] = (0.0, 0.0, 0.0)
     block1_twist_cmd: tuple[float, ...] = (0.0, 0.0, 0.0)
+    odom_x_m: float = 0.0
+    odom_y_m: float = 0.0
+    odom_heading_rad: float = 0.0
+    odom_flags: int = 0
     wheel_cmd_qpps: tuple[int, ...] = (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     wheel_meas_qpps: tuple[int, ...] = (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     loop_last_us: int = 0
@@ -793,5 +836,5 @@ class Event(Message):
     arg1: int = 0
 
 
-MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event)}
+MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event)}
 BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGES.values()}

@@ -70,6 +70,11 @@ class Telemetry:
     overruns: int
     buses: dict[str, dict[str, int]]
     link: dict[str, int]
+    # Block 1's wheel odometry (x m, y m, heading rad in the odometry frame); None when the
+    # firmware marks it invalid (stale or missing wheel readings this cycle, or a block-1
+    # wheel not driven). odom_flags names the OdomFlag bits set (e.g. GAP: motion was missed).
+    pose: tuple[float, float, float] | None = None
+    odom_flags: list[str] = field(default_factory=list)
     received_s: float = 0.0  # host monotonic clock
     raw: p.Telemetry | None = field(default=None, repr=False, compare=False)
 
@@ -108,6 +113,8 @@ class Telemetry:
             overruns=m.overruns,
             buses=buses,
             link=link,
+            pose=_pose_of(m),
+            odom_flags=p.flag_names(p.OdomFlag, m.odom_flags),
             received_s=received_s,
             raw=m,
         )
@@ -116,6 +123,12 @@ class Telemetry:
         d = asdict(self)
         d.pop("raw", None)
         return d
+
+
+def _pose_of(m: p.Telemetry) -> tuple[float, float, float] | None:
+    if not m.odom_flags & (1 << p.OdomFlag.VALID):
+        return None
+    return (m.odom_x_m, m.odom_y_m, m.odom_heading_rad)
 
 
 @dataclass(frozen=True)
@@ -503,6 +516,21 @@ class Robot:
     def clear(self) -> None:
         """Leave FAULT / ESTOP (refused while a fault is still active)."""
         self._request(p.ClearFault())
+
+    def reset_pose(self, x: float = 0.0, y: float = 0.0, heading: float = 0.0) -> None:
+        """Set block 1's odometry pose: ``x``, ``y`` in m and ``heading`` in rad (odometry frame).
+        The firmware integrates on from it; telemetry after the ack reports it."""
+        values = (float(x), float(y), float(heading))
+        if not all(math.isfinite(v) for v in values):
+            raise InvalidArgument(f"x, y and heading must be finite numbers, got {values}")
+        self._request(p.ResetPose(x_m=values[0], y_m=values[1], heading_rad=values[2]))
+
+    @property
+    def pose(self) -> tuple[float, float, float] | None:
+        """Block 1's latest odometry pose (x m, y m, heading rad) from telemetry; None before any
+        telemetry or while the firmware marks odometry invalid."""
+        t = self._latest
+        return None if t is None else t.pose
 
     # ----------------------------------------------------------------------------------- reports
 

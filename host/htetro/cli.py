@@ -135,6 +135,7 @@ def _status_text(t: Any) -> str:
             f"hinges     {_fmt_angles(t.theta_deg)} deg   target {_fmt_angles(t.target_deg)} deg",
             f"block 1    vx {t.block1_twist_cmd[0]:.3f} m/s  vy {t.block1_twist_cmd[1]:.3f} m/s  "
             f"omega {t.block1_twist_cmd[2]:.3f} rad/s",
+            _pose_text(t),
             f"wheels     cmd {list(t.wheel_cmd_qpps)}",
             f"           meas {list(t.wheel_meas_qpps)}",
             f"loop       last {t.loop_last_us} us  max {t.loop_max_us} us  overruns {t.overruns}",
@@ -147,6 +148,23 @@ def _status_text(t: Any) -> str:
             f"time       {t.time_s:.3f} s, cycle {t.cycle}",
         ]
     )
+
+
+def _pose_text(t: Any) -> str:
+    gap = "  (GAP: wheel readings were missed since the last reset)" if "GAP" in t.odom_flags else ""
+    if t.pose is None:
+        why = "a block-1 wheel is not driven" if "UNMAPPED" in t.odom_flags else "no fresh wheel readings"
+        return f"pose       invalid ({why}){gap}"
+    x, y, heading = t.pose
+    return f"pose       x {x:.3f} m  y {y:.3f} m  heading {math.degrees(heading):.1f} deg{gap}"
+
+
+def cmd_reset_pose(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        robot.reset_pose(args.x, args.y, args.heading)
+        _emit(args, {"ok": True, "command": "reset_pose", "pose": [args.x, args.y, args.heading]},
+              f"reset_pose: ok (x {args.x:g} m, y {args.y:g} m, heading {args.heading:g} rad)")
+    return 0
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -433,6 +451,12 @@ def build_parser() -> argparse.ArgumentParser:
     for name, text in (("stop", "stop moving, hold the shape"), ("estop", "emergency stop"),
                        ("clear", "clear a fault or e-stop")):
         sub.add_parser(name, help=text).set_defaults(func=_simple(name))
+
+    rp = sub.add_parser("reset-pose", help="set the odometry pose of block 1: [X Y HEADING] (m, m, rad)")
+    rp.add_argument("x", type=float, nargs="?", default=0.0, help="m (default 0)")
+    rp.add_argument("y", type=float, nargs="?", default=0.0, help="m (default 0)")
+    rp.add_argument("heading", type=float, nargs="?", default=0.0, help="rad (default 0)")
+    rp.set_defaults(func=cmd_reset_pose)
 
     mo = sub.add_parser("monitor", help="stream telemetry")
     mo.add_argument("--csv", metavar="FILE", help="write every frame to a CSV file")

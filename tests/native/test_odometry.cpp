@@ -14,11 +14,33 @@ namespace {
 constexpr uint32_t kCycleUs = 66000;
 constexpr float kCpr = 8256.0f;
 
+// The model's nominal robot with the default wheel map of block 1 (controllers 0 and 1).
+OdometryConfig nominal() {
+  const Geometry g;
+  OdometryConfig c;
+  c.wheel_radius_m = g.wheel_radius_m;
+  c.wheel_distance_m = g.wheel_distance_m;
+  c.counts_per_rev = kCpr;
+  c.route[0] = WheelRoute{0, 0, 1};
+  c.route[1] = WheelRoute{0, 1, 1};
+  c.route[2] = WheelRoute{1, 0, 1};
+  c.route[3] = WheelRoute{1, 1, 1};
+  c.stale_after_us = 2 * kCycleUs;
+  return c;
+}
+
+Geometry geometry_of(const OdometryConfig& c) {
+  Geometry g;
+  g.wheel_radius_m = c.wheel_radius_m;
+  g.wheel_distance_m = c.wheel_distance_m;
+  return g;
+}
+
 // Readings of block 1's wheels for a body twist, as a Roboclaw would report
 // them: through the forward BKM, to QPPS, in each wheel's wiring sense.
 WheelSample sample_for(const OdometryConfig& cfg, const Twist2& twist) {
   float rad_s[kWheelsPerBlock];
-  REQUIRE(wheel_speeds(cfg.geom, twist, rad_s) == Status::kOk);
+  REQUIRE(wheel_speeds(geometry_of(cfg), twist, rad_s) == Status::kOk);
   WheelSample s{};
   for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
     s.measured_qpps[w] = wheel_rad_s_to_qpps(rad_s[w], cfg.counts_per_rev, cfg.route[w].sign);
@@ -50,7 +72,7 @@ TEST_CASE("odometry: the inverse BKM recovers the twist the forward BKM produced
     const Twist2 t{0.3f * sinf(0.37f * i), 0.3f * cosf(1.13f * i + 0.2f), 1.5f * sinf(2.71f * i + 1.0f)};
     float rad_s[kWheelsPerBlock];
     REQUIRE(wheel_speeds(g, t, rad_s) == Status::kOk);
-    const Twist2 back = block_twist_from_wheels(g, rad_s);
+    const Twist2 back = block_twist_from_wheels(g.wheel_radius_m, g.wheel_distance_m, rad_s);
     CHECK(back.vx_m_s == doctest::Approx(t.vx_m_s).epsilon(1e-5).scale(1.0));
     CHECK(back.vy_m_s == doctest::Approx(t.vy_m_s).epsilon(1e-5).scale(1.0));
     CHECK(back.omega_rad_s == doctest::Approx(t.omega_rad_s).epsilon(1e-5).scale(1.0));
@@ -58,17 +80,14 @@ TEST_CASE("odometry: the inverse BKM recovers the twist the forward BKM produced
 }
 
 TEST_CASE("odometry: the inverse is the closed form of the model's layout") {
-  Geometry g;
-  g.wheel_radius_m = 0.03f;
-  g.wheel_distance_m = 0.1f;
   const float w[kWheelsPerBlock] = {1.0f, 2.0f, -3.0f, 0.5f};
-  const Twist2 t = block_twist_from_wheels(g, w);
+  const Twist2 t = block_twist_from_wheels(0.03f, 0.1f, w);
   CHECK(t.vx_m_s == doctest::Approx(0.03 * (2.0 - 0.5) / 2));
   CHECK(t.vy_m_s == doctest::Approx(0.03 * (1.0 + 3.0) / 2));
   CHECK(t.omega_rad_s == doctest::Approx(-0.03 * 0.5 / (4 * 0.1)));
   // The slip combination w1 - w2 + w3 - w4 is not a twist: it leaves the estimate alone.
   const float slip[kWheelsPerBlock] = {1.0f, -1.0f, 1.0f, -1.0f};
-  const Twist2 z = block_twist_from_wheels(g, slip);
+  const Twist2 z = block_twist_from_wheels(0.03f, 0.1f, slip);
   CHECK(z.vx_m_s == 0.0f);
   CHECK(z.vy_m_s == 0.0f);
   CHECK(z.omega_rad_s == 0.0f);
@@ -87,7 +106,7 @@ TEST_CASE("odometry: QPPS to rad/s takes the wiring sign out") {
 }
 
 TEST_CASE("odometry: a straight line lands where v * t says, in the pose's heading") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   cfg.route[1].sign = -1;  // a reversed motor must not change the result
   cfg.route[2].sign = -1;
   Odometry odo;
@@ -106,7 +125,7 @@ TEST_CASE("odometry: a straight line lands where v * t says, in the pose's headi
 }
 
 TEST_CASE("odometry: a turn follows the circle of radius v / omega") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   Odometry odo;
   odo.configure(cfg);
   odo.reset(Pose2{0.0f, 0.0f, 0.0f}, 1000);
@@ -120,7 +139,7 @@ TEST_CASE("odometry: a turn follows the circle of radius v / omega") {
 }
 
 TEST_CASE("odometry: turning in place past a half turn wraps the heading, the centre stays") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   Odometry odo;
   odo.configure(cfg);
   odo.reset(Pose2{0.3f, 0.4f, 3.0f}, 0);
@@ -134,7 +153,7 @@ TEST_CASE("odometry: turning in place past a half turn wraps the heading, the ce
 }
 
 TEST_CASE("odometry: the step uses the measured time, not the nominal period") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   Odometry odo;
   odo.configure(cfg);
   odo.reset(Pose2{0.0f, 0.0f, 0.0f}, 0);
@@ -145,7 +164,7 @@ TEST_CASE("odometry: the step uses the measured time, not the nominal period") {
 }
 
 TEST_CASE("odometry: stale or missing readings hold the pose and raise the gap flag") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   Odometry odo;
   odo.configure(cfg);
   odo.reset(Pose2{0.0f, 0.0f, 0.0f}, 0);
@@ -191,7 +210,7 @@ TEST_CASE("odometry: stale or missing readings hold the pose and raise the gap f
 }
 
 TEST_CASE("odometry: no reading yet at boot is not a gap") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   Odometry odo;
   odo.configure(cfg);
   WheelSample none{};
@@ -205,7 +224,7 @@ TEST_CASE("odometry: no reading yet at boot is not a gap") {
 }
 
 TEST_CASE("odometry: a block-1 wheel that is not driven makes odometry invalid") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   cfg.route[2].sign = 0;
   Odometry odo;
   odo.configure(cfg);
@@ -222,7 +241,7 @@ TEST_CASE("odometry: a block-1 wheel that is not driven makes odometry invalid")
 }
 
 TEST_CASE("odometry: reset sets the pose, wraps the heading and clears the gap") {
-  OdometryConfig cfg;
+  OdometryConfig cfg = nominal();
   Odometry odo;
   odo.configure(cfg);
   odo.reset(Pose2{0.0f, 0.0f, 0.0f}, 0);
@@ -240,4 +259,13 @@ TEST_CASE("odometry: reset sets the pose, wraps the heading and clears the gap")
   CHECK(odo.pose().x_m == doctest::Approx(2.0 + 0.1 * cos(7.0) * 0.066).epsilon(1e-4));
   CHECK(wrap_angle_rad(100.0f) == doctest::Approx(100.0 - 32 * M_PI).epsilon(1e-4));
   CHECK(wrap_angle_rad(-kPi) == -kPi);
+}
+
+TEST_CASE("odometry: an unconfigured odometry is never valid") {
+  Odometry odo;
+  WheelSample s{};
+  odo.update(s, 1000);
+  odo.update(s, 67000);
+  CHECK_FALSE(odo.valid());
+  CHECK(odo.pose().x_m == 0.0f);
 }
