@@ -7,7 +7,7 @@ namespace htetro {
 namespace {
 
 constexpr float kTwoPi = 2.0f * kPi;
-constexpr float kUsPerS = 1.0e6f;
+constexpr float kSPerUs = 1.0e-6f;
 
 }  // namespace
 
@@ -17,15 +17,22 @@ float wheel_qpps_to_rad_s(int32_t speed_qpps, float counts_per_rev, int8_t sign)
   return sign < 0 ? -rate_rad_s : rate_rad_s;
 }
 
-Twist2 block_twist_from_wheels(float wheel_radius_m, float wheel_distance_m,
-                               const float wheel_rad_s[kWheelsPerBlock]) {
-  const float r = wheel_radius_m;
+BkmInverse make_bkm_inverse(float wheel_radius_m, float wheel_distance_m) {
+  return BkmInverse{0.5f * wheel_radius_m, -wheel_radius_m / (4.0f * wheel_distance_m)};
+}
+
+Twist2 block_twist_from_wheels(const BkmInverse& inv, const float wheel_rad_s[kWheelsPerBlock]) {
   const float sum_rad_s = wheel_rad_s[0] + wheel_rad_s[1] + wheel_rad_s[2] + wheel_rad_s[3];
   Twist2 t;
-  t.vx_m_s = 0.5f * r * (wheel_rad_s[1] - wheel_rad_s[3]);
-  t.vy_m_s = 0.5f * r * (wheel_rad_s[0] - wheel_rad_s[2]);
-  t.omega_rad_s = -r * sum_rad_s / (4.0f * wheel_distance_m);
+  t.vx_m_s = inv.half_radius_m * (wheel_rad_s[1] - wheel_rad_s[3]);
+  t.vy_m_s = inv.half_radius_m * (wheel_rad_s[0] - wheel_rad_s[2]);
+  t.omega_rad_s = inv.omega_per_rad_s * sum_rad_s;
   return t;
+}
+
+Twist2 block_twist_from_wheels(float wheel_radius_m, float wheel_distance_m,
+                               const float wheel_rad_s[kWheelsPerBlock]) {
+  return block_twist_from_wheels(make_bkm_inverse(wheel_radius_m, wheel_distance_m), wheel_rad_s);
 }
 
 float wrap_angle_rad(float angle_rad) {
@@ -36,6 +43,8 @@ float wrap_angle_rad(float angle_rad) {
 }
 
 Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {
+  // A robot standing still (every cycle outside motion) costs no sinf/cosf.
+  if (twist.vx_m_s == 0.0f && twist.vy_m_s == 0.0f && twist.omega_rad_s == 0.0f) return pose;
   const float mid_rad = pose.heading_rad + 0.5f * twist.omega_rad_s * dt_s;
   const float c = static_cast<float>(cosf(mid_rad));  // avr-libc's cosf is double (= float)
   const float s = static_cast<float>(sinf(mid_rad));
@@ -47,11 +56,14 @@ Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {
 }
 
 void Odometry::configure(const OdometryConfig& config) {
-  config_ = config;
   mapped_ = true;
   for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    if (config_.route[w].sign == 0) mapped_ = false;
+    const int8_t sign = config.route[w].sign;
+    if (sign == 0) mapped_ = false;
+    rad_s_per_qpps_[w] = wheel_qpps_to_rad_s(1, config.counts_per_rev, sign);
   }
+  inverse_ = make_bkm_inverse(config.wheel_radius_m, config.wheel_distance_m);
+  stale_after_us_ = config.stale_after_us;
 }
 
 void Odometry::reset(const Pose2& pose, uint32_t now_us) {
@@ -65,14 +77,14 @@ void Odometry::reset(const Pose2& pose, uint32_t now_us) {
 
 bool Odometry::fresh(const WheelSample& sample) const {
   for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    if (!sample.present[w] || sample.age_us[w] > config_.stale_after_us) return false;
+    if (!sample.present[w] || sample.age_us[w] > stale_after_us_) return false;
   }
   return true;
 }
 
 void Odometry::update(const WheelSample& sample, uint32_t now_us) {
   // The first cycle only starts the clock: the pose refers to no earlier time.
-  const float dt_s = timed_ ? static_cast<float>(now_us - last_us_) / kUsPerS : 0.0f;
+  const float dt_s = timed_ ? static_cast<float>(now_us - last_us_) * kSPerUs : 0.0f;
   last_us_ = now_us;
   timed_ = true;
   integrated_ = mapped_ && fresh(sample);
@@ -84,12 +96,9 @@ void Odometry::update(const WheelSample& sample, uint32_t now_us) {
   tracking_ = true;
   float wheel_rad_s[kWheelsPerBlock];
   for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    wheel_rad_s[w] =
-        wheel_qpps_to_rad_s(sample.measured_qpps[w], config_.counts_per_rev, config_.route[w].sign);
+    wheel_rad_s[w] = static_cast<float>(sample.measured_qpps[w]) * rad_s_per_qpps_[w];
   }
-  const Twist2 twist =
-      block_twist_from_wheels(config_.wheel_radius_m, config_.wheel_distance_m, wheel_rad_s);
-  pose_ = integrate_pose(pose_, twist, dt_s);
+  pose_ = integrate_pose(pose_, block_twist_from_wheels(inverse_, wheel_rad_s), dt_s);
 }
 
 uint8_t Odometry::flags() const {

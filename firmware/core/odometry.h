@@ -61,6 +61,15 @@ float wheel_qpps_to_rad_s(int32_t speed_qpps, float counts_per_rev, int8_t sign)
 Twist2 block_twist_from_wheels(float wheel_radius_m, float wheel_distance_m,
                                const float wheel_rad_s[kWheelsPerBlock]);
 
+// The same with its two factors worked out once (a float division is ~500
+// cycles on the AVR; the control cycle should not pay for it every time).
+struct BkmInverse {
+  float half_radius_m;    // r / 2
+  float omega_per_rad_s;  // -r / (4 L)
+};
+BkmInverse make_bkm_inverse(float wheel_radius_m, float wheel_distance_m);
+Twist2 block_twist_from_wheels(const BkmInverse& inv, const float wheel_rad_s[kWheelsPerBlock]);
+
 // The angle in [-pi, pi).
 float wrap_angle_rad(float angle_rad);
 
@@ -84,7 +93,10 @@ class Odometry {
  private:
   bool fresh(const WheelSample& sample) const;
 
-  OdometryConfig config_{};
+  // From the configuration, ready for update(): wiring sign * 2 pi / counts per wheel.
+  float rad_s_per_qpps_[kWheelsPerBlock] = {};
+  BkmInverse inverse_{0.0f, 0.0f};
+  uint32_t stale_after_us_ = 0;
   bool mapped_ = false;         // configured, and all four block-1 wheels are driven
   Pose2 pose_{0.0f, 0.0f, 0.0f};
   uint32_t last_us_ = 0;        // time the pose refers to

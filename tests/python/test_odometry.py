@@ -216,3 +216,33 @@ def test_cli_reset_pose_acks_with_and_without_values(capsys: pytest.CaptureFixtu
     assert main([*CLI_SIM, "reset-pose"]) == 0
     assert "reset_pose: ok" in capsys.readouterr().out
     assert main([*CLI_SIM, "reset-pose", "nan", "0", "0"]) == 1
+
+
+def test_an_unplugged_block1_roboclaw_stops_integration_and_leaves_a_gap() -> None:
+    world = World(load_plant_config())
+    try:
+        host = SimHost(world)
+        host.connect(telemetry_every_cycles=1)
+        host.run(1.0)
+        host.request(p.ResetPose(x_m=0.0, y_m=0.0, heading_rad=0.0))
+        host.run(0.3)
+        assert host.log.telemetry[-1].msg.odom_flags == VALID
+        world.roboclaws.silent.add(0x81)  # block 1's wheels 3 and 4
+        n = len(host.log.telemetry)
+        host.run(1.0)
+        after = [s.msg for s in host.log.telemetry[n:]]
+        assert after[-1].odom_flags & VALID == 0
+        assert after[-1].odom_flags & GAP
+        # Skipped cycles hold the pose: every invalid frame reports the same one.
+        held = {(m.odom_x_m, m.odom_y_m, m.odom_heading_rad) for m in after if not m.odom_flags & VALID}
+        assert len(held) == 1
+        world.roboclaws.silent.clear()
+        host.run(0.5)
+        host.request(p.ClearFault())
+        host.run(0.5)
+        assert host.log.telemetry[-1].msg.odom_flags == VALID | GAP  # tracking again, the gap remembered
+        host.request(p.ResetPose(x_m=0.0, y_m=0.0, heading_rad=0.0))
+        host.run(0.2)
+        assert host.log.telemetry[-1].msg.odom_flags == VALID
+    finally:
+        world.close()
