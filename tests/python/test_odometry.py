@@ -59,9 +59,9 @@ def _wrap(a: float) -> float:
 
 
 def drive(shape_deg: tuple[float, float, float], v: float, phi: float, omega: float,
-          duration_s: float) -> Run:
+          duration_s: float, *, avr: bool = False) -> Run:
     """Settle at the shape, reset the pose, move, stop; compare the telemetry pose with the plant."""
-    world = World(load_plant_config().replace(start_theta_deg=shape_deg))
+    world = World(load_plant_config().replace(start_theta_deg=shape_deg), avr=avr)
     try:
         host = SimHost(world)
         host.connect(telemetry_every_cycles=1)
@@ -137,6 +137,20 @@ def test_the_papers_straight_line_is_tracked_within_a_few_percent() -> None:
 def test_the_papers_turn_is_tracked_within_a_few_degrees() -> None:
     run = drive((45.0, 45.0, 180.0), 0.0, 0.0, 0.154, 10.0)
     assert run.turned_rad == pytest.approx(1.54, abs=0.1)
+    check(run)
+
+
+def _avr_ready() -> bool:
+    from htetro.sim.avr_fut import default_elf_path, simavr_available
+
+    return bool(simavr_available()) and default_elf_path().exists()
+
+
+@pytest.mark.skipif(not _avr_ready(), reason="simavr harness or build/avr/firmware.elf not built")
+def test_the_avr_binary_tracks_the_straight_line_too() -> None:
+    # The same float code compiled by avr-gcc (32-bit double, avr-libc sinf/cosf), 5 s of the line.
+    run = drive((80.0, 22.0, 64.0), 0.045, -math.pi / 4, 0.0, 5.0, avr=True)
+    assert run.travelled_m == pytest.approx(0.225, abs=0.02)
     check(run)
 
 
