@@ -3,7 +3,8 @@
     htetro info                                  # --port defaults to $HTETRO_PORT, else "sim"
     htetro --port /dev/ttyACM0 shape 35 20 90    # degrees; waits with a progress bar
     htetro --port socket://127.0.0.1:5760 move 0.045 -0.785 0 --for 10
-    htetro --json status
+    htetro --json status                         # includes block 1's odometry pose
+    htetro reset-pose 0 0 0                      # x m, y m, heading rad (defaults 0)
 
 A user error (no such port, timeout, refused shape, fault) prints one line on stderr and exits 1.
 """
