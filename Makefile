@@ -8,7 +8,7 @@ AVR     := build/avr
 
 help:
 	@echo "build        native core, shared library, tests and the AVR firmware"
-	@echo "test         every test: native unit tests, short fuzz, pytest, ruff"
+	@echo "test         every test: native unit tests, short fuzz, pytest, ruff, mypy"
 	@echo "demo         the paper's experiments on the simulated robot -> demo-out/"
 	@echo "size         flash and SRAM report of firmware.elf"
 
@@ -43,7 +43,7 @@ lint:
 	$(PY) -m mypy
 
 demo: build
-	.venv/bin/htetro demo --out demo-out
+	$(PY) -m htetro.cli demo --out demo-out
 
 clean:
 	rm -rf build host/htetro/_native
