@@ -69,7 +69,7 @@ def round_trips(robot: Robot, n: int) -> dict[str, Any]:
     rtts = []
     for _ in range(n):
         t0 = time.perf_counter()
-        robot._request(p.HostHeartbeat())
+        robot.ping()
         rtts.append((time.perf_counter() - t0) * 1e3)
     return {
         "count": n,

@@ -138,6 +138,7 @@ class LinkStats:
     rx_frames: int = 0
     rx_errors: int = 0  # frames that failed COBS/CRC/decoding
     rx_lost: int = 0  # gaps in the firmware's sequence numbers
+    rx_mismatched: int = 0  # replies with the awaited seq but of another type or message id
     retransmits: int = 0
     rtt_last_s: float = 0.0
     rtt_min_s: float = 0.0
@@ -147,9 +148,28 @@ class LinkStats:
 Listener = Callable[[p.Message], None]
 
 
+_REPLY_CLASS: dict[str, type[p.Message]] = {cls.NAME: cls for cls in p.MESSAGES.values()}
+
+
+def reply_matches(request: p.Message, seq: int, reply: p.Message) -> bool:
+    """Whether ``reply`` answers ``request`` sent with ``seq``: the sequence number, the reply type
+    the definition names for the request (or a nack), the request's message id where the reply
+    carries one (ack, nack) and the parameter index where both carry one."""
+    if getattr(reply, "re_seq", None) != seq:
+        return False
+    if isinstance(reply, p.Ack | p.Nack):
+        return reply.msg_id == request.ID and (isinstance(reply, p.Nack) or request.REPLY == "ack")
+    expected = _REPLY_CLASS.get(request.REPLY or "")
+    if expected is None or not isinstance(reply, expected):
+        return False
+    index = getattr(request, "index", None)
+    return index is None or getattr(reply, "index", index) == index
+
+
 class _Pending:
-    def __init__(self, seq: int) -> None:
+    def __init__(self, seq: int, request: p.Message) -> None:
         self.seq = seq
+        self.request = request
         self.event = threading.Event()
         self.reply: p.Message | None = None
 
@@ -170,7 +190,7 @@ class Link:
         self._request_lock = threading.Lock()
         self._write_lock = threading.Lock()
         self._pending: _Pending | None = None
-        self._seq = random.randint(1, 255)
+        self._seq = random.randint(1, 255)  # 0 is never used: the boot hello carries re_seq 0
         self._rx_seq: int | None = None
         self._rto_min_s = rto_min_s
         self._rto_max_s = rto_max_s
@@ -206,9 +226,9 @@ class Link:
         Raises the NackError subclass for the firmware's reason, or LinkTimeout.
         """
         with self._request_lock:
-            self._check_alive()
-            self._seq = (self._seq + 1) & 0xFF
-            pending = _Pending(self._seq)
+            self.check_alive()
+            self._seq = self._seq % 255 + 1  # 1..255, never 0
+            pending = _Pending(self._seq, msg)
             frame = encode_frame(self._seq, msg)
             self._pending = pending
             try:
@@ -247,11 +267,14 @@ class Link:
             if remaining <= 0:
                 break
             if pending.event.wait(min(rto, remaining)):
+                reply = pending.reply
+                if reply is None:  # woken by the reader because the port failed
+                    self.check_alive()
+                    raise PortError(f"the port failed while waiting for the answer to {msg.NAME}")
                 if tries == 1:
                     self._update_rtt(time.monotonic() - sent_at)
-                assert pending.reply is not None
-                return pending.reply
-            self._check_alive()
+                return reply
+            self.check_alive()
             if time.monotonic() >= deadline:
                 break
             self.stats.retransmits += 1
@@ -268,7 +291,8 @@ class Link:
             self._rttvar_s = 0.75 * self._rttvar_s + 0.25 * abs(s.srtt_s - rtt)
             s.srtt_s = 0.875 * s.srtt_s + 0.125 * rtt
 
-    def _check_alive(self) -> None:
+    def check_alive(self) -> None:
+        """Raise PortError if the port failed or the link was closed."""
         if self._error is not None:
             raise PortError(f"port failed: {self._error}")
         if self._closed.is_set():
@@ -308,14 +332,16 @@ class Link:
         self._rx_seq = seq
         if msg.KIND == "reply":
             pending = self._pending
-            re_seq = getattr(msg, "re_seq", None)
-            if pending is not None and re_seq == pending.seq and not pending.event.is_set():
-                pending.reply = msg
-                pending.event.set()
-                if not isinstance(msg, p.Hello):
+            awaited = pending is not None and not pending.event.is_set()
+            if pending is not None and awaited and getattr(msg, "re_seq", None) == pending.seq:
+                if reply_matches(pending.request, pending.seq, msg):
+                    pending.reply = msg
+                    pending.event.set()
                     return
-            elif not isinstance(msg, p.Hello):
-                return  # the answer to a retransmission we no longer wait for
+                self.stats.rx_mismatched += 1
+            if not (isinstance(msg, p.Hello) and msg.re_seq == 0):
+                return  # the answer to a retransmission we no longer wait for, or a stray reply
+            # re_seq 0 is never one of ours: an unsolicited hello, the firmware (re)booted.
         with self._listeners_lock:
             listeners = list(self._listeners)
         for fn in listeners:
@@ -325,14 +351,8 @@ class Link:
                 self.listener_error = exc
 
 
-def open_port(url: str, *, baudrate: int, **kwargs: Any) -> SerialLike:
-    """Open a pyserial URL or device path (exclusively for real devices), or the in-process sim."""
-    if url == "sim":
-        try:
-            from .sim import open_sim_port
-        except ImportError as exc:
-            raise PortError(f"the simulated robot is not available: {exc}") from exc
-        return open_sim_port(**kwargs)  # type: ignore[no-any-return]
+def open_port(url: str, *, baudrate: int) -> SerialLike:
+    """Open a pyserial URL or a device path (exclusively for a real device)."""
     import serial
 
     real = "://" not in url

@@ -62,16 +62,9 @@ def _connect(args: argparse.Namespace) -> Any:
     from ._robot import Robot
 
     sim: dict[str, Any] = {}
-    if args.port == "sim":
-        if args.sim_speed is not None:
-            sim["speed"] = args.sim_speed
-            # keep the firmware's 500 ms host timeout fed in simulated time
-            sim_keepalive = min(0.2, 0.1 / args.sim_speed)
-        else:
-            sim_keepalive = 0.2
-        return Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout,
-                             keepalive_s=sim_keepalive, **sim)
-    return Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout)
+    if args.port == "sim" and args.sim_speed is not None:
+        sim["speed"] = args.sim_speed  # the keepalive follows the simulated clock
+    return Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout, **sim)
 
 
 # -------------------------------------------------------------------------------------- commands

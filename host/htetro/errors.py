@@ -109,3 +109,7 @@ class InvalidArgument(HtetroError, ValueError):
 
 class SettleTimeout(HtetroError, TimeoutError):
     """The robot did not reach the target shape in the time allowed (it keeps trying)."""
+
+
+class UnexpectedReply(HtetroError):
+    """The firmware answered a request with a reply of another kind (a firmware or link bug)."""

@@ -1,0 +1,136 @@
+"""``Robot.params``: the firmware's parameter table by name, over any request function."""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Iterator, MutableMapping
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from . import _protocol as p
+from ._checks import finite_f32
+from ._session import Requester, expect
+from .errors import NoSuchParameter, OutOfRangeError
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    index: int
+    type: str  # FLOAT, INT or BOOL
+    unit: str
+    min: float
+    max: float
+    default: float | int | bool
+    value: float | int | bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _f32(value: float) -> float:
+    """The shortest decimal that is the same float32 (0.09, not 0.09000000357627869)."""
+    return float(f"{value:.7g}") if math.isfinite(value) else value
+
+
+def _typed(type_code: int, value: float) -> float | int | bool:
+    if type_code == p.ParamType.INT:
+        return round(value)
+    if type_code == p.ParamType.BOOL:
+        return value != 0.0
+    return _f32(value)
+
+
+class Params(MutableMapping[str, float | int | bool]):
+    """The firmware's parameter table by name. Reads and writes go to the robot each time;
+    ``set`` returns the value now in force, as the firmware answered it. ``specs()`` / ``info()``
+    describe the table as read once (``specs(refresh=True)`` after a reset or load)."""
+
+    def __init__(self, request: Requester, param_count: Callable[[], int], *,
+                 on_set: Callable[[str, float | int | bool], None] | None = None) -> None:
+        self._request = request
+        self._param_count = param_count
+        self._on_set = on_set
+        self._specs: dict[str, ParamSpec] | None = None
+        self._lock = threading.Lock()
+
+    def specs(self, refresh: bool = False) -> dict[str, ParamSpec]:
+        with self._lock:
+            if self._specs is None or refresh:
+                specs: dict[str, ParamSpec] = {}
+                for i in range(self._param_count()):
+                    m = expect(self._request(p.ParamInfoReq(index=i)), p.ParamInfo)
+                    specs[m.name] = ParamSpec(
+                        name=m.name, index=i, type=p.ParamType(m.type).name, unit=m.unit,
+                        min=_f32(m.min_value), max=_f32(m.max_value),
+                        default=_typed(m.type, m.default_value),
+                        value=_typed(m.type, m.value),
+                    )
+                self._specs = specs
+            return self._specs
+
+    def info(self, name: str) -> ParamSpec:
+        try:
+            return self.specs()[name]
+        except KeyError:
+            raise NoSuchParameter("param", p.NackReason.NO_SUCH_ITEM) from None
+
+    def __getitem__(self, name: str) -> float | int | bool:
+        spec = self._spec(name)
+        m = expect(self._request(p.ParamGet(index=spec.index)), p.ParamValue)
+        return _typed(m.type, m.value)
+
+    def get_value(self, name: str, default: float | None) -> float | int | bool | None:
+        """The value of ``name``, or ``default`` if this firmware has no such parameter."""
+        try:
+            return self[name]
+        except NoSuchParameter:
+            return default
+
+    def set(self, name: str, value: float | int | bool) -> float | int | bool:
+        spec = self._spec(name)
+        v = finite_f32(f"parameter {name}", value)
+        try:
+            m = expect(self._request(p.ParamSet(index=spec.index, value=v)), p.ParamValue)
+        except OutOfRangeError as exc:
+            exc.args = (f"{name} = {value} refused: allowed {spec.min:g} .. {spec.max:g} {spec.unit}",)
+            raise
+        in_force = _typed(m.type, m.value)
+        with self._lock:
+            if self._specs is not None:
+                self._specs[name] = replace(spec, value=in_force)
+        if self._on_set is not None:
+            self._on_set(name, in_force)
+        return in_force
+
+    def __setitem__(self, name: str, value: float | int | bool) -> None:
+        self.set(name, value)
+
+    def __delitem__(self, name: str) -> None:
+        raise TypeError("parameters cannot be deleted; use reset() for the defaults")
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.specs())
+
+    def __len__(self) -> int:
+        return len(self.specs())
+
+    def save(self) -> None:
+        self._request(p.ParamSave())
+
+    def load(self) -> None:
+        self._request(p.ParamLoad())
+
+    def reset(self) -> None:
+        self._request(p.ParamReset())
+
+    def _spec(self, name: str) -> ParamSpec:
+        specs = self.specs()
+        if name not in specs:
+            close = [n for n in specs if name.lower() in n.lower()][:3]
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            err = NoSuchParameter("param", p.NackReason.NO_SUCH_ITEM)
+            err.args = (f"no parameter named {name!r}{hint}",)
+            raise err
+        return specs[name]
