@@ -30,10 +30,14 @@ test: build size test-native fuzz test-python lint
 test-native: native
 	$(NATIVE)/htetro_tests
 
-# A short bounded libFuzzer run of the firmware's frame decoder (needs clang; skipped without it).
+# A short bounded libFuzzer run of the firmware's frame decoder (needs clang; skipped without it,
+# except in strict mode -- HTETRO_STRICT=1, as .ci/run sets it -- where a missing clang++ fails).
+CLANGXX ?= clang++
 fuzz: native
-	@if command -v clang++ >/dev/null; then cmake --build $(NATIVE) --target fuzz-run; \
-	else echo "fuzz: clang++ not installed, skipped"; fi
+	@if command -v $(CLANGXX) >/dev/null; then cmake --build $(NATIVE) --target fuzz-run; \
+	elif [ -n "$${HTETRO_STRICT:-}" ] && [ "$${HTETRO_STRICT}" != 0 ]; then \
+	  echo "fuzz: $(CLANGXX) not installed and HTETRO_STRICT=1: failing instead of skipping" >&2; exit 1; \
+	else echo "fuzz: $(CLANGXX) not installed, skipped"; fi
 
 test-python: native
 	$(PY) -m pytest -q

@@ -1,19 +1,56 @@
 """Helpers shared by several test files: the native (hts_*) and simavr back ends' checks (the same
 firmware behaviour, asserted the same way whichever back end runs the firmware under the world) and
-the kinematics vector generator as a module."""
+the kinematics vector generator as a module, and the strict mode of CI.
+
+Strict mode (``HTETRO_STRICT=1``, set by ``.ci/run``): a test that would skip because something it
+needs is missing (libsimavr, the ELF, clang, PlatformIO, avr-gcc...) fails instead, so CI cannot go
+green by testing less. On a developer's laptop (no HTETRO_STRICT) those tests skip as usual.
+"""
 
 from __future__ import annotations
 
 import importlib.util
 import math
+import os
 from pathlib import Path
 from types import ModuleType
+from typing import TYPE_CHECKING, Any, NoReturn
+
+import pytest
 
 from htetro import _protocol as p
-from htetro.sim.host import SimHost
-from htetro.sim.world import World
+
+if TYPE_CHECKING:
+    from htetro.sim.host import SimHost
+    from htetro.sim.world import World
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def strict() -> bool:
+    """Whether missing prerequisites fail the run (CI) instead of skipping (a laptop)."""
+    return os.environ.get("HTETRO_STRICT", "").strip() not in ("", "0")
+
+
+def skip_unless_strict(reason: str, *, module: bool = False) -> NoReturn:
+    """Skip (``module=True``: the whole module) because ``reason`` is missing; in strict mode fail."""
+    if strict():
+        pytest.fail(f"HTETRO_STRICT=1 and {reason}", pytrace=False)
+    pytest.skip(reason, allow_module_level=module)
+
+
+def require(ok: bool, reason: str) -> Any:
+    """A decorator for a test that needs ``ok``: skip without it, or fail in strict mode (the
+    strict-mode counterpart of ``pytest.mark.skipif(not ok, reason=...)``)."""
+    return pytest.mark.htetro_require(ok, reason)
+
+
+def import_or_skip(module: str, reason: str) -> ModuleType:
+    """``pytest.importorskip`` that fails in strict mode."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        skip_unless_strict(f"{reason} ({exc})", module=True)
 
 
 def kinematics_generator() -> ModuleType:
@@ -59,6 +96,8 @@ def check_saved_parameter_survives_a_reset(world: World, host: SimHost, save_tim
 def check_host_link_loss_stops_the_wheels(world: World) -> None:
     """On a fresh world traced every cycle: moving at 0.05 m/s, the wheels stop within the host
     timeout once the heartbeats stop."""
+    from htetro.sim.host import SimHost
+
     host = SimHost(world)
     host.connect(telemetry_every_cycles=0)
     host.run(1.0)

@@ -11,13 +11,14 @@ import io
 
 import pytest
 
+from _support import skip_unless_strict
 from htetro import _protocol as p
 from htetro.sim.avr_fut import AvrFirmware, default_elf_path, simavr_available
 
 if not simavr_available():
-    pytest.skip("libhtetro_simavr.so not built (needs libsimavr)", allow_module_level=True)
+    skip_unless_strict("libhtetro_simavr.so not built (needs libsimavr)", module=True)
 if not default_elf_path().exists():
-    pytest.skip(f"{default_elf_path()} not built (`make avr`)", allow_module_level=True)
+    skip_unless_strict(f"{default_elf_path()} not built (`make avr`)", module=True)
 
 from _support import check_host_link_loss_stops_the_wheels, check_saved_parameter_survives_a_reset
 from htetro.sim.fut import FirmwareUnderTest

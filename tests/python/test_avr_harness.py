@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
+from _support import require, skip_unless_strict
 from htetro.sim.avr_fut import AvrFirmware, AvrFirmwareError, read_elf, repo_root, simavr_available
 
-pytestmark = pytest.mark.skipif(not simavr_available(),
-                                reason="libhtetro_simavr.so not built (needs libsimavr)")
+pytestmark = require(simavr_available(), "libhtetro_simavr.so not built (needs libsimavr)")
 
 TESTPROG = repo_root() / "firmware" / "simavr" / "testprog" / "testprog.c"
 MCUSR_PORF, MCUSR_EXTRF, MCUSR_WDRF = 0x01, 0x02, 0x08
@@ -30,7 +30,7 @@ BOOT = 0xA0
 def testprog_elf(tmp_path_factory: pytest.TempPathFactory) -> Path:
     gcc = shutil.which("avr-gcc")
     if gcc is None:
-        pytest.skip("avr-gcc not installed: cannot build the harness test program")
+        skip_unless_strict("avr-gcc not installed: cannot build the harness test program")
     out = tmp_path_factory.mktemp("testprog") / "testprog.elf"
     subprocess.run([gcc, "-mmcu=atmega2560", "-DF_CPU=16000000UL", "-Os", "-std=gnu11", "-Wall", "-Wextra",
                     "-Werror", "-o", str(out), str(TESTPROG)], check=True)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from _support import require
 from htetro import _protocol as p
 from htetro.cli import main
 
@@ -25,7 +26,7 @@ def _sim_available() -> bool:
         return False
 
 
-needs_sim = pytest.mark.skipif(not _sim_available(), reason="the simulated robot cannot start")
+needs_sim = require(_sim_available(), "the simulated robot cannot start")
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str]) -> str:

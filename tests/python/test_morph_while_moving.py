@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from _support import require
 from htetro import _protocol as p
 from htetro import native
 from htetro.sim.avr_fut import default_elf_path, simavr_available
@@ -159,8 +160,8 @@ def test_I_to_35_20_90_while_moving_at_0_04() -> None:
     assert thetas[0, 2] < 5.0 and thetas[-1, 2] > 85.0
 
 
-@pytest.mark.skipif(not simavr_available() or not default_elf_path().exists(),
-                    reason="needs libhtetro_simavr.so and build/avr/firmware.elf (`make avr`)")
+@require(simavr_available() and default_elf_path().exists(),
+         "needs libhtetro_simavr.so and build/avr/firmware.elf (`make avr`)")
 def test_the_avr_binary_morphs_while_moving() -> None:
     robot = morph_on_the_move((0.0, 0.0, 30.0), avr=True)
     thetas = np.degrees(np.array(robot.rec.theta_rad))

@@ -19,9 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from _support import import_or_skip, require, skip_unless_strict
 from htetro import _protocol as p
 
-sim = pytest.importorskip("htetro.sim", reason="the simulated robot (htetro.sim) is not available")
+sim = import_or_skip("htetro.sim", "the simulated robot (htetro.sim) is not available")
 
 try:
     from htetro.sim import open_sim_port
@@ -29,7 +30,7 @@ try:
     _probe = open_sim_port(speed=None, timeout=0.01)
     _probe.close()
 except Exception as exc:  # the native library is not built
-    pytest.skip(f"the simulated robot cannot start: {exc}", allow_module_level=True)
+    skip_unless_strict(f"the simulated robot cannot start: {exc}", module=True)
 
 from htetro import Robot  # noqa: E402
 from htetro.sim.config import load_plant_config  # noqa: E402
@@ -146,7 +147,7 @@ def _avr_ready() -> bool:
     return bool(simavr_available()) and default_elf_path().exists()
 
 
-@pytest.mark.skipif(not _avr_ready(), reason="simavr harness or build/avr/firmware.elf not built")
+@require(_avr_ready(), "simavr harness or build/avr/firmware.elf not built")
 def test_the_avr_binary_tracks_the_straight_line_too() -> None:
     # The same float code compiled by avr-gcc (32-bit double, avr-libc sinf/cosf), 5 s of the line.
     run = drive((80.0, 22.0, 64.0), 0.045, -math.pi / 4, 0.0, 5.0, avr=True)

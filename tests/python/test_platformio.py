@@ -15,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
+from _support import skip_unless_strict
 
 ROOT = Path(__file__).resolve().parents[2]
 Config = dict[str, dict[str, object]]
@@ -35,7 +35,7 @@ def _pio_command() -> list[str] | None:
 def _load(project_dir: Path) -> Config:
     cmd = _pio_command()
     if cmd is None:
-        pytest.skip("PlatformIO is not installed (pip install -e .[dev])")
+        skip_unless_strict("PlatformIO is not installed (pip install -e .[dev])")
     out = subprocess.run([*cmd, "project", "config", "-d", str(project_dir), "--json-output"],
                          check=True, capture_output=True, text=True, timeout=120).stdout
     return {section: dict(options) for section, options in json.loads(out)}

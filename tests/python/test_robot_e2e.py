@@ -12,11 +12,12 @@ from typing import Any
 
 import pytest
 
+from _support import import_or_skip, skip_unless_strict
 from htetro import _protocol as p
 from htetro._link import FrameDecoder, encode_frame
 from htetro.errors import CollisionError, FaultedError, OutOfRangeError, ProtocolMismatch
 
-sim = pytest.importorskip("htetro.sim", reason="the simulated robot (htetro.sim) is not available")
+sim = import_or_skip("htetro.sim", "the simulated robot (htetro.sim) is not available")
 
 try:
     from htetro.sim import open_sim_port
@@ -24,7 +25,7 @@ try:
     _probe = open_sim_port(speed=None, timeout=0.01)
     _probe.close()
 except Exception as exc:  # the native library is not built
-    pytest.skip(f"the simulated robot cannot start: {exc}", allow_module_level=True)
+    skip_unless_strict(f"the simulated robot cannot start: {exc}", module=True)
 
 from htetro import Robot  # noqa: E402
 
@@ -217,10 +218,11 @@ def test_a_shape_that_does_not_settle_in_time_raises_settle_timeout(robot: Robot
 
 def test_the_avr_build_of_the_link_speaks_the_same_protocol() -> None:
     """The same session against firmware.elf on an emulated ATmega2560 (avr-gcc's code, 16-bit ints)."""
-    avr = pytest.importorskip("htetro.sim.avr_fut")
+    from htetro.sim import avr_fut as avr
+
     elf = avr.default_elf_path()
     if not avr.simavr_available() or not Path(elf).is_file():
-        pytest.skip("simavr harness or build/avr/firmware.elf not built")
+        skip_unless_strict("simavr harness or build/avr/firmware.elf not built")
     r = Robot.connect("sim", avr=True, speed=2.0, keepalive_s=0.05, timeout_s=20)
     try:
         assert r.info.protocol_hash == p.PROTOCOL_HASH

@@ -10,6 +10,7 @@ import json
 
 import pytest
 
+from _support import skip_unless_strict
 from htetro.sim.native_fut import NativeLibraryError, load_library
 from htetro.sim.runner import run_scenario
 from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, RECONFIG_CASES
@@ -17,7 +18,7 @@ from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, REC
 try:
     load_library()
 except NativeLibraryError as exc:  # pragma: no cover
-    pytest.skip(f"native simulator not built: {exc}", allow_module_level=True)
+    skip_unless_strict(f"native simulator not built: {exc}", module=True)
 
 RMSE_BAR_DEG = 2.17
 DEV_BAR_DEG = 4.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from _support import skip_unless_strict
 from htetro import _protocol as p
 from htetro._link import FrameDecoder, encode_frame
 from htetro.sim.native_fut import NativeFirmware, NativeLibraryError, load_library
@@ -11,7 +12,7 @@ from htetro.sim.native_fut import NativeFirmware, NativeLibraryError, load_libra
 try:
     load_library()
 except NativeLibraryError as exc:  # pragma: no cover - only without `make native`
-    pytest.skip(f"native simulator not built: {exc}", allow_module_level=True)
+    skip_unless_strict(f"native simulator not built: {exc}", module=True)
 
 import itertools
 

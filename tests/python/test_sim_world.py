@@ -9,6 +9,7 @@ import threading
 import numpy as np
 import pytest
 
+from _support import skip_unless_strict
 from htetro import _protocol as p
 from htetro._link import FrameDecoder, encode_frame
 from htetro.sim import open_sim_port
@@ -21,7 +22,7 @@ from htetro.sim.world import World
 try:
     load_library()
 except NativeLibraryError as exc:  # pragma: no cover
-    pytest.skip(f"native simulator not built: {exc}", allow_module_level=True)
+    skip_unless_strict(f"native simulator not built: {exc}", module=True)
 
 SHORT = Scenario("short", (35.0, 20.0, 90.0), (40.0, 20.0, 90.0), Motion(0.03, 0.3, 0.05, 2.0))
 
