@@ -1,16 +1,18 @@
 # Front door for builds and tests. `make help` lists the targets.
 PY      ?= .venv/bin/python
+PIO     ?= .venv/bin/pio
 JOBS    ?= 2
 NATIVE  := build/native
 AVR     := build/avr
 
-.PHONY: help build native avr size test test-native test-python fuzz lint demo clean
+.PHONY: help build native avr size test test-native test-pio test-python fuzz lint demo clean
 
 help:
 	@echo "build        native core, shared library, tests and the AVR firmware"
 	@echo "test         every test: native unit tests, short fuzz, pytest, ruff, mypy"
 	@echo "demo         the paper's experiments on the simulated robot -> demo-out/"
 	@echo "size         flash and SRAM report of firmware.elf"
+	@echo "test-pio     pio run -e mega and pio test -e native (PlatformIO, offline via .pio-local)"
 
 build: native avr
 
@@ -25,7 +27,7 @@ avr:
 size: avr
 	@$(PY) tools/size_report.py $(AVR)/firmware.elf
 
-test: build size test-native fuzz test-python lint
+test: build size test-native test-pio fuzz test-python lint
 
 test-native: native
 	$(NATIVE)/htetro_tests
@@ -39,6 +41,12 @@ fuzz: native
 	  echo "fuzz: $(CLANGXX) not installed and HTETRO_STRICT=1: failing instead of skipping" >&2; exit 1; \
 	else echo "fuzz: $(CLANGXX) not installed, skipped"; fi
 
+# PlatformIO builds the same firmware (.pio/build/mega/firmware.elf, booted in simavr by pytest)
+# and runs the same doctest suite; only failures and the summary are printed.
+test-pio:
+	@$(PIO) run -e mega -s
+	@out=$$($(PIO) test -e native 2>&1); rc=$$?; printf '%s\n' "$$out" | grep -v '\[PASSED\]$$'; exit $$rc
+
 test-python: native
 	$(PY) -m pytest -q
 
@@ -50,4 +58,4 @@ demo: build
 	$(PY) -m htetro.cli demo --out demo-out
 
 clean:
-	rm -rf build host/htetro/_native
+	rm -rf build .pio/build host/htetro/_native

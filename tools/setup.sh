@@ -27,5 +27,12 @@ PYTHON=${PYTHON:-python3}
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[dev]"
 
+# ---- PlatformIO without its registry (tools/pio_local.sh): local platforms and packages -----
+# from the Debian packages above, in .pio-local/ (platformio.ini reads its config when present).
+# Set HTETRO_PIO_REGISTRY=1 to skip this and let PlatformIO fetch its stock packages.
+if [ "${HTETRO_PIO_REGISTRY:-0}" != 1 ]; then
+  ./tools/pio_local.sh
+fi
+
 make -s build
 echo "setup: done"

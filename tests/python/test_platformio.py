@@ -1,9 +1,12 @@
-"""platformio.ini, read by PlatformIO's own config reader (offline), names real sources.
+"""platformio.ini, read by PlatformIO's own config reader, names real sources; what PlatformIO
+builds is the same firmware.
 
-PlatformIO's registry is not needed: `pio project config --json-output` only parses
-the file. The checks pin what a user of `pio run -e mega` / `pio test -e native` relies
-on: both environments exist, their source filters and test folder point at real
-folders with the files CMake builds, and the Mega flags match the CMake toolchain.
+`pio project config --json-output` only parses the file (with .pio-local/platformio.ini when
+tools/pio_local.sh wrote it). The checks pin what a user of `pio run -e mega` / `pio test -e
+native` relies on: both environments exist, their source filters and test folder point at real
+folders with the files CMake builds, and the Mega flags match the CMake toolchain. `make test`
+runs `pio run -e mega` before pytest: its ELF boots in simavr like CMake's and both carry the
+commit as build id; the doctest runner's "pio" reporter is what PlatformIO's reader parses.
 """
 
 from __future__ import annotations
@@ -72,14 +75,31 @@ def problems(config: Config, project_dir: Path) -> list[str]:
     if mega is None or native is None:
         return [f"missing environment(s): {sorted(k for k in config if k.startswith('env:'))}"]
 
-    if mega.get("platform") != "atmelavr" or mega.get("board") != "megaatmega2560":
+    # The stock platforms, or the local ones of tools/pio_local.sh (symlink://.../platform-*).
+    if mega.get("platform") not in ("atmelavr", f"symlink://{ROOT}/tools/pio/platform-avr") \
+            or mega.get("board") != "megaatmega2560":
         found.append("env:mega is not atmelavr / megaatmega2560")
     if "arduino" not in _as_list(mega.get("framework")):
         found.append("env:mega does not use the arduino framework")
-    if native.get("platform") != "native":
+    if native.get("platform") not in ("native", f"symlink://{ROOT}/tools/pio/platform-native"):
         found.append("env:native is not platform native")
 
-    for name, env, wanted in (("mega", mega, {"core", "arduino"}), ("native", native, {"core"})):
+    # env:native: the core comes in as a library with its own flags; the source filter adds the
+    # simulated board that test_sim_board.cpp checks (as CMake adds it to htetro_tests).
+    native_libs = " ".join(_as_list(native.get("lib_deps")))
+    if "symlink://firmware/core" not in native_libs:
+        found.append("env:native does not link the core library (firmware/core)")
+    elif not (project_dir / "firmware/core/library.json").is_file():
+        found.append("env:native: firmware/core/library.json is missing")
+    native_filter = " ".join(_as_list(native.get("build_src_filter")))
+    if "+<native/sim_board.cpp>" not in native_filter:
+        found.append("env:native does not build native/sim_board.cpp")
+    elif not (src_dir / "native/sim_board.cpp").is_file():
+        found.append(f"env:native: {src_dir / 'native/sim_board.cpp'} has no .cpp files")
+    if native.get("build_src_flags"):
+        found.append("env:native has build_src_flags: they reach the tests too")
+
+    for name, env, wanted in (("mega", mega, {"core", "arduino"}), ("native", native, set())):
         dirs = set(_filter_dirs(env.get("build_src_filter")))
         if dirs != wanted:
             found.append(f"env:{name} builds {sorted(dirs)}, expected {sorted(wanted)}")
@@ -91,14 +111,16 @@ def problems(config: Config, project_dir: Path) -> list[str]:
             if not (project_dir / inc).is_dir():
                 found.append(f"env:{name}: include folder {inc} does not exist")
 
-    mega_flags = set(" ".join(_as_list(mega.get("build_flags"))).split())
+    mega_flags = set(" ".join(_as_list(mega.get("build_flags")) + _as_list(mega.get("build_src_flags"))).split())
     missing = _toolchain_cxx_flags() - mega_flags
     if missing:
         found.append(f"env:mega lacks the CMake toolchain flags {sorted(missing)}")
     if "-std=gnu++11" not in _as_list(mega.get("build_unflags")):
         found.append("env:mega does not unflag the framework's -std=gnu++11")
 
-    if native.get("test_framework") != "doctest":
+    # doctest, or offline its runner minus the registry download (tests/native/test_custom_runner.py)
+    if native.get("test_framework") not in ("doctest", "custom") or (
+            native.get("test_framework") == "custom" and not (test_dir / "test_custom_runner.py").is_file()):
         found.append("env:native does not use doctest")
     tests = sorted(p.name for p in test_dir.glob("test_*.cpp"))
     if not tests or not (test_dir / "main.cpp").is_file():
@@ -127,3 +149,65 @@ def test_the_check_catches_a_missing_env(tmp_path: Path) -> None:
     text = (ROOT / "platformio.ini").read_text()
     (tmp_path / "platformio.ini").write_text(text.replace("[env:native]", "[env:pc]"))
     assert any("missing environment" in p for p in problems(_load(tmp_path), tmp_path))
+
+
+def test_the_check_catches_core_flags_reaching_the_tests(tmp_path: Path) -> None:
+    text = (ROOT / "platformio.ini").read_text()
+    broken = text.replace("test_build_src = yes", "test_build_src = yes\nbuild_src_flags = -fno-exceptions")
+    (tmp_path / "platformio.ini").write_text(broken)
+    assert any("build_src_flags" in p for p in problems(_load(tmp_path), tmp_path))
+
+
+def test_the_pio_reporter_is_what_platformios_doctest_reader_parses() -> None:
+    runner = ROOT / "build/native/htetro_tests"
+    if not runner.exists():
+        pytest.skip("build/native/htetro_tests not built (`make native`)")
+    try:
+        from platformio.test.result import TestStatus
+        from platformio.test.runners.doctest import DoctestTestCaseParser
+    except ImportError:
+        pytest.skip("PlatformIO is not installed (pip install -e .[dev])")
+    chosen = "-tc=*CRC*,*crc*"
+    count_out = subprocess.run([str(runner), chosen, "--count"], capture_output=True, text=True,
+                               check=True).stdout
+    expected = int(re.search(r"unskipped test cases passing the current filters: (\d+)", count_out)[1])
+    out = subprocess.run([str(runner), chosen, "--reporters=pio"], capture_output=True, text=True,
+                         check=True).stdout
+    parser = DoctestTestCaseParser()
+    cases = [c for c in (parser.parse(line + "\n") for line in out.splitlines()) if c is not None]
+    assert expected > 0 and len(cases) == expected
+    assert all(c.status == TestStatus.PASSED and c.source is not None for c in cases)
+    assert "[doctest] Status: SUCCESS!" in out
+    assert len(out.splitlines()) < 8 * expected     # one block per case, not one line per assertion
+
+
+def _git_head() -> int | None:
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short=8", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return int(head, 16)
+
+
+@pytest.mark.parametrize("elf", ["build/avr/firmware.elf", ".pio/build/mega/firmware.elf"],
+                         ids=["cmake", "platformio"])
+def test_the_firmware_of_either_build_boots_in_simavr_with_the_commit_as_build_id(elf: str) -> None:
+    from htetro import _protocol as p
+    from htetro.sim.avr_fut import AvrFirmware, simavr_available
+    from htetro.sim.host import SimHost
+    from htetro.sim.world import World
+
+    path = ROOT / elf
+    if not simavr_available() or not path.exists():
+        pytest.skip(f"{elf} or libhtetro_simavr.so not built (`make avr`, `make test-pio`)")
+    world = World(fut=AvrFirmware(path))
+    try:
+        hello = SimHost(world).connect(telemetry_every_cycles=0)
+    finally:
+        world.close()
+    assert hello.protocol_hash == p.PROTOCOL_HASH
+    assert hello.reset_cause == p.ResetCause.POWER_ON
+    head = _git_head()
+    if head is not None:
+        assert hello.build_id == head, f"{elf} was built from another commit: make avr / make test-pio"
