@@ -10,9 +10,9 @@ try:
 except OSError:
     head = ""
 if head and all(c in "0123456789abcdef" for c in head):
-    define = ("HTETRO_BUILD_ID", "0x%sul" % head)
+    define = ("HTETRO_BUILD_ID", f"0x{head}ul")
 
     def with_build_id(node_env, node):
-        return node_env.Object(node, CPPDEFINES=list(node_env.get("CPPDEFINES", [])) + [define])
+        return node_env.Object(node, CPPDEFINES=[*list(node_env.get("CPPDEFINES", [])), define])
 
     env.AddBuildMiddleware(with_build_id, "*/core/firmware.cpp")  # noqa: F821

@@ -5,8 +5,7 @@ import os
 import sys
 from time import sleep
 
-from SCons.Script import (  # pylint: disable=import-error
-    ARGUMENTS, AlwaysBuild, Builder, Default, DefaultEnvironment)
+from SCons.Script import ARGUMENTS, AlwaysBuild, Builder, Default, DefaultEnvironment  # pylint: disable=import-error
 
 env = DefaultEnvironment()
 board = env.BoardConfig()
@@ -36,12 +35,12 @@ if env.get("PROGNAME", "program") == "program":
 # What every translation unit gets from the board (the framework script adds its own).
 mcu = board.get("build.mcu")
 env.Append(
-    ASFLAGS=["-x", "assembler-with-cpp", "-mmcu=%s" % mcu],
-    CCFLAGS=["-Os", "-Wall", "-ffunction-sections", "-fdata-sections", "-mmcu=%s" % mcu],
+    ASFLAGS=["-x", "assembler-with-cpp", f"-mmcu={mcu}"],
+    CCFLAGS=["-Os", "-Wall", "-ffunction-sections", "-fdata-sections", f"-mmcu={mcu}"],
     CFLAGS=["-std=gnu11"],
     CXXFLAGS=["-fno-exceptions", "-fno-threadsafe-statics", "-std=gnu++11"],
     CPPDEFINES=[("F_CPU", "$BOARD_F_CPU")],
-    LINKFLAGS=["-Os", "-mmcu=%s" % mcu, "-Wl,--gc-sections"],
+    LINKFLAGS=["-Os", f"-mmcu={mcu}", "-Wl,--gc-sections"],
     BUILDERS=dict(
         ElfToHex=Builder(
             action=env.VerboseAction("$OBJCOPY -O ihex -R .eeprom $SOURCES $TARGET", "Building $TARGET"),
