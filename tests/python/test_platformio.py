@@ -111,7 +111,8 @@ def problems(config: Config, project_dir: Path) -> list[str]:
             if not (project_dir / inc).is_dir():
                 found.append(f"env:{name}: include folder {inc} does not exist")
 
-    mega_flags = {f for key in ("build_flags", "build_src_flags") for f in " ".join(_as_list(mega.get(key))).split()}
+    mega_flags = {flag for key in ("build_flags", "build_src_flags")
+                  for flag in " ".join(_as_list(mega.get(key))).split()}
     missing = _toolchain_cxx_flags() - mega_flags
     if missing:
         found.append(f"env:mega lacks the CMake toolchain flags {sorted(missing)}")
