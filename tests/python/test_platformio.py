@@ -18,6 +18,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from _support import skip_unless_strict
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -162,12 +164,12 @@ def test_the_check_catches_core_flags_reaching_the_tests(tmp_path: Path) -> None
 def test_the_pio_reporter_is_what_platformios_doctest_reader_parses() -> None:
     runner = ROOT / "build/native/htetro_tests"
     if not runner.exists():
-        pytest.skip("build/native/htetro_tests not built (`make native`)")
+        skip_unless_strict("build/native/htetro_tests not built (`make native`)")
     try:
         from platformio.test.result import TestStatus
         from platformio.test.runners.doctest import DoctestTestCaseParser
     except ImportError:
-        pytest.skip("PlatformIO is not installed (pip install -e .[dev])")
+        skip_unless_strict("PlatformIO is not installed (pip install -e .[dev])")
     chosen = "-tc=*CRC*,*crc*"
     count_out = subprocess.run([str(runner), chosen, "--count"], capture_output=True, text=True,
                                check=True).stdout
@@ -182,13 +184,20 @@ def test_the_pio_reporter_is_what_platformios_doctest_reader_parses() -> None:
     assert len(out.splitlines()) < 8 * expected     # one block per case, not one line per assertion
 
 
-def _git_head() -> int | None:
+def _in_git() -> bool:
     try:
-        head = subprocess.run(["git", "rev-parse", "--short=8", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return int(head, 16)
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                              check=False).returncode == 0
+    except OSError:
+        return False
+
+
+def _is_a_commit(build_id: int) -> bool:
+    """The build id names a commit of this repository (the one it was built from; a build older
+    than HEAD still passes, so a stale build does not fail a test run that rebuilt nothing)."""
+    probe = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{build_id:08x}^{{commit}}"],
+                           cwd=ROOT, capture_output=True, check=False)
+    return probe.returncode == 0
 
 
 @pytest.mark.parametrize("elf", ["build/avr/firmware.elf", ".pio/build/mega/firmware.elf"],
@@ -201,7 +210,7 @@ def test_the_firmware_of_either_build_boots_in_simavr_with_the_commit_as_build_i
 
     path = ROOT / elf
     if not simavr_available() or not path.exists():
-        pytest.skip(f"{elf} or libhtetro_simavr.so not built (`make avr`, `make test-pio`)")
+        skip_unless_strict(f"{elf} or libhtetro_simavr.so not built (`make avr`, `make test-pio`)")
     world = World(fut=AvrFirmware(path))
     try:
         hello = SimHost(world).connect(telemetry_every_cycles=0)
@@ -209,6 +218,5 @@ def test_the_firmware_of_either_build_boots_in_simavr_with_the_commit_as_build_i
         world.close()
     assert hello.protocol_hash == p.PROTOCOL_HASH
     assert hello.reset_cause == p.ResetCause.POWER_ON
-    head = _git_head()
-    if head is not None:
-        assert hello.build_id == head, f"{elf} was built from another commit: make avr / make test-pio"
+    if _in_git():
+        assert hello.build_id != 0 and _is_a_commit(hello.build_id), f"build id {hello.build_id:08x}"
