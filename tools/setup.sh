@@ -8,7 +8,7 @@ APT_PACKAGES=(
   build-essential cmake python3-venv python3-dev
   gcc-avr avr-libc binutils-avr arduino-core-avr avrdude
   simavr libsimavr-dev libelf-dev pkg-config
-  doctest-dev clang valgrind
+  doctest-dev clang valgrind nlohmann-json3-dev
 )
 sudo_if_needed() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
 

@@ -35,6 +35,10 @@ namespace {
 constexpr uint8_t kDelimiter = 0x00;
 constexpr uint8_t kCobsFullBlock = 0xFF;  // code of a 254-byte block not followed by a zero
 constexpr size_t kMinRawFrame = proto::kFrameHeaderBytes + proto::kFrameCrcBytes;
+// Positions in the decoded frame: length, seq, id, payload..., crc_hi, crc_lo.
+constexpr size_t kLengthAt = 0;
+constexpr size_t kSeqAt = 1;
+constexpr size_t kIdAt = 2;
 constexpr size_t kReplyRoom = proto::encoded_frame_bytes(proto::kMaxReplyPayload);
 // Sequence numbers within this many behind the last command are old retransmissions.
 constexpr uint8_t kSeqHalfWindow = 128;
@@ -56,6 +60,10 @@ bool cobs_decode(uint8_t* buf, size_t len, size_t* out_len) {
   return true;
 }
 
+bool is_stop(uint8_t id) {
+  return id == static_cast<uint8_t>(proto::MsgId::kStop) || id == static_cast<uint8_t>(proto::MsgId::kEstop);
+}
+
 bool is_query(uint8_t id) {
   return id == static_cast<uint8_t>(proto::MsgId::kHelloReq) ||
          id == static_cast<uint8_t>(proto::MsgId::kParamInfoReq) ||
@@ -70,7 +78,7 @@ bool is_query(uint8_t id) {
 // behind the virtual put that is an append, not a CRC step and COBS bookkeeping (the Mega spent ~200
 // cycles a byte, ~36k a telemetry frame, on the streaming version).
 Link::FrameWriter::FrameWriter(Link& link)
-    : link_(link), crc_(kCrcCcittFalseInit), code_index_(link.tx_head_), code_(1) {
+    : link_(link), crc_(proto::kFrameCrcInit), code_index_(link.tx_head_), code_(1) {
   link_.tx_push(0);  // placeholder for the first COBS code
 }
 
@@ -89,6 +97,7 @@ void Link::FrameWriter::finish() {
     crc_ = crc16_1021(crc_, &link_.tx_[first], kTxCapacity - first);
     crc_ = crc16_1021(crc_, link_.tx_, end);
   }
+  crc_ = static_cast<uint16_t>(crc_ ^ proto::kFrameCrcXorOut);
   raw(static_cast<uint8_t>(crc_ >> 8));
   raw(static_cast<uint8_t>(crc_));
   // COBS in place: the placeholder and each zero become the distance to the next zero (or to the end).
@@ -117,6 +126,7 @@ template <class M>
 bool Link::send(const M& msg) {
   if (tx_free() < proto::encoded_frame_bytes(M::kPayloadBytes)) return false;
   FrameWriter w(*this);
+  w.put(M::kPayloadBytes);  // the length byte: under the CRC, so a frame one byte off fails
   w.put(tx_seq_++);
   w.put(static_cast<uint8_t>(M::id()));
   encode(msg, w);
@@ -264,15 +274,20 @@ void Link::handle_frame(size_t encoded_len, uint32_t now_us) {
     ++stats_.rx_errors;
     return;
   }
+  const size_t payload_len = n - kMinRawFrame;
   const uint16_t wire_crc = static_cast<uint16_t>((rx_[n - 2] << 8) | rx_[n - 1]);
-  if (crc16_ccitt_false(rx_, n - proto::kFrameCrcBytes) != wire_crc) {
-    ++stats_.rx_errors;  // seq and id cannot be trusted: the host's retransmit covers it
+  const uint16_t crc = static_cast<uint16_t>(
+      crc16_1021(proto::kFrameCrcInit, rx_, n - proto::kFrameCrcBytes) ^ proto::kFrameCrcXorOut);
+  // A damaged copy (a byte lost, added or changed) is dropped unanswered: its seq and id cannot be
+  // trusted, and answering it would make the intact retransmission a "duplicate" of a wrong answer.
+  if (rx_[kLengthAt] != payload_len || crc != wire_crc) {
+    ++stats_.rx_errors;
     return;
   }
   ++stats_.rx_frames;
   host_seen_ = true;
   last_valid_frame_us_ = now_us;
-  dispatch(rx_[0], rx_[1], rx_ + proto::kFrameHeaderBytes, n - kMinRawFrame);
+  dispatch(rx_[kSeqAt], rx_[kIdAt], rx_ + proto::kFrameHeaderBytes, payload_len);
 }
 
 void Link::dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) {
@@ -303,6 +318,14 @@ void Link::dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len)
   }
   if (mismatch_) {
     send_nack(seq, id, static_cast<uint8_t>(proto::NackReason::kProtocolMismatch), 0);
+    return;
+  }
+  if (is_stop(id) && have_last_ && !is_new_seq(seq)) {
+    // Stop and e-stop are idempotent: an old or repeated copy is run again, never acked unseen. It
+    // leaves the duplicate window and the last answer alone, so a later retransmission of the last
+    // command is still recognised and answered as before.
+    ++stats_.rx_duplicates;
+    run_stop(seq, id, len);
     return;
   }
   if (have_last_) {
@@ -364,15 +387,9 @@ void Link::execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) 
       return;
     }
     case proto::MsgId::kStop:
-      answer(seq, id, len == 0 ? app_->stop() : bad_length, 0);
-      return;
     case proto::MsgId::kEstop:
-    {
-      // An e-stop is obeyed even when malformed: the host clearly wanted the robot stopped.
-      const Status s = app_->estop();
-      answer(seq, id, len == 0 ? s : bad_length, 0);
+      answer(seq, id, stop_status(id, len), 0);
       return;
-    }
     case proto::MsgId::kClearFault:
       answer(seq, id, len == 0 ? app_->clear_fault() : bad_length, 0);
       return;
@@ -427,6 +444,29 @@ void Link::execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) 
       send_nack(seq, id, last_reason_, last_detail_);
       return;
   }
+}
+
+Status Link::stop_status(uint8_t id, size_t len) {
+  if (id == static_cast<uint8_t>(proto::MsgId::kEstop)) {
+    // An e-stop is obeyed even when malformed: the host clearly wanted the robot stopped.
+    const Status s = app_->estop();
+    return len == 0 ? s : Status::kBadLength;
+  }
+  return len == 0 ? app_->stop() : Status::kBadLength;
+}
+
+void Link::run_stop(uint8_t seq, uint8_t id, size_t len) {
+  const Status s = stop_status(id, len);
+  if (s == Status::kOk) {
+    send_ack(seq, id);
+  } else {
+    send_nack(seq, id, static_cast<uint8_t>(s), 0);
+  }
+}
+
+bool Link::is_new_seq(uint8_t seq) const {
+  const uint8_t ahead = static_cast<uint8_t>(seq - last_seq_);
+  return ahead != 0 && ahead < kSeqHalfWindow;
 }
 
 bool Link::run_query(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) {

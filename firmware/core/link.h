@@ -1,14 +1,14 @@
-// The host link: COBS framing with a CRC-16/CCITT-FALSE, sequence numbers, ack/nack, duplicate
+// The host link: COBS framing with a length byte and a CRC-16/GENIBUS, sequence numbers, ack/nack, duplicate
 // suppression and dispatch of the messages of protocol/htetro.json into an App.
 //
 //   Link link;
 //   link.begin(board.port(PortId::kHost), app);     // queues the boot hello
 //   for (;;) { link.poll(now_us); ... if (cycle ran) link.on_control_cycle(now_us); }
 //
-// Frame on the wire: COBS(seq, msg_id, payload..., crc_hi, crc_lo) 0x00 (protocol/README.md).
+// Frame on the wire: COBS(length, seq, msg_id, payload..., crc_hi, crc_lo) 0x00 (protocol/README.md).
 // Nothing blocks: received bytes are taken only while the TX ring has room for the largest reply,
 // so a command is never executed without its answer; reports that do not fit are dropped and counted.
-// Static memory: an RX buffer of one encoded frame (205 bytes), a 256-byte TX ring, 4 queued events.
+// Static memory: an RX buffer of one encoded frame (206 bytes), a 256-byte TX ring, 4 queued events.
 #pragma once
 
 #include <stddef.h>
@@ -92,6 +92,9 @@ class Link {
   void execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len);
   void replay(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len);
   bool run_query(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len);
+  Status stop_status(uint8_t id, size_t len);            // runs a stop or an e-stop
+  void run_stop(uint8_t seq, uint8_t id, size_t len);    // ... and answers, outside the window
+  bool is_new_seq(uint8_t seq) const;                     // 1..127 ahead of the last command
   void answer(uint8_t seq, uint8_t id, Status status, uint8_t detail);
   void send_ack(uint8_t seq, uint8_t id);
   void send_nack(uint8_t seq, uint8_t id, uint8_t reason, uint8_t detail);

@@ -4,17 +4,21 @@
 
 #include <stddef.h>
 #include <stdint.h>
-#include <string.h>
+
+#include "protocol_runtime.h"
 
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x2E686D2Bul;
-constexpr uint8_t kProtocolVersion = 1;
+constexpr uint32_t kProtocolHash = 0x87493E2Cul;
+constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
-constexpr uint8_t kFrameHeaderBytes = 2;  // seq, msg id
-constexpr uint8_t kFrameCrcBytes = 2;     // CRC-16/CCITT-FALSE, big-endian
+constexpr uint8_t kFrameHeaderBytes = 3;  // payload length, seq, msg id
+constexpr uint8_t kFrameCrcBytes = 2;     // big-endian, over header and payload
+// Frame check: CRC-16/GENIBUS (poly 0x1021, MSB first, no reflection).
+constexpr uint16_t kFrameCrcInit = 0xFFFF;
+constexpr uint16_t kFrameCrcXorOut = 0xFFFF;
 constexpr uint8_t kFromFirmwareBit = 0x80;  // set in firmware message ids
 // Wire bytes of a frame with an n-byte payload: COBS adds 1 + 1 per 254, then the 0x00 delimiter.
 constexpr size_t encoded_frame_bytes(size_t payload_bytes) {
@@ -154,59 +158,6 @@ enum class MsgId : uint8_t {
   kTelemetry = 0x90,  // report
   kHeartbeat = 0x91,  // report
   kEvent = 0x92,  // report
-};
-
-// Byte sink the encoders write a payload into (the link streams it through CRC and COBS, no copy).
-class Sink {
- public:
-  virtual void put(uint8_t byte) = 0;
- protected:
-  ~Sink() = default;
-};
-
-inline void put_u8(Sink& s, uint8_t v) { s.put(v); }
-inline void put_i8(Sink& s, int8_t v) { s.put(static_cast<uint8_t>(v)); }
-inline void put_u16(Sink& s, uint16_t v) {
-  s.put(static_cast<uint8_t>(v));
-  s.put(static_cast<uint8_t>(v >> 8));
-}
-inline void put_i16(Sink& s, int16_t v) { put_u16(s, static_cast<uint16_t>(v)); }
-inline void put_u32(Sink& s, uint32_t v) {
-  put_u16(s, static_cast<uint16_t>(v));
-  put_u16(s, static_cast<uint16_t>(v >> 16));
-}
-inline void put_i32(Sink& s, int32_t v) { put_u32(s, static_cast<uint32_t>(v)); }
-inline void put_f32(Sink& s, float v) {
-  static_assert(sizeof(float) == 4, "the wire carries IEEE-754 binary32");
-  uint32_t bits;
-  memcpy(&bits, &v, sizeof bits);
-  put_u32(s, bits);
-}
-
-// Little-endian reader over a payload whose length the caller has checked.
-class Reader {
- public:
-  explicit Reader(const uint8_t* p) : p_(p) {}
-  uint8_t u8() { return *p_++; }
-  int8_t i8() { return static_cast<int8_t>(u8()); }
-  uint16_t u16() {
-    const uint16_t lo = u8();
-    return static_cast<uint16_t>(lo | (static_cast<uint16_t>(u8()) << 8));
-  }
-  int16_t i16() { return static_cast<int16_t>(u16()); }
-  uint32_t u32() {
-    const uint32_t lo = u16();
-    return lo | (static_cast<uint32_t>(u16()) << 16);
-  }
-  int32_t i32() { return static_cast<int32_t>(u32()); }
-  float f32() {
-    const uint32_t bits = u32();
-    float v;
-    memcpy(&v, &bits, sizeof v);
-    return v;
-  }
- private:
-  const uint8_t* p_;
 };
 
 // query 0x01: Start a session: the firmware answers with hello and takes this frame's sequence number as its reference. Frozen layout across versions.

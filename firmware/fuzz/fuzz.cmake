@@ -21,7 +21,8 @@ add_custom_command(
           -Wall -Wextra -Wshadow -Werror
           -I${CMAKE_SOURCE_DIR}/firmware/core ${HTETRO_FUZZ_SOURCES} -o ${HTETRO_FUZZ_BIN}
   DEPENDS ${HTETRO_FUZZ_SOURCES} ${CMAKE_SOURCE_DIR}/firmware/core/link.h
-          ${CMAKE_SOURCE_DIR}/firmware/core/protocol_gen.h ${CMAKE_SOURCE_DIR}/firmware/core/app.h
+          ${CMAKE_SOURCE_DIR}/firmware/core/protocol_gen.h ${CMAKE_SOURCE_DIR}/firmware/core/protocol_runtime.h
+          ${CMAKE_SOURCE_DIR}/firmware/core/app.h
   COMMENT "fuzz_link (clang, libFuzzer + ASan + UBSan)"
   VERBATIM)
 add_custom_target(fuzz-link DEPENDS ${HTETRO_FUZZ_BIN})

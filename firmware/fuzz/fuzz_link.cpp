@@ -1,6 +1,6 @@
 // libFuzzer target: arbitrary bytes from the host into the firmware's Link.
 // Oracle beyond "no crash, no sanitizer report": every byte the link sends is part of a well-formed
-// frame (COBS, CRC, a known firmware message id, the exact payload length of that message).
+// frame (COBS, length byte, CRC, a known firmware message id, the exact payload length of that message).
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -57,13 +57,16 @@ class FuzzPort final : public BytePort {
       for (uint8_t k = 1; k < code; ++k) raw[out++] = frame[in++];
       if (code != 0xFF && in < frame_len) raw[out++] = 0;
     }
-    if (out < 4) abort();
+    const size_t overhead = proto::kFrameHeaderBytes + proto::kFrameCrcBytes;
+    if (out < overhead) abort();
     const uint16_t crc = static_cast<uint16_t>((raw[out - 2] << 8) | raw[out - 1]);
-    if (crc16_ccitt_false(raw, out - 2) != crc) abort();
-    const uint8_t id = raw[1];
+    const uint16_t want = static_cast<uint16_t>(crc16_1021(proto::kFrameCrcInit, raw, out - 2) ^
+                                                proto::kFrameCrcXorOut);
+    if (want != crc || raw[0] != out - overhead) abort();
+    const uint8_t id = raw[2];
     size_t expected = 0;
     const bool known = proto::with_message_type(id, [&](auto& m) { expected = m.kPayloadBytes; });
-    if (!known || !(id & proto::kFromFirmwareBit) || expected != out - 4) abort();
+    if (!known || !(id & proto::kFromFirmwareBit) || expected != out - overhead) abort();
   }
 };
 

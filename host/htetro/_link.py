@@ -1,7 +1,7 @@
-"""Host side of the link: COBS framing, CRC-16/CCITT-FALSE, sequence numbers, retransmission of
+"""Host side of the link: COBS framing, length byte and CRC-16/GENIBUS, sequence numbers, retransmission of
 unanswered commands, and a background reader thread that hands reports to listeners.
 
-Wire format: ``COBS(seq, msg_id, payload..., crc_hi, crc_lo) 0x00`` (protocol/README.md).
+Wire format: ``COBS(length, seq, msg_id, payload..., crc_hi, crc_lo) 0x00`` (protocol/README.md).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from .errors import LinkTimeout, PortError, nack_error
 
 DELIMITER = 0
 MAX_ENCODED = p.encoded_frame_bytes(p.MAX_PAYLOAD) - 1  # without the delimiter
-FRAME_OVERHEAD = p.encoded_frame_bytes(0)  # bytes a frame adds to its payload (COBS, CRC, seq, id, 0x00)
+FRAME_OVERHEAD = p.encoded_frame_bytes(0)  # bytes a frame adds: COBS, length, seq, id, CRC, 0x00
 
 
 class FrameError(ValueError):
@@ -37,9 +37,10 @@ class SerialLike(Protocol):
     def close(self) -> None: ...
 
 
-def crc16_ccitt_false(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF): binascii's CRC-CCITT at C speed."""
-    return binascii.crc_hqx(data, 0xFFFF)
+def frame_crc(data: bytes) -> int:
+    """The frame check (CRC-16/GENIBUS: poly 0x1021, init 0xFFFF, final XOR 0xFFFF): binascii's
+    CRC-CCITT at C speed, then the final XOR that makes a frame with a 0x00 appended fail."""
+    return binascii.crc_hqx(data, p.FRAME_CRC_INIT) ^ p.FRAME_CRC_XOROUT
 
 
 def cobs_encode(data: bytes) -> bytes:
@@ -84,8 +85,8 @@ def encode_frame(seq: int, msg: p.Message) -> bytes:
     payload = msg.encode()
     if len(payload) > p.MAX_PAYLOAD:
         raise FrameError(f"{msg.NAME}: payload of {len(payload)} bytes exceeds {p.MAX_PAYLOAD}")
-    raw = bytes([seq & 0xFF, msg.ID]) + payload
-    crc = crc16_ccitt_false(raw)
+    raw = bytes([len(payload), seq & 0xFF, msg.ID]) + payload
+    crc = frame_crc(raw)
     return cobs_encode(raw + bytes([crc >> 8, crc & 0xFF])) + bytes([DELIMITER])
 
 
@@ -97,9 +98,12 @@ def decode_frame(encoded: bytes) -> tuple[int, int, bytes]:
     if len(raw) < p.FRAME_HEADER_BYTES + p.FRAME_CRC_BYTES:
         raise FrameError(f"frame of {len(raw)} bytes is too short")
     body, crc = raw[:-2], (raw[-2] << 8) | raw[-1]
-    if crc16_ccitt_false(body) != crc:
+    if frame_crc(body) != crc:
         raise FrameError("CRC mismatch")
-    return body[0], body[1], body[2:]
+    payload = body[p.FRAME_HEADER_BYTES :]
+    if body[0] != len(payload):
+        raise FrameError(f"length byte says {body[0]}, the frame carries {len(payload)} payload bytes")
+    return body[1], body[2], payload
 
 
 class FrameDecoder:

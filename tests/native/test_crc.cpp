@@ -1,6 +1,8 @@
 #include <doctest/doctest.h>
 
 #include "crc.h"
+#include "protocol_gen.h"
+#include "test_link_support.h"
 
 using namespace htetro;
 
@@ -17,8 +19,15 @@ TEST_CASE("CRC-16/XMODEM matches its catalogue check value and the Roboclaw vect
   CHECK(crc16_xmodem(timeout, sizeof timeout) == 0xB91F);
 }
 
-TEST_CASE("CRC-16/CCITT-FALSE check value") {
+TEST_CASE("CRC-16/CCITT-FALSE check value (the EEPROM parameter image)") {
   CHECK(crc16_ccitt_false(kCheck, sizeof kCheck) == 0x29B1);
+}
+
+TEST_CASE("the host frame check is CRC-16/GENIBUS: the catalogue check value, table and bitwise") {
+  const uint16_t frame_check =
+      static_cast<uint16_t>(crc16_1021(proto::kFrameCrcInit, kCheck, sizeof kCheck) ^ proto::kFrameCrcXorOut);
+  CHECK(frame_check == 0xD64E);
+  CHECK(linktest::frame_crc(kCheck, sizeof kCheck) == 0xD64E);  // the tests' own bitwise one
 }
 
 TEST_CASE("CRC-16/MODBUS check value and the encoder request vector") {

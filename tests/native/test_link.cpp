@@ -92,23 +92,84 @@ TEST_CASE("link: reordered and late duplicates of older commands are acked and n
   Rig rig;
   rig.pump();
   rig.take();
-  const Bytes stop5 = frame_of(5, proto::Stop{});
-  const Bytes stop6 = frame_of(6, proto::Stop{});
-  rig.send(stop5);
-  rig.send(stop6);
+  const Bytes shape5 = frame_of(5, shape_msg(0.1f, 0.1f, 0.1f));
+  const Bytes shape6 = frame_of(6, shape_msg(0.2f, 0.2f, 0.2f));
+  rig.send(shape5);
+  rig.send(shape6);
   rig.take();
-  CHECK(rig.app.stop_calls == 2);
-  rig.send(stop5);  // arrives late, after 6
+  CHECK(rig.app.shape_calls == 2);
+  rig.send(shape5);  // arrives late, after 6
   const proto::Ack ack = only_reply<proto::Ack>(rig, 5);
-  CHECK(ack.msg_id == static_cast<uint8_t>(proto::MsgId::kStop));
-  CHECK(rig.app.stop_calls == 2);
+  CHECK(ack.msg_id == static_cast<uint8_t>(proto::MsgId::kSetShape));
+  CHECK(rig.app.shape_calls == 2);
+  CHECK(rig.app.shape[0] == doctest::Approx(0.2f));
   // Up to 127 ahead is new, and sequence numbers wrap: 6 -> 120 -> 240 -> 0 are all new.
-  rig.send(frame_of(120, proto::Stop{}));
-  rig.send(frame_of(240, proto::Stop{}));
-  rig.send(frame_of(0, proto::Stop{}));
-  CHECK(rig.app.stop_calls == 5);
-  rig.send(frame_of(250, proto::Stop{}));  // behind 0: an old one
-  CHECK(rig.app.stop_calls == 5);
+  rig.send(frame_of(120, shape_msg(0.3f, 0.3f, 0.3f)));
+  rig.send(frame_of(240, shape_msg(0.4f, 0.4f, 0.4f)));
+  rig.send(frame_of(0, shape_msg(0.5f, 0.5f, 0.5f)));
+  CHECK(rig.app.shape_calls == 5);
+  rig.send(frame_of(250, shape_msg(0.6f, 0.6f, 0.6f)));  // behind 0: an old one
+  CHECK(rig.app.shape_calls == 5);
+}
+
+TEST_CASE("link: an e-stop or stop of any sequence number is executed, never acked as a duplicate") {
+  // Issue 9 item 1: an e-stop whose seq was 128..255 behind the last command was acked unseen.
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.app.shape_status = Status::kCollision;
+  rig.send(frame_of(200, shape_msg(3.0f, 3.0f, 3.0f)));
+  CHECK(only_reply<proto::Nack>(rig, 200).reason == static_cast<uint8_t>(proto::NackReason::kCollision));
+  // 1..128 behind (seq - last = 128..255) is what the window calls old.
+  for (const uint8_t behind : {uint8_t{1}, uint8_t{64}, uint8_t{127}, uint8_t{128}}) {
+    const uint8_t seq = static_cast<uint8_t>(200 - behind);
+    INFO("e-stop " << int(behind) << " behind");
+    const int before = rig.app.estop_calls;
+    rig.send(frame_of(seq, proto::Estop{}));
+    CHECK(rig.app.estop_calls == before + 1);
+    CHECK(only_reply<proto::Ack>(rig, seq).msg_id == static_cast<uint8_t>(proto::MsgId::kEstop));
+    const int stops = rig.app.stop_calls;
+    rig.send(frame_of(seq, proto::Stop{}));
+    CHECK(rig.app.stop_calls == stops + 1);
+    only_reply<proto::Ack>(rig, seq);
+  }
+  // The window and the last answer are untouched: the retransmitted shape still gets its nack, unrun.
+  rig.send(frame_of(200, shape_msg(3.0f, 3.0f, 3.0f)));
+  CHECK(only_reply<proto::Nack>(rig, 200).reason == static_cast<uint8_t>(proto::NackReason::kCollision));
+  CHECK(rig.app.shape_calls == 1);
+  // A retransmitted e-stop (same seq as the last command) runs again too: it is idempotent.
+  rig.send(frame_of(201, proto::Estop{}));
+  rig.send(frame_of(201, proto::Estop{}));
+  CHECK(rig.app.estop_calls == 4 + 2);
+  CHECK(rig.take().size() == 2);
+  // ... and what follows it is new as usual.
+  rig.app.shape_status = Status::kOk;
+  rig.send(frame_of(202, shape_msg(0.1f, 0.1f, 0.1f)));
+  only_reply<proto::Ack>(rig, 202);
+  CHECK(rig.app.shape_calls == 2);
+}
+
+TEST_CASE("link: a copy damaged by one added byte is dropped unanswered; the retransmission runs once") {
+  // Issue 9 item 2: with version 1 framing a 0x01 before the delimiter decoded as the frame plus a
+  // 0x00 and passed the CRC; the link nacked BAD_LENGTH and replayed that nack to the good copy.
+  Rig rig;
+  rig.pump();
+  rig.take();
+  const Bytes good = frame_of(9, shape_msg(0.61f, 0.35f, 1.57f));
+  Bytes longer = good;
+  longer.insert(longer.end() - 1, 0x01);
+  rig.send(longer);
+  CHECK(rig.take().empty());
+  CHECK(rig.link.stats().rx_errors == 1);
+  CHECK(rig.app.shape_calls == 0);
+  Bytes shorter = good;
+  shorter.erase(shorter.end() - 2);  // one byte lost
+  rig.send(shorter);
+  CHECK(rig.take().empty());
+  rig.send(good);
+  only_reply<proto::Ack>(rig, 9);
+  CHECK(rig.app.shape_calls == 1);
+  CHECK(rig.link.stats().rx_duplicates == 0);
 }
 
 TEST_CASE("link: parameter set answers the value in force; a duplicate set answers it again") {

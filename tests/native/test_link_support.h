@@ -170,11 +170,24 @@ inline bool cobs_decode(const Bytes& enc, Bytes* raw) {
   return true;
 }
 
-// A whole wire frame (with the 0x00) from seq, id and payload.
+// The frame check, bit by bit (not the firmware's table): CRC-16/GENIBUS, poly 0x1021, init and
+// final XOR 0xFFFF. Its catalogue check value is pinned in test_crc.cpp.
+inline uint16_t frame_crc(const uint8_t* data, size_t len) {
+  uint16_t crc = 0xFFFF;
+  for (size_t i = 0; i < len; ++i) {
+    crc = static_cast<uint16_t>(crc ^ (data[i] << 8));
+    for (int bit = 0; bit < 8; ++bit) {
+      crc = (crc & 0x8000) ? static_cast<uint16_t>((crc << 1) ^ 0x1021) : static_cast<uint16_t>(crc << 1);
+    }
+  }
+  return static_cast<uint16_t>(crc ^ 0xFFFF);
+}
+
+// A whole wire frame (with the 0x00) from seq, id and payload: length, seq, id, payload, CRC.
 inline Bytes frame(uint8_t seq, uint8_t id, const Bytes& payload) {
-  Bytes raw{seq, id};
+  Bytes raw{static_cast<uint8_t>(payload.size()), seq, id};
   raw.insert(raw.end(), payload.begin(), payload.end());
-  const uint16_t crc = crc16_ccitt_false(raw.data(), raw.size());
+  const uint16_t crc = frame_crc(raw.data(), raw.size());
   raw.push_back(static_cast<uint8_t>(crc >> 8));
   raw.push_back(static_cast<uint8_t>(crc));
   Bytes out = cobs_encode(raw);
@@ -212,12 +225,12 @@ inline std::vector<Frame> frames_in(const Bytes& wire, bool* all_good = nullptr)
     }
     if (enc.empty()) continue;  // an empty frame (a lone delimiter) is allowed and means nothing
     Bytes raw;
-    if (!cobs_decode(enc, &raw) || raw.size() < 4 ||
-        crc16_ccitt_false(raw.data(), raw.size() - 2) !=
+    if (!cobs_decode(enc, &raw) || raw.size() < 5 || raw[0] != raw.size() - 5 ||
+        frame_crc(raw.data(), raw.size() - 2) !=
             static_cast<uint16_t>((raw[raw.size() - 2] << 8) | raw.back())) {
       good = false;
     } else {
-      out.push_back(Frame{raw[0], raw[1], Bytes(raw.begin() + 2, raw.end() - 2)});
+      out.push_back(Frame{raw[1], raw[2], Bytes(raw.begin() + 3, raw.end() - 2)});
     }
     enc.clear();
   }

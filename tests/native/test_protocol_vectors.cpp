@@ -1,12 +1,18 @@
 // The generated C++ codec and the firmware link against protocol/vectors/frames.json, the same file
-// pytest checks the Python codec against.
+// pytest checks the Python codec against. The JSON is read with nlohmann::json (Debian's
+// nlohmann-json3-dev). Nothing inside INFO() may itself assert: doctest evaluates INFO's expression
+// while it reports a failure, under its reporter lock, and an assertion there re-enters it and hangs
+// the run; so every INFO names a value computed before it.
 #include <doctest/doctest.h>
 
 #include <stdio.h>
 #include <stdlib.h>
 
+#include <fstream>
 #include <map>
 #include <string>
+
+#include <nlohmann/json.hpp>
 
 #include "test_link_support.h"
 
@@ -15,89 +21,13 @@ using namespace htetro::linktest;
 
 namespace {
 
-// ----------------------------------------------------------- a JSON reader just big enough for vectors
-
-struct Json {
-  enum Kind { kNull, kNumber, kString, kArray, kObject } kind = kNull;
-  double number = 0.0;
-  std::string text;
-  std::vector<Json> items;
-  std::map<std::string, Json> fields;
-  const Json& operator[](const char* key) const {
-    auto it = fields.find(key);
-    REQUIRE_MESSAGE(it != fields.end(), "missing key " << key);
-    return it->second;
-  }
-};
-
-class Parser {
- public:
-  explicit Parser(const std::string& s) : s_(s) {}
-  Json value() {
-    space();
-    Json j;
-    const char c = s_[i_];
-    if (c == '{') {
-      j.kind = Json::kObject;
-      ++i_;
-      while (space(), s_[i_] != '}') {
-        const std::string key = string();
-        space();
-        ++i_;  // ':'
-        j.fields[key] = value();
-        space();
-        if (s_[i_] == ',') ++i_;
-      }
-      ++i_;
-    } else if (c == '[') {
-      j.kind = Json::kArray;
-      ++i_;
-      while (space(), s_[i_] != ']') {
-        j.items.push_back(value());
-        space();
-        if (s_[i_] == ',') ++i_;
-      }
-      ++i_;
-    } else if (c == '"') {
-      j.kind = Json::kString;
-      j.text = string();
-    } else {
-      j.kind = Json::kNumber;
-      char* end = nullptr;
-      j.number = strtod(s_.c_str() + i_, &end);
-      i_ = static_cast<size_t>(end - s_.c_str());
-    }
-    return j;
-  }
-
- private:
-  void space() {
-    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\n' || s_[i_] == '\r' || s_[i_] == '\t')) ++i_;
-  }
-  std::string string() {
-    std::string out;
-    ++i_;  // opening quote
-    while (s_[i_] != '"') {
-      if (s_[i_] == '\\') ++i_;  // vectors hold plain ASCII: an escape is the next char
-      out += s_[i_++];
-    }
-    ++i_;
-    return out;
-  }
-  const std::string& s_;
-  size_t i_ = 0;
-};
+using Json = nlohmann::json;
 
 Json load_vectors() {
   const std::string path = std::string(HTETRO_SOURCE_DIR) + "/protocol/vectors/frames.json";
-  FILE* f = fopen(path.c_str(), "rb");
-  REQUIRE_MESSAGE(f != nullptr, "cannot open " << path);
-  std::string text;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof buf, f)) > 0) text.append(buf, n);
-  fclose(f);
-  return Parser(text).value();
+  std::ifstream in(path);
+  REQUIRE_MESSAGE(in.good(), "cannot open " << path);
+  return Json::parse(in);
 }
 
 Bytes hex(const std::string& s) {
@@ -117,28 +47,28 @@ struct FieldCheck {
   template <class T>
   void one(const Json& j, T& v) {
     if (assign) {
-      v = static_cast<T>(j.number);
+      v = static_cast<T>(j.get<double>());
     } else {
-      CHECK(static_cast<double>(v) == j.number);  // float32 stored exactly in the vectors
+      CHECK(static_cast<double>(v) == j.get<double>());  // float32 stored exactly in the vectors
     }
   }
   template <class T>
   void scalar(const char* name, T& v) {
     INFO("field " << name);
-    one(fields[name], v);
+    one(fields.at(name), v);
     ++checked;
   }
   template <class T>
   void array(const char* name, T* v, size_t count) {
     INFO("field " << name);
-    const Json& j = fields[name];
-    REQUIRE(j.items.size() == count);
-    for (size_t i = 0; i < count; ++i) one(j.items[i], v[i]);
+    const Json& j = fields.at(name);
+    REQUIRE(j.size() == count);
+    for (size_t i = 0; i < count; ++i) one(j.at(i), v[i]);
     ++checked;
   }
   void text(const char* name, char* v, size_t count) {
     INFO("field " << name);
-    const std::string& want = fields[name].text;
+    const std::string want = fields.at(name).get<std::string>();
     if (assign) {
       memset(v, 0, count);
       memcpy(v, want.data(), want.size() < count ? want.size() : count);
@@ -153,28 +83,32 @@ struct FieldCheck {
 
 TEST_CASE("protocol vectors: the generated C++ codec encodes and decodes every vector bit for bit") {
   const Json doc = load_vectors();
-  CHECK(static_cast<uint32_t>(doc["protocol_hash"].number) == proto::kProtocolHash);
-  const Json& vectors = doc["vectors"];
-  REQUIRE(vectors.items.size() >= 20);
-  for (const Json& v : vectors.items) {
-    INFO("vector " << v["name"].text);
-    const uint8_t id = static_cast<uint8_t>(v["id"].number);
-    const Bytes payload = hex(v["payload"].text);
+  CHECK(doc.at("protocol_hash").get<uint32_t>() == proto::kProtocolHash);
+  const Json& vectors = doc.at("vectors");
+  REQUIRE(vectors.size() >= 20);
+  for (const Json& v : vectors) {
+    const std::string name = v.at("name").get<std::string>();
+    INFO("vector " << name);
+    const uint8_t id = v.at("id").get<uint8_t>();
+    const Bytes payload = hex(v.at("payload").get<std::string>());
+    const Bytes wire = hex(v.at("frame").get<std::string>());
+    const uint8_t seq = v.at("seq").get<uint8_t>();
+    const Json& fields = v.at("fields");
     const bool known = proto::with_message_type(id, [&](auto& msg) {
       // decode: every field as in the vector
       REQUIRE(decode(payload.data(), payload.size(), msg));
-      FieldCheck check{v["fields"], false};
+      FieldCheck check{fields, false};
       visit_fields(msg, check);
-      CHECK(check.checked == static_cast<int>(v["fields"].fields.size()));
+      CHECK(check.checked == static_cast<int>(fields.size()));
       // encode from the vector's fields: the same payload and the same wire frame
       using M = typename std::remove_reference<decltype(msg)>::type;
       M built;
-      FieldCheck set{v["fields"], true};
+      FieldCheck set{fields, true};
       visit_fields(built, set);
       VecSink sink;
       encode(built, sink);
       CHECK(sink.bytes == payload);
-      CHECK(frame_of(static_cast<uint8_t>(v["seq"].number), built) == hex(v["frame"].text));
+      CHECK(frame_of(seq, built) == wire);
       // a payload one byte short or long is refused
       if (!payload.empty()) CHECK_FALSE(decode(payload.data(), payload.size() - 1, msg));
       Bytes longer = payload;
@@ -188,17 +122,19 @@ TEST_CASE("protocol vectors: the generated C++ codec encodes and decodes every v
 TEST_CASE("protocol vectors: the firmware link takes the host frames and answers with the vector frames") {
   const Json doc = load_vectors();
   std::map<std::string, const Json*> by_name;
-  for (const Json& v : doc["vectors"].items) by_name[v["name"].text] = &v;
+  for (const Json& v : doc.at("vectors")) by_name[v.at("name").get<std::string>()] = &v;
+  auto wire = [&](const char* name) { return hex(by_name.at(name)->at("frame").get<std::string>()); };
 
   // set_shape (seq 7) -> the ack vector (the link's second frame, after the boot hello).
   {
     Rig rig;
     rig.pump();
     rig.port.tx.clear();
-    rig.send(hex((*by_name["set_shape_paper_case"])["frame"].text));
+    rig.send(wire("set_shape_paper_case"));
     CHECK(rig.app.shape_calls == 1);
-    CHECK(rig.app.shape[0] == static_cast<float>((*by_name["set_shape_paper_case"])["fields"]["theta_rad"].items[0].number));
-    CHECK(rig.port.tx == hex((*by_name["ack"])["frame"].text));
+    const double theta1 = by_name.at("set_shape_paper_case")->at("fields").at("theta_rad").at(0).get<double>();
+    CHECK(rig.app.shape[0] == static_cast<float>(theta1));
+    CHECK(rig.port.tx == wire("ack"));
   }
   // The same with a refusal -> the nack vector.
   {
@@ -206,31 +142,91 @@ TEST_CASE("protocol vectors: the firmware link takes the host frames and answers
     rig.app.shape_status = Status::kCollision;
     rig.pump();
     rig.port.tx.clear();
-    rig.send(hex((*by_name["set_shape_paper_case"])["frame"].text));
-    CHECK(rig.port.tx == hex((*by_name["nack_collision"])["frame"].text));
+    rig.send(wire("set_shape_paper_case"));
+    CHECK(rig.port.tx == wire("nack_collision"));
   }
   // hello_req -> the hello vector, filled by the app from the vector's fields.
   {
     Rig rig;
-    const Json& hv = *by_name["hello"];
-    FieldCheck set{hv["fields"], true};
+    FieldCheck set{by_name.at("hello")->at("fields"), true};
     visit_fields(rig.app.hello, set);
     rig.pump();
     rig.port.tx.clear();
-    rig.send(hex((*by_name["hello_req"])["frame"].text));
-    CHECK(rig.port.tx == hex(hv["frame"].text));
+    rig.send(wire("hello_req"));
+    CHECK(rig.port.tx == wire("hello"));
   }
   // Every host vector is taken by the link as a valid frame (no CRC or framing error).
   for (const auto& kv : by_name) {
     const Json& v = *kv.second;
-    if (static_cast<uint8_t>(v["id"].number) & proto::kFromFirmwareBit) continue;
+    if (v.at("id").get<uint8_t>() & proto::kFromFirmwareBit) continue;
     INFO("vector " << kv.first);
     Rig rig;
     rig.pump();
-    rig.send(hex(v["frame"].text));
+    rig.send(hex(v.at("frame").get<std::string>()));
     CHECK(rig.link.stats().rx_frames == 1);
     CHECK(rig.link.stats().rx_errors == 0);
   }
+}
+
+TEST_CASE("protocol vectors: no single-byte insertion, deletion or substitution passes the firmware link") {
+  // Every damaged copy of every vector goes through the firmware's own receiver. The only frames it
+  // may take are intact copies of the original (a 0x00 added before or after the frame).
+  const Json doc = load_vectors();
+  long mutations = 0;
+  long accepted_damaged = 0;
+  long accepted_intact = 0;
+  for (const Json& v : doc.at("vectors")) {
+    const Bytes wire = hex(v.at("frame").get<std::string>());
+    const Bytes body(wire.begin(), wire.end() - 1);  // the frame without its delimiter
+    Rig rig;
+    rig.pump();
+    auto feed = [&](const Bytes& damaged) {
+      ++mutations;
+      Bytes stream{0};
+      stream.insert(stream.end(), damaged.begin(), damaged.end());
+      stream.push_back(0);
+      int intact = 0;  // pieces between delimiters equal to the original frame
+      Bytes piece;
+      for (uint8_t b : stream) {
+        if (b != 0) {
+          piece.push_back(b);
+          continue;
+        }
+        intact += piece == body;
+        piece.clear();
+      }
+      const uint32_t before = rig.link.stats().rx_frames;
+      rig.port.push(stream);
+      for (int i = 0; i < 64 && !rig.port.rx.empty(); ++i) rig.link.poll(rig.now_us += 100);
+      rig.port.tx.clear();
+      accepted_damaged += static_cast<long>(rig.link.stats().rx_frames - before) - intact;
+      accepted_intact += intact;
+    };
+    for (size_t i = 0; i <= wire.size(); ++i) {
+      for (int b = 0; b < 256; ++b) {
+        Bytes m = wire;
+        m.insert(m.begin() + static_cast<long>(i), static_cast<uint8_t>(b));
+        feed(m);
+      }
+    }
+    for (size_t i = 0; i < wire.size(); ++i) {
+      Bytes del = wire;
+      del.erase(del.begin() + static_cast<long>(i));
+      feed(del);
+      for (int b = 0; b < 256; ++b) {
+        if (b == wire[i]) continue;
+        Bytes m = wire;
+        m[i] = static_cast<uint8_t>(b);
+        feed(m);
+      }
+    }
+  }
+  MESSAGE("firmware link mutation census: " << accepted_damaged << " of " << mutations
+                                            << " damaged frames accepted");
+  CHECK(mutations > 250000);
+  CHECK(accepted_damaged == 0);
+  // The census can see a frame: each vector is intact after a 0x00 added before it, or after it.
+  CHECK(accepted_intact >= 2 * static_cast<long>(doc.at("vectors").size()));
 }
 
 TEST_CASE("protocol: frame sizes fit the firmware's buffers") {
@@ -238,5 +234,5 @@ TEST_CASE("protocol: frame sizes fit the firmware's buffers") {
   CHECK(proto::encoded_frame_bytes(proto::Telemetry::kPayloadBytes) <= Link::kTxCapacity);
   CHECK(proto::encoded_frame_bytes(proto::Telemetry::kPayloadBytes) +
             proto::encoded_frame_bytes(proto::kMaxReplyPayload) <= Link::kTxCapacity);
-  CHECK(proto::encoded_frame_bytes(0) == 6);  // overhead of a frame: COBS 1, seq, id, CRC 2, 0x00
+  CHECK(proto::encoded_frame_bytes(0) == 7);  // overhead: COBS 1, length, seq, id, CRC 2, 0x00
 }

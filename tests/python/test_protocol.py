@@ -20,9 +20,9 @@ from htetro._link import (
     FrameError,
     cobs_decode,
     cobs_encode,
-    crc16_ccitt_false,
     decode_frame,
     encode_frame,
+    frame_crc,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -83,11 +83,11 @@ def test_known_cobs_and_crc_values() -> None:
     assert cobs_encode(b"\x11\x22\x00\x33") == b"\x03\x11\x22\x02\x33"
     assert cobs_encode(b"\x11\x00\x00\x00") == b"\x02\x11\x01\x01\x01"
     assert cobs_encode(bytes(range(1, 255))) == b"\xff" + bytes(range(1, 255)) + b"\x01"
-    assert crc16_ccitt_false(b"123456789") == 0x29B1
+    assert frame_crc(b"123456789") == 0xD64E  # CRC-16/GENIBUS
 
 
 def test_frame_overhead_and_limits() -> None:
-    assert FRAME_OVERHEAD == 6  # COBS code, seq, id, CRC x2, delimiter
+    assert FRAME_OVERHEAD == 7  # COBS code, length, seq, id, CRC x2, delimiter
     assert p.Telemetry.FORMAT.size <= p.MAX_PAYLOAD
     # The firmware's TX ring (256 bytes) must hold one telemetry frame plus the largest reply.
     largest_reply = max(c.FORMAT.size for c in p.MESSAGES.values() if c.KIND == "reply")
