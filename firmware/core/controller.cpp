@@ -188,6 +188,12 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
   }
   has_target_ = true;
   reset_pids();
+  if (state_ == RobotState::kReconfiguring) {
+    // A re-target: enter() would return early, but the run to the new target starts now, so
+    // Settled reports its own duration and paper mode begins again from the first hinge.
+    reconfig_cycles_ = 0;
+    active_hinge_ = kHingeCount;
+  }
   enter(RobotState::kReconfiguring);
   return Status::kOk;
 }

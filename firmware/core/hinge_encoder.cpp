@@ -64,8 +64,11 @@ void HingeEncoderBus::start_cycle(uint32_t now_us) {
   (void)now_us;
   if (!cycle_done()) {
     ++overruns_;
-    // The reads of the old cycle that never happened count as missed readings.
-    for (uint8_t i = static_cast<uint8_t>(hinge_ + 1); i < kHingeCount; ++i) note_failure(i, 0);
+    // The reads of the old cycle that never happened count as missed readings: every hinge from the
+    // current one on, except the one whose request is on the wire (its reply or timeout counts for it).
+    // A hinge still waiting for a quiet line or for TX room has missed its read too.
+    const uint8_t first = state_ == State::kAwaitReply ? static_cast<uint8_t>(hinge_ + 1) : hinge_;
+    for (uint8_t i = first; i < kHingeCount; ++i) note_failure(i, 0);
   }
   if (state_ == State::kAwaitReply) {
     pending_cycle_ = true;  // the read on the wire ends (reply or timeout) first

@@ -407,3 +407,27 @@ TEST_CASE("angles are bit for bit the calibration formula for every count, offse
     }
   }
 }
+
+TEST_CASE("a hinge that is due but never polled goes stale like the others (a babbling line)") {
+  // Issue 9 item 7: start_cycle() counted the missed reads from the hinge after the current one, so
+  // the hinge waiting for a quiet line (its request never sent) kept its old reading as valid.
+  Rig rig;
+  rig.begin();
+  REQUIRE(rig.cycle());
+  REQUIRE(rig.bus.fault_mask() == 0);
+  // Now something babbles on the bus: a byte every 200 us, so the 3.5-character silence never comes.
+  for (int cycle = 0; cycle < rig.config.stale_after_cycles + 1; ++cycle) {
+    rig.bus.start_cycle(rig.clock.now_us);
+    for (uint32_t t = 0; t < 66000; t += 50) {
+      if (t % 200 == 0) rig.port.inject_now({0x55});
+      rig.bus.poll(rig.clock.now_us);
+      rig.clock.now_us += 50;
+    }
+  }
+  CHECK(rig.encoders.units[0].requests == 1);  // hinge 1 was due all along, never sent
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    INFO("hinge " << int(h));
+    CHECK_FALSE(rig.bus.valid(h));
+    CHECK((rig.bus.fault_bits(h) & kHingeFaultStale) != 0);
+  }
+}
