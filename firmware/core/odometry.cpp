@@ -83,8 +83,11 @@ bool Odometry::fresh(const WheelSample& sample) const {
 }
 
 void Odometry::update(const WheelSample& sample, uint32_t now_us) {
-  // The first cycle only starts the clock: the pose refers to no earlier time.
-  const float dt_s = timed_ ? static_cast<float>(now_us - last_us_) * kSPerUs : 0.0f;
+  // The first cycle only starts the clock: the pose refers to no earlier time. A reset_pose taken
+  // during the main-loop pass stamps a time after this cycle's pass time: that step is "before",
+  // not 71.6 minutes ahead as the unsigned difference says, so it integrates nothing.
+  const int32_t elapsed_us = static_cast<int32_t>(now_us - last_us_);
+  const float dt_s = timed_ && elapsed_us > 0 ? static_cast<float>(elapsed_us) * kSPerUs : 0.0f;
   last_us_ = now_us;
   timed_ = true;
   integrated_ = mapped_ && fresh(sample);

@@ -23,6 +23,9 @@ constexpr uint8_t kLenRead = 2;
 constexpr uint8_t kU8Max = 0xFF;
 constexpr uint16_t kU16Max = 0xFFFF;
 constexpr uint32_t kNoMeasurement = 0xFFFFFFFFu;
+// A reading older than this is forgotten at the next cycle start: far beyond any staleness limit,
+// and far before the 32-bit microsecond clock wraps (71.6 min), when its age would look fresh again.
+constexpr uint32_t kForgetMeasurementUs = 10000000ul;
 
 uint8_t bit_of(uint8_t controller) { return static_cast<uint8_t>(1u << controller); }
 
@@ -110,6 +113,7 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
   job_count_ = job_index_ = 0;
   retry_pending_ = false;  // a retry of the old cycle is dropped with it
   cycle_end_us_ = now_us + config_.cycle_budget_us;
+  forget_old_measurements(now_us);
   // A controller back from the missing list gets its serial timeout first.
   for (uint8_t c = 0; c < config_.count; ++c) {
     if ((needs_setup_mask_ & ~missing_mask_) & bit_of(c)) queue(c, Op::kSetTimeout);
@@ -363,6 +367,14 @@ void RoboclawBus::apply_reply(uint32_t now_us) {
 int32_t RoboclawBus::measured_qpps(uint8_t controller, uint8_t channel) const {
   if (controller >= kRoboclawMax || channel >= kRoboclawChannels) return 0;
   return measured_qpps_[controller][channel];
+}
+
+void RoboclawBus::forget_old_measurements(uint32_t now_us) {
+  for (uint8_t c = 0; c < kRoboclawMax; ++c) {
+    if ((measured_mask_ & bit_of(c)) && now_us - measured_at_us_[c] > kForgetMeasurementUs) {
+      measured_mask_ = static_cast<uint8_t>(measured_mask_ & ~bit_of(c));
+    }
+  }
 }
 
 uint32_t RoboclawBus::measurement_age_us(uint8_t controller, uint32_t now_us) const {

@@ -93,7 +93,7 @@ class RoboclawBus {
 
   // Last speed read back with command 79 (0 until one arrived).
   int32_t measured_qpps(uint8_t controller, uint8_t channel) const;
-  // Microseconds since that reading, 0xFFFFFFFF if none yet.
+  // Microseconds since that reading; 0xFFFFFFFF if none yet, or if it is older than 10 s at a cycle start.
   uint32_t measurement_age_us(uint8_t controller, uint32_t now_us) const;
 
   uint16_t failures(uint8_t controller) const;  // failed exchanges since begin()
@@ -140,6 +140,7 @@ class RoboclawBus {
   static bool crc_matches(uint16_t crc, const uint8_t* wire);
   void finish(uint32_t now_us, bool ok);
   void apply_reply(uint32_t now_us);
+  void forget_old_measurements(uint32_t now_us);  // before their age could wrap to "fresh"
 
   BytePort* port_ = nullptr;
   RoboclawConfig config_{};

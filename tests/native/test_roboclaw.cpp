@@ -466,3 +466,29 @@ TEST_CASE("passes with nothing due change nothing: an idle bus sends nothing unt
   REQUIRE(rig.cycle());
   CHECK(rig.port.log().size() == sent + 4);  // speeds and a read for each of the two
 }
+
+TEST_CASE("a reading never renewed is not fresh again when the microsecond clock wraps (71.6 min)") {
+  // Issue 9 item 10: the age was now - measured_at in 32 bits, so 2^32 us after the last reading of a
+  // controller whose replies all fail, its old speeds looked a few microseconds old again.
+  Rig rig;
+  rig.probe();
+  rig.bus.units[1].meas1_qpps = 4242;
+  REQUIRE(rig.cycle());
+  const uint32_t measured_at = rig.clock.now_us;
+  REQUIRE(rig.driver.measurement_age_us(1, measured_at) < 66000);
+  rig.bus.units[1].fault = Fault::kBadCrc;  // from now on every read of it is refused
+  // The firmware starts a bus cycle every 66 ms; the exchanges themselves do not matter here.
+  const uint32_t period_us = 66000;
+  const uint32_t cycles = 0xFFFFFFFFu / period_us + 1;  // one clock wrap
+  for (uint32_t i = 0; i < cycles; ++i) {
+    rig.clock.now_us += period_us;
+    rig.driver.start_cycle(rig.clock.now_us);
+  }
+  const uint32_t since = rig.clock.now_us - measured_at;  // what 32 bits make of 71.6 min + a bit
+  REQUIRE(since < 66000);
+  CHECK(rig.driver.measurement_age_us(1, rig.clock.now_us) == 0xFFFFFFFFu);
+  // A reading 10 s old is forgotten too, while a fresh one is reported as fresh.
+  rig.bus.units[1].fault = Fault::kNone;
+  REQUIRE(rig.cycle(400000));
+  CHECK(rig.driver.measurement_age_us(1, rig.clock.now_us) < 400000);
+}
