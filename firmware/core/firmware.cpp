@@ -61,6 +61,22 @@ constexpr uint32_t kOdomStaleCycles = 2;
 
 bool is_encoder_param(uint8_t id) { return id >= kEncCpr && id <= kEncStaleCycles; }
 
+// The robot's geometry and wheel routing: the kinematics of a moving robot must not change under it.
+bool is_geometry_param(uint8_t id) {
+  switch (id) {
+    case kBlockSizeM:
+    case kHinge1Side:
+    case kHinge2Side:
+    case kHinge3Side:
+    case kWheelRadiusM:
+    case kWheelDistM:
+    case kWheelCpr:
+      return true;
+    default:
+      return id >= kWheelMapB1W1 && id < kWheelMapB1W1 + kWheelCount;
+  }
+}
+
 // A wheel's commanded QPPS in its own sense. A routed wheel's is the command the
 // controller already converted, its wiring sign taken back out (the rounding
 // is symmetric, so this is the conversion with sign +1 exactly; the int32 edge
@@ -460,8 +476,9 @@ Status Firmware::param_get(uint8_t index, float* value, proto::ParamType* type) 
 }
 
 Status Firmware::param_set(uint8_t index, float value, float* in_force) {
-  // Recalibrating an encoder under a moving robot would make the hinges jump.
-  if (is_encoder_param(index) && moving()) return Status::kBusy;
+  // Recalibrating an encoder under a moving robot would make the hinges jump; a new geometry or
+  // wheel map would change the wheel speeds of the motion under way.
+  if ((is_encoder_param(index) || is_geometry_param(index)) && moving()) return Status::kBusy;
   const Status s = params_.set(index, value);
   if (s != Status::kOk) return s;
   *in_force = params_.get(static_cast<ParamId>(index));

@@ -36,10 +36,15 @@ Twist2 block_twist_from_wheels(float wheel_radius_m, float wheel_distance_m,
 }
 
 float wrap_angle_rad(float angle_rad) {
-  // In range (every cycle but the one crossing +-pi) costs two compares; floorf
-  // brings any finite value back, however far out (a reset to 100 rad).
+  // In range (every cycle but the one crossing +-pi) costs two compares. Otherwise fmodf, which is
+  // exact for every finite float (x - 2 pi floor(x / 2 pi) loses the range from about 1e7 rad on,
+  // where float32 rounding of the product exceeds pi), then one exact shift into [-pi, pi).
   if (angle_rad >= -kPi && angle_rad < kPi) return angle_rad;
-  return angle_rad - kTwoPi * static_cast<float>(floorf((angle_rad + kPi) / kTwoPi));
+  // avr-libc declares fmodf as fmod (double is 32-bit there).
+  float r = static_cast<float>(fmodf(angle_rad, kTwoPi));  // (-2 pi, 2 pi), the sign of angle_rad
+  if (r >= kPi) r -= kTwoPi;
+  if (r < -kPi) r += kTwoPi;
+  return r;
 }
 
 Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {

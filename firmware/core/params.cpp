@@ -53,6 +53,13 @@ void put_u16(Eeprom& e, uint16_t addr, uint16_t v, uint16_t& crc) {
   crc = crc16_1021(crc, b, 2);
 }
 
+uint16_t crc_float_le(uint16_t crc, float v) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  for (uint8_t k = 0; k < 4; ++k) crc = crc16_1021_byte(crc, static_cast<uint8_t>(bits >> (8 * k)));
+  return crc;
+}
+
 }  // namespace
 
 bool param_info(uint8_t id, ParamInfo& out) {
@@ -70,10 +77,21 @@ uint8_t param_find(const char* name) {
   return kParamCount;
 }
 
+// Field by field, never the struct's bytes: the padding before the floats differs between the AVR
+// (none) and a 64-bit host (2 bytes of whatever), and one table must give one hash on every build.
 uint16_t param_table_hash() {
   uint16_t crc = kCrcCcittFalseInit;
-  const uint8_t* src = reinterpret_cast<const uint8_t*>(kTable);
-  for (size_t i = 0; i < sizeof(kTable); ++i) crc = crc16_1021_byte(crc, htetro_flash_u8(src + i));
+  ParamInfo row;
+  for (uint8_t id = 0; id < kParamCount; ++id) {
+    copy_row(id, row);
+    crc = crc16_1021(crc, reinterpret_cast<const uint8_t*>(row.name), sizeof row.name);
+    crc = crc16_1021(crc, reinterpret_cast<const uint8_t*>(row.unit), sizeof row.unit);
+    crc = crc16_1021_byte(crc, static_cast<uint8_t>(row.type));
+    crc = crc16_1021_byte(crc, row.check);
+    crc = crc_float_le(crc, row.def);
+    crc = crc_float_le(crc, row.min);
+    crc = crc_float_le(crc, row.max);
+  }
   return crc;
 }
 
@@ -143,6 +161,11 @@ Status Params::set(uint8_t id, float value) {
   if (id >= kWheelMapB1W1 && id < kWheelMapB1W1 + 16 && wheel_map_clash(id, value) != kParamCount) {
     return Status::kOutOfRange;  // two wheels on one motor output: unmap one first (code 0)
   }
+  // The hinge window stays a window: move the bound on the side it grows first.
+  if ((id == kThetaMinRad && value >= values_[kThetaMaxRad]) ||
+      (id == kThetaMaxRad && value <= values_[kThetaMinRad])) {
+    return Status::kOutOfRange;
+  }
   if (values_[id] != value) {
     values_[id] = value;
     ++generation_;
@@ -190,11 +213,13 @@ ParamLoad Params::load(const Eeprom& eeprom) {
     if (validate(id, loaded[id]) != Status::kOk) return ParamLoad::kCorrupt;
   }
   memcpy(values_, loaded, sizeof(values_));
+  bool consistent = values_[kThetaMinRad] < values_[kThetaMaxRad];
   for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) {
-    if (wheel_map_clash(w, values_[w]) != kParamCount) {
-      reset_defaults();
-      return ParamLoad::kCorrupt;
-    }
+    if (wheel_map_clash(w, values_[w]) != kParamCount) consistent = false;
+  }
+  if (!consistent) {
+    reset_defaults();
+    return ParamLoad::kCorrupt;
   }
   ++generation_;
   return ParamLoad::kLoaded;

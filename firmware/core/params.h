@@ -178,7 +178,8 @@ class Params {
   // Value of parameter `id` (any index); false when out of the table.
   bool get(uint8_t id, float& value) const;
   // Refuses (and leaves the value unchanged) when id is unknown (kNoSuchItem),
-  // the value is not finite (kNotFinite) or breaks the row's range or check
+  // the value is not finite (kNotFinite) or breaks the row's range or check, maps a
+  // second wheel onto one motor output or makes theta_min_rad >= theta_max_rad
   // (kOutOfRange).
   Status set(uint8_t id, float value);
   // Would `value` be accepted for `id` on its own (range and row check)?
@@ -188,7 +189,7 @@ class Params {
   uint8_t wheel_map_clash(uint8_t id, float code) const;
 
   void reset_defaults();
-  ParamLoad load(const Eeprom& eeprom);  // always leaves valid values in force
+  ParamLoad load(const Eeprom& eeprom);  // always leaves valid, consistent values in force
   Status save(Eeprom& eeprom) const;     // kOutOfRange when the EEPROM is too small
 
   // Bumped on every change of a value (set, load, reset) so users of derived

@@ -295,3 +295,36 @@ TEST_CASE("firmware: host silence while moving stops every wheel (host timeout F
   run(*fw, *b, 300000);
   CHECK(all_speed_frames_zero_since(b->roboclaws, mark));
 }
+
+TEST_CASE("firmware: geometry and wheel-map parameters are refused while moving, like the encoder ones") {
+  // Issue 9 item 13: a new wheel radius or wheel map changed the wheel speeds of the motion under way.
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  App& app = *fw;
+  REQUIRE(app.set_shape(target) == Status::kOk);
+  run(*fw, *b, 200000);
+  REQUIRE(fw->state() == RobotState::kReconfiguring);
+  float in_force = 0.0f;
+  for (const ParamId id : {kBlockSizeM, kHinge2Side, kWheelRadiusM, kWheelDistM, kWheelCpr, kWheelMapB3W2,
+                           kEnc1Zero}) {
+    ParamInfo row;
+    REQUIRE(param_info(id, row));
+    INFO("parameter " << row.name);
+    float now = 0.0f;
+    proto::ParamType type;
+    REQUIRE(app.param_get(id, &now, &type) == Status::kOk);
+    const float other = id == kHinge2Side ? -now : (id == kWheelMapB3W2 ? 0.0f : now * 1.01f + 1.0f * (now == 0));
+    CHECK(app.param_set(id, other, &in_force) == Status::kBusy);
+    float after = 0.0f;
+    REQUIRE(app.param_get(id, &after, &type) == Status::kOk);
+    CHECK(after == now);
+  }
+  CHECK(app.param_set(kSettleMs, 1200.0f, &in_force) == Status::kOk);  // tuning is still allowed
+  REQUIRE(app.stop() == Status::kOk);
+  run(*fw, *b, 100000);
+  CHECK(app.param_set(kWheelRadiusM, 0.03f, &in_force) == Status::kOk);  // and idle, geometry is
+}

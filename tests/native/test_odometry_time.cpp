@@ -1,6 +1,11 @@
 // Odometry's time step at the edges: a reset_pose stamped after the cycle's pass time.
 #include <doctest/doctest.h>
 
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
 #include "kinematics.h"
 #include "odometry.h"
 
@@ -39,4 +44,33 @@ TEST_CASE("odometry: a reset stamped after the next cycle's pass time integrates
   odo.update(s, pass_us + 66000);  // the next cycle moves on by one period
   CHECK(odo.pose().x_m == doctest::Approx(1.0f + 0.05f * 0.066f).epsilon(1e-4));
   CHECK((odo.flags() & kOdomValid) != 0);
+}
+
+TEST_CASE("odometry: any finite heading wraps into [-pi, pi), up to the largest float") {
+  // Issue 9 item 12: x - 2 pi floor((x + pi) / 2 pi) in float32 fails from about 1e7 rad on.
+  const float pi = 3.14159265f;
+  std::vector<float> headings = {1e7f, -1e7f, 12345678.9f, 1e9f, -3e20f, 1e30f, 3.4e38f, -3.4e38f,
+                                 std::numeric_limits<float>::max(), -std::numeric_limits<float>::max(),
+                                 16777217.0f, -pi, pi, 7.0f, -7.0f, 100.0f};
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> exponent(0.0f, 38.0f);
+  for (int i = 0; i < 2000; ++i) {
+    const float x = std::pow(10.0f, exponent(rng));
+    headings.push_back(i % 2 ? x : -x);
+  }
+  for (const float h : headings) {
+    INFO("heading " << h);
+    const float w = wrap_angle_rad(h);
+    CHECK(w >= -pi);
+    CHECK(w < pi);
+    if (std::fabs(h) < 1000.0f) {
+      // Where float32 still resolves the angle, the wrap is the same angle (compared mod 2 pi: at
+      // the boundary -pi and +pi are one angle).
+      const double two_pi = 2.0 * 3.14159265358979323846;
+      CHECK(std::fabs(std::remainder(static_cast<double>(w) - static_cast<double>(h), two_pi)) < 1e-4);
+    }
+  }
+  Odometry odo;
+  odo.reset(Pose2{0.0f, 0.0f, 1e30f}, 0);
+  CHECK(std::fabs(odo.pose().heading_rad) <= pi);
 }
