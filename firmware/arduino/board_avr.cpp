@@ -6,6 +6,7 @@
 #include <avr/io.h>
 #include <avr/wdt.h>
 
+#include "board_limits.h"
 #include "uart.h"
 
 // Linker-script symbols: the end of the static data (.data, .bss, .noinit) and the
@@ -20,11 +21,12 @@ constexpr uint8_t kStackPaint = 0xC5;
 // from a hang.
 constexpr uint8_t kSoftwareResetMagic = 0xA5;
 
-// Buffer sizes: the host link carries frames of a few hundred bytes at 250 kBd; the
-// drivers put one frame on their bus at a time (Roboclaw <= 50 bytes, Modbus 8).
-constexpr uint16_t kHostRx = 256, kHostTx = 256;
-constexpr uint16_t kRoboclawRx = 64, kRoboclawTx = 64;
-constexpr uint16_t kEncoderRx = 32, kEncoderTx = 32;
+// Buffer sizes: board_limits.h, shared with the native twin's simulated board.
+using namespace htetro::board;
+constexpr uint16_t kHostRx = kHostRxBytes, kHostTx = kHostTxBytes;
+constexpr uint16_t kRoboclawRx = kRoboclawRxBytes, kRoboclawTx = kRoboclawTxBytes;
+constexpr uint16_t kEncoderRx = kEncoderRxBytes, kEncoderTx = kEncoderTxBytes;
+static_assert(kWatchdogTimeoutMs == 250, "start_watchdog() arms WDTO_250MS");
 
 uint8_t host_rx[kHostRx], host_tx[kHostTx];
 uint8_t roboclaw_rx[kRoboclawRx], roboclaw_tx[kRoboclawTx];

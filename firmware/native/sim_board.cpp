@@ -42,17 +42,18 @@ size_t SimPort::unfinished_tx() const {
 }
 
 size_t SimPort::tx_free() const {
-  // Of the bytes still to finish, the oldest sits in the shift register, not in the ring.
+  // Of the bytes still to finish, the oldest two sit in the shift register and the UDR buffer.
   const size_t unfinished = unfinished_tx();
-  const size_t in_ring = unfinished > 0 ? unfinished - 1 : 0;
-  return in_ring >= kUartBufferBytes ? 0 : kUartBufferBytes - in_ring;
+  const size_t hardware = board::kUartTxHardwareBytes;
+  const size_t in_ring = unfinished > hardware ? unfinished - hardware : 0;
+  return in_ring >= tx_capacity_ ? 0 : tx_capacity_ - in_ring;
 }
 
 size_t SimPort::write(const uint8_t* data, size_t len) {
   if (baud_ == 0 || data == nullptr) return 0;  // transmitter not enabled
-  // Room: the ring plus the shift register when that is empty too (the first byte goes straight in).
-  const size_t unfinished = unfinished_tx();
-  const size_t room = unfinished > kUartBufferBytes ? 0 : kUartBufferBytes + 1 - unfinished;
+  // As the board's driver: what the ring has free. (Bytes the USART has taken into its UDR
+  // buffer and shift register, within microseconds on the board, are out of the ring at once.)
+  const size_t room = tx_free();
   const size_t accepted = len < room ? len : room;
   queue_on_line(tx_, tx_last_done_ns_, data, accepted, now_ns_, byte_time_ns());
   return accepted;
@@ -66,10 +67,10 @@ bool SimPort::queue_rx(const uint8_t* data, size_t len, uint64_t start_ns) {
 
 void SimPort::deliver_rx() {
   while (!pending_rx_.empty() && pending_rx_.front().time_ns <= now_ns_) {
-    if (rx_.size() < kUartBufferBytes) {
+    if (rx_.size() < rx_capacity_) {
       rx_.push_back(pending_rx_.front().value);
     } else {
-      ++rx_overruns_;  // the ISR finds the ring full and drops the byte, as HardwareSerial does
+      ++rx_overruns_;  // the ISR finds the ring full and drops the byte, as the board's driver does
     }
     pending_rx_.pop_front();
   }
@@ -101,7 +102,10 @@ void SimEeprom::update(uint16_t addr, uint8_t value) {
 }
 
 SimBoard::SimBoard()
-    : host_(now_ns_), roboclaw_(now_ns_), encoder_(now_ns_), ports_{&host_, &roboclaw_, &encoder_} {}
+    : host_(now_ns_, board::kHostRxBytes, board::kHostTxBytes),
+      roboclaw_(now_ns_, board::kRoboclawRxBytes, board::kRoboclawTxBytes),
+      encoder_(now_ns_, board::kEncoderRxBytes, board::kEncoderTxBytes),
+      ports_{&host_, &roboclaw_, &encoder_} {}
 
 void SimBoard::hardware_reset(ResetCause cause) {
   for (SimPort* p : ports_) p->hardware_reset();

@@ -1,10 +1,13 @@
 // The simulated Mega 2560 that the native digital twin runs the firmware core on.
 //
 // Time is simulated (nanoseconds, integer so runs are exactly repeatable). Each UART
-// behaves like the Arduino core's HardwareSerial on the 2560: a 64-byte RX ring that
-// drops bytes when full, a 64-byte TX ring behind a one-byte shift register, and every
-// byte taking 10 bit times on the wire (8N1) in both directions. The peer (the Python
-// world) sees a TX byte only once its stop bit has left the wire.
+// behaves like the firmware's own USART driver on the Mega (firmware/arduino/uart.h) with
+// the board's ring sizes (firmware/core/board_limits.h: host 256/256, Roboclaw 64/64,
+// encoders 32/32 bytes): an RX ring that holds size - 1 bytes and drops bytes when full, a
+// TX ring of size - 1 bytes behind the UDR buffer and the shift register, and every byte
+// taking 10 bit times on the wire (8N1) in both directions. The watchdog period is the
+// board's too (250 ms). The peer (the Python world) sees a TX byte only once its stop bit
+// has left the wire.
 //
 // This file is outside the portable core: heap and the standard library are fine here.
 #pragma once
@@ -15,6 +18,7 @@
 #include <deque>
 #include <vector>
 
+#include "board_limits.h"
 #include "hal.h"
 
 namespace htetro {
@@ -23,9 +27,9 @@ namespace sim {
 constexpr uint64_t kNsPerUs = 1000u;
 constexpr uint64_t kNsPerS = 1000000000u;
 constexpr uint32_t kBitsPerByte = 10u;     // start + 8 data + stop
-constexpr size_t kUartBufferBytes = 64u;   // HardwareSerial RX/TX ring size on the 2560
-constexpr uint16_t kEepromBytes = 4096u;   // ATmega2560
-constexpr uint64_t kWatchdogTimeoutNs = 500u * 1000u * 1000u;  // a main loop that stops feeding it is hung
+constexpr uint16_t kEepromBytes = board::kEepromBytes;
+// A main loop that stops feeding the watchdog this long is hung.
+constexpr uint64_t kWatchdogTimeoutNs = static_cast<uint64_t>(board::kWatchdogTimeoutMs) * 1000u * kNsPerUs;
 
 struct TimedByte {
   uint64_t time_ns;  // RX: when the stop bit arrives; TX: when the stop bit has left
@@ -34,7 +38,9 @@ struct TimedByte {
 
 class SimPort final : public BytePort {
  public:
-  explicit SimPort(const uint64_t& now_ns) : now_ns_(now_ns) {}
+  // Ring sizes as the board allocates them; each ring holds one byte less (one slot stays empty).
+  SimPort(const uint64_t& now_ns, size_t rx_ring_bytes, size_t tx_ring_bytes)
+      : now_ns_(now_ns), rx_capacity_(rx_ring_bytes - 1), tx_capacity_(tx_ring_bytes - 1) {}
 
   // BytePort, used by the firmware.
   void begin(uint32_t baud) override;
@@ -67,6 +73,8 @@ class SimPort final : public BytePort {
   size_t unfinished_tx() const;  // written bytes whose stop bit has not left yet
 
   const uint64_t& now_ns_;
+  size_t rx_capacity_;  // bytes the RX ring holds
+  size_t tx_capacity_;  // bytes the TX ring holds (the USART holds two more)
   uint32_t baud_ = 0;
   std::deque<uint8_t> rx_;             // what the firmware can read()
   std::deque<TimedByte> pending_rx_;   // still on the wire towards the firmware

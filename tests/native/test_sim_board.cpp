@@ -1,4 +1,4 @@
-// The simulated board's UART model: 10-bit pacing, the 64-byte rings of HardwareSerial, TX idle,
+// The simulated board's UART model: 10-bit pacing, the board's ring sizes, TX idle,
 // overruns, and what a reset keeps. The Python twin's timing rests on these.
 #include <doctest/doctest.h>
 
@@ -35,17 +35,27 @@ TEST_CASE("TX bytes finish one byte time apart and the peer sees them only once 
   CHECK(port.take_tx(data, t, 8) == 1);
 }
 
-TEST_CASE("the TX ring holds 64 bytes behind the shift register; write takes only what fits") {
-  SimBoard board;
-  SimPort& port = board.sim_port(0);
-  port.begin(250000);
-  uint8_t block[100] = {};
-  CHECK(port.tx_free() == 64);
-  CHECK(port.write(block, 100) == 65);  // one goes straight to the shift register
-  CHECK(port.tx_free() == 0);
-  CHECK(port.write(block, 1) == 0);
-  board.set_now_ns(port.byte_time_ns());  // the first byte is out, the next moved into the shifter
-  CHECK(port.tx_free() == 1);
+TEST_CASE("the TX rings are the board's (host 256, Roboclaw 64, encoders 32) behind UDR and the shifter") {
+  // Issue 9: the twin had 64-byte rings on every port, the board 256/64/32.
+  struct Case {
+    uint8_t port;
+    size_t ring;
+  };
+  for (const Case c : {Case{0, 256}, Case{1, 64}, Case{2, 32}}) {
+    CAPTURE(c.port);
+    SimBoard board;
+    SimPort& port = board.sim_port(c.port);
+    port.begin(250000);
+    uint8_t block[400] = {};
+    CHECK(port.tx_free() == c.ring - 1);  // one slot stays empty
+    CHECK(port.write(block, 400) == c.ring - 1);
+    CHECK(port.tx_free() == 2);  // two of them went on into the UDR buffer and the shift register
+    CHECK(port.write(block, 400) == 2);
+    CHECK(port.tx_free() == 0);
+    CHECK(port.write(block, 1) == 0);
+    board.set_now_ns(port.byte_time_ns());  // the first byte is out: one more moves up
+    CHECK(port.tx_free() == 1);
+  }
 }
 
 TEST_CASE("RX bytes arrive paced from their start time; a full ring drops and counts") {
@@ -69,8 +79,23 @@ TEST_CASE("RX bytes arrive paced from their start time; a full ring drops and co
   REQUIRE(port.queue_rx(many, 80, board.now_ns()));
   board.set_now_ns(board.now_ns() + 100 * byte_ns);
   port.deliver_rx();
-  CHECK(port.available() == 64);
-  CHECK(port.rx_overruns() == 2 + 80 - 64 - 1 + 1);  // 82 bytes pending, 64 fit
+  CHECK(port.available() == 31);  // the encoder port's 32-byte ring
+  CHECK(port.rx_overruns() == 82 - 31);  // 82 bytes pending, 31 fit
+}
+
+TEST_CASE("the RX rings hold what the board's do: 255, 63 and 31 bytes") {
+  for (const size_t ring : {size_t{256}, size_t{64}, size_t{32}}) {
+    CAPTURE(ring);
+    SimBoard board;
+    SimPort& port = board.sim_port(ring == 256 ? 0 : (ring == 64 ? 1 : 2));
+    port.begin(250000);
+    uint8_t many[300] = {};
+    REQUIRE(port.queue_rx(many, 300, 0));
+    board.set_now_ns(400 * port.byte_time_ns());
+    port.deliver_rx();
+    CHECK(port.available() == ring - 1);
+    CHECK(port.rx_overruns() == 300 - (ring - 1));
+  }
 }
 
 TEST_CASE("a reset disables the UARTs and keeps the EEPROM") {
@@ -95,7 +120,8 @@ TEST_CASE("a reset disables the UARTs and keeps the EEPROM") {
   CHECK(board.eeprom().read(10) == 0x42);
 }
 
-TEST_CASE("the watchdog expires when the main loop stops feeding it") {
+TEST_CASE("the watchdog expires when the main loop stops feeding it for the board's 250 ms") {
+  CHECK(htetro::sim::kWatchdogTimeoutNs == 250000000u);  // WDTO_250MS, as board_avr.cpp arms it
   SimBoard board;
   board.feed_watchdog();
   board.set_now_ns(htetro::sim::kWatchdogTimeoutNs);
