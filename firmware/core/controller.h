@@ -4,7 +4,7 @@
 //     hinge correction while moving, "reconfigure-while-moving");
 //   - morph while moving (morph_moving = 1, past the paper's main limitation): a
 //     shape set while LOCOMOTING is reached on the move, LKM at the measured
-//     shape + RKM of every hinge's PID rate (model.md, superposition);
+//     shape + RKM of every hinge's PID rate (docs/model.md, superposition);
 //   - controller selector and the robot's state machine (docs/state_machine.md);
 //   - all 16 wheel speeds scaled down together to the motor limit, then mapped to
 //     Roboclaw (controller, channel, sign) and converted to QPPS.

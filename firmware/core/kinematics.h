@@ -2,7 +2,7 @@
 // locomotion model (LKM), the reconfiguration model (RKM), the block wheel
 // model (BKM), wheel-speed scaling and QPPS conversion, and self-collision.
 //
-// Conventions (docs in the shared model description):
+// Conventions (docs/model.md):
 //   - Frame i sits at the centre of block i, X along the chain when straight.
 //     Block 1 is the reference; poses are in frame 1.
 //   - Hinge i is at p_i = (a/2, s_i a/2) in frame i and q_i = (-a/2, s_i a/2)

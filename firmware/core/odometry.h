@@ -2,7 +2,7 @@
 //
 // Each control cycle the Roboclaws' measured speeds (command 79) of block 1's
 // four wheels give block 1's twist in its own frame by the least-squares
-// inverse of the BKM (model.md, eq. 7). With the rows of eq. 7
+// inverse of the BKM (docs/model.md, eq. 7). With the rows of eq. 7
 //   w1 = ( vy - L w)/r,  w2 = ( vx - L w)/r,  w3 = (-vy - L w)/r,  w4 = (-vx - L w)/r
 // M^T M is diag(2, 2, 4 L^2), so the least-squares twist is
 //   vx = r (w2 - w4) / 2,  vy = r (w1 - w3) / 2,  w = -r (w1 + w2 + w3 + w4) / (4 L);

@@ -53,7 +53,7 @@ constexpr float kPi = 3.14159265f;
   X(kEncoderBaud, "enc_baud", kU32, kCheckNone, 38400, 1200, 115200, "baud")         \
   X(kHostTimeoutMs, "host_timeout_ms", kU16, kCheckNone, 500, 50, 10000, "ms")       \
   X(kOverrunLimit, "overrun_limit", kU8, kCheckNone, 3, 0, 255, "cycles")            \
-  /* geometry (model.md) */                                                          \
+  /* geometry (docs/model.md) */                                                     \
   X(kBlockSizeM, "block_size_m", kFloat, kCheckNone, 0.25f, 0.05f, 1.0f, "m")        \
   X(kHinge1Side, "hinge1_side", kI8, kCheckSign, -1, -1, 1, "sign")                  \
   X(kHinge2Side, "hinge2_side", kI8, kCheckSign, 1, -1, 1, "sign")                   \

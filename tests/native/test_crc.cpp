@@ -12,7 +12,7 @@ const uint8_t kCheck[] = {'1', '2', '3', '4', '5', '6', '7', '8', '9'};
 
 TEST_CASE("CRC-16/XMODEM matches its catalogue check value and the Roboclaw vectors") {
   CHECK(crc16_xmodem(kCheck, sizeof kCheck) == 0x31C3);
-  // SpeedM1M2(1000, -1000) at 0x80 ends in CRC 0x8290 (hardware.md).
+  // SpeedM1M2(1000, -1000) at 0x80 ends in CRC 0x8290 (docs/hardware.md).
   const uint8_t speed[] = {0x80, 0x25, 0x00, 0x00, 0x03, 0xE8, 0xFF, 0xFF, 0xFC, 0x18};
   CHECK(crc16_xmodem(speed, sizeof speed) == 0x8290);
   const uint8_t timeout[] = {0x80, 0x0E, 0x0A};

@@ -1,6 +1,6 @@
 // RoboclawBus against byte-level emulated controllers (packet serial as documented:
 // writes acked with 0xFF, reads answered with data + CRC-16/XMODEM, bad packets
-// ignored) and against the public vectors of hardware.md.
+// ignored) and against the public vectors of docs/hardware.md.
 #include <doctest/doctest.h>
 
 #include <random>

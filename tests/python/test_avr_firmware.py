@@ -27,7 +27,7 @@ from htetro.sim.runner import run_scenario
 from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT
 from htetro.sim.world import World
 
-# The paper's own figures (model.md, "Reported results"): the twin must do no worse.
+# The paper's own figures (docs/model.md, "Reported results"): the twin must do no worse.
 RECONFIG_RMSE_DEG = 2.17
 LOCOMOTION_MAX_DEV_DEG = 4.0
 BLOCK1_DRIFT_M = 0.03

@@ -24,7 +24,7 @@ from htetro.sim.host import SimHost, SimHostError
 from htetro.sim.plant import rigid_motion
 from htetro.sim.world import World
 
-PAPER_RECONFIG_RMSE_DEG = 2.17   # the paper's reconfiguration RMSE (model.md, "Reported results")
+PAPER_RECONFIG_RMSE_DEG = 2.17   # the paper's reconfiguration RMSE (docs/model.md, "Reported results")
 V_M_S = 0.04                     # block 1's commanded speed, straight ahead
 SPEED_WINDOW_S = 0.5             # block-1 speed is measured over this window
 SPEED_TOLERANCE = 0.2            # |speed - V| / V allowed in every window: "never stops"

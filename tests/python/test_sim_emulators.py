@@ -1,4 +1,4 @@
-"""The Roboclaw and hinge-encoder emulators against the packet facts and vectors of hardware.md."""
+"""The Roboclaw and hinge-encoder emulators against the packet facts and vectors of docs/hardware.md."""
 
 from __future__ import annotations
 

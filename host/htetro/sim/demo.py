@@ -32,7 +32,7 @@ from .scenarios import (
     load_scenarios,
 )
 
-# model.md "Reported results": what the paper measured on the hardware.
+# docs/model.md "Reported results": what the paper measured on the hardware.
 PAPER = {
     "reconfig_final_deg": [37.0, 23.0, 90.0],
     "reconfig_rmse_deg": 2.08,

@@ -1,4 +1,4 @@
-"""Three absolute hinge encoders answering Modbus RTU on one bus (hardware.md "Hinge encoders").
+"""Three absolute hinge encoders answering Modbus RTU on one bus (docs/hardware.md "Hinge encoders").
 
 Function 0x03 (read holding registers) of the position register, one register: request
 ``addr 03 reg_hi reg_lo 00 01 crc_lo crc_hi``, reply ``addr 03 02 val_hi val_lo crc_lo crc_hi``,

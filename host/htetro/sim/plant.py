@@ -8,7 +8,7 @@ minimise the sum of squared slips, plus a hinge-friction term that makes turning
 much as a little slip (``hinge_friction``). A hinge at a mechanical stop cannot be driven through it:
 its rate is held at zero and the rest re-solved.
 
-Geometry follows model.md: frame i+1 is frame i turned by ``s_i theta_i`` about the hinge at
+Geometry follows docs/model.md: frame i+1 is frame i turned by ``s_i theta_i`` about the hinge at
 ``p_i = (a/2, s_i a/2)`` (frame i) = ``q_i = (-a/2, s_i a/2)`` (frame i+1). Wheel k of a block sits at
 ``(-L,0), (0,L), (L,0), (0,-L)`` driving ``+Y, +X, -Y, -X``.
 

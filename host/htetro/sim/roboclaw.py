@@ -1,6 +1,6 @@
 """Eight Roboclaw motor controllers in packet-serial multi-unit mode on one bus, byte for byte.
 
-From the packet-serial facts in hardware.md: addresses 0x80..0x87, CRC-16/XMODEM, write commands
+From the packet-serial facts in docs/hardware.md: addresses 0x80..0x87, CRC-16/XMODEM, write commands
 answered with 0xFF, read commands (addr, cmd only) answered with data and a CRC over addr, cmd and the
 data; a bad packet (bad CRC, unknown command) gets no answer at all, and a gap of more than 10 ms between
 bytes of one packet discards it. A reply starts ``roboclaw_reply_latency_s`` after the request's last byte.
