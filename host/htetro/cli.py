@@ -21,6 +21,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
 from . import __version__
+from . import _cli_args as ca
+from ._checks import finite_f32
 from .errors import HtetroError, InvalidArgument
 
 EXIT_ERROR = 1
@@ -285,7 +287,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
             try:
                 for t in robot.telemetry(every=args.every):
                     row = _monitor_row(t, t0)
-                    rows.append(row)
+                    if args.plot:  # kept only for the plot: without it memory stays flat
+                        rows.append(row)
                     if writer:
                         writer.writerow(row)
                     if args.json:
@@ -371,10 +374,7 @@ def _parse_value(raw: str, type_name: str) -> float | int | bool:
         if low in ("0", "false", "off", "no"):
             return False
         raise InvalidArgument(f"{raw!r} is not a boolean (use 0/1, true/false)")
-    try:
-        v = float(raw)
-    except ValueError:
-        raise InvalidArgument(f"{raw!r} is not a number") from None
+    v = finite_f32(f"value {raw!r}", raw.strip())
     if type_name == "INT":
         if v != math.floor(v):
             raise InvalidArgument(f"{raw!r} is not an integer")
@@ -411,13 +411,15 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
 def build_parser() -> argparse.ArgumentParser:
     from ._robot import DEFAULT_BAUD, default_port
 
-    ap = argparse.ArgumentParser(prog="htetro", description="Command the hTetro robot or its simulation.")
+    ap = ca.OneLineParser(prog="htetro", description="Command the hTetro robot or its simulation.")
     ap.add_argument("--port", default=default_port(),
                     help='device, pyserial URL (socket://host:port, loop://) or "sim" '
                          "(default: $HTETRO_PORT, else sim)")
-    ap.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="serial baud rate (default %(default)s)")
-    ap.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the firmware's hello")
-    ap.add_argument("--sim-speed", type=float, default=None,
+    ap.add_argument("--baud", type=ca.baud, default=DEFAULT_BAUD,
+                    help="serial baud rate (default %(default)s)")
+    ap.add_argument("--timeout", type=ca.seconds, default=5.0,
+                    help="seconds to wait for the firmware's hello")
+    ap.add_argument("--sim-speed", type=ca.sim_speed, default=None,
                     help="with --port sim: simulated seconds per wall second (default 1)")
     ap.add_argument("--json", action="store_true", help="machine-readable output, one JSON document a line")
     ap.add_argument("--version", action="version", version=f"htetro {__version__}")
@@ -429,16 +431,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("shape", help="reconfigure to three hinge angles (degrees)")
     for n in ("t1", "t2", "t3"):
-        sp.add_argument(n, type=float, help=f"hinge {n[1]} angle, degrees")
+        sp.add_argument(n, type=ca.angle_deg, help=f"hinge {n[1]} angle, degrees")
     sp.add_argument("--no-wait", action="store_true", help="return once the firmware accepted the shape")
-    sp.add_argument("--wait-timeout", type=float, default=180.0, help="seconds to wait for settling")
+    sp.add_argument("--wait-timeout", type=ca.seconds, default=180.0, help="seconds to wait for settling")
     sp.set_defaults(func=cmd_shape)
 
     mp = sub.add_parser("move", help="move as a rigid body: V m/s, PHI rad, OMEGA rad/s")
-    mp.add_argument("v", type=float)
-    mp.add_argument("phi", type=float)
-    mp.add_argument("omega", type=float)
-    mp.add_argument("--for", dest="duration", type=float, default=None,
+    mp.add_argument("v", type=ca.wire_f32)
+    mp.add_argument("phi", type=ca.wire_f32)
+    mp.add_argument("omega", type=ca.wire_f32)
+    mp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                     help="seconds, then stop (default: until Ctrl-C)")
     mp.set_defaults(func=cmd_move)
 
@@ -447,24 +449,24 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_parser(name, help=text).set_defaults(func=_simple(name))
 
     rp = sub.add_parser("reset-pose", help="set the odometry pose of block 1: [X Y HEADING] (m, m, rad)")
-    rp.add_argument("x", type=float, nargs="?", default=0.0, help="m (default 0)")
-    rp.add_argument("y", type=float, nargs="?", default=0.0, help="m (default 0)")
-    rp.add_argument("heading", type=float, nargs="?", default=0.0, help="rad (default 0)")
+    rp.add_argument("x", type=ca.wire_f32, nargs="?", default=0.0, help="m (default 0)")
+    rp.add_argument("y", type=ca.wire_f32, nargs="?", default=0.0, help="m (default 0)")
+    rp.add_argument("heading", type=ca.wire_f32, nargs="?", default=0.0, help="rad (default 0)")
     rp.set_defaults(func=cmd_reset_pose)
 
     mo = sub.add_parser("monitor", help="stream telemetry")
     mo.add_argument("--csv", metavar="FILE", help="write every frame to a CSV file")
     mo.add_argument("--plot", metavar="FILE", help="plot hinge angles and wheel speeds to a PNG at the end")
-    mo.add_argument("--for", dest="duration", type=float, default=None,
+    mo.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                     help="seconds (default: until Ctrl-C)")
-    mo.add_argument("--every", type=int, default=1, help="keep every N-th frame")
+    mo.add_argument("--every", type=ca.count, default=1, help="keep every N-th frame")
     mo.add_argument("--quiet", action="store_true", help="no line per frame")
     mo.set_defaults(func=cmd_monitor)
 
     pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset")
     pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset"])
     pp.add_argument("name", nargs="?")
-    pp.add_argument("value", nargs="?")
+    pp.add_argument("value", nargs="?", type=ca.param_value)
     pp.set_defaults(func=cmd_param)
 
     fp = sub.add_parser("flash", help="build and upload the firmware to the Mega on --port")
