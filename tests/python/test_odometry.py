@@ -230,7 +230,9 @@ def test_cli_reset_pose_acks_with_and_without_values(capsys: pytest.CaptureFixtu
     assert out["ok"] is True and out["pose"] == [1.5, -2.0, 0.25]
     assert main([*CLI_SIM, "reset-pose"]) == 0
     assert "reset_pose: ok" in capsys.readouterr().out
-    assert main([*CLI_SIM, "reset-pose", "nan", "0", "0"]) == 1
+    with pytest.raises(SystemExit) as refused:  # a usage error, refused before connecting
+        main([*CLI_SIM, "reset-pose", "nan", "0", "0"])
+    assert refused.value.code == 2
 
 
 def test_an_unplugged_block1_roboclaw_stops_integration_and_leaves_a_gap() -> None:
