@@ -8,7 +8,8 @@ set_target_properties(htetro_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 file(GLOB HTETRO_NATIVE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/native/*.cpp)
 add_library(htetro_native SHARED ${HTETRO_NATIVE_SOURCES})
 target_link_libraries(htetro_native PRIVATE htetro_core)
-target_compile_options(htetro_native PRIVATE -Wall -Wextra)
+# -ffp-contract=off: the twin's emulators must round as the Python reference does (no fused multiply-add).
+target_compile_options(htetro_native PRIVATE -Wall -Wextra -ffp-contract=off)
 # Python finds the library inside the package (an editable install sees it at once).
 add_custom_command(TARGET htetro_native POST_BUILD
   COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native

@@ -46,6 +46,7 @@ class SimHost:
         self.settled_count = 0  # "settled" events seen: a cheap flag for stop conditions
         self.last_state: int | None = None
         self.last_faults = 0
+        self._param_index: dict[str, int] | None = None
         world.on_host_bytes = self._on_bytes
 
     # ---- receiving ----
@@ -109,6 +110,29 @@ class SimHost:
         if telemetry_every_cycles:
             self.request(p.TelemetrySubscribe(period_cycles=telemetry_every_cycles))
         return hello
+
+    def param_names(self) -> dict[str, int]:
+        """The firmware's parameter names and their indices (asked once, then kept)."""
+        if self._param_index is None:
+            first = self.request(p.ParamInfoReq(index=0))
+            assert isinstance(first, p.ParamInfo)
+            names = {first.name: 0}
+            for i in range(1, first.count):
+                info = self.request(p.ParamInfoReq(index=i))
+                assert isinstance(info, p.ParamInfo)
+                names[info.name] = i
+            self._param_index = names
+        return self._param_index
+
+    def set_param(self, name: str, value: float) -> float:
+        """Sets a firmware parameter by name; returns the value now in force. Raises SimHostError for a
+        name the firmware does not have or a value it refuses."""
+        index = self.param_names().get(name)
+        if index is None:
+            raise SimHostError(f"the firmware has no parameter {name!r}")
+        answer = self.request(p.ParamSet(index=index, value=value))
+        assert isinstance(answer, p.ParamValue)
+        return float(answer.value)
 
     def run(self, duration_s: float, until: Callable[[], bool] | None = None) -> float:
         """Let the world run for ``duration_s`` (or until ``until()``), sending heartbeats as a host must."""

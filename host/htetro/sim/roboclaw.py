@@ -39,6 +39,14 @@ WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 28: 16, 29
 READ_COMMANDS = frozenset({16, 17, 18, 19, 21, 24, 49, 55, 56, 78, 79, 90})
 
 
+def motor_constants(cfg: PlantConfig) -> tuple[float, float, float]:
+    """(top speed qpps, acceleration limit qpps/s, speed noise std qpps) of the plant's motors: one
+    definition for this emulator and the C++ one (firmware/native/twin_buses.h)."""
+    accel = cfg.motor_accel_limit_rad_s2 * cfg.wheel_counts_per_rev / (2.0 * math.pi)
+    noise = cfg.wheel_speed_noise_std * cfg.wheel_counts_per_rev / (2.0 * math.pi)
+    return cfg.motor_top_speed_qpps, accel, noise
+
+
 @dataclass
 class Controller:
     address: int
@@ -64,9 +72,7 @@ class RoboclawBusEmulator:
         self.controllers = [Controller(cfg.roboclaw_first_address + i) for i in range(n)]
         self.speed_qpps = np.zeros((n, 2))     # actual motor speeds (what the encoders see)
         self.counts = np.zeros((n, 2))         # encoder counts (float, read out as int32)
-        self.top_qpps = cfg.motor_top_speed_qpps
-        self.accel_qpps_s2 = cfg.motor_accel_limit_rad_s2 * cfg.wheel_counts_per_rev / (2.0 * math.pi)
-        self.noise_qpps = cfg.wheel_speed_noise_std * cfg.wheel_counts_per_rev / (2.0 * math.pi)
+        self.top_qpps, self.accel_qpps_s2, self.noise_qpps = motor_constants(cfg)
         self._buf = bytearray()
         self._last_byte_s = -1.0
         self._need = 0  # length of the write packet being assembled

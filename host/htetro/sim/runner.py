@@ -75,10 +75,11 @@ class CaseResult:
 
 
 def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = False,
-                 capture: IO[str] | None = None, trace_period_s: float = TRACE_PERIOD_S) -> CaseResult:
+                 capture: IO[str] | None = None, trace_period_s: float = TRACE_PERIOD_S,
+                 emulators: str | None = None) -> CaseResult:
     base = cfg if cfg is not None else load_plant_config()
     world = World(base.replace(start_theta_deg=sc.start_deg), avr=avr, capture=capture,
-                  trace_every=max(1, round(trace_period_s / base.plant_step_s)))
+                  trace_every=max(1, round(trace_period_s / base.plant_step_s)), emulators=emulators)
     res = CaseResult(sc.name, sc.kind, list(sc.shape_deg))
     wall0 = time.perf_counter()
     try:

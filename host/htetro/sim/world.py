@@ -8,19 +8,27 @@ is a pure function of the plant file, the seed and the host's bytes with their t
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
+from . import native_twin
 from .config import PlantConfig, load_plant_config
 from .encoders import EncoderBusEmulator
 from .fut import ENCODER_PORT, HOST_PORT, PORT_NAMES, ROBOCLAW_PORT, FirmwareUnderTest
+from .native_twin import HOST_BUFFER_BYTES, PLANT, STUCK, NativeTwin
 from .plant import Plant
-from .roboclaw import RoboclawBusEmulator
+from .roboclaw import RoboclawBusEmulator, motor_constants
+
+EMULATORS = ("auto", "native", "python")
+# The default choice of World(emulators=...): "auto" takes the C++ buses when the back end has them.
+EMULATORS_ENV = "HTETRO_TWIN_EMULATORS"
 
 
 @dataclass
@@ -84,17 +92,32 @@ class Capture:
 
 
 class World:
+    """The firmware under test, its buses' peers and the plant on one clock.
+
+    ``emulators``: ``"python"`` runs the readable reference emulators (:mod:`.roboclaw`,
+    :mod:`.encoders`) and the exchange loop here; ``"native"`` runs the same in C++ inside the native
+    back end (:mod:`.native_twin`, several times faster, the same bytes for a seed); ``"auto"`` (the
+    default, or ``$HTETRO_TWIN_EMULATORS``) takes native when the back end has it."""
+
     def __init__(self, cfg: PlantConfig | None = None, fut: FirmwareUnderTest | None = None,
-                 avr: bool = False, capture: IO[str] | None = None, trace_every: int = 1) -> None:
+                 avr: bool = False, capture: IO[str] | None = None, trace_every: int = 1,
+                 emulators: str | None = None) -> None:
         self.cfg = cfg if cfg is not None else load_plant_config()
         self.rng = np.random.default_rng(self.cfg.seed)
         self.plant = Plant(self.cfg, self.rng)
         self.fut = fut if fut is not None else make_firmware(avr)
         self._write = self.fut.write
         self.capture = Capture(capture) if capture is not None else None
-        self.roboclaws = RoboclawBusEmulator(self.cfg, self.rng, self._replier(ROBOCLAW_PORT))
-        self.encoders = EncoderBusEmulator(self.cfg, lambda j: float(self.plant.theta[j]),
-                                           self._replier(ENCODER_PORT))
+        self._twin: NativeTwin | None = None
+        self.emulators = self._choose_emulators(emulators)
+        if self.emulators == "native":
+            self._twin = NativeTwin(self.fut, self.cfg, capture=self.capture is not None)  # type: ignore[arg-type]
+            self.roboclaws: Any = self._twin.roboclaws
+            self.encoders: Any = self._twin.encoders
+        else:
+            self.roboclaws = RoboclawBusEmulator(self.cfg, self.rng, self._replier(ROBOCLAW_PORT))
+            self.encoders = EncoderBusEmulator(self.cfg, lambda j: float(self.plant.theta[j]),
+                                               self._replier(ENCODER_PORT))
         self.host_rx = bytearray()              # bytes the firmware sent on its USB port, not yet taken
         # Called with the firmware's USB bytes and the time each finished on the wire.
         self.on_host_bytes: Callable[[bytes, list[float]], None] | None = None
@@ -109,6 +132,7 @@ class World:
         self._wheel_ch = np.array([abs(c) % 10 - 1 for c in codes])
         self._wheel_sign = np.array([1.0 if c > 0 else -1.0 for c in codes])
         self._qpps_to_rad_s = 2.0 * math.pi / self.cfg.wheel_counts_per_rev
+        self._noise_qpps = motor_constants(self.cfg)[2]
         # One index into the flat (controller, channel) speeds and one factor: sign * qpps_to_rad_s is
         # exact (the sign is +-1), so q * factor equals q * sign * qpps_to_rad_s to the bit.
         self._wheel_flat = self._wheel_ctrl * 2 + self._wheel_ch
@@ -125,8 +149,19 @@ class World:
         self._tx_ready: Callable[[], int] | None = getattr(self.fut, "tx_ready", None)
         self._advance_read: Callable[[float], tuple[float, list[list[tuple[float, int]]] | None]] | None = (
             getattr(self.fut, "advance_read", None))
-        self._check_bauds()
+        if self._twin is None:
+            self._check_bauds()  # (the C++ twin checks on creation and at every plant step)
         self._record()
+
+    def _choose_emulators(self, emulators: str | None) -> str:
+        choice = emulators if emulators is not None else os.environ.get(EMULATORS_ENV, "auto")
+        if choice not in EMULATORS:
+            raise ValueError(f"emulators={choice!r}: expected one of {', '.join(EMULATORS)}")
+        native_ok = native_twin.available(self.fut)
+        if choice == "native" and not native_ok:
+            raise native_twin.NativeTwinUnavailable(
+                "the C++ bus emulators need the native back end built with hts_twin_* (`make native`)")
+        return "native" if choice == "native" or (choice == "auto" and native_ok) else "python"
 
     # ---- host side ----
     def now_s(self) -> float:
@@ -145,6 +180,8 @@ class World:
     # ---- stepping ----
     def run_until(self, t_s: float, stop: Callable[[], bool] | None = None) -> float:
         """Run the whole world to t_s (or until ``stop()`` is true after a step of the firmware)."""
+        if self._twin is not None:
+            return self._run_twin(t_s, stop)
         if self._advance_take is not None:
             return self._run_take(t_s, stop)
         fut = self.fut
@@ -187,6 +224,44 @@ class World:
             elif now <= before:
                 break  # t_s is within the back end's clock resolution
             # Only the host's bytes or a plant step can change what a stop condition looks at.
+            if news and stop is not None and stop():
+                break
+        return now
+
+    def _run_twin(self, t_s: float, stop: Callable[[], bool] | None) -> float:
+        """run_until() with the buses in C++: hts_twin_run() does _run_take()'s exchanges up to the next
+        plant step or the firmware's next USB bytes; the plant, the host and stop() stay here."""
+        twin = self._twin
+        assert twin is not None
+        run, h, theta = twin.run, twin.handle(), twin.theta
+        hdata, htimes, hcount, now_c = twin.host_data, twin.host_times, twin.host_count, twin.now
+        count_ref, now_ref = ctypes.byref(hcount), ctypes.byref(now_c)
+        capture = self.capture
+        dt = self._dt
+        now = self.fut.now_s()
+        end = t_s - 1e-12
+        while now < end:
+            next_plant = (self._step_index + 1) * dt
+            twin.sync_silent()
+            theta[0], theta[1], theta[2] = self.plant.theta.tolist()
+            status = run(h, t_s, next_plant, theta, hdata, htimes, HOST_BUFFER_BYTES, count_ref, now_ref)
+            now = now_c.value
+            if capture:
+                for t, port, direction, byte in twin.capture_take():
+                    capture.record(port, ">fw" if direction else "fw>", bytes((byte,)), (t,))
+            news = False
+            n = hcount.value
+            if n:
+                host = twin.host_view[:n].tobytes()
+                self.host_rx += host
+                if self.on_host_bytes is not None:
+                    self.on_host_bytes(host, htimes[:n])
+                news = True
+            if status == PLANT:
+                self._plant_step(next_plant)
+                news = True
+            elif status == STUCK:
+                break  # t_s is within the back end's clock resolution
             if news and stop is not None and stop():
                 break
         return now
@@ -252,8 +327,16 @@ class World:
 
     def _plant_step(self, t: float) -> None:
         self._step_index += 1
-        self._check_bauds()  # cheap, and a reset (new begin()) is noticed within one plant step
-        self.roboclaws.step(t, self._dt)
+        twin = self._twin
+        if twin is None:
+            self._check_bauds()  # cheap, and a reset (new begin()) is noticed within one plant step
+            self.roboclaws.step(t, self._dt)
+        elif twin.prepare(twin.handle(), t):  # the same checks, failsafe and motor step in C++
+            noise = None
+            if self._noise_qpps > 0.0:  # drawn as the reference draws it: same stream, same order
+                noise = twin.noise_buf
+                noise[:twin.noise_count] = self.rng.normal(0.0, self._noise_qpps, twin.noise_count).tolist()
+            twin.step(twin.handle(), self._dt, noise)
         self.plant.step(self.wheel_speeds_rad_s(), self._dt)
         for hook in self.step_hooks:
             hook()
@@ -268,4 +351,6 @@ class World:
     def close(self) -> None:
         if self.capture:
             self.capture.close()
+        if self._twin is not None:
+            self._twin.close()
         self.fut.close()
