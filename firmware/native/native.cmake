@@ -2,14 +2,23 @@
 # that Python loads (htetro.native and the simulated robot), and the unit tests.
 add_library(htetro_core STATIC ${HTETRO_CORE_SOURCES})
 target_include_directories(htetro_core PUBLIC ${CMAKE_SOURCE_DIR}/firmware/core)
-target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
+target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -Werror -fno-semantic-interposition)
 set_target_properties(htetro_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# The twin polls the core 40000 times per simulated second: link-time inlining across the core and the
+# simulated board, and no interposition (direct calls inside the library), about a third off its time.
+include(CheckIPOSupported)
+check_ipo_supported(RESULT HTETRO_IPO OUTPUT HTETRO_IPO_WHY LANGUAGES CXX)
+set(HTETRO_FAST_CALLS -fno-semantic-interposition)
 
 file(GLOB HTETRO_NATIVE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/native/*.cpp)
 add_library(htetro_native SHARED ${HTETRO_NATIVE_SOURCES})
 target_link_libraries(htetro_native PRIVATE htetro_core)
 # -ffp-contract=off: the twin's emulators must round as the Python reference does (no fused multiply-add).
-target_compile_options(htetro_native PRIVATE -Wall -Wextra -ffp-contract=off)
+target_compile_options(htetro_native PRIVATE -Wall -Wextra -ffp-contract=off ${HTETRO_FAST_CALLS})
+target_link_options(htetro_native PRIVATE -Wl,-Bsymbolic)
+if(HTETRO_IPO)
+  set_target_properties(htetro_core htetro_native PROPERTIES INTERPROCEDURAL_OPTIMIZATION ON)
+endif()
 # Python finds the library inside the package (an editable install sees it at once).
 add_custom_command(TARGET htetro_native POST_BUILD
   COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native
