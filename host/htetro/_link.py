@@ -115,25 +115,32 @@ class FrameDecoder:
         self.errors = 0
 
     def feed(self, data: bytes) -> list[tuple[int, int, bytes]]:
+        # Whole runs between delimiters at a time (bytes.find), the same as byte by byte: a frame that
+        # grows past MAX_ENCODED is counted once and dropped up to the next delimiter.
         frames = []
-        for byte in data:
-            if byte == DELIMITER:
-                if self._discarding:
-                    self._discarding = False
-                elif self._buf:
-                    try:
-                        frames.append(decode_frame(bytes(self._buf)))
-                    except FrameError:
-                        self.errors += 1
-                self._buf.clear()
-            elif not self._discarding:
-                if len(self._buf) >= MAX_ENCODED:
+        buf = self._buf
+        start, n = 0, len(data)
+        while True:
+            end = data.find(DELIMITER, start)
+            stop = n if end < 0 else end
+            if stop > start and not self._discarding:
+                if stop - start > MAX_ENCODED - len(buf):
                     self.errors += 1
                     self._discarding = True
-                    self._buf.clear()
+                    buf.clear()
                 else:
-                    self._buf.append(byte)
-        return frames
+                    buf += data[start:stop]
+            if end < 0:
+                return frames
+            if self._discarding:
+                self._discarding = False
+            elif buf:
+                try:
+                    frames.append(decode_frame(bytes(buf)))
+                except FrameError:
+                    self.errors += 1
+            buf.clear()
+            start = end + 1
 
 
 @dataclass

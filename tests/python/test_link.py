@@ -210,3 +210,49 @@ def test_a_dead_port_raises_port_error() -> None:
     with pytest.raises(PortError):
         link.request(p.Stop(), timeout_s=0.5)
     link.close()
+
+
+def _bytewise_frames(decoder_errors: list[int], data: bytes) -> list[tuple[int, int, bytes]]:
+    """The frame splitter written byte by byte (what FrameDecoder.feed does in runs)."""
+    from htetro._link import DELIMITER, MAX_ENCODED, FrameError, decode_frame
+
+    frames, buf, discarding = [], bytearray(), False
+    for byte in data:
+        if byte == DELIMITER:
+            if discarding:
+                discarding = False
+            elif buf:
+                try:
+                    frames.append(decode_frame(bytes(buf)))
+                except FrameError:
+                    decoder_errors[0] += 1
+            buf.clear()
+        elif not discarding:
+            if len(buf) >= MAX_ENCODED:
+                decoder_errors[0] += 1
+                discarding = True
+                buf.clear()
+            else:
+                buf.append(byte)
+    return frames
+
+
+def test_frame_decoder_in_runs_matches_byte_by_byte_on_any_stream():
+    import random
+
+    from htetro._link import MAX_ENCODED, FrameDecoder
+
+    rnd = random.Random(7)
+    good = encode_frame(3, p.HostHeartbeat())
+    for _ in range(300):
+        parts = [rnd.choice([good, bytes(rnd.randrange(1, 256) for _ in range(rnd.choice([3, MAX_ENCODED + 5]))),
+                             b"\x00", good[:-1]]) for _ in range(rnd.randrange(1, 6))]
+        stream = b"".join(parts)
+        errors = [0]
+        want = _bytewise_frames(errors, stream)
+        dec = FrameDecoder()
+        cut = sorted(rnd.randrange(0, len(stream) + 1) for _ in range(3))
+        got = []
+        for a, b in zip([0, *cut], [*cut, len(stream)], strict=True):
+            got += dec.feed(stream[a:b])
+        assert got == want and dec.errors == errors[0]
