@@ -1,6 +1,8 @@
 // The hts_twin_* C API: the exchange loop of htetro.sim.world.World._run_take() in C++.
 #include "twin_api.h"
 
+#include <math.h>
+
 #include <memory>
 #include <string>
 #include <vector>
@@ -244,6 +246,52 @@ int64_t hts_twin_capture_take(hts_twin* twin, double* t_s, uint8_t* port, uint8_
     twin->records_taken = 0;
   }
   return static_cast<int64_t>(n);
+}
+
+void hts_plant_fit_matrix(double block_size_m, double wheel_dist_m, const int32_t* hinge_sides,
+                          const double* theta_rad, double* out) {
+  // Block centres, headings and hinge points for block 1 at the origin (plant.py _chain_lists).
+  const double half = block_size_m / 2.0;
+  double cx[4], cy[4], heading[4], hx[3], hy[3];
+  cx[0] = 0.0;
+  cy[0] = 0.0;
+  heading[0] = 0.0;
+  double x = 0.0, y = 0.0, h = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    const double s = hinge_sides[i];
+    double c = cos(h), sn = sin(h);
+    hx[i] = x + c * half - sn * s * half;
+    hy[i] = y + sn * half + c * s * half;
+    h = h + s * theta_rad[i];
+    c = cos(h);
+    sn = sin(h);
+    x = hx[i] - (c * -half - sn * s * half);
+    y = hy[i] - (sn * -half + c * s * half);
+    cx[i + 1] = x;
+    cy[i + 1] = y;
+    heading[i + 1] = h;
+  }
+  // One row per wheel (plant.py _constraint_flat): drive direction, block-1 turn, hinges behind it.
+  const double x1 = cx[0], y1 = cy[0];
+  double* row = out;
+  for (int i = 0; i < 4; ++i) {
+    const double c = cos(heading[i]), s = sin(heading[i]);
+    const double lc = wheel_dist_m * c, ls = wheel_dist_m * s;
+    const double wheels[4][4] = {{cx[i] - lc, cy[i] - ls, -s, c},
+                                 {cx[i] - ls, cy[i] + lc, c, s},
+                                 {cx[i] + lc, cy[i] + ls, s, -c},
+                                 {cx[i] + ls, cy[i] - lc, -c, -s}};
+    for (const auto& w : wheels) {
+      const double wx = w[0], wy = w[1], ex = w[2], ey = w[3];
+      row[0] = ex;
+      row[1] = ey;
+      row[2] = (wx - x1) * ey - (wy - y1) * ex;
+      for (int j = 0; j < 3; ++j) {
+        row[3 + j] = j < i ? hinge_sides[j] * ((wx - hx[j]) * ey - (wy - hy[j]) * ex) : 0.0;
+      }
+      row += 6;
+    }
+  }
 }
 
 }  // extern "C"

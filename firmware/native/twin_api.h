@@ -92,6 +92,12 @@ uint32_t hts_twin_counter(const hts_twin* twin, int which);
 int64_t hts_twin_capture_take(hts_twin* twin, double* t_s, uint8_t* port, uint8_t* direction, uint8_t* data,
                               size_t max);
 
+/* The plant's least-squares fit matrix A (16 x 6, row-major into out[96]) in block 1's frame for hinge
+ * angles theta_rad: rim speed of each wheel = A (x_dot, y_dot, psi_dot, theta_dot[3]). The same
+ * arithmetic as host/htetro/sim/plant.py _chain_lists() + _constraint_flat(), so the same doubles. */
+void hts_plant_fit_matrix(double block_size_m, double wheel_dist_m, const int32_t* hinge_sides,
+                          const double* theta_rad, double* out);
+
 #ifdef __cplusplus
 }
 #endif

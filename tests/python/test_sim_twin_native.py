@@ -110,3 +110,18 @@ def test_emulator_choice_is_checked():
     w = World()
     assert w.emulators == "native"  # the default with the native back end
     w.close()
+
+
+def test_native_plant_fit_matrix_is_the_reference_to_the_bit():
+    from htetro.sim.plant import _native_fit_matrix, fit_matrix_python
+
+    rng = np.random.default_rng(0)
+    for sides in ((-1, 1, 1), (1, -1, -1), (1, 1, 1)):
+        cfg = load_plant_config(hinge_sides=list(sides), block_size_m=0.3, wheel_dist_m=0.11)
+        fit = _native_fit_matrix(cfg)
+        assert fit is not None
+        for _ in range(200):
+            th = rng.uniform(-0.5, 3.6, 3).tolist()
+            out = np.empty((16, 6))
+            fit(out, th)
+            assert np.array_equal(out, fit_matrix_python(cfg, th))

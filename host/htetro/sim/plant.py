@@ -18,7 +18,9 @@ rather than repeating them.
 
 from __future__ import annotations
 
+import ctypes
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,6 +141,37 @@ def _constraint_flat(cfg: PlantConfig, centres: list[tuple[float, float]], headi
     return out
 
 
+def fit_matrix_python(cfg: PlantConfig, th: list[float] | tuple[float, float, float]) -> np.ndarray:
+    """The fit matrix A (16, 6) in block 1's frame for hinge angles ``th``: the readable reference of the
+    native library's hts_plant_fit_matrix (the same arithmetic, so the same doubles)."""
+    return np.fromiter(_constraint_flat(cfg, *_chain_lists(cfg, 0.0, 0.0, 0.0, th)), float, 96).reshape(16, 6)
+
+
+def _native_fit_matrix(cfg: PlantConfig) -> Callable[[np.ndarray, list[float]], None] | None:
+    """hts_plant_fit_matrix bound to this plant's geometry, or None without the native library."""
+    try:
+        from .native_fut import NativeLibraryError, load_library
+
+        lib = load_library()
+    except (ImportError, OSError, NativeLibraryError):
+        return None
+    fn = getattr(lib, "hts_plant_fit_matrix", None)
+    if fn is None:
+        return None
+    dbl, pd = ctypes.c_double, ctypes.POINTER(ctypes.c_double)
+    fn.restype = None
+    fn.argtypes = [dbl, dbl, ctypes.POINTER(ctypes.c_int32), pd, ctypes.c_void_p]
+    block, dist = cfg.block_size_m, cfg.wheel_dist_m
+    sides = (ctypes.c_int32 * 3)(*cfg.hinge_sides)
+    theta = (dbl * 3)()
+
+    def fit(out: np.ndarray, th: list[float]) -> None:
+        theta[0], theta[1], theta[2] = th
+        fn(block, dist, sides, theta, out.ctypes.data)
+
+    return fit
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
@@ -188,6 +221,7 @@ class Plant:
         # Wheels no motor drives (wheel_map code 0) roll freely: their rows leave the fit.
         self._driven = np.array([c != 0 for row in cfg.wheel_map for c in row])
         self._n_driven = int(self._driven.sum())
+        self._native_fit = _native_fit_matrix(cfg)
         self._check_driven()
         self._gain_of: np.ndarray | None = None
         self._gain_r = self.gain
@@ -215,8 +249,11 @@ class Plant:
 
     def _fit_matrix(self, th: list[float]) -> np.ndarray:
         """A (16, 6) in block 1's frame for hinge angles ``th``, with zero rows for undriven wheels."""
-        a = np.fromiter(_constraint_flat(self.cfg, *_chain_lists(self.cfg, 0.0, 0.0, 0.0, th)), float,
-                        96).reshape(16, 6)
+        if self._native_fit is not None:
+            a = np.empty((16, 6))
+            self._native_fit(a, th)
+        else:
+            a = fit_matrix_python(self.cfg, th)
         if self._n_driven < 16:
             a[~self._driven] = 0.0
         return a

@@ -23,7 +23,7 @@ from .config import PlantConfig, load_plant_config
 from .encoders import EncoderBusEmulator
 from .fut import ENCODER_PORT, HOST_PORT, PORT_NAMES, ROBOCLAW_PORT, FirmwareUnderTest
 from .native_twin import HOST_BUFFER_BYTES, PLANT, STUCK, NativeTwin
-from .plant import Plant
+from .plant import Plant, chain_pose
 from .roboclaw import RoboclawBusEmulator, motor_constants
 
 EMULATORS = ("auto", "native", "python")
@@ -36,15 +36,15 @@ class Sample:
     t_s: float
     pose: np.ndarray         # block 1 (x, y, psi)
     theta_rad: np.ndarray    # true hinge angles
-    centres: np.ndarray      # (4, 2)
 
 
 @dataclass
 class Trace:
-    """The plant's truth, one sample every ``every`` plant steps."""
+    """The plant's truth, one sample every ``every`` plant steps (block centres worked out when asked)."""
 
     every: int = 1
     samples: list[Sample] = field(default_factory=list)
+    cfg: PlantConfig | None = None
 
     def times(self) -> np.ndarray:
         return np.array([s.t_s for s in self.samples])
@@ -53,7 +53,8 @@ class Trace:
         return np.degrees(np.array([s.theta_rad for s in self.samples])).reshape(-1, 3)
 
     def centres(self) -> np.ndarray:
-        return np.array([s.centres for s in self.samples]).reshape(-1, 4, 2)
+        cfg = self.cfg if self.cfg is not None else load_plant_config()
+        return np.array([chain_pose(cfg, s.pose, s.theta_rad).centres for s in self.samples]).reshape(-1, 4, 2)
 
     def poses(self) -> np.ndarray:
         return np.array([s.pose for s in self.samples]).reshape(-1, 3)
@@ -121,7 +122,7 @@ class World:
         self.host_rx = bytearray()              # bytes the firmware sent on its USB port, not yet taken
         # Called with the firmware's USB bytes and the time each finished on the wire.
         self.on_host_bytes: Callable[[bytes, list[float]], None] | None = None
-        self.trace = Trace(every=max(1, trace_every))
+        self.trace = Trace(every=max(1, trace_every), cfg=self.cfg)
         self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
         self._dt = self.cfg.plant_step_s
         self._step_index = 0
@@ -344,9 +345,8 @@ class World:
             self._record()
 
     def _record(self) -> None:
-        cp = self.plant.chain()
         self.trace.samples.append(Sample(self._step_index * self._dt, self.plant.pose.copy(),
-                                         self.plant.theta.copy(), cp.centres))
+                                         self.plant.theta.copy()))
 
     def close(self) -> None:
         if self.capture:
