@@ -117,7 +117,7 @@ class FrameDecoder:
     def feed(self, data: bytes) -> list[tuple[int, int, bytes]]:
         # Whole runs between delimiters at a time (bytes.find), the same as byte by byte: a frame that
         # grows past MAX_ENCODED is counted once and dropped up to the next delimiter.
-        frames = []
+        frames: list[tuple[int, int, bytes]] = []
         buf = self._buf
         start, n = 0, len(data)
         while True:

@@ -488,11 +488,17 @@ def build_parser() -> argparse.ArgumentParser:
     dp.add_argument("rest", nargs="*",
                     help="[--out DIR] [--plant FILE] [--scenarios FILE] [--seed N] [--avr]")
     dp.set_defaults(func=_delegate("htetro.sim.demo", "demo"))
+    swp = sub.add_parser("sweep", help="run plants x scenarios x seeds x controllers on the twin, on every "
+                         "core or a Dask cluster", add_help=False)
+    swp.add_argument("rest", nargs="*", help="[--plants FILE|DIR] [--scenarios FILE] [--seeds N|LIST] "
+                     "[--controller paper|fast|both] [--set NAME=VALUE] [--out DIR] [--jobs N] "
+                     "[--cluster ADDR]")
+    swp.set_defaults(func=_delegate("htetro.sim.sweep", "sweep"))
     return ap
 
 
 _GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")
-_DELEGATED = {"demo": 1, "sim": 2}  # command -> tokens that name it ("sim serve")
+_DELEGATED = {"demo": 1, "sweep": 1, "sim": 2}  # command -> tokens that name it ("sim serve")
 
 
 def _split_delegated(argv: list[str]) -> tuple[list[str], list[str] | None]:

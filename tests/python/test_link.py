@@ -245,8 +245,8 @@ def test_frame_decoder_in_runs_matches_byte_by_byte_on_any_stream():
     rnd = random.Random(7)
     good = encode_frame(3, p.HostHeartbeat())
     for _ in range(300):
-        parts = [rnd.choice([good, bytes(rnd.randrange(1, 256) for _ in range(rnd.choice([3, MAX_ENCODED + 5]))),
-                             b"\x00", good[:-1]]) for _ in range(rnd.randrange(1, 6))]
+        junk = bytes(rnd.randrange(1, 256) for _ in range(rnd.choice([3, MAX_ENCODED + 5])))
+        parts = [rnd.choice([good, junk, b"\x00", good[:-1]]) for _ in range(rnd.randrange(1, 6))]
         stream = b"".join(parts)
         errors = [0]
         want = _bytewise_frames(errors, stream)

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from .campaign import Run, default_jobs, execute
 from .config import ConfigError, PlantConfig, load_plant_config
 from .plant import chain_pose
-from .runner import CaseResult, run_scenario
+from .runner import CaseResult
 from .scenarios import (
     PAPER_RECONFIG,
     PAPER_SET,
@@ -54,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--avr", action="store_true",
                     help="run firmware.elf in simavr instead of the native build")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--jobs", type=int, default=None,
+                    help="worker processes (default: all cores; the results are the same for any number)")
     return ap
 
 
@@ -96,17 +99,23 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
         print(f"htetro demo: cannot create {out}: {exc.strerror}", file=sys.stderr)
         return 2
     backend = "avr" if ns.avr else "native"
-    results: list[CaseResult] = []
+    if ns.jobs is not None and ns.jobs < 1:
+        print(f"htetro demo: --jobs {ns.jobs}: must be at least 1", file=sys.stderr)
+        return 2
+    # The sweep's runner: a sweep of one plant and one seed, every case in order whatever finishes first.
+    runs = [Run("plant", cfg, sc, "default", avr=ns.avr) for sc in scenarios]
+    done: list[CaseResult | None] = [None] * len(runs)
     wall0 = time.perf_counter()
-    for i, sc in enumerate(scenarios, 1):
-        try:
-            res = run_scenario(sc, cfg, avr=ns.avr)
-        except ImportError as exc:
-            print(f"htetro demo: the {backend} back end is not available: {exc}", file=sys.stderr)
-            return 2
-        results.append(res)
-        print(f"[{i}/{len(scenarios)}] {_line(res)}", file=sys.stderr)
+    try:
+        for n, (i, outcome) in enumerate(execute(runs, jobs=ns.jobs or default_jobs(), keep_results=True), 1):
+            assert outcome.result is not None
+            done[i] = outcome.result
+            print(f"[{n}/{len(scenarios)}] {_line(outcome.result)}", file=sys.stderr)
+    except ImportError as exc:
+        print(f"htetro demo: the {backend} back end is not available: {exc}", file=sys.stderr)
+        return 2
     wall = time.perf_counter() - wall0
+    results = [r for r in done if r is not None]
     sim_s = sum(r.sim_s for r in results)
     summary = summarise(results, sim_s, wall)
     report: dict[str, Any] = {"cases": [r.report() for r in results], "summary": summary}

@@ -111,26 +111,21 @@ class SimHost:
             self.request(p.TelemetrySubscribe(period_cycles=telemetry_every_cycles))
         return hello
 
-    def param_names(self) -> dict[str, int]:
-        """The firmware's parameter names and their indices (asked once, then kept)."""
+    def set_param(self, name: str, value: float) -> float:
+        """Set a firmware parameter by name; returns the value in force. Raises on an unknown name or a
+        refusal (out of range, or contradicting another parameter)."""
         if self._param_index is None:
             first = self.request(p.ParamInfoReq(index=0))
             assert isinstance(first, p.ParamInfo)
-            names = {first.name: 0}
-            for i in range(1, first.count):
+            names: dict[str, int] = {}
+            for i in range(first.count):
                 info = self.request(p.ParamInfoReq(index=i))
                 assert isinstance(info, p.ParamInfo)
                 names[info.name] = i
             self._param_index = names
-        return self._param_index
-
-    def set_param(self, name: str, value: float) -> float:
-        """Sets a firmware parameter by name; returns the value now in force. Raises SimHostError for a
-        name the firmware does not have or a value it refuses."""
-        index = self.param_names().get(name)
-        if index is None:
-            raise SimHostError(f"the firmware has no parameter {name!r}")
-        answer = self.request(p.ParamSet(index=index, value=value))
+        if name not in self._param_index:
+            raise SimHostError(f"no firmware parameter {name!r}")
+        answer = self.request(p.ParamSet(index=self._param_index[name], value=float(value)))
         assert isinstance(answer, p.ParamValue)
         return float(answer.value)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -76,14 +77,17 @@ class CaseResult:
 
 def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = False,
                  capture: IO[str] | None = None, trace_period_s: float = TRACE_PERIOD_S,
-                 emulators: str | None = None) -> CaseResult:
+                 params: Mapping[str, float] | None = None, emulators: str | None = None) -> CaseResult:
+    """Run one scenario. ``params``: firmware parameters set (by name) before the first command;
+    ``emulators``: the buses' peers in C++ or the Python reference (World's choice by default)."""
     base = cfg if cfg is not None else load_plant_config()
     world = World(base.replace(start_theta_deg=sc.start_deg), avr=avr, capture=capture,
                   trace_every=max(1, round(trace_period_s / base.plant_step_s)), emulators=emulators)
     res = CaseResult(sc.name, sc.kind, list(sc.shape_deg))
+    settings = dict(params or {})
     wall0 = time.perf_counter()
     try:
-        _run(sc, world, res)
+        _run(sc, world, res, settings)
     except SimHostError as exc:
         res.ok = False
         res.error = str(exc)
@@ -96,9 +100,11 @@ def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = Fa
     return res
 
 
-def _run(sc: Scenario, world: World, res: CaseResult) -> None:
+def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, float]) -> None:
     host = SimHost(world)
     host.connect(telemetry_every_cycles=TELEMETRY_EVERY_CYCLES)
+    for name, value in settings.items():
+        host.set_param(name, value)
     host.run(BOOT_WAIT_S)
     target = np.array(sc.shape_deg)
     start_xy = world.plant.pose[:2].copy()

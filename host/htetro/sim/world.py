@@ -112,7 +112,8 @@ class World:
         self._twin: NativeTwin | None = None
         self.emulators = self._choose_emulators(emulators)
         if self.emulators == "native":
-            self._twin = NativeTwin(self.fut, self.cfg, capture=self.capture is not None)  # type: ignore[arg-type]
+            fut_native: Any = self.fut
+            self._twin = NativeTwin(fut_native, self.cfg, capture=self.capture is not None)
             self.roboclaws: Any = self._twin.roboclaws
             self.encoders: Any = self._twin.encoders
         else:
