@@ -193,6 +193,8 @@ def run_sweep(runs: Sequence[Run], out: Path, jobs: int = 1, cluster: str | None
     wall0 = time.perf_counter()
     cpu_s = 0.0
     with open(log_path, "a") as log:
+        if log.tell() > 0 and not log_path.read_bytes().endswith(b"\n"):
+            log.write("\n")  # end the line a stopped sweep tore, so the next record starts clean
         for i, outcome in execute(todo, jobs=jobs, cluster=cluster):
             rec = _record(outcome)
             log.write(json.dumps(rec) + "\n")
@@ -247,7 +249,7 @@ def _csv_cell(v: Any) -> Any:
     return v
 
 
-def _spread(values: list[float], nd: int, scale: float = 1.0) -> str:
+def _spread(values: Sequence[float | None], nd: int, scale: float = 1.0) -> str:
     """mean ± std [min, max] of the values that exist."""
     vals = [v * scale for v in values if v is not None and math.isfinite(v)]
     if not vals:

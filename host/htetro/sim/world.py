@@ -54,7 +54,8 @@ class Trace:
 
     def centres(self) -> np.ndarray:
         cfg = self.cfg if self.cfg is not None else load_plant_config()
-        return np.array([chain_pose(cfg, s.pose, s.theta_rad).centres for s in self.samples]).reshape(-1, 4, 2)
+        centres = [chain_pose(cfg, s.pose, s.theta_rad).centres for s in self.samples]
+        return np.array(centres).reshape(-1, 4, 2)
 
     def poses(self) -> np.ndarray:
         return np.array([s.pose for s in self.samples]).reshape(-1, 3)
