@@ -276,12 +276,16 @@ def _monitor_row(t: Any, t0: float) -> list[Any]:
 def cmd_monitor(args: argparse.Namespace) -> int:
     rows: list[list[Any]] = []
     csv_file = open(args.csv, "w", newline="", encoding="utf-8") if args.csv else None  # noqa: SIM115
+    recorder = None
     try:
         writer = csv.writer(csv_file) if csv_file else None
         if writer:
             writer.writerow(MONITOR_COLUMNS)
         with _connect(args) as robot:
             robot.on_event(lambda e: print(f"event: {e}", file=sys.stderr))
+            if args.mcap:
+                recorder = _open_recorder(args.mcap, robot)
+                robot.on_event(recorder.event)
             end = None if args.duration is None else time.monotonic() + args.duration
             t0 = time.monotonic()
             try:
@@ -291,6 +295,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                         rows.append(row)
                     if writer:
                         writer.writerow(row)
+                    if recorder is not None:
+                        recorder.telemetry(t)
                     if args.json:
                         _emit(args, t.to_dict())
                     elif not args.quiet:
@@ -303,6 +309,9 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     finally:
         if csv_file:
             csv_file.close()
+        if recorder is not None:
+            recorder.close()
+            print(f"monitor: {recorder.topics.frames} frames recorded to {args.mcap}", file=sys.stderr)
     if args.plot:
         _plot(rows, args.plot)
     return 0
@@ -331,6 +340,74 @@ def _plot(rows: list[list[Any]], path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _viz(module: str) -> Any:
+    """A module of htetro.viz; the Foxglove ones need the [viz] extra: say so in one line."""
+    import importlib
+
+    try:
+        return importlib.import_module(f"htetro.viz.{module}")
+    except ImportError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _listen_address(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise CliError(f"--listen wants HOST:PORT (e.g. 127.0.0.1:8765, port 0 for any free one), got {text!r}")
+    return host.strip("[]"), int(port)
+
+
+def _tracker(robot: Any) -> Any:
+    scene = _viz("scene")
+    return scene.Tracker(scene.Geometry.from_robot(robot))
+
+
+def _open_recorder(path: str, robot: Any) -> Any:
+    record = _viz("record")
+    try:
+        return record.Recorder(path, _tracker(robot), metadata={"port": robot.info.port,
+                                                                 "firmware": robot.info.firmware_version})
+    except record.RecordError as exc:
+        raise CliError(str(exc)) from None
+
+
+def cmd_bridge(args: argparse.Namespace) -> int:
+    bridge_mod = _viz("bridge")
+    host, port = _listen_address(args.listen)
+    with _connect(args) as robot:
+        bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap)
+        try:
+            print(f"bridge: Foxglove WebSocket on {bridge.url} for {robot.info.port} "
+                  "(Foxglove: Open connection > Foxglove WebSocket); Ctrl-C to stop", file=sys.stderr, flush=True)
+            _emit(args, {"url": bridge.url, "topics": list(bridge_mod.ALL_TOPICS)}, bridge.url)
+            try:
+                n = bridge.run(args.duration)
+            except KeyboardInterrupt:
+                n = bridge.topics.frames
+        finally:
+            bridge.close()
+        print(f"bridge: {n} frames published", file=sys.stderr)
+    return 0
+
+
+def cmd_dash(args: argparse.Namespace) -> int:
+    dash_mod = _viz("dash")
+    host, port = _listen_address(args.listen)
+    with _connect(args) as robot:
+        dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot))
+        try:
+            print(f"dash: open {dash.url} in a browser ({robot.info.port}); Ctrl-C to stop",
+                  file=sys.stderr, flush=True)
+            _emit(args, {"url": dash.url}, dash.url)
+            try:
+                dash.run(args.duration)
+            except KeyboardInterrupt:
+                pass
+        finally:
+            dash.close()
+    return 0
 
 
 def cmd_param(args: argparse.Namespace) -> int:
@@ -461,7 +538,23 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds (default: until Ctrl-C)")
     mo.add_argument("--every", type=ca.count, default=1, help="keep every N-th frame")
     mo.add_argument("--quiet", action="store_true", help="no line per frame")
+    mo.add_argument("--mcap", metavar="FILE", help="record the Foxglove topics to an MCAP file (needs [viz])")
     mo.set_defaults(func=cmd_monitor)
+
+    bp = sub.add_parser("bridge", help="live view in Foxglove: a Foxglove WebSocket server (needs [viz])")
+    bp.add_argument("--listen", default="127.0.0.1:8765", metavar="HOST:PORT",
+                    help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
+    bp.add_argument("--mcap", metavar="FILE", help="also record the topics to an MCAP file")
+    bp.add_argument("--for", dest="duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
+    _port_after_command(bp, ap)
+    bp.set_defaults(func=cmd_bridge)
+
+    dsp = sub.add_parser("dash", help="live dashboard in a browser (needs nothing installed)")
+    dsp.add_argument("--listen", default="127.0.0.1:8000", metavar="HOST:PORT",
+                     help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
+    dsp.add_argument("--for", dest="duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
+    _port_after_command(dsp, ap)
+    dsp.set_defaults(func=cmd_dash)
 
     pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset")
     pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset"])
@@ -495,6 +588,13 @@ def build_parser() -> argparse.ArgumentParser:
                      "[--cluster ADDR]")
     swp.set_defaults(func=_delegate("htetro.sim.sweep", "sweep"))
     return ap
+
+
+def _port_after_command(sp: argparse.ArgumentParser, ap: argparse.ArgumentParser) -> None:
+    """``htetro bridge --port URL`` as well as ``htetro --port URL bridge``."""
+    for opt in ("--port", "--baud", "--timeout", "--sim-speed"):
+        action = next(a for a in ap._actions if opt in a.option_strings)
+        sp.add_argument(opt, dest=action.dest, type=action.type, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
 
 
 _GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")

@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--jobs", type=int, default=None,
                     help="worker processes (default: all cores; the results are the same for any number)")
+    ap.add_argument("--mcap", metavar="DIR", default=None,
+                    help="also record each scenario to DIR/NN-name.mcap for Foxglove (needs htetro[viz])")
     return ap
 
 
@@ -116,6 +118,8 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
         return 2
     wall = time.perf_counter() - wall0
     results = [r for r in done if r is not None]
+    if ns.mcap and not all(_record(Path(ns.mcap), i, r, cfg) for i, r in enumerate(results, 1)):
+        return 2
     sim_s = sum(r.sim_s for r in results)
     summary = summarise(results, sim_s, wall)
     report: dict[str, Any] = {"cases": [r.report() for r in results], "summary": summary}
@@ -129,6 +133,21 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
           f"{s['block1_drift_max_m']} m, {s['sim_speed_x_realtime']}x real time -> {out}/report.md",
           file=sys.stderr)
     return 0 if all(r.ok for r in results) else 1
+
+
+def _record(out: Path, i: int, res: CaseResult, cfg: PlantConfig) -> bool:
+    """One scenario to ``out/NN-name.mcap`` (same topics as ``htetro bridge``, on simulated time)."""
+    try:
+        from ..viz.record import record_case
+
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"{i:02d}-{''.join(c if c.isalnum() else '-' for c in res.name).strip('-')}.mcap"
+        frames = record_case(path, res, cfg)
+    except (ImportError, OSError) as exc:
+        print(f"htetro demo: cannot record to {out}: {exc}", file=sys.stderr)
+        return False
+    print(f"    recorded {frames} frames -> {path}", file=sys.stderr)
+    return True
 
 
 def _fmt(x: float | None, nd: int = 2) -> str:

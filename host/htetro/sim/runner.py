@@ -63,6 +63,7 @@ class CaseResult:
     expected_centres: np.ndarray | None = None   # (n, 4, 2) over the motion samples
     tlm_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     tlm_theta_deg: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    host_log: Any = field(default=None, repr=False)  # the host's frames and events (MCAP recordings)
 
     def report(self) -> dict[str, Any]:
         def r(x: float | None, nd: int) -> float | None:
@@ -102,6 +103,7 @@ def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = Fa
 
 def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, float]) -> None:
     host = SimHost(world)
+    res.host_log = host.log
     host.connect(telemetry_every_cycles=TELEMETRY_EVERY_CYCLES)
     for name, value in settings.items():
         host.set_param(name, value)

@@ -1,0 +1,225 @@
+"""``htetro bridge``: the robot live in Foxglove, over a Foxglove WebSocket server.
+
+Publishes the topics of :mod:`htetro.viz.topics` for every telemetry frame and event. Takes
+commands (:mod:`htetro.viz.commands`) two ways, both through ``Robot`` with its checks:
+
+- services ``/htetro/shape``, ``/htetro/move``, ``/htetro/stop``, ``/htetro/estop``,
+  ``/htetro/clear``, ``/htetro/reset_pose`` (Foxglove's Service Call panel; the request is the
+  command's fields as JSON, e.g. ``{"angles_deg": [35, 20, 90]}``); a refused command fails the call
+  with the reason;
+- JSON messages on ``/htetro/command`` from a client channel (the Publish panel), e.g.
+  ``{"command": "estop"}``; the outcome goes to ``/htetro/events`` and, when refused, to the
+  app's problem list as a server status.
+
+Stop and e-stop never wait behind another command.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from .commands import COMMANDS, CommandRefused, Commands
+from .scene import Tracker
+from .topics import ALL_TOPICS, Topics
+
+try:
+    import foxglove
+    from foxglove import Context, MessageSchema, Schema, Service, ServiceRequest, ServiceSchema, StatusLevel
+    from foxglove.websocket import Capability, ChannelView, Client, ClientChannel, ServerListener
+except ImportError as exc:  # pragma: no cover - topics.py raised already
+    raise ImportError(f"the Foxglove bridge needs foxglove-sdk: pip install 'htetro[viz]' ({exc})") from exc
+
+COMMAND_TOPIC = "/htetro/command"
+SERVICE_PREFIX = "/htetro/"
+_URGENT = ("stop", "estop")
+
+_NUM = {"type": "number"}
+_REQUESTS: dict[str, dict[str, Any]] = {
+    "shape": {"angles_deg": {"type": "array", "items": _NUM, "minItems": 3, "maxItems": 3}},
+    "move": {"v": _NUM, "phi": _NUM, "omega": _NUM, "duration_s": _NUM},
+    "stop": {}, "estop": {}, "clear": {},
+    "reset_pose": {"x": _NUM, "y": _NUM, "heading": _NUM},
+}
+_RESPONSE = {"type": "object", "properties": {"ok": {"type": "boolean"}, "command": {"type": "string"}}}
+
+
+def _json_schema(name: str, props: dict[str, Any]) -> MessageSchema:
+    body = {"title": name, "type": "object", "properties": props}
+    return MessageSchema(encoding="json", schema=Schema(name=name, encoding="jsonschema",
+                                                         data=json.dumps(body).encode()))
+
+
+class _Listener(ServerListener):
+    """Client channels and their messages; commands go to the bridge."""
+
+    def __init__(self, bridge: Bridge) -> None:
+        self.bridge = bridge
+        self.channels: dict[tuple[int, int], ClientChannel] = {}
+        self.subscribed: set[str] = set()
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        self.subscribed.add(channel.topic)
+
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
+        self.subscribed.discard(channel.topic)
+
+    def on_client_advertise(self, client: Client, channel: ClientChannel) -> None:
+        self.channels[(client.id, channel.id)] = channel
+
+    def on_client_unadvertise(self, client: Client, client_channel_id: int) -> None:
+        self.channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client: Client, client_channel_id: int, data: bytes) -> None:
+        channel = self.channels.get((client.id, client_channel_id))
+        if channel is None or channel.topic != COMMAND_TOPIC:
+            return  # not ours (the app may publish other topics to a server)
+        if channel.encoding != "json":
+            self.bridge.refused(f"{COMMAND_TOPIC} takes JSON messages, not {channel.encoding}")
+            return
+        try:
+            request = json.loads(data)
+        except (ValueError, UnicodeDecodeError) as exc:
+            self.bridge.refused(f"{COMMAND_TOPIC}: not JSON ({exc})")
+            return
+        self.bridge.submit(request)
+
+
+class Bridge:
+    """A Foxglove WebSocket server for ``robot`` (an open :class:`htetro.Robot`). ``port=0`` picks
+    a free port (see :attr:`port`). With ``mcap`` the same topics are recorded to that file."""
+
+    def __init__(self, robot: Any, host: str = "127.0.0.1", port: int = 8765, *,
+                 tracker: Tracker | None = None, mcap: str | None = None) -> None:
+        self.robot = robot
+        self.context = Context()
+        self.topics = Topics(self.context, tracker)
+        self.commands = Commands(robot, on_done=self._command_done)
+        self._queue: queue.Queue[Any] = queue.Queue()
+        self._closed = threading.Event()
+        self._worker = threading.Thread(target=self._work, name="htetro-bridge-commands", daemon=True)
+        self._worker.start()
+        self.listener = _Listener(self)
+        self._writer = None
+        if mcap is not None:
+            from .record import RecordError
+
+            try:
+                self._writer = foxglove.open_mcap(mcap, allow_overwrite=True, context=self.context)
+            except Exception as exc:
+                raise RecordError(f"cannot write the recording {mcap}: {exc}") from exc
+        try:
+            self.server = foxglove.start_server(
+                name=f"htetro {robot.info.port}", host=host, port=port, context=self.context,
+                capabilities=[Capability.ClientPublish, Capability.Services], supported_encodings=["json"],
+                services=[self._service(name) for name in COMMANDS], server_listener=self.listener,
+            )
+        except Exception as exc:
+            raise OSError(f"cannot listen on {host}:{port}: {exc}") from exc
+        self.host = host
+        robot.on_event(self._on_event)
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    # --------------------------------------------------------------------------------- publishing
+
+    def publish(self, t: Any) -> None:
+        """Publish one telemetry frame (time: now)."""
+        self.topics.telemetry(t, time.time_ns())
+
+    def run(self, duration_s: float | None = None, every: int = 1) -> int:
+        """Publish every ``every``-th telemetry frame until :meth:`close`, ``duration_s`` or
+        Ctrl-C; returns the frames published."""
+        end = None if duration_s is None else time.monotonic() + duration_s
+        n = 0
+        for t in self.robot.telemetry(every=every):
+            self.publish(t)
+            n += 1
+            if self._closed.is_set() or (end is not None and time.monotonic() >= end):
+                break
+        return n
+
+    def _on_event(self, e: Any) -> None:
+        if not self._closed.is_set():
+            self.topics.event(e, time.time_ns())
+
+    # ----------------------------------------------------------------------------------- commands
+
+    def _service(self, name: str) -> Service:
+        def handle(req: ServiceRequest) -> bytes:
+            try:
+                fields = json.loads(req.payload) if req.payload.strip() else {}
+            except (ValueError, UnicodeDecodeError) as exc:
+                raise CommandRefused(f"{SERVICE_PREFIX}{name}: the request is not JSON ({exc})") from None
+            if not isinstance(fields, Mapping):
+                raise CommandRefused(f"{SERVICE_PREFIX}{name}: the request must be a JSON object")
+            result = self.commands.run({**fields, "command": name})
+            return json.dumps(result).encode()
+
+        schema = ServiceSchema(f"htetro.{name}", request=_json_schema(f"htetro.{name}.Request", _REQUESTS[name]),
+                               response=_json_schema("htetro.CommandResult", _RESPONSE["properties"]))
+        return Service(SERVICE_PREFIX + name, schema=schema, handler=handle)
+
+    def submit(self, request: Any) -> None:
+        """Carry out a command from a client channel: stop and e-stop at once, others in order."""
+        urgent = isinstance(request, Mapping) and request.get("command") in _URGENT
+        if urgent:
+            threading.Thread(target=self._run_quietly, args=(request,), daemon=True).start()
+        else:
+            self._queue.put(request)
+
+    def _work(self) -> None:
+        while not self._closed.is_set():
+            try:
+                request = self._queue.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            self._run_quietly(request)
+
+    def _run_quietly(self, request: Any) -> None:
+        try:
+            self.commands.run(request)
+        except CommandRefused as exc:
+            self.refused(str(exc), logged=True)
+
+    def refused(self, why: str, logged: bool = False) -> None:
+        """Tell the app a command was refused (its problem list, and the events topic)."""
+        if not logged:
+            self.topics.note(f"command refused: {why}", time.time_ns(), error=True)
+        if not self._closed.is_set():
+            self.server.publish_status(f"command refused: {why}", StatusLevel.Error)
+
+    def _command_done(self, request: Mapping[str, Any], outcome: str) -> None:
+        fields = {k: v for k, v in request.items() if k != "command"}
+        text = f"command {request.get('command')} {json.dumps(fields) if fields else ''}: {outcome}"
+        self.topics.note(" ".join(text.split()), time.time_ns(), error=outcome != "ok")
+
+    # ------------------------------------------------------------------------------------ closing
+
+    def close(self) -> None:
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        self.commands.close()
+        self.server.stop()
+        if self._writer is not None:
+            self._writer.close()
+
+    def __enter__(self) -> Bridge:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["ALL_TOPICS", "COMMAND_TOPIC", "Bridge"]

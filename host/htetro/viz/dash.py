@@ -1,0 +1,260 @@
+"""``htetro dash``: a live dashboard in any browser, served by the standard library alone.
+
+    GET  /          the page (``static/dash.html``: no script or style from anywhere else)
+    GET  /events    server-sent events: ``data:`` one frame (at most 20 a second), ``event: log`` events
+    GET  /state     the latest frame as JSON (503 before the first)
+    GET  /info      the robot's hello and geometry as JSON
+    POST /command   a command of :mod:`htetro.viz.commands` (``Content-Type: application/json``);
+                    200 ``{"ok": true, ...}`` or 400 ``{"ok": false, "error": "..."}``
+
+A frame carries the block outlines (from the kinematic core, :mod:`htetro.viz.scene`), the path
+points the page has not seen yet, hinge angles and targets, state, faults, wheel speeds and bus
+counters. The command endpoint drives the robot: it listens on 127.0.0.1 unless told otherwise, and
+takes only JSON bodies, which a page from another site cannot send without the browser asking first.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib import resources
+from typing import Any
+
+from .commands import CommandRefused, Commands
+from .scene import Placement, Tracker
+
+MAX_FRAME_RATE_HZ = 20.0
+MAX_BODY_BYTES = 4096
+KEEPALIVE_S = 5.0   # an SSE comment this often keeps proxies and the browser from timing out
+EVENT_HISTORY = 50
+
+
+def page() -> bytes:
+    """The dashboard's page (a package data file)."""
+    return resources.files(__package__).joinpath("static/dash.html").read_bytes()
+
+
+class _Hub:
+    """The latest frame and recent events, for every browser that listens."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.frame: dict[str, Any] | None = None
+        self.seq = 0
+        self.events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=EVENT_HISTORY)
+        self.event_seq = 0
+        self.closed = False
+
+    def put_frame(self, frame: dict[str, Any]) -> None:
+        with self.cond:
+            self.seq += 1
+            self.frame = frame
+            self.cond.notify_all()
+
+    def put_event(self, event: dict[str, Any]) -> None:
+        with self.cond:
+            self.event_seq += 1
+            self.events.append((self.event_seq, event))
+            self.cond.notify_all()
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify_all()
+
+
+def frame_of(t: Any, placement: Placement, block_size_m: float) -> dict[str, Any]:
+    """One telemetry frame as the page draws it (the path is added per browser)."""
+    r6 = lambda v: round(float(v), 6)  # noqa: E731 - millimetres and microradians are plenty
+    return {
+        "time_s": t.time_s, "cycle": t.cycle, "state": t.state, "faults": list(t.faults),
+        "theta_deg": [round(a, 3) for a in t.theta_deg], "target_deg": [round(a, 3) for a in t.target_deg],
+        "wheel_cmd_qpps": list(t.wheel_cmd_qpps), "wheel_meas_qpps": list(t.wheel_meas_qpps),
+        "buses": t.buses, "link": t.link, "overruns": t.overruns,
+        "loop_us": [t.loop_last_us, t.loop_max_us], "twist": [r6(v) for v in t.block1_twist_cmd],
+        "pose": None if t.pose is None else [r6(v) for v in t.pose], "odom_flags": list(t.odom_flags),
+        "shown_pose": [r6(v) for v in placement.block1_pose],
+        "blocks": [[[r6(x), r6(y)] for x, y in corners] for corners in placement.outlines(block_size_m)],
+        "hinges": [[r6(x), r6(y)] for x, y in placement.hinges_world],
+    }
+
+
+class Dashboard:
+    """Serves the dashboard for ``robot`` (an open :class:`htetro.Robot`) on ``host:port``
+    (``port=0``: a free one, see :attr:`url`). Feed it telemetry with :meth:`run` or :meth:`publish`."""
+
+    def __init__(self, robot: Any, host: str = "127.0.0.1", port: int = 8000, *,
+                 tracker: Tracker | None = None) -> None:
+        self.robot = robot
+        self.tracker = tracker if tracker is not None else Tracker()
+        self.hub = _Hub()
+        self.commands = Commands(robot, on_done=self._command_done)
+        self._page = page()
+        handler = type("DashHandler", (_Handler,), {"dash": self})
+        try:
+            self.httpd = ThreadingHTTPServer((host, port), handler)
+        except OSError as exc:
+            raise OSError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from exc
+        self.httpd.daemon_threads = True
+        self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.2},
+                                        name="htetro-dash-http", daemon=True)
+        self._thread.start()
+        self._closed = False
+        robot.on_event(self._on_event)
+
+    @property
+    def url(self) -> str:
+        host, port = self.httpd.server_address[:2]
+        return f"http://{host}:{port}/"
+
+    def info(self) -> dict[str, Any]:
+        return {**self.robot.info.to_dict(), "geometry": self.tracker.geometry.to_dict()}
+
+    # ---------------------------------------------------------------------------------- feeding
+
+    def publish(self, t: Any) -> None:
+        placement = self.tracker.update(t.theta_deg, t.pose)
+        self.hub.put_frame(frame_of(t, placement, self.tracker.geometry.block_size_m))
+
+    def run(self, duration_s: float | None = None) -> int:
+        end = None if duration_s is None else time.monotonic() + duration_s
+        n = 0
+        for t in self.robot.telemetry():
+            self.publish(t)
+            n += 1
+            if self._closed or (end is not None and time.monotonic() >= end):
+                break
+        return n
+
+    def _on_event(self, e: Any) -> None:
+        self.hub.put_event({"source": "firmware", "level": e.level, "code": e.code, "text": e.summary(),
+                            "time_s": e.time_s})
+
+    def _command_done(self, request: Mapping[str, Any], outcome: str) -> None:
+        fields = {k: v for k, v in request.items() if k != "command"}
+        self.hub.put_event({"source": "host", "level": "INFO" if outcome == "ok" else "WARNING",
+                            "code": f"command {request.get('command')}", "text": f"{json.dumps(fields)}: {outcome}"})
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.commands.close()
+        self.hub.close()
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+    def __enter__(self) -> Dashboard:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _Handler(BaseHTTPRequestHandler):
+    dash: Dashboard
+    protocol_version = "HTTP/1.1"
+    server_version = "htetro-dash"
+
+    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
+        pass  # one line per request would drown the terminal
+
+    def _send(self, status: int, body: bytes, content_type: str) -> None:
+        self.send_response(status)
+        self.send_header("Content-Type", content_type)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _json(self, status: int, obj: Any) -> None:
+        self._send(status, json.dumps(obj).encode(), "application/json")
+
+    def do_GET(self) -> None:
+        path = self.path.split("?", 1)[0]
+        if path in ("/", "/index.html"):
+            self._send(HTTPStatus.OK, self.dash._page, "text/html; charset=utf-8")
+        elif path == "/state":
+            frame = self.dash.hub.frame
+            if frame is None:
+                self._json(HTTPStatus.SERVICE_UNAVAILABLE, {"error": "no telemetry yet"})
+            else:
+                self._json(HTTPStatus.OK, frame)
+        elif path == "/info":
+            self._json(HTTPStatus.OK, self.dash.info())
+        elif path == "/events":
+            self._stream()
+        else:
+            self._json(HTTPStatus.NOT_FOUND, {"error": f"no such page: {path}"})
+
+    def do_POST(self) -> None:
+        if self.path != "/command":
+            self._json(HTTPStatus.NOT_FOUND, {"ok": False, "error": f"no such endpoint: {self.path}"})
+            return
+        if self.headers.get_content_type() != "application/json":
+            self._json(HTTPStatus.UNSUPPORTED_MEDIA_TYPE,
+                       {"ok": False, "error": "send the command as Content-Type: application/json"})
+            return
+        try:
+            length = int(self.headers.get("Content-Length", "0"))
+        except ValueError:
+            length = -1
+        if not 0 < length <= MAX_BODY_BYTES:
+            self._json(HTTPStatus.BAD_REQUEST, {"ok": False, "error": f"a command is 1..{MAX_BODY_BYTES} bytes"})
+            return
+        try:
+            request = json.loads(self.rfile.read(length))
+        except (ValueError, UnicodeDecodeError) as exc:
+            self._json(HTTPStatus.BAD_REQUEST, {"ok": False, "error": f"not JSON: {exc}"})
+            return
+        try:
+            self._json(HTTPStatus.OK, self.dash.commands.run(request))
+        except CommandRefused as exc:
+            self._json(HTTPStatus.BAD_REQUEST, {"ok": False, "error": str(exc)})
+
+    def _stream(self) -> None:
+        self.send_response(HTTPStatus.OK)
+        self.send_header("Content-Type", "text/event-stream")
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("Connection", "close")
+        self.end_headers()
+        self.close_connection = True
+        hub = self.dash.hub
+        path = self.dash.tracker.path
+        seen_seq, seen_event = 0, max(0, hub.event_seq - 20)  # a new page gets the recent events too
+        path_next = 0
+        last_sent = 0.0
+        try:
+            self.wfile.write(f"event: info\ndata: {json.dumps(self.dash.info())}\n\n".encode())
+            while True:
+                with hub.cond:
+                    hub.cond.wait_for(lambda: hub.closed or hub.seq != seen_seq or hub.event_seq != seen_event,
+                                      timeout=KEEPALIVE_S)
+                    if hub.closed:
+                        return
+                    frame, seq = hub.frame, hub.seq
+                    events = [ev for n, ev in hub.events if n > seen_event]
+                    seen_event = hub.event_seq
+                chunks = [f"event: log\ndata: {json.dumps(ev)}\n\n" for ev in events]
+                if frame is not None and seq != seen_seq:
+                    wait = last_sent + 1.0 / MAX_FRAME_RATE_HZ - time.monotonic()
+                    if wait > 0 and not chunks:
+                        time.sleep(wait)
+                        continue  # the newest frame after the pause
+                    seen_seq, last_sent = seq, time.monotonic()
+                    points, count = path.since(path_next)
+                    out = {**frame, "path_add": [[round(x, 4), round(y, 4)] for x, y in points],
+                           "path_reset": path_next == 0}
+                    path_next = count
+                    chunks.append(f"data: {json.dumps(out)}\n\n")
+                if not chunks:
+                    chunks.append(": keepalive\n\n")
+                self.wfile.write("".join(chunks).encode())
+                self.wfile.flush()
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):
+            return
