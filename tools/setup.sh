@@ -22,6 +22,20 @@ if [ ${#missing[@]} -gt 0 ]; then
   sudo_if_needed env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}"
 fi
 
+# ---- live views (htetro dash): Debian's chromium, driven by playwright in the dashboard's browser
+# test. Playwright's own browser download is not used (the test launches /usr/bin/chromium).
+VIZ_APT_PACKAGES=(chromium fonts-dejavu-core)
+viz_missing=()
+for pkg in "${VIZ_APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || viz_missing+=("$pkg")
+done
+if [ ${#viz_missing[@]} -gt 0 ]; then
+  echo "setup: installing ${viz_missing[*]} (dashboard browser test)"
+  [ ${#missing[@]} -gt 0 ] || sudo_if_needed apt-get update -qq
+  sudo_if_needed env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${viz_missing[@]}"
+fi
+# ---- end of live views
+
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip

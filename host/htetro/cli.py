@@ -12,6 +12,7 @@ A user error (no such port, timeout, refused shape, fault) prints one line on st
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import math
@@ -355,7 +356,7 @@ def _viz(module: str) -> Any:
 def _listen_address(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise CliError(f"--listen wants HOST:PORT (e.g. 127.0.0.1:8765, port 0 for any free one), got {text!r}")
+        raise CliError(f"--listen wants HOST:PORT (e.g. 127.0.0.1:8765; port 0: any free one), got {text!r}")
     return host.strip("[]"), int(port)
 
 
@@ -379,8 +380,8 @@ def cmd_bridge(args: argparse.Namespace) -> int:
     with _connect(args) as robot:
         bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap)
         try:
-            print(f"bridge: Foxglove WebSocket on {bridge.url} for {robot.info.port} "
-                  "(Foxglove: Open connection > Foxglove WebSocket); Ctrl-C to stop", file=sys.stderr, flush=True)
+            print(f"bridge: Foxglove WebSocket on {bridge.url} for {robot.info.port} (Foxglove: Open "
+                  "connection > Foxglove WebSocket); Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": bridge.url, "topics": list(bridge_mod.ALL_TOPICS)}, bridge.url)
             try:
                 n = bridge.run(args.duration)
@@ -401,10 +402,8 @@ def cmd_dash(args: argparse.Namespace) -> int:
             print(f"dash: open {dash.url} in a browser ({robot.info.port}); Ctrl-C to stop",
                   file=sys.stderr, flush=True)
             _emit(args, {"url": dash.url}, dash.url)
-            try:
+            with contextlib.suppress(KeyboardInterrupt):
                 dash.run(args.duration)
-            except KeyboardInterrupt:
-                pass
         finally:
             dash.close()
     return 0
@@ -541,19 +540,23 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--mcap", metavar="FILE", help="record the Foxglove topics to an MCAP file (needs [viz])")
     mo.set_defaults(func=cmd_monitor)
 
-    bp = sub.add_parser("bridge", help="live view in Foxglove: a Foxglove WebSocket server (needs [viz])")
+    bp = sub.add_parser("bridge", help="live view in Foxglove: a Foxglove WebSocket server (needs [viz])",
+                        description="Serve the robot's telemetry, scene and events to Foxglove; take "
+                                    "shape/move/stop/e-stop commands from its panels.")
     bp.add_argument("--listen", default="127.0.0.1:8765", metavar="HOST:PORT",
                     help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
     bp.add_argument("--mcap", metavar="FILE", help="also record the topics to an MCAP file")
-    bp.add_argument("--for", dest="duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
-    _port_after_command(bp, ap)
+    bp.add_argument("--for", dest="duration", type=float, default=None,
+                    help="seconds (default: until Ctrl-C)")
+    _port_after_command(bp)
     bp.set_defaults(func=cmd_bridge)
 
     dsp = sub.add_parser("dash", help="live dashboard in a browser (needs nothing installed)")
     dsp.add_argument("--listen", default="127.0.0.1:8000", metavar="HOST:PORT",
                      help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
-    dsp.add_argument("--for", dest="duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
-    _port_after_command(dsp, ap)
+    dsp.add_argument("--for", dest="duration", type=float, default=None,
+                     help="seconds (default: until Ctrl-C)")
+    _port_after_command(dsp)
     dsp.set_defaults(func=cmd_dash)
 
     pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset")
@@ -590,11 +593,14 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _port_after_command(sp: argparse.ArgumentParser, ap: argparse.ArgumentParser) -> None:
-    """``htetro bridge --port URL`` as well as ``htetro --port URL bridge``."""
-    for opt in ("--port", "--baud", "--timeout", "--sim-speed"):
-        action = next(a for a in ap._actions if opt in a.option_strings)
-        sp.add_argument(opt, dest=action.dest, type=action.type, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+def _port_after_command(sp: argparse.ArgumentParser) -> None:
+    """``htetro bridge --port URL`` as well as ``htetro --port URL bridge`` (the global options,
+    given after the command, win)."""
+    hidden: dict[str, Any] = {"default": argparse.SUPPRESS, "help": argparse.SUPPRESS}
+    sp.add_argument("--port", **hidden)
+    sp.add_argument("--baud", type=int, **hidden)
+    sp.add_argument("--timeout", type=float, **hidden)
+    sp.add_argument("--sim-speed", type=float, **hidden)
 
 
 _GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")

@@ -45,7 +45,7 @@ _REQUESTS: dict[str, dict[str, Any]] = {
     "stop": {}, "estop": {}, "clear": {},
     "reset_pose": {"x": _NUM, "y": _NUM, "heading": _NUM},
 }
-_RESPONSE = {"type": "object", "properties": {"ok": {"type": "boolean"}, "command": {"type": "string"}}}
+_RESPONSE_PROPS: dict[str, Any] = {"ok": {"type": "boolean"}, "command": {"type": "string"}}
 
 
 def _json_schema(name: str, props: dict[str, Any]) -> MessageSchema:
@@ -101,17 +101,7 @@ class Bridge:
         self.commands = Commands(robot, on_done=self._command_done)
         self._queue: queue.Queue[Any] = queue.Queue()
         self._closed = threading.Event()
-        self._worker = threading.Thread(target=self._work, name="htetro-bridge-commands", daemon=True)
-        self._worker.start()
         self.listener = _Listener(self)
-        self._writer = None
-        if mcap is not None:
-            from .record import RecordError
-
-            try:
-                self._writer = foxglove.open_mcap(mcap, allow_overwrite=True, context=self.context)
-            except Exception as exc:
-                raise RecordError(f"cannot write the recording {mcap}: {exc}") from exc
         try:
             self.server = foxglove.start_server(
                 name=f"htetro {robot.info.port}", host=host, port=port, context=self.context,
@@ -120,6 +110,20 @@ class Bridge:
             )
         except Exception as exc:
             raise OSError(f"cannot listen on {host}:{port}: {exc}") from exc
+        self._writer = None
+        if mcap is not None:
+            from .record import RecordError
+
+            try:
+                self._writer = foxglove.open_mcap(mcap, allow_overwrite=True, context=self.context)
+            except Exception as exc:
+                self.server.stop()
+                raise RecordError(f"cannot write the recording {mcap}: {exc}") from exc
+            self._writer.write_metadata("htetro", {
+                "geometry": json.dumps(self.topics.tracker.geometry.to_dict()), "port": robot.info.port,
+                "firmware": robot.info.firmware_version})
+        self._worker = threading.Thread(target=self._work, name="htetro-bridge-commands", daemon=True)
+        self._worker.start()
         self.host = host
         robot.on_event(self._on_event)
 
@@ -166,8 +170,9 @@ class Bridge:
             result = self.commands.run({**fields, "command": name})
             return json.dumps(result).encode()
 
-        schema = ServiceSchema(f"htetro.{name}", request=_json_schema(f"htetro.{name}.Request", _REQUESTS[name]),
-                               response=_json_schema("htetro.CommandResult", _RESPONSE["properties"]))
+        request = _json_schema(f"htetro.{name}.Request", _REQUESTS[name])
+        schema = ServiceSchema(f"htetro.{name}", request=request,
+                               response=_json_schema("htetro.CommandResult", _RESPONSE_PROPS))
         return Service(SERVICE_PREFIX + name, schema=schema, handler=handle)
 
     def submit(self, request: Any) -> None:
@@ -201,8 +206,9 @@ class Bridge:
 
     def _command_done(self, request: Mapping[str, Any], outcome: str) -> None:
         fields = {k: v for k, v in request.items() if k != "command"}
-        text = f"command {request.get('command')} {json.dumps(fields) if fields else ''}: {outcome}"
-        self.topics.note(" ".join(text.split()), time.time_ns(), error=outcome != "ok")
+        args = f" {json.dumps(fields)}" if fields else ""
+        self.topics.note(f"command {request.get('command')}{args}: {outcome}", time.time_ns(),
+                         error=outcome != "ok")
 
     # ------------------------------------------------------------------------------------ closing
 

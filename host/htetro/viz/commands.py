@@ -34,9 +34,13 @@ def _number(req: Mapping[str, Any], key: str, default: float | None = None) -> f
         raise CommandRefused(f"'{req.get('command')}' needs '{key}' (a number)")
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise CommandRefused(f"'{key}' must be a number, got {value!r}")
-    if not math.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:  # an integer past float range
+        raise CommandRefused(f"'{key}' is too large: {value!r}") from None
+    if not math.isfinite(number):
         raise CommandRefused(f"'{key}' must be a finite number, got {value!r}")
-    return float(value)
+    return number
 
 
 class Commands:
@@ -80,7 +84,8 @@ class Commands:
         if name == "shape":
             angles = req.get("angles_deg")
             if not isinstance(angles, list | tuple) or len(angles) != 3:
-                raise CommandRefused(f"'shape' needs 'angles_deg': three hinge angles in degrees, got {angles!r}")
+                raise CommandRefused(
+                    f"'shape' needs 'angles_deg': three hinge angles in degrees, got {angles!r}")
             values = [_number({"a": a}, "a") for a in angles]
             self._cancel_timer()
             robot.reconfigure(values, wait=False)

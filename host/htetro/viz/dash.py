@@ -19,7 +19,7 @@ import json
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
@@ -61,6 +61,10 @@ class _Hub:
             self.event_seq += 1
             self.events.append((self.event_seq, event))
             self.cond.notify_all()
+
+    def changed_since(self, seq: int, event_seq: int) -> Callable[[], bool]:
+        """A predicate for ``cond.wait_for``: closed, or a frame or event newer than these."""
+        return lambda: self.closed or self.seq != seq or self.event_seq != event_seq
 
     def close(self) -> None:
         with self.cond:
@@ -110,7 +114,7 @@ class Dashboard:
     @property
     def url(self) -> str:
         host, port = self.httpd.server_address[:2]
-        return f"http://{host}:{port}/"
+        return f"http://{host!s}:{port}/"
 
     def info(self) -> dict[str, Any]:
         return {**self.robot.info.to_dict(), "geometry": self.tracker.geometry.to_dict()}
@@ -138,7 +142,8 @@ class Dashboard:
     def _command_done(self, request: Mapping[str, Any], outcome: str) -> None:
         fields = {k: v for k, v in request.items() if k != "command"}
         self.hub.put_event({"source": "host", "level": "INFO" if outcome == "ok" else "WARNING",
-                            "code": f"command {request.get('command')}", "text": f"{json.dumps(fields)}: {outcome}"})
+                            "code": f"command {request.get('command')}",
+                            "text": f"{json.dumps(fields)}: {outcome}" if fields else outcome})
 
     def close(self) -> None:
         if self._closed:
@@ -161,7 +166,7 @@ class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
     server_version = "htetro-dash"
 
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
+    def log_message(self, format: str, *args: Any) -> None:
         pass  # one line per request would drown the terminal
 
     def _send(self, status: int, body: bytes, content_type: str) -> None:
@@ -205,7 +210,8 @@ class _Handler(BaseHTTPRequestHandler):
         except ValueError:
             length = -1
         if not 0 < length <= MAX_BODY_BYTES:
-            self._json(HTTPStatus.BAD_REQUEST, {"ok": False, "error": f"a command is 1..{MAX_BODY_BYTES} bytes"})
+            self._json(HTTPStatus.BAD_REQUEST,
+                       {"ok": False, "error": f"a command is 1..{MAX_BODY_BYTES} bytes of JSON"})
             return
         try:
             request = json.loads(self.rfile.read(length))
@@ -230,11 +236,11 @@ class _Handler(BaseHTTPRequestHandler):
         path_next = 0
         last_sent = 0.0
         try:
-            self.wfile.write(f"event: info\ndata: {json.dumps(self.dash.info())}\n\n".encode())
+            info = json.dumps(self.dash.info())
+            self.wfile.write(f"event: info\ndata: {info}\n\n".encode())
             while True:
                 with hub.cond:
-                    hub.cond.wait_for(lambda: hub.closed or hub.seq != seen_seq or hub.event_seq != seen_event,
-                                      timeout=KEEPALIVE_S)
+                    hub.cond.wait_for(hub.changed_since(seen_seq, seen_event), timeout=KEEPALIVE_S)
                     if hub.closed:
                         return
                     frame, seq = hub.frame, hub.seq

@@ -115,8 +115,7 @@ class Recorder:
 def record_case(path: str | Path, res: Any, cfg: Any) -> int:
     """Write one twin scenario (a :class:`htetro.sim.runner.CaseResult` whose ``host_log`` was
     kept) to ``path``, on simulated time; returns the number of telemetry frames written."""
-    from .. import _protocol as p
-    from .._robot import Event, Telemetry
+    from .._reports import Event, Telemetry
     from .scene import Geometry
 
     log = res.host_log
@@ -136,9 +135,7 @@ def record_case(path: str | Path, res: Any, cfg: Any) -> int:
             if kind == 0:
                 rec.telemetry(Telemetry.from_message(item, ns / 1e9), ns)
             elif kind == 1:
-                rec.event(Event(time_s=item.time_us / 1e6, code=str(p.enum_name("EventCode", item.code)),
-                                level=str(p.enum_name("EventLevel", item.level)), arg0=item.arg0,
-                                arg1=item.arg1, text=p.describe("EventCode", item.code)), ns)
+                rec.event(Event.from_message(item), ns)
             else:
                 rec.truth(ns, tuple(res.poses[item]), [math.radians(a) for a in res.theta_deg[item]],
                           tuple(cfg.start_pose))

@@ -83,9 +83,9 @@ def place(theta_rad: Sequence[float], pose: Sequence[float] | None, geometry: Ge
     ``pose=None`` (odometry invalid) keeps ``last_pose``. Angles outside the core's [0, pi] (an
     encoder reading past an end stop) are drawn at the end stop."""
     drawn = tuple(min(max(float(a), 0.0), math.pi) if math.isfinite(a) else 0.0 for a in theta_rad)
-    kw = {"block_size_m": geometry.block_size_m, "hinge_sides": geometry.hinge_sides}
-    rel = native.block_poses(drawn, **kw).astype(np.float64)
-    hinges = native.hinge_points(drawn, **kw).astype(np.float64)
+    size, sides = geometry.block_size_m, geometry.hinge_sides
+    rel = native.block_poses(drawn, block_size_m=size, hinge_sides=sides).astype(np.float64)
+    hinges = native.hinge_points(drawn, block_size_m=size, hinge_sides=sides).astype(np.float64)
     valid = pose is not None
     p1 = tuple(float(v) for v in (pose if pose is not None else last_pose))
     world = _compose(p1, rel)

@@ -1,16 +1,20 @@
 """Telemetry and events as Foxglove topics: the one mapping the live bridge and the MCAP recorder use.
 
-| topic | schema | what |
-|---|---|---|
-| ``/htetro/state`` | ``htetro.State`` (JSON) | state, faults, odometry flags, block 1's commanded twist, loop timing |
-| ``/htetro/hinges`` | ``htetro.HingeStates`` (JSON, JointState-style) | name, position, velocity, effort, target (rad) and the same in degrees |
-| ``/htetro/wheels`` | ``htetro.WheelSpeeds`` (JSON) | the 16 wheels' commanded and measured speeds (qpps) |
-| ``/htetro/buses`` | ``htetro.BusStats`` (JSON) | Roboclaw and encoder bus transactions, CRC errors, timeouts; host link counters |
-| ``/tf`` | ``foxglove.FrameTransforms`` | ``odom`` -> ``block1`` (odometry), ``block1`` -> ``block2..4`` (kinematics) |
-| ``/htetro/scene`` | ``foxglove.SceneUpdate`` | the four blocks (one entity each, in its own frame), hinge points, block 1's path |
-| ``/htetro/pose`` | ``foxglove.PoseInFrame`` | block 1 in ``odom`` |
-| ``/htetro/path`` | ``foxglove.PosesInFrame`` | block 1's path in ``odom`` |
-| ``/htetro/events`` | ``foxglove.Log`` | the firmware's events, and the commands views sent with their outcome |
+- ``/htetro/state`` (``htetro.State``, JSON): state, faults, block 1's odometry pose and flags,
+  its commanded twist, loop timing;
+- ``/htetro/hinges`` (``htetro.HingeStates``, JSON, JointState-style): name, position, velocity,
+  effort, target (rad), and position, target and error in degrees;
+- ``/htetro/wheels`` (``htetro.WheelSpeeds``, JSON): the 16 wheels' commanded and measured qpps;
+- ``/htetro/buses`` (``htetro.BusStats``, JSON): Roboclaw and encoder bus transactions, CRC errors,
+  timeouts; the host link's counters;
+- ``/tf`` (``foxglove.FrameTransforms``): ``odom`` -> ``block1`` (odometry), ``block1`` ->
+  ``block2..4`` (the kinematic core's block poses);
+- ``/htetro/scene`` (``foxglove.SceneUpdate``): the four blocks (an entity each, in its own frame),
+  the hinge points, block 1's path;
+- ``/htetro/pose`` (``foxglove.PoseInFrame``) and ``/htetro/path`` (``foxglove.PosesInFrame``):
+  block 1 and its path in ``odom``;
+- ``/htetro/events`` (``foxglove.Log``): the firmware's events, and the commands views sent with
+  their outcome.
 
 Every message of one telemetry frame carries the same time (``log_time_ns``), so the 3D panel finds
 the transforms that go with the scene.
@@ -104,6 +108,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     STATE_TOPIC: _object("htetro.State", "The firmware's state machine, faults and loop timing", {
         "timestamp": _STAMP, "time_s": _NUM, "cycle": _INT, "state": {"type": "string"},
         "faults": _STRINGS, "odom_flags": _STRINGS, "pose_valid": {"type": "boolean"},
+        "pose": {"type": ["object", "null"], "properties": {"x": _NUM, "y": _NUM, "heading": _NUM}},
         "block1_twist_cmd": {"type": "object", "properties": {"vx": _NUM, "vy": _NUM, "omega": _NUM}},
         "loop_last_us": _INT, "loop_max_us": _INT, "overruns": _INT,
     }),
@@ -146,7 +151,8 @@ class Topics:
     def __init__(self, context: Context, tracker: Tracker | None = None) -> None:
         self.tracker = tracker if tracker is not None else Tracker()
         self.block_size_m = self.tracker.geometry.block_size_m
-        self._json = {topic: Channel(topic, schema=schema, context=context) for topic, schema in SCHEMAS.items()}
+        self._json = {topic: Channel(topic, schema=schema, context=context)
+                      for topic, schema in SCHEMAS.items()}
         self._tf = FrameTransformsChannel(TF_TOPIC, context=context)
         self._scene = SceneUpdateChannel(SCENE_TOPIC, context=context)
         self._pose = PoseInFrameChannel(POSE_TOPIC, context=context)
@@ -175,6 +181,7 @@ class Topics:
         self._json[STATE_TOPIC].log({
             "timestamp": stamp, "time_s": t.time_s, "cycle": t.cycle, "state": t.state,
             "faults": list(t.faults), "odom_flags": list(t.odom_flags), "pose_valid": placement.pose_valid,
+            "pose": None if t.pose is None else dict(zip(("x", "y", "heading"), t.pose, strict=True)),
             "block1_twist_cmd": {"vx": vx, "vy": vy, "omega": omega},
             "loop_last_us": t.loop_last_us, "loop_max_us": t.loop_max_us, "overruns": t.overruns,
         }, log_time=ns)
@@ -261,5 +268,6 @@ class Topics:
 
     def note(self, message: str, log_time_ns: int, *, error: bool = False) -> None:
         """Publish a host-side event (a command a view sent and its outcome)."""
-        self._events.log(Log(timestamp=_timestamp(log_time_ns), level=LogLevel.Warning if error else LogLevel.Info,
-                             name="htetro.host", message=message), log_time=log_time_ns)
+        level = LogLevel.Warning if error else LogLevel.Info
+        self._events.log(Log(timestamp=_timestamp(log_time_ns), level=level, name="htetro.host",
+                             message=message), log_time=log_time_ns)
