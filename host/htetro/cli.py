@@ -17,6 +17,7 @@ import csv
 import json
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
@@ -396,6 +397,8 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 def cmd_dash(args: argparse.Namespace) -> int:
     dash_mod = _viz("dash")
     host, port = _listen_address(args.listen)
+    if args.mcap:
+        return _dash_recording(args, dash_mod, host, port)
     with _connect(args) as robot:
         dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot))
         try:
@@ -406,6 +409,36 @@ def cmd_dash(args: argparse.Namespace) -> int:
                 dash.run(args.duration)
         finally:
             dash.close()
+    return 0
+
+
+def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: int) -> int:
+    """``htetro dash --mcap FILE``: a recording played into the dashboard (no robot)."""
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise CliError(f"--speed wants a positive factor, got {args.speed:g}")
+    replay = _viz("replay")
+    try:
+        recording = replay.read(args.mcap)
+    except replay.RecordingError as exc:
+        raise CliError(str(exc)) from None
+    scene = _viz("scene")
+    info = {**recording.metadata, "recording": recording.path.name, "speed": args.speed,
+            "frames": len(recording.frames)}
+    dash = dash_mod.Dashboard(None, host, port, tracker=scene.Tracker(recording.geometry), info=info)
+    try:
+        print(f"dash: open {dash.url} in a browser (recording {args.mcap}: {len(recording.frames)} "
+              f"frames, {recording.duration_s:.1f} s at {args.speed:g}x); Ctrl-C to stop",
+              file=sys.stderr, flush=True)
+        _emit(args, {"url": dash.url, "frames": len(recording.frames)}, dash.url)
+        timer = threading.Timer(args.duration, dash.close) if args.duration is not None else None
+        if timer is not None:
+            timer.daemon = True
+            timer.start()
+        with contextlib.suppress(KeyboardInterrupt):
+            dash.play(recording, args.speed)
+            dash.wait()  # the last frame stays on the page until Ctrl-C or --for
+    finally:
+        dash.close()
     return 0
 
 
@@ -556,6 +589,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
     dsp.add_argument("--for", dest="duration", type=float, default=None,
                      help="seconds (default: until Ctrl-C)")
+    dsp.add_argument("--mcap", metavar="FILE",
+                     help="play a recording (monitor/bridge/demo --mcap) instead of a live robot")
+    dsp.add_argument("--speed", type=float, default=1.0,
+                     help="with --mcap: times the recorded pace (default 1)")
     _port_after_command(dsp)
     dsp.set_defaults(func=cmd_dash)
 

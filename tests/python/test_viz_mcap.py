@@ -117,16 +117,26 @@ SCENARIO = {"name": "bend then drive", "start_deg": [0, 90, 0], "shape_deg": [0,
             "motion": {"v": 0.05, "phi": 0.0, "omega": 0.0, "duration_s": 4.0}}
 
 
-@needs_sim
-def test_demo_records_each_scenario_with_the_bridges_topics_and_the_plants_truth(tmp_path: Path) -> None:
-    scenarios = tmp_path / "cases.json"
+@pytest.fixture(scope="module")
+def demo_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``htetro demo --mcap`` of one scenario: bend a hinge, then drive straight for 4 s."""
+    if not _sim_available():
+        pytest.skip("the simulated robot cannot start")  # strict mode turns this into a failure
+    tmp = tmp_path_factory.mktemp("demo")
+    scenarios = tmp / "cases.json"
     scenarios.write_text(json.dumps([SCENARIO]))
-    out = tmp_path / "rec"
-    assert demo.main(["--out", str(tmp_path / "demo"), "--scenarios", str(scenarios), "--no-plots",
+    out = tmp / "rec"
+    assert demo.main(["--out", str(tmp / "demo"), "--scenarios", str(scenarios), "--no-plots",
                       "--mcap", str(out)]) == 0
     files = sorted(out.iterdir())
     assert [f.name for f in files] == ["01-bend-then-drive.mcap"]
-    rec = Recording(files[0])
+    return files[0]
+
+
+@needs_sim
+def test_demo_records_each_scenario_with_the_bridges_topics_and_the_plants_truth(
+        demo_recording: Path) -> None:
+    rec = Recording(demo_recording)
 
     assert set(rec.counts) == set(topics.ALL_TOPICS) | {record.TRUTH_POSE_TOPIC, record.TRUTH_HINGES_TOPIC,
                                                         record.TRUTH_TF_TOPIC}
@@ -204,3 +214,62 @@ def test_monitor_mcap_to_an_unwritable_place_is_one_line(tmp_path: Path,
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert lines[-1].startswith("htetro: error: cannot write the recording") and str(path) in lines[-1]
     assert not any("Traceback" in ln for ln in lines)
+
+
+@needs_sim
+def test_the_dashboard_plays_a_recording_back(demo_recording: Path) -> None:
+    from urllib.request import ProxyHandler, Request, build_opener
+
+    from htetro.viz import replay
+    from htetro.viz.dash import Dashboard
+    from htetro.viz.scene import Tracker
+
+    recording = replay.read(demo_recording)
+    rec = Recording(demo_recording)
+    assert len(recording.frames) == rec.counts[topics.STATE_TOPIC]
+    assert recording.geometry.hinge_sides == (-1, 1, 1)
+    dash = Dashboard(None, "127.0.0.1", 0, tracker=Tracker(recording.geometry),
+                     info={**recording.metadata, "recording": demo_recording.name, "speed": 100.0})
+    opener = build_opener(ProxyHandler({}))
+    try:
+        assert dash.play(recording, speed=100.0) == len(recording.frames)
+        with opener.open(dash.url + "state", timeout=10) as r:
+            frame = json.loads(r.read())
+        with opener.open(dash.url + "info", timeout=10) as r:
+            info = json.loads(r.read())
+        req = Request(dash.url + "command", data=b'{"command": "estop"}',
+                      headers={"Content-Type": "application/json"})
+        try:
+            opener.open(req, timeout=10)
+            raise AssertionError("a recording took a command")
+        except OSError as exc:  # HTTPError
+            assert getattr(exc, "code", None) == 409
+            assert "no robot to command" in json.loads(exc.read())["error"]  # type: ignore[attr-defined]
+    finally:
+        dash.close()
+    last_state = rec.messages[topics.STATE_TOPIC][-1][1]
+    last_hinges = rec.messages[topics.HINGES_TOPIC][-1][1]
+    assert frame["state"] == last_state["state"] and frame["cycle"] == last_state["cycle"]
+    assert frame["theta_deg"] == pytest.approx(last_hinges["position_deg"], abs=1e-3)
+    pose = rec.messages[topics.POSE_TOPIC][-1][1].pose.position
+    assert frame["shown_pose"][:2] == pytest.approx([pose.x, pose.y], abs=1e-4)
+    assert info["recording"] == demo_recording.name and info["scenario"] == "bend then drive"
+    assert dash.tracker.path.count > 10  # the drive drew a path
+
+
+@pytest.mark.parametrize("content, why", [(b"not an mcap file", "not a readable MCAP recording"),
+                                          (None, "has no htetro telemetry")])
+def test_dash_refuses_a_file_that_is_not_a_recording(tmp_path: Path, content: bytes | None, why: str,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "x.mcap"
+    if content is None:  # a valid MCAP file without our topics
+        from foxglove import Channel, Context, open_mcap
+
+        ctx = Context()
+        with open_mcap(path, context=ctx):
+            Channel("/other", context=ctx).log({"a": 1})
+    else:
+        path.write_bytes(content)
+    assert main(["dash", "--mcap", str(path), "--listen", "127.0.0.1:0"]) == 1
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("htetro: error: ") and why in lines[0]

@@ -3,7 +3,7 @@
     GET  /          the page (``static/dash.html``: no script or style from anywhere else)
     GET  /events    server-sent events: ``data:`` one frame (at most 20 a second), ``event: log`` events
     GET  /state     the latest frame as JSON (503 before the first)
-    GET  /info      the robot's hello and geometry as JSON
+    GET  /info      the robot's hello (or the recording played) and the geometry as JSON
     POST /command   a command of :mod:`htetro.viz.commands` (``Content-Type: application/json``);
                     200 ``{"ok": true, ...}`` or 400 ``{"ok": false, "error": "..."}``
 
@@ -93,11 +93,12 @@ class Dashboard:
     (``port=0``: a free one, see :attr:`url`). Feed it telemetry with :meth:`run` or :meth:`publish`."""
 
     def __init__(self, robot: Any, host: str = "127.0.0.1", port: int = 8000, *,
-                 tracker: Tracker | None = None) -> None:
-        self.robot = robot
+                 tracker: Tracker | None = None, info: dict[str, Any] | None = None) -> None:
+        self.robot = robot  # None: a recording is played (see play()), there is nothing to command
         self.tracker = tracker if tracker is not None else Tracker()
         self.hub = _Hub()
-        self.commands = Commands(robot, on_done=self._command_done)
+        self.commands = Commands(robot, on_done=self._command_done) if robot is not None else None
+        self._info = info or {}
         self._page = page()
         handler = type("DashHandler", (_Handler,), {"dash": self})
         try:
@@ -109,7 +110,9 @@ class Dashboard:
                                         name="htetro-dash-http", daemon=True)
         self._thread.start()
         self._closed = False
-        robot.on_event(self._on_event)
+        self._stop = threading.Event()
+        if robot is not None:
+            robot.on_event(self._on_event)
 
     @property
     def url(self) -> str:
@@ -117,7 +120,8 @@ class Dashboard:
         return f"http://{host!s}:{port}/"
 
     def info(self) -> dict[str, Any]:
-        return {**self.robot.info.to_dict(), "geometry": self.tracker.geometry.to_dict()}
+        robot = self.robot.info.to_dict() if self.robot is not None else {}
+        return {**robot, **self._info, "geometry": self.tracker.geometry.to_dict()}
 
     # ---------------------------------------------------------------------------------- feeding
 
@@ -135,6 +139,29 @@ class Dashboard:
                 break
         return n
 
+    def play(self, recording: Any, speed: float = 1.0) -> int:
+        """Publish a recording's frames (:mod:`htetro.viz.replay`) at ``speed`` times their pace;
+        returns the frames played (fewer if closed meanwhile)."""
+        from .replay import paced
+
+        self.hub.put_event({"source": "host", "level": "INFO", "code": "recording",
+                            "text": f"playing {recording.path.name}: {len(recording.frames)} frames, "
+                                    f"{recording.duration_s:.1f} s at {speed:g}x"})
+        start = time.monotonic()
+        n = 0
+        for at_s, frame in paced(recording, speed):
+            if self._stop.wait(max(0.0, start + at_s - time.monotonic())):
+                return n
+            self.publish(frame)
+            n += 1
+        self.hub.put_event({"source": "host", "level": "INFO", "code": "recording",
+                            "text": "played to the end"})
+        return n
+
+    def wait(self, timeout_s: float | None = None) -> None:
+        """Until :meth:`close` (or ``timeout_s``)."""
+        self._stop.wait(timeout_s)
+
     def _on_event(self, e: Any) -> None:
         self.hub.put_event({"source": "firmware", "level": e.level, "code": e.code, "text": e.summary(),
                             "time_s": e.time_s})
@@ -149,7 +176,9 @@ class Dashboard:
         if self._closed:
             return
         self._closed = True
-        self.commands.close()
+        self._stop.set()
+        if self.commands is not None:
+            self.commands.close()
         self.hub.close()
         self.httpd.shutdown()
         self.httpd.server_close()
@@ -218,8 +247,13 @@ class _Handler(BaseHTTPRequestHandler):
         except (ValueError, UnicodeDecodeError) as exc:
             self._json(HTTPStatus.BAD_REQUEST, {"ok": False, "error": f"not JSON: {exc}"})
             return
+        commands = self.dash.commands
+        if commands is None:
+            self._json(HTTPStatus.CONFLICT, {"ok": False, "error": "this is a recording being played: "
+                                                                   "there is no robot to command"})
+            return
         try:
-            self._json(HTTPStatus.OK, self.dash.commands.run(request))
+            self._json(HTTPStatus.OK, commands.run(request))
         except CommandRefused as exc:
             self._json(HTTPStatus.BAD_REQUEST, {"ok": False, "error": str(exc)})
 
