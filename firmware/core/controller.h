@@ -25,8 +25,7 @@
 
 namespace htetro {
 
-constexpr uint8_t kRoboclawCount = 8;       // controllers 0x80..0x87 on the bus
-constexpr uint8_t kRoboclawChannelCount = 2;
+// kRoboclawCount, kRoboclawChannelCount: constants.h.
 
 // The state machine's states, numbered as the protocol reports them.
 using RobotState = proto::RobotState;
@@ -92,8 +91,8 @@ struct ControllerConfig {
   float theta_max_rad = kPi;
   float v_max_m_s = 0.2f;
   float w_max_rad_s = 1.0f;
-  float motor_max_rad_s = 5.86f;
-  float wheel_cpr = 8256.0f;
+  float motor_max_rad_s = kNominalMotorMaxRadS;
+  float wheel_cpr = static_cast<float>(kNominalWheelCpr);
   uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
   WheelRoute route[kWheelCount];
   bool routes_ok = false;

@@ -8,8 +8,6 @@ namespace htetro {
 
 namespace {
 
-constexpr float kTwoPi = 6.28318531f;
-constexpr float kPi = 3.14159265f;
 constexpr uint8_t kU8Max = 0xFF;
 constexpr uint16_t kU16Max = 0xFFFF;
 

@@ -14,16 +14,11 @@
 #include <stdint.h>
 
 #include "bus_stats.h"
+#include "constants.h"
 #include "hal.h"
 #include "timeout.h"
 
 namespace htetro {
-
-// Also defined by kinematics.h: one definition when a file includes both.
-#ifndef HTETRO_HINGE_COUNT_DEFINED
-#define HTETRO_HINGE_COUNT_DEFINED
-constexpr uint8_t kHingeCount = 3;
-#endif
 
 enum class EncoderReply : uint8_t {
   kOk = 0,

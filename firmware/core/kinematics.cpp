@@ -350,7 +350,7 @@ int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign)
   // end. The rounding and saturation below are integer work on the float's
   // bits (each float compare or conversion is a library call on the AVR; this
   // cuts the cost, ~1500 -> ~950 cycles, 16 of them a cycle).
-  const float magnitude = kin::abs_f(rate_rad_s) * counts_per_rev / (2.0f * kin::kPi);
+  const float magnitude = kin::abs_f(rate_rad_s) * counts_per_rev / kTwoPi;
   const bool negative = kin::sign_bit(rate_rad_s) != (sign < 0);  // -0 gives magnitude 0 anyway
   return kin::round_half_away_i32(magnitude, negative);
 }

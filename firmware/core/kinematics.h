@@ -19,18 +19,10 @@
 
 #include <stdint.h>
 
+#include "constants.h"
 #include "status.h"
 
 namespace htetro {
-
-constexpr uint8_t kBlockCount = 4;
-// Also defined by hinge_encoder.h: one definition when a file includes both.
-#ifndef HTETRO_HINGE_COUNT_DEFINED
-#define HTETRO_HINGE_COUNT_DEFINED
-constexpr uint8_t kHingeCount = 3;
-#endif
-constexpr uint8_t kWheelsPerBlock = 4;
-constexpr uint8_t kWheelCount = kBlockCount * kWheelsPerBlock;  // 16
 
 // Hinge angles may exceed [0, pi] by this much and still count as in range:
 // float(pi) itself is 8.7e-8 above pi, and an encoder reading of exactly 180
@@ -44,13 +36,13 @@ constexpr float kThetaTolerance_rad = 1.0e-5f;
 // and is far below anything the mechanism can resolve (1 deg encoders).
 constexpr float kCollisionTolerance_m = 1.0e-4f;
 
-// Physical constants of the model. Defaults are the robot's nominal values;
-// the firmware fills this from its parameter table.
+// Physical constants of the model. Defaults are the robot's nominal values (constants.h,
+// as the parameter table's); the firmware fills this from its parameter table.
 struct Geometry {
-  float block_size_m = 0.25f;             // a: side of a square block
-  int8_t hinge_side[kHingeCount] = {-1, +1, +1};  // s_i, each -1 or +1
-  float wheel_radius_m = 0.028f;          // r
-  float wheel_distance_m = 0.095f;        // L: block centre to wheel centre
+  float block_size_m = kNominalBlockSizeM;  // a: side of a square block
+  int8_t hinge_side[kHingeCount] = {kNominalHinge1Side, kNominalHinge2Side, kNominalHinge3Side};  // s_i
+  float wheel_radius_m = kNominalWheelRadiusM;      // r
+  float wheel_distance_m = kNominalWheelDistanceM;  // L: block centre to wheel centre
 };
 
 struct Pose2 {

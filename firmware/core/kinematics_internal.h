@@ -9,8 +9,6 @@
 namespace htetro {
 namespace kin {
 
-constexpr float kPi = 3.14159265358979f;
-
 struct Vec2 {
   float x;
   float y;

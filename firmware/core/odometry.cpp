@@ -6,7 +6,6 @@
 namespace htetro {
 namespace {
 
-constexpr float kTwoPi = 2.0f * kPi;
 constexpr float kSPerUs = 1.0e-6f;
 
 }  // namespace

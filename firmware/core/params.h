@@ -11,6 +11,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "constants.h"
 #include "hal.h"
 #include "status.h"
 
@@ -36,8 +37,6 @@ enum ParamCheck : uint8_t {
                        // 0 = wheel not driven. No two wheels may share a (controller, channel).
 };
 
-constexpr float kPi = 3.14159265f;
-
 // X(id, name, type, check, default, min, max, unit). Names are at most 15
 // characters, units at most 7. Changing a row changes the table hash, which
 // makes an EEPROM image of the old table load defaults (reported).
@@ -53,15 +52,15 @@ constexpr float kPi = 3.14159265f;
   X(kEncoderBaud, "enc_baud", kU32, kCheckNone, 38400, 1200, 115200, "baud")         \
   X(kHostTimeoutMs, "host_timeout_ms", kU16, kCheckNone, 500, 50, 10000, "ms")       \
   X(kOverrunLimit, "overrun_limit", kU8, kCheckNone, 3, 0, 255, "cycles")            \
-  /* geometry (docs/model.md) */                                                     \
-  X(kBlockSizeM, "block_size_m", kFloat, kCheckNone, 0.25f, 0.05f, 1.0f, "m")        \
-  X(kHinge1Side, "hinge1_side", kI8, kCheckSign, -1, -1, 1, "sign")                  \
-  X(kHinge2Side, "hinge2_side", kI8, kCheckSign, 1, -1, 1, "sign")                   \
-  X(kHinge3Side, "hinge3_side", kI8, kCheckSign, 1, -1, 1, "sign")                   \
-  X(kWheelRadiusM, "wheel_radius_m", kFloat, kCheckNone, 0.028f, 0.005f, 0.2f, "m")  \
-  X(kWheelDistM, "wheel_dist_m", kFloat, kCheckNone, 0.095f, 0.01f, 0.5f, "m")       \
-  X(kWheelCpr, "wheel_cpr", kU32, kCheckNone, 8256, 1, 1000000, "count")             \
-  X(kMotorMaxRadS, "motor_max_rad_s", kFloat, kCheckNone, 5.86f, 0.1f, 50.0f, "rad/s") \
+  /* geometry (docs/model.md); defaults: the nominal values of constants.h */     \
+  X(kBlockSizeM, "block_size_m", kFloat, kCheckNone, kNominalBlockSizeM, 0.05f, 1.0f, "m") \
+  X(kHinge1Side, "hinge1_side", kI8, kCheckSign, kNominalHinge1Side, -1, 1, "sign")  \
+  X(kHinge2Side, "hinge2_side", kI8, kCheckSign, kNominalHinge2Side, -1, 1, "sign")  \
+  X(kHinge3Side, "hinge3_side", kI8, kCheckSign, kNominalHinge3Side, -1, 1, "sign")  \
+  X(kWheelRadiusM, "wheel_radius_m", kFloat, kCheckNone, kNominalWheelRadiusM, 0.005f, 0.2f, "m") \
+  X(kWheelDistM, "wheel_dist_m", kFloat, kCheckNone, kNominalWheelDistanceM, 0.01f, 0.5f, "m") \
+  X(kWheelCpr, "wheel_cpr", kU32, kCheckNone, kNominalWheelCpr, 1, 1000000, "count") \
+  X(kMotorMaxRadS, "motor_max_rad_s", kFloat, kCheckNone, kNominalMotorMaxRadS, 0.1f, 50.0f, "rad/s") \
   /* hinge encoders */                                                               \
   X(kEncCpr, "enc_cpr", kU32, kCheckNone, 360, 2, 1048576, "count")                  \
   X(kEncRegister, "enc_register", kU16, kCheckNone, 0, 0, 65535, "reg")              \

@@ -18,13 +18,14 @@
 #include <stdint.h>
 
 #include "bus_stats.h"
+#include "constants.h"
 #include "hal.h"
 #include "timeout.h"
 
 namespace htetro {
 
-constexpr uint8_t kRoboclawMax = 8;
-constexpr uint8_t kRoboclawChannels = 2;
+constexpr uint8_t kRoboclawMax = kRoboclawCount;  // constants.h
+constexpr uint8_t kRoboclawChannels = kRoboclawChannelCount;
 
 // Filled by the Firmware from the parameter table; the defaults here only serve tests.
 struct RoboclawConfig {

@@ -19,7 +19,6 @@ using namespace htetro::test;
 namespace {
 
 using Bytes = std::vector<uint8_t>;
-constexpr float kPi = 3.14159265f;
 constexpr float kDegToRad = kPi / 180.0f;
 
 enum class Fault { kNone, kSilent, kBadCrc, kWrongAddress, kWrongFunction, kException, kPartial, kExtra, kGarbage };
