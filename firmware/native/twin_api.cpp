@@ -142,10 +142,12 @@ hts_twin* hts_twin_create(hts_sim* sim, const double* c, size_t count, const cha
 
 void hts_twin_destroy(hts_twin* twin) { delete twin; }
 
-int hts_twin_run(hts_twin* twin, double until_s, double next_plant_s, const double* theta_rad,
-                 uint8_t* host_data, double* host_times_s, size_t max, int64_t* host_count, double* now_s) {
-  for (int j = 0; j < 3; ++j) twin->encoders.theta_rad[j] = theta_rad[j];
-  if (host_count != nullptr) *host_count = 0;
+int hts_twin_run(hts_twin* twin, hts_twin_io* io) {
+  const double until_s = io->until_s;
+  const double next_plant_s = io->next_plant_s;
+  for (int j = 0; j < 3; ++j) twin->encoders.theta_rad[j] = io->theta_rad[j];
+  io->host_count = 0;
+  const size_t max = io->host_max > 0 ? static_cast<size_t>(io->host_max) : 0;
   const double target_s = until_s < next_plant_s ? until_s : next_plant_s;
   const double end_s = until_s - kEndS;
   double now = hts_now_us(twin->sim) * kSPerUs;
@@ -181,20 +183,26 @@ int hts_twin_run(hts_twin* twin, double until_s, double next_plant_s, const doub
       if (n == 0) continue;
       if (twin->capture) twin->record_from_firmware(p, d, t, n);
       if (p == kHostPort) {
-        host = true;
-        const size_t keep = n < max ? n : max;
-        for (size_t i = 0; i < keep; ++i) {
-          host_data[i] = d[i];
-          host_times_s[i] = t[i];
+        // Bytes of this exchange after those held back (a frame's start) in this call.
+        size_t at = static_cast<size_t>(io->host_count);
+        bool delimiter = false;
+        for (size_t i = 0; i < n; ++i) {
+          delimiter = delimiter || d[i] == 0;
+          if (at < max) {
+            io->host_data[at] = d[i];
+            io->host_times_s[at] = t[i];
+            ++at;
+          }
         }
-        if (host_count != nullptr) *host_count = static_cast<int64_t>(keep);
+        io->host_count = static_cast<int64_t>(at);
+        host = io->whole_frames == 0 || delimiter || at >= HTS_TWIN_HOST_BATCH;
       } else if (p == RoboclawBus::kPort) {
         twin->roboclaws.feed(d, t, n);
       } else {
         twin->encoders.feed(d, t, n);
       }
     }
-    if (now_s != nullptr) *now_s = now;
+    io->now_s = now;
     if (now >= next_plant_s - kPlantDueS) return HTS_TWIN_PLANT;
     if (now <= before) return HTS_TWIN_STUCK;
     if (host) return HTS_TWIN_HOST;
@@ -248,15 +256,15 @@ int64_t hts_twin_capture_take(hts_twin* twin, double* t_s, uint8_t* port, uint8_
   return static_cast<int64_t>(n);
 }
 
-void hts_plant_fit_matrix(double block_size_m, double wheel_dist_m, const int32_t* hinge_sides,
-                          const double* theta_rad, double* out) {
-  // Block centres, headings and hinge points for block 1 at the origin (plant.py _chain_lists).
+namespace {
+
+// Block centres, headings and hinge points for block 1 at (x, y, h) (plant.py _chain_lists).
+void chain(double block_size_m, const int32_t* hinge_sides, double x, double y, double h,
+           const double* theta_rad, double* cx, double* cy, double* heading, double* hx, double* hy) {
   const double half = block_size_m / 2.0;
-  double cx[4], cy[4], heading[4], hx[3], hy[3];
-  cx[0] = 0.0;
-  cy[0] = 0.0;
-  heading[0] = 0.0;
-  double x = 0.0, y = 0.0, h = 0.0;
+  cx[0] = x;
+  cy[0] = y;
+  heading[0] = h;
   for (int i = 0; i < 3; ++i) {
     const double s = hinge_sides[i];
     double c = cos(h), sn = sin(h);
@@ -271,6 +279,27 @@ void hts_plant_fit_matrix(double block_size_m, double wheel_dist_m, const int32_
     cy[i + 1] = y;
     heading[i + 1] = h;
   }
+}
+
+}  // namespace
+
+void hts_plant_centres(double block_size_m, const int32_t* hinge_sides, const double* poses,
+                       const double* thetas, size_t n, double* centres) {
+  double cx[4], cy[4], heading[4], hx[3], hy[3];
+  for (size_t k = 0; k < n; ++k) {
+    const double* pose = poses + 3 * k;
+    chain(block_size_m, hinge_sides, pose[0], pose[1], pose[2], thetas + 3 * k, cx, cy, heading, hx, hy);
+    for (int i = 0; i < 4; ++i) {
+      centres[8 * k + 2 * i] = cx[i];
+      centres[8 * k + 2 * i + 1] = cy[i];
+    }
+  }
+}
+
+void hts_plant_fit_matrix(double block_size_m, double wheel_dist_m, const int32_t* hinge_sides,
+                          const double* theta_rad, double* out) {
+  double cx[4], cy[4], heading[4], hx[3], hy[3];
+  chain(block_size_m, hinge_sides, 0.0, 0.0, 0.0, theta_rad, cx, cy, heading, hx, hy);
   // One row per wheel (plant.py _constraint_flat): drive direction, block-1 turn, hinges behind it.
   const double x1 = cx[0], y1 = cy[0];
   double* row = out;

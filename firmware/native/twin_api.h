@@ -55,6 +55,8 @@ enum {
 #define HTS_TWIN_HOST 2   /* the firmware sent bytes on its USB port (in host_data) */
 #define HTS_TWIN_STUCK 3  /* until_s is within the board's clock resolution */
 
+#define HTS_TWIN_HOST_BATCH 256  /* USB bytes held back at most, waiting for a frame delimiter */
+
 typedef struct hts_twin hts_twin;
 
 /* The peers of sim's buses; sim stays owned by the caller and must outlive the twin. version is the
@@ -63,12 +65,24 @@ typedef struct hts_twin hts_twin;
 hts_twin* hts_twin_create(hts_sim* sim, const double* config, size_t count, const char* version, int capture);
 void hts_twin_destroy(hts_twin* twin);
 
-/* Runs the board and both buses towards min(until_s, next_plant_s) (see HTS_TWIN_*); theta_rad: the
- * three hinge angles the encoders read. The firmware's USB bytes of the last exchange go to
- * host_data/host_times_s (*host_count of them, at most max; more stay for hts_read_tx). *now_s gets
- * the time reached. Returns HTS_TWIN_*. */
-int hts_twin_run(hts_twin* twin, double until_s, double next_plant_s, const double* theta_rad,
-                 uint8_t* host_data, double* host_times_s, size_t max, int64_t* host_count, double* now_s);
+/* One call of the hot loop, in and out through one struct (a ctypes call's cost grows with its
+ * argument count, and this one runs a hundred times per simulated second). */
+typedef struct {
+  double until_s;          /* in: run_until's target */
+  double next_plant_s;     /* in: when the next plant step is due */
+  double theta_rad[3];     /* in: the hinges' true angles, what the encoders read */
+  uint8_t* host_data;      /* in: room for host_max bytes the firmware sends on its USB port */
+  double* host_times_s;    /* in: their finish times */
+  int64_t host_max;
+  int64_t whole_frames;    /* in: 1 = return for USB bytes only once they hold a frame delimiter (0) or
+                              fill HTS_TWIN_HOST_BATCH: for a host that acts on whole frames only */
+  int64_t host_count;      /* out: USB bytes since the call began (more than host_max are dropped) */
+  double now_s;            /* out: the time reached */
+} hts_twin_io;
+
+/* Runs the board and both buses towards min(until_s, next_plant_s); returns HTS_TWIN_* (why it
+ * stopped). */
+int hts_twin_run(hts_twin* twin, hts_twin_io* io);
 
 /* Start of a plant step at t_s: the buses' baud check, the Roboclaws' failsafe timeouts. Returns 1 when
  * a motor is commanded or turning (then call hts_twin_motor_step), else 0. */
@@ -97,6 +111,11 @@ int64_t hts_twin_capture_take(hts_twin* twin, double* t_s, uint8_t* port, uint8_
  * arithmetic as host/htetro/sim/plant.py _chain_lists() + _constraint_flat(), so the same doubles. */
 void hts_plant_fit_matrix(double block_size_m, double wheel_dist_m, const int32_t* hinge_sides,
                           const double* theta_rad, double* out);
+
+/* Block centres (n x 4 x 2 into centres) of n chain states, block 1 at poses[k] = (x, y, psi) with
+ * hinge angles thetas[k]: plant.py _chain_lists(), the same doubles, for the trace of a whole run. */
+void hts_plant_centres(double block_size_m, const int32_t* hinge_sides, const double* poses,
+                       const double* thetas, size_t n, double* centres);
 
 #ifdef __cplusplus
 }

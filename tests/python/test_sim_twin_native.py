@@ -125,3 +125,15 @@ def test_native_plant_fit_matrix_is_the_reference_to_the_bit():
             out = np.empty((16, 6))
             fit(out, th)
             assert np.array_equal(out, fit_matrix_python(cfg, th))
+
+
+def test_native_trace_centres_are_chain_pose_to_the_bit():
+    from htetro.sim.plant import chain_centres, chain_pose
+
+    rng = np.random.default_rng(1)
+    for sides in ((-1, 1, 1), (1, -1, 1)):
+        cfg = load_plant_config(hinge_sides=list(sides))
+        poses = rng.uniform(-3, 3, (50, 3))
+        thetas = rng.uniform(0, 3.1, (50, 3))
+        want = np.array([chain_pose(cfg, p, t).centres for p, t in zip(poses, thetas, strict=True)])
+        assert np.array_equal(chain_centres(cfg, poses, thetas), want)

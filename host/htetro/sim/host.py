@@ -48,6 +48,7 @@ class SimHost:
         self.last_faults = 0
         self._param_index: dict[str, int] | None = None
         world.on_host_bytes = self._on_bytes
+        world.host_whole_frames = True  # _on_bytes changes nothing until a frame's delimiter comes
 
     # ---- receiving ----
     def _on_bytes(self, data: bytes, times: list[float]) -> None:

@@ -23,6 +23,16 @@ _CAPTURE_CHUNK = 4096
 _CONFIG_COUNT = 24
 
 
+class TwinIo(ctypes.Structure):
+    """hts_twin_io: one hts_twin_run call's inputs and outputs."""
+
+    _fields_ = [("until_s", ctypes.c_double), ("next_plant_s", ctypes.c_double),
+                ("theta_rad", ctypes.c_double * 3), ("host_data", ctypes.POINTER(ctypes.c_uint8)),
+                ("host_times_s", ctypes.POINTER(ctypes.c_double)), ("host_max", ctypes.c_int64),
+                ("whole_frames", ctypes.c_int64),
+                ("host_count", ctypes.c_int64), ("now_s", ctypes.c_double)]
+
+
 class NativeTwinUnavailable(RuntimeError):
     """The shared library has no hts_twin_* API (an older build), or the back end is not native."""
 
@@ -38,7 +48,7 @@ def _lib() -> ctypes.CDLL:
     sigs: dict[str, tuple[Any, list[Any]]] = {
         "hts_twin_create": (p, [p, pd, ctypes.c_size_t, ctypes.c_char_p, ctypes.c_int]),
         "hts_twin_destroy": (None, [p]),
-        "hts_twin_run": (ctypes.c_int, [p, dbl, dbl, pd, pu8, pd, ctypes.c_size_t, ctypes.POINTER(i64), pd]),
+        "hts_twin_run": (ctypes.c_int, [p, ctypes.POINTER(TwinIo)]),
         "hts_twin_motor_prepare": (ctypes.c_int, [p, dbl]),
         "hts_twin_motor_step": (None, [p, dbl, pd]),
         "hts_twin_speeds": (pd, [p]),
@@ -123,6 +133,7 @@ class NativeTwin:
                                            cfg.roboclaw_version.encode("ascii", "replace"), int(capture))
         if not self._h:
             raise NativeTwinUnavailable("hts_twin_create refused the plant configuration")
+        self.h = self._h  # for the hot path (handle() checks it is still open)
         self.roboclaws = NativeRoboclaws(self, cfg.roboclaw_count)
         self.encoders = NativeEncoders(self)
         self._first = cfg.roboclaw_first_address
@@ -131,9 +142,8 @@ class NativeTwin:
         self.host_data = (ctypes.c_uint8 * HOST_BUFFER_BYTES)()
         self.host_view = memoryview(self.host_data)
         self.host_times = (ctypes.c_double * HOST_BUFFER_BYTES)()
-        self.host_count = ctypes.c_int64(0)
-        self.now = ctypes.c_double(0.0)
-        self.theta = (ctypes.c_double * 3)()
+        self.io = TwinIo(host_data=self.host_data, host_times_s=self.host_times, host_max=HOST_BUFFER_BYTES)
+        self.io_ref = ctypes.byref(self.io)
         self.run = self.lib.hts_twin_run
         self.prepare = self.lib.hts_twin_motor_prepare
         self.step = self.lib.hts_twin_motor_step

@@ -22,6 +22,7 @@ import ctypes
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +30,14 @@ from .config import ConfigError, PlantConfig
 
 WHEEL_POS_UNIT = np.array([[-1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, -1.0]])  # times L
 WHEEL_DIR = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, -1.0], [-1.0, 0.0]])
+try:  # np.linalg.solve's own gufunc, without its argument checks (the same LAPACK call, the same numbers)
+    from numpy.linalg import _umath_linalg
+
+    def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        out: np.ndarray = _umath_linalg.solve(a, b, signature="dd->d")
+        return out
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _solve = np.linalg.solve
 _RESOLVE_RAD = math.radians(0.1)  # hinge motion after which the plant rebuilds its least-squares fit
 _BLOCK_OF_WHEEL = np.repeat(np.arange(4), 4)  # wheel row -> block index (block-major order)
 # _HINGE_MASK[w, j]: hinge j (0..2) turns the block carrying wheel row w (blocks after the hinge).
@@ -147,20 +156,51 @@ def fit_matrix_python(cfg: PlantConfig, th: list[float] | tuple[float, float, fl
     return np.fromiter(_constraint_flat(cfg, *_chain_lists(cfg, 0.0, 0.0, 0.0, th)), float, 96).reshape(16, 6)
 
 
-def _native_fit_matrix(cfg: PlantConfig) -> Callable[[np.ndarray, list[float]], None] | None:
-    """hts_plant_fit_matrix bound to this plant's geometry, or None without the native library."""
+def chain_centres(cfg: PlantConfig, poses: np.ndarray, thetas_rad: np.ndarray) -> np.ndarray:
+    """Block centres (n, 4, 2) of n chain states (poses (n, 3), hinge angles (n, 3)): chain_pose()'s
+    centres, by the native library's hts_plant_centres when it is there (the same doubles)."""
+    poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 3)
+    thetas_rad = np.ascontiguousarray(thetas_rad, dtype=float).reshape(-1, 3)
+    n = len(poses)
+    fn = _native_fn("hts_plant_centres")
+    if fn is None or n == 0:
+        return np.array([chain_pose(cfg, p, t).centres for p, t in zip(poses, thetas_rad, strict=True)]
+                        ).reshape(-1, 4, 2)
+    out = np.empty((n, 4, 2))
+    fn(cfg.block_size_m, (ctypes.c_int32 * 3)(*cfg.hinge_sides), poses.ctypes.data, thetas_rad.ctypes.data, n,
+       out.ctypes.data)
+    return out
+
+
+_NATIVE_SIGS: dict[str, list[Any]] = {
+    "hts_plant_fit_matrix": [ctypes.c_double, ctypes.c_double, ctypes.POINTER(ctypes.c_int32),
+                             ctypes.POINTER(ctypes.c_double), ctypes.c_void_p],
+    "hts_plant_centres": [ctypes.c_double, ctypes.POINTER(ctypes.c_int32), ctypes.c_void_p, ctypes.c_void_p,
+                          ctypes.c_size_t, ctypes.c_void_p],
+}
+
+
+def _native_fn(name: str) -> Any:
+    """A plant helper of the native library, or None without it (the Python code is the reference)."""
     try:
         from .native_fut import NativeLibraryError, load_library
 
         lib = load_library()
     except (ImportError, OSError, NativeLibraryError):
         return None
-    fn = getattr(lib, "hts_plant_fit_matrix", None)
+    fn = getattr(lib, name, None)
+    if fn is not None and fn.argtypes is None:
+        fn.restype = None
+        fn.argtypes = _NATIVE_SIGS[name]
+    return fn
+
+
+def _native_fit_matrix(cfg: PlantConfig) -> Callable[[np.ndarray, list[float]], None] | None:
+    """hts_plant_fit_matrix bound to this plant's geometry, or None without the native library."""
+    fn = _native_fn("hts_plant_fit_matrix")
     if fn is None:
         return None
-    dbl, pd = ctypes.c_double, ctypes.POINTER(ctypes.c_double)
-    fn.restype = None
-    fn.argtypes = [dbl, dbl, ctypes.POINTER(ctypes.c_int32), pd, ctypes.c_void_p]
+    dbl = ctypes.c_double
     block, dist = cfg.block_size_m, cfg.wheel_dist_m
     sides = (ctypes.c_int32 * 3)(*cfg.hinge_sides)
     theta = (dbl * 3)()
@@ -279,7 +319,7 @@ class Plant:
                 return cached
         a = self._fit_matrix(th)
         ata = a.T @ a + self._friction
-        k = np.linalg.solve(ata, a.T)
+        k = _solve(ata, a.T)
         self._solver = (a, ata, k)
         self._solver_theta = (th[0], th[1], th[2])
         return self._solver

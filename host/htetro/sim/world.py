@@ -8,7 +8,6 @@ is a pure function of the plant file, the seed and the host's bytes with their t
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import math
 import os
@@ -22,8 +21,8 @@ from . import native_twin
 from .config import PlantConfig, load_plant_config
 from .encoders import EncoderBusEmulator
 from .fut import ENCODER_PORT, HOST_PORT, PORT_NAMES, ROBOCLAW_PORT, FirmwareUnderTest
-from .native_twin import HOST_BUFFER_BYTES, PLANT, STUCK, NativeTwin
-from .plant import Plant, chain_pose
+from .native_twin import PLANT, STUCK, NativeTwin
+from .plant import Plant, chain_centres
 from .roboclaw import RoboclawBusEmulator, motor_constants
 
 EMULATORS = ("auto", "native", "python")
@@ -54,8 +53,7 @@ class Trace:
 
     def centres(self) -> np.ndarray:
         cfg = self.cfg if self.cfg is not None else load_plant_config()
-        centres = [chain_pose(cfg, s.pose, s.theta_rad).centres for s in self.samples]
-        return np.array(centres).reshape(-1, 4, 2)
+        return chain_centres(cfg, self.poses(), np.array([s.theta_rad for s in self.samples]).reshape(-1, 3))
 
     def poses(self) -> np.ndarray:
         return np.array([s.pose for s in self.samples]).reshape(-1, 3)
@@ -124,6 +122,10 @@ class World:
         self.host_rx = bytearray()              # bytes the firmware sent on its USB port, not yet taken
         # Called with the firmware's USB bytes and the time each finished on the wire.
         self.on_host_bytes: Callable[[bytes, list[float]], None] | None = None
+        # True when nothing looks at the USB bytes but on_host_bytes, and it acts on whole frames only
+        # (SimHost): the C++ loop may then hand over a frame's start with the rest of it, one return
+        # instead of several, and every stop() still sees what it would have seen.
+        self.host_whole_frames = False
         self.trace = Trace(every=max(1, trace_every), cfg=self.cfg)
         self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
         self._dt = self.cfg.plant_step_s
@@ -236,24 +238,25 @@ class World:
         plant step or the firmware's next USB bytes; the plant, the host and stop() stay here."""
         twin = self._twin
         assert twin is not None
-        run, h, theta = twin.run, twin.handle(), twin.theta
-        hdata, htimes, hcount, now_c = twin.host_data, twin.host_times, twin.host_count, twin.now
-        count_ref, now_ref = ctypes.byref(hcount), ctypes.byref(now_c)
+        run, h, io, io_ref = twin.run, twin.handle(), twin.io, twin.io_ref
+        theta, htimes = io.theta_rad, twin.host_times
+        io.until_s = t_s
+        io.whole_frames = 1 if self.host_whole_frames else 0
         capture = self.capture
         dt = self._dt
         now = self.fut.now_s()
         end = t_s - 1e-12
         while now < end:
-            next_plant = (self._step_index + 1) * dt
+            next_plant = io.next_plant_s = (self._step_index + 1) * dt
             twin.sync_silent()
             theta[0], theta[1], theta[2] = self.plant.theta.tolist()
-            status = run(h, t_s, next_plant, theta, hdata, htimes, HOST_BUFFER_BYTES, count_ref, now_ref)
-            now = now_c.value
+            status = run(h, io_ref)
+            now = io.now_s
             if capture:
                 for t, port, direction, byte in twin.capture_take():
                     capture.record(port, ">fw" if direction else "fw>", bytes((byte,)), (t,))
             news = False
-            n = hcount.value
+            n = io.host_count
             if n:
                 host = twin.host_view[:n].tobytes()
                 self.host_rx += host
@@ -334,12 +337,12 @@ class World:
         if twin is None:
             self._check_bauds()  # cheap, and a reset (new begin()) is noticed within one plant step
             self.roboclaws.step(t, self._dt)
-        elif twin.prepare(twin.handle(), t):  # the same checks, failsafe and motor step in C++
+        elif twin.prepare(twin.h, t):  # the same checks, failsafe and motor step in C++
             noise = None
             if self._noise_qpps > 0.0:  # drawn as the reference draws it: same stream, same order
                 noise = twin.noise_buf
                 noise[:twin.noise_count] = self.rng.normal(0.0, self._noise_qpps, twin.noise_count).tolist()
-            twin.step(twin.handle(), self._dt, noise)
+            twin.step(twin.h, self._dt, noise)
         self.plant.step(self.wheel_speeds_rad_s(), self._dt)
         for hook in self.step_hooks:
             hook()
