@@ -627,6 +627,13 @@ def build_parser() -> argparse.ArgumentParser:
                      "[--controller paper|fast|both] [--set NAME=VALUE] [--out DIR] [--jobs N] "
                      "[--cluster ADDR]")
     swp.set_defaults(func=_delegate("htetro.sim.sweep", "sweep"))
+
+    cp = sub.add_parser("cover", help="plan and run an area coverage of a ROS map (twin by default)",
+                        add_help=False)
+    cp.add_argument("rest", nargs="*",
+                    help="--map MAP.yaml --start X,Y,HEADING --out DIR [--shapes any|I|O|tetrominoes] "
+                         "[--seed N] [--plant FILE] [--avr] [--port URL]")
+    cp.set_defaults(func=_delegate("htetro.coverage.cli", "cover"))
     return ap
 
 
@@ -641,7 +648,7 @@ def _port_after_command(sp: argparse.ArgumentParser) -> None:
 
 
 _GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")
-_DELEGATED = {"demo": 1, "sweep": 1, "sim": 2}  # command -> tokens that name it ("sim serve")
+_DELEGATED = {"demo": 1, "sweep": 1, "sim": 2, "cover": 1}  # command -> tokens that name it ("sim serve")
 
 
 def _split_delegated(argv: list[str]) -> tuple[list[str], list[str] | None]:

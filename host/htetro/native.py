@@ -85,12 +85,17 @@ class NativeLibraryError(OSError):
     """The compiled core could not be found or is not the expected library."""
 
 
+_DEFAULT_LIBRARY = Path(__file__).resolve().parent / "_native" / "libhtetro_native.so"
+
+
 def library_path() -> Path:
     """The shared library that :func:`load_library` opens."""
     override = os.environ.get(_ENV_VAR)
     if override:
         return Path(override)
-    return Path(__file__).resolve().parent / "_native" / "libhtetro_native.so"
+    # Resolved once: load_library() runs on every call, and a realpath() each time was most of a
+    # block_poses() call (the coverage planner makes thousands).
+    return _DEFAULT_LIBRARY
 
 
 @lru_cache(maxsize=4)

@@ -9,12 +9,16 @@ Two clocks are possible:
   the lost time is dropped and the pace stays even.
 - ``speed=None``: no thread; the world runs only inside ``read()``, as far as needed to produce the
   bytes asked for or until ``.timeout`` *simulated* seconds have passed. Fully deterministic.
+
+In the paced modes ``with port.hold():`` stops simulated time while the host computes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
+from collections.abc import Iterator
 from typing import IO, Any
 
 from .config import PlantConfig, load_plant_config
@@ -47,6 +51,7 @@ class SimSerialPort:
         self._tx: list[bytes] = []
         self._cond = threading.Condition()
         self._error: BaseException | None = None
+        self._held = False
         self._thread: threading.Thread | None = None
         if speed is not None:
             self._thread = threading.Thread(target=self._run, name="htetro-sim", daemon=True)
@@ -61,6 +66,9 @@ class SimSerialPort:
         try:
             while True:
                 with self._cond:
+                    if self._held:
+                        self._cond.wait_for(lambda: not self._held or not self.is_open)
+                        wall0, sim0 = time.monotonic(), world.now_s()  # no catching up on the pause
                     if not self.is_open:
                         return
                     pending, self._tx = self._tx, []
@@ -95,6 +103,19 @@ class SimSerialPort:
         except BaseException as exc:  # surfaced to the reader instead of dying silently
             with self._cond:
                 self._error = exc
+                self._cond.notify_all()
+
+    @contextlib.contextmanager
+    def hold(self) -> Iterator[None]:
+        """Simulated time stands still inside this block (paced modes): the host can think for as long as
+        it needs (e.g. re-plan) without the firmware's host timeout running out meanwhile."""
+        with self._cond:
+            self._held = True
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._held = False
                 self._cond.notify_all()
 
     def _check(self) -> None:
