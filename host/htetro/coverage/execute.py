@@ -111,11 +111,14 @@ class FusedPose:
         then = min(self._hist, key=lambda h: abs(h[0] - fix[0]))[1]
         k = 1.0 if not self._have_fix else self.gain
         self._have_fix = True
-        dx, dy, dp = self._corr
-        dp = dp + k * _wrap(fix[1][2] - self._apply(then)[2])
+        before = self._apply(then)
+        # The heading share turns the correction about the robot (not the frame's origin, which would
+        # swing a robot far from it sideways), then the position share moves it.
+        dp = self._corr[2] + k * _wrap(fix[1][2] - before[2])
+        c, s = math.cos(dp), math.sin(dp)
+        dx = before[0] - (c * then[0] - s * then[1]) + k * (fix[1][0] - before[0])
+        dy = before[1] - (s * then[0] + c * then[1]) + k * (fix[1][1] - before[1])
         self._corr = (dx, dy, dp)
-        pred = self._apply(then)
-        self._corr = (dx + k * (fix[1][0] - pred[0]), dy + k * (fix[1][1] - pred[1]), dp)
 
     def pose(self) -> Pose | None:
         return None if self._now is None else self._apply(self._now)
