@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from .footprint import RobotGeometry
 from .mapfile import MapError, OccupancyMap, load_map, save_map
-from .planner import MODES, Plan, Planner, PlanError, PlannerOptions, Start, Step, shape_library
+from .planner import MODES, Plan, PlanError, Planner, PlannerOptions, Start, Step, shape_library
 
 __all__ = ["MODES", "MapError", "OccupancyMap", "Plan", "PlanError", "Planner", "PlannerOptions",
            "RobotGeometry", "Start", "Step", "load_map", "save_map", "shape_library"]

@@ -35,7 +35,7 @@ from .execute import (
 )
 from .footprint import RobotGeometry
 from .mapfile import MapError, OccupancyMap, load_map
-from .planner import MODES, Plan, Planner, PlanError, PlannerOptions, Start
+from .planner import MODES, Plan, PlanError, Planner, PlannerOptions, Start
 from .regions import region_figures
 from .report import plot_coverage, write_json, write_trajectory
 
@@ -177,7 +177,10 @@ def _plan_only(ns: argparse.Namespace, occ: OccupancyMap, out: Path, start: Star
     return 0
 
 
-def _outlines(plan: Plan, start: Start, n: int = 8) -> list[tuple[float, float, float, tuple[float, float, float]]]:
+Outline = tuple[float, float, float, tuple[float, float, float]]
+
+
+def _outlines(plan: Plan, start: Start, n: int = 8) -> list[Outline]:
     """A few robot outlines: the start and the places where the shape or heading changes."""
     out = [(start.x_m, start.y_m, start.heading_rad, start.shape_deg)]
     for s in plan.steps:
@@ -247,8 +250,9 @@ def _run_twin(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
         # The host keeps wall time and the twin runs faster: the firmware's host timeout (500 ms of robot
         # time) would be a few wall milliseconds. For the twin run only it is set to its longest.
         robot.params.set("host_timeout_ms", 10000)
-        return _execute(ns, occ, out, robot, geometry, source, recorder, backend="avr" if ns.avr else "native",
-                        plant=cfg, hold=port.hold)
+        backend = "avr" if ns.avr else "native"
+        return _execute(ns, occ, out, robot, geometry, source, recorder, backend=backend, plant=cfg,
+                        hold=port.hold)
     finally:
         robot.close()
 
@@ -309,9 +313,9 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
     except PlanError as exc:
         raise _BadInput(str(exc)) from None
     s = first.summary()
-    print(f"htetro cover: plan {ns.shapes}: {s['predicted_coverage_of_reachable'] * 100:.1f}% of the reachable "
-          f"{s['reachable_area_m2']} m^2 in about {s['predicted_time_s']:.0f} s, {s['steps']} steps "
-          f"(planned in {s['planning_s']} s); running on {backend} with {source.name} pose feedback",
+    print(f"htetro cover: plan {ns.shapes}: {s['predicted_coverage_of_reachable'] * 100:.1f}% of the "
+          f"reachable {s['reachable_area_m2']} m^2 in about {s['predicted_time_s']:.0f} s, {s['steps']} "
+          f"steps (planned in {s['planning_s']} s); running on {backend} with {source.name} pose feedback",
           file=sys.stderr)
     bar = _Bar(sys.stderr.isatty())
     ex = Executor(robot, planner, ns.shapes, source,

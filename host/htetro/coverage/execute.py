@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from ..errors import FaultError, HtetroError, NackError, SettleTimeout
 from .footprint import RobotGeometry
 from .mapfile import FREE, OCCUPIED, OccupancyMap
-from .planner import Plan, Planner, PlanError, Start, Step
+from .planner import Plan, PlanError, Planner, Start, Step
 
 Pose = tuple[float, float, float]
 
@@ -233,7 +233,7 @@ class TruthRecorder:
         hd = np.asarray(headings) - occ.origin[2]
         half = self._half
         reach = half * math.sqrt(2.0)
-        n = int(math.ceil(reach / res)) + 1
+        n = math.ceil(reach / res) + 1
         hit = False
         for (gx, gy), a in zip(g, hd, strict=True):
             ci, cj = int(gx // res), int(gy // res)
@@ -331,7 +331,8 @@ class Executor:
         pose = self.pose_source.pose()
         if pose is not None:
             if self._last_pose is not None:
-                self.result.path_length_m += math.hypot(pose[0] - self._last_pose[0], pose[1] - self._last_pose[1])
+                last = self._last_pose
+                self.result.path_length_m += math.hypot(pose[0] - last[0], pose[1] - last[1])
             self._last_pose = pose
             self.result.believed_rows.append((t.time_s - self._t0, *pose, *self._theta_deg))
             self._believe(pose)
@@ -346,7 +347,7 @@ class Executor:
         res = occ.resolution_m
         g = occ.world_to_grid_many(blocks[:, :2].copy())
         half = self.geometry.block_size_m / 2.0
-        n = int(math.ceil(half * math.sqrt(2.0) / res)) + 1
+        n = math.ceil(half * math.sqrt(2.0) / res) + 1
         for (gx, gy), a in zip(g, blocks[:, 2] - occ.origin[2], strict=True):
             ci, cj = int(gx // res), int(gy // res)
             i0, i1 = max(0, ci - n), min(occ.width, ci + n + 1)

@@ -98,7 +98,7 @@ class KernelMaker:
         self.res = resolution_m
         self.margin = margin_m
         # The body kernel must reach the furthest corner plus the margin plus a cell's half diagonal.
-        self.radius = int(math.ceil((geometry.reach_m() + margin_m + SWEEP_CHORD_M) / resolution_m + 1))
+        self.radius = math.ceil((geometry.reach_m() + margin_m + SWEEP_CHORD_M) / resolution_m + 1)
         r = self.radius
         ax = np.arange(-r, r + 1, dtype=np.float64) * resolution_m
         self._px, self._py = np.meshgrid(ax, ax)
@@ -154,7 +154,7 @@ class KernelMaker:
         limit = self.margin + extra_m + (0.0 if square else self._cell_half_diag)
         r = self.radius
         # Each block only looks at a window of the kernel around it.
-        win = int(math.ceil((half * math.sqrt(2.0) + limit) / self.res)) + 1
+        win = math.ceil((half * math.sqrt(2.0) + limit) / self.res) + 1
         offs = np.arange(-win, win + 1)
         ci = np.rint(blocks[:, 0] / self.res).astype(np.int64)
         cj = np.rint(blocks[:, 1] / self.res).astype(np.int64)
@@ -184,7 +184,7 @@ class KernelMaker:
         self-collides somewhere (the firmware would refuse it)."""
         reach = self.geometry.reach_m()
         span = max(abs(math.radians(x - y)) for x, y in zip(a_deg, b_deg, strict=True))
-        n = max(1, int(math.ceil(span * reach / SWEEP_CHORD_M)))
+        n = max(1, math.ceil(span * reach / SWEEP_CHORD_M))
         heading = quarter * math.pi / 2.0 if heading_rad is None else heading_rad
         blocks = []
         for k in range(n + 1):
@@ -199,6 +199,7 @@ class KernelMaker:
                         to_rad: float) -> BoolGrid:
         """Body kernel swept while the shape turns about block 1 from one heading to another."""
         reach = self.geometry.reach_m()
-        n = max(1, int(math.ceil(abs(to_rad - from_rad) * reach / SWEEP_CHORD_M)))
-        blocks = [self.geometry.blocks(theta_deg, from_rad + (to_rad - from_rad) * k / n) for k in range(n + 1)]
+        n = max(1, math.ceil(abs(to_rad - from_rad) * reach / SWEEP_CHORD_M))
+        step = (to_rad - from_rad) / n
+        blocks = [self.geometry.blocks(theta_deg, from_rad + step * k) for k in range(n + 1)]
         return self._mask(np.concatenate(blocks), SWEEP_CHORD_M / 2.0)

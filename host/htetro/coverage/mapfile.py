@@ -15,7 +15,7 @@ A pixel's value ``v`` is the mean of its channels (in ``trinary`` mode alpha inc
 left out, as map_server does). Occupancy probability ``p = (255 - v) / 255``, or ``v / 255`` with ``negate``.
 ``trinary``: ``p > occupied_thresh`` occupied, ``p < free_thresh`` free, else unknown. ``scale``: the same
 two ends, in between a grey level (``1 + 98 (p - free) / (occ - free)``) that the coverage planner treats as
-unknown, and a pixel that is not fully opaque is unknown. ``raw``: the value (after ``negate``) is the
+unknown, or unknown when the pixel is fully transparent. ``raw``: the value (after ``negate``) is the
 occupancy value itself: 0 free, 1..100 compared with the thresholds as percent, anything else unknown.
 
 The image's top row is the map's highest ``y``: row 0 of :attr:`OccupancyMap.state` is the bottom row
@@ -46,7 +46,8 @@ class MapError(ValueError):
 
 @dataclass(frozen=True)
 class OccupancyMap:
-    """A map in cells. ``state`` is int8 ``FREE``/``OCCUPIED``/``UNKNOWN``, shape (height, width), row 0 at the
+    """A map in cells. ``state`` is int8 ``FREE``/``OCCUPIED``/``UNKNOWN``, shape (height, width), row 0 at
+    the
     bottom; ``value`` is the map_server occupancy value (0..100, -1 unknown) of every cell."""
 
     state: NDArray[np.int8]
@@ -148,7 +149,8 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
     occ_th = _number(meta, "occupied_thresh", path)
     free_th = _number(meta, "free_thresh", path)
     if not (0.0 <= free_th <= occ_th <= 1.0):
-        raise MapError(f"{path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_th:g} and {occ_th:g}")
+        raise MapError(f"{path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_th:g} and "
+                       f"{occ_th:g}")
     mode = str(meta.get("mode", "trinary")).lower()
     if mode not in MODES:
         raise MapError(f"{path}: mode must be one of {', '.join(MODES)}, got {mode!r}")
@@ -237,8 +239,8 @@ def interpret(pixels: NDArray[np.float64], alpha: NDArray[np.float64] | None, *,
         span = max(occupied_thresh - free_thresh, 1e-12)
         grey = 1 + np.floor(98.0 * (occ - free_thresh) / span)
         out = np.clip(grey, 1, 99).astype(np.int16)
-        if alpha is not None:
-            out[alpha < 1.0] = -1
+        if alpha is not None:  # map_server: a fully transparent pixel between the thresholds is unknown
+            out[alpha * 255.0 < 1.0] = -1
     out[occ > occupied_thresh] = 100
     out[occ < free_thresh] = 0
     return out.astype(np.int8)
@@ -253,7 +255,8 @@ def save_map(yaml_path: str | Path, state: NDArray[np.int8], resolution_m: float
     img[state == FREE] = 254
     img[state == OCCUPIED] = 0
     pgm = path.with_suffix(".pgm")
-    h, w = img.shape
+    h = len(img)
+    w = len(img[0]) if h else 0
     pgm.write_bytes(f"P5\n# htetro coverage map\n{w} {h}\n255\n".encode() + img[::-1].tobytes())
     ox, oy, oyaw = origin
     path.write_text(

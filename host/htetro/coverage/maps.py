@@ -39,13 +39,13 @@ class _Canvas:
 
     def __init__(self, width_m: float, height_m: float, res: float = RES_M) -> None:
         self.res = res
-        self.w = int(round(width_m / res))
-        self.h = int(round(height_m / res))
+        self.w = round(width_m / res)
+        self.h = round(height_m / res)
         self.grid = np.full((self.h, self.w), OCCUPIED, dtype=np.int8)
 
     def _idx(self, x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice]:
         r = self.res
-        return (slice(int(round(y0 / r)), int(round(y1 / r))), slice(int(round(x0 / r)), int(round(x1 / r))))
+        return (slice(round(y0 / r), round(y1 / r)), slice(round(x0 / r), round(x1 / r)))
 
     def free(self, x0: float, y0: float, x1: float, y1: float) -> None:
         self.grid[self._idx(x0, y0, x1, y1)] = FREE
@@ -146,7 +146,8 @@ def random_room(seed: int) -> GeneratedMap:
         c.free(w + x, w + y, w + x + 0.1, w + y + door)
     for _ in range(int(rng.integers(0, 3))):  # tables / chairs: four legs
         dx, dy = float(rng.uniform(0.4, 1.2)), float(rng.uniform(0.4, 0.9))
-        x, y = float(rng.uniform(0.6, max(0.7, W - dx - 0.3))), float(rng.uniform(0.9, max(1.0, H - dy - 0.3)))
+        x = float(rng.uniform(0.6, max(0.7, W - dx - 0.3)))
+        y = float(rng.uniform(0.9, max(1.0, H - dy - 0.3)))
         for lx in (x, x + dx - 0.05):
             for ly in (y, y + dy - 0.05):
                 c.block(w + lx, w + ly, w + lx + 0.05, w + ly + 0.05)

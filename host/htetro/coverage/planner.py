@@ -24,6 +24,7 @@ joins them by shortest lattice paths, smoothed into straight segments.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections import deque
@@ -162,8 +163,8 @@ class Plan:
             "reachable_area_m2": round(ra * self.cell_area_m2, 3),
             "mode_reachable_area_m2": round(float(self.reachable_mode.sum()) * self.cell_area_m2, 3),
             "predicted_coverage_of_reachable": round(cov / ra, 4) if ra else 0.0,
-            "predicted_coverage_of_free": round(float(self.predicted_covered.sum()) / max(1, int(self.free.sum())),
-                                                4),
+            "predicted_coverage_of_free": round(
+                float(self.predicted_covered.sum()) / max(1, int(self.free.sum())), 4),
             "predicted_time_s": round(self.duration_s, 1),
             "path_length_m": round(self.path_length_m(), 2),
             "shape_changes": sum(1 for s in self.steps if s.kind == "reconfigure"),
@@ -295,12 +296,12 @@ def reachable(lat: Lattice, shapes: Sequence[Shape], seeds: dict[Config, BoolGri
     configurations where :meth:`Lattice.transition` allows them."""
     configs = [Config(s, q) for s in shapes for q in range(4)]
     edges: list[tuple[Config, Config]] = []
-    for a, b in transitions_between(list(shapes)):
+    for sa, sb in transitions_between(list(shapes)):
         for q in range(4):
-            edges.append((Config(a, q), Config(b, q)))
-    for s in shapes:
+            edges.append((Config(sa, q), Config(sb, q)))
+    for sh in shapes:
         for q in range(4):
-            edges.append((Config(s, q), Config(s, (q + 1) % 4)))
+            edges.append((Config(sh, q), Config(sh, (q + 1) % 4)))
     labels: dict[Config, tuple[NDArray[np.int32], int]] = {}
     for c in configs:
         lab, n = ndimage.label(lat.clear(c))
@@ -662,7 +663,7 @@ class _StepWriter:
     def move(self, c: Config, cells: list[tuple[int, int]], purpose: str, mask: BoolGrid) -> None:
         pts = _smooth(cells, mask) if purpose == "travel" else [cells[0], cells[-1]]
         o = self.lat.options
-        for a, b in zip(pts, pts[1:], strict=False):
+        for a, b in itertools.pairwise(pts):
             x, y, hd = self.world(b[0], b[1], c.quarter)
             dist = math.hypot(b[0] - a[0], b[1] - a[1]) * self.lat.res
             self.steps.append(Step("move", x, y, hd, c.shape, purpose, dist / o.speed_m_s))
@@ -812,7 +813,7 @@ class Planner:
         lat = self.lattice
         occ = self.map
         gx, gy, gh = occ.world_to_grid(start.x_m, start.y_m, start.heading_rad)
-        i0, j0 = int(math.floor(gx / lat.res)), int(math.floor(gy / lat.res))
+        i0, j0 = math.floor(gx / lat.res), math.floor(gy / lat.res)
         if not (0 <= i0 < lat.w and 0 <= j0 < lat.h):
             raise PlanError(f"the start ({start.x_m:g}, {start.y_m:g}) is outside the map")
         shape = self.snap(start.shape_deg)
@@ -823,7 +824,7 @@ class Planner:
             raise PlanError(
                 f"the start pose ({start.x_m:g}, {start.y_m:g}, {start.heading_rad:g} rad) in shape "
                 f"{list(shape)} deg overlaps an obstacle of the map")
-        q0 = int(round(gh / (math.pi / 2.0))) % 4
+        q0 = round(gh / (math.pi / 2.0)) % 4
         target_h = q0 * math.pi / 2.0
         dh = math.remainder(target_h - gh, 2 * math.pi)
         o = self.options
@@ -873,11 +874,11 @@ class Planner:
 
     def _move_clear(self, kernel: BoolGrid, gx: float, gy: float, cx: float, cy: float) -> bool:
         lat = self.lattice
-        n = int(math.ceil(math.hypot(cx - gx, cy - gy) / (lat.res / 4))) + 1
+        n = math.ceil(math.hypot(cx - gx, cy - gy) / (lat.res / 4)) + 1
         for k in range(n + 1):
             x = gx + (cx - gx) * k / n
             y = gy + (cy - gy) * k / n
-            if not self._clear_at(kernel, int(math.floor(y / lat.res)), int(math.floor(x / lat.res))):
+            if not self._clear_at(kernel, math.floor(y / lat.res), math.floor(x / lat.res)):
                 return False
         return True
 
