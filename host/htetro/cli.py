@@ -355,9 +355,11 @@ def _viz(module: str) -> Any:
 
 
 def _listen_address(text: str) -> tuple[str, int]:
+    """argparse type of --listen: HOST:PORT, port 0 for any free one."""
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise CliError(f"--listen wants HOST:PORT (e.g. 127.0.0.1:8765; port 0: any free one), got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: want HOST:PORT (e.g. 127.0.0.1:8765; port 0: any free one)")
     return host.strip("[]"), int(port)
 
 
@@ -377,7 +379,7 @@ def _open_recorder(path: str, robot: Any) -> Any:
 
 def cmd_bridge(args: argparse.Namespace) -> int:
     bridge_mod = _viz("bridge")
-    host, port = _listen_address(args.listen)
+    host, port = args.listen
     with _connect(args) as robot:
         bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap)
         try:
@@ -396,7 +398,7 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 
 def cmd_dash(args: argparse.Namespace) -> int:
     dash_mod = _viz("dash")
-    host, port = _listen_address(args.listen)
+    host, port = args.listen
     if args.mcap:
         return _dash_recording(args, dash_mod, host, port)
     with _connect(args) as robot:
@@ -414,8 +416,6 @@ def cmd_dash(args: argparse.Namespace) -> int:
 
 def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: int) -> int:
     """``htetro dash --mcap FILE``: a recording played into the dashboard (no robot)."""
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        raise CliError(f"--speed wants a positive factor, got {args.speed:g}")
     replay = _viz("replay")
     try:
         recording = replay.read(args.mcap)
@@ -576,22 +576,22 @@ def build_parser() -> argparse.ArgumentParser:
     bp = sub.add_parser("bridge", help="live view in Foxglove: a Foxglove WebSocket server (needs [viz])",
                         description="Serve the robot's telemetry, scene and events to Foxglove; take "
                                     "shape/move/stop/e-stop commands from its panels.")
-    bp.add_argument("--listen", default="127.0.0.1:8765", metavar="HOST:PORT",
-                    help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
+    bp.add_argument("--listen", type=_listen_address, default=("127.0.0.1", 8765), metavar="HOST:PORT",
+                    help="address to serve on (default 127.0.0.1:8765; 0.0.0.0 lets others drive the robot)")
     bp.add_argument("--mcap", metavar="FILE", help="also record the topics to an MCAP file")
-    bp.add_argument("--for", dest="duration", type=float, default=None,
+    bp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                     help="seconds (default: until Ctrl-C)")
     _port_after_command(bp)
     bp.set_defaults(func=cmd_bridge)
 
     dsp = sub.add_parser("dash", help="live dashboard in a browser (needs nothing installed)")
-    dsp.add_argument("--listen", default="127.0.0.1:8000", metavar="HOST:PORT",
-                     help="address to serve on (default %(default)s; 0.0.0.0 lets others drive the robot)")
-    dsp.add_argument("--for", dest="duration", type=float, default=None,
+    dsp.add_argument("--listen", type=_listen_address, default=("127.0.0.1", 8000), metavar="HOST:PORT",
+                     help="address to serve on (default 127.0.0.1:8000; 0.0.0.0 lets others drive the robot)")
+    dsp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                      help="seconds (default: until Ctrl-C)")
     dsp.add_argument("--mcap", metavar="FILE",
                      help="play a recording (monitor/bridge/demo --mcap) instead of a live robot")
-    dsp.add_argument("--speed", type=float, default=1.0,
+    dsp.add_argument("--speed", type=ca.sim_speed, default=1.0,
                      help="with --mcap: times the recorded pace (default 1)")
     _port_after_command(dsp)
     dsp.set_defaults(func=cmd_dash)
@@ -642,9 +642,9 @@ def _port_after_command(sp: argparse.ArgumentParser) -> None:
     given after the command, win)."""
     hidden: dict[str, Any] = {"default": argparse.SUPPRESS, "help": argparse.SUPPRESS}
     sp.add_argument("--port", **hidden)
-    sp.add_argument("--baud", type=int, **hidden)
-    sp.add_argument("--timeout", type=float, **hidden)
-    sp.add_argument("--sim-speed", type=float, **hidden)
+    sp.add_argument("--baud", type=ca.baud, **hidden)
+    sp.add_argument("--timeout", type=ca.seconds, **hidden)
+    sp.add_argument("--sim-speed", type=ca.sim_speed, **hidden)
 
 
 _GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")

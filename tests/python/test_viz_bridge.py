@@ -286,7 +286,9 @@ def test_bridge_command_line_serves_and_records(tmp_path: Path, capsys: pytest.C
 
 @pytest.mark.parametrize("listen", ["8765", "127.0.0.1:", "127.0.0.1:99999", ":80"])
 def test_a_bad_listen_address_is_one_line(listen: str, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--port", "sim", "bridge", "--listen", listen]) == 1
+    with pytest.raises(SystemExit) as exit_:
+        main(["--port", "sim", "bridge", "--listen", listen])
+    assert exit_.value.code == 2  # a usage error, before anything is opened
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert lines == [f"htetro: error: --listen wants HOST:PORT (e.g. 127.0.0.1:8765; port 0: any free one), "
-                     f"got {listen!r}"]
+    assert len(lines) == 1 and lines[0].startswith("htetro bridge: error: argument --listen: ")
+    assert f"{listen!r}: want HOST:PORT" in lines[0]

@@ -257,3 +257,21 @@ def test_the_page_in_a_browser_shows_the_robot_follows_a_shape_and_e_stops_it(
                     shutil.copy(tmp_path / name, Path(shots) / name)
         finally:
             browser.close()
+
+
+@needs_sim
+def test_the_outline_uses_the_robots_own_block_size() -> None:
+    from htetro import Robot
+
+    with Robot.connect("sim", speed=10.0) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        robot.params["block_size_m"] = 0.3
+        geometry = Geometry.from_robot(robot)
+        assert geometry == Geometry(0.3, (-1, 1, 1))
+        with Dashboard(robot, "127.0.0.1", 0, tracker=Tracker(geometry)) as d:
+            d.publish(robot.status())
+            frame = state(d.url)
+    corners = np.array(frame["blocks"][1])
+    assert np.linalg.norm(corners[1] - corners[0]) == pytest.approx(0.3, abs=1e-5)
+    core = native.block_poses(np.radians(frame["theta_deg"]), block_size_m=0.3, hinge_sides=(-1, 1, 1))
+    np.testing.assert_allclose(np.array(frame["blocks"]).mean(axis=1), core[:, :2], atol=1e-4)

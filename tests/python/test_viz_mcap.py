@@ -273,3 +273,38 @@ def test_dash_refuses_a_file_that_is_not_a_recording(tmp_path: Path, content: by
     assert main(["dash", "--mcap", str(path), "--listen", "127.0.0.1:0"]) == 1
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("htetro: error: ") and why in lines[0]
+
+
+def _frame(k: int, x: float) -> Any:
+    from htetro.viz.replay import RecordedFrame
+
+    return RecordedFrame(
+        time_s=k * 0.066, cycle=k, state="LOCOMOTING", faults=[], theta_deg=(10.0, 20.0, 30.0),
+        target_deg=(10.0, 20.0, 30.0), wheel_cmd_qpps=(0,) * 16, wheel_meas_qpps=(0,) * 16,
+        buses={"roboclaw": {"transactions": k, "crc_errors": 0, "timeouts": 0},
+               "encoder": {"transactions": k, "crc_errors": 0, "timeouts": 0}},
+        link={"rx_frames": k}, overruns=0, loop_last_us=0, loop_max_us=0,
+        block1_twist_cmd=(0.05, 0.0, 0.0), pose=(x, 0.0, 0.0), odom_flags=["VALID"])
+
+
+def test_a_long_path_is_published_thinned_with_its_newest_point(tmp_path: Path) -> None:
+    from htetro.viz.scene import Path as Trail
+    from htetro.viz.scene import Tracker
+
+    path = tmp_path / "long.mcap"
+    n = 4000
+    with record.Recorder(path, Tracker(path=Trail(min_step_m=0.001, max_points=10_000))) as rec:
+        for k in range(n):  # 4 m in 1 mm steps: 4000 path points
+            rec.telemetry(_frame(k, 0.001 * k), k * 66_000_000)
+    decoded = Recording(path)
+    ns, newest = decoded.messages[topics.PATH_TOPIC][-1]
+    last = newest.poses
+    assert 500 < len(last) <= topics.PATH_PUBLISH_MAX_POINTS
+    assert ns > (n - 10) * 66_000_000
+    # the newest point is where block 1 was when the path was published
+    assert last[-1].position.x == pytest.approx(decoded.at(topics.POSE_TOPIC)[ns].pose.position.x)
+    assert last[0].position.x == pytest.approx(0.0)
+    xs = [p.position.x for p in last]
+    assert xs == sorted(xs)
+    # about twice a second of the recording's time (the first frame 0.5 s on), not once a frame
+    assert n * 0.066 / 0.6 <= len(decoded.messages[topics.PATH_TOPIC]) <= n * 0.066 / 0.5

@@ -25,7 +25,7 @@ from typing import Any
 
 from .commands import COMMANDS, CommandRefused, Commands
 from .scene import Tracker
-from .topics import ALL_TOPICS, Topics
+from .topics import ALL_TOPICS, PATH_TOPIC, SCENE_TOPIC, Topics
 
 try:
     import foxglove
@@ -64,6 +64,8 @@ class _Listener(ServerListener):
 
     def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         self.subscribed.add(channel.topic)
+        if channel.topic in (PATH_TOPIC, SCENE_TOPIC):
+            self.bridge.topics.resend_path()  # an idle robot's path would not be sent again
 
     def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
         self.subscribed.discard(channel.topic)

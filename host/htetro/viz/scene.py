@@ -77,15 +77,22 @@ def _compose(pose: Sequence[float], rel: np.ndarray) -> np.ndarray:
     return out
 
 
-def place(theta_rad: Sequence[float], pose: Sequence[float] | None, geometry: Geometry,
-          last_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> Placement:
-    """Blocks on the floor for hinge angles ``theta_rad`` with block 1 at ``pose`` (odometry);
-    ``pose=None`` (odometry invalid) keeps ``last_pose``. Angles outside the core's [0, pi] (an
-    encoder reading past an end stop) are drawn at the end stop."""
-    drawn = tuple(min(max(float(a), 0.0), math.pi) if math.isfinite(a) else 0.0 for a in theta_rad)
+def _core_poses(drawn: tuple[float, float, float], geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
     size, sides = geometry.block_size_m, geometry.hinge_sides
     rel = native.block_poses(drawn, block_size_m=size, hinge_sides=sides).astype(np.float64)
     hinges = native.hinge_points(drawn, block_size_m=size, hinge_sides=sides).astype(np.float64)
+    return rel, hinges
+
+
+def place(theta_rad: Sequence[float], pose: Sequence[float] | None, geometry: Geometry,
+          last_pose: Sequence[float] = (0.0, 0.0, 0.0),
+          core: tuple[np.ndarray, np.ndarray] | None = None) -> Placement:
+    """Blocks on the floor for hinge angles ``theta_rad`` with block 1 at ``pose`` (odometry);
+    ``pose=None`` (odometry invalid) keeps ``last_pose``. Angles outside the core's [0, pi] (an
+    encoder reading past an end stop) are drawn at the end stop. ``core``: the core's (block
+    poses, hinge points) for these angles when the caller has them already."""
+    drawn = tuple(min(max(float(a), 0.0), math.pi) if math.isfinite(a) else 0.0 for a in theta_rad)
+    rel, hinges = core if core is not None else _core_poses(drawn, geometry)  # type: ignore[arg-type]
     valid = pose is not None
     p1 = tuple(float(v) for v in (pose if pose is not None else last_pose))
     world = _compose(p1, rel)
@@ -142,10 +149,16 @@ class Tracker:
         self.path = path if path is not None else Path()
         self._last_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.placement: Placement | None = None
+        self._core: tuple[tuple[float, ...], tuple[np.ndarray, np.ndarray]] | None = None
 
     def update(self, theta_deg: Sequence[float], pose: Sequence[float] | None) -> Placement:
         theta = [math.radians(a) for a in theta_deg]
-        placement = place(theta, pose, self.geometry, self._last_pose)
+        # The shape changes only while reconfiguring: the core's poses of an unchanged shape are kept.
+        key = tuple(theta_deg)
+        placement = place(theta, pose, self.geometry, self._last_pose,
+                          core=self._core[1] if self._core is not None and self._core[0] == key else None)
+        if self._core is None or self._core[0] != key:
+            self._core = (key, (placement.relative, placement.hinges))
         if placement.pose_valid:
             self._last_pose = placement.block1_pose
             self.path.add(*placement.block1_pose[:2])

@@ -72,6 +72,7 @@ ALL_TOPICS = (STATE_TOPIC, HINGES_TOPIC, WHEELS_TOPIC, BUSES_TOPIC, TF_TOPIC, SC
               PATH_TOPIC, EVENTS_TOPIC)
 
 PATH_PUBLISH_PERIOD_NS = 500_000_000  # the path changes slowly; twice a second is plenty
+PATH_PUBLISH_MAX_POINTS = 1000        # a longer path is thinned evenly (its last point kept) to publish
 BLOCK_HEIGHT_M = 0.06
 WHEEL_NAMES = [f"b{b}w{w}" for b in range(1, 5) for w in range(1, 5)]
 
@@ -178,36 +179,44 @@ class Topics:
     def _publish_json(self, t: Any, placement: Placement, ns: int) -> None:
         stamp = _stamp(ns)
         vx, vy, omega = t.block1_twist_cmd
-        self._json[STATE_TOPIC].log({
-            "timestamp": stamp, "time_s": t.time_s, "cycle": t.cycle, "state": t.state,
-            "faults": list(t.faults), "odom_flags": list(t.odom_flags), "pose_valid": placement.pose_valid,
-            "pose": None if t.pose is None else dict(zip(("x", "y", "heading"), t.pose, strict=True)),
-            "block1_twist_cmd": {"vx": vx, "vy": vy, "omega": omega},
-            "loop_last_us": t.loop_last_us, "loop_max_us": t.loop_max_us, "overruns": t.overruns,
-        }, log_time=ns)
         theta = [math.radians(a) for a in t.theta_deg]
-        target = [math.radians(a) for a in t.target_deg]
         velocity = [0.0, 0.0, 0.0]
         if self._prev is not None and t.time_s > self._prev[0]:
             dt = t.time_s - self._prev[0]
             velocity = [(a - b) / dt for a, b in zip(theta, self._prev[1], strict=True)]
         self._prev = (t.time_s, tuple(theta))
-        self._json[HINGES_TOPIC].log({
-            "header": {"stamp": stamp, "frame_id": BLOCK_NAMES[0]}, "name": list(HINGE_NAMES),
-            "position": theta, "velocity": velocity, "effort": [], "target": target,
-            "position_deg": list(t.theta_deg), "target_deg": list(t.target_deg),
-            "error_deg": [a - b for a, b in zip(t.theta_deg, t.target_deg, strict=True)],
-        }, log_time=ns)
-        self._json[WHEELS_TOPIC].log({
-            "timestamp": stamp, "name": WHEEL_NAMES, "cmd_qpps": list(t.wheel_cmd_qpps),
-            "meas_qpps": list(t.wheel_meas_qpps),
-        }, log_time=ns)
-        self._json[BUSES_TOPIC].log({
-            "timestamp": stamp, "roboclaw": t.buses["roboclaw"], "encoder": t.buses["encoder"],
-            "link": dict(t.link),
-        }, log_time=ns)
+        listened = {topic for topic, ch in self._json.items() if ch.has_sinks()}
+        if STATE_TOPIC in listened:
+            self._json[STATE_TOPIC].log({
+                "timestamp": stamp, "time_s": t.time_s, "cycle": t.cycle, "state": t.state,
+                "faults": list(t.faults), "odom_flags": list(t.odom_flags),
+                "pose_valid": placement.pose_valid,
+                "pose": None if t.pose is None else dict(zip(("x", "y", "heading"), t.pose, strict=True)),
+                "block1_twist_cmd": {"vx": vx, "vy": vy, "omega": omega},
+                "loop_last_us": t.loop_last_us, "loop_max_us": t.loop_max_us, "overruns": t.overruns,
+            }, log_time=ns)
+        if HINGES_TOPIC in listened:
+            target = [math.radians(a) for a in t.target_deg]
+            self._json[HINGES_TOPIC].log({
+                "header": {"stamp": stamp, "frame_id": BLOCK_NAMES[0]}, "name": list(HINGE_NAMES),
+                "position": theta, "velocity": velocity, "effort": [], "target": target,
+                "position_deg": list(t.theta_deg), "target_deg": list(t.target_deg),
+                "error_deg": [a - b for a, b in zip(t.theta_deg, t.target_deg, strict=True)],
+            }, log_time=ns)
+        if WHEELS_TOPIC in listened:
+            self._json[WHEELS_TOPIC].log({
+                "timestamp": stamp, "name": WHEEL_NAMES, "cmd_qpps": list(t.wheel_cmd_qpps),
+                "meas_qpps": list(t.wheel_meas_qpps),
+            }, log_time=ns)
+        if BUSES_TOPIC in listened:
+            self._json[BUSES_TOPIC].log({
+                "timestamp": stamp, "roboclaw": t.buses["roboclaw"], "encoder": t.buses["encoder"],
+                "link": dict(t.link),
+            }, log_time=ns)
 
     def _publish_frames(self, placement: Placement, ns: int) -> None:
+        if not (self._tf.has_sinks() or self._pose.has_sinks()):
+            return
         ts = _timestamp(ns)
         x, y, heading = placement.block1_pose
         transforms = [FrameTransform(timestamp=ts, parent_frame_id=ODOM_FRAME, child_frame_id=BLOCK_NAMES[0],
@@ -220,6 +229,8 @@ class Topics:
         self._pose.log(PoseInFrame(timestamp=ts, frame_id=ODOM_FRAME, pose=_pose(x, y, heading)), log_time=ns)
 
     def _publish_scene(self, state: str, placement: Placement, ns: int) -> None:
+        if not self._scene.has_sinks():
+            return
         ts = _timestamp(ns)
         r, g, b, a = _STATE_RGBA.get(state, (0.5, 0.5, 0.5, 0.9))
         size = Vector3(x=self.block_size_m, y=self.block_size_m, z=BLOCK_HEIGHT_M)
@@ -246,8 +257,13 @@ class Topics:
         path = self.tracker.path
         if path.count == self._path_sent_count or ns - self._path_sent_ns < PATH_PUBLISH_PERIOD_NS:
             return
+        if not (self._path.has_sinks() or self._scene.has_sinks()):
+            return  # nobody listens: sent as soon as someone does
         self._path_sent_count, self._path_sent_ns = path.count, ns
         points = path.points()
+        if len(points) > PATH_PUBLISH_MAX_POINTS:
+            step = math.ceil(len(points) / PATH_PUBLISH_MAX_POINTS)
+            points = points[::step] if (len(points) - 1) % step == 0 else [*points[::step], points[-1]]
         ts = _timestamp(ns)
         self._path.log(PosesInFrame(timestamp=ts, frame_id=ODOM_FRAME,
                                     poses=[_pose(x, y, 0.0) for x, y in points]), log_time=ns)
@@ -255,6 +271,10 @@ class Topics:
                              color=Color(r=1.0, g=0.55, b=0.0, a=1.0))
         self._scene.log(SceneUpdate(entities=[SceneEntity(timestamp=ts, frame_id=ODOM_FRAME, id="path",
                                                           lines=[line])]), log_time=ns)
+
+    def resend_path(self) -> None:
+        """Publish the path with the next frame even if it has not grown (a new subscriber)."""
+        self._path_sent_count = -1
 
     # ---------------------------------------------------------------------------------- events
 
