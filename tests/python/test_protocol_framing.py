@@ -215,3 +215,23 @@ def test_a_damaged_copy_is_dropped_and_the_retransmission_runs_the_command_once(
         assert port._decoder.errors == 1
     finally:
         link.close()
+
+
+def test_the_native_vector_tests_report_every_assertion_without_hanging() -> None:
+    # Issue 13 item 5: an INFO() whose expression asserted (the old JSON reader's operator[]) re-entered
+    # doctest's reporter under its lock: with --success (or any failure in that loop) the run hung for
+    # good, deaf to SIGTERM. The reader is nlohmann::json now and every INFO names a value made before.
+    import subprocess
+
+    from _support import skip_unless_strict
+
+    binary = ROOT / "build" / "native" / "htetro_tests"
+    if not binary.exists():
+        skip_unless_strict(f"{binary} not built (`make native`)")
+    try:
+        result = subprocess.run([str(binary), "-tc=protocol vectors*", "--success"], capture_output=True,
+                                text=True, timeout=120, check=False)
+    except subprocess.TimeoutExpired:  # subprocess.run has killed it (SIGKILL)
+        pytest.fail("the native protocol vector tests hung with --success")
+    assert result.returncode == 0, result.stdout[-2000:]
+    assert "Status: SUCCESS!" in result.stdout
