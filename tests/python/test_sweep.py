@@ -153,3 +153,31 @@ def test_controller_choice_needs_the_firmware_parameter(tmp_path, inputs, capsys
         rows = json.loads((tmp_path / "c" / "results.json").read_text())
         assert rc == 0 and [r["controller"] for r in rows] == ["paper", "fast"] * 2
         assert rows[0]["settings"] == "controller=0" and rows[1]["settings"] == "controller=1"
+
+
+def test_time_against_the_saturation_bound_comes_from_the_bounds_model(tmp_path, inputs, monkeypatch):
+    import sys
+    import types
+
+    from htetro.sim import sweep
+
+    fake = types.ModuleType("htetro.sim.bounds")
+    calls = []
+
+    def saturation_bound_s(start_deg, target_deg, motor_max_rad_s=5.86):
+        calls.append((start_deg, target_deg))
+        return 0.5 * max(abs(b - a) for a, b in zip(start_deg, target_deg, strict=True))
+
+    fake.saturation_bound_s = saturation_bound_s  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "htetro.sim.bounds", fake)
+    sweep._bound.cache_clear()
+    scen, plants = inputs
+    out = tmp_path / "bound"
+    assert _sweep(out, scen, plants, "--jobs", "1") == 0
+    sweep._bound.cache_clear()
+    rows = json.loads((out / "results.json").read_text())
+    nudge = [r for r in rows if r["scenario"] == "nudge"]
+    assert all(r["bound_s"] == 2.0 for r in nudge)
+    assert all(r["time_vs_bound"] == round(r["reconfig_time_s"] / 2.0, 3) for r in nudge)
+    assert len(calls) == 2  # one per shape change, not one per run
+    assert "The saturation bound needs" not in (out / "summary.md").read_text()

@@ -24,6 +24,7 @@ from .config import PlantConfig
 from .runner import CaseResult, run_scenario
 from .scenarios import Scenario
 
+_DEFAULT_RATE_DEG_S = 5.16  # the firmware's rate_max_rad_s default, 0.09 rad/s
 CONTROLLERS = ("paper", "fast")  # the firmware's `controller` parameter, by value
 # Spread over runs is from the twin alone: one BLAS thread per worker keeps a core per worker.
 _SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -131,13 +132,30 @@ def execute(runs: Sequence[Run], jobs: int = 1, cluster: str | None = None, keep
         yield from _in_pool(runs, fn, jobs)
 
 
+def expected_sim_s(run: Run) -> float:
+    """A rough length of a run in simulated seconds (hinge travel at the firmware's default rate, plus
+    the motion): enough to hand the longest runs out first, so no worker is left with a long tail."""
+    travel_deg = sum(abs(b - a) for a, b in zip(run.scenario.start_deg, run.scenario.shape_deg, strict=True))
+    motion = run.scenario.motion
+    return travel_deg / _DEFAULT_RATE_DEG_S + (motion.duration_s if motion is not None else 0.0)
+
+
+def _pool_context() -> Any:
+    # fork where there is one (Linux, Python's own default there): a worker is ready at once with the
+    # modules this process loaded, where spawn spends a second importing numpy; spawn elsewhere.
+    try:
+        return get_context("fork")
+    except ValueError:  # pragma: no cover - not POSIX
+        return get_context("spawn")
+
+
 def _in_pool(runs: Sequence[Run], fn: Callable[[Run], Outcome], jobs: int) -> Iterator[tuple[int, Outcome]]:
     saved = {k: os.environ.get(k) for k in _SINGLE_THREAD_ENV}
-    os.environ.update(_SINGLE_THREAD_ENV)  # the spawned workers inherit it before numpy loads
+    os.environ.update(_SINGLE_THREAD_ENV)  # for workers that load numpy themselves
+    order = sorted(range(len(runs)), key=lambda i: -expected_sim_s(runs[i]))  # longest first
     try:
-        # spawn: a worker starts clean (no fork of this process's threads or open library state)
-        with ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=get_context("spawn")) as pool:
-            pending: dict[Future[Outcome], int] = {pool.submit(fn, run): i for i, run in enumerate(runs)}
+        with ProcessPoolExecutor(max_workers=min(jobs, len(runs)), mp_context=_pool_context()) as pool:
+            pending: dict[Future[Outcome], int] = {pool.submit(fn, runs[i]): i for i in order}
             try:
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -165,10 +183,12 @@ def _on_cluster(runs: Sequence[Run], fn: Callable[[Run], Outcome], address: str,
     except (OSError, TimeoutError) as exc:
         raise CampaignError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     try:
-        futures = client.map(fn, list(runs), pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
+        order = sorted(range(len(runs)), key=lambda i: -expected_sim_s(runs[i]))  # longest first
+        futures = [client.submit(fn, runs[i], pure=False, priority=len(runs) - rank)
+                   for rank, i in enumerate(order)]
+        futures_index = dict(zip((f.key for f in futures), order, strict=True))
         for fut in as_completed(futures):
-            yield index[fut.key], fut.result()
+            yield futures_index[fut.key], fut.result()
     finally:
         client.close()
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import io
 import json
 import math
@@ -109,6 +110,14 @@ def build_runs(plants: Sequence[tuple[str, PlantConfig]], scenarios: Sequence[Sc
 
 def saturation_bound_s(run: Run) -> float | None:
     """The time the shape change takes at the motor limit (htetro.sim.bounds), when that is there."""
+    sc = run.scenario
+    return _bound(tuple(sc.start_deg), tuple(sc.shape_deg), run.plant.motor_top_speed_rad_s)
+
+
+@functools.lru_cache(maxsize=4096)
+def _bound(start_deg: tuple[float, ...], target_deg: tuple[float, ...],
+           motor_max_rad_s: float) -> float | None:
+    """One bound per shape change and motor, however many seeds and controllers ran it."""
     try:
         from . import bounds  # type: ignore[attr-defined,unused-ignore]
     except ImportError:
@@ -116,8 +125,7 @@ def saturation_bound_s(run: Run) -> float | None:
     fn = getattr(bounds, "saturation_bound_s", None)
     if fn is None:
         return None
-    value = fn(run.scenario.start_deg, run.scenario.shape_deg,
-               motor_max_rad_s=run.plant.motor_top_speed_rad_s)
+    value = fn(start_deg, target_deg, motor_max_rad_s=motor_max_rad_s)
     return None if value is None else float(value)
 
 
