@@ -4,9 +4,10 @@
 
 ``x_realtime_cpu`` divides by this process's CPU time (what one core delivers, whatever else the
 machine runs); ``x_realtime_wall`` by the wall clock. ``--quick`` runs one case of each kind.
-``--emulators``: the buses' peers and exchange loop in C++ (``native``, the default of the twin), the
-readable Python reference (``python``, the twin before the C++ port), or ``both`` (the default: each case
-run with one then the other, so both see the same machine load; ``speedup`` is their CPU ratio).
+``--emulators``: the buses' peers, the exchange loop and the plant's geometry in C++ (``native``, the
+default of the twin), the readable Python reference of all three (``python``, the twin before the C++
+port), or ``both`` (the default: each case run with one then the other, so both see the same machine
+load; ``speedup`` is their CPU ratio).
 """
 
 from __future__ import annotations

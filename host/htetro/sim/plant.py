@@ -156,13 +156,14 @@ def fit_matrix_python(cfg: PlantConfig, th: list[float] | tuple[float, float, fl
     return np.fromiter(_constraint_flat(cfg, *_chain_lists(cfg, 0.0, 0.0, 0.0, th)), float, 96).reshape(16, 6)
 
 
-def chain_centres(cfg: PlantConfig, poses: np.ndarray, thetas_rad: np.ndarray) -> np.ndarray:
+def chain_centres(cfg: PlantConfig, poses: np.ndarray, thetas_rad: np.ndarray, native: bool = True,
+                  ) -> np.ndarray:
     """Block centres (n, 4, 2) of n chain states (poses (n, 3), hinge angles (n, 3)): chain_pose()'s
     centres, by the native library's hts_plant_centres when it is there (the same doubles)."""
     poses = np.ascontiguousarray(poses, dtype=float).reshape(-1, 3)
     thetas_rad = np.ascontiguousarray(thetas_rad, dtype=float).reshape(-1, 3)
     n = len(poses)
-    fn = _native_fn("hts_plant_centres")
+    fn = _native_fn("hts_plant_centres") if native else None
     if fn is None or n == 0:
         return np.array([chain_pose(cfg, p, t).centres for p, t in zip(poses, thetas_rad, strict=True)]
                         ).reshape(-1, 4, 2)
@@ -246,7 +247,8 @@ def hinge_wheel_speeds(cfg: PlantConfig, theta_rad: np.ndarray | tuple[float, fl
 class Plant:
     """The floor and the chain; ``step`` moves it for one plant period under given wheel speeds."""
 
-    def __init__(self, cfg: PlantConfig, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: PlantConfig, rng: np.random.Generator, native: bool = True) -> None:
+        """``native``: the fit matrix by the native library when it is there (the same doubles)."""
         self.cfg = cfg
         self.rng = rng
         self.pose = np.array(cfg.start_pose, dtype=float)
@@ -261,7 +263,7 @@ class Plant:
         # Wheels no motor drives (wheel_map code 0) roll freely: their rows leave the fit.
         self._driven = np.array([c != 0 for row in cfg.wheel_map for c in row])
         self._n_driven = int(self._driven.sum())
-        self._native_fit = _native_fit_matrix(cfg)
+        self._native_fit = _native_fit_matrix(cfg) if native else None
         self._check_driven()
         self._gain_of: np.ndarray | None = None
         self._gain_r = self.gain

@@ -44,6 +44,7 @@ class Trace:
     every: int = 1
     samples: list[Sample] = field(default_factory=list)
     cfg: PlantConfig | None = None
+    native: bool = True   # the centres by the native library (the same doubles) when it is there
 
     def times(self) -> np.ndarray:
         return np.array([s.t_s for s in self.samples])
@@ -53,7 +54,8 @@ class Trace:
 
     def centres(self) -> np.ndarray:
         cfg = self.cfg if self.cfg is not None else load_plant_config()
-        return chain_centres(cfg, self.poses(), np.array([s.theta_rad for s in self.samples]).reshape(-1, 3))
+        thetas = np.array([s.theta_rad for s in self.samples]).reshape(-1, 3)
+        return chain_centres(cfg, self.poses(), thetas, native=self.native)
 
     def poses(self) -> np.ndarray:
         return np.array([s.pose for s in self.samples]).reshape(-1, 3)
@@ -104,12 +106,13 @@ class World:
                  emulators: str | None = None) -> None:
         self.cfg = cfg if cfg is not None else load_plant_config()
         self.rng = np.random.default_rng(self.cfg.seed)
-        self.plant = Plant(self.cfg, self.rng)
         self.fut = fut if fut is not None else make_firmware(avr)
         self._write = self.fut.write
         self.capture = Capture(capture) if capture is not None else None
         self._twin: NativeTwin | None = None
         self.emulators = self._choose_emulators(emulators)
+        # "python" is the whole readable reference: the plant's helpers in Python too
+        self.plant = Plant(self.cfg, self.rng, native=self.emulators == "native")
         if self.emulators == "native":
             fut_native: Any = self.fut
             self._twin = NativeTwin(fut_native, self.cfg, capture=self.capture is not None)
@@ -126,7 +129,7 @@ class World:
         # (SimHost): the C++ loop may then hand over a frame's start with the rest of it, one return
         # instead of several, and every stop() still sees what it would have seen.
         self.host_whole_frames = False
-        self.trace = Trace(every=max(1, trace_every), cfg=self.cfg)
+        self.trace = Trace(every=max(1, trace_every), cfg=self.cfg, native=self.emulators == "native")
         self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
         self._dt = self.cfg.plant_step_s
         self._step_index = 0
