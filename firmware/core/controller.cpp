@@ -8,15 +8,41 @@ namespace htetro {
 namespace {
 
 constexpr float kMsPerS = 1000.0f;
+constexpr uint8_t kAuto = 2;  // move_correct / morph_moving: on under fast, off under paper
 
 float absf(float v) { return v < 0.0f ? -v : v; }
-
 
 bool finite3(const float v[kHingeCount]) {
   return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
 }
 
+bool resolve_auto(const Params& p, ParamId id, bool fast) {
+  const int32_t v = p.get_int(id);
+  return v == kAuto ? fast : v != 0;
+}
+
+float max_abs(const float* v, uint8_t n) {
+  float m = 0.0f;
+  for (uint8_t k = 0; k < n; ++k) m = fmaxf(m, absf(v[k]));
+  return m;
+}
+
 }  // namespace
+
+RobotState state_of(Phase phase) {
+  switch (phase) {
+    case Phase::kBoot: return RobotState::kBoot;
+    case Phase::kIdle: return RobotState::kIdle;
+    case Phase::kCheckingPath:
+    case Phase::kReshaping: return RobotState::kReconfiguring;
+    case Phase::kLocomoting:
+    case Phase::kMorphChecking:
+    case Phase::kMorphing: return RobotState::kLocomoting;
+    case Phase::kFault: return RobotState::kFault;
+    case Phase::kEstop: return RobotState::kEstop;
+  }
+  return RobotState::kFault;
+}
 
 // ---------------------------------------------------------------- configuration
 
@@ -27,6 +53,8 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.geom.hinge_side[2] = static_cast<int8_t>(p.get_int(kHinge3Side));
   c.geom.wheel_radius_m = p.get(kWheelRadiusM);
   c.geom.wheel_distance_m = p.get(kWheelDistM);
+  c.kind = p.get_int(kController) == 0 ? ControllerKind::kPaper : ControllerKind::kFast;
+  const bool fast = c.kind == ControllerKind::kFast;
   const ParamId gains[kHingeCount][3] = {
       {kPid1Kp, kPid1Ki, kPid1Kd}, {kPid2Kp, kPid2Ki, kPid2Kd}, {kPid3Kp, kPid3Ki, kPid3Kd}};
   for (uint8_t h = 0; h < kHingeCount; ++h) {
@@ -34,6 +62,9 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
     c.gains[h].ki = p.get(gains[h][1]);
     c.gains[h].kd = p.get(gains[h][2]);
   }
+  c.fast_gains.kp = p.get(kFastKp);
+  c.fast_gains.ki = p.get(kFastKi);
+  c.fast_gains.kd = 0.0f;
   c.rate_max_rad_s = p.get(kRateMaxRadS);
   const float period_ms = p.get(kLoopPeriodMs);
   c.dt_s = period_ms / kMsPerS;
@@ -44,20 +75,26 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   // every cycle (settled, yet past the threshold): it is never below the band.
   c.handback_rad = fmaxf(p.get(kHandbackRad), c.settle_band_rad);
   c.simultaneous = p.get_bool(kSimultaneous);
-  c.move_correct = p.get_bool(kMoveCorrect);
-  c.morph_moving = p.get_bool(kMorphMoving);
-  c.path_step_rad = p.get(kPathStepRad);
+  c.move_correct = resolve_auto(p, kMoveCorrect, fast);
+  c.morph_moving = resolve_auto(p, kMorphMoving, fast);
+  c.wheel_margin = p.get(kWheelMargin);
+  c.motor_max_rad_s = p.get(kMotorMaxRadS);
+  c.accel_per_speed_1_s = p.get(kMotorAccelRadS2) / c.motor_max_rad_s;
+  c.track_lag_cycles = fminf(p.get(kTrackLagS) / c.dt_s, static_cast<float>(Reference::kMaxLag));
+  // The hinge rate one wheel at top speed gives across one block: a scale for
+  // the feedback's own cap (the wheels' scaling limits it further).
+  c.feedback_cap_rad_s = c.motor_max_rad_s * c.geom.wheel_radius_m / c.geom.block_size_m;
   c.theta_min_rad = p.get(kThetaMinRad);
   c.theta_max_rad = p.get(kThetaMaxRad);
   c.v_max_m_s = p.get(kVMaxMS);
   c.w_max_rad_s = p.get(kWMaxRadS);
-  c.motor_max_rad_s = p.get(kMotorMaxRadS);
   c.wheel_cpr = p.get(kWheelCpr);
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
-  // for the reading to arrive (angles come one cycle late).
+  // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
-
-  bool ok = decode_hinge_order(p.get(kHingeOrder), c.order);
+  c.path.geom = c.geom;
+  c.path.step_rad = p.get(kPathStepRad);
+  bool ok = decode_hinge_order(p.get(kHingeOrder), c.path.order);
   uint16_t used = 0;  // bit 2*controller+channel: slot already taken
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     WheelRoute& r = c.route[w];
@@ -75,67 +112,84 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   return c.routes_ok;
 }
 
-// ---------------------------------------------------------------- path check
+// ---------------------------------------------------------------- reference (fast)
 
-void PathCheck::start(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
-                      const ControllerConfig& config, bool straight) {
-  float max_delta = 0.0f;
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    start_[h] = start_rad[h];
-    target_[h] = target_rad[h];
-    sample_[h] = start_rad[h];
-    const float d = absf(target_rad[h] - start_rad[h]);
-    if (d > max_delta) max_delta = d;
-  }
-  count_ = static_cast<uint16_t>(ceilf(max_delta / config.path_step_rad));
-  index_ = 0;
+void Reference::start(const PathCheck& path) {
+  path_ = path;
+  path_.cancel();
+  legs_ = path.plan().legs;
   leg_ = 0;
-  checked_ = 0;
-  straight_ = straight;
-  running_ = true;
+  speed_rad_s_ = 0.0f;
+  for (uint8_t h = 0; h < kHingeCount; ++h) final_[h] = path.target_rad()[h];
+  for (uint8_t k = 0; k <= kMaxLag; ++k) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) hist_[k][h] = path.start_rad()[h];
+  }
+  head_ = 0;
+  begin_leg();
 }
 
-bool PathCheck::next_sample(const ControllerConfig& config) {
-  if (straight_) {
-    if (index_ >= count_) return false;
-    ++index_;
-    const float f = static_cast<float>(index_) / static_cast<float>(count_);
-    for (uint8_t h = 0; h < kHingeCount; ++h) sample_[h] = start_[h] + (target_[h] - start_[h]) * f;
-    return true;
-  }
-  // Paper mode: one hinge at a time, in order, the others where they are.
-  while (leg_ < kHingeCount) {
-    const uint8_t h = config.order[leg_];
-    const float remaining = target_[h] - sample_[h];
-    if (absf(remaining) > 0.0f) {
-      const float step = absf(remaining) < config.path_step_rad
-                             ? remaining
-                             : (remaining > 0.0f ? config.path_step_rad : -config.path_step_rad);
-      sample_[h] += step;
-      if (absf(target_[h] - sample_[h]) < 1.0e-6f) sample_[h] = target_[h];
-      return true;
+void Reference::hold(const float at_rad[kHingeCount]) {
+  legs_ = 0;
+  leg_ = 0;
+  speed_rad_s_ = 0.0f;
+  for (uint8_t h = 0; h < kHingeCount; ++h) final_[h] = at_rad[h];
+  begin_leg();
+  // The history keeps where the reference was: a held shape is approached at
+  // the feedback's pace, not by a jump of the delayed reference.
+}
+
+void Reference::begin_leg() {
+  for (; leg_ < legs_; ++leg_) {
+    path_.leg_start(leg_, from_);
+    path_.leg_end(leg_, to_);
+    leg_len_rad_ = 0.0f;
+    for (uint8_t h = 0; h < kHingeCount; ++h) leg_len_rad_ = fmaxf(leg_len_rad_, absf(to_[h] - from_[h]));
+    if (leg_len_rad_ > 0.0f) {
+      for (uint8_t h = 0; h < kHingeCount; ++h) dir_[h] = (to_[h] - from_[h]) / leg_len_rad_;
+      along_rad_ = 0.0f;
+      return;
     }
+  }
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    from_[h] = to_[h] = final_[h];
+    dir_[h] = 0.0f;
+  }
+  leg_len_rad_ = along_rad_ = 0.0f;
+}
+
+void Reference::advance(float speed_rad_s, float dt_s) {
+  speed_rad_s_ = speed_rad_s;
+  float at[kHingeCount];
+  if (done()) {
+    push(final_);
+    return;
+  }
+  along_rad_ += speed_rad_s * dt_s;
+  if (along_rad_ >= leg_len_rad_) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) at[h] = to_[h];
     ++leg_;
+    begin_leg();
+    speed_rad_s_ = 0.0f;  // a corner is taken at rest
+  } else {
+    for (uint8_t h = 0; h < kHingeCount; ++h) at[h] = from_[h] + dir_[h] * along_rad_;
   }
-  return false;
+  push(at);
 }
 
-Status PathCheck::advance(const ControllerConfig& config, uint16_t max_samples) {
-  for (uint16_t n = 0; running_ && n < max_samples; ++n) {
-    if (!next_sample(config)) {
-      running_ = false;
-      break;
-    }
-    ++checked_;
-    bool hit = false;
-    // Samples stay inside [start, target], both already range-checked.
-    const Status s = collides(config.geom, sample_, &hit);
-    if (s != Status::kOk || hit) {
-      running_ = false;
-      return Status::kCollision;
-    }
+void Reference::push(const float at_rad[kHingeCount]) {
+  head_ = static_cast<uint8_t>((head_ + 1) % (kMaxLag + 1));
+  for (uint8_t h = 0; h < kHingeCount; ++h) hist_[head_][h] = at_rad[h];
+}
+
+void Reference::delayed_rad(float cycles, float out_rad[kHingeCount]) const {
+  const float c = cycles < 0.0f ? 0.0f : (cycles > kMaxLag ? static_cast<float>(kMaxLag) : cycles);
+  const uint8_t whole = static_cast<uint8_t>(c);
+  const float frac = c - static_cast<float>(whole);
+  const float* newer = hist_[(head_ + kMaxLag + 1 - whole) % (kMaxLag + 1)];
+  const float* older = hist_[(head_ + 2 * (kMaxLag + 1) - whole - 1) % (kMaxLag + 1)];
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    out_rad[h] = whole < kMaxLag ? newer[h] + (older[h] - newer[h]) * frac : newer[h];
   }
-  return Status::kOk;
 }
 
 // ---------------------------------------------------------------- controller
@@ -143,7 +197,6 @@ Status PathCheck::advance(const ControllerConfig& config, uint16_t max_samples) 
 Controller::Controller() {
   Params defaults;
   configure(defaults);
-  for (uint8_t i = 0; i < kEventQueue; ++i) events_[i] = EventRecord{ControllerEvent::kNone, 0};
 }
 
 void Controller::configure(const Params& params) {
@@ -152,8 +205,8 @@ void Controller::configure(const Params& params) {
 }
 
 Status Controller::command_allowed() const {
-  if (state_ == RobotState::kFault || state_ == RobotState::kEstop) return Status::kFaulted;
-  if (state_ == RobotState::kBoot || !theta_known_) return Status::kBusy;
+  if (phase_ == Phase::kFault || phase_ == Phase::kEstop) return Status::kFaulted;
+  if (phase_ == Phase::kBoot || !theta_known_) return Status::kBusy;
   return Status::kOk;
 }
 
@@ -171,11 +224,14 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
   if (s != Status::kOk) return s;
   if (hit) return Status::kCollision;
 
-  // Morph on the move: the path is the straight line the morph's rates follow.
-  const bool morph = config_.morph_moving && state_ == RobotState::kLocomoting;
+  // Morph on the move: the path is a straight line (paper) or planned (fast).
+  const bool morph = config_.morph_moving && state() == RobotState::kLocomoting;
+  const PathMode mode = fast() ? PathMode::kPlanned
+                               : (morph || config_.simultaneous ? PathMode::kStraightOnly
+                                                                : PathMode::kHingeByHinge);
   PathCheck check;
-  check.start(theta_rad_, target_rad, config_, morph || config_.simultaneous);
-  if (check.advance(config_, inline_samples) != Status::kOk) return Status::kCollision;
+  check.start(theta_rad_, target_rad, config_.path, mode);
+  if (check.advance(config_.path, inline_samples) != Status::kOk) return Status::kCollision;
   if (morph) {
     stage_morph(check);
     return Status::kOk;
@@ -188,13 +244,17 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
   }
   has_target_ = true;
   reset_pids();
-  if (state_ == RobotState::kReconfiguring) {
+  if (state() == RobotState::kReconfiguring) {
     // A re-target: enter() would return early, but the run to the new target starts now, so
     // Settled reports its own duration and paper mode begins again from the first hinge.
     reconfig_cycles_ = 0;
     active_hinge_ = kHingeCount;
   }
-  enter(RobotState::kReconfiguring);
+  if (path_.running()) {
+    enter(Phase::kCheckingPath);
+  } else {
+    begin_reshaping();
+  }
   return Status::kOk;
 }
 
@@ -208,9 +268,9 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
   if (v_m_s == 0.0f && omega_rad_s == 0.0f) {
     // Stopped half-way through a morph, the target is dropped: reaching it later
     // from where the hinges stopped would take a path nobody checked.
-    const bool mid_morph = morphing_;
+    const bool mid_morph = phase_ == Phase::kMorphing;
     motion_active_ = false;
-    if (state_ == RobotState::kLocomoting) enter(RobotState::kIdle);
+    if (state() == RobotState::kLocomoting) enter(Phase::kIdle);
     if (mid_morph) drop_targets();
     return Status::kOk;
   }
@@ -228,21 +288,20 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
     }
     has_target_ = true;
   }
-  // The selector decides between the handlers at the next cycle.
-  if (state_ == RobotState::kIdle) enter(RobotState::kReconfiguring);
+  // The selector decides between the handlers at the next cycle; the way from
+  // an IDLE robot's shape to its settled target is short and not checked again.
+  if (phase_ == Phase::kIdle) reshape_from_here();
   return Status::kOk;
 }
 
 Status Controller::stop() {
-  if (state_ == RobotState::kReconfiguring || state_ == RobotState::kLocomoting) {
-    enter(RobotState::kIdle);
-  }
+  if (state() == RobotState::kReconfiguring || state() == RobotState::kLocomoting) enter(Phase::kIdle);
   drop_targets();
   return Status::kOk;
 }
 
 Status Controller::estop() {
-  enter(RobotState::kEstop);
+  enter(Phase::kEstop);
   drop_targets();
   return Status::kOk;
 }
@@ -252,26 +311,24 @@ Status Controller::clear() {
   if (persisting != 0) {
     // The cause is still there: stay (an e-stop with a live fault becomes FAULT).
     faults_ |= persisting;
-    if (state_ == RobotState::kEstop) enter(RobotState::kFault);
+    if (phase_ == Phase::kEstop) enter(Phase::kFault);
     return Status::kFaulted;
   }
   // Transient causes (a jump, late cycles, the host timeout) are over once seen.
   faults_ = 0;
   // A fault or e-stop during start-up returns to BOOT, which finishes it.
-  if (state_ == RobotState::kFault || state_ == RobotState::kEstop) {
-    enter(booted_ ? RobotState::kIdle : RobotState::kBoot);
-  }
+  if (phase_ == Phase::kFault || phase_ == Phase::kEstop) enter(booted_ ? Phase::kIdle : Phase::kBoot);
   return Status::kOk;
 }
 
 bool Controller::background(uint16_t max_samples) {
   if (!path_.running()) return false;
-  const bool refused = path_.advance(config_, max_samples) != Status::kOk;
+  const bool refused = path_.advance(config_.path, max_samples) != Status::kOk;
   if (refused) push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kCollision));
-  if (morph_pending_) {
+  if (phase_ == Phase::kMorphChecking) {
     // A refused morph changes nothing: the robot keeps moving in its shape.
     if (refused) {
-      morph_pending_ = false;
+      phase_ = Phase::kLocomoting;
     } else if (!path_.running()) {
       begin_morph();
     }
@@ -279,105 +336,40 @@ bool Controller::background(uint16_t max_samples) {
   }
   if (refused) {
     drop_targets();
-    if (state_ == RobotState::kReconfiguring) enter(RobotState::kIdle);
+    if (phase_ == Phase::kCheckingPath) enter(Phase::kIdle);
+  } else if (!path_.running() && phase_ == Phase::kCheckingPath) {
+    begin_reshaping();
   }
   return path_.running();
 }
 
-// ---------------------------------------------------------------- morph while moving
+// ---------------------------------------------------------------- transitions
 
-void Controller::stage_morph(const PathCheck& check) {
-  path_ = check;
-  morph_pending_ = true;
-  if (!path_.running()) begin_morph();  // checked whole inside the command
-}
-
-void Controller::begin_morph() {
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    target_rad_[h] = path_.target_rad()[h];
-    morph_start_rad_[h] = path_.start_rad()[h];
-    settle_[h] = 0;
-  }
-  has_target_ = true;
-  morph_pending_ = false;
-  morphing_ = true;
-  reconfig_cycles_ = 0;
-  reset_pids();
-}
-
-void Controller::end_morph() {
-  morph_pending_ = false;
-  morphing_ = false;
-}
-
-// The morph's hand-back measure (in place of the error to the target, which is
-// large by intent): how far each hinge is from the nearest point of the checked
-// straight line start..target. Leaving that line by more than handback_rad
-// means the hinges are where no collision check looked. Returns the first such
-// hinge, kHingeCount when none.
-uint8_t Controller::off_path_hinge() const {
-  float delta_rad[kHingeCount];
-  float len2 = 0.0f;
-  float along = 0.0f;
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    delta_rad[h] = target_rad_[h] - morph_start_rad_[h];
-    len2 += delta_rad[h] * delta_rad[h];
-    along += (theta_rad_[h] - morph_start_rad_[h]) * delta_rad[h];
-  }
-  // Fraction of the line covered, clamped to the segment; a zero-length line is
-  // its target (the plain error rule).
-  float f = len2 > 0.0f ? along / len2 : 1.0f;
-  f = f < 0.0f ? 0.0f : (f > 1.0f ? 1.0f : f);
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    const float on_line_rad = morph_start_rad_[h] + f * delta_rad[h];
-    if (absf(theta_rad_[h] - on_line_rad) > config_.handback_rad) return h;
-  }
-  return kHingeCount;
-}
-
-void Controller::morph_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
-  ++reconfig_cycles_;
-  if (all_settled()) {
-    push_event(ControllerEvent::kSettled, reconfig_cycles_);
-    end_morph();
-    reset_pids();
-    locomote(error_rad, out);
-    return;
-  }
-  const uint8_t off = off_path_hinge();
-  if (off < kHingeCount) {
-    hand_back(off, error_rad, out);
-    return;
-  }
-  Twist2 twists[kBlockCount];
-  if (locomotion_twists_now(error_rad, twists, true)) drive(twists, out);
-}
-
-bool Controller::pop_event(EventRecord& out) {
-  if (event_count_ == 0) return false;
-  out = events_[event_head_];
-  event_head_ = static_cast<uint8_t>((event_head_ + 1) % kEventQueue);
-  --event_count_;
-  return true;
-}
-
-void Controller::push_event(ControllerEvent event, uint32_t detail) {
-  if (event_count_ == kEventQueue) {  // keep the newest: drop the oldest
-    event_head_ = static_cast<uint8_t>((event_head_ + 1) % kEventQueue);
-    --event_count_;
-  }
-  events_[(event_head_ + event_count_) % kEventQueue] = EventRecord{event, detail};
-  ++event_count_;
-}
-
-void Controller::enter(RobotState next) {
-  if (next == state_) return;
-  state_ = next;
-  if (next != RobotState::kLocomoting) end_morph();
+void Controller::enter(Phase next) {
+  if (next == phase_) return;
+  phase_ = next;
   reset_pids();
   reconfig_cycles_ = 0;
   active_hinge_ = kHingeCount;
-  if (next != RobotState::kReconfiguring && next != RobotState::kLocomoting) path_.cancel();
+  if (next != Phase::kCheckingPath && next != Phase::kMorphChecking) path_.cancel();
+  // Locomoting in a held shape: the fast reference rests at the target.
+  if (next == Phase::kLocomoting) ref_.hold(target_rad_);
+}
+
+// RECONFIGURING with a clear path: the hinges move. The paper's waiting hinges
+// are held where they were; the fast reference starts along the path.
+void Controller::begin_reshaping() {
+  enter(Phase::kReshaping);
+  for (uint8_t h = 0; h < kHingeCount; ++h) hold_rad_[h] = path_.start_rad()[h];
+  ref_.start(path_);
+}
+
+// Back to the target from the measured shape by the direct line, unchecked: the
+// way is short (a hand-back, or an IDLE robot setting off from its settled shape).
+void Controller::reshape_from_here() {
+  path_.start(theta_rad_, target_rad_, config_.path, PathMode::kStraightOnly);
+  path_.cancel();
+  begin_reshaping();
 }
 
 void Controller::drop_targets() {
@@ -394,9 +386,108 @@ void Controller::reset_pids() {
   }
 }
 
+// ---------------------------------------------------------------- morph while moving
+
+void Controller::stage_morph(const PathCheck& check) {
+  path_ = check;
+  phase_ = Phase::kMorphChecking;
+  if (!path_.running()) begin_morph();  // checked whole inside the command
+}
+
+void Controller::begin_morph() {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    target_rad_[h] = path_.target_rad()[h];
+    morph_start_rad_[h] = path_.start_rad()[h];
+    settle_[h] = 0;
+  }
+  has_target_ = true;
+  phase_ = Phase::kMorphing;
+  reconfig_cycles_ = 0;
+  reset_pids();
+  ref_.start(path_);
+}
+
+// The morph's hand-back measure (in place of the error to the target, which is
+// large by intent): how far each hinge is from the nearest point of the checked
+// leg it is on (paper: the straight line start..target). Leaving it by more
+// than handback_rad means the hinges are where no collision check looked.
+// Returns the first such hinge, kHingeCount when none.
+uint8_t Controller::off_path_hinge() const {
+  const float* from = fast() ? ref_.leg_start_rad() : morph_start_rad_;
+  const float* to = fast() ? ref_.leg_end_rad() : target_rad_;
+  float delta_rad[kHingeCount];
+  float len2 = 0.0f;
+  float along = 0.0f;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    delta_rad[h] = to[h] - from[h];
+    len2 += delta_rad[h] * delta_rad[h];
+    along += (theta_rad_[h] - from[h]) * delta_rad[h];
+  }
+  // Fraction of the line covered, clamped to the segment; a zero-length line is
+  // its end (the plain error rule).
+  float f = len2 > 0.0f ? along / len2 : 1.0f;
+  f = f < 0.0f ? 0.0f : (f > 1.0f ? 1.0f : f);
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    const float on_line_rad = from[h] + f * delta_rad[h];
+    if (absf(theta_rad_[h] - on_line_rad) > config_.handback_rad) return h;
+  }
+  return kHingeCount;
+}
+
+void Controller::morph_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
+  ++reconfig_cycles_;
+  if (all_settled() && (!fast() || ref_.done())) {
+    push_event(ControllerEvent::kSettled, reconfig_cycles_);
+    phase_ = Phase::kLocomoting;
+    reset_pids();
+    ref_.hold(target_rad_);
+    locomote(error_rad, out);
+    return;
+  }
+  const uint8_t off = off_path_hinge();
+  if (off < kHingeCount) {
+    hand_back(off, error_rad, out);
+    return;
+  }
+  if (fast()) {
+    fast_cycle(true, out);
+    return;
+  }
+  Twist2 twists[kBlockCount];
+  Twist2 hinges[kBlockCount];
+  if (locomotion_command_twists(twists) && paper_twists(error_rad, hinges, true) &&
+      add_twists(twists, hinges, twists) == Status::kOk) {
+    drive(twists, out);
+  }
+}
+
+// LOCOMOTING -> RECONFIGURING (the selector's hand-back). A shape whose path is
+// still being checked is dropped (ShapeRefused(Busy)): the robot is no longer
+// where that check started. After a morph the way to the target starts off the
+// checked path, so it is checked again before anything moves.
+void Controller::hand_back(uint8_t hinge, const float error_rad[kHingeCount], ControllerOutput& out) {
+  const bool was_morphing = phase_ == Phase::kMorphing;
+  if (phase_ == Phase::kMorphChecking) {
+    path_.cancel();
+    push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kBusy));
+  }
+  push_event(ControllerEvent::kHandBack, hinge + 1u);
+  if (was_morphing) {
+    const PathMode mode = fast() ? PathMode::kPlanned
+                                 : (config_.simultaneous ? PathMode::kStraightOnly : PathMode::kHingeByHinge);
+    path_.start(theta_rad_, target_rad_, config_.path, mode);
+    enter(Phase::kCheckingPath);
+    return;  // wheels at zero until the path is clear
+  }
+  reshape_from_here();
+  reshape_cycle(error_rad, out);
+}
+
+// ---------------------------------------------------------------- handlers
+
 void Controller::update_faults(const ControllerInput& in) {
   uint32_t live = 0;
-  const bool booting = state_ == RobotState::kBoot;
+  const bool booting = phase_ == Phase::kBoot;
   // While booting the encoders get a grace period for their first readings.
   if (!booting || boot_cycles_ > config_.boot_grace_cycles) {
     live |= static_cast<uint32_t>(in.hinge_invalid_mask & 0x7u)
@@ -410,15 +501,16 @@ void Controller::update_faults(const ControllerInput& in) {
   }
   if (in.overrun_fault) live |= kFaultOverrun;
   // The host link matters only while something moves (the host may be away in IDLE).
-  if (in.host_timeout && (state_ == RobotState::kReconfiguring || state_ == RobotState::kLocomoting)) {
+  const RobotState s = state();
+  if (in.host_timeout && (s == RobotState::kReconfiguring || s == RobotState::kLocomoting)) {
     live |= kFaultHostTimeout;
     push_event(ControllerEvent::kHostTimeout, 0);
   }
   live_faults_ = live;
   if (live == 0) return;
   faults_ |= live;
-  if (state_ != RobotState::kFault && state_ != RobotState::kEstop) {
-    enter(RobotState::kFault);
+  if (phase_ != Phase::kFault && phase_ != Phase::kEstop) {
+    enter(Phase::kFault);
     drop_targets();
   }
 }
@@ -440,17 +532,15 @@ bool Controller::all_settled() const {
   return true;
 }
 
-// PID rates. Paper mode: only the first hinge in the order not yet settled
-// moves. Simultaneous (all_hinges): every hinge moves and each one's cap is its
-// share of the largest error, so a saturated move is a straight line in angle
-// space (the path PathCheck sampled) instead of a staircase.
-void Controller::reconfigure_rates(const float error_rad[kHingeCount],
-                                   float rate_rad_s[kHingeCount], bool all_hinges) {
-  float max_err = 0.0f;
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    rate_rad_s[h] = 0.0f;
-    if (absf(error_rad[h]) > max_err) max_err = absf(error_rad[h]);
-  }
+// Paper PID rates. One hinge at a time: the first in the order not yet settled
+// moves to its target; every other hinge is held by its own PID (the ones
+// before it at the target, the ones after it where they were when the
+// reconfiguration began, the path the check sampled). Simultaneous
+// (all_hinges): every hinge moves and each one's cap is its share of the
+// largest error, so a saturated move is a straight line in angle space.
+void Controller::paper_rates(const float error_rad[kHingeCount], float rate_rad_s[kHingeCount],
+                             bool all_hinges) {
+  const float max_err = max_abs(error_rad, kHingeCount);
   if (all_hinges) {
     active_hinge_ = kHingeCount;
     for (uint8_t h = 0; h < kHingeCount; ++h) {
@@ -461,15 +551,18 @@ void Controller::reconfigure_rates(const float error_rad[kHingeCount],
     }
     return;
   }
-  uint8_t active = kHingeCount;
-  for (uint8_t k = 0; k < kHingeCount && active == kHingeCount; ++k) {
-    if (settle_[config_.order[k]] < config_.settle_cycles) active = config_.order[k];
+  uint8_t active_pos = kHingeCount;
+  for (uint8_t k = 0; k < kHingeCount && active_pos == kHingeCount; ++k) {
+    if (settle_[config_.path.order[k]] < config_.settle_cycles) active_pos = k;
   }
-  if (active != active_hinge_) reset_pids();  // a hinge starts from a clean integrator
+  const uint8_t active = active_pos < kHingeCount ? config_.path.order[active_pos] : kHingeCount;
+  if (active != active_hinge_ && active < kHingeCount) pid_[active].reset();  // a new set-point
   active_hinge_ = active;
-  if (active == kHingeCount) return;
-  rate_rad_s[active] = pid_[active].update(error_rad[active], theta_rad_[active], config_.dt_s,
-                                           config_.gains[active], config_.rate_max_rad_s);
+  for (uint8_t k = 0; k < kHingeCount; ++k) {
+    const uint8_t h = config_.path.order[k];
+    const float e = k <= active_pos ? error_rad[h] : hold_rad_[h] - theta_rad_[h];
+    rate_rad_s[h] = pid_[h].update(e, theta_rad_[h], config_.dt_s, config_.gains[h], config_.rate_max_rad_s);
+  }
 }
 
 bool Controller::walk_chain_now() {
@@ -480,55 +573,139 @@ bool Controller::walk_chain_now() {
   return chain_valid_;
 }
 
-bool Controller::reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all_hinges,
-                                            const float error_rad[kHingeCount]) {
-  float rate[kHingeCount];
-  reconfigure_rates(error_rad, rate, all_hinges);
-  for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = rate[h];
-  return walk_chain_now() && reconfiguration_twists(config_.geom, chain_, rate, twists) == Status::kOk;
+bool Controller::paper_twists(const float error_rad[kHingeCount], Twist2 twists[kBlockCount], bool all_hinges) {
+  paper_rates(error_rad, rate_cmd_rad_s_, all_hinges);
+  return walk_chain_now() && reconfiguration_twists(config_.geom, chain_, rate_cmd_rad_s_, twists) == Status::kOk;
 }
 
-bool Controller::locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount],
-                                       bool with_hinges) {
-  if (!walk_chain_now() ||
-      locomotion_twists(config_.geom, chain_, v1x_m_s_, v1y_m_s_, omega_rad_s_, twists) != Status::kOk) {
-    return false;
+// The one place the locomotion command (V, phi, omega of block 1) becomes the
+// four blocks' twists at the measured shape.
+bool Controller::locomotion_command_twists(Twist2 twists[kBlockCount]) {
+  return walk_chain_now() &&
+         locomotion_twists(config_.geom, chain_, v1x_m_s_, v1y_m_s_, omega_rad_s_, twists) == Status::kOk;
+}
+
+void Controller::reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
+  ++reconfig_cycles_;
+  if (all_settled() && (!fast() || ref_.done())) {
+    push_event(ControllerEvent::kSettled, reconfig_cycles_);
+    if (motion_active_) {
+      enter(Phase::kLocomoting);
+      locomote(error_rad, out);
+    } else {
+      enter(Phase::kIdle);
+    }
+    return;
   }
-  if (!with_hinges) {
-    for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;
-    return true;
+  if (fast()) {
+    fast_cycle(false, out);
+    return;
   }
-  // Past the paper: superpose the hinge rates (all hinges, straight line in
-  // angle space) on the rigid-body motion; drive() then scales all 16 wheels by
-  // one factor, which slows both parts alike and keeps the shape.
-  Twist2 correction[kBlockCount];
-  if (!reconfiguration_twists_now(correction, true, error_rad)) return false;
-  return add_twists(twists, correction, twists) == Status::kOk;
+  Twist2 twists[kBlockCount];
+  if (paper_twists(error_rad, twists, config_.simultaneous)) drive(twists, out);
+}
+
+void Controller::locomotion_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (absf(error_rad[h]) > config_.handback_rad) {
+      hand_back(h, error_rad, out);
+      return;
+    }
+  }
+  locomote(error_rad, out);
 }
 
 void Controller::locomote(const float error_rad[kHingeCount], ControllerOutput& out) {
+  if (config_.move_correct && fast()) {
+    fast_cycle(true, out);
+    return;
+  }
   Twist2 twists[kBlockCount];
-  if (locomotion_twists_now(error_rad, twists, config_.move_correct)) drive(twists, out);
+  if (!locomotion_command_twists(twists)) return;
+  if (config_.move_correct) {
+    // Past the paper: superpose the hinge rates (all hinges, straight line in
+    // angle space) on the rigid-body motion; drive() then scales all 16 wheels
+    // by one factor, which slows both parts alike and keeps the shape.
+    Twist2 hinges[kBlockCount];
+    if (!paper_twists(error_rad, hinges, true) || add_twists(twists, hinges, twists) != Status::kOk) return;
+  } else {
+    for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;
+  }
+  drive(twists, out);
 }
 
-// LOCOMOTING -> RECONFIGURING (the selector's hand-back). A shape whose path is
-// still being checked is dropped (ShapeRefused(Busy)): the robot is no longer
-// where that check started. After a morph the way to the target starts off the
-// checked line, so it is checked again before anything moves.
-void Controller::hand_back(uint8_t hinge, const float error_rad[kHingeCount], ControllerOutput& out) {
-  const bool was_morphing = morphing_;
-  if (morph_pending_) {
-    path_.cancel();
-    push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kBusy));
+// One cycle of the fast controller. Wheel speeds are linear in the hinge rates
+// and the twist, so the cycle's wheels are w = a + s * b: a from the locomotion
+// and the feedback, b from a unit speed along the present leg. s, the path
+// speed, is the largest that keeps every |a_k + s b_k| within the margin of the
+// motor limit, that the motors can reach from last cycle's (motor acceleration
+// / top speed times the unloaded bound), and that still stops at the leg's end.
+void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
+  float ref_fb[kHingeCount];
+  ref_.delayed_rad(config_.track_lag_cycles, ref_fb);
+  float feedback[kHingeCount];
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    feedback[h] = pid_[h].update(ref_fb[h] - theta_rad_[h], theta_rad_[h], config_.dt_s, config_.fast_gains,
+                                 config_.feedback_cap_rad_s);
   }
-  enter(RobotState::kReconfiguring);
-  push_event(ControllerEvent::kHandBack, hinge + 1u);
-  if (was_morphing) {
-    path_.start(theta_rad_, target_rad_, config_, config_.simultaneous);
-    return;  // wheels at zero until the path is clear
-  }
+  if (!walk_chain_now()) return;
   Twist2 twists[kBlockCount];
-  if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
+  Twist2 part[kBlockCount];
+  if (with_locomotion) {
+    if (!locomotion_command_twists(twists)) return;
+  } else {
+    for (uint8_t b = 0; b < kBlockCount; ++b) twists[b] = Twist2{0.0f, 0.0f, 0.0f};
+  }
+  if (reconfiguration_twists(config_.geom, chain_, feedback, part) != Status::kOk ||
+      add_twists(twists, part, twists) != Status::kOk ||
+      all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
+    zero(out);
+    return;
+  }
+  float speed_rad_s = 0.0f;
+  const float* dir = ref_.direction();
+  float rate_rad_s[kHingeCount];
+  for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] = feedback[h];
+  if (!ref_.done()) {
+    float unit_rad_s[kWheelCount];
+    if (reconfiguration_twists(config_.geom, chain_, dir, part) != Status::kOk ||
+        all_wheel_speeds(config_.geom, part, unit_rad_s) != Status::kOk) {
+      zero(out);
+      return;
+    }
+    const float limit_rad_s = config_.motor_max_rad_s * (1.0f - config_.wheel_margin);
+    const float largest = max_abs(unit_rad_s, kWheelCount);
+    const float unloaded = largest > 0.0f ? limit_rad_s / largest : 0.0f;
+    float bound = unloaded;
+    for (uint8_t k = 0; k < kWheelCount; ++k) {
+      const float a = out.wheel_rad_s[k];
+      const float b = unit_rad_s[k];
+      if (b == 0.0f) continue;
+      const float room = b > 0.0f ? (limit_rad_s - a) / b : (-limit_rad_s - a) / b;
+      bound = fminf(bound, room > 0.0f ? room : 0.0f);
+    }
+    const float accel = unloaded * config_.accel_per_speed_1_s;
+    const float remaining = ref_.remaining_rad();
+    // The fastest speed from which, a cycle at a time, the reference still
+    // stops at the leg's end: v dt + v^2 / (2 a) <= remaining, solved for v.
+    const float a_dt = accel * config_.dt_s;
+    const float stop = a_dt > 0.0f ? a_dt * (sqrtf(0.25f + 2.0f * remaining / (a_dt * config_.dt_s)) - 0.5f)
+                                   : remaining / config_.dt_s;
+    speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
+    if (!(speed_rad_s > 0.0f)) speed_rad_s = 0.0f;
+    for (uint8_t k = 0; k < kWheelCount; ++k) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];
+    for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] += speed_rad_s * dir[h];
+  }
+  send(out);
+  for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = rate_rad_s[h] * out.scale;
+  saw_scale(out.scale);
+  ref_.advance(speed_rad_s * out.scale, config_.dt_s);
+}
+
+// Anti-windup against the wheels: the PIDs learn the share of their output the
+// 16 wheels actually got.
+void Controller::saw_scale(float scale) {
+  for (uint8_t h = 0; h < kHingeCount; ++h) pid_[h].achieved(scale);
 }
 
 void Controller::zero(ControllerOutput& out) {
@@ -540,12 +717,25 @@ void Controller::zero(ControllerOutput& out) {
 }
 
 void Controller::drive(const Twist2 twists[kBlockCount], ControllerOutput& out) {
-  zero(out);
-  if (!config_.routes_ok || all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
+  if (all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
+    zero(out);
+    return;
+  }
+  send(out);
+  for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] *= out.scale;
+  saw_scale(out.scale);
+}
+
+// out.wheel_rad_s -> one common scale to the motor limit -> QPPS per motor output.
+void Controller::send(ControllerOutput& out) {
+  if (!config_.routes_ok) {
     zero(out);
     return;
   }
   out.scale = scale_to_limit(out.wheel_rad_s, config_.motor_max_rad_s);
+  for (uint8_t c = 0; c < kRoboclawCount; ++c) {
+    for (uint8_t ch = 0; ch < kRoboclawChannelCount; ++ch) out.speed_qpps[c][ch] = 0;
+  }
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = config_.route[w];
     if (r.sign == 0) continue;  // not driven
@@ -560,7 +750,7 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
     for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad_[h] = in.theta_rad[h];
     theta_known_ = theta_known_ || in.hinge_invalid_mask == 0;
   }
-  if (state_ == RobotState::kBoot) ++boot_cycles_;
+  if (phase_ == Phase::kBoot) ++boot_cycles_;
   update_faults(in);
 
   float error_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};
@@ -569,45 +759,28 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
     update_settle(error_rad);
   }
 
-  Twist2 twists[kBlockCount];
-  switch (state_) {
-    case RobotState::kBoot:
+  switch (phase_) {
+    case Phase::kBoot:
       if (in.roboclaw_ready && in.hinge_invalid_mask == 0 && live_faults_ == 0) {
         booted_ = true;
-        enter(RobotState::kIdle);
+        enter(Phase::kIdle);
       }
       return;
-    case RobotState::kReconfiguring:
-      if (path_.running()) return;  // nothing moves before the path is known clear
-      ++reconfig_cycles_;
-      if (all_settled()) {
-        push_event(ControllerEvent::kSettled, reconfig_cycles_);
-        if (motion_active_) {
-          enter(RobotState::kLocomoting);
-          locomote(error_rad, out);
-        } else {
-          enter(RobotState::kIdle);
-        }
-        return;
-      }
-      if (reconfiguration_twists_now(twists, config_.simultaneous, error_rad)) drive(twists, out);
+    case Phase::kCheckingPath:
+      return;  // nothing moves before the path is known clear
+    case Phase::kReshaping:
+      reshape_cycle(error_rad, out);
       return;
-    case RobotState::kLocomoting:
-      if (morphing_) {
-        morph_cycle(error_rad, out);
-        return;
-      }
-      for (uint8_t h = 0; h < kHingeCount; ++h) {
-        if (absf(error_rad[h]) > config_.handback_rad) {
-          hand_back(h, error_rad, out);
-          return;
-        }
-      }
-      locomote(error_rad, out);
+    case Phase::kLocomoting:
+    case Phase::kMorphChecking:  // moving in the present shape meanwhile
+      locomotion_cycle(error_rad, out);
       return;
-    case RobotState::kIdle:
-    case RobotState::kFault:
-    case RobotState::kEstop:
+    case Phase::kMorphing:
+      morph_cycle(error_rad, out);
+      return;
+    case Phase::kIdle:
+    case Phase::kFault:
+    case Phase::kEstop:
       return;  // every wheel at zero
   }
 }

@@ -1,4 +1,8 @@
-// The controller of section 2.4 of the paper, past it where marked:
+// Two controllers behind one parameter (`controller`): `paper`, the one of
+// section 2.4 of the paper, and `fast` (the default), whose hinge rates are set
+// each cycle by the wheels' limit along a planned joint-space path.
+//
+// paper, past it where marked:
 //   - reconfiguration handler: PID per hinge -> theta_dot* -> RKM -> BKM;
 //   - locomotion handler: block 1 twist -> LKM -> BKM (optionally plus the RKM
 //     hinge correction while moving, "reconfigure-while-moving");
@@ -6,8 +10,24 @@
 //     shape set while LOCOMOTING is reached on the move, LKM at the measured
 //     shape + RKM of every hinge's PID rate (docs/model.md, superposition);
 //   - controller selector and the robot's state machine (docs/state_machine.md);
+//   - every hinge held by its PID while another moves (the settled ones at the
+//     target, the ones still waiting where they were);
 //   - all 16 wheel speeds scaled down together to the motor limit, then mapped to
 //     Roboclaw (controller, channel, sign) and converted to QPPS.
+//
+// fast (docs/state_machine.md "The fast controller"):
+//   - a reference moves along the planned path (path.h; around a self-collision
+//     when the straight line has one) at the largest speed that keeps every one
+//     of the 16 wheels at or under (1 - wheel_margin) of the motor limit, with
+//     the path acceleration the motors allow, slowing to stop at the leg's end:
+//     all hinges arrive together;
+//   - every hinge follows that reference by PI feedback on the reference of
+//     track_lag_s ago (the measurement's age plus the wheels' response), held
+//     all the time;
+//   - the integrators see the rate achieved after the 16 wheels were scaled;
+//   - while moving, the same feedback holds the shape (move_correct) and a new
+//     shape is reached on the move (morph_moving), the locomotion's wheel speeds
+//     taking their share of the limit first.
 //
 // The controller never touches a port: the Firmware feeds it one ControllerInput
 // per control cycle and sends the ControllerOutput. Host commands arrive through
@@ -17,8 +37,10 @@
 
 #include <stdint.h>
 
+#include "event_queue.h"
 #include "kinematics.h"
 #include "params.h"
+#include "path.h"
 #include "protocol_gen.h"
 #include "pid.h"
 #include "status.h"
@@ -73,20 +95,43 @@ struct ControllerOutput {
   float scale;                       // factor scale_to_limit applied (1 = none)
 };
 
+// Which controller runs (parameter `controller`).
+enum class ControllerKind : uint8_t { kPaper = 0, kFast = 1 };
+
+// What the controller is doing: one value per mode and morph phase. The
+// protocol's RobotState is a function of it (state_of()).
+enum class Phase : uint8_t {
+  kBoot = 0,          // BOOT: waiting for the probe and the first hinge readings
+  kIdle = 1,          // IDLE: wheels at zero
+  kCheckingPath = 2,  // RECONFIGURING: the path is being checked, wheels at zero
+  kReshaping = 3,     // RECONFIGURING: hinges on their way to the target
+  kLocomoting = 4,    // LOCOMOTING in the target shape
+  kMorphChecking = 5, // LOCOMOTING: a new shape's path is being checked, shape kept
+  kMorphing = 6,      // LOCOMOTING: reaching the new shape on the move
+  kFault = 7,         // FAULT: wheels at zero
+  kEstop = 8,         // ESTOP: wheels at zero
+};
+RobotState state_of(Phase phase);
+
 // Values derived from the parameter table (refreshed by configure()).
 struct ControllerConfig {
   Geometry geom;
+  ControllerKind kind = ControllerKind::kFast;
   PidGains gains[kHingeCount];
-  float rate_max_rad_s = 0.09f;
+  PidGains fast_gains;             // fast: feedback on the reference (every hinge)
+  float rate_max_rad_s = 0.09f;    // paper: the PIDs' output cap
   float dt_s = 0.066f;
   float settle_band_rad = 0.026f;
   uint16_t settle_cycles = 16;
   float handback_rad = 0.07f;
-  uint8_t order[kHingeCount] = {0, 1, 2};
-  bool simultaneous = false;
-  bool move_correct = false;
-  bool morph_moving = false;
-  float path_step_rad = 0.035f;
+  bool simultaneous = false;       // paper: all hinges at once (fast: always)
+  bool move_correct = true;        // resolved: "auto" is on under fast, off under paper
+  bool morph_moving = true;
+  float wheel_margin = 0.08f;
+  float accel_per_speed_1_s = 5.12f;  // motor accel / motor limit (1/s)
+  float track_lag_cycles = 1.5f;   // the reference's age the measurement is compared with
+  float feedback_cap_rad_s = 0.656f;  // fast: cap of each hinge's feedback
+  PathConfig path;                 // geometry, sample step and the paper's hinge order
   float theta_min_rad = 0.0f;
   float theta_max_rad = kPi;
   float v_max_m_s = 0.2f;
@@ -102,34 +147,46 @@ struct ControllerConfig {
 // checks make that impossible; the controller then commands zero).
 bool make_controller_config(const Params& params, ControllerConfig& out);
 
-// Walks the path the controller will take from `start` to `target`, a few
-// samples at a time, looking for self-collision. `straight`: a straight line in
-// angle space (simultaneous mode, morph while moving); otherwise hinge by hinge
-// in the configured order (paper mode).
-class PathCheck {
+// The fast controller's reference: a point moving along the legs of a checked
+// path, and its last few positions (the feedback compares the measurement with
+// the reference of track_lag_cycles ago, as old as the measurement is).
+class Reference {
  public:
-  void start(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
-             const ControllerConfig& config, bool straight);
-  // Check up to max_samples more samples. Returns kOk while running or when the
-  // path is clear (see done()), kCollision when a sample collides.
-  Status advance(const ControllerConfig& config, uint16_t max_samples);
-  bool running() const { return running_; }
-  void cancel() { running_ = false; }
-  uint16_t samples_checked() const { return checked_; }
-  const float* start_rad() const { return start_; }
-  const float* target_rad() const { return target_; }
+  static constexpr uint8_t kMaxLag = 6;  // cycles of history kept
+  // At the start of `path`'s clear plan, at rest.
+  void start(const PathCheck& path);
+  // At rest at `at_rad`, nothing left to travel (a held shape).
+  void hold(const float at_rad[kHingeCount]);
+  bool done() const { return leg_ >= legs_; }
+  // Unit direction of the present leg (largest component +-1); zero when done.
+  const float* direction() const { return dir_; }
+  float remaining_rad() const { return done() ? 0.0f : leg_len_rad_ - along_rad_; }
+  float speed_rad_s() const { return speed_rad_s_; }
+  // Move on by speed * dt_s along the leg (the speed achieved this cycle). At a
+  // leg's end the next leg begins at rest.
+  void advance(float speed_rad_s, float dt_s);
+  const float* now_rad() const { return hist_[head_]; }
+  // Where the reference was `cycles` ago (fractions interpolate; at most kMaxLag).
+  void delayed_rad(float cycles, float out_rad[kHingeCount]) const;
+  const float* leg_start_rad() const { return from_; }
+  const float* leg_end_rad() const { return to_; }
+  const float* final_rad() const { return final_; }
 
  private:
-  bool next_sample(const ControllerConfig& config);  // false when the path is exhausted
-  float start_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  float target_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  float sample_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  uint16_t index_ = 0;   // simultaneous: sample number; paper: step within the hinge
-  uint16_t count_ = 0;   // simultaneous: samples on the line
-  uint8_t leg_ = 0;      // paper mode: position in the hinge order
-  uint16_t checked_ = 0;
-  bool straight_ = false;
-  bool running_ = false;
+  void begin_leg();
+  void push(const float at_rad[kHingeCount]);
+  PathCheck path_;  // start, target and the plan (corners) of the legs
+  uint8_t legs_ = 0;
+  uint8_t leg_ = 0;
+  float from_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float to_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float dir_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float final_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float leg_len_rad_ = 0.0f;
+  float along_rad_ = 0.0f;
+  float speed_rad_s_ = 0.0f;
+  float hist_[kMaxLag + 1][kHingeCount] = {};
+  uint8_t head_ = 0;
 };
 
 class Controller {
@@ -143,13 +200,13 @@ class Controller {
   // hinge reading, kFaulted in FAULT/ESTOP, kNotFinite / kOutOfRange for bad
   // numbers, kCollision when the target shape itself collides. A clear target
   // starts RECONFIGURING with the path check; inline_samples of it run at once
-  // (a collision found there is returned as kCollision and nothing changes), the
-  // rest runs in background() and a collision found there ends in IDLE with a
-  // kPathRefused event. Wheels stay at zero until the whole path is clear.
-  // With morph_moving, a shape set while LOCOMOTING keeps the robot moving in its
-  // present shape while the straight-line path is checked (same refusals; a
-  // collision found between cycles is a kPathRefused event and nothing changes),
-  // then morphs on the move and stays LOCOMOTING (docs/state_machine.md).
+  // (a collision found there, with no detour left, is returned as kCollision and
+  // nothing changes), the rest runs in background() and a collision found there
+  // ends in IDLE with a kPathRefused event. Wheels stay at zero until a whole
+  // path is clear. With morph_moving, a shape set while LOCOMOTING keeps the
+  // robot moving in its present shape while the path is checked (same refusals;
+  // a collision found between cycles is a kPathRefused event and nothing
+  // changes), then morphs on the move and stays LOCOMOTING.
   Status set_shape(const float target_rad[kHingeCount], uint16_t inline_samples);
   // Block 1 twist. (0, any, 0) ends locomotion. Starts with reconfiguration if the
   // shape is not settled (the selector), holding the present shape when no
@@ -165,12 +222,14 @@ class Controller {
   // One control cycle.
   void cycle(const ControllerInput& in, ControllerOutput& out);
 
-  RobotState state() const { return state_; }
+  Phase phase() const { return phase_; }
+  RobotState state() const { return state_of(phase_); }
   uint32_t faults() const { return faults_; }          // latched
   uint32_t live_faults() const { return live_faults_; } // as of the last cycle
   bool has_target() const { return has_target_; }
   const float* target_rad() const { return target_rad_; }
   const float* theta_rad() const { return theta_rad_; }
+  // Hinge rates commanded last cycle, after the common wheel scaling.
   const float* rate_cmd_rad_s() const { return rate_cmd_rad_s_; }
   float motion_v_m_s() const { return motion_active_ ? v_m_s_ : 0.0f; }
   float motion_phi_rad() const { return motion_active_ ? phi_rad_ : 0.0f; }
@@ -181,49 +240,58 @@ class Controller {
   float motion_vy_m_s() const { return motion_active_ ? v1y_m_s_ : 0.0f; }
   bool motion_pending() const { return motion_active_; }
   bool checking_path() const { return path_.running(); }
-  // Morph while moving: path of a shape set while LOCOMOTING being checked /
-  // hinges on their way to it.
-  bool morph_pending() const { return morph_pending_; }
-  bool morphing() const { return morphing_; }
+  bool morph_pending() const { return phase_ == Phase::kMorphChecking; }
+  bool morphing() const { return phase_ == Phase::kMorphing; }
   uint16_t path_samples_checked() const { return path_.samples_checked(); }
+  // The path being checked or executed (its plan: how many legs, through which corners).
+  const PathCheck& path() const { return path_; }
+  const Reference& reference() const { return ref_; }
   // Hinge being moved in paper mode (0..2), kHingeCount when none / all.
   uint8_t active_hinge() const { return active_hinge_; }
   uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }
   const ControllerConfig& config() const { return config_; }
 
   // Oldest unread event; false when none. Holds the last kEventQueue events.
-  bool pop_event(EventRecord& out);
+  bool pop_event(EventRecord& out) { return events_.pop(out); }
 
  private:
   static constexpr uint8_t kEventQueue = 4;
+  bool fast() const { return config_.kind == ControllerKind::kFast; }
 
   Status command_allowed() const;
-  void enter(RobotState next);
-  void push_event(ControllerEvent event, uint32_t detail);
+  void enter(Phase next);
+  void push_event(ControllerEvent event, uint32_t detail) { events_.push_overwrite(EventRecord{event, detail}); }
   void drop_targets();
   void update_faults(const ControllerInput& in);
   void update_settle(const float error_rad[kHingeCount]);
   bool all_settled() const;
   void reset_pids();
-  void reconfigure_rates(const float error_rad[kHingeCount], float rate_rad_s[kHingeCount],
-                         bool all_hinges);
-  bool reconfiguration_twists_now(Twist2 twists[kBlockCount], bool all_hinges,
-                                  const float error_rad[kHingeCount]);
-  bool locomotion_twists_now(const float error_rad[kHingeCount], Twist2 twists[kBlockCount],
-                             bool with_hinges);
+  void begin_reshaping();
+  void reshape_from_here();
+  // paper
+  void paper_rates(const float error_rad[kHingeCount], float rate_rad_s[kHingeCount], bool all_hinges);
+  bool paper_twists(const float error_rad[kHingeCount], Twist2 twists[kBlockCount], bool all_hinges);
+  // fast
+  void fast_cycle(bool with_locomotion, ControllerOutput& out);
+  // both
+  void reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
+  void locomotion_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
   void locomote(const float error_rad[kHingeCount], ControllerOutput& out);
+  // The one place a locomotion command (V, phi, omega) becomes block twists.
+  bool locomotion_command_twists(Twist2 twists[kBlockCount]);
   void hand_back(uint8_t hinge, const float error_rad[kHingeCount], ControllerOutput& out);
   void stage_morph(const PathCheck& check);
   void begin_morph();
-  void end_morph();
   uint8_t off_path_hinge() const;
   void morph_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
   void drive(const Twist2 twists[kBlockCount], ControllerOutput& out);
+  void send(ControllerOutput& out);
+  void saw_scale(float scale);
   bool walk_chain_now();
   void zero(ControllerOutput& out);
 
   ControllerConfig config_;
-  RobotState state_ = RobotState::kBoot;
+  Phase phase_ = Phase::kBoot;
   uint32_t faults_ = 0;
   uint32_t live_faults_ = 0;
   uint32_t reconfig_cycles_ = 0;  // cycles since the present reconfiguration (or morph) began
@@ -234,17 +302,15 @@ class Controller {
   bool theta_known_ = false;
   float target_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool has_target_ = false;
+  float hold_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};  // paper: where waiting hinges are held
   float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   uint16_t settle_[kHingeCount] = {0, 0, 0};
   uint8_t active_hinge_ = kHingeCount;
   Pid pid_[kHingeCount];
-  PathCheck path_;
-  // Morph while moving: morph_pending_ while path_ checks the path of a shape set
-  // while LOCOMOTING (target_rad_ is still the old shape); morphing_ from a clear
-  // path until the new target settles. morph_start_rad_ is the start of the
-  // checked straight line, the reference of the morph's hand-back rule.
-  bool morph_pending_ = false;
-  bool morphing_ = false;
+  PathCheck path_;   // checked, then (RECONFIGURING, morph) executed
+  Reference ref_;    // fast: where the hinges should be
+  // Paper's morph: the start of the checked straight line, the reference of the
+  // morph's hand-back rule.
   float morph_start_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
 
   bool motion_active_ = false;
@@ -261,9 +327,7 @@ class Controller {
   float chain_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool chain_valid_ = false;
 
-  EventRecord events_[kEventQueue];
-  uint8_t event_head_ = 0;
-  uint8_t event_count_ = 0;
+  EventQueue<EventRecord, kEventQueue> events_;
 };
 
 }  // namespace htetro

@@ -155,17 +155,25 @@ uint8_t Params::wheel_map_clash(uint8_t id, float code) const {
   return kParamCount;
 }
 
+uint8_t Params::conflict(uint8_t id, float value) const {
+  if (id >= kWheelMapB1W1 && id < kWheelMapB1W1 + 16) return wheel_map_clash(id, value);
+  // The hinge window stays a window: move the bound on the side it grows first.
+  if (id == kThetaMinRad && value >= values_[kThetaMaxRad]) return kThetaMaxRad;
+  if (id == kThetaMaxRad && value <= values_[kThetaMinRad]) return kThetaMinRad;
+  if (id != kSettleBandRad && id != kEncCpr) return kParamCount;
+  const float band_rad = id == kSettleBandRad ? value : values_[kSettleBandRad];
+  const float cpr = id == kEncCpr ? value : values_[kEncCpr];
+  // A relative tolerance: a band of exactly one step (2 pi / 360 = 0.01745) passes.
+  if (band_rad * cpr >= 2.0f * kPi * (1.0f - 1.0e-4f)) return kParamCount;
+  return id == kSettleBandRad ? static_cast<uint8_t>(kEncCpr) : static_cast<uint8_t>(kSettleBandRad);
+}
+
 Status Params::set(uint8_t id, float value) {
   const Status s = validate(id, value);
   if (s != Status::kOk) return s;
-  if (id >= kWheelMapB1W1 && id < kWheelMapB1W1 + 16 && wheel_map_clash(id, value) != kParamCount) {
-    return Status::kOutOfRange;  // two wheels on one motor output: unmap one first (code 0)
-  }
-  // The hinge window stays a window: move the bound on the side it grows first.
-  if ((id == kThetaMinRad && value >= values_[kThetaMaxRad]) ||
-      (id == kThetaMaxRad && value <= values_[kThetaMinRad])) {
-    return Status::kOutOfRange;
-  }
+  // Two wheels on one motor output (unmap one first, code 0), a hinge window that
+  // is no window, or a settle band below the encoder step (widen the band first).
+  if (conflict(id, value) != kParamCount) return Status::kOutOfRange;
   if (values_[id] != value) {
     values_[id] = value;
     ++generation_;
@@ -213,9 +221,10 @@ ParamLoad Params::load(const Eeprom& eeprom) {
     if (validate(id, loaded[id]) != Status::kOk) return ParamLoad::kCorrupt;
   }
   memcpy(values_, loaded, sizeof(values_));
-  bool consistent = values_[kThetaMinRad] < values_[kThetaMaxRad];
+  bool consistent = values_[kThetaMinRad] < values_[kThetaMaxRad] &&
+                    conflict(kSettleBandRad, values_[kSettleBandRad]) == kParamCount;
   for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) {
-    if (wheel_map_clash(w, values_[w]) != kParamCount) consistent = false;
+    consistent = consistent && conflict(w, values_[w]) == kParamCount;
   }
   if (!consistent) {
     reset_defaults();

@@ -61,6 +61,8 @@ enum ParamCheck : uint8_t {
   X(kWheelDistM, "wheel_dist_m", kFloat, kCheckNone, kNominalWheelDistanceM, 0.01f, 0.5f, "m") \
   X(kWheelCpr, "wheel_cpr", kU32, kCheckNone, kNominalWheelCpr, 1, 1000000, "count") \
   X(kMotorMaxRadS, "motor_max_rad_s", kFloat, kCheckNone, kNominalMotorMaxRadS, 0.1f, 50.0f, "rad/s") \
+  /* wheel acceleration the motors reach (Roboclaw default ramp: 0.2 s to top speed) */ \
+  X(kMotorAccelRadS2, "motor_acc_rads2", kFloat, kCheckNone, 30.0f, 1.0f, 1000.0f, "rad/s2") \
   /* hinge encoders */                                                               \
   X(kEncCpr, "enc_cpr", kU32, kCheckNone, 360, 2, 1048576, "count")                  \
   X(kEncRegister, "enc_register", kU16, kCheckNone, 0, 0, 65535, "reg")              \
@@ -87,15 +89,24 @@ enum ParamCheck : uint8_t {
   X(kPid3Ki, "pid3_ki", kFloat, kCheckNone, 0.05f, 0, 100, "1/s2")                   \
   X(kPid3Kd, "pid3_kd", kFloat, kCheckNone, 0, 0, 100, "1")                          \
   X(kRateMaxRadS, "rate_max_rad_s", kFloat, kCheckNone, 0.09f, 0.001f, 2.0f, "rad/s") \
+  /* 0 paper: the published controller; 1 fast: hinge rates set by the wheels' limit */ \
+  X(kController, "controller", kU8, kCheckNone, 1, 0, 1, "0p/1f")                    \
+  /* fast: share of the motor limit kept free for the feedback and the disturbances */ \
+  X(kWheelMargin, "wheel_margin", kFloat, kCheckNone, 0.08f, 0, 0.5f, "frac")        \
+  /* fast: feedback from the planned reference, and its age against the measurement */ \
+  X(kFastKp, "fast_kp", kFloat, kCheckNone, 3.0f, 0, 100, "1/s")                     \
+  X(kFastKi, "fast_ki", kFloat, kCheckNone, 1.0f, 0, 100, "1/s2")                    \
+  X(kTrackLagS, "track_lag_s", kFloat, kCheckNone, 0.09f, 0, 0.3f, "s")               \
   /* controller selector */                                                          \
   X(kSettleBandRad, "settle_band_rad", kFloat, kCheckNone, 0.026f, 0.001f, 0.5f, "rad") \
   X(kSettleMs, "settle_ms", kU16, kCheckNone, 1000, 0, 60000, "ms")                  \
   X(kHandbackRad, "handback_rad", kFloat, kCheckNone, 0.07f, 0.002f, 1.0f, "rad")    \
   X(kHingeOrder, "hinge_order", kU16, kCheckOrder, 123, 123, 321, "digits")          \
   X(kSimultaneous, "simultaneous", kBool, kCheckNone, 0, 0, 1, "bool")               \
-  X(kMoveCorrect, "move_correct", kBool, kCheckNone, 0, 0, 1, "bool")                \
+  /* 0 off, 1 on, 2 auto (on under the fast controller, off under paper) */          \
+  X(kMoveCorrect, "move_correct", kU8, kCheckNone, 2, 0, 2, "0/1/2a")                \
   /* 1: a shape set while moving morphs on the move (LKM + RKM); 0: stop, reconfigure */ \
-  X(kMorphMoving, "morph_moving", kBool, kCheckNone, 0, 0, 1, "bool")                \
+  X(kMorphMoving, "morph_moving", kU8, kCheckNone, 2, 0, 2, "0/1/2a")                \
   X(kPathStepRad, "path_step_rad", kFloat, kCheckNone, 0.035f, 0.005f, 0.2f, "rad")  \
   /* path samples checked inside the set-shape command, each ~2 ms of main loop on */ \
   /* the Mega (the rest run between cycles, clear of the tick; the target is always) */ \
@@ -183,6 +194,11 @@ class Params {
   Status set(uint8_t id, float value);
   // Would `value` be accepted for `id` on its own (range and row check)?
   static Status validate(uint8_t id, float value);
+  // A parameter that `value` for `id` would contradict, kParamCount when none:
+  // another wheel on the same motor output, theta_min_rad >= theta_max_rad, or a
+  // settle band narrower than the hinge encoder's step (2 pi / enc_cpr; such a
+  // band may never be entered).
+  uint8_t conflict(uint8_t id, float value) const;
   // Index of another wheel mapped to the same (controller, channel) as `code`
   // would be if given to wheel parameter `id`; kParamCount when none.
   uint8_t wheel_map_clash(uint8_t id, float code) const;

@@ -13,6 +13,7 @@ void Pid::reset() {
   integral_rad_s_ = 0.0f;
   prev_measured_rad_ = 0.0f;
   output_rad_s_ = 0.0f;
+  last_step_rad_s_ = 0.0f;
   has_prev_ = false;
 }
 
@@ -34,11 +35,21 @@ float Pid::update(float error_rad, float measured_rad, float dt_s, const PidGain
   // Integrate only while unsaturated, or when the step pulls the output back in.
   const bool saturated_high = unsat >= out_max_rad_s && step > 0.0f;
   const bool saturated_low = unsat <= -out_max_rad_s && step < 0.0f;
+  last_step_rad_s_ = 0.0f;
   if (!saturated_high && !saturated_low) {
+    const float before = integral_rad_s_;
     integral_rad_s_ = clampf(integral_rad_s_ + step, -out_max_rad_s, out_max_rad_s);
+    last_step_rad_s_ = integral_rad_s_ - before;
   }
   output_rad_s_ = clampf(p + integral_rad_s_ + d, -out_max_rad_s, out_max_rad_s);
   return output_rad_s_;
+}
+
+void Pid::achieved(float scale) {
+  if (!(scale < 1.0f)) return;  // not cut (NaN included: the output was zeroed anyway)
+  if (last_step_rad_s_ * output_rad_s_ > 0.0f) integral_rad_s_ -= last_step_rad_s_;
+  last_step_rad_s_ = 0.0f;
+  output_rad_s_ *= scale > 0.0f ? scale : 0.0f;
 }
 
 }  // namespace htetro

@@ -6,6 +6,10 @@
 // - Conditional integration: while the output is saturated, the integrator only
 //   moves in the direction that takes it out of saturation (no windup).
 // - The output is capped at +-out_max_rad_s (the rate parameter, 0.09 rad/s).
+// - The rate achieved can be lower still: the controller scales all 16 wheels
+//   down together at the motor limit. achieved() tells the loop; a cycle whose
+//   output was cut integrates nothing that pushed further the same way, so the
+//   wheels' saturation never winds the integrator either.
 // - dt comes from the loop period; a non-positive or non-finite dt, or non-finite
 //   inputs, give 0 and reset the loop (the safe command).
 #pragma once
@@ -27,6 +31,11 @@ class Pid {
   float update(float error_rad, float measured_rad, float dt_s, const PidGains& gains,
                float out_max_rad_s);
 
+  // The rate actually commanded was scale * the last output (0 <= scale < 1:
+  // the 16 wheels were scaled to the motor limit): undo the last integration
+  // step when it pushed the same way as the output.
+  void achieved(float scale);
+
   float integral_rad_s() const { return integral_rad_s_; }
   float last_output_rad_s() const { return output_rad_s_; }
 
@@ -34,6 +43,7 @@ class Pid {
   float integral_rad_s_ = 0.0f;
   float prev_measured_rad_ = 0.0f;
   float output_rad_s_ = 0.0f;
+  float last_step_rad_s_ = 0.0f;  // what the last update added to the integrator
   bool has_prev_ = false;
 };
 

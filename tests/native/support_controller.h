@@ -24,10 +24,14 @@ struct ControllerRig {
   ControllerOutput out{};
   std::vector<EventRecord> events;
 
-  explicit ControllerRig(float t1_deg = 0, float t2_deg = 0, float t3_deg = 0) {
+  // The paper's controller unless asked: most of the state machine's rows are
+  // the paper's; the fast controller's own tests pass kFast.
+  explicit ControllerRig(float t1_deg = 0, float t2_deg = 0, float t3_deg = 0,
+                         ControllerKind kind = ControllerKind::kPaper) {
     in.theta_rad[0] = t1_deg * kRigDeg;
     in.theta_rad[1] = t2_deg * kRigDeg;
     in.theta_rad[2] = t3_deg * kRigDeg;
+    REQUIRE(params.set(kController, static_cast<float>(kind)) == Status::kOk);
     ctl.configure(params);
   }
   void set(ParamId id, float v) {

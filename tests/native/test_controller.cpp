@@ -131,14 +131,16 @@ TEST_CASE("controller: paper mode moves the hinges one at a time in the order pa
     while (r.ctl.state() == RobotState::kReconfiguring && cycles < 5000) {
       r.cycle();
       ++cycles;
-      int nonzero = 0;
+      // The others are held by their PIDs: on this ideal plant a held hinge's
+      // rate is its residual error inside the band times kp, far below the cap.
+      int driven = 0;
       for (uint8_t h = 0; h < kHingeCount; ++h) {
-        if (r.ctl.rate_cmd_rad_s()[h] != 0.0f) {
-          ++nonzero;
+        if (fabsf(r.ctl.rate_cmd_rad_s()[h]) > 0.5f * r.ctl.config().rate_max_rad_s) {
+          ++driven;
           if (moved.empty() || moved.back() != h) moved.push_back(h);
         }
       }
-      CHECK(nonzero <= 1);
+      CHECK(driven <= 1);
     }
     CHECK(r.ctl.state() == RobotState::kIdle);
     CHECK(r.saw(ControllerEvent::kSettled));

@@ -53,9 +53,18 @@ bool any_wheel_moving(const ControllerOutput& out) {
 
 }  // namespace
 
-TEST_CASE("morph: off by default, a shape while moving stops and reconfigures (the paper)") {
+TEST_CASE("morph: auto by default, on under fast, off under paper (a shape while moving stops, reconfigures)") {
   Params p;
-  CHECK_FALSE(p.get_bool(kMorphMoving));
+  CHECK(p.get_int(kMorphMoving) == 2);
+  ControllerConfig c;
+  REQUIRE(make_controller_config(p, c));
+  CHECK(c.kind == ControllerKind::kFast);
+  CHECK(c.morph_moving);
+  CHECK(c.move_correct);
+  REQUIRE(p.set(kController, 0.0f) == Status::kOk);
+  REQUIRE(make_controller_config(p, c));
+  CHECK_FALSE(c.morph_moving);
+  CHECK_FALSE(c.move_correct);
   MorphRig r(0, 0, 0);
   REQUIRE(r.params.set(kMorphMoving, 0.0f) == Status::kOk);
   r.ctl.configure(r.params);
@@ -121,8 +130,11 @@ TEST_CASE("morph: a saturated morph scales all 16 wheels by one factor (shape ke
   REQUIRE(r.shape_deg(60, 30, 150) == Status::kOk);
   r.cycle(false);
   REQUIRE(r.ctl.morphing());
+  REQUIRE(r.out.scale < 1.0f);
   float raw[kWheelCount];
-  expected_wheels(r, 0.2f, 0.8f, r.ctl.rate_cmd_rad_s(), raw);
+  float rate_before_scale[kHingeCount];  // rate_cmd_rad_s() is what the scaled wheels give
+  for (uint8_t h = 0; h < kHingeCount; ++h) rate_before_scale[h] = r.ctl.rate_cmd_rad_s()[h] / r.out.scale;
+  expected_wheels(r, 0.2f, 0.8f, rate_before_scale, raw);
   float max_raw = 0.0f;
   for (uint8_t w = 0; w < kWheelCount; ++w) max_raw = fmaxf(max_raw, fabsf(raw[w]));
   REQUIRE(max_raw > r.ctl.config().motor_max_rad_s);
