@@ -94,7 +94,7 @@ class Params(MutableMapping[str, float | int | bool]):
         try:
             m = expect(self._request(p.ParamSet(index=spec.index, value=v)), p.ParamValue)
         except OutOfRangeError as exc:
-            exc.args = (f"{name} = {value} refused: allowed {spec.min:g} .. {spec.max:g} {spec.unit}",)
+            exc.args = (f"{name} = {value} refused: {_why_refused(name, v, spec)}",)
             raise
         in_force = _typed(m.type, m.value)
         with self._lock:
@@ -134,3 +134,16 @@ class Params(MutableMapping[str, float | int | bool]):
             err.args = (f"no parameter named {name!r}{hint}",)
             raise err
         return specs[name]
+
+
+def _why_refused(name: str, value: float, spec: ParamSpec) -> str:
+    """The firmware's reason for an out-of-range refusal, as far as the table tells it."""
+    if not spec.min <= value <= spec.max:
+        return f"allowed {spec.min:g} .. {spec.max:g} {spec.unit}"
+    if name.startswith("wheel_b"):
+        return "another wheel is mapped to that motor output (unmap it first with code 0)"
+    if name in ("settle_band_rad", "enc_cpr"):
+        return "the settle band would be narrower than the hinge encoder step 2*pi/enc_cpr"
+    if name in ("theta_min_rad", "theta_max_rad"):
+        return "theta_min_rad must stay below theta_max_rad"
+    return f"not a valid {spec.unit} value"

@@ -46,11 +46,14 @@ class Record:
 class MovingRobot:
     """A simulated robot moving straight at V in ``start_deg``, with a record of its true state."""
 
-    def __init__(self, start_deg: tuple[float, float, float], *, avr: bool = False) -> None:
+    def __init__(self, start_deg: tuple[float, float, float], *, avr: bool = False,
+                 controller: str | None = None) -> None:
         self.world = World(load_plant_config().replace(start_theta_deg=start_deg), avr=avr)
         self.host = SimHost(self.world)
         self.host.connect(telemetry_every_cycles=3)
         self.host.run(BOOT_WAIT_S)
+        if controller is not None:
+            self.host.set_param("controller", {"paper": 0.0, "fast": 1.0}[controller])
         self._set_param("morph_moving", 1.0)
         # As a scenario runs: the start shape, settled, then the motion.
         settled = self.host.settled_count
@@ -184,10 +187,11 @@ def test_colliding_target_while_moving_is_refused_and_the_robot_keeps_moving() -
         robot.close()
 
 
-def test_colliding_path_while_moving_is_refused_between_cycles_and_the_shape_held() -> None:
-    # From [45,45,180] the target [90,180,90] is clear but the straight line to it is not.
+def test_paper_colliding_path_while_moving_is_refused_between_cycles_and_the_shape_held() -> None:
+    # From [45,45,180] the target [90,180,90] is clear but the straight line to it is not; the paper's
+    # controller has no other path.
     start = (45.0, 45.0, 180.0)
-    robot = MovingRobot(start)
+    robot = MovingRobot(start, controller="paper")
     try:
         robot.host.run(MOVE_BEFORE_S)
         robot.shape((90.0, 180.0, 90.0))   # acked: the path is checked between cycles
@@ -197,6 +201,28 @@ def test_colliding_path_while_moving_is_refused_between_cycles_and_the_shape_hel
         assert rmse_deg(robot.world.plant.theta, start) <= PAPER_RECONFIG_RMSE_DEG
         speeds = robot.speeds_m_s()
         assert np.all(np.abs(speeds - V_M_S) <= SPEED_TOLERANCE * V_M_S)
+        assert robot.states() == {p.RobotState.LOCOMOTING}
+        assert not robot.rec.collided
+    finally:
+        robot.close()
+
+
+def test_fast_plans_around_a_colliding_straight_line_while_moving() -> None:
+    # From [60,165,75] the straight line to [15,165,0] collides; under the fast controller the path
+    # through the corner [60,165,0] (hinge 3 first) is clear by 2.5 cm, and the robot reaches the
+    # target on the move without any two blocks ever overlapping.
+    start = (60.0, 165.0, 75.0)
+    target = (15.0, 165.0, 0.0)
+    robot = MovingRobot(start, controller="fast")
+    try:
+        robot.host.run(MOVE_BEFORE_S)
+        settled = robot.host.settled_count
+        robot.shape(target)
+        robot.host.run(SETTLE_TIMEOUT_S, until=lambda: robot.host.settled_count > settled)
+        assert robot.host.settled_count > settled, "the morph did not settle"
+        assert robot.events(p.EventCode.SHAPE_REFUSED) == []
+        assert robot.events(p.EventCode.LOCOMOTION_ABORTED) == []
+        assert rmse_deg(robot.world.plant.theta, target) <= 1.0
         assert robot.states() == {p.RobotState.LOCOMOTING}
         assert not robot.rec.collided
     finally:

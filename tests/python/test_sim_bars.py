@@ -1,7 +1,10 @@
 """The firmware on the default plant must do at least as well as the paper's hardware (issue bars).
 
-Bars: reconfiguration RMSE <= 2.17 deg, hinge deviation while moving <= 4 deg, block-1 drift while
-reconfiguring <= 3 cm. A subset of the paper's set runs here; `htetro demo` runs all of it.
+Bars for the paper's controller: reconfiguration RMSE <= 2.17 deg, hinge deviation while moving <= 4 deg,
+block-1 drift while reconfiguring <= 3 cm. The fast controller (the default): time to a 1 deg band at most
+1.3x the straight line's saturation bound, final RMSE <= 0.5 deg, hinge deviation while moving <= 1 deg.
+A subset of the paper's set runs here; `htetro demo` runs all of it, `bench/controller_bench.py` the plant
+matrix.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import json
 import pytest
 
 from _support import skip_unless_strict
+from htetro.sim.bounds import saturation_bound_s
 from htetro.sim.native_fut import NativeLibraryError, load_library
 from htetro.sim.runner import run_scenario
 from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, RECONFIG_CASES
@@ -27,7 +31,7 @@ DRIFT_BAR_M = 0.03
 
 @pytest.mark.parametrize("sc", [PAPER_RECONFIG, RECONFIG_CASES[5]], ids=lambda s: s.name)
 def test_reconfiguration_meets_the_paper(sc):
-    r = run_scenario(sc)
+    r = run_scenario(sc, controller="paper")
     assert r.ok, r.error
     assert r.rmse_deg is not None and r.rmse_deg <= RMSE_BAR_DEG
     assert r.block1_drift_m is not None and r.block1_drift_m <= DRIFT_BAR_M
@@ -37,10 +41,11 @@ def test_reconfiguration_meets_the_paper(sc):
 
 
 @pytest.mark.parametrize("sc", [PAPER_TURN, PAPER_STRAIGHT], ids=lambda s: s.name)
-def test_locomotion_keeps_the_shape_and_follows_the_command(sc):
-    r = run_scenario(sc)
+@pytest.mark.parametrize("controller", ["paper", "fast"])
+def test_locomotion_keeps_the_shape_and_follows_the_command(sc, controller):
+    r = run_scenario(sc, controller=controller)
     assert r.ok, r.error
-    assert r.max_dev_deg is not None and r.max_dev_deg <= DEV_BAR_DEG
+    assert r.max_dev_deg is not None and r.max_dev_deg <= (DEV_BAR_DEG if controller == "paper" else 1.0)
     assert r.rmse_deg is not None and r.rmse_deg <= RMSE_BAR_DEG
     assert r.block1_drift_m is not None and r.block1_drift_m <= DRIFT_BAR_M
     assert r.handbacks == 0
@@ -52,6 +57,17 @@ def test_locomotion_keeps_the_shape_and_follows_the_command(sc):
         assert travelled == pytest.approx(0.45, abs=0.03)
     else:
         assert travelled < 0.04  # turning about c1: the paper saw c1 move 4 cm
+
+
+@pytest.mark.parametrize("sc", [PAPER_RECONFIG, RECONFIG_CASES[5]], ids=lambda s: s.name)
+def test_fast_reconfiguration_is_near_the_wheels_limit(sc):
+    r = run_scenario(sc, controller="fast")
+    assert r.ok and r.settled, r.error
+    bound = saturation_bound_s(sc.start_deg, sc.shape_deg)
+    # no controller beats the bound; the fast one is within 1.3x of it
+    assert r.settle_time_s is not None and bound < r.settle_time_s <= 1.3 * bound
+    assert r.rmse_deg is not None and r.rmse_deg <= 0.5
+    assert r.block1_drift_m is not None and r.block1_drift_m <= DRIFT_BAR_M
 
 
 def test_demo_writes_the_report_in_the_issue_schema(tmp_path):
@@ -68,7 +84,7 @@ def test_demo_writes_the_report_in_the_issue_schema(tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert set(report) == {"cases", "summary"}
     keys = {"name", "final_deg", "rmse_deg", "max_dev_deg", "block1_drift_m", "reconfig_time_s",
-            "path_error_m"}
+            "path_error_m", "settled", "settle_time_s", "motion_start_s", "heading_drift_deg", "handbacks"}
     assert [set(c) for c in report["cases"]] == [keys, keys]
     assert set(report["summary"]) == {"reconfig_rmse_deg", "locomotion_max_dev_deg", "block1_drift_max_m",
                                       "sim_speed_x_realtime"}

@@ -6,6 +6,13 @@ Figures (all from the plant's true state, not from what the firmware believes):
 - ``rmse_deg``: root mean square over the three hinges of final minus target;
 - ``block1_drift_m``: how far block 1's centre moved from where it started while reconfiguring;
 - ``reconfig_time_s``: set-shape command to the firmware's "settled" event;
+- ``settled``: that event came (within ``SETTLE_TIMEOUT_S``);
+- ``settle_time_s``: set-shape command to the moment every hinge entered, for good, a
+  ``SETTLE_BAND_DEG`` band around its target (the firmware's own band and hold time come after);
+- ``motion_start_s``: when the motion was commanded, from the set-shape command (null without motion);
+- ``heading_drift_deg``: the largest difference, over the case, between block 1's heading and the
+  heading the commands imply (the start heading while reconfiguring, plus omega * t while moving);
+- ``handbacks``: the firmware's stop-and-fix hand-backs to reconfiguration while moving;
 - ``max_dev_deg``: the largest |hinge - target| while moving (locomotion only);
 - ``path_error_m``: the largest distance, over the motion, between a block centre and where the commanded
   rigid motion from the start of the motion puts it (locomotion only).
@@ -33,6 +40,8 @@ SETTLE_TIMEOUT_S = 150.0      # a 180 deg move at 0.09 rad/s takes 35 s per hing
 AFTER_STOP_S = 0.5
 TRACE_PERIOD_S = 0.05        # plant samples kept for the plots
 TELEMETRY_EVERY_CYCLES = 3   # 5 Hz of the firmware's own view is plenty for the plots
+CONTROLLERS = ("paper", "fast")  # the firmware's `controller` parameter, by value
+SETTLE_BAND_DEG = 1.0        # the band of settle_time_s (issue 10's "time to a 1 deg band")
 
 
 @dataclass
@@ -51,6 +60,10 @@ class CaseResult:
     ok: bool = True
     error: str | None = None
     handbacks: int = 0
+    settled: bool = False
+    settle_time_s: float | None = None
+    heading_drift_deg: float | None = None
+    controller: str | None = None
     # Traces for the plots (not in report.json).
     t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     theta_deg: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -73,19 +86,39 @@ class CaseResult:
                                                                                       self.final_deg],
                 "rmse_deg": r(self.rmse_deg, 3), "max_dev_deg": r(self.max_dev_deg, 3),
                 "block1_drift_m": r(self.block1_drift_m, 4), "reconfig_time_s": r(self.reconfig_time_s, 2),
-                "path_error_m": r(self.path_error_m, 4)}
+                "path_error_m": r(self.path_error_m, 4), "settled": self.settled,
+                "settle_time_s": r(self.settle_time_s, 3), "motion_start_s": r(self.motion_start_s, 3),
+                "heading_drift_deg": r(self.heading_drift_deg, 3), "handbacks": self.handbacks,
+                **({} if self.controller is None else {"controller": self.controller})}
+
+    @property
+    def motion_start_s(self) -> float | None:
+        return None if self.t_motion_s is None else self.t_motion_s - self.t_cmd_s
+
+    def trajectory_csv(self) -> str:
+        """Block 1's true pose and the hinge angles, one row per trace sample, t from the first command."""
+        rows = ["t_s,x_m,y_m,heading_rad,theta1_deg,theta2_deg,theta3_deg"]
+        sel = self.t_s >= self.t_cmd_s - 1e-9
+        for t, pose, th in zip(self.t_s[sel], self.poses[sel], self.theta_deg[sel], strict=True):
+            rows.append(f"{t - self.t_cmd_s:.3f},{pose[0]:.5f},{pose[1]:.5f},{pose[2]:.5f},"
+                        f"{th[0]:.3f},{th[1]:.3f},{th[2]:.3f}")
+        return "\n".join(rows) + "\n"
 
 
 def run_scenario(sc: Scenario, cfg: PlantConfig | None = None, *, avr: bool = False,
                  capture: IO[str] | None = None, trace_period_s: float = TRACE_PERIOD_S,
-                 params: Mapping[str, float] | None = None, emulators: str | None = None) -> CaseResult:
+                 params: Mapping[str, float] | None = None, emulators: str | None = None,
+                 controller: str | None = None) -> CaseResult:
     """Run one scenario. ``params``: firmware parameters set (by name) before the first command;
-    ``emulators``: the buses' peers in C++ or the Python reference (World's choice by default)."""
+    ``emulators``: the buses' peers in C++ or the Python reference (World's choice by default);
+    ``controller``: "paper" or "fast", the firmware's ``controller`` parameter (None: its default)."""
     base = cfg if cfg is not None else load_plant_config()
     world = World(base.replace(start_theta_deg=sc.start_deg), avr=avr, capture=capture,
                   trace_every=max(1, round(trace_period_s / base.plant_step_s)), emulators=emulators)
-    res = CaseResult(sc.name, sc.kind, list(sc.shape_deg))
+    res = CaseResult(sc.name, sc.kind, list(sc.shape_deg), controller=controller)
     settings = dict(params or {})
+    if controller is not None:
+        settings["controller"] = float(CONTROLLERS.index(controller))
     wall0 = time.perf_counter()
     try:
         _run(sc, world, res, settings)
@@ -111,14 +144,24 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
     target = np.array(sc.shape_deg)
     start_xy = world.plant.pose[:2].copy()
     drift = [0.0]
+    heading_drift = [0.0]
+    band_rad = math.radians(SETTLE_BAND_DEG)
+    target_list = [math.radians(v) for v in sc.shape_deg]
+    entered = [math.nan]  # time every hinge last came inside the band (nan: outside now)
 
-    x0, y0 = start_xy.tolist()
+    x0, y0, psi0 = world.plant.pose.tolist()
 
     def track_drift() -> None:  # every plant step: plain floats
-        x, y, _ = world.plant.pose.tolist()
+        x, y, psi = world.plant.pose.tolist()
         d = math.hypot(x - x0, y - y0)
         if d > drift[0]:
             drift[0] = d
+        heading_drift[0] = max(heading_drift[0], abs(_wrap(psi - psi0)))
+        inside = all(abs(t - g) <= band_rad for t, g in zip(world.plant.theta.tolist(), target_list, strict=True))
+        if not inside:
+            entered[0] = math.nan
+        elif math.isnan(entered[0]):
+            entered[0] = world.now_s()
 
     settled0 = host.settled_count
     res.t_cmd_s = world.now_s()
@@ -130,8 +173,10 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
         res.ok = False
         res.error = (f"not settled within {SETTLE_TIMEOUT_S} s (state {host.last_state}, "
                      f"faults {host.last_faults:#x})")
+    res.settled = host.settled_count > settled0
     res.t_settled_s = world.now_s()
     res.reconfig_time_s = res.t_settled_s - res.t_cmd_s
+    res.settle_time_s = None if math.isnan(entered[0]) else entered[0] - res.t_cmd_s
     final = np.degrees(world.plant.theta)
     res.final_deg = [float(v) for v in final]
     res.rmse_deg = float(math.sqrt(float(np.mean((final - target) ** 2))))
@@ -149,6 +194,8 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
         t0 = world.now_s()
 
         def watch() -> None:
+            heading = pose0[2] + m.omega * (world.now_s() - t0)
+            heading_drift[0] = max(heading_drift[0], abs(_wrap(float(world.plant.pose[2]) - heading)))
             dev = float(np.abs(world.plant.theta - target_rad).max())
             pose = rigid_motion(pose0, m.v, m.phi, m.omega, world.now_s() - t0)
             c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -174,9 +221,14 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
         res.expected_centres = _expected(res, world, rel, pose0, m.v, m.phi, m.omega)
     else:
         host.run(AFTER_STOP_S)
+    res.heading_drift_deg = math.degrees(heading_drift[0])
     tl = host.log.telemetry
     res.tlm_t_s = np.array([s.t_s for s in tl])
     res.tlm_theta_deg = np.degrees(np.array([s.msg.theta_rad for s in tl])).reshape(-1, 3)
+
+
+def _wrap(angle_rad: float) -> float:
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _expected(res: CaseResult, world: World, rel: np.ndarray, pose0: np.ndarray, v: float, phi: float,
