@@ -689,8 +689,11 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     // The fastest speed from which, a cycle at a time, the reference still
     // stops at the leg's end: v dt + v^2 / (2 a) <= remaining, solved for v.
     const float a_dt = accel * config_.dt_s;
-    const float stop = a_dt > 0.0f ? a_dt * (sqrtf(0.25f + 2.0f * remaining / (a_dt * config_.dt_s)) - 0.5f)
-                                   : remaining / config_.dt_s;
+    // (A braking run shorter than a cycle is one step: at most remaining / dt.)
+    const float one_step = remaining / config_.dt_s;
+    const float stop = a_dt > 0.0f
+                           ? fminf(a_dt * (sqrtf(0.25f + 2.0f * remaining / (a_dt * config_.dt_s)) - 0.5f), one_step)
+                           : one_step;
     speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
     if (!(speed_rad_s > 0.0f)) speed_rad_s = 0.0f;
     for (uint8_t k = 0; k < kWheelCount; ++k) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];
@@ -746,6 +749,9 @@ void Controller::send(ControllerOutput& out) {
 
 void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
   zero(out);
+  // Nothing driven unless a handler says so this cycle (an angle the kinematics
+  // refuse, say, leaves every wheel and every hinge rate at zero).
+  for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;
   if (finite3(in.theta_rad)) {
     for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad_[h] = in.theta_rad[h];
     theta_known_ = theta_known_ || in.hinge_invalid_mask == 0;

@@ -9,6 +9,7 @@ matrix.
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import pytest
@@ -86,10 +87,43 @@ def test_demo_writes_the_report_in_the_issue_schema(tmp_path):
     keys = {"name", "final_deg", "rmse_deg", "max_dev_deg", "block1_drift_m", "reconfig_time_s",
             "path_error_m", "settled", "settle_time_s", "motion_start_s", "heading_drift_deg", "handbacks"}
     assert [set(c) for c in report["cases"]] == [keys, keys]
-    assert set(report["summary"]) == {"reconfig_rmse_deg", "locomotion_max_dev_deg", "block1_drift_max_m",
-                                      "sim_speed_x_realtime"}
+    assert set(report["summary"]) == {"controller", "reconfig_rmse_deg", "locomotion_max_dev_deg",
+                                      "block1_drift_max_m", "sim_speed_x_realtime"}
     assert report["cases"][0]["max_dev_deg"] is None and report["cases"][1]["max_dev_deg"] is not None
     md = (tmp_path / "out" / "report.md").read_text()
     assert "paper (hardware)" in md and "2.17" in md
     assert (tmp_path / "out" / "cases.png").stat().st_size > 1000
     assert demo.main(["--out", str(tmp_path / "o2"), "--scenarios", str(tmp_path / "missing.json")]) == 2
+
+
+def test_demo_writes_trajectories_and_both_controllers_side_by_side(tmp_path):
+    from htetro.sim import demo
+
+    scen = tmp_path / "s.json"
+    scen.write_text(json.dumps([
+        {"name": "small to [40,20,90]", "start_deg": [35, 20, 90], "shape_deg": [40, 20, 90], "motion": None},
+        {"name": "move", "start_deg": [40, 20, 90], "shape_deg": [40, 20, 90],
+         "motion": {"v": 0.04, "phi": 0.0, "omega": 0.0, "duration_s": 1}},
+    ]))
+    out = tmp_path / "out"
+    assert demo.main(["--out", str(out), "--scenarios", str(scen), "--controller", "both", "--no-plots",
+                      "--jobs", "1"]) == 0
+    both = json.loads((out / "report.json").read_text())
+    assert set(both["controllers"]) == {"paper", "fast"}
+    for ctl in ("paper", "fast"):
+        report = json.loads((out / ctl / "report.json").read_text())
+        assert report["summary"]["controller"] == ctl
+        small, move = report["cases"]
+        assert small["settled"] is True and small["motion_start_s"] is None and small["handbacks"] == 0
+        assert 0 < small["settle_time_s"] <= small["reconfig_time_s"]
+        assert move["motion_start_s"] is not None and move["motion_start_s"] >= move["reconfig_time_s"]
+        lines = (out / ctl / "traj" / "small_to__40_20_90_.csv").read_text().splitlines()
+        assert lines[0] == "t_s,x_m,y_m,heading_rad,theta1_deg,theta2_deg,theta3_deg"
+        rows = [[float(v) for v in line.split(",")] for line in lines[1:]]
+        times = [r[0] for r in rows]
+        assert times[0] >= 0 and max(b - a for a, b in itertools.pairwise(times)) <= 0.066
+        assert rows[0][4:] == pytest.approx([35, 20, 90], abs=0.2)
+        assert rows[-1][4:] == pytest.approx([40, 20, 90], abs=1.0)
+        assert (out / ctl / "traj" / "move.csv").exists()
+    md = (out / "report.md").read_text()
+    assert "| case | figure | paper | fast |" in md and "time to 1 deg" in md

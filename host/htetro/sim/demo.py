@@ -1,9 +1,14 @@
 """``htetro demo``: the paper's experiments (or a scenario file) on the simulated robot, with a report.
 
 Writes ``DIR/report.json`` (per case: final_deg, rmse_deg, max_dev_deg, block1_drift_m, reconfig_time_s,
-path_error_m; summary: reconfig_rmse_deg, locomotion_max_dev_deg, block1_drift_max_m,
-sim_speed_x_realtime), ``DIR/report.md`` (every figure beside the paper's) and PNG plots in the style of
-the paper's Figs. 7-10. Exit code 0 when every scenario ran to its end, 1 when one did not, 2 on bad input.
+path_error_m, settled, settle_time_s, motion_start_s, heading_drift_deg, handbacks; summary: controller,
+reconfig_rmse_deg, locomotion_max_dev_deg, block1_drift_max_m, sim_speed_x_realtime), ``DIR/report.md``
+(every figure beside the paper's), ``DIR/traj/<case>.csv`` (block 1's true pose and the hinge angles,
+``t_s,x_m,y_m,heading_rad,theta1_deg,theta2_deg,theta3_deg``, t from the case's first command, one row
+per 40 ms) and PNG plots in the style of the paper's Figs. 7-10. ``--controller both`` does all of that
+for each controller in ``DIR/paper`` and ``DIR/fast`` and puts them side by side in ``DIR/report.md``
+(``DIR/report.json``: ``{"controllers": {"paper": report, "fast": report}}``). Exit code 0 when every
+scenario ran to its end, 1 when one did not, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -19,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .campaign import Run, default_jobs, execute
+from .campaign import CONTROLLERS, Run, default_jobs, execute
 from .config import ConfigError, PlantConfig, load_plant_config
 from .plant import chain_pose
 from .runner import CaseResult
@@ -55,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--avr", action="store_true",
                     help="run firmware.elf in simavr instead of the native build")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--controller", choices=["paper", "fast", "both"], default="fast",
+                    help="the firmware's controller (default %(default)s); both: each in DIR/paper and "
+                         "DIR/fast, side by side in DIR/report.md")
     ap.add_argument("--jobs", type=int, default=None,
                     help="worker processes (default: all cores; the results are the same for any number)")
     ap.add_argument("--mcap", metavar="DIR", default=None,
@@ -104,35 +113,100 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     if ns.jobs is not None and ns.jobs < 1:
         print(f"htetro demo: --jobs {ns.jobs}: must be at least 1", file=sys.stderr)
         return 2
+    controllers = list(CONTROLLERS) if ns.controller == "both" else [ns.controller]
+    reports: dict[str, dict[str, Any]] = {}
+    all_ok = True
+    for ctl in controllers:
+        where = out / ctl if len(controllers) > 1 else out
+        try:
+            report, results = _run_one_controller(ns, cfg, scenarios, ctl, where, backend)
+        except ImportError as exc:
+            print(f"htetro demo: the {backend} back end is not available: {exc}", file=sys.stderr)
+            return 2
+        except OSError as exc:
+            print(f"htetro demo: cannot write {where}: {exc.strerror}", file=sys.stderr)
+            return 2
+        reports[ctl] = report
+        all_ok = all_ok and all(r.ok for r in results)
+    if len(controllers) > 1:
+        (out / "report.json").write_text(json.dumps({"controllers": reports}, indent=2) + "\n")
+        (out / "report.md").write_text(render_side_by_side(reports, cfg, backend))
+        print(f"htetro demo: both controllers side by side -> {out}/report.md", file=sys.stderr)
+    return 0 if all_ok else 1
+
+
+def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: list[Scenario], ctl: str,
+                        out: Path, backend: str) -> tuple[dict[str, Any], list[CaseResult]]:
+    """Every scenario under one controller: DIR/report.json, report.md, traj/<case>.csv and the plots."""
     # The sweep's runner: a sweep of one plant and one seed, every case in order whatever finishes first.
-    runs = [Run("plant", cfg, sc, "default", avr=ns.avr) for sc in scenarios]
+    runs = [Run("plant", cfg, sc, ctl, avr=ns.avr) for sc in scenarios]
     done: list[CaseResult | None] = [None] * len(runs)
     wall0 = time.perf_counter()
-    try:
-        for n, (i, outcome) in enumerate(execute(runs, jobs=ns.jobs or default_jobs(), keep_results=True), 1):
-            assert outcome.result is not None
-            done[i] = outcome.result
-            print(f"[{n}/{len(scenarios)}] {_line(outcome.result)}", file=sys.stderr)
-    except ImportError as exc:
-        print(f"htetro demo: the {backend} back end is not available: {exc}", file=sys.stderr)
-        return 2
+    for n, (i, outcome) in enumerate(execute(runs, jobs=ns.jobs or default_jobs(), keep_results=True), 1):
+        assert outcome.result is not None
+        done[i] = outcome.result
+        print(f"[{ctl} {n}/{len(scenarios)}] {_line(outcome.result)}", file=sys.stderr)
     wall = time.perf_counter() - wall0
     results = [r for r in done if r is not None]
     if ns.mcap and not all(_record(Path(ns.mcap), i, r, cfg) for i, r in enumerate(results, 1)):
         return 2
     sim_s = sum(r.sim_s for r in results)
-    summary = summarise(results, sim_s, wall)
+    summary = {"controller": ctl, **summarise(results, sim_s, wall)}
     report: dict[str, Any] = {"cases": [r.report() for r in results], "summary": summary}
+    out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    traj = out / "traj"
+    traj.mkdir(exist_ok=True)
+    for r in results:
+        (traj / f"{traj_file_name(r.name)}.csv").write_text(r.trajectory_csv())
     plots = [] if ns.no_plots else write_plots(out, results, cfg)
     (out / "report.md").write_text(render_markdown(report, results, cfg, backend, plots, scenarios))
     s = summary
-    print(f"htetro demo: {len(results)} scenarios, reconfiguration RMSE {s['reconfig_rmse_deg']} deg "
+    print(f"htetro demo ({ctl}): {len(results)} scenarios, reconfiguration RMSE {s['reconfig_rmse_deg']} deg "
           f"(paper {PAPER['reconfig_overall_rmse_deg']}), max hinge deviation moving "
           f"{s['locomotion_max_dev_deg']} deg (paper {PAPER['locomotion_max_dev_deg']}), block-1 drift "
           f"{s['block1_drift_max_m']} m, {s['sim_speed_x_realtime']}x real time -> {out}/report.md",
           file=sys.stderr)
-    return 0 if all(r.ok for r in results) else 1
+    return report, results
+
+
+def traj_file_name(case_name: str) -> str:
+    """A case's trajectory file name (without .csv): every character outside [A-Za-z0-9._-] becomes _."""
+    return re.sub(r"[^A-Za-z0-9._-]", "_", case_name)
+
+
+def render_side_by_side(reports: dict[str, dict[str, Any]], cfg: PlantConfig, backend: str) -> str:
+    """report.md of --controller both: every case's figures under each controller, in one table."""
+    names = list(reports)
+    cases = {n: {c["name"]: c for c in reports[n]["cases"]} for n in names}
+    order = [c["name"] for c in reports[names[0]]["cases"]]
+    figures = (("settled", "settled", None), ("settle_time_s", "time to 1 deg s", 2),
+               ("rmse_deg", "RMSE deg", 2),
+               ("max_dev_deg", "max dev moving deg", 2), ("block1_drift_m", "drift cm", None),
+               ("heading_drift_deg", "heading drift deg", 2), ("handbacks", "hand-backs", None))
+    lines = ["# hTetro digital twin: the controllers side by side", "",
+             f"Firmware back end: **{backend}**. Plant: `{Path(cfg.source).name}`, seed {cfg.seed}. Each "
+             f"controller's own report (plots, trajectories in `traj/`) is in its directory: "
+             + ", ".join(f"[`{n}/`]({n}/report.md)" for n in names) + ". Figures from the plant's truth; "
+             "time to 1 deg: set-shape to every hinge inside 1 deg of its target for good.", "",
+             "## Summary", "", "| figure | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for key in ("reconfig_rmse_deg", "locomotion_max_dev_deg", "block1_drift_max_m"):
+        lines.append(f"| {key} | " + " | ".join(str(reports[n]["summary"].get(key)) for n in names) + " |")
+    lines += ["", "## Cases", "", "| case | figure | " + " | ".join(names) + " |",
+              "|---|---|" + "---|" * len(names)]
+    for case in order:
+        for key, label, nd in figures:
+            vals = []
+            for n in names:
+                v = cases[n].get(case, {}).get(key)
+                if key == "block1_drift_m" and v is not None:
+                    vals.append(_fmt(v * 100, 1))
+                elif nd is not None and isinstance(v, (int, float)) and not isinstance(v, bool):
+                    vals.append(_fmt(float(v), nd))
+                else:
+                    vals.append("-" if v is None else str(v))
+            lines.append(f"| {case if key == 'settled' else ''} | {label} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _record(out: Path, i: int, res: CaseResult, cfg: PlantConfig) -> bool:

@@ -88,8 +88,7 @@ class CaseResult:
                 "block1_drift_m": r(self.block1_drift_m, 4), "reconfig_time_s": r(self.reconfig_time_s, 2),
                 "path_error_m": r(self.path_error_m, 4), "settled": self.settled,
                 "settle_time_s": r(self.settle_time_s, 3), "motion_start_s": r(self.motion_start_s, 3),
-                "heading_drift_deg": r(self.heading_drift_deg, 3), "handbacks": self.handbacks,
-                **({} if self.controller is None else {"controller": self.controller})}
+                "heading_drift_deg": r(self.heading_drift_deg, 3), "handbacks": self.handbacks}
 
     @property
     def motion_start_s(self) -> float | None:
@@ -142,7 +141,6 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
         host.set_param(name, value)
     host.run(BOOT_WAIT_S)
     target = np.array(sc.shape_deg)
-    start_xy = world.plant.pose[:2].copy()
     drift = [0.0]
     heading_drift = [0.0]
     band_rad = math.radians(SETTLE_BAND_DEG)
@@ -157,7 +155,8 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
         if d > drift[0]:
             drift[0] = d
         heading_drift[0] = max(heading_drift[0], abs(_wrap(psi - psi0)))
-        inside = all(abs(t - g) <= band_rad for t, g in zip(world.plant.theta.tolist(), target_list, strict=True))
+        theta = world.plant.theta.tolist()
+        inside = all(abs(t - g) <= band_rad for t, g in zip(theta, target_list, strict=True))
         if not inside:
             entered[0] = math.nan
         elif math.isnan(entered[0]):

@@ -1,0 +1,142 @@
+"""Both controllers over a matrix of plants the default was not tuned on, several seeds each (JSON).
+
+Plants (issue 10): the default plant; motor gain error 5 % and 10 %; wheel slip 8 %; hinge friction x10
+and x0.1; motor time constant 0.2 s; a 2 deg hinge encoder (the firmware told: enc_cpr 180, settle band
+2 deg); wheel speed noise 0.2 rad/s; one wheel not driven (block 3 wheel 1, the firmware's map too); the
+combination (gain 5 %, slip 8 %, tau 0.2 s, 2 deg encoder, noise 0.2). Scenarios: six reconfigurations
+and four locomotion cases of the paper's set. Per plant and controller, from the plant's truth:
+
+- ``settled_share``: runs whose shape the firmware reported settled (within 150 s);
+- ``time_over_bound``: time to a 1 deg band over the straight line's saturation bound
+  (``htetro.sim.bounds``), median and max over the reconfigurations;
+- ``rmse_deg``: final RMSE, mean and max; ``max_dev_moving_deg``: largest hinge deviation while moving;
+- ``drift_m``: block 1's largest drift while reconfiguring; ``heading_drift_deg``;
+  ``path_error_m``: largest block-centre distance from the commanded rigid motion; ``handbacks``.
+
+Usage: ``python3 bench/controller_bench.py [--seeds 3] [--jobs N] [--quick] [--out FILE]``; ``--quick``
+is two plants, two seeds, three scenarios. Prints the JSON (and writes it to ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "host"))
+
+from htetro.sim.bounds import saturation_bound_s
+from htetro.sim.campaign import Run, default_jobs, execute
+from htetro.sim.config import PlantConfig, load_plant_config
+from htetro.sim.scenarios import LOCOMOTION_CASES, RECONFIG_CASES, Scenario
+
+ENCODER_2DEG_PARAMS = {"settle_band_rad": math.radians(2.0), "enc_cpr": 180.0}
+UNDRIVEN_MAP = [[1, 2, 11, 12], [21, 22, 31, 32], [0, 42, 51, 52], [61, 62, 71, 72]]
+
+# name: (plant overrides, firmware parameters the robot's owner would set for that hardware)
+PLANTS: dict[str, tuple[dict[str, Any], dict[str, float]]] = {
+    "default": ({}, {}),
+    "gain 5%": ({"motor_gain_error_std": 0.05}, {}),
+    "gain 10%": ({"motor_gain_error_std": 0.10}, {}),
+    "slip 8%": ({"wheel_slip_std": 0.08}, {}),
+    "friction x10": ({"hinge_friction": 0.01}, {}),
+    "friction x0.1": ({"hinge_friction": 0.0001}, {}),
+    "tau 0.2 s": ({"motor_time_constant_s": 0.2}, {}),
+    "encoder 2 deg": ({"hinge_encoder_resolution_deg": 2.0, "encoder_counts_per_rev": 180},
+                      ENCODER_2DEG_PARAMS),
+    "noise 0.2": ({"wheel_speed_noise_std": 0.2}, {}),
+    "wheel b3w1 undriven": ({"wheel_map": UNDRIVEN_MAP}, {"wheel_b3w1": 0.0}),
+    "combined": ({"motor_gain_error_std": 0.05, "wheel_slip_std": 0.08, "motor_time_constant_s": 0.2,
+                  "hinge_encoder_resolution_deg": 2.0, "encoder_counts_per_rev": 180,
+                  "wheel_speed_noise_std": 0.2}, ENCODER_2DEG_PARAMS),
+}
+
+SCENARIOS: tuple[Scenario, ...] = (RECONFIG_CASES[0], RECONFIG_CASES[1], RECONFIG_CASES[3], RECONFIG_CASES[4],
+                                   RECONFIG_CASES[5], RECONFIG_CASES[8], *LOCOMOTION_CASES[:2],
+                                   LOCOMOTION_CASES[4], LOCOMOTION_CASES[9])
+
+
+def build_runs(plants: list[str], scenarios: tuple[Scenario, ...], seeds: list[int]) -> list[Run]:
+    runs = []
+    for name in plants:
+        overrides, params = PLANTS[name]
+        for seed in seeds:
+            cfg: PlantConfig = load_plant_config(seed=seed, **overrides)
+            for sc in scenarios:
+                for ctl in ("paper", "fast"):
+                    runs.append(Run(name, cfg, sc, ctl, params=tuple(params.items())))
+    return runs
+
+
+def _stat(values: list[float], how: str, nd: int) -> float | None:
+    vals = [v for v in values if v is not None and math.isfinite(v)]
+    if not vals:
+        return None
+    out = {"max": max(vals), "mean": statistics.fmean(vals), "median": statistics.median(vals)}[how]
+    return round(out, nd)
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    rec = [r for r in rows if r["kind"] == "reconfiguration"]
+    loc = [r for r in rows if r["kind"] == "locomotion"]
+    ratios = []
+    for r in rec:
+        bound = saturation_bound_s(r["start_deg"], r["target_deg"])
+        if bound > 0 and r.get("settle_time_s") is not None and r["settled"]:
+            ratios.append(r["settle_time_s"] / bound)
+    return {
+        "runs": len(rows),
+        "settled_share": round(sum(bool(r["settled"]) for r in rows) / len(rows), 3),
+        "time_over_bound": {"median": _stat(ratios, "median", 2), "max": _stat(ratios, "max", 2)},
+        "rmse_deg": {"mean": _stat([r["rmse_deg"] for r in rows], "mean", 2),
+                     "max": _stat([r["rmse_deg"] for r in rows], "max", 2)},
+        "max_dev_moving_deg": _stat([r["max_dev_deg"] for r in loc], "max", 2),
+        "drift_m": _stat([r["block1_drift_m"] for r in rows], "max", 4),
+        "heading_drift_deg": _stat([r["heading_drift_deg"] for r in rows], "max", 2),
+        "path_error_m": _stat([r["path_error_m"] for r in loc], "max", 4),
+        "handbacks": sum(int(r.get("handbacks") or 0) for r in rows),
+        "not_settled": sorted({f"{r['scenario']} (seed {r['seed']})" for r in rows if not r["settled"]}),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=None)
+    ns = ap.parse_args()
+    plants = ["default", "combined"] if ns.quick else list(PLANTS)
+    seeds = list(range(1, (2 if ns.quick else ns.seeds) + 1))
+    scenarios = SCENARIOS[:2] + SCENARIOS[6:7] if ns.quick else SCENARIOS
+    runs = build_runs(plants, scenarios, seeds)
+    rows: list[dict[str, Any] | None] = [None] * len(runs)
+    wall0, cpu_s = time.perf_counter(), 0.0
+    for n, (i, outcome) in enumerate(execute(runs, jobs=ns.jobs or default_jobs()), 1):
+        rows[i] = outcome.row
+        cpu_s += outcome.cpu_s
+        print(f"\r{n}/{len(runs)}", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    table: dict[str, dict[str, Any]] = {}
+    for name in plants:
+        table[name] = {}
+        for ctl in ("paper", "fast"):
+            sel = [r for r in rows if r is not None and r["plant"] == name and r["controller"] == ctl]
+            table[name][ctl] = summarise(sel)
+    result = {"seeds": seeds, "scenarios": [sc.name for sc in scenarios],
+              "plants": {n: {"plant": PLANTS[n][0], "firmware": PLANTS[n][1]} for n in plants},
+              "results": table, "wall_s": round(time.perf_counter() - wall0, 1), "cpu_s": round(cpu_s, 1)}
+    text = json.dumps(result, indent=1)
+    if ns.out:
+        Path(ns.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,237 @@
+// The fast controller against the independent Python reference (tests/vectors/controller_fast.json,
+// made by tools/gen_controller_vectors.py from htetro.reference), not against the C++ kinematics it
+// calls itself; and its behaviour on the ideal hinge plant of the shared rig: the wheels' limit, all
+// hinges arriving together, hinges held, anti-windup, planned paths, the parameter checks.
+#include <doctest/doctest.h>
+
+#include <math.h>
+
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "controller.h"
+#include "support_controller.h"
+
+using namespace htetro;
+
+namespace {
+
+constexpr float kDeg = kPi / 180.0f;
+
+struct FastRig : test::ControllerRig {
+  FastRig(float a = 0, float b = 0, float c = 0) : ControllerRig(a, b, c, ControllerKind::kFast) {}
+  void boot() {
+    cycle(false);
+    REQUIRE(ctl.state() == RobotState::kIdle);
+  }
+  float max_wheel() const {
+    float m = 0.0f;
+    for (uint8_t w = 0; w < kWheelCount; ++w) m = fmaxf(m, fabsf(out.wheel_rad_s[w]));
+    return m;
+  }
+};
+
+std::vector<nlohmann::json> vectors(const char* kind) {
+  std::ifstream file(HTETRO_SOURCE_DIR "/tests/vectors/controller_fast.json");
+  REQUIRE(file.good());
+  std::vector<nlohmann::json> out;
+  std::string line;
+  std::getline(file, line);  // the header
+  while (std::getline(file, line)) {
+    nlohmann::json j = nlohmann::json::parse(line);
+    if (j["kind"] == kind) out.push_back(j);
+  }
+  REQUIRE(!out.empty());
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("fast: the first cycle's 16 wheels are the reference's unit direction at the motor limit") {
+  for (const nlohmann::json& v : vectors("wheel_limit")) {
+    const std::vector<double> start = v["start_deg"], target = v["target_deg"], wheels = v["wheels_rad_s"];
+    CAPTURE(v.dump());
+    FastRig r(static_cast<float>(start[0]), static_cast<float>(start[1]), static_cast<float>(start[2]));
+    r.set(kFastKp, 0.0f);  // feed-forward only: the wheels are the path speed's alone
+    r.set(kFastKi, 0.0f);
+    r.set(kMotorAccelRadS2, 1000.0f);  // an acceleration that does not bind in one cycle
+    r.boot();
+    REQUIRE(r.shape_deg(static_cast<float>(target[0]), static_cast<float>(target[1]),
+                        static_cast<float>(target[2])) == Status::kOk);
+    REQUIRE(r.ctl.path().plan().legs == 1);  // the direct line
+    r.cycle(false);
+    CHECK(r.out.scale == 1.0f);
+    CHECK(r.max_wheel() == doctest::Approx(static_cast<double>(v["limit_rad_s"])).epsilon(1e-4));
+    for (uint8_t w = 0; w < kWheelCount; ++w) {
+      CHECK(r.out.wheel_rad_s[w] == doctest::Approx(wheels[w]).epsilon(1e-3).scale(1.0));
+    }
+  }
+}
+
+TEST_CASE("fast: the planned path is the reference's first clear candidate") {
+  for (const nlohmann::json& v : vectors("plan")) {
+    CAPTURE(v.dump());
+    const std::vector<double> start = v["start_deg"], target = v["target_deg"];
+    float a[kHingeCount], b[kHingeCount];
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      a[h] = static_cast<float>(start[h]) * kDeg;
+      b[h] = static_cast<float>(target[h]) * kDeg;
+    }
+    ControllerConfig cfg;
+    Params p;
+    REQUIRE(make_controller_config(p, cfg));
+    PathCheck check;
+    check.start(a, b, cfg.path, PathMode::kPlanned);
+    const Status s = check.advance(cfg.path, 60000);
+    CHECK_FALSE(check.running());
+    if (v["corners"].is_null()) {
+      CHECK(s == Status::kCollision);
+      continue;
+    }
+    REQUIRE(s == Status::kOk);
+    const std::vector<int> corners = v["corners"];
+    REQUIRE(check.plan().legs == corners.size());
+    for (size_t l = 0; l < corners.size(); ++l) CHECK(check.plan().corner[l] == corners[l]);
+  }
+}
+
+TEST_CASE("fast: a detour is executed leg by leg, through its corner, never off the checked path") {
+  // [90,165,60] -> [60,90,165]: the straight line collides; hinge 2 first ([90,90,60]), then the rest.
+  FastRig r(90, 165, 60);
+  r.set(kTrackLagS, 0.0f);  // the rig's plant has no delay
+  r.boot();
+  REQUIRE(r.shape_deg(60, 90, 165) == Status::kOk);
+  REQUIRE(r.ctl.path().plan().legs == 2);
+  bool at_corner = false;
+  for (int i = 0; i < 600 && r.ctl.state() == RobotState::kReconfiguring; ++i) {
+    r.cycle();
+    bool hit = true;
+    REQUIRE(collides(r.ctl.config().geom, r.in.theta_rad, &hit) == Status::kOk);
+    REQUIRE_FALSE(hit);
+    at_corner = at_corner || (fabsf(r.in.theta_rad[1] - 90 * kDeg) < 0.5f * kDeg &&
+                              fabsf(r.in.theta_rad[2] - 60 * kDeg) < 0.5f * kDeg);
+  }
+  CHECK(at_corner);
+  CHECK(r.ctl.state() == RobotState::kIdle);
+  CHECK(r.saw(ControllerEvent::kSettled));
+  CHECK_FALSE(r.saw(ControllerEvent::kPathRefused));
+}
+
+TEST_CASE("fast: every wheel stays at or under the limit, and the move uses it; the hinges arrive together") {
+  FastRig r(0, 0, 0);
+  r.set(kTrackLagS, 0.0f);
+  r.boot();
+  REQUIRE(r.shape_deg(35, 20, 90) == Status::kOk);
+  const float start[3] = {0, 0, 0};
+  const float target[3] = {35 * kDeg, 20 * kDeg, 90 * kDeg};
+  const float limit = r.ctl.config().motor_max_rad_s;
+  float busiest = 0.0f;
+  float worst_spread = 0.0f;
+  int cycles = 0;
+  for (; cycles < 600 && r.ctl.state() == RobotState::kReconfiguring; ++cycles) {
+    r.cycle();
+    CHECK(r.max_wheel() <= limit * 1.0001f);
+    busiest = fmaxf(busiest, r.max_wheel());
+    // Progress of each hinge along its share of the move: on the straight line they are equal.
+    float prog[3];
+    for (uint8_t h = 0; h < kHingeCount; ++h) prog[h] = (r.in.theta_rad[h] - start[h]) / (target[h] - start[h]);
+    worst_spread = fmaxf(worst_spread, fmaxf(fabsf(prog[0] - prog[2]), fabsf(prog[1] - prog[2])));
+  }
+  CHECK(busiest >= limit * (1.0f - r.ctl.config().wheel_margin) * 0.999f);
+  CHECK(worst_spread < 0.02f);
+  CHECK(r.ctl.state() == RobotState::kIdle);
+  // 1.74 s is the bound at the full motor limit; the margin and the ramps cost some, t_T (1 s) more.
+  CHECK(cycles * 0.066f < 1.74f * 1.3f + 1.0f + 0.2f);
+}
+
+TEST_CASE("fast: a hinge pushed off while the others move is pulled back (held all the time)") {
+  FastRig r(20, 20, 0);
+  r.set(kTrackLagS, 0.0f);
+  r.boot();
+  REQUIRE(r.shape_deg(20, 20, 90) == Status::kOk);  // only hinge 3 has to move
+  for (int i = 0; i < 5; ++i) r.cycle();
+  r.in.theta_rad[0] += 6 * kDeg;  // a knock on hinge 1
+  r.cycle();
+  CHECK(r.ctl.rate_cmd_rad_s()[0] < -0.1f);  // driven back at once
+  for (int i = 0; i < 200 && r.ctl.state() == RobotState::kReconfiguring; ++i) r.cycle();
+  CHECK(fabsf(r.in.theta_rad[0] - 20 * kDeg) <= r.ctl.config().settle_band_rad);
+  CHECK(r.ctl.state() == RobotState::kIdle);
+}
+
+TEST_CASE("paper: a waiting hinge knocked off its place is held back while another moves") {
+  test::ControllerRig r(0, 0, 0);
+  r.cycle(false);
+  REQUIRE(r.shape_deg(10, 10, 10) == Status::kOk);
+  for (int i = 0; i < 3; ++i) r.cycle();
+  REQUIRE(r.ctl.active_hinge() == 0);
+  r.in.theta_rad[2] += 4 * kDeg;  // hinge 3 waits its turn at 0 deg
+  r.cycle();
+  CHECK(r.ctl.rate_cmd_rad_s()[2] < 0.0f);
+  for (int i = 0; i < 25; ++i) r.cycle();
+  CHECK(r.ctl.active_hinge() == 0);  // hinge 1 still on its way (10 deg at 0.09 rad/s: 29 cycles)
+  CHECK(fabsf(r.in.theta_rad[2]) < 1.0f * kDeg);
+}
+
+TEST_CASE("pid: a cycle the wheels' scaling cut integrates nothing that pushed further") {
+  Pid pid;
+  const PidGains g{1.0f, 2.0f, 0.0f};
+  pid.update(0.5f, 0.0f, 0.1f, g, 10.0f);
+  const float after_one = pid.integral_rad_s();
+  CHECK(after_one == doctest::Approx(0.1f));
+  pid.update(0.5f, 0.0f, 0.1f, g, 10.0f);
+  pid.achieved(0.5f);  // the wheels gave half of it: the step is undone
+  CHECK(pid.integral_rad_s() == doctest::Approx(after_one));
+  CHECK(pid.last_output_rad_s() == doctest::Approx(0.5f * (0.5f + 0.2f)));
+  pid.update(0.5f, 0.0f, 0.1f, g, 10.0f);
+  pid.achieved(1.0f);  // not cut: kept
+  CHECK(pid.integral_rad_s() == doctest::Approx(after_one + 0.1f));
+}
+
+TEST_CASE("fast: under saturation the integrators never wind up (no overshoot past the band)") {
+  FastRig r(0, 0, 0);
+  r.set(kTrackLagS, 0.0f);
+  r.set(kFastKi, 5.0f);
+  r.set(kWheelMargin, 0.0f);  // the feedback has no room: every correction is scaled
+  r.boot();
+  REQUIRE(r.shape_deg(90, 90, 90) == Status::kOk);
+  float overshoot = 0.0f;
+  for (int i = 0; i < 600 && r.ctl.state() == RobotState::kReconfiguring; ++i) {
+    r.cycle();
+    for (uint8_t h = 0; h < kHingeCount; ++h) overshoot = fmaxf(overshoot, r.in.theta_rad[h] - 90 * kDeg);
+  }
+  CHECK(r.ctl.state() == RobotState::kIdle);
+  CHECK(overshoot < r.ctl.config().settle_band_rad);
+}
+
+TEST_CASE("fast: moving and morphing share the wheels: never above the limit, never stopping") {
+  FastRig r(0, 0, 0);
+  r.boot();
+  REQUIRE(r.ctl.set_motion(0.15f, 0.0f, 0.0f) == Status::kOk);
+  for (int i = 0; i < 30 && r.ctl.state() != RobotState::kLocomoting; ++i) r.cycle();
+  REQUIRE(r.ctl.state() == RobotState::kLocomoting);
+  REQUIRE(r.shape_deg(35, 20, 90) == Status::kOk);
+  for (int i = 0; i < 3 && !r.ctl.morphing(); ++i) r.cycle();
+  REQUIRE(r.ctl.morphing());
+  for (int i = 0; i < 1500 && r.ctl.morphing(); ++i) {
+    r.cycle();
+    CHECK(r.max_wheel() <= r.ctl.config().motor_max_rad_s * 1.0001f);
+    CHECK(r.ctl.state() == RobotState::kLocomoting);
+    CHECK(r.out.scale > 0.5f);  // the hinges take what the locomotion leaves
+  }
+  CHECK_FALSE(r.ctl.morphing());
+  CHECK(r.count(ControllerEvent::kHandBack) == 0);
+}
+
+TEST_CASE("params: the settle band is never below the hinge encoder step") {
+  Params p;
+  CHECK(p.set(kEncCpr, 180.0f) == Status::kOutOfRange);  // 2 deg step > 1.49 deg band
+  CHECK(p.conflict(kEncCpr, 180.0f) == kSettleBandRad);
+  CHECK(p.set(kSettleBandRad, 0.01f) == Status::kOutOfRange);  // < 1 deg
+  CHECK(p.conflict(kSettleBandRad, 0.01f) == kEncCpr);
+  CHECK(p.set(kSettleBandRad, 2.0f * kPi / 360.0f) == Status::kOk);  // exactly one step
+  REQUIRE(p.set(kSettleBandRad, 0.035f) == Status::kOk);  // widen first, then the coarse encoder
+  CHECK(p.set(kEncCpr, 180.0f) == Status::kOk);
+}
