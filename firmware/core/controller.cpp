@@ -691,9 +691,10 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     const float a_dt = accel * config_.dt_s;
     // (A braking run shorter than a cycle is one step: at most remaining / dt.)
     const float one_step = remaining / config_.dt_s;
-    const float stop = a_dt > 0.0f
-                           ? fminf(a_dt * (sqrtf(0.25f + 2.0f * remaining / (a_dt * config_.dt_s)) - 0.5f), one_step)
-                           : one_step;
+    float stop = one_step;
+    if (a_dt > 0.0f) {
+      stop = fminf(a_dt * (sqrtf(0.25f + 2.0f * remaining / (a_dt * config_.dt_s)) - 0.5f), one_step);
+    }
     speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
     if (!(speed_rad_s > 0.0f)) speed_rad_s = 0.0f;
     for (uint8_t k = 0; k < kWheelCount; ++k) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];

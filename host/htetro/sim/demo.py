@@ -126,6 +126,8 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
         except OSError as exc:
             print(f"htetro demo: cannot write {where}: {exc.strerror}", file=sys.stderr)
             return 2
+        except _Abort as exc:  # already said why
+            return exc.code
         reports[ctl] = report
         all_ok = all_ok and all(r.ok for r in results)
     if len(controllers) > 1:
@@ -133,6 +135,14 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
         (out / "report.md").write_text(render_side_by_side(reports, cfg, backend))
         print(f"htetro demo: both controllers side by side -> {out}/report.md", file=sys.stderr)
     return 0 if all_ok else 1
+
+
+class _Abort(Exception):
+    """The run cannot go on; the reason was printed. ``code`` is the exit code."""
+
+    def __init__(self, code: int) -> None:
+        super().__init__(code)
+        self.code = code
 
 
 def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: list[Scenario], ctl: str,
@@ -149,7 +159,7 @@ def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: lis
     wall = time.perf_counter() - wall0
     results = [r for r in done if r is not None]
     if ns.mcap and not all(_record(Path(ns.mcap), i, r, cfg) for i, r in enumerate(results, 1)):
-        return 2
+        raise _Abort(2)
     sim_s = sum(r.sim_s for r in results)
     summary = {"controller": ctl, **summarise(results, sim_s, wall)}
     report: dict[str, Any] = {"cases": [r.report() for r in results], "summary": summary}
