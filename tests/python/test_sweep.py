@@ -170,6 +170,9 @@ def test_time_against_the_saturation_bound_comes_from_the_bounds_model(tmp_path,
 
     fake.saturation_bound_s = saturation_bound_s  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "htetro.sim.bounds", fake)
+    import htetro.sim
+
+    monkeypatch.setattr(htetro.sim, "bounds", fake, raising=False)  # the real one may be imported already
     sweep._bound.cache_clear()
     scen, plants = inputs
     out = tmp_path / "bound"
