@@ -143,8 +143,10 @@ def test_demo_records_each_scenario_with_the_bridges_topics_and_the_plants_truth
     check_schemas(rec)
     assert rec.schemas[record.TRUTH_POSE_TOPIC][0] == "foxglove.PoseInFrame"
     n = check_frames_match_the_core(rec, 0.25, (-1, 1, 1))
-    # ~13 s of firmware time at 5 frames a second (the demo subscribes to every third cycle)
-    assert 50 <= n <= 80
+    # no frame lost: one per third control cycle (the demo's subscription) over the firmware's time
+    fw = [m["time_s"] for _, m in rec.messages[topics.STATE_TOPIC]]
+    assert n == pytest.approx((fw[-1] - fw[0]) / (3 * 0.066) + 1, abs=2)
+    assert fw[-1] - fw[0] > 4.0  # the 4 s drive at least
     assert json.loads(rec.metadata["htetro"]["geometry"]) == {"block_size_m": 0.25, "hinge_sides": [-1, 1, 1]}
     assert rec.metadata["htetro"]["scenario"] == "bend then drive"
 
