@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import sys
 import time
 from collections.abc import Sequence
@@ -23,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .._cli_args import OneLineParser, sim_speed, wire_f32
 from .execute import (
     ExecOptions,
     Executor,
@@ -49,12 +49,9 @@ class _BadInput(ValueError):
 
 def _positive(name: str) -> Any:
     def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be a positive number, got {text!r}")
+        v = wire_f32(text)  # finite, and fits what the robot is sent
+        if v <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be more than 0, got {text!r}")
         return v
 
     return parse
@@ -62,32 +59,33 @@ def _positive(name: str) -> Any:
 
 def _non_negative(name: str) -> Any:
     def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(v) and v >= 0):
-            raise argparse.ArgumentTypeError(f"{name} must be zero or a positive number, got {text!r}")
+        v = wire_f32(text)
+        if v < 0:
+            raise argparse.ArgumentTypeError(f"{name} cannot be negative, got {text!r}")
         return v
 
     return parse
+
+
+def _replans(text: str) -> int:
+    try:
+        v = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 0 <= v <= 1000:
+        raise argparse.ArgumentTypeError(f"{text!r}: re-plans are 0 .. 1000")
+    return v
 
 
 def parse_start(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     if len(parts) != 3:
         raise argparse.ArgumentTypeError(f"--start is X,Y,HEADING (m, m, rad), got {text!r}")
-    try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--start is three numbers X,Y,HEADING, got {text!r}") from None
-    if not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"--start must be finite numbers, got {text!r}")
-    return vals  # type: ignore[return-value]
+    return (wire_f32(parts[0]), wire_f32(parts[1]), wire_f32(parts[2]))
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="htetro cover", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="htetro cover", description=__doc__.splitlines()[0])
     ap.add_argument("--map", required=True, help="ROS map_server YAML (image PGM or PNG)")
     ap.add_argument("--start", required=True, type=parse_start,
                     help="block 1's start pose X,Y,HEADING in the map's frame (m, m, rad)")
@@ -108,11 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="pose feedback: sensor (odometry fused with the twin's pose sensor; default on the "
                          "twin), odometry (the firmware's alone; the only one on a real robot), truth (the "
                          "plant's, for measuring)")
-    ap.add_argument("--sim-speed", type=_positive("--sim-speed"), default=DEFAULT_SIM_SPEED,
+    ap.add_argument("--sim-speed", type=sim_speed, default=DEFAULT_SIM_SPEED,
                     help="twin: simulated seconds per wall second (default %(default)s; it runs slower "
                          "when the machine cannot keep up, which changes nothing but the wall time)")
     ap.add_argument("--plan-only", action="store_true", help="plan and write the plan's figures, no robot")
-    ap.add_argument("--max-replans", type=int, default=20, help="(default %(default)s)")
+    ap.add_argument("--max-replans", type=_replans, default=20,
+                    help="re-plans before giving up (default %(default)s)")
     return ap
 
 
@@ -136,8 +135,6 @@ def _run(ns: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _BadInput(f"cannot create {out}: {exc.strerror}") from None
-    if ns.max_replans < 0:
-        raise _BadInput(f"--max-replans must be 0 or more, got {ns.max_replans}")
     x, y, h = ns.start
     if ns.plan_only:
         return _plan_only(ns, occ, out, Start(x, y, h))
