@@ -31,6 +31,7 @@ from .execute import (
     PoseSource,
     TruthPose,
     TruthRecorder,
+    TwinPacer,
     TwinPoseSensor,
 )
 from .footprint import RobotGeometry
@@ -234,6 +235,7 @@ def _run_twin(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
         raise _BadInput(f"the {'avr' if ns.avr else 'native'} back end is not available: {exc}") from None
     world = port.world
     recorder = TruthRecorder(world, occ)
+    pacer = TwinPacer(world, port)
     pose_kind = ns.pose or "sensor"
     source: PoseSource
     if pose_kind == "truth":
@@ -242,14 +244,15 @@ def _run_twin(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
         source = OdometryPose()
     else:
         source = FusedPose(TwinPoseSensor(world, **_sensor_settings(cfg), seed=cfg.seed))
-    robot = Robot.connect("sim", serial_port=port, keepalive_s=min(0.2, 0.1 / ns.sim_speed))
+    # The keepalive follows host_timeout_ms and the clock ratio (Robot derives it).
+    robot = Robot.connect("sim", serial_port=port, speed=ns.sim_speed)
     try:
         # The host keeps wall time and the twin runs faster: the firmware's host timeout (500 ms of robot
         # time) would be a few wall milliseconds. For the twin run only it is set to its longest.
         robot.params.set("host_timeout_ms", 10000)
         backend = "avr" if ns.avr else "native"
         return _execute(ns, occ, out, robot, geometry, source, recorder, backend=backend, plant=cfg,
-                        hold=port.hold)
+                        hold=port.hold, pacer=pacer)
     finally:
         robot.close()
 
@@ -284,7 +287,7 @@ _PARAMS = {"simultaneous": 1, "move_correct": 1}
 
 def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, geometry: RobotGeometry,
              source: PoseSource, recorder: TruthRecorder | None, backend: str, plant: Any,
-             hold: Any = None) -> int:
+             hold: Any = None, pacer: TwinPacer | None = None) -> int:
     from ..errors import HtetroError
 
     x, y, h = ns.start
@@ -316,9 +319,14 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
           file=sys.stderr)
     bar = _Bar(sys.stderr.isatty())
     ex = Executor(robot, planner, ns.shapes, source,
-                  ExecOptions(speed_m_s=ns.speed, max_replans=ns.max_replans), progress=bar, hold=hold)
+                  ExecOptions(speed_m_s=ns.speed, max_replans=ns.max_replans), progress=bar, hold=hold,
+                  on_frame=None if pacer is None else pacer.mark,
+                  in_call=None if pacer is None else pacer.call)
     if recorder is not None:
         recorder.start()
+    if pacer is not None:
+        pacer.mark(t.time_s)
+        pacer.active = True
     wall0 = time.perf_counter()
     try:
         res = ex.run(start)
@@ -326,6 +334,8 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
         bar.done()
         if recorder is not None:
             recorder.active = False
+        if pacer is not None:
+            pacer.active = False
         for name, value in saved.items():
             with contextlib.suppress(HtetroError):
                 robot.params.set(name, value)

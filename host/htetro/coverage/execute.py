@@ -177,6 +177,40 @@ class TruthPose:
         return (x, y, h)
 
 
+class TwinPacer:
+    """Keeps the twin from running ahead of the host: the simulated clock does not pass the time the host
+    last acted on a frame plus ``max_lag_s`` (the port's ``pace_limit``). A host starved of CPU on a loaded
+    machine would otherwise see the robot drive on for seconds between its looks, which no real robot
+    does; a real host's lag is a frame or two."""
+
+    def __init__(self, world: Any, port: Any, max_lag_s: float = 0.15, in_call_s: float = 1.0) -> None:
+        self.world = world
+        self.max_lag_s = max_lag_s
+        self.in_call_s = in_call_s
+        self.active = False
+        self.calls = 0  # robot calls in flight: they need robot time to be answered
+        self._mark = 0.0
+        port.pace_limit = self._limit
+
+    def mark(self, t_s: float) -> None:
+        """The host has acted on the robot's state as of robot time ``t_s`` (a telemetry frame's time;
+        the world's own clock is only read in the sim thread)."""
+        self._mark = max(self._mark, t_s)
+
+    def _limit(self) -> float:
+        if not self.active:
+            return math.inf
+        return self._mark + (self.in_call_s if self.calls else self.max_lag_s)
+
+    @contextlib.contextmanager
+    def call(self) -> Any:
+        self.calls += 1
+        try:
+            yield
+        finally:
+            self.calls -= 1
+
+
 # ------------------------------------------------------------------------------------ truth record
 
 
@@ -301,8 +335,13 @@ class Executor:
     def __init__(self, robot: Any, planner: Planner, mode: str, pose_source: PoseSource,
                  options: ExecOptions | None = None,
                  progress: Callable[[dict[str, Any]], None] | None = None,
-                 hold: Callable[[], contextlib.AbstractContextManager[Any]] | None = None) -> None:
-        self.robot = robot
+                 hold: Callable[[], contextlib.AbstractContextManager[Any]] | None = None,
+                 on_frame: Callable[[float], None] | None = None,
+                 in_call: Callable[[], contextlib.AbstractContextManager[Any]] | None = None) -> None:
+        # on_frame: called whenever the executor acts (a frame handled, a command sent) -- the twin's pacer
+        self.on_frame = on_frame
+        self.robot = robot if on_frame is None else _Marking(robot, on_frame,
+                                                             in_call or contextlib.nullcontext)
         # Around planning: the twin's simulated time stands still meanwhile (a real robot just waits).
         self.hold = hold or contextlib.nullcontext
         self.planner = planner
@@ -323,6 +362,8 @@ class Executor:
 
     # ---- telemetry and belief ----
     def _tick(self, t: Any) -> Pose | None:
+        if self.on_frame is not None:
+            self.on_frame(t.time_s)
         if self._t0 is None:
             self._t0 = t.time_s
         self._t_now = t.time_s
@@ -376,7 +417,8 @@ class Executor:
         while True:
             try:
                 with self.hold():
-                    plan = self.planner.plan(cur, self.mode, covered=r.believed_covered)
+                    plan = self.planner.plan(cur, self.mode, covered=r.believed_covered,
+                                             escape=r.replans > 0)
             except PlanError as exc:
                 r.error = f"re-planning failed: {exc}" if r.replans else str(exc)
                 break
@@ -571,6 +613,34 @@ class Executor:
         self._last_cmd = None
         with contextlib.suppress(HtetroError):
             self.robot.stop()
+
+
+class _Marking:
+    """The robot, with a call to ``mark`` before every command, which runs inside ``in_call`` (waiting on
+    the robot is acting on it, and its answer needs robot time)."""
+
+    def __init__(self, robot: Any, mark: Callable[[float], None],
+                 in_call: Callable[[], contextlib.AbstractContextManager[Any]]) -> None:
+        self._robot = robot
+        self._mark = mark
+        self._in_call = in_call
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._robot, name)
+        if not callable(attr):
+            return attr
+        mark = self._mark
+        robot = self._robot
+        in_call = self._in_call
+
+        def call(*args: Any, **kw: Any) -> Any:
+            t = robot.latest()
+            if t is not None:
+                mark(t.time_s)
+            with in_call():
+                return attr(*args, **kw)
+
+        return call
 
 
 def _clip(v: float, lim: float) -> float:

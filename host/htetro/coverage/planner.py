@@ -744,13 +744,17 @@ class Planner:
                 return s
         return shape  # type: ignore[return-value]
 
-    def plan(self, start: Start, mode: str = "any", covered: BoolGrid | None = None) -> Plan:
+    def plan(self, start: Start, mode: str = "any", covered: BoolGrid | None = None,
+             escape: bool = False) -> Plan:
+        """A plan from ``start`` for the ``mode``'s library, leaving out cells in ``covered``. With
+        ``escape`` (re-planning after the robot went astray) a start that touches an obstacle is
+        accepted: the plan's first move takes block 1 to the nearest cell it can work from."""
         t0 = time.perf_counter()
         lat = self.lattice
         occ = self.map
         lib = shape_library(mode, self.geometry)
         union = union_library(self.geometry)
-        head, entry = self._entry(start, union)
+        head, entry = self._entry(start, union, escape)
         sj, si, q0, start_steps = head
         # Reachable by some shape (union library) and by this mode's library, from the same entry.
         seeds_union = {Config(s, q0): _cell_mask(lat, sj, si) for s in entry}
@@ -804,7 +808,7 @@ class Planner:
                     planning_s=time.perf_counter() - t0, regions=regions.astype(np.int32),
                     stats={"lanes": len(tour), "library_shapes": len(lib)})
 
-    def _entry(self, start: Start, union: list[Shape],
+    def _entry(self, start: Start, union: list[Shape], escape: bool = False,
                ) -> tuple[tuple[int, int, int, list[Step]], list[Shape]]:
         """From the exact start onto the lattice: a straight move of block 1 to a nearby cell centre (its
         own cell when that is clear; the start pose and the move only have to be free of contact), a turn
@@ -820,7 +824,8 @@ class Planner:
         if self.geometry.self_collides(shape):
             raise PlanError(f"the robot's shape {list(shape)} deg self-collides")
         contact = lat.contact_kernels.body_at(shape, gh)
-        if not self._clear_at(contact, j0, i0):
+        touching = not self._clear_at(contact, j0, i0)
+        if touching and not escape:
             raise PlanError(
                 f"the start pose ({start.x_m:g}, {start.y_m:g}, {start.heading_rad:g} rad) in shape "
                 f"{list(shape)} deg overlaps an obstacle of the map")
@@ -839,7 +844,7 @@ class Planner:
                 if 0 <= i < lat.w and 0 <= j < lat.h]
         for dist, j, i in sorted(cand):
             cx, cy = lat.cell_xy(j, i)
-            if not self._move_clear(contact, gx, gy, cx, cy):
+            if not touching and not self._move_clear(contact, gx, gy, cx, cy):
                 continue
             if not self._clear_at(body, j, i):
                 continue

@@ -10,7 +10,8 @@ Two clocks are possible:
 - ``speed=None``: no thread; the world runs only inside ``read()``, as far as needed to produce the
   bytes asked for or until ``.timeout`` *simulated* seconds have passed. Fully deterministic.
 
-In the paced modes ``with port.hold():`` stops simulated time while the host computes.
+In the paced modes ``with port.hold():`` stops simulated time while the host computes, and
+``port.pace_limit`` (a callable giving a simulated time) keeps the world from running past it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import IO, Any
 
 from .config import PlantConfig, load_plant_config
@@ -52,6 +53,9 @@ class SimSerialPort:
         self._cond = threading.Condition()
         self._error: BaseException | None = None
         self._held = False
+        # Optional: simulated time the world must not run past (a host that paces the twin by what it
+        # has acted on); called by the sim thread before each slice.
+        self.pace_limit: Callable[[], float] | None = None
         self._thread: threading.Thread | None = None
         if speed is not None:
             self._thread = threading.Thread(target=self._run, name="htetro-sim", daemon=True)
@@ -77,6 +81,13 @@ class SimSerialPort:
                 # At most one slice ahead of the wall clock, also when a write ended the wait early.
                 now = world.now_s()
                 target = min(now + _SLICE_S, sim0 + (time.monotonic() - wall0) * self._speed + _SLICE_S)
+                limit = self.pace_limit
+                if limit is not None and target > (lim := limit()):
+                    if lim <= now:  # the host has not caught up: wait for it a little, then look again
+                        with self._cond:
+                            self._cond.wait(_NUDGE_S)
+                        continue
+                    target = lim
                 cut_short = bool(pending) and target < now + _SLICE_S
                 if target > now:
                     world.run_until(target)
