@@ -178,6 +178,19 @@ def test_demo_records_each_scenario_with_the_bridges_topics_and_the_plants_truth
 
 
 @needs_sim
+def test_demo_records_each_controller_in_its_own_folder(tmp_path: Path) -> None:
+    scenarios = tmp_path / "cases.json"
+    scenarios.write_text(json.dumps([{**SCENARIO, "motion": None, "shape_deg": [0, 90, 10]}]))
+    out = tmp_path / "rec"
+    assert demo.main(["--out", str(tmp_path / "demo"), "--scenarios", str(scenarios), "--no-plots",
+                      "--controller", "both", "--jobs", "1", "--mcap", str(out)]) == 0
+    found = sorted(str(p.relative_to(out)) for p in out.rglob("*.mcap"))
+    assert found == ["fast/01-bend-then-drive.mcap", "paper/01-bend-then-drive.mcap"]
+    for name in found:
+        assert Recording(out / name).counts[topics.STATE_TOPIC] > 10
+
+
+@needs_sim
 def test_demo_mcap_into_something_that_is_not_a_folder_is_a_clear_error(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     scenarios = tmp_path / "cases.json"

@@ -67,7 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--jobs", type=int, default=None,
                     help="worker processes (default: all cores; the results are the same for any number)")
     ap.add_argument("--mcap", metavar="DIR", default=None,
-                    help="also record each scenario to DIR/NN-name.mcap for Foxglove (needs htetro[viz])")
+                    help="also record each scenario to DIR/NN-name.mcap for Foxglove (needs htetro[viz]); "
+                         "DIR/CONTROLLER/NN-name.mcap with --controller both")
     return ap
 
 
@@ -158,7 +159,8 @@ def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: lis
         print(f"[{ctl} {n}/{len(scenarios)}] {_line(outcome.result)}", file=sys.stderr)
     wall = time.perf_counter() - wall0
     results = [r for r in done if r is not None]
-    if ns.mcap and not all(_record(Path(ns.mcap), i, r, cfg) for i, r in enumerate(results, 1)):
+    mcap = None if not ns.mcap else Path(ns.mcap) / ctl if ns.controller == "both" else Path(ns.mcap)
+    if mcap is not None and not all(_record(mcap, i, r, cfg) for i, r in enumerate(results, 1)):
         raise _Abort(2)
     sim_s = sum(r.sim_s for r in results)
     summary = {"controller": ctl, **summarise(results, sim_s, wall)}
