@@ -61,8 +61,10 @@ def test_sweep_runs_every_combination_and_writes_the_outputs(tmp_path, inputs):
     csv_lines = (out / "results.csv").read_text().splitlines()
     assert csv_lines[0].startswith("plant,scenario,kind,seed,controller") and len(csv_lines) == 9
     summary = (out / "summary.md").read_text()
-    assert "| a_default | default | 4 | 4/4 | 100% |" in summary
-    assert "| b_rough | default | 4 | 4/4 | 100% |" in summary
+    ctl = rows[0]["controller"]  # nothing set: the firmware's own, by name
+    assert ctl in ("paper", "fast", "default") and rows[0]["settings"] == ""
+    assert f"| a_default | {ctl} | 4 | 4/4 | 100% |" in summary
+    assert f"| b_rough | {ctl} | 4 | 4/4 | 100% |" in summary
     assert (out / "spread.png").stat().st_size > 1000 and (out / "time.png").exists()
     # the same results with two worker processes (rows in the sweep's order, not finishing order)
     par = tmp_path / "par"

@@ -41,9 +41,10 @@ class Run:
     plant_name: str
     plant: PlantConfig           # seed already applied
     scenario: Scenario
-    controller: str              # "paper", "fast", or "default" (the firmware's own, nothing set)
+    controller: str              # "paper", "fast", or "default" (a firmware without the choice)
     params: tuple[tuple[str, float], ...] = ()  # firmware parameters, set by name after connecting
     avr: bool = False            # firmware.elf in simavr instead of the native build
+    set_controller: bool = True  # False: ``controller`` only names the firmware's default, nothing is set
 
     @property
     def seed(self) -> int:
@@ -51,7 +52,7 @@ class Run:
 
     def settings(self) -> dict[str, float]:
         out = dict(self.params)
-        if self.controller in CONTROLLERS:
+        if self.set_controller and self.controller in CONTROLLERS:
             out["controller"] = float(CONTROLLERS.index(self.controller))
         return out
 
@@ -208,6 +209,25 @@ def parse_settings(items: Sequence[str]) -> dict[str, float]:
         if name == "controller":
             raise CampaignError("--set controller=...: use --controller paper|fast|both")
     return out
+
+
+def default_controller(plant: PlantConfig) -> str:
+    """The name of the controller the firmware runs when nothing is set ("paper" or "fast"), or
+    "default" for a firmware without the choice."""
+    from .host import SimHost, SimHostError
+    from .world import World
+
+    world = World(plant)
+    try:
+        host = SimHost(world)
+        host.connect(telemetry_every_cycles=0)
+        try:
+            value = int(host.get_param("controller"))
+        except SimHostError:
+            return "default"
+        return CONTROLLERS[value] if 0 <= value < len(CONTROLLERS) else f"controller={value}"
+    finally:
+        world.close()
 
 
 def check_settings(settings: Mapping[str, float], plant: PlantConfig) -> None:

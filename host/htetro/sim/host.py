@@ -115,6 +115,17 @@ class SimHost:
     def set_param(self, name: str, value: float) -> float:
         """Set a firmware parameter by name; returns the value in force. Raises on an unknown name or a
         refusal (out of range, or contradicting another parameter)."""
+        answer = self.request(p.ParamSet(index=self._param(name), value=float(value)))
+        assert isinstance(answer, p.ParamValue)
+        return float(answer.value)
+
+    def get_param(self, name: str) -> float:
+        """The value of a firmware parameter by name; raises on an unknown name."""
+        answer = self.request(p.ParamGet(index=self._param(name)))
+        assert isinstance(answer, p.ParamValue)
+        return float(answer.value)
+
+    def _param(self, name: str) -> int:
         if self._param_index is None:
             first = self.request(p.ParamInfoReq(index=0))
             assert isinstance(first, p.ParamInfo)
@@ -126,9 +137,7 @@ class SimHost:
             self._param_index = names
         if name not in self._param_index:
             raise SimHostError(f"no firmware parameter {name!r}")
-        answer = self.request(p.ParamSet(index=self._param_index[name], value=float(value)))
-        assert isinstance(answer, p.ParamValue)
-        return float(answer.value)
+        return self._param_index[name]
 
     def run(self, duration_s: float, until: Callable[[], bool] | None = None) -> float:
         """Let the world run for ``duration_s`` (or until ``until()``), sending heartbeats as a host must."""

@@ -38,6 +38,7 @@ from .campaign import (
     Outcome,
     Run,
     check_settings,
+    default_controller,
     default_jobs,
     execute,
     parse_settings,
@@ -100,9 +101,10 @@ def controllers_of(choice: str | None) -> list[str]:
 
 
 def build_runs(plants: Sequence[tuple[str, PlantConfig]], scenarios: Sequence[Scenario], seeds: Sequence[int],
-               controllers: Sequence[str], settings: dict[str, float]) -> list[Run]:
+               controllers: Sequence[str], settings: dict[str, float], set_controller: bool = True,
+               ) -> list[Run]:
     params = tuple(sorted(settings.items()))
-    return [Run(name, cfg.replace(seed=seed), sc, ctl, params)
+    return [Run(name, cfg.replace(seed=seed), sc, ctl, params, set_controller=set_controller)
             for name, cfg in plants for sc in scenarios for seed in seeds for ctl in controllers]
 
 
@@ -390,7 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--scenarios", default=None, help="JSON list of scenarios (default: the paper's set)")
     ap.add_argument("--seeds", default="1", help="N (seeds 1..N), a list 1,4,9 or a range 3-7 (default 1)")
     ap.add_argument("--controller", choices=["paper", "fast", "both"], default=None,
-                    help="the firmware's controller parameter (default: not set, the firmware's own)")
+                    help="the firmware's controller parameter (default: not set; rows name the firmware's "
+                    "own)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a firmware parameter for every run (repeatable)")
     ap.add_argument("--out", default="sweep-out", help="output directory (default %(default)s)")
@@ -415,9 +418,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for ctl in controllers:  # every setting a run will make, checked once before the first run
             if ctl in CONTROLLERS:
                 check_settings({**probe, "controller": float(CONTROLLERS.index(ctl))}, plants[0][1])
-        if controllers == ["default"]:
+        set_controller = controllers != ["default"]
+        if not set_controller:
             check_settings(probe, plants[0][1])
-        runs = build_runs(plants, scenarios, seeds, controllers, settings)
+            controllers = [default_controller(plants[0][1])]  # named, though nothing is set
+        runs = build_runs(plants, scenarios, seeds, controllers, settings, set_controller)
         out = Path(ns.out)
         jobs = ns.jobs if ns.jobs is not None else default_jobs()
         print(f"htetro sweep: {len(runs)} runs ({len(plants)} plants x {len(scenarios)} scenarios x "
