@@ -269,6 +269,10 @@ def test_the_dashboard_plays_a_recording_back(demo_recording: Path) -> None:
     pose = rec.messages[topics.POSE_TOPIC][-1][1].pose.position
     assert frame["shown_pose"][:2] == pytest.approx([pose.x, pose.y], abs=1e-4)
     assert info["recording"] == demo_recording.name and info["scenario"] == "bend then drive"
+    # the recorded events came along, in order with the frames
+    texts = [f"{e['code']}: {e['text']}" for _, e in dash.hub.events]
+    assert any(t.startswith("STATE_CHANGED: LOCOMOTING -> IDLE") for t in texts)
+    assert texts[-1] == "recording: played to the end"
     assert dash.tracker.path.count > 10  # the drive drew a path
 
 

@@ -149,11 +149,14 @@ class Dashboard:
                                     f"{recording.duration_s:.1f} s at {speed:g}x"})
         start = time.monotonic()
         n = 0
-        for at_s, frame in paced(recording, speed):
+        for at_s, item in paced(recording, speed):
             if self._stop.wait(max(0.0, start + at_s - time.monotonic())):
                 return n
-            self.publish(frame)
-            n += 1
+            if isinstance(item, dict):
+                self.hub.put_event(item)  # a recorded event
+            else:
+                self.publish(item)
+                n += 1
         self.hub.put_event({"source": "host", "level": "INFO", "code": "recording",
                             "text": "played to the end"})
         return n

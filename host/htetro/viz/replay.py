@@ -1,7 +1,8 @@
 """A recording (``monitor --mcap``, ``bridge --mcap``, ``demo --mcap``) played back into the dashboard:
 ``htetro dash --mcap FILE``. The frames are rebuilt from the recording's JSON topics (state, hinges,
-wheels, buses: the same log time is one telemetry frame), so only the ``mcap`` reader is needed, not
-Foxglove's schemas. The geometry is the one the recording names in its metadata.
+wheels, buses: the same log time is one telemetry frame), so the ``mcap`` reader is all they need;
+the events (``foxglove.Log``, protobuf) come along when ``mcap-protobuf-support`` is installed (the
+``viz`` extra has it). The geometry is the one the recording names in its metadata.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from .scene import Geometry
-from .topics import BUSES_TOPIC, HINGES_TOPIC, STATE_TOPIC, WHEELS_TOPIC
+from .topics import BUSES_TOPIC, EVENTS_TOPIC, HINGES_TOPIC, STATE_TOPIC, WHEELS_TOPIC
 
 FRAME_TOPICS = (STATE_TOPIC, HINGES_TOPIC, WHEELS_TOPIC, BUSES_TOPIC)
 
@@ -50,6 +51,7 @@ class Recording:
     path: Path
     metadata: dict[str, str]
     frames: list[tuple[int, RecordedFrame]]  # (log time ns, frame), in time order
+    events: list[tuple[int, dict[str, Any]]] = field(default_factory=list)  # (log time ns, event)
 
     @property
     def geometry(self) -> Geometry:
@@ -100,8 +102,15 @@ def read(path: str | Path) -> Recording:
             for m in reader.iter_metadata():
                 if m.name == "htetro":
                     metadata = dict(m.metadata)
-            for _schema, channel, msg in reader.iter_messages(topics=list(FRAME_TOPICS)):
-                parts[msg.log_time][channel.topic] = json.loads(msg.data)
+            decode_log = _log_decoder()
+            events: list[tuple[int, dict[str, Any]]] = []
+            wanted = [*FRAME_TOPICS, EVENTS_TOPIC] if decode_log is not None else list(FRAME_TOPICS)
+            for schema, channel, msg in reader.iter_messages(topics=wanted, log_time_order=True):
+                if channel.topic == EVENTS_TOPIC:
+                    assert decode_log is not None
+                    events.append((msg.log_time, decode_log(schema, channel.message_encoding, msg.data)))
+                else:
+                    parts[msg.log_time][channel.topic] = json.loads(msg.data)
     except (McapError, ValueError, EOFError) as exc:
         raise RecordingError(f"{p} is not a readable MCAP recording: {exc}") from exc
     try:
@@ -110,11 +119,38 @@ def read(path: str | Path) -> Recording:
         raise RecordingError(f"{p}: a frame of the recording is not in the expected form ({exc!r})") from exc
     if not frames:
         raise RecordingError(f"{p} has no htetro telemetry ({', '.join(FRAME_TOPICS)})")
-    return Recording(p, metadata, frames)
+    return Recording(p, metadata, frames, events)
 
 
-def paced(recording: Recording, speed: float = 1.0) -> Iterator[tuple[float, RecordedFrame]]:
-    """(seconds from the start to wait for, frame), at ``speed`` times the recorded pace."""
+_LEVELS = {0: "INFO", 1: "INFO", 2: "INFO", 3: "WARNING", 4: "ERROR", 5: "ERROR"}  # foxglove.LogLevel
+
+
+def _log_decoder() -> Any:
+    """A decoder of the recording's foxglove.Log events into the dashboard's event form, or None
+    without mcap-protobuf-support."""
+    try:
+        from mcap_protobuf.decoder import DecoderFactory
+    except ImportError:
+        return None
+    factory = DecoderFactory()
+
+    def decode(schema: Any, encoding: str, data: bytes) -> dict[str, Any]:
+        decoder = factory.decoder_for(encoding, schema)
+        if decoder is None:
+            return {"source": "recording", "level": "WARNING", "code": "event", "text": "(not decodable)"}
+        log = decoder(data)
+        source = "firmware" if log.name == "htetro.firmware" else "host"
+        code, _, text = log.message.partition(": ")
+        return {"source": source, "level": _LEVELS.get(log.level, "INFO"), "code": code, "text": text}
+
+    return decode
+
+
+def paced(recording: Recording, speed: float = 1.0) -> Iterator[tuple[float, RecordedFrame | dict[str, Any]]]:
+    """(seconds from the start to wait for, a frame or an event), at ``speed`` times the recorded
+    pace, frames and events in their recorded order."""
     t0 = recording.frames[0][0]
-    for ns, frame in recording.frames:
-        yield (ns - t0) / 1e9 / speed, frame
+    items: list[tuple[int, int, RecordedFrame | dict[str, Any]]] = [(ns, 1, f) for ns, f in recording.frames]
+    items += [(ns, 0, e) for ns, e in recording.events]
+    for ns, _, item in sorted(items, key=lambda i: (i[0], i[1])):
+        yield max(0, ns - t0) / 1e9 / speed, item
