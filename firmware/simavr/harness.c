@@ -53,6 +53,8 @@ enum {
   kAddrSph = 0x5E,
   kFirstSram = 0x200,
 };
+/* BOOTSZ = 00, as the Mega 2560 ships: a 4 K-word (8 KB) boot section at the top of flash. */
+static const uint32_t kBootSectionStart = 0x3E000;
 static const uint16_t kUartBase[HTSA_PORT_COUNT] = {0xC0, 0xC8, 0xD0};
 enum { kUcsrA = 0, kUcsrB = 1, kUcsrC = 2, kUbrrL = 4, kUbrrH = 5 };
 enum { kBitU2x = 1, kBitUcsz2 = 2, kBitTxen = 3, kBitRxen = 4, kBitUdrie = 5, kBitUsbs = 3, kBitUpm1 = 5 };
@@ -118,6 +120,7 @@ struct htsa {
   uint32_t reset_count;
   uint32_t watchdog_resets;
   uint16_t sp_min;
+  uint32_t bootloader_pc; /* 0: none, the reset vector is 0 */
   int profiles_active; /* slots in use: always the first ones, none is ever freed */
   profile_slot profiles[HTSA_PROFILE_SLOTS];
   char error[512];
@@ -352,13 +355,14 @@ htsa* htsa_open(const char* elf_path, uint32_t freq_hz, char* err, size_t err_le
   for (int i = 0; i < HTSA_MAX_INSTANCES; i++)
     if (!g_instances[i]) { slot = i; break; }
   if (slot < 0) { set_error(err, err_len, "too many simulated boards", NULL); return NULL; }
-  FILE* probe = fopen(elf_path, "rb");
-  if (!probe) { set_error(err, err_len, "cannot open ELF", elf_path); return NULL; }
-  fclose(probe);
-
   elf_firmware_t fw;
   memset(&fw, 0, sizeof fw);
-  if (elf_read_firmware(elf_path, &fw) != 0 || !fw.flash || fw.flashsize == 0) {
+  if (elf_path) {
+    FILE* probe = fopen(elf_path, "rb");
+    if (!probe) { set_error(err, err_len, "cannot open ELF", elf_path); return NULL; }
+    fclose(probe);
+  }
+  if (elf_path && (elf_read_firmware(elf_path, &fw) != 0 || !fw.flash || fw.flashsize == 0)) {
     set_error(err, err_len, "not a loadable AVR ELF", elf_path);
     free_firmware(&fw);
     return NULL;
@@ -378,7 +382,8 @@ htsa* htsa_open(const char* elf_path, uint32_t freq_hz, char* err, size_t err_le
   avr->log = LOG_ERROR;
   fw.frequency = freq_hz ? freq_hz : HTSA_DEFAULT_HZ;
   strcpy(fw.mmcu, "atmega2560");
-  avr_load_firmware(avr, &fw);
+  memset(avr->flash, 0xFF, (size_t)avr->flashend + 1u); /* erased, as a chip fresh from the factory */
+  if (elf_path) avr_load_firmware(avr, &fw);
   avr->frequency = fw.frequency;
   free_firmware(&fw);
   avr->sleep = no_wall_clock_sleep;
@@ -773,4 +778,22 @@ int64_t htsa_profile_take(htsa* h, int slot, uint64_t* start, uint64_t* cycles, 
 uint64_t htsa_profile_calls(const htsa* h, int slot) {
   if (slot < 0 || slot >= HTSA_PROFILE_SLOTS) return 0;
   return h->profiles[slot].calls;
+}
+
+int htsa_load_bootloader(htsa* h, uint32_t addr, const uint8_t* image, size_t n) {
+  avr_t* avr = h->avr;
+  if (addr < kBootSectionStart || n == 0 || (uint64_t)addr + n > (uint64_t)avr->flashend + 1u) return -1;
+  memcpy(avr->flash + addr, image, n);
+  avr->codeend = avr->flashend; /* the application may now be written anywhere below it */
+  avr->reset_pc = addr;         /* BOOTRST programmed: every reset starts the bootloader */
+  h->bootloader_pc = addr;
+  return htsa_reset(h, HTSA_RESET_POWER_ON);
+}
+
+uint32_t htsa_bootloader_pc(const htsa* h) { return h->bootloader_pc; }
+
+int htsa_flash_read(const htsa* h, uint32_t addr, uint8_t* out, size_t n) {
+  if ((uint64_t)addr + n > (uint64_t)h->avr->flashend + 1u) return -1;
+  memcpy(out, h->avr->flash + addr, n);
+  return 0;
 }

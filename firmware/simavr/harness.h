@@ -43,6 +43,17 @@ typedef struct htsa htsa;
  * and a message in err[] when the file cannot be loaded. */
 htsa* htsa_open(const char* elf_path, uint32_t freq_hz, char* err, size_t err_len);
 void htsa_close(htsa* h);
+/* elf_path may be NULL: the flash is then erased (0xFF), as on a chip fresh from the factory. */
+
+/* Puts a bootloader image (e.g. the Arduino Mega's stk500v2) at byte address addr, inside the
+ * 8 KB boot section at the top of flash (0x3E000..), and programs BOOTRST: every reset, the
+ * watchdog's too, starts it, and it starts the application (flash address 0) itself. Then a
+ * power-on reset. Returns 0, or -1 when the image does not lie in the boot section. The
+ * bootloader writes the flash with SPM, as on the chip. */
+int htsa_load_bootloader(htsa* h, uint32_t addr, const uint8_t* image, size_t n);
+uint32_t htsa_bootloader_pc(const htsa* h); /* its byte address, 0 without one */
+/* Flash bytes at a byte address; 0 or -1 out of range. */
+int htsa_flash_read(const htsa* h, uint32_t addr, uint8_t* out, size_t n);
 
 uint64_t htsa_now(const htsa* h);
 uint32_t htsa_frequency(const htsa* h);

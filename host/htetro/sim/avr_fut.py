@@ -18,6 +18,7 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._hexfile import BOOT_SECTION_START, HexFileError, read_hex
 from .fut import PORT_NAMES
 
 # The 2560 has no software reset: a firmware reboots through its watchdog, so "software" is not here.
@@ -46,6 +47,24 @@ def repo_root() -> Path:
 def default_elf_path() -> Path:
     env = os.environ.get("HTETRO_AVR_ELF")
     return Path(env) if env else repo_root() / "build" / "avr" / "firmware.elf"
+
+
+# The Arduino Mega's stk500v2 bootloader as Debian's arduino-core-avr ships it (also in the Arduino IDE's
+# hardware/arduino/avr); HTETRO_BOOTLOADER_HEX names another one.
+_BOOTLOADER_DIRS = ("/usr/share/arduino/hardware/arduino/avr", "/usr/local/share/arduino/hardware/arduino/avr",
+                    "/opt/arduino/hardware/arduino/avr")
+_BOOTLOADER_FILE = "bootloaders/stk500v2/stk500boot_v2_mega2560.hex"
+
+
+def default_bootloader_path() -> Path:
+    env = os.environ.get("HTETRO_BOOTLOADER_HEX")
+    if env:
+        return Path(env)
+    for d in _BOOTLOADER_DIRS:
+        if (Path(d) / _BOOTLOADER_FILE).is_file():
+            return Path(d) / _BOOTLOADER_FILE
+    raise FileNotFoundError(f"no {Path(_BOOTLOADER_FILE).name}: install arduino-core-avr or set "
+                            "HTETRO_BOOTLOADER_HEX")
 
 
 def library_path() -> Path:
@@ -100,6 +119,9 @@ def load_library() -> ctypes.CDLL:
         "htsa_profile_add": (cint, [p, u32]),
         "htsa_profile_take": (i64, [p, cint, pu64, pu64, sz]),
         "htsa_profile_calls": (u64, [p, cint]),
+        "htsa_load_bootloader": (cint, [p, u32, ctypes.c_char_p, sz]),
+        "htsa_bootloader_pc": (u32, [p]),
+        "htsa_flash_read": (cint, [p, u32, pu8, sz]),
     }
     for name, (res, args) in sigs.items():
         try:
@@ -206,19 +228,37 @@ class AvrFirmware:
     """``firmware.elf`` on one emulated ATmega2560 at 16 MHz (FirmwareUnderTest)."""
 
     def __init__(self, elf_path: str | os.PathLike[str] | None = None, *, freq_hz: int = DEFAULT_HZ,
-                 eeprom: bytes | None = None) -> None:
+                 eeprom: bytes | None = None, bootloader: str | os.PathLike[str] | None = None,
+                 erased: bool = False) -> None:
+        """``bootloader``: an Intel HEX bootloader for the boot section (BOOTRST programmed, so every
+        reset starts it, as on an Arduino Mega); ``erased``: no application, the flash is blank
+        (``elf_path`` is then only the ELF whose symbols the measurements use, if it exists)."""
         self.elf_path = Path(elf_path) if elf_path is not None else default_elf_path()
-        if not self.elf_path.exists():
+        if not erased and not self.elf_path.exists():
             raise FileNotFoundError(f"{self.elf_path} not found: build the firmware with `make avr`")
-        self.elf = read_elf(self.elf_path)
+        self.elf = read_elf(self.elf_path) if self.elf_path.exists() else ElfInfo({}, {})
         self._lib = load_library()
         err = ctypes.create_string_buffer(512)
-        self._h = self._lib.htsa_open(str(self.elf_path).encode(), freq_hz, err, len(err))
+        self._h = self._lib.htsa_open(None if erased else str(self.elf_path).encode(), freq_hz, err, len(err))
         if not self._h:
             raise AvrLibraryError(f"cannot load {self.elf_path}: {err.value.decode(errors='replace')}")
         self.freq_hz = int(self._lib.htsa_frequency(self._h))
         self._data = (ctypes.c_uint8 * _READ_CHUNK)()
         self._times = (ctypes.c_uint64 * _READ_CHUNK)()
+        self.bootloader_path = Path(bootloader) if bootloader is not None else None
+        if self.bootloader_path is not None:
+            try:
+                image = read_hex(self.bootloader_path)
+                if image.start < BOOT_SECTION_START:
+                    raise HexFileError(f"{self.bootloader_path.name} starts at 0x{image.start:05x}, below the "
+                                       f"boot section (0x{BOOT_SECTION_START:05x}): not a bootloader")
+            except HexFileError:
+                self.close()
+                raise
+            data = image.flat()
+            if self._lib.htsa_load_bootloader(self._h, image.start, data, len(data)) != 0:
+                self.close()
+                raise AvrLibraryError(f"cannot load the bootloader {self.bootloader_path}")
         if eeprom is not None:
             self.set_eeprom(eeprom)
             self.reset("power_on")
@@ -323,6 +363,17 @@ class AvrFirmware:
         if self._lib.htsa_eeprom_set(self._handle(), bytes(image), len(image)) != 0:
             raise ValueError(f"EEPROM image of {len(image)} bytes does not fit "
                              f"{self._lib.htsa_eeprom_size(self._handle())} bytes")
+
+    @property
+    def bootloader_address(self) -> int:
+        """Byte address of the bootloader the reset vector points at; 0 without one."""
+        return int(self._lib.htsa_bootloader_pc(self._handle()))
+
+    def read_flash(self, addr: int, n: int) -> bytes:
+        buf = (ctypes.c_uint8 * n)()
+        if self._lib.htsa_flash_read(self._handle(), addr, buf, n) != 0:
+            raise ValueError(f"flash 0x{addr:05x}+{n} is outside the 256 KB")
+        return bytes(buf)
 
     def reset_cause(self) -> str:
         code = int(self._lib.htsa_reset_cause(self._handle()))

@@ -1,6 +1,7 @@
 """``htetro sim serve``: the simulated robot's USB port as a TCP socket.
 
-    htetro sim serve [--listen 127.0.0.1:5760] [--realtime] [--avr] [--capture FILE] [--plant FILE] [--seed N]
+    htetro sim serve [--listen 127.0.0.1:5760] [--realtime] [--avr [--bootloader [--erased]]] [--capture FILE]
+                     [--plant FILE] [--seed N]
 
 Every command of the CLI then works against it: ``htetro --port socket://127.0.0.1:5760 shape 35 20 90``.
 One client at a time; the robot keeps running between clients (like unplugging the USB cable without the
@@ -8,6 +9,10 @@ DTR reset), so the firmware's own host-timeout failsafe stops the wheels when a 
 
 Simulated time follows the wall clock. With ``--realtime`` it is held to it strictly: time lost to a busy
 machine is made up (and the lag reported). Without it, time lost is dropped and the pace stays even.
+
+``--avr --bootloader`` puts the Mega's stock stk500v2 bootloader in front of the firmware and serves it
+from one thread, RFC 2217 included, so that avrdude can flash it as a real board
+(:mod:`htetro.sim.serve_paced`).
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from typing import IO
 
 from .config import ConfigError, load_plant_config
 from .port import SimSerialPort
+from .serve_paced import PacedServer
+from .world import World
 
 DEFAULT_LISTEN = "127.0.0.1:5760"
 _READ_TIMEOUT_S = 0.02
@@ -33,6 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--realtime", action="store_true", help="hold simulated time strictly to the wall clock")
     ap.add_argument("--avr", action="store_true",
                     help="run firmware.elf in simavr instead of the native build")
+    ap.add_argument("--bootloader", nargs="?", const="", default=None, metavar="HEX",
+                    help="with --avr: the stk500v2 bootloader (default: the Arduino core's) runs first "
+                         "at every reset; flash it with avrdude or `htetro --port socket://... flash`")
+    ap.add_argument("--erased", action="store_true",
+                    help="with --bootloader: start with an empty application section")
     ap.add_argument("--capture", default=None, help="write every byte on every port with its time to FILE")
     ap.add_argument("--plant", default=None, help="plant file (TOML)")
     ap.add_argument("--seed", type=int, default=None, help="seed for the plant's disturbances")
@@ -144,6 +156,26 @@ def open_server(listen: str, *, realtime: bool = False, avr: bool = False, captu
     return Server(sim, sock)
 
 
+def open_paced_server(listen: str, *, bootloader: str = "", erased: bool = False,
+                      capture: IO[str] | None = None, plant: str | None = None,
+                      seed: int | None = None) -> PacedServer:
+    from .avr_fut import AvrFirmware, default_bootloader_path
+
+    host, port_no = parse_listen(listen)
+    cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
+    fut = AvrFirmware(bootloader=bootloader or default_bootloader_path(), erased=erased)
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port_no))
+    except OSError as exc:
+        sock.close()
+        fut.close()
+        raise OSError(f"cannot listen on {listen}: {exc.strerror}") from None
+    sock.listen(1)
+    return PacedServer(World(cfg, fut=fut, capture=capture), sock)
+
+
 def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     if isinstance(args, argparse.Namespace):
         ns = build_parser().parse_args([])
@@ -155,9 +187,15 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     try:
         if ns.capture:
             capture = open(ns.capture, "w")  # noqa: SIM115 - lives as long as the server
+        if ns.bootloader is not None or ns.erased:
+            if not ns.avr or ns.bootloader is None:
+                raise ValueError("--bootloader needs --avr, and --erased needs --bootloader")
+            paced = open_paced_server(ns.listen, bootloader=ns.bootloader, erased=ns.erased, capture=capture,
+                                      plant=ns.plant, seed=ns.seed)
+            return _serve_paced(paced, capture, erased=ns.erased)
         server = open_server(ns.listen, realtime=ns.realtime, avr=ns.avr, capture=capture, plant=ns.plant,
                              seed=ns.seed)
-    except (ValueError, OSError, ConfigError, ImportError) as exc:
+    except (ValueError, OSError, ConfigError, ImportError, RuntimeError) as exc:
         print(f"htetro sim serve: {exc}", file=sys.stderr)
         if capture:
             capture.close()
@@ -173,6 +211,22 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     finally:
         server.stop()
         server.port.close()
+        if capture:
+            capture.close()
+    return 0
+
+
+def _serve_paced(server: PacedServer, capture: IO[str] | None, *, erased: bool) -> int:
+    host, port = server.address
+    app = "an erased application" if erased else "firmware.elf"
+    print(f"htetro sim: simulated robot (avr firmware behind the stk500v2 bootloader, {app}, realtime) on "
+          f"socket://{host}:{port} and rfc2217://{host}:{port}  (Ctrl-C to stop)", file=sys.stderr)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
         if capture:
             capture.close()
     return 0
