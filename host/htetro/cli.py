@@ -68,7 +68,25 @@ def _connect(args: argparse.Namespace) -> Any:
     sim: dict[str, Any] = {}
     if args.port == "sim" and args.sim_speed is not None:
         sim["speed"] = args.sim_speed  # the keepalive follows the simulated clock
-    return Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout, **sim)
+    robot = Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout, **sim)
+    _warn_if_older(robot.info.firmware_version)
+    return robot
+
+
+def _version_tuple(text: str) -> tuple[int, ...]:
+    parts = []
+    for piece in text.split("."):
+        digits = "".join(c for c in piece if c.isdigit())
+        parts.append(int(digits) if digits else 0)
+    return tuple(parts)
+
+
+def _warn_if_older(firmware_version: str) -> None:
+    """The protocol hash must match (else the connection is refused); a firmware of an older
+    release than this host still works, but may lack what the host offers."""
+    if _version_tuple(firmware_version) < _version_tuple(__version__):
+        print(f"htetro: warning: the firmware is {firmware_version}, older than this host ({__version__}); "
+              "`htetro flash` updates it", file=sys.stderr)
 
 
 # -------------------------------------------------------------------------------------- commands
@@ -466,6 +484,25 @@ def cmd_param(args: argparse.Namespace) -> int:
         elif args.action in ("save", "load", "reset"):
             getattr(params, args.action)()
             _emit(args, {"ok": True, "action": args.action}, f"param {args.action}: ok")
+        elif args.action == "dump":
+            from ._param_file import snapshot, write_dump
+
+            path = _need(args.name, "param dump FILE")
+            dump = snapshot(robot)
+            write_dump(path, dump)
+            _emit(args, {"file": path, "count": len(dump["params"])},
+                  f"param dump: {len(dump['params'])} parameters -> {path}")
+        elif args.action == "restore":
+            from ._param_file import ParamFileError, read_dump, restore
+
+            path = _need(args.name, "param restore FILE")
+            result = restore(robot, read_dump(path))
+            if not result.table_matches:
+                raise ParamFileError(f"{path} is for another parameter table ({result.differences()}); "
+                                     "nothing restored")
+            _emit(args, {"file": path, "written": result.written},
+                  f"param restore: {len(result.written)} changed and saved"
+                  + (f" ({', '.join(result.written)})" if result.written else ""))
     return 0
 
 
@@ -495,9 +532,53 @@ def cmd_flash(args: argparse.Namespace) -> int:
     from ._flash import flash
 
     port = args.port if args.port != "sim" else None
+    saved = None if args.dry_run or not port or args.no_params else _params_before_flash(args)
     for line in flash(port=port, hex_path=args.hex, dry_run=args.dry_run, use_pio=args.pio):
         _emit(args, {"step": line, "dry_run": args.dry_run}, line)
+    if saved is not None:
+        _params_after_flash(args, saved)
     return 0
+
+
+FLASH_REBOOT_TIMEOUT_S = 10.0  # the bootloader leaves at avrdude's end; the firmware boots at once
+
+
+def _params_before_flash(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The parameters of the firmware now on the board, to put back after the flash. A board that
+    does not answer (blank, another firmware) is flashed anyway: there is nothing to keep."""
+    from ._param_file import snapshot
+
+    try:
+        with _connect(args) as robot:
+            saved = snapshot(robot)
+    except HtetroError as exc:
+        print(f"htetro flash: parameters not saved ({exc}); flashing anyway", file=sys.stderr)
+        return None
+    _emit(args, {"step": "params saved", "count": len(saved["params"])},
+          f"saved {len(saved['params'])} parameters (table {saved['param_table_hash']})")
+    return saved
+
+
+def _params_after_flash(args: argparse.Namespace, saved: dict[str, Any]) -> None:
+    from ._param_file import restore
+
+    deadline = time.monotonic() + FLASH_REBOOT_TIMEOUT_S
+    while True:
+        try:
+            with _connect(args) as robot:
+                result = restore(robot, saved)
+            break
+        except HtetroError as exc:
+            if time.monotonic() > deadline:
+                raise CliError(f"the new firmware did not answer after the flash: {exc}") from None
+            time.sleep(0.2)
+    if not result.table_matches:
+        print(f"htetro flash: the new firmware has another parameter table ({result.differences()}); "
+              "parameters not restored: set them again (`htetro param list`)", file=sys.stderr)
+        return
+    written = ", ".join(result.written) if result.written else "none needed"
+    _emit(args, {"step": "params restored", "written": result.written},
+          f"parameters restored (same table): {written}")
 
 
 def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
@@ -596,15 +677,19 @@ def build_parser() -> argparse.ArgumentParser:
     _port_after_command(dsp)
     dsp.set_defaults(func=cmd_dash)
 
-    pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset")
-    pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset"])
+    pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset | "
+                                      "dump FILE | restore FILE")
+    pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset", "dump", "restore"])
     pp.add_argument("name", nargs="?")
     pp.add_argument("value", nargs="?", type=ca.param_value)
     pp.set_defaults(func=cmd_param)
 
-    fp = sub.add_parser("flash", help="build and upload the firmware to the Mega on --port")
+    fp = sub.add_parser("flash", help="build and upload the firmware to the Mega on --port (a serial device, "
+                                      "socket:// or rfc2217://), keeping its parameters")
     fp.add_argument("--hex", help="upload this .hex instead of building")
     fp.add_argument("--dry-run", action="store_true", help="print the commands without running them")
+    fp.add_argument("--no-params", action="store_true",
+                    help="do not save the parameters before and restore them after")
     fp.add_argument("--pio", choices=["auto", "yes", "no"], default="auto",
                     help="use PlatformIO (auto: when pio and a platformio.ini are present)")
     fp.set_defaults(func=cmd_flash)

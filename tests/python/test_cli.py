@@ -131,12 +131,21 @@ def test_flash_dry_run_uses_avrdude_with_the_mega_bootloader(capsys: pytest.Capt
     assert main(["--port", "/dev/ttyACM0", "flash", "--dry-run", "--pio", "no"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "make avr"
-    assert out[1].startswith("avrdude -p atmega2560 -c wiring -P /dev/ttyACM0")
-    assert "-D" in out[1].split() and out[1].endswith("firmware.hex:i")
+    assert out[1].startswith("check firmware.hex")
+    assert out[2].startswith("avrdude -p atmega2560 -c wiring -P /dev/ttyACM0")
+    assert "-D" in out[2].split() and out[2].endswith("firmware.hex:i")
+
+
+def test_flash_over_a_network_port_resets_by_rfc2217_then_uploads_over_tcp(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--port", "socket://127.0.0.1:5760", "flash", "--dry-run"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[2] == "reset into the bootloader: DTR pulse over rfc2217://127.0.0.1:5760"
+    assert out[3].startswith("avrdude -p atmega2560 -c wiring -P net:127.0.0.1:5760")
 
 
 def test_flash_needs_a_serial_device(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--port", "socket://127.0.0.1:1", "flash", "--dry-run"]) == 1
+    assert main(["--port", "loop://", "flash", "--dry-run"]) == 1
     assert "serial device" in one_error_line(capsys)
     assert main(["--port", "/dev/ttyACM0", "flash", "--hex", "/nonexistent.hex", "--dry-run"]) == 1
     assert "no such file" in one_error_line(capsys)

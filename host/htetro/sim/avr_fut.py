@@ -51,7 +51,8 @@ def default_elf_path() -> Path:
 
 # The Arduino Mega's stk500v2 bootloader as Debian's arduino-core-avr ships it (also in the Arduino IDE's
 # hardware/arduino/avr); HTETRO_BOOTLOADER_HEX names another one.
-_BOOTLOADER_DIRS = ("/usr/share/arduino/hardware/arduino/avr", "/usr/local/share/arduino/hardware/arduino/avr",
+_BOOTLOADER_DIRS = ("/usr/share/arduino/hardware/arduino/avr",
+                    "/usr/local/share/arduino/hardware/arduino/avr",
                     "/opt/arduino/hardware/arduino/avr")
 _BOOTLOADER_FILE = "bootloaders/stk500v2/stk500boot_v2_mega2560.hex"
 
