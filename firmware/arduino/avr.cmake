@@ -48,7 +48,11 @@ add_executable(firmware ${HTETRO_AVR_SOURCES})
 set_target_properties(firmware PROPERTIES SUFFIX ".elf" CXX_EXTENSIONS ON)
 target_compile_options(firmware PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
 target_link_libraries(firmware PRIVATE htetro_core arduino_core)
-target_link_options(firmware PRIVATE -Wl,-Map=${CMAKE_BINARY_DIR}/firmware.map)
+# .noinit (reset cause, warm-start marker) at a fixed address for every build, the end of the
+# 50 % static SRAM budget: what one firmware leaves there the next finds after a flash. Static data
+# past it makes the link fail (overlapping sections).
+target_link_options(firmware PRIVATE -Wl,-Map=${CMAKE_BINARY_DIR}/firmware.map
+                    -Wl,--section-start=.noinit=0x801200)
 
 find_package(Python3 COMPONENTS Interpreter)
 add_custom_command(TARGET firmware POST_BUILD

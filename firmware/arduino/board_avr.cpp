@@ -20,6 +20,11 @@ constexpr uint8_t kStackPaint = 0xC5;
 // Left in .noinit by reboot() so that the watchdog reset it causes is told apart
 // from a hang.
 constexpr uint8_t kSoftwareResetMagic = 0xA5;
+// Written once the firmware runs: SRAM holds it through every reset but a loss of power, whose
+// SRAM comes up random (a chance of 2^-32 to read as this).
+constexpr uint32_t kWarmMarker = 0x68746574ul;
+// UCSR0B as the stk500v2 bootloader leaves it when it has waited for avrdude: RXEN0 | TXEN0.
+constexpr uint8_t kBootloaderUart0 = _BV(RXEN0) | _BV(TXEN0);
 
 // Buffer sizes: board_limits.h, shared with the native twin's simulated board.
 using namespace htetro::board;
@@ -41,9 +46,14 @@ htetro::avr::Uart uart2({&UCSR2A, &UCSR2B, &UCSR2C, &UBRR2L, &UBRR2H, &UDR2}, en
 
 }  // namespace
 
-// Survive the C runtime's .bss clearing; written in .init3, before it.
+// Survive the C runtime's .bss clearing; written in .init3, before it. The link puts .noinit at a
+// fixed address (0x1200, the end of the 50 % static SRAM budget; avr.cmake, platformio.ini), so
+// that a marker left by one build is found by the next one after a flash, and clear of what the
+// stk500v2 bootloader uses (0x200..0x211 and its stack under RAMEND).
 uint8_t htetro_mcusr_at_boot __attribute__((section(".noinit")));
+uint8_t htetro_uart0_at_boot __attribute__((section(".noinit")));
 uint8_t htetro_reset_magic __attribute__((section(".noinit")));
+uint32_t htetro_warm_marker __attribute__((section(".noinit")));
 
 // Runs before .data/.bss are set up and before main(): keep the reset flags before
 // anything clears them, stop a watchdog left running by a watchdog reset (it stays
@@ -53,6 +63,7 @@ uint8_t htetro_reset_magic __attribute__((section(".noinit")));
 extern "C" void htetro_early_init() __attribute__((naked, used, section(".init3")));
 extern "C" void htetro_early_init() {
   htetro_mcusr_at_boot = MCUSR;
+  htetro_uart0_at_boot = UCSR0B;
   MCUSR = 0;
   wdt_disable();
   for (uint8_t* p = &_end; p <= &__stack; ++p) *p = kStackPaint;
@@ -69,12 +80,22 @@ namespace htetro {
 namespace avr {
 
 namespace {
-ResetCause decode_reset(uint8_t mcusr, bool software) {
+ResetCause decode_reset(uint8_t mcusr, bool software, uint8_t uart0, bool warm) {
+  if (mcusr == 0) {
+    // The stk500v2 bootloader clears MCUSR before it starts the application; what else it leaves
+    // tells the cause. After a watchdog reset it jumps to the application at once, so UART0 is as
+    // the reset left it (off); after any other reset it has waited for avrdude with UART0 on, and
+    // the warm marker (SRAM kept) tells an external reset from a power-on. A brown-out that kept
+    // SRAM reads as external there. UART0 still set up by this firmware: a jump to 0, no reset.
+    if (uart0 == 0) return software ? ResetCause::kSoftware : ResetCause::kWatchdog;
+    if (uart0 == kBootloaderUart0) return warm ? ResetCause::kExternal : ResetCause::kPowerOn;
+    return ResetCause::kUnknown;
+  }
   if (mcusr & _BV(WDRF)) return software ? ResetCause::kSoftware : ResetCause::kWatchdog;
   if (mcusr & _BV(BORF)) return ResetCause::kBrownOut;
   if (mcusr & _BV(EXTRF)) return ResetCause::kExternal;
   if (mcusr & _BV(PORF)) return ResetCause::kPowerOn;
-  return ResetCause::kUnknown;  // e.g. a bootloader cleared MCUSR, or a jump to 0
+  return ResetCause::kUnknown;
 }
 }  // namespace
 
@@ -96,8 +117,10 @@ void AvrEeprom::update(uint16_t addr, uint8_t value) {
 }
 
 AvrBoard::AvrBoard()
-    : cause_(decode_reset(htetro_mcusr_at_boot, htetro_reset_magic == kSoftwareResetMagic)) {
+    : cause_(decode_reset(htetro_mcusr_at_boot, htetro_reset_magic == kSoftwareResetMagic, htetro_uart0_at_boot,
+                          htetro_warm_marker == kWarmMarker)) {
   htetro_reset_magic = 0;
+  htetro_warm_marker = kWarmMarker;
 }
 
 BytePort& AvrBoard::port(PortId id) {

@@ -251,8 +251,8 @@ class AvrFirmware:
             try:
                 image = read_hex(self.bootloader_path)
                 if image.start < BOOT_SECTION_START:
-                    raise HexFileError(f"{self.bootloader_path.name} starts at 0x{image.start:05x}, below the "
-                                       f"boot section (0x{BOOT_SECTION_START:05x}): not a bootloader")
+                    raise HexFileError(f"{self.bootloader_path.name} starts at 0x{image.start:05x}, below "
+                                       f"the boot section (0x{BOOT_SECTION_START:05x}): not a bootloader")
             except HexFileError:
                 self.close()
                 raise
