@@ -282,7 +282,25 @@ def _run_robot(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
         robot.close()
 
 
-_PARAMS = {"simultaneous": 1, "move_correct": 1}
+_PARAMS = {"simultaneous": 1}
+# The fast controller's hinge rates are set by the wheels' limit along the path, not a cap: I -> [90,90,90]
+# (1.57 rad on each hinge) takes about 3.5-4 s on the twin, so the planner counts 0.4 rad/s.
+FAST_HINGE_RATE_RAD_S = 0.4
+
+
+def _hinge_rate(robot: Any) -> float | None:
+    """The hinge rate the planner charges a shape change at, from the robot's controller parameters."""
+    from ..errors import HtetroError
+
+    try:
+        if int(robot.params["controller"]) == 1:
+            return FAST_HINGE_RATE_RAD_S
+    except (HtetroError, KeyError):
+        pass
+    try:
+        return float(robot.params["rate_max_rad_s"])
+    except (HtetroError, KeyError):
+        return None
 
 
 def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, geometry: RobotGeometry,
@@ -292,13 +310,11 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
 
     x, y, h = ns.start
     saved: dict[str, Any] = {}
-    try:
-        hinge_rate = float(robot.params["rate_max_rad_s"])
-    except (HtetroError, KeyError):
-        hinge_rate = None
+    hinge_rate = _hinge_rate(robot)
     for name, value in _PARAMS.items():
         # The planner checks the straight line in angle space; the firmware follows it with
-        # simultaneous on, and move_correct holds the shape while it drives.
+        # simultaneous on (move_correct, which holds the shape while driving, is on by default under
+        # the fast controller).
         with contextlib.suppress(HtetroError, KeyError):
             saved[name] = robot.params[name]
             robot.params.set(name, value)

@@ -453,13 +453,19 @@ class Executor:
     def _recover(self) -> bool:
         """Out of FAULT/ESTOP (clear) after a deviation; False when the fault persists."""
         for _ in range(3):
-            t = self.robot.status()
+            try:
+                t = self.robot.status()
+            except HtetroError:
+                continue
             self._tick(t)
             if t.state not in ("FAULT", "ESTOP"):
                 return True
             with contextlib.suppress(HtetroError):
                 self.robot.clear()
-        return self.robot.status().state not in ("FAULT", "ESTOP")
+        try:
+            return bool(self.robot.status().state not in ("FAULT", "ESTOP"))
+        except HtetroError:
+            return False
 
     def _settle_pose(self) -> Pose | None:
         pose = None
@@ -589,6 +595,8 @@ class Executor:
             with contextlib.suppress(HtetroError):
                 self.robot.clear()
             raise _Deviation(f"shape {list(st.shape_deg)} not reached: {exc}") from exc
+        except HtetroError as exc:
+            raise _Deviation(f"shape {list(st.shape_deg)} not acknowledged: {exc}") from exc
         self._tick(self.robot.status())
 
     def _command(self, v: float, phi: float, omega: float) -> None:
@@ -608,6 +616,8 @@ class Executor:
             t = self.robot.latest()
             faults = f" ({t.state}: {', '.join(t.faults)})" if t is not None and t.faults else ""
             raise _Deviation(f"motion refused: {exc}{faults}") from exc
+        except HtetroError as exc:  # e.g. a link timeout: stop, look again, re-plan
+            raise _Deviation(f"motion not acknowledged: {exc}") from exc
 
     def _stop(self) -> None:
         self._last_cmd = None
