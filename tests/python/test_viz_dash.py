@@ -41,6 +41,9 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 WAIT_S = 20.0
+# The dashboard's own process runs the twin in real time: its keepalive must beat the firmware's
+# 500 ms host timeout, and a faster clock would leave a loaded machine less wall time to schedule it.
+DASH_SIM_SPEED = 1.0
 
 
 def http(url: str, body: Any = None, content_type: str = "application/json") -> tuple[int, Any]:
@@ -163,8 +166,8 @@ def dash_process(tmp_path: Path) -> Iterator[str]:
     """``htetro dash`` as a user starts it, on a free port; yields its URL."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "htetro.cli", "--json", "--port", "sim", "--sim-speed", "3", "dash",
-         "--listen", "127.0.0.1:0", "--for", "300"],
+        [sys.executable, "-m", "htetro.cli", "--json", "--port", "sim", "--sim-speed", str(DASH_SIM_SPEED),
+         "dash", "--listen", "127.0.0.1:0", "--for", "300"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     try:
         assert proc.stdout is not None
@@ -222,9 +225,11 @@ def test_the_page_in_a_browser_shows_the_robot_follows_a_shape_and_e_stops_it(
             page.click("#btn-shape")
             page.wait_for_function("() => document.querySelector('#h1-target').textContent === '90.0'",
                                    timeout=2000)
-            page.wait_for_function("() => Number(document.querySelector('#h1-meas').textContent) >= 10",
-                                   timeout=WAIT_S * 1000)
-            assert page.text_content("#state") == "RECONFIGURING"
+            page.wait_for_function(
+                "() => Number(document.querySelector('#h1-meas').textContent) >= 10"
+                " || ['FAULT', 'ESTOP'].includes(document.querySelector('#state').dataset.state)",
+                timeout=WAIT_S * 1000)
+            assert page.text_content("#state") == "RECONFIGURING", http(url + "state")
             page.screenshot(path=str(tmp_path / "reconfiguring.png"), full_page=True)
 
             # E-STOP while the hinge is on its way: the firmware reports ESTOP, every wheel
@@ -235,7 +240,7 @@ def test_the_page_in_a_browser_shows_the_robot_follows_a_shape_and_e_stops_it(
             status, frame = http(url + "state")
             assert status == 200 and frame["state"] == "ESTOP" and not any(frame["wheel_cmd_qpps"])
             stopped_at = _number(page, "#h1-meas")
-            page.wait_for_timeout(1500)  # 4.5 s of the robot's time
+            page.wait_for_timeout(2000)
             assert _number(page, "#h1-meas") == pytest.approx(stopped_at, abs=2.0)
             assert stopped_at < 85.0
             assert "estop: ok" in page.text_content("#cmd-result")
