@@ -676,14 +676,23 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     const float limit_rad_s = config_.motor_max_rad_s * (1.0f - config_.wheel_margin);
     const float largest = max_abs(unit_rad_s, kWheelCount);
     const float unloaded = largest > 0.0f ? limit_rad_s / largest : 0.0f;
-    float bound = unloaded;
+    // The smallest room_k / |b_k| (room_k: what wheel k has left in b's
+    // direction), kept as a fraction: one division instead of sixteen (a float
+    // division is ~500 cycles on the AVR).
+    float best_room = limit_rad_s;
+    float best_b = largest;
     for (uint8_t k = 0; k < kWheelCount; ++k) {
-      const float a = out.wheel_rad_s[k];
       const float b = unit_rad_s[k];
       if (b == 0.0f) continue;
-      const float room = b > 0.0f ? (limit_rad_s - a) / b : (-limit_rad_s - a) / b;
-      bound = fminf(bound, room > 0.0f ? room : 0.0f);
+      const float mag = b > 0.0f ? b : -b;
+      float room = b > 0.0f ? limit_rad_s - out.wheel_rad_s[k] : limit_rad_s + out.wheel_rad_s[k];
+      if (room < 0.0f) room = 0.0f;
+      if (room * best_b < best_room * mag) {
+        best_room = room;
+        best_b = mag;
+      }
     }
+    const float bound = best_b > 0.0f ? best_room / best_b : 0.0f;
     const float accel = unloaded * config_.accel_per_speed_1_s;
     const float remaining = ref_.remaining_rad();
     // The fastest speed from which, a cycle at a time, the reference still

@@ -76,7 +76,8 @@ enum ParamCheck : uint8_t {
   X(kEnc2Dir, "enc2_dir", kI8, kCheckSign, 1, -1, 1, "sign")                         \
   X(kEnc3Dir, "enc3_dir", kI8, kCheckSign, 1, -1, 1, "sign")                         \
   X(kEncTimeoutMs, "enc_timeout_ms", kU8, kCheckNone, 10, 2, 50, "ms")               \
-  X(kEncMaxStepRad, "enc_max_step", kFloat, kCheckNone, 0.1f, 0.02f, 3.2f, "rad") \
+  /* a hinge the fast controller drives turns up to ~1.2 rad/s: 0.08 rad a cycle */  \
+  X(kEncMaxStepRad, "enc_max_step", kFloat, kCheckNone, 0.25f, 0.02f, 3.2f, "rad") \
   X(kEncStaleCycles, "enc_stale_cyc", kU8, kCheckNone, 3, 1, 100, "cycles")          \
   /* hinge PIDs: output theta_dot* in rad/s from an error in rad */                  \
   X(kPid1Kp, "pid1_kp", kFloat, kCheckNone, 1.2f, 0, 100, "1/s")                     \

@@ -140,6 +140,11 @@ def _run(sc: Scenario, world: World, res: CaseResult, settings: Mapping[str, flo
     for name, value in settings.items():
         host.set_param(name, value)
     host.run(BOOT_WAIT_S)
+    if settings and host.last_state == p.RobotState.FAULT:
+        # New encoder settings read the same hinge as a jump (an implausible-reading fault), as on the
+        # robot: its owner clears it once, then goes on.
+        host.request(p.ClearFault())
+        host.run(BOOT_WAIT_S)
     target = np.array(sc.shape_deg)
     drift = [0.0]
     heading_drift = [0.0]
