@@ -10,6 +10,7 @@ from typing import Any
 from .errors import InvalidArgument
 
 F32_MAX = 3.4028234663852886e38  # the largest finite float32
+MAX_SECONDS = 1e7  # ~116 days: longer than any wait, far inside what a timer accepts
 
 
 def finite_number(what: str, value: Any) -> float:
@@ -33,4 +34,13 @@ def finite_f32(what: str, value: Any) -> float:
     v = finite_number(what, value)
     if abs(v) > F32_MAX:
         raise InvalidArgument(f"{what}: {value!r} does not fit a float32 (|x| <= {F32_MAX:.4g})")
+    return v
+
+
+def seconds(what: str, value: Any, *, allow_zero: bool = True) -> float:
+    """A duration or time limit in seconds: finite, not negative (or zero), at most MAX_SECONDS."""
+    v = finite_number(what, value)
+    if v < 0 or (v == 0 and not allow_zero) or v > MAX_SECONDS:
+        low = "0" if allow_zero else "more than 0"
+        raise InvalidArgument(f"{what} must be {low} .. {MAX_SECONDS:g} seconds, got {value!r}")
     return v

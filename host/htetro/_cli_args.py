@@ -18,9 +18,11 @@ import math
 import sys
 from typing import NoReturn
 
-from ._checks import F32_MAX
+from ._checks import F32_MAX, MAX_SECONDS
 
-MAX_SECONDS = 1e7  # ~116 days: longer than any wait, far inside what a timer accepts
+__all__ = ["MAX_SECONDS", "OneLineParser", "angle_deg", "baud", "count", "param_value", "seconds",
+           "seconds_or_zero", "sim_speed", "wire_f32"]
+
 MAX_SIM_SPEED = 1000.0  # simulated seconds per wall second
 MAX_COUNT = 1_000_000
 MAX_BAUD = 10_000_000

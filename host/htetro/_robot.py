@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from . import _protocol as p
-from ._checks import finite_f32
+from ._checks import finite_f32, seconds
 from ._link import Link, LinkStats, SerialLike, open_port
 from ._params import Params, ParamSpec
 from ._reports import Event, RobotInfo, Telemetry
@@ -192,12 +192,12 @@ class Robot:
         ``progress(telemetry)`` on each frame meanwhile; raises FaultError if the robot faults and
         SettleTimeout after ``timeout`` seconds.
         """
-        angles = [float(a) for a in angles_deg]
+        angles = list(angles_deg)
         if len(angles) != 3:
             raise InvalidArgument(f"a shape is three hinge angles, got {len(angles)}")
-        rad = tuple(finite_f32(f"hinge {i + 1} angle", math.radians(finite_f32(f"hinge {i + 1} angle", a)))
-                    for i, a in enumerate(angles))
-        _check_timeout("timeout", timeout)
+        angles = [finite_f32(f"hinge {i + 1} angle", a) for i, a in enumerate(angles)]
+        rad = tuple(math.radians(a) for a in angles)
+        seconds("timeout", timeout)
         if not wait:
             self._motion_command(p.SetShape(theta_rad=rad))
             return None
@@ -225,7 +225,7 @@ class Robot:
         StopFailed if the closing stop was refused or lost (the robot may still be moving)."""
         values = (finite_f32("v", v), finite_f32("phi", phi), finite_f32("omega", omega))
         if duration is not None:
-            _check_timeout("duration", duration)
+            seconds("duration", duration)
         if duration is None:
             self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2]))
             return
@@ -285,7 +285,7 @@ class Robot:
 
     def status(self, timeout: float = 2.0) -> Telemetry:
         """The next telemetry frame (the robot's present state)."""
-        _check_timeout("timeout", timeout)
+        seconds("timeout", timeout)
         with self._reports.subscribe() as sub:
             return sub.next_telemetry(time.monotonic() + timeout, f"no telemetry within {timeout:g} s")
 
@@ -296,7 +296,7 @@ class Robot:
     def telemetry(self, timeout: float = 2.0, every: int = 1) -> Iterator[Telemetry]:
         """Every telemetry frame from now on (every ``every``-th); raises LinkTimeout if none comes
         for ``timeout`` seconds. Stop iterating (break) to unsubscribe."""
-        _check_timeout("timeout", timeout)
+        seconds("timeout", timeout)
         if not (isinstance(every, int) and every >= 1):
             raise InvalidArgument(f"every must be a whole number >= 1, got {every!r}")
         return self._reports.stream(timeout, every)
@@ -340,8 +340,3 @@ class Robot:
     def _follow_host_timeout(self, host_timeout_ms: float | None) -> None:
         if self._derive_keepalive and host_timeout_ms is not None:
             self._session.keepalive_s = keepalive_period_s(float(host_timeout_ms), self._sim_speed)
-
-
-def _check_timeout(what: str, seconds: float) -> None:
-    if not (isinstance(seconds, int | float) and math.isfinite(seconds) and seconds >= 0):
-        raise InvalidArgument(f"{what} must be a non-negative number of seconds, got {seconds!r}")

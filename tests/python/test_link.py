@@ -256,3 +256,105 @@ def test_frame_decoder_in_runs_matches_byte_by_byte_on_any_stream():
         for a, b in zip([0, *cut], [*cut, len(stream)], strict=True):
             got += dec.feed(stream[a:b])
         assert got == want and dec.errors == errors[0]
+
+
+# ---- issue 9 item 3: a reply is matched by seq, type and msg_id; seq 0 is never the host's ----
+
+
+def test_a_reply_of_another_type_with_the_same_seq_is_not_the_answer() -> None:
+    peer = Peer()
+
+    def respond(seq: int, mid: int, _pl: bytes) -> bytes | None:
+        wrong = peer.ack(seq, mid)  # an ack where a param_value is due
+        right = peer.frame(p.ParamValue(re_seq=seq, index=4, type=p.ParamType.FLOAT, value=1.5))
+        return wrong + right
+
+    link = Link(ScriptedPort(respond))
+    try:
+        reply = link.request(p.ParamGet(index=4))
+        assert isinstance(reply, p.ParamValue) and reply.value == 1.5
+        assert link.stats.rx_mismatched == 1
+    finally:
+        link.close()
+
+
+def test_an_ack_for_another_command_is_not_this_commands_answer() -> None:
+    peer = Peer()
+
+    def respond(seq: int, mid: int, _pl: bytes) -> bytes | None:
+        return peer.ack(seq, p.MsgId.ESTOP) + peer.ack(seq, mid)  # first an ack naming e-stop
+
+    link = Link(ScriptedPort(respond))
+    try:
+        reply = link.request(p.SetMotion(v_m_s=0.01, phi_rad=0.0, omega_rad_s=0.0))
+        assert isinstance(reply, p.Ack) and reply.msg_id == p.MsgId.SET_MOTION
+    finally:
+        link.close()
+
+
+def test_a_param_reply_for_another_index_is_not_the_answer() -> None:
+    peer = Peer()
+
+    def respond(seq: int, mid: int, _pl: bytes) -> bytes | None:
+        other = peer.frame(p.ParamValue(re_seq=seq, index=5, type=p.ParamType.FLOAT, value=9.0))
+        return other + peer.frame(p.ParamValue(re_seq=seq, index=4, type=p.ParamType.FLOAT, value=1.0))
+
+    link = Link(ScriptedPort(respond))
+    try:
+        reply = link.request(p.ParamGet(index=4))
+        assert isinstance(reply, p.ParamValue) and reply.index == 4
+    finally:
+        link.close()
+
+
+def test_host_requests_never_use_seq_0() -> None:
+    peer = Peer()
+    port = ScriptedPort(lambda seq, mid, _pl: peer.ack(seq, mid))
+    link = Link(port)
+    try:
+        for _ in range(600):  # more than two turns of the 8-bit counter
+            link.request(p.HostHeartbeat())
+        seqs = [seq for seq, _mid, _pl in port.received]
+        assert len(seqs) == 600 and 0 not in seqs
+        assert set(seqs) == set(range(1, 256))
+    finally:
+        link.close()
+
+
+def test_only_an_unsolicited_hello_reaches_the_listeners() -> None:
+    peer = Peer()
+    heard: list[p.Message] = []
+    port = ScriptedPort(lambda seq, _mid, _pl: peer.frame(p.Hello(re_seq=seq, protocol_hash=p.PROTOCOL_HASH)))
+    link = Link(port)
+    link.add_listener(heard.append)
+    try:
+        reply = link.request(p.HelloReq(protocol_hash=p.PROTOCOL_HASH))
+        assert isinstance(reply, p.Hello) and reply.re_seq != 0
+        port.inject(peer.frame(p.Hello(re_seq=0, protocol_hash=p.PROTOCOL_HASH)))  # a boot
+        deadline = time.monotonic() + 2.0
+        while not heard and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert [getattr(m, "re_seq", None) for m in heard] == [0]
+    finally:
+        link.close()
+
+
+# ---- issue 9 item 4: a port that dies mid-request raises PortError ----
+
+
+def test_a_port_that_dies_mid_request_raises_port_error() -> None:
+    holder: dict[str, ScriptedPort] = {}
+
+    def die(*_: object) -> None:
+        holder["port"].close()  # the cable is pulled while the request is on the wire
+
+    port = ScriptedPort(die)
+    holder["port"] = port
+    link = Link(port)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(PortError):
+            link.request(p.Stop(), timeout_s=5.0)
+        assert time.monotonic() - t0 < 2.0  # at once, not after the timeout
+    finally:
+        link.close()
