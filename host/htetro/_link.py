@@ -142,6 +142,14 @@ class FrameDecoder:
             buf.clear()
             start = end + 1
 
+    def unframed_text(self) -> str | None:
+        """The bytes since the last delimiter if they are printable text (a peer that is not the
+        firmware saying why, like a busy ``htetro sim serve``), else None."""
+        text = bytes(self._buf).decode("ascii", "replace").strip()
+        if len(text) < 4 or not all(c.isprintable() for c in text):
+            return None
+        return text
+
 
 @dataclass
 class LinkStats:
@@ -316,7 +324,8 @@ class Link:
                 data = self._port.read(max(1, min(int(waiting), 4096)))
             except Exception as exc:
                 if not self._closed.is_set():
-                    self._error = exc
+                    said = self._decoder.unframed_text()
+                    self._error = exc if said is None else PortError(f"{exc} (the far end said: {said})")
                     pending = self._pending
                     if pending is not None:
                         pending.event.set()

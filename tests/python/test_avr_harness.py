@@ -102,6 +102,7 @@ def test_no_byte_lost_while_the_uart_signals_xoff(board: AvrFirmware) -> None:
     # simavr's FIFO hid what the real two-byte FIFO would have lost: the harness counts it.
     assert stats["rx_hw_overruns"] > 200
     times = [t for t, _ in got]
+    assert len(times) == len(data) >= 2
     assert all(b - a >= board.byte_cycles(0) / 16e6 - 1e-9 for a, b in itertools.pairwise(times))
 
 

@@ -227,7 +227,24 @@ def test_flash_with_platformio_uses_the_mega_env(capsys: pytest.CaptureFixture[s
     assert capsys.readouterr().out.strip() == "pio run -e mega -t upload --upload-port /dev/ttyACM0"
 
 
-def test_ports_lists_as_json(capsys: pytest.CaptureFixture[str]) -> None:
+def test_ports_lists_as_json(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    # Not the machine's own ports (there may be none, which made an all() over them vacuous): two
+    # ports as pyserial describes them, listed sorted by device.
+    from types import SimpleNamespace
+
+    from serial.tools import list_ports
+
+    mega = "Arduino Mega 2560"
+    fake = [SimpleNamespace(device="/dev/htetro-test-B", description=mega, hwid="USB VID:PID=2341:0042"),
+            SimpleNamespace(device="/dev/htetro-test-A", description=mega, hwid="USB VID:PID=2341:0010")]
+    monkeypatch.setattr(list_ports, "comports", lambda: fake)
     assert main(["--json", "ports"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert isinstance(rows, list) and all("device" in r for r in rows)
+    assert [r["device"] for r in rows] == ["/dev/htetro-test-A", "/dev/htetro-test-B"]
+    assert rows[0]["description"] == "Arduino Mega 2560" and rows[0]["hwid"].endswith("2341:0010")
+    assert main(["ports"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [f"/dev/htetro-test-A\t{mega}", f"/dev/htetro-test-B\t{mega}"]
+    monkeypatch.setattr(list_ports, "comports", lambda: [])
+    assert main(["ports"]) == 0
+    assert "no serial ports found" in capsys.readouterr().out

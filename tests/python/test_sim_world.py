@@ -117,3 +117,52 @@ def test_sim_serve_bridges_a_tcp_client():
         thread.join(timeout=5)
         server.port.close()
     assert server.clients == 2
+
+
+def test_sim_serve_refuses_a_second_client_at_once_and_never_runs_its_bytes():
+    import socket
+    import time
+
+    from htetro import Robot
+    from htetro._link import encode_frame
+    from htetro.errors import PortError
+    from htetro.sim.serve import open_server
+
+    server = open_server("127.0.0.1:0")
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    host, port = server.address
+    try:
+        first = socket.create_connection((host, port), timeout=5.0)
+        first_name = "{}:{}".format(*first.getsockname()[:2])
+        time.sleep(0.3)  # accepted and bridged
+        # A second client sends an e-stop at once: it is told off and its bytes are dropped.
+        second = socket.create_connection((host, port), timeout=5.0)
+        second.sendall(encode_frame(7, p.Estop()))
+        t0 = time.monotonic()
+        said = b""
+        while chunk := second.recv(4096):
+            said += chunk
+        assert time.monotonic() - t0 < 2.0  # at once, not when the first client leaves
+        second.close()
+        assert b"busy" in said and first_name.encode() in said, said
+        # A Robot as the second client fails with that sentence, not with a timeout.
+        t0 = time.monotonic()
+        with pytest.raises(PortError, match=f"busy: client {first_name} is connected"):
+            Robot.connect(f"socket://{host}:{port}", timeout_s=5.0)
+        assert time.monotonic() - t0 < 2.0
+        first.close()
+        deadline = time.monotonic() + 5.0
+        state = None
+        while state is None and time.monotonic() < deadline:
+            try:
+                with Robot.connect(f"socket://{host}:{port}", timeout_s=2.0) as third:
+                    state = third.status().state
+            except PortError:  # the first client's departure not yet noticed
+                time.sleep(0.1)
+        assert state in ("IDLE", "BOOT")  # the refused client's e-stop never ran
+    finally:
+        server.stop()
+        thread.join(timeout=5)
+        server.port.close()
+    assert server.clients == 2

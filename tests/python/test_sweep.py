@@ -182,6 +182,7 @@ def test_time_against_the_saturation_bound_comes_from_the_bounds_model(tmp_path,
     sweep._bound.cache_clear()
     rows = json.loads((out / "results.json").read_text())
     nudge = [r for r in rows if r["scenario"] == "nudge"]
+    assert nudge, rows  # not vacuous
     assert all(r["bound_s"] == 2.0 for r in nudge)
     assert all(r["time_vs_bound"] == round(r["reconfig_time_s"] / 2.0, 3) for r in nudge)
     assert len(calls) == 2  # one per shape change, not one per run

@@ -124,6 +124,8 @@ def test_a_malformed_command_is_refused_before_it_reaches_the_robot(request_: An
     with pytest.raises(CommandRefused, match=why):
         cmds.run(request_)
     assert robot.calls == []
+    # on_done hears of every command given as an object, and only of those
+    assert len(outcomes) == (1 if isinstance(request_, dict) else 0)
     assert all(o.startswith("refused") for o in outcomes)
 
 

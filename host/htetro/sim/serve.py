@@ -4,8 +4,9 @@
                      [--plant FILE] [--seed N]
 
 Every command of the CLI then works against it: ``htetro --port socket://127.0.0.1:5760 shape 35 20 90``.
-One client at a time; the robot keeps running between clients (like unplugging the USB cable without the
-DTR reset), so the firmware's own host-timeout failsafe stops the wheels when a client vanishes.
+One client at a time: another one is refused at once and told which client is connected. The robot keeps
+running between clients (like unplugging the USB cable without the DTR reset), so the firmware's own
+host-timeout failsafe stops the wheels when a client vanishes.
 
 Simulated time follows the wall clock. With ``--realtime`` it is held to it strictly: time lost to a busy
 machine is made up (and the lag reported). Without it, time lost is dropped and the pace stays even.
@@ -65,13 +66,18 @@ def parse_listen(text: str) -> tuple[str, int]:
 
 
 class Server:
-    """Bridges one TCP client at a time to a SimSerialPort."""
+    """Bridges one TCP client at a time to a SimSerialPort. A client that connects while another is
+    bridged is refused at once: it gets one line naming the connected client, then the connection
+    closes; none of its bytes reach the robot."""
 
     def __init__(self, port: SimSerialPort, sock: socket.socket) -> None:
         self.port = port
         self.sock = sock
         self._stop = threading.Event()
         self.clients = 0
+        self.refused = 0
+        self._bridge_thread: threading.Thread | None = None
+        self._current: str | None = None
 
     @property
     def address(self) -> tuple[str, int]:
@@ -80,19 +86,42 @@ class Server:
 
     def serve_forever(self) -> None:
         self.sock.settimeout(0.2)
-        while not self._stop.is_set():
-            try:
-                conn, peer = self.sock.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
-                raise
-            self.clients += 1
-            print(f"htetro sim: client {peer[0]}:{peer[1]} connected", file=sys.stderr)
-            self._bridge(conn)
-            print(f"htetro sim: client {peer[0]}:{peer[1]} left", file=sys.stderr)
+        try:
+            while not self._stop.is_set():
+                try:
+                    conn, peer = self.sock.accept()
+                except TimeoutError:
+                    continue
+                except OSError:
+                    if self._stop.is_set():
+                        return
+                    raise
+                name = f"{peer[0]}:{peer[1]}"
+                busy = self._bridge_thread
+                if busy is not None and busy.is_alive():
+                    self._refuse(conn, name)
+                    continue
+                self.clients += 1
+                self._current = name
+                print(f"htetro sim: client {name} connected", file=sys.stderr)
+                self._bridge_thread = threading.Thread(target=self._serve_client, args=(conn, name),
+                                                       name="htetro-sim-client", daemon=True)
+                self._bridge_thread.start()
+        finally:
+            busy = self._bridge_thread
+            if busy is not None:
+                busy.join(timeout=2.0)
+
+    def _refuse(self, conn: socket.socket, name: str) -> None:
+        self.refused += 1
+        line = f"htetro sim serve: busy: client {self._current} is connected (one client at a time)\n"
+        print(f"htetro sim: refused client {name}: {self._current} is connected", file=sys.stderr)
+        threading.Thread(target=_say_and_close, args=(conn, line), name="htetro-sim-refuse",
+                         daemon=True).start()
+
+    def _serve_client(self, conn: socket.socket, name: str) -> None:
+        self._bridge(conn)
+        print(f"htetro sim: client {name} left", file=sys.stderr)
 
     def _bridge(self, conn: socket.socket) -> None:
         done = threading.Event()
@@ -137,6 +166,23 @@ class Server:
         self._stop.set()
         with contextlib.suppress(OSError):
             self.sock.close()
+
+
+def _say_and_close(conn: socket.socket, line: str, first_bytes_s: float = 0.5, linger_s: float = 2.0) -> None:
+    """Tell a refused client why, and close. The line goes out once the client has sent its first
+    bytes (or after ``first_bytes_s``): pyserial's socket:// discards whatever arrives while it opens.
+    Then our side ends and what the client still sends is read and dropped until it closes (closing
+    with its bytes unread would reset the connection and lose the line on the way)."""
+    with contextlib.suppress(OSError):
+        conn.settimeout(first_bytes_s)
+        with contextlib.suppress(TimeoutError):
+            conn.recv(4096)
+        conn.sendall(line.encode("ascii"))
+        conn.shutdown(socket.SHUT_WR)
+        conn.settimeout(linger_s)
+        while conn.recv(4096):
+            pass
+    conn.close()
 
 
 def open_server(listen: str, *, realtime: bool = False, avr: bool = False, capture: IO[str] | None = None,
