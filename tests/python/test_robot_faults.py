@@ -43,7 +43,9 @@ def robot() -> Iterator[Robot]:
 
 def test_a_path_refused_between_cycles_raises_collision_error_at_once(robot: Robot) -> None:
     # From [45,45,180] the target [90,180,90] is clear, the straight way to it is not; the firmware
-    # acks the shape and finds that out while checking the path between control cycles.
+    # acks the shape and finds that out while checking the path between control cycles. (The
+    # paper's controller, straight line in angle space; the fast one would plan a detour.)
+    robot.params["controller"] = 0
     robot.params["simultaneous"] = True
     robot.reconfigure([45, 45, 180], timeout=120)
     t0 = time.monotonic()
