@@ -29,7 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import FaultError, HtetroError, NackError, SettleTimeout
+from ..errors import FaultError, HtetroError, LinkTimeout, NackError, SettleTimeout
 from .footprint import RobotGeometry
 from .mapfile import FREE, OCCUPIED, OccupancyMap
 from .planner import Plan, PlanError, Planner, Start, Step
@@ -611,7 +611,10 @@ class Executor:
                 return
         self._last_cmd = (vx, vy, omega, self._t_now)
         try:
-            self.robot.move(v, _wrap(phi), omega)
+            try:
+                self.robot.move(v, _wrap(phi), omega)
+            except LinkTimeout:
+                self.robot.move(v, _wrap(phi), omega)  # once more: the link recovers from a lost frame
         except NackError as exc:
             t = self.robot.latest()
             faults = f" ({t.state}: {', '.join(t.faults)})" if t is not None and t.faults else ""
