@@ -110,7 +110,9 @@ class Event:
         if self.code == "STATE_CHANGED":
             return f"{name('RobotState', self.arg1)} -> {name('RobotState', self.arg0)}"
         if self.code == "FAULT_RAISED":
-            bit = p.FaultBit(self.arg0).name if self.arg0 in p.FaultBit._value2member_map_ else self.arg0
+            bit: str | int = self.arg0
+            if self.arg0 in {b.value for b in p.FaultBit}:
+                bit = p.FaultBit(self.arg0).name
             return f"{bit} (detail {self.arg1})"
         if self.code in ("PARAMS_DEFAULTED", "SHAPE_REFUSED"):
             return f"{name('NackReason', self.arg0)}"

@@ -1,0 +1,45 @@
+"""The host package's structure: the link knows nothing of the simulator, and the Robot's modules
+talk to each other only through public names (no ``other._private``)."""
+
+from __future__ import annotations
+
+import ast
+
+from _support import ROOT
+
+PKG = ROOT / "host" / "htetro"
+ROBOT_MODULES = ["_link", "_session", "_waiter", "_params", "_reports", "_checks", "_robot", "_cli_args"]
+# Robot.connect (a classmethod) finishing the object it made is the class using its own privates.
+OWN = {"_robot": {"self", "cls", "robot"}}
+
+
+def _tree(module: str) -> ast.Module:
+    return ast.parse((PKG / f"{module}.py").read_text(encoding="utf-8"))
+
+
+def test_the_link_does_not_import_the_simulator() -> None:
+    imported: list[str] = []
+    for node in ast.walk(_tree("_link")):
+        if isinstance(node, ast.ImportFrom):
+            imported.append("." * node.level + (node.module or ""))
+        elif isinstance(node, ast.Import):
+            imported += [a.name for a in node.names]
+    assert imported  # the walk saw the imports
+    assert not [m for m in imported if "sim" in m.split(".")], imported
+
+
+def test_no_module_of_the_robot_reaches_into_another_objects_privates() -> None:
+    offenders = []
+    for module in ROBOT_MODULES:
+        for node in ast.walk(_tree(module)):
+            own = OWN.get(module, {"self", "cls"})
+            private = node.attr.startswith("_") and not node.attr.startswith("__") if isinstance(
+                node, ast.Attribute) else False
+            if private and not (isinstance(node.value, ast.Name) and node.value.id in own):
+                offenders.append(f"{module}.py:{node.lineno}: .{node.attr}")
+    assert offenders == []
+
+
+def test_robot_py_is_split() -> None:
+    lines = len((PKG / "_robot.py").read_text(encoding="utf-8").splitlines())
+    assert lines < 400, lines
