@@ -834,8 +834,11 @@ class Planner:
         dh = math.remainder(target_h - gh, 2 * math.pi)
         o = self.options
         km = lat.kernels
-        body = km.body_at(shape, gh)
-        rot = km.start_rotation(shape, gh, gh + dh) if abs(dh) > math.radians(0.5) else None
+        # Where the lattice takes over (the quarter heading) the clearance holds; the short moves and the
+        # turn that get there from an arbitrary start only have to be free of contact.
+        body = km.body(shape, q0)
+        rot = (lat.contact_kernels.start_rotation(shape, gh, gh + dh) if abs(dh) > math.radians(0.5)
+               else None)
         last_error = "no cell near the start is clear of obstacles by the clearance"
         # Candidate cells by distance from block 1; the first whose move, turn and a shape change work.
         span = 4
