@@ -29,9 +29,18 @@ from ._params import Params, ParamSpec
 from ._reports import Event, RobotInfo, Telemetry
 from ._session import Session, expect, keepalive_period_s
 from ._waiter import Reports
-from .errors import FaultError, HtetroError, InvalidArgument, PortError, SettleTimeout, nack_error
+from .errors import (
+    FaultError,
+    HtetroError,
+    InvalidArgument,
+    PortError,
+    SettleTimeout,
+    StopFailed,
+    nack_error,
+)
 
-__all__ = ["DEFAULT_BAUD", "Event", "ParamSpec", "Robot", "RobotInfo", "Telemetry", "default_port"]
+__all__ = ["DEFAULT_BAUD", "Event", "ParamSpec", "Robot", "RobotInfo", "StopFailed", "Telemetry",
+           "default_port"]
 
 DEFAULT_BAUD = 250000
 _STOPPED_STATES = ("FAULT", "ESTOP")
@@ -40,10 +49,6 @@ _TARGET_MATCH_RAD = 1e-4  # float32 round trip of a target angle
 _BOOT_WAIT_REAL_S = 2.5  # the Mega's bootloader runs ~1-2 s after the DTR reset
 _FALLBACK_HOST_TIMEOUT_MS = 500.0  # the firmware's default, if the parameter cannot be read
 _HOST_TIMEOUT_PARAM = "host_timeout_ms"
-
-
-class StopFailed(HtetroError):
-    """A stop was refused or not answered: the robot may still be moving."""
 
 
 def default_port() -> str:

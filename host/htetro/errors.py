@@ -113,3 +113,8 @@ class SettleTimeout(HtetroError, TimeoutError):
 
 class UnexpectedReply(HtetroError):
     """The firmware answered a request with a reply of another kind (a firmware or link bug)."""
+
+
+class StopFailed(HtetroError):
+    """A stop was refused or not answered: the robot may still be moving (its host-timeout failsafe
+    stops it, since the keepalive is held after a failed stop)."""

@@ -23,7 +23,7 @@ except Exception as exc:  # the native library is not built
     skip_unless_strict(f"the simulated robot cannot start: {exc}", module=True)
 
 from htetro import Robot, cli  # noqa: E402
-from htetro._robot import StopFailed  # noqa: E402
+from htetro.errors import StopFailed  # noqa: E402
 
 SPEED = 10.0
 
