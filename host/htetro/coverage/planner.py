@@ -748,11 +748,38 @@ class Planner:
              escape: bool = False) -> Plan:
         """A plan from ``start`` for the ``mode``'s library, leaving out cells in ``covered``. With
         ``escape`` (re-planning after the robot went astray) a start that touches an obstacle is
-        accepted: the plan's first move takes block 1 to the nearest cell it can work from."""
+        accepted: the plan's first move takes block 1 to the nearest cell it can work from.
+
+        The greedy tour is short-sighted (a cheap shape change can lure it into a worse tour), so a
+        library is also planned restricted to the smaller modes it contains (``any`` -> tetrominoes, I,
+        O; ``tetrominoes`` -> I, O) and the best plan is kept: the most coverage (to 0.5 %), then the
+        shortest time. A mode's plan is therefore never worse than a smaller mode's."""
+        t0 = time.perf_counter()
+        subs = {"any": ["any", "tetrominoes", "I", "O"], "tetrominoes": ["tetrominoes", "I", "O"]}
+        best: Plan | None = None
+        error: PlanError | None = None
+        for sub in subs.get(mode, [mode]):
+            try:
+                cand = self._plan_library(start, mode, shape_library(sub, self.geometry), covered, escape)
+            except PlanError as exc:
+                error = error or exc
+                if sub == mode and not isinstance(exc, _NoEntry):
+                    raise
+                continue
+            if best is None or _better(cand, best):
+                cand.stats["library"] = sub
+                best = cand
+        if best is None:
+            assert error is not None
+            raise error
+        best.planning_s = time.perf_counter() - t0
+        return best
+
+    def _plan_library(self, start: Start, mode: str, lib: list[Shape], covered: BoolGrid | None,
+                      escape: bool) -> Plan:
         t0 = time.perf_counter()
         lat = self.lattice
         occ = self.map
-        lib = shape_library(mode, self.geometry)
         union = union_library(self.geometry)
         head, entry = self._entry(start, union, escape)
         sj, si, q0, start_steps = head
@@ -761,7 +788,7 @@ class Planner:
         reach_union = reachable(lat, union, seeds_union)
         entry_mode = [s for s in entry if s in lib]
         if not entry_mode:
-            raise PlanError(
+            raise _NoEntry(
                 f"from the start, the robot cannot take any shape of the {mode!r} library "
                 f"({', '.join(str(list(s)) for s in lib)}) without touching an obstacle")
         seeds_mode = {Config(s, q0): _cell_mask(lat, sj, si) for s in entry_mode}
@@ -898,6 +925,19 @@ class Planner:
             return False
         win = lat._padded[j + r - rk: j + r + rk + 1, i + r - rk: i + r + rk + 1]
         return not bool((win[kernel] > 0.5).any())
+
+
+class _NoEntry(PlanError):
+    """No shape of the library can be taken at the start."""
+
+
+def _better(a: Plan, b: Plan) -> bool:
+    ca = float((a.predicted_covered & a.reachable_any).sum())
+    cb = float((b.predicted_covered & b.reachable_any).sum())
+    n = max(1.0, float(a.reachable_any.sum()))
+    if abs(ca - cb) / n > 0.005:
+        return ca > cb
+    return a.duration_s < b.duration_s
 
 
 def _cell_mask(lat: Lattice, j: int, i: int) -> BoolGrid:
