@@ -63,6 +63,18 @@ FUNCTIONS = {
     "all_wheel_speeds": "_ZN6htetro16all_wheel_speeds",
 }
 
+# Position and heading feedback, per call (issue 10): the 16-wheel odometry with its chain
+# least squares (the factor runs only when the shape or the usable blocks change), the hinge
+# cross-check, the trajectory hold, the fusion of one external pose.
+POSE_FEEDBACK = {
+    "odometry_update": "_ZN6htetro8Odometry6updateE",
+    "chain_solve": "_ZN6htetro16ChainTwistSolver5solveE",
+    "chain_factor": "_ZN6htetro16ChainTwistSolver6factorE",
+    "hinge_check": "_ZN6htetro10HingeCheck6updateE",
+    "trajectory_hold": "_ZN6htetro14TrajectoryHold7commandE",
+    "external_pose_fuse": "_ZN6htetro8Odometry4fuseE",
+}
+
 # Where the main loop's time goes: share of the measured run spent in each (interrupts taken
 # inside included). Functions missing from an ELF (another build's names) are left out.
 SHARES = {
@@ -179,7 +191,7 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
     cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
     fw = RecordingAvr(elf)
     slots = {name: fw.profile(symbol(fw, prefix)) for name, prefix in FUNCTIONS.items()}
-    for name, prefix in SHARES.items():
+    for name, prefix in {**SHARES, **POSE_FEEDBACK}.items():
         address = find_symbol(fw, prefix)
         if address is not None:
             slots[name] = fw.profile(address)
@@ -242,6 +254,8 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
         "run_share": {name: {**stats_cycles([c for _, c in profiles[name]], freq),
                              "share_of_run": round(sum(c for _, c in profiles[name]) / run_cycles, 4)}
                       for name in SHARES if name in profiles},
+        "pose_feedback": {name: stats_cycles([c for _, c in profiles[name]], freq)
+                          for name in POSE_FEEDBACK if name in profiles},
         "kinematics": {name: stats_cycles([c for _, c in profiles[name]], freq)
                        for name in ("chain_poses", "locomotion_twists", "reconfiguration_twists",
                                     "all_wheel_speeds")},

@@ -3,7 +3,9 @@
 
 Prints one JSON object on stdout or to --out (and, with --human, a one-line summary on
 stderr); exits 1 when static SRAM (.data + .bss + .noinit) or flash (.text + .data: the
-data initialisers live in flash) exceed their limits, 2 when the file is not an ELF.
+data initialisers live in flash) exceed their limits, or when the PROGMEM tables (which
+the linker puts first, before __ctors_start) end past the 64 KiB that pgm_read_* (LPM
+with the 16-bit Z pointer) reaches; 2 when the file is not an ELF.
 Reads the ELF section and symbol tables itself: no binutils needed.
 """
 
@@ -19,7 +21,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 SRAM_LIMIT_BYTES = 4096  # half of the ATmega2560's 8 KB: the rest is stack
-FLASH_LIMIT_BYTES = 64 * 1024  # well under the 256 KB, and under the 64 KiB word-pointer reach
+# Half the 256 KB, and inside the 128 KiB an indirect call reaches without EIND trampolines.
+# Code past 64 KiB is fine on the Mega: only the PROGMEM tables must sit below it (checked).
+FLASH_LIMIT_BYTES = 128 * 1024
+PROGMEM_REACH_BYTES = 64 * 1024
+_PROGMEM_END_SYMBOL = "__ctors_start"  # avr-libc's linker script: .progmem* ends here
 
 _RAM_SECTIONS = (".data", ".bss", ".noinit")
 _FLASH_SECTIONS = (".text", ".data")
@@ -92,6 +98,21 @@ def _demangled(symbols: list[dict[str, object]]) -> list[dict[str, object]]:
     return [{**s, "symbol": r} for s, r in zip(symbols, readable, strict=True)]
 
 
+def _symbol_value(data: bytes, sections: list[Section], wanted: str) -> int | None:
+    symtab = next((s for s in sections if s.kind == _SHT_SYMTAB), None)
+    if symtab is None or symtab.entsize == 0:
+        return None
+    strtab = sections[symtab.link]
+    key = wanted.encode("ascii") + b"\0"
+    for i in range(symtab.size // symtab.entsize):
+        name_off, value, _size, _info, _other, _shndx = struct.unpack_from(
+            "<IIIBBH", data, symtab.offset + i * symtab.entsize)
+        start = strtab.offset + name_off
+        if data[start:start + len(key)] == key:
+            return int(value)
+    return None
+
+
 def report(elf: Path, sram_limit: int = SRAM_LIMIT_BYTES, flash_limit: int = FLASH_LIMIT_BYTES,
            top: int = 8) -> dict[str, object]:
     """Sizes of `elf` and whether they are within the limits."""
@@ -100,6 +121,8 @@ def report(elf: Path, sram_limit: int = SRAM_LIMIT_BYTES, flash_limit: int = FLA
     by_name = {s.name: s.size for s in sections}
     flash = sum(by_name.get(n, 0) for n in _FLASH_SECTIONS)
     sram = sum(by_name.get(n, 0) for n in _RAM_SECTIONS)
+    progmem_end = _symbol_value(data, sections, _PROGMEM_END_SYMBOL)
+    progmem_ok = progmem_end is None or progmem_end <= PROGMEM_REACH_BYTES
     return {
         "elf": elf.name,
         "flash_bytes": flash,
@@ -107,8 +130,10 @@ def report(elf: Path, sram_limit: int = SRAM_LIMIT_BYTES, flash_limit: int = FLA
         "sram_static_bytes": sram,
         "sram_limit_bytes": sram_limit,
         "sections": {n: by_name.get(n, 0) for n in (".text", ".data", ".bss", ".noinit", ".eeprom")},
+        "progmem_end_bytes": progmem_end,
+        "progmem_reach_bytes": PROGMEM_REACH_BYTES,
         "largest_ram_symbols": _largest_ram_symbols(data, sections, top),
-        "ok": flash <= flash_limit and sram <= sram_limit,
+        "ok": flash <= flash_limit and sram <= sram_limit and progmem_ok,
     }
 
 

@@ -28,6 +28,16 @@ class App {
     return Status::kBusy;
   }
 
+  // A pose of block 1 measured by a localisation system at time_us (the
+  // firmware's clock), to fuse with odometry. Refused like reset_pose without odometry.
+  virtual Status external_pose(float x_m, float y_m, float heading_rad, uint32_t time_us) {
+    (void)x_m;
+    (void)y_m;
+    (void)heading_rad;
+    (void)time_us;
+    return Status::kBusy;
+  }
+
   // Reports. The link fills re_seq, protocol_hash and max_payload of the hello, and the link_*
   // statistics of the telemetry, after these return.
   virtual void fill_hello(proto::Hello& out) = 0;

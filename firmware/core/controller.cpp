@@ -89,6 +89,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.v_max_m_s = p.get(kVMaxMS);
   c.w_max_rad_s = p.get(kWMaxRadS);
   c.wheel_cpr = p.get(kWheelCpr);
+  c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), c.geom.block_size_m};
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
   // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
@@ -201,6 +202,7 @@ Controller::Controller() {
 
 void Controller::configure(const Params& params) {
   make_controller_config(params, config_);
+  hold_.configure(config_.hold);
   chain_valid_ = false;  // the geometry may have changed
 }
 
@@ -270,10 +272,14 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
     // from where the hinges stopped would take a path nobody checked.
     const bool mid_morph = phase_ == Phase::kMorphing;
     motion_active_ = false;
+    hold_.cancel();
     if (state() == RobotState::kLocomoting) enter(Phase::kIdle);
     if (mid_morph) drop_targets();
     return Status::kOk;
   }
+  // A move begun from rest holds the trajectory from where the robot is; one
+  // changed on the move chains on from the old one's reference.
+  if (!motion_active_) hold_.cancel();
   v_m_s_ = v_m_s;
   phi_rad_ = phi_rad;
   omega_rad_s_ = omega_rad_s;
@@ -375,6 +381,7 @@ void Controller::reshape_from_here() {
 void Controller::drop_targets() {
   has_target_ = false;
   motion_active_ = false;
+  hold_.cancel();
   path_.cancel();
   for (uint8_t h = 0; h < kHingeCount; ++h) settle_[h] = 0;
 }
@@ -495,6 +502,8 @@ void Controller::update_faults(const ControllerInput& in) {
   }
   live |= static_cast<uint32_t>(in.hinge_jump_mask & 0x7u)
           << static_cast<uint8_t>(proto::FaultBit::kHinge1Implausible);
+  live |= static_cast<uint32_t>(in.hinge_disagree_mask & 0x7u)
+          << static_cast<uint8_t>(proto::FaultBit::kHinge1Disagrees);
   if (in.roboclaw_ready) {
     live |= static_cast<uint32_t>(in.roboclaw_missing_mask)
             << static_cast<uint8_t>(proto::FaultBit::kRoboclaw80Missing);
@@ -579,10 +588,14 @@ bool Controller::paper_twists(const float error_rad[kHingeCount], Twist2 twists[
 }
 
 // The one place the locomotion command (V, phi, omega of block 1) becomes the
-// four blocks' twists at the measured shape.
+// four blocks' twists at the measured shape, once a locomotion cycle: the
+// move's world-frame trajectory held by feedback on the pose estimate
+// (trajectory_hold.h) turns the command into the twist the LKM gets.
 bool Controller::locomotion_command_twists(Twist2 twists[kBlockCount]) {
+  const BodyCommand cmd =
+      hold_.command(BodyCommand{v1x_m_s_, v1y_m_s_, omega_rad_s_}, pose_, pose_valid_, config_.dt_s);
   return walk_chain_now() &&
-         locomotion_twists(config_.geom, chain_, v1x_m_s_, v1y_m_s_, omega_rad_s_, twists) == Status::kOk;
+         locomotion_twists(config_.geom, chain_, cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s, twists) == Status::kOk;
 }
 
 void Controller::reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
@@ -767,6 +780,8 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
     theta_known_ = theta_known_ || in.hinge_invalid_mask == 0;
   }
   if (phase_ == Phase::kBoot) ++boot_cycles_;
+  pose_ = in.pose;
+  pose_valid_ = in.pose_valid;
   update_faults(in);
 
   float error_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};

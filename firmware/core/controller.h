@@ -44,6 +44,7 @@
 #include "protocol_gen.h"
 #include "pid.h"
 #include "status.h"
+#include "trajectory_hold.h"
 
 namespace htetro {
 
@@ -60,8 +61,9 @@ constexpr uint32_t kFaultHingeJumpMask = 0x7ul << static_cast<uint8_t>(proto::Fa
 constexpr uint32_t kFaultRoboclawMask = 0xFFul << static_cast<uint8_t>(proto::FaultBit::kRoboclaw80Missing);
 constexpr uint32_t kFaultHostTimeout = proto::mask_of(proto::FaultBit::kHostLinkTimeout);
 constexpr uint32_t kFaultOverrun = proto::mask_of(proto::FaultBit::kLoopOverrun);
+constexpr uint32_t kFaultHingeDisagreeMask = 0x7ul << static_cast<uint8_t>(proto::FaultBit::kHinge1Disagrees);
 // Causes that clear() waits out: still there means still faulted.
-constexpr uint32_t kFaultPersistentMask = kFaultHingeStaleMask | kFaultRoboclawMask;
+constexpr uint32_t kFaultPersistentMask = kFaultHingeStaleMask | kFaultRoboclawMask | kFaultHingeDisagreeMask;
 
 // Things the host should hear about beyond state and fault changes (which the
 // Firmware reports by comparing before and after).
@@ -87,6 +89,9 @@ struct ControllerInput {
   uint8_t roboclaw_missing_mask = 0; // bit c: controller c not answering
   bool host_timeout = false;         // no valid host frame for host_timeout_ms
   bool overrun_fault = false;        // overrun_limit late cycles in a row
+  uint8_t hinge_disagree_mask = 0;   // bit i: hinge i's encoder disagrees with the wheels (HingeCheck)
+  Pose2 pose{0.0f, 0.0f, 0.0f};      // block 1's pose estimate (odometry + external fixes)
+  bool pose_valid = false;           // the estimate tracked this cycle
 };
 
 struct ControllerOutput {
@@ -141,6 +146,7 @@ struct ControllerConfig {
   uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
   WheelRoute route[kWheelCount];
   bool routes_ok = false;
+  HoldConfig hold{0.0f, 0.0f, 0.0f, 1.0f};  // position and heading feedback of a move
 };
 
 // Fill `out` from the parameters; false when they cannot be used (the store's
@@ -251,6 +257,11 @@ class Controller {
   uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }
   const ControllerConfig& config() const { return config_; }
 
+  // The pose estimate changed frame (a first external fix): the held
+  // trajectory moves with it.
+  void reframe_pose(const PoseCorrection& c) { hold_.reframe(c); }
+  const TrajectoryHold& hold() const { return hold_; }
+
   // Oldest unread event; false when none. Holds the last kEventQueue events.
   bool pop_event(EventRecord& out) { return events_.pop(out); }
 
@@ -312,6 +323,10 @@ class Controller {
   // Paper's morph: the start of the checked straight line, the reference of the
   // morph's hand-back rule.
   float morph_start_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+
+  TrajectoryHold hold_;
+  Pose2 pose_{0.0f, 0.0f, 0.0f};
+  bool pose_valid_ = false;
 
   bool motion_active_ = false;
   float v_m_s_ = 0.0f;

@@ -157,6 +157,7 @@ void Firmware::begin_encoders() {
   ec.max_step_rad = params_.get(kEncMaxStepRad);
   ec.stale_after_cycles = static_cast<uint8_t>(params_.get_int(kEncStaleCycles));
   encoders_.begin(board_->port(PortId::kEncoder), modbus_, ec);
+  hinge_check_.trust_all();  // recalibrated (or first set): the cross-check starts afresh
 }
 
 // Parameters that take effect at once (ports, baud rates and Roboclaw bus
@@ -186,6 +187,8 @@ void Firmware::poll() {
   encoders_.poll(now_us);
   if (time_reached(now_us, next_tick_us_)) {
     control_cycle(now_us);
+  } else if (room && odometry_.refresh_pending() && time_to_spare(board_->micros())) {
+    odometry_.refresh();  // the chain fit's factor for a new shape (~2 ms), clear of the tick
   } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
@@ -231,6 +234,9 @@ ControllerInput Firmware::gather_input(uint32_t now_us) const {
   in.host_timeout = link_.host_seen() && now_us - link_.last_valid_frame_us() > timeout_us;
   const uint8_t limit = static_cast<uint8_t>(params_.get_int(kOverrunLimit));
   in.overrun_fault = limit != 0 && loop_.late_in_row >= limit;
+  in.hinge_disagree_mask = hinge_check_.distrusted_mask();
+  in.pose = odometry_.pose();
+  in.pose_valid = odometry_.valid();
   return in;
 }
 
@@ -252,35 +258,59 @@ void Firmware::control_cycle(uint32_t now_us) {
 }
 
 // Odometry follows the controller's view of the robot: its geometry, counts per
-// revolution and block 1's wheel routes (the parameter table's wheel map).
+// revolution and the wheel routes (the parameter table's wheel map).
 void Firmware::configure_odometry() {
   const ControllerConfig& cfg = controller_.config();
   OdometryConfig oc;
-  oc.wheel_radius_m = cfg.geom.wheel_radius_m;
-  oc.wheel_distance_m = cfg.geom.wheel_distance_m;
+  oc.geom = cfg.geom;
   oc.counts_per_rev = cfg.wheel_cpr;
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) oc.route[w] = cfg.route[w];  // block 1 is wheels 0..3
-  // Routes that failed to decode are unusable: treat the wheels as not driven.
-  if (!cfg.routes_ok) {
-    for (uint8_t w = 0; w < kWheelsPerBlock; ++w) oc.route[w].sign = 0;
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    oc.route[w] = cfg.route[w];
+    // Routes that failed to decode are unusable: treat the wheels as not driven.
+    if (!cfg.routes_ok) oc.route[w].sign = 0;
   }
   oc.stale_after_us = kOdomStaleCycles * period_us();
+  const float noise_m = params_.get(kPoseNoiseM);
+  const float noise_rad = params_.get(kPoseNoiseRad);
+  const float drift_m = params_.get(kOdomDriftM);
+  const float drift_rad = params_.get(kOdomDriftRad);
+  oc.sensor_var_m2 = noise_m * noise_m;
+  oc.sensor_var_rad2 = noise_rad * noise_rad;
+  oc.drift_var_m2_per_m = drift_m * drift_m;
+  oc.drift_var_rad2_per_m = drift_rad * drift_rad;
+  oc.turn_lever_m = cfg.geom.block_size_m;
+  oc.gate_m = params_.get(kPoseGateM);
+  oc.gate_rad = params_.get(kPoseGateRad);
   odometry_.configure(oc);
+  hinge_check_.configure(params_.get(kHingeCheckRad));
 }
 
-// Block 1's wheel speeds as the Roboclaw bus last read them (during the previous
-// cycle), before this cycle's start_cycle() begins new reads.
+// The wheel speeds as the Roboclaw bus last read them (during the previous
+// cycle), before this cycle's start_cycle() begins new reads, with the hinge
+// angles read in the same cycle; then the encoders are checked against the
+// hinge rates the wheels measured.
 void Firmware::update_odometry(uint32_t now_us) {
   const ControllerConfig& cfg = controller_.config();
   WheelSample sample;
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = cfg.route[w];
     const bool driven = r.sign != 0 && r.controller < kRoboclawMax;
     sample.measured_qpps[w] = driven ? roboclaw_.measured_qpps(r.controller, r.channel) : 0;
     sample.age_us[w] = driven ? roboclaw_.measurement_age_us(r.controller, now_us) : 0xFFFFFFFFu;
     sample.present[w] = driven && (roboclaw_.missing_mask() & (1u << r.controller)) == 0;
   }
-  odometry_.update(sample, now_us);
+  float theta_rad[kHingeCount];
+  uint8_t encoder_ok = 0;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    theta_rad[h] = encoders_.angle_rad(h);
+    if (encoders_.valid(h)) encoder_ok = static_cast<uint8_t>(encoder_ok | (1u << h));
+  }
+  const uint32_t before_us = odometry_.pose_time_us();
+  odometry_.update(sample, theta_rad, now_us);
+  const bool fresh = odometry_.chain_fresh();
+  hinge_check_.update(theta_rad, encoder_ok, odometry_.chain_twist().hinge_rate_rad_s,
+                      fresh ? odometry_.chain_twist().observed_mask : 0,
+                      static_cast<float>(now_us - before_us) * 1.0e-6f, moving());
 }
 
 void Firmware::send_outputs(uint32_t now_us) {
@@ -394,6 +424,17 @@ Status Firmware::reset_pose(float x_m, float y_m, float heading_rad) {
   if (!isfinite(x_m) || !isfinite(y_m) || !isfinite(heading_rad)) return Status::kNotFinite;
   odometry_.reset(Pose2{x_m, y_m, heading_rad}, board_ != nullptr ? board_->micros() : 0);
   return Status::kOk;
+}
+
+Status Firmware::external_pose(float x_m, float y_m, float heading_rad, uint32_t time_us) {
+  const uint32_t fused_before = odometry_.fixes_fused();
+  PoseCorrection c{};
+  const Status s = odometry_.fuse(Pose2{x_m, y_m, heading_rad}, time_us,
+                                  board_ != nullptr ? board_->micros() : 0, &c);
+  // A first fix moves the estimate into the localisation frame: a move in
+  // progress keeps its trajectory, expressed in the new frame.
+  if (s == Status::kOk && odometry_.fixes_fused() != fused_before && c.reframe) controller_.reframe_pose(c);
+  return s;
 }
 
 // ---------------------------------------------------------------- App: reports

@@ -18,6 +18,7 @@
 #include "controller.h"
 #include "encoder_modbus.h"
 #include "hal.h"
+#include "hinge_check.h"
 #include "hinge_encoder.h"
 #include "link.h"
 #include "odometry.h"
@@ -80,6 +81,7 @@ class Firmware final : public App {
   const Link& link() const { return link_; }
   const ControllerOutput& last_output() const { return out_; }
   const Odometry& odometry() const { return odometry_; }
+  const HingeCheck& hinge_check() const { return hinge_check_; }
 
   // App: host commands and reports (called by the link).
   Status set_shape(const float theta_rad[3]) override;
@@ -88,6 +90,7 @@ class Firmware final : public App {
   Status estop() override;
   Status clear_fault() override;
   Status reset_pose(float x_m, float y_m, float heading_rad) override;
+  Status external_pose(float x_m, float y_m, float heading_rad, uint32_t time_us) override;
   void fill_hello(proto::Hello& out) override;
   void fill_telemetry(proto::Telemetry& out) override;
   void fill_heartbeat(proto::Heartbeat& out) override;
@@ -125,6 +128,7 @@ class Firmware final : public App {
   Controller controller_;
   ControllerOutput out_{};
   Odometry odometry_;
+  HingeCheck hinge_check_;
   RoboclawBus roboclaw_;
   ModbusEncoderProtocol modbus_;
   HingeEncoderBus encoders_;

@@ -400,6 +400,14 @@ void Link::execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) 
              0);
       return;
     }
+    case proto::MsgId::kExternalPose: {
+      proto::ExternalPose m;
+      answer(seq, id,
+             decode(payload, len, m) ? app_->external_pose(m.x_m, m.y_m, m.heading_rad, m.time_us)
+                                     : bad_length,
+             0);
+      return;
+    }
     case proto::MsgId::kHostHeartbeat:
       answer(seq, id, len == 0 ? Status::kOk : bad_length, 0);
       return;

@@ -1,4 +1,4 @@
-// Wheel odometry of block 1. See odometry.h.
+// Wheel odometry of the chain and external pose fusion. See odometry.h.
 #include "odometry.h"
 
 #include <math.h>
@@ -7,6 +7,24 @@ namespace htetro {
 namespace {
 
 constexpr float kSPerUs = 1.0e-6f;
+
+float absf(float v) { return v < 0.0f ? -v : v; }
+
+// Learning the turn the floor adds per metre: a tenth of each fix's heading
+// correction, only after 2 mm of way (standing still, a correction is noise),
+// at most 1 rad/m (10 % gain error between the sides of a 0.1 m wheel base).
+constexpr float kBiasShare = 0.1f;
+
+// Hinge j is seen by a usable block past it (blocks j + 1 .. 3, 0-based).
+uint8_t observed_hinges(uint8_t usable) {
+  uint8_t out = 0;
+  for (uint8_t j = 0; j < kHingeCount; ++j) {
+    if ((usable >> (j + 1)) != 0) out = static_cast<uint8_t>(out | (1u << j));
+  }
+  return out;
+}
+constexpr float kBiasMinWayM = 0.002f;
+constexpr float kBiasMaxRadPerM = 1.0f;
 
 }  // namespace
 
@@ -59,15 +77,40 @@ Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {
   return out;
 }
 
+Pose2 apply_correction(const PoseCorrection& c, const Pose2& pose) {
+  const float dx = pose.x_m - c.pivot_before_x_m;
+  const float dy = pose.y_m - c.pivot_before_y_m;
+  const float cs = static_cast<float>(cosf(c.turn_rad));
+  const float sn = static_cast<float>(sinf(c.turn_rad));
+  return Pose2{c.pivot_after_x_m + cs * dx - sn * dy, c.pivot_after_y_m + sn * dx + cs * dy,
+               wrap_angle_rad(pose.heading_rad + c.turn_rad)};
+}
+
 void Odometry::configure(const OdometryConfig& config) {
-  mapped_ = true;
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    const int8_t sign = config.route[w].sign;
-    if (sign == 0) mapped_ = false;
-    rad_s_per_qpps_[w] = wheel_qpps_to_rad_s(1, config.counts_per_rev, sign);
+  driven_blocks_ = 0;
+  for (uint8_t b = 0; b < kBlockCount; ++b) {
+    bool all = true;
+    for (uint8_t k = 0; k < kWheelsPerBlock; ++k) {
+      const uint8_t w = static_cast<uint8_t>(b * kWheelsPerBlock + k);
+      const int8_t sign = config.route[w].sign;
+      if (sign == 0) all = false;
+      sign_[w] = sign < 0 ? -1 : (sign > 0 ? 1 : 0);
+    }
+    if (all) driven_blocks_ = static_cast<uint8_t>(driven_blocks_ | (1u << b));
   }
-  inverse_ = make_bkm_inverse(config.wheel_radius_m, config.wheel_distance_m);
+  mapped_ = (driven_blocks_ & 1u) != 0;
+  const float rad_s_per_qpps = wheel_qpps_to_rad_s(1, config.counts_per_rev, 1);
+  const BkmInverse inverse = make_bkm_inverse(config.geom.wheel_radius_m, config.geom.wheel_distance_m);
+  per_count_ = BkmInverse{inverse.half_radius_m * rad_s_per_qpps, inverse.omega_per_rad_s * rad_s_per_qpps};
+  solver_.configure(config.geom);
   stale_after_us_ = config.stale_after_us;
+  sensor_var_m2_ = config.sensor_var_m2;
+  sensor_var_rad2_ = config.sensor_var_rad2;
+  drift_var_m2_per_m_ = config.drift_var_m2_per_m;
+  drift_var_rad2_per_m_ = config.drift_var_rad2_per_m;
+  turn_lever_m_ = config.turn_lever_m;
+  gate_m_ = config.gate_m;
+  gate_rad_ = config.gate_rad;
 }
 
 void Odometry::reset(const Pose2& pose, uint32_t now_us) {
@@ -77,16 +120,23 @@ void Odometry::reset(const Pose2& pose, uint32_t now_us) {
   timed_ = true;
   tracking_ = true;
   gap_ = false;
+  history_count_ = 0;
+  external_ = false;
+  rejected_ = false;
+  remember(now_us);
 }
 
-bool Odometry::fresh(const WheelSample& sample) const {
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    if (!sample.present[w] || sample.age_us[w] > stale_after_us_) return false;
+uint8_t Odometry::usable_blocks(const WheelSample& sample) const {
+  uint8_t mask = driven_blocks_;
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    if (!sample.present[w] || sample.age_us[w] > stale_after_us_) {
+      mask = static_cast<uint8_t>(mask & ~(1u << (w / kWheelsPerBlock)));
+    }
   }
-  return true;
+  return mask;
 }
 
-void Odometry::update(const WheelSample& sample, uint32_t now_us) {
+void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCount], uint32_t now_us) {
   // The first cycle only starts the clock: the pose refers to no earlier time. A reset_pose taken
   // during the main-loop pass stamps a time after this cycle's pass time: that step is "before",
   // not 71.6 minutes ahead as the unsigned difference says, so it integrates nothing.
@@ -94,18 +144,160 @@ void Odometry::update(const WheelSample& sample, uint32_t now_us) {
   const float dt_s = timed_ && elapsed_us > 0 ? static_cast<float>(elapsed_us) * kSPerUs : 0.0f;
   last_us_ = now_us;
   timed_ = true;
-  integrated_ = mapped_ && fresh(sample);
+  const uint8_t usable = mapped_ ? usable_blocks(sample) : 0;
+  Twist2 block_twist[kBlockCount];
+  bool moved = false;
+  for (uint8_t b = 0; b < kBlockCount; ++b) {
+    // The inverse BKM on the counts themselves: integer sums, three
+    // conversions a block instead of four and a float sum.
+    int32_t q[kWheelsPerBlock];
+    for (uint8_t k = 0; k < kWheelsPerBlock; ++k) {
+      const uint8_t w = static_cast<uint8_t>(b * kWheelsPerBlock + k);
+      q[k] = (usable & (1u << b)) == 0 ? 0 : (sign_[w] < 0 ? -sample.measured_qpps[w] : sample.measured_qpps[w]);
+    }
+    const int32_t dx = q[1] - q[3];
+    const int32_t dy = q[0] - q[2];
+    const int32_t sum = q[0] + q[1] + q[2] + q[3];
+    moved = moved || dx != 0 || dy != 0 || sum != 0;
+    block_twist[b] = Twist2{per_count_.half_radius_m * static_cast<float>(dx),
+                            per_count_.half_radius_m * static_cast<float>(dy),
+                            per_count_.omega_per_rad_s * static_cast<float>(sum)};
+  }
+  integrated_ = (usable & 1u) != 0;
+  if (integrated_ && !moved) {
+    // Every wheel reads still (the usual case outside motion): nothing to fit.
+    chain_.block1 = Twist2{0.0f, 0.0f, 0.0f};
+    for (uint8_t j = 0; j < kHingeCount; ++j) chain_.hinge_rate_rad_s[j] = 0.0f;
+    chain_.observed_mask = observed_hinges(usable);
+  } else if (integrated_ && !solver_.solve(theta_rad, block_twist, usable, &chain_)) {
+    // No factor for this shape yet (refreshed between cycles), or no usable
+    // shape (an angle outside the hinge range, say an encoder not read yet):
+    // block 1's own wheels still give its twist; no hinge rate.
+    chain_.block1 = block_twist[0];
+    for (uint8_t j = 0; j < kHingeCount; ++j) chain_.hinge_rate_rad_s[j] = 0.0f;
+    chain_.observed_mask = 0;
+  }
   if (!integrated_) {
     ++skipped_cycles_;
     gap_ = gap_ || tracking_;  // before the first reading (the boot probe) nothing is lost
     return;
   }
   tracking_ = true;
-  float wheel_rad_s[kWheelsPerBlock];
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    wheel_rad_s[w] = static_cast<float>(sample.measured_qpps[w]) * rad_s_per_qpps_[w];
+  // The way moved this cycle: |v| dt, a turn and the hinges' turns as their
+  // arcs at the lever (|a| + |b| bounds the length without a sqrt).
+  const Twist2& t = chain_.block1;
+  const float turns_rad_s = absf(t.omega_rad_s) + absf(chain_.hinge_rate_rad_s[0]) +
+                            absf(chain_.hinge_rate_rad_s[1]) + absf(chain_.hinge_rate_rad_s[2]);
+  const float way_m = (absf(t.vx_m_s) + absf(t.vy_m_s) + turn_lever_m_ * turns_rad_s) * dt_s;
+  // The wheels miss a turn the floor adds (gain errors between wheels): the
+  // fixes measure it per metre, and it is added here.
+  Twist2 turned = t;
+  turned.omega_rad_s += dt_s > 0.0f ? turn_bias_rad_per_m_ * way_m / dt_s : 0.0f;
+  pose_ = integrate_pose(pose_, turned, dt_s);
+  way_since_fix_m_ += way_m;
+  // The estimate's uncertainty grows with the way moved.
+  var_m2_ += drift_var_m2_per_m_ * way_m;
+  var_rad2_ += drift_var_rad2_per_m_ * way_m;
+  remember(now_us);
+}
+
+void Odometry::remember(uint32_t now_us) {
+  history_[history_head_] = pose_;
+  history_us_[history_head_] = now_us;
+  history_head_ = static_cast<uint8_t>((history_head_ + 1) % kPoseHistory);
+  if (history_count_ < kPoseHistory) ++history_count_;
+}
+
+// The estimate at time_us, linear between the two remembered poses around it;
+// a time after the newest one takes the newest (the pose has not moved on
+// since: the next cycle has not run). False when older than the oldest.
+bool Odometry::pose_at(uint32_t time_us, Pose2* out) const {
+  if (history_count_ == 0) return false;
+  uint8_t newer = static_cast<uint8_t>((history_head_ + kPoseHistory - 1) % kPoseHistory);
+  const uint32_t newest_us = history_us_[newer];
+  if (static_cast<int32_t>(time_us - newest_us) >= 0) {
+    *out = history_[newer];
+    return true;
   }
-  pose_ = integrate_pose(pose_, block_twist_from_wheels(inverse_, wheel_rad_s), dt_s);
+  for (uint8_t n = 1; n < history_count_; ++n) {
+    const uint8_t older = static_cast<uint8_t>((newer + kPoseHistory - 1) % kPoseHistory);
+    const int32_t after_older_us = static_cast<int32_t>(time_us - history_us_[older]);
+    if (after_older_us >= 0) {
+      const float span_us = static_cast<float>(history_us_[newer] - history_us_[older]);
+      const float f = span_us > 0.0f ? static_cast<float>(after_older_us) / span_us : 1.0f;
+      const Pose2& a = history_[older];
+      const Pose2& b = history_[newer];
+      out->x_m = a.x_m + f * (b.x_m - a.x_m);
+      out->y_m = a.y_m + f * (b.y_m - a.y_m);
+      out->heading_rad = wrap_angle_rad(a.heading_rad + f * wrap_angle_rad(b.heading_rad - a.heading_rad));
+      return true;
+    }
+    newer = older;
+  }
+  return false;
+}
+
+void Odometry::correct(const PoseCorrection& c) {
+  pose_ = apply_correction(c, pose_);
+  for (uint8_t n = 0; n < history_count_; ++n) {
+    const uint8_t i = static_cast<uint8_t>((history_head_ + kPoseHistory - 1 - n) % kPoseHistory);
+    history_[i] = apply_correction(c, history_[i]);
+  }
+}
+
+Status Odometry::fuse(const Pose2& measured, uint32_t time_us, uint32_t now_us, PoseCorrection* applied) {
+  if (!isfinite(measured.x_m) || !isfinite(measured.y_m) || !isfinite(measured.heading_rad)) {
+    return Status::kNotFinite;
+  }
+  if (!tracking_ || history_count_ == 0) return Status::kBusy;
+  Pose2 then;
+  if (static_cast<int32_t>(time_us - now_us) > 0 || !pose_at(time_us, &then)) {
+    rejected_ = true;
+    ++fixes_rejected_;
+    return Status::kOutOfRange;
+  }
+  const float ex = measured.x_m - then.x_m;
+  const float ey = measured.y_m - then.y_m;
+  const float eh = wrap_angle_rad(measured.heading_rad - then.heading_rad);
+  const bool recent = external_ && now_us - last_fix_us_ <= kExternalHoldUs;
+  float gain = 1.0f;     // the first fix sets the frame
+  float gain_h = 1.0f;
+  if (!recent) {
+    var_m2_ = sensor_var_m2_;
+    var_rad2_ = sensor_var_rad2_;
+    turn_bias_rad_per_m_ = 0.0f;
+  } else if (ex * ex + ey * ey > gate_m_ * gate_m_ || eh > gate_rad_ || eh < -gate_rad_) {
+    rejected_ = true;
+    ++fixes_rejected_;
+    return Status::kOk;  // heard, and judged an outlier: the flag tells the host
+  } else {
+    gain = var_m2_ / (var_m2_ + sensor_var_m2_);
+    gain_h = var_rad2_ / (var_rad2_ + sensor_var_rad2_);
+    var_m2_ *= 1.0f - gain;
+    var_rad2_ *= 1.0f - gain_h;
+    // A heading correction after real motion is, in part, a turn the wheels
+    // missed: learn a share of it per metre (slowly, so the sensor's noise
+    // averages out), within what a floor can do.
+    if (way_since_fix_m_ > kBiasMinWayM) {
+      const float bias = turn_bias_rad_per_m_ + kBiasShare * gain_h * eh / way_since_fix_m_;
+      turn_bias_rad_per_m_ = bias > kBiasMaxRadPerM ? kBiasMaxRadPerM : (bias < -kBiasMaxRadPerM ? -kBiasMaxRadPerM : bias);
+    }
+  }
+  way_since_fix_m_ = 0.0f;
+  PoseCorrection c;
+  c.pivot_before_x_m = then.x_m;
+  c.pivot_before_y_m = then.y_m;
+  c.pivot_after_x_m = then.x_m + gain * ex;
+  c.pivot_after_y_m = then.y_m + gain * ey;
+  c.turn_rad = gain_h * eh;
+  c.reframe = !recent;
+  correct(c);
+  external_ = true;
+  rejected_ = false;
+  last_fix_us_ = now_us;
+  ++fixes_fused_;
+  if (applied != nullptr) *applied = c;
+  return Status::kOk;
 }
 
 uint8_t Odometry::flags() const {
@@ -113,6 +305,10 @@ uint8_t Odometry::flags() const {
   if (integrated_) f |= kOdomValid;
   if (gap_) f |= kOdomGap;
   if (!mapped_) f |= kOdomUnmapped;
+  if (external_ && static_cast<int32_t>(last_us_ - last_fix_us_) <= static_cast<int32_t>(kExternalHoldUs)) {
+    f |= kOdomExternal;
+  }
+  if (rejected_) f |= kOdomRejected;
   return f;
 }
 

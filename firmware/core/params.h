@@ -112,6 +112,20 @@ enum ParamCheck : uint8_t {
   /* path samples checked inside the set-shape command, each ~2 ms of main loop on */ \
   /* the Mega (the rest run between cycles, clear of the tick; the target is always) */ \
   X(kPathInline, "path_inline", kU16, kCheckNone, 0, 0, 2000, "count")               \
+  /* position and heading feedback: a move holds its world-frame trajectory */     \
+  /* (trajectory_hold.h; hold_kp 0 = open loop), external poses are fused */          \
+  /* (odometry.h), the hinge encoders are checked against the wheels */             \
+  X(kHoldKp, "hold_kp", kFloat, kCheckNone, 1.0f, 0, 20.0f, "1/s")                   \
+  X(kHoldKh, "hold_kh", kFloat, kCheckNone, 1.0f, 0, 20.0f, "1/s")                   \
+  X(kHoldVMax, "hold_v_max", kFloat, kCheckNone, 0.05f, 0, 1.0f, "m/s")              \
+  /* fusion: sensor noise (std) and odometry drift (std growth per sqrt(m)) */     \
+  X(kPoseNoiseM, "pose_noise_m", kFloat, kCheckNone, 0.01f, 0.0001f, 10.0f, "m")      \
+  X(kPoseNoiseRad, "pose_noise_rad", kFloat, kCheckNone, 0.0175f, 0.0001f, 3.2f, "rad") \
+  X(kOdomDriftM, "odom_drift_m", kFloat, kCheckNone, 0.04f, 0.0001f, 10.0f, "m/rtm")  \
+  X(kOdomDriftRad, "odom_drift_rad", kFloat, kCheckNone, 0.07f, 0.0001f, 10.0f, "rad/rtm") \
+  X(kPoseGateM, "pose_gate_m", kFloat, kCheckNone, 0.5f, 0.01f, 100.0f, "m")          \
+  X(kPoseGateRad, "pose_gate_rad", kFloat, kCheckNone, 0.5f, 0.01f, 3.2f, "rad")     \
+  X(kHingeCheckRad, "hinge_check_rad", kFloat, kCheckNone, 0.1f, 0, 3.2f, "rad")     \
   /* command limits */                                                               \
   X(kThetaMinRad, "theta_min_rad", kFloat, kCheckNone, 0, -3.2f, 3.2f, "rad")        \
   X(kThetaMaxRad, "theta_max_rad", kFloat, kCheckNone, kPi, -3.2f, 3.2f, "rad")      \

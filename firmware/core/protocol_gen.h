@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x87493E2Cul;
+constexpr uint32_t kProtocolHash = 0x1F80E8DBul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
@@ -76,6 +76,9 @@ enum class FaultBit : uint8_t {  // values are bit numbers
   kWatchdogReset = 16,  // the last reset came from the watchdog (the main loop hung)
   kParamsDefaulted = 17,  // the EEPROM parameter image was blank or corrupt: defaults loaded
   kWheelSaturated = 18,  // wheel speeds were scaled down to the motor limit this cycle
+  kHinge1Disagrees = 19,  // hinge encoder 1 disagrees with the hinge rate the 16 wheels measure (stuck or offset encoder); persists until the encoder is recalibrated (enc1_* parameters) or the firmware restarts
+  kHinge2Disagrees = 20,  // hinge encoder 2 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES
+  kHinge3Disagrees = 21,  // hinge encoder 3 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES
 };
 constexpr uint32_t mask_of(FaultBit bit) { return 1ul << static_cast<uint8_t>(bit); }
 
@@ -125,6 +128,8 @@ enum class OdomFlag : uint8_t {  // values are bit numbers
   kValid = 0,  // the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated
   kGap = 1,  // a cycle was skipped (stale or missing readings) since the last reset_pose: motion may be lost
   kUnmapped = 2,  // a block-1 wheel is not driven (wheel map 0): odometry never valid
+  kExternal = 3,  // an external_pose was fused within the last 2 s: the pose is in the localisation system's frame
+  kRejected = 4,  // the last external_pose was refused (older than the odometry history, or farther from the estimate than pose_gate_m / pose_gate_rad)
 };
 constexpr uint32_t mask_of(OdomFlag bit) { return 1ul << static_cast<uint8_t>(bit); }
 
@@ -144,6 +149,7 @@ enum class MsgId : uint8_t {
   kHostHeartbeat = 0x15,  // command
   kTelemetrySubscribe = 0x16,  // command
   kResetPose = 0x17,  // command
+  kExternalPose = 0x18,  // command
   kParamInfoReq = 0x20,  // query
   kParamGet = 0x21,  // query
   kParamSet = 0x22,  // command
@@ -297,6 +303,31 @@ inline bool decode(const uint8_t* p, size_t n, ResetPose& m) {
   m.x_m = r.f32();
   m.y_m = r.f32();
   m.heading_rad = r.f32();
+  return true;
+}
+
+// command 0x18: A pose of block 1 from a localisation system on the host (a few Hz), fused with odometry at the time it was measured. Nack OUT_OF_RANGE when older than the odometry history (7 control cycles) or later than now, BUSY before odometry runs.
+struct ExternalPose {
+  static constexpr MsgId id() { return MsgId::kExternalPose; }
+  enum : uint8_t { kPayloadBytes = 16 };
+  float x_m = 0;  // [m]
+  float y_m = 0;  // [m]
+  float heading_rad = 0;  // [rad] any finite value
+  uint32_t time_us = 0;  // [us] when the pose was measured, on the firmware's clock (telemetry time_us)
+};
+inline void encode(const ExternalPose& m, Sink& s) {
+  put_f32(s, m.x_m);
+  put_f32(s, m.y_m);
+  put_f32(s, m.heading_rad);
+  put_u32(s, m.time_us);
+}
+inline bool decode(const uint8_t* p, size_t n, ExternalPose& m) {
+  if (n != ExternalPose::kPayloadBytes) return false;
+  Reader r(p);
+  m.x_m = r.f32();
+  m.y_m = r.f32();
+  m.heading_rad = r.f32();
+  m.time_us = r.u32();
   return true;
 }
 
@@ -705,6 +736,12 @@ template <class V> void visit_fields(ResetPose& m, V& v) {
   v.scalar("y_m", m.y_m);
   v.scalar("heading_rad", m.heading_rad);
 }
+template <class V> void visit_fields(ExternalPose& m, V& v) {
+  v.scalar("x_m", m.x_m);
+  v.scalar("y_m", m.y_m);
+  v.scalar("heading_rad", m.heading_rad);
+  v.scalar("time_us", m.time_us);
+}
 template <class V> void visit_fields(ParamInfoReq& m, V& v) {
   v.scalar("index", m.index);
 }
@@ -810,6 +847,7 @@ template <class F> bool with_message_type(uint8_t id, F&& f) {
     case 0x15: { HostHeartbeat m; f(m); return true; }
     case 0x16: { TelemetrySubscribe m; f(m); return true; }
     case 0x17: { ResetPose m; f(m); return true; }
+    case 0x18: { ExternalPose m; f(m); return true; }
     case 0x20: { ParamInfoReq m; f(m); return true; }
     case 0x21: { ParamGet m; f(m); return true; }
     case 0x22: { ParamSet m; f(m); return true; }

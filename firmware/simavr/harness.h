@@ -132,7 +132,7 @@ int htsa_hang_main_loop(htsa* h, uint32_t loop_pc);
  * slot, -2 when a record could not be stored (out of memory). No call is ever dropped: the
  * record buffers grow as needed (16 bytes a call), so a run of any length is measured exactly.
  * htsa_profile_calls counts all calls since the slot was added. */
-#define HTSA_PROFILE_SLOTS 16
+#define HTSA_PROFILE_SLOTS 32
 #define HTSA_PROFILE_INITIAL 65536
 int htsa_profile_add(htsa* h, uint32_t pc);
 int64_t htsa_profile_take(htsa* h, int slot, uint64_t* start, uint64_t* cycles, size_t max);

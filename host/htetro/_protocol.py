@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x87493E2C
+PROTOCOL_HASH = 0x1F80E8DB
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -76,6 +76,9 @@ class FaultBit(enum.IntEnum):
     WATCHDOG_RESET = 16
     PARAMS_DEFAULTED = 17
     WHEEL_SATURATED = 18
+    HINGE1_DISAGREES = 19
+    HINGE2_DISAGREES = 20
+    HINGE3_DISAGREES = 21
 
 
 class ResetCause(enum.IntEnum):
@@ -129,6 +132,8 @@ class OdomFlag(enum.IntEnum):
     VALID = 0
     GAP = 1
     UNMAPPED = 2
+    EXTERNAL = 3
+    REJECTED = 4
 
 
 class BusIndex(enum.IntEnum):
@@ -150,6 +155,7 @@ class MsgId(enum.IntEnum):
     HOST_HEARTBEAT = 0x15
     TELEMETRY_SUBSCRIBE = 0x16
     RESET_POSE = 0x17
+    EXTERNAL_POSE = 0x18
     PARAM_INFO_REQ = 0x20
     PARAM_GET = 0x21
     PARAM_SET = 0x22
@@ -209,6 +215,9 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         16: "the last reset came from the watchdog (the main loop hung)",
         17: "the EEPROM parameter image was blank or corrupt: defaults loaded",
         18: "wheel speeds were scaled down to the motor limit this cycle",
+        19: "hinge encoder 1 disagrees with the hinge rate the 16 wheels measure (stuck or offset encoder); persists until the encoder is recalibrated (enc1_* parameters) or the firmware restarts",
+        20: "hinge encoder 2 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES",
+        21: "hinge encoder 3 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES",
     },
     "ResetCause": {
         0: "power applied",
@@ -247,6 +256,8 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
         1: "a cycle was skipped (stale or missing readings) since the last reset_pose: motion may be lost",
         2: "a block-1 wheel is not driven (wheel map 0): odometry never valid",
+        3: "an external_pose was fused within the last 2 s: the pose is in the localisation system's frame",
+        4: "the last external_pose was refused (older than the odometry history, or farther from the estimate than pose_gate_m / pose_gate_rad)",
     },
     "BusIndex": {
         0: "Serial1, the 8 Roboclaws",
@@ -428,6 +439,30 @@ class ResetPose(Message):
     x_m: float = 0.0
     y_m: float = 0.0
     heading_rad: float = 0.0
+
+
+@dataclass
+class ExternalPose(Message):
+    """command 0x18. A pose of block 1 from a localisation system on the host (a few Hz), fused with
+    odometry at the time it was measured. Nack OUT_OF_RANGE when older than the odometry history (7 control
+    cycles) or later than now, BUSY before odometry runs."""
+
+    ID: ClassVar[int] = 0x18
+    NAME: ClassVar[str] = "external_pose"
+    KIND: ClassVar[str] = "command"
+    REPLY: ClassVar[str | None] = "ack"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<fffI")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("x_m", "f32", 0, "m", None),
+        FieldSpec("y_m", "f32", 0, "m", None),
+        FieldSpec("heading_rad", "f32", 0, "rad", None),
+        FieldSpec("time_us", "u32", 0, "us", None),
+    )
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    heading_rad: float = 0.0
+    time_us: int = 0
 
 
 @dataclass
@@ -757,5 +792,5 @@ class Event(Message):
     arg1: int = 0
 
 
-MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event)}
+MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event)}
 BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGES.values()}

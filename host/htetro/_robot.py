@@ -73,6 +73,7 @@ class Robot:
     def __init__(self, session: Session, *, sim_speed: float = 1.0, derive_keepalive: bool = False) -> None:
         self._session = session
         self._reports = Reports(session.link.check_alive)
+        self._reports.clock.rate = sim_speed  # firmware seconds per host second
         self._sim_speed = sim_speed
         self._derive_keepalive = derive_keepalive
         session.link.add_listener(self._reports.on_message)
@@ -278,6 +279,29 @@ class Robot:
         The firmware integrates on from it; telemetry after the ack reports it."""
         self._session.request(p.ResetPose(x_m=finite_f32("x", x), y_m=finite_f32("y", y),
                                           heading_rad=finite_f32("heading", heading)))
+
+    def send_pose(self, x: float, y: float, heading: float, *, taken_at: float | None = None,
+                  time_us: int | None = None) -> None:
+        """Hand the firmware a pose of block 1 from a localisation system (x, y in m, heading in rad,
+        its world frame), to fuse with odometry; call it at a few Hz. ``taken_at`` is when it was
+        measured on this host's ``time.monotonic()`` clock (default: now), converted to the firmware's
+        clock from the telemetry timestamps; or give the firmware's ``time_us`` yourself. The first
+        pose (or the first after 2 s without one) is taken whole, later ones are blended and gated
+        (parameters pose_gain, pose_gate_m, pose_gate_rad). Raises CommandRefused (OUT_OF_RANGE)
+        for a pose older than the firmware's history (8 control cycles), BUSY before odometry runs."""
+        values = (finite_f32("x", x), finite_f32("y", y), finite_f32("heading", heading))
+        if time_us is None:
+            when = time.monotonic() if taken_at is None else float(taken_at)
+            if not math.isfinite(when):
+                raise InvalidArgument(f"taken_at must be a finite monotonic time, got {taken_at!r}")
+            try:
+                time_us = self._reports.clock.firmware_us(when)
+            except LookupError:
+                raise InvalidArgument("no telemetry yet: the firmware's clock is unknown; pass time_us") from None
+        elif isinstance(time_us, bool) or not isinstance(time_us, int) or not 0 <= time_us < 1 << 32:
+            raise InvalidArgument(f"time_us must be a whole number in 0 .. 2**32-1, got {time_us!r}")
+        self._session.request(p.ExternalPose(x_m=values[0], y_m=values[1], heading_rad=values[2],
+                                             time_us=time_us))
 
     @property
     def pose(self) -> tuple[float, float, float] | None:

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator
 from types import TracebackType
 
 from . import _protocol as p
+from ._clock import FirmwareClock
 from ._reports import Event, Telemetry
 from .errors import HtetroError, LinkTimeout, PortError
 
@@ -89,14 +90,17 @@ class Reports:
         self._dispatcher: threading.Thread | None = None
         self._closed = threading.Event()
         self.callback_error: BaseException | None = None
+        self.clock = FirmwareClock()  # the firmware's time_us from the host's monotonic clock
 
     # ---- fed by the link's reader thread ----
     def on_message(self, msg: p.Message) -> None:
         report: Report
         if isinstance(msg, p.Telemetry):
-            report = Telemetry.from_message(msg, time.monotonic())
+            now = time.monotonic()
+            report = Telemetry.from_message(msg, now)
             with self._lock:
                 self._latest = report
+                self.clock.observe(now, msg.time_us)
         elif isinstance(msg, p.Event):
             report = Event.from_message(msg)
             with self._lock:

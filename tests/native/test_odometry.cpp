@@ -14,36 +14,48 @@ namespace {
 constexpr uint32_t kCycleUs = 66000;
 constexpr float kCpr = 8256.0f;
 
-// The model's nominal robot with the default wheel map of block 1 (controllers 0 and 1).
+// A shape that is not straight, so every block's twist differs from block 1's.
+const float kTheta[kHingeCount] = {0.6f, 0.3f, 1.2f};
+
+// The model's nominal robot with the default wheel map (wheel 4 b + k on
+// controller 2 b + k / 2, channel k % 2).
 OdometryConfig nominal() {
-  const Geometry g;
   OdometryConfig c;
-  c.wheel_radius_m = g.wheel_radius_m;
-  c.wheel_distance_m = g.wheel_distance_m;
+  c.geom = Geometry{};
   c.counts_per_rev = kCpr;
-  c.route[0] = WheelRoute{0, 0, 1};
-  c.route[1] = WheelRoute{0, 1, 1};
-  c.route[2] = WheelRoute{1, 0, 1};
-  c.route[3] = WheelRoute{1, 1, 1};
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    c.route[w] = WheelRoute{static_cast<uint8_t>(w / 2), static_cast<uint8_t>(w % 2), 1};
+  }
   c.stale_after_us = 2 * kCycleUs;
+  c.sensor_var_m2 = 1e-4f;
+  c.sensor_var_rad2 = 3e-4f;
+  c.drift_var_m2_per_m = 1.6e-3f;
+  c.drift_var_rad2_per_m = 4.9e-3f;
+  c.turn_lever_m = 0.25f;
+  c.gate_m = 0.5f;
+  c.gate_rad = 0.5f;
   return c;
 }
 
-Geometry geometry_of(const OdometryConfig& c) {
-  Geometry g;
-  g.wheel_radius_m = c.wheel_radius_m;
-  g.wheel_distance_m = c.wheel_distance_m;
-  return g;
-}
-
-// Readings of block 1's wheels for a body twist, as a Roboclaw would report
-// them: through the forward BKM, to QPPS, in each wheel's wiring sense.
-WheelSample sample_for(const OdometryConfig& cfg, const Twist2& twist) {
-  float rad_s[kWheelsPerBlock];
-  REQUIRE(wheel_speeds(geometry_of(cfg), twist, rad_s) == Status::kOk);
+// Readings of the 16 wheels as the Roboclaws would report them for block 1's
+// twist plus hinge rates at the shape theta: LKM + RKM, forward BKM, to QPPS
+// in each wheel's wiring sense, each wheel's floor gain applied (1 = none).
+WheelSample sample_for(const OdometryConfig& cfg, const Twist2& twist, const float theta[kHingeCount] = kTheta,
+                       const float rates[kHingeCount] = nullptr, const float* gain = nullptr) {
+  const float zero[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  Twist2 loco[kBlockCount];
+  Twist2 reco[kBlockCount];
+  ChainPoses chain;
+  REQUIRE(chain_poses(cfg.geom, theta, &chain) == Status::kOk);
+  REQUIRE(locomotion_twists(cfg.geom, chain, twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s, loco) == Status::kOk);
+  REQUIRE(reconfiguration_twists(cfg.geom, chain, rates != nullptr ? rates : zero, reco) == Status::kOk);
+  REQUIRE(add_twists(loco, reco, loco) == Status::kOk);
+  float rad_s[kWheelCount];
+  REQUIRE(all_wheel_speeds(cfg.geom, loco, rad_s) == Status::kOk);
   WheelSample s{};
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) {
-    s.measured_qpps[w] = wheel_rad_s_to_qpps(rad_s[w], cfg.counts_per_rev, cfg.route[w].sign);
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    const float g = gain != nullptr ? gain[w] : 1.0f;
+    s.measured_qpps[w] = wheel_rad_s_to_qpps(rad_s[w] * g, cfg.counts_per_rev, cfg.route[w].sign);
     s.age_us[w] = kCycleUs / 2;
     s.present[w] = true;
   }
@@ -56,7 +68,8 @@ uint32_t drive(Odometry& odo, const OdometryConfig& cfg, const Twist2& twist, in
   uint32_t t = t0;
   for (int i = 0; i < n; ++i) {
     t += kCycleUs;
-    odo.update(s, t);
+    odo.update(s, kTheta, t);
+    if (odo.refresh_pending()) odo.refresh();  // as the firmware does between cycles
   }
   return t;
 }
@@ -148,8 +161,9 @@ TEST_CASE("odometry: turning in place past a half turn wraps the heading, the ce
   CHECK(odo.pose().heading_rad >= -kPi);
   CHECK(odo.pose().heading_rad < kPi);
   CHECK(fabsf(angle_diff(odo.pose().heading_rad, want)) < 2e-3f);
-  CHECK(odo.pose().x_m == doctest::Approx(0.3));
-  CHECK(odo.pose().y_m == doctest::Approx(0.4));
+  // The other blocks' QPPS rounding (long lever arms) moves the fit by < 0.1 mm.
+  CHECK(fabsf(odo.pose().x_m - 0.3f) < 1e-4f);
+  CHECK(fabsf(odo.pose().y_m - 0.4f) < 1e-4f);
 }
 
 TEST_CASE("odometry: the step uses the measured time, not the nominal period") {
@@ -158,8 +172,8 @@ TEST_CASE("odometry: the step uses the measured time, not the nominal period") {
   odo.configure(cfg);
   odo.reset(Pose2{0.0f, 0.0f, 0.0f}, 0);
   const WheelSample s = sample_for(cfg, Twist2{0.1f, 0.0f, 0.0f});
-  odo.update(s, 100000);  // 100 ms: a late cycle
-  odo.update(s, 150000);  // 50 ms
+  odo.update(s, kTheta, 100000);  // 100 ms: a late cycle
+  odo.update(s, kTheta, 150000);  // 50 ms
   CHECK(odo.pose().x_m == doctest::Approx(0.015).epsilon(1e-3));
 }
 
@@ -176,7 +190,7 @@ TEST_CASE("odometry: stale or missing readings hold the pose and raise the gap f
   WheelSample stale = sample_for(cfg, t);
   stale.age_us[3] = cfg.stale_after_us + 1;
   now += kCycleUs;
-  odo.update(stale, now);
+  odo.update(stale, kTheta, now);
   CHECK(odo.pose().x_m == before.x_m);
   CHECK_FALSE(odo.valid());
   CHECK((odo.flags() & kOdomGap) != 0);
@@ -185,19 +199,19 @@ TEST_CASE("odometry: stale or missing readings hold the pose and raise the gap f
   WheelSample missing = sample_for(cfg, t);
   missing.present[0] = false;
   now += kCycleUs;
-  odo.update(missing, now);
+  odo.update(missing, kTheta, now);
   CHECK(odo.pose().x_m == before.x_m);
   CHECK(odo.skipped_cycles() == 2);
 
   WheelSample never = sample_for(cfg, t);
   never.age_us[1] = 0xFFFFFFFFu;
   now += kCycleUs;
-  odo.update(never, now);
+  odo.update(never, kTheta, now);
   CHECK(odo.pose().x_m == before.x_m);
 
   // Fresh again: one cycle's motion is integrated (over the last interval only), the gap stays.
   now += kCycleUs;
-  odo.update(sample_for(cfg, t), now);
+  odo.update(sample_for(cfg, t), kTheta, now);
   CHECK(odo.valid());
   CHECK((odo.flags() & kOdomGap) != 0);
   CHECK(odo.pose().x_m == doctest::Approx(before.x_m + 0.1f * kCycleUs * 1e-6f).epsilon(1e-3));
@@ -205,7 +219,7 @@ TEST_CASE("odometry: stale or missing readings hold the pose and raise the gap f
   WheelSample edge = sample_for(cfg, t);
   edge.age_us[2] = cfg.stale_after_us;
   now += kCycleUs;
-  odo.update(edge, now);
+  odo.update(edge, kTheta, now);
   CHECK(odo.valid());
 }
 
@@ -214,12 +228,12 @@ TEST_CASE("odometry: no reading yet at boot is not a gap") {
   Odometry odo;
   odo.configure(cfg);
   WheelSample none{};
-  for (uint8_t w = 0; w < kWheelsPerBlock; ++w) none.age_us[w] = 0xFFFFFFFFu;
-  odo.update(none, 1000);
-  odo.update(none, 67000);
+  for (uint8_t w = 0; w < kWheelCount; ++w) none.age_us[w] = 0xFFFFFFFFu;
+  odo.update(none, kTheta, 1000);
+  odo.update(none, kTheta, 67000);
   CHECK_FALSE(odo.valid());
   CHECK(odo.flags() == 0);
-  odo.update(sample_for(cfg, Twist2{0.0f, 0.0f, 0.0f}), 133000);
+  odo.update(sample_for(cfg, Twist2{0.0f, 0.0f, 0.0f}), kTheta, 133000);
   CHECK(odo.flags() == kOdomValid);
 }
 
@@ -247,7 +261,7 @@ TEST_CASE("odometry: reset sets the pose, wraps the heading and clears the gap")
   odo.reset(Pose2{0.0f, 0.0f, 0.0f}, 0);
   WheelSample stale = sample_for(cfg, Twist2{0.1f, 0.0f, 0.0f});
   stale.present[1] = false;
-  odo.update(stale, kCycleUs);
+  odo.update(stale, kTheta, kCycleUs);
   REQUIRE((odo.flags() & kOdomGap) != 0);
   odo.reset(Pose2{2.0f, 3.0f, 7.0f}, 2 * kCycleUs);
   CHECK((odo.flags() & kOdomGap) == 0);
@@ -255,7 +269,7 @@ TEST_CASE("odometry: reset sets the pose, wraps the heading and clears the gap")
   CHECK(odo.pose().y_m == 3.0f);
   CHECK(odo.pose().heading_rad == doctest::Approx(7.0 - 2 * M_PI));
   // The next step integrates from the reset time: 66 ms at 0.1 m/s.
-  odo.update(sample_for(cfg, Twist2{0.1f, 0.0f, 0.0f}), 3 * kCycleUs);
+  odo.update(sample_for(cfg, Twist2{0.1f, 0.0f, 0.0f}), kTheta, 3 * kCycleUs);
   CHECK(odo.pose().x_m == doctest::Approx(2.0 + 0.1 * cos(7.0) * 0.066).epsilon(1e-4));
   CHECK(wrap_angle_rad(100.0f) == doctest::Approx(100.0 - 32 * M_PI).epsilon(1e-4));
   CHECK(wrap_angle_rad(-kPi) == -kPi);
@@ -264,8 +278,155 @@ TEST_CASE("odometry: reset sets the pose, wraps the heading and clears the gap")
 TEST_CASE("odometry: an unconfigured odometry is never valid") {
   Odometry odo;
   WheelSample s{};
-  odo.update(s, 1000);
-  odo.update(s, 67000);
+  odo.update(s, kTheta, 1000);
+  odo.update(s, kTheta, 67000);
   CHECK_FALSE(odo.valid());
   CHECK(odo.pose().x_m == 0.0f);
+}
+
+TEST_CASE("chain odometry: the 16-wheel fit recovers block 1's twist and the three hinge rates") {
+  const OdometryConfig cfg = nominal();
+  ChainTwistSolver solver;
+  solver.configure(cfg.geom);
+  for (int i = 0; i < 200; ++i) {
+    // A spread of shapes (kept inside the hinge range), twists and hinge rates.
+    const float theta[kHingeCount] = {1.5f + 1.4f * sinf(0.7f * i), 1.5f + 1.4f * sinf(1.3f * i + 1.0f),
+                                      1.5f + 1.4f * sinf(2.1f * i + 2.0f)};
+    const Twist2 t{0.1f * sinf(0.37f * i), 0.1f * cosf(1.13f * i), 0.5f * sinf(2.71f * i + 1.0f)};
+    const float rates[kHingeCount] = {0.3f * sinf(0.9f * i), 0.3f * cosf(1.7f * i), 0.3f * sinf(2.3f * i + 0.5f)};
+    ChainPoses chain;
+    REQUIRE(chain_poses(cfg.geom, theta, &chain) == Status::kOk);
+    Twist2 loco[kBlockCount];
+    Twist2 reco[kBlockCount];
+    REQUIRE(locomotion_twists(cfg.geom, chain, t.vx_m_s, t.vy_m_s, t.omega_rad_s, loco) == Status::kOk);
+    REQUIRE(reconfiguration_twists(cfg.geom, chain, rates, reco) == Status::kOk);
+    REQUIRE(add_twists(loco, reco, loco) == Status::kOk);
+    // Every subset of blocks that keeps block 1 and one block of redundancy gives the
+    // same answer (blocks 1 and 4 alone fit hinge rates exactly, poorly conditioned
+    // in some shapes: the ridge then shows).
+    const uint8_t masks[3] = {0xF, 0xD, 0xB};
+    for (uint8_t mask : masks) {
+      ChainTwist out{};
+      INFO("case " << i << " mask " << int(mask));
+      CHECK_FALSE(solver.solve(theta, loco, mask, &out));  // no factor for this shape yet
+      CHECK(solver.refresh_pending());
+      solver.refresh();
+      REQUIRE(solver.solve(theta, loco, mask, &out));
+      CHECK(out.observed_mask == 0x7);
+      CHECK(out.block1.vx_m_s == doctest::Approx(t.vx_m_s).epsilon(1e-3).scale(1.0));
+      CHECK(out.block1.vy_m_s == doctest::Approx(t.vy_m_s).epsilon(1e-3).scale(1.0));
+      CHECK(out.block1.omega_rad_s == doctest::Approx(t.omega_rad_s).epsilon(1e-3).scale(1.0));
+      for (uint8_t j = 0; j < kHingeCount; ++j) {
+        CHECK(out.hinge_rate_rad_s[j] == doctest::Approx(rates[j]).epsilon(1e-3).scale(1.0));
+      }
+    }
+  }
+}
+
+TEST_CASE("chain odometry: without block 4 hinge 3 is not observed; without block 1 there is no fit") {
+  const OdometryConfig cfg = nominal();
+  ChainTwistSolver solver;
+  solver.configure(cfg.geom);
+  Twist2 twists[kBlockCount] = {};
+  ChainTwist out{};
+  REQUIRE(solver.prepare(kTheta, 0x7));
+  REQUIRE(solver.solve(kTheta, twists, 0x7, &out));
+  CHECK(out.observed_mask == 0x3);
+  CHECK_FALSE(solver.solve(kTheta, twists, 0xE, &out));
+  const float bad[kHingeCount] = {0.1f, -1.0f, 0.2f};
+  CHECK_FALSE(solver.prepare(bad, 0xF));
+  // A factor a little off the shape read still serves; past the limit it does not.
+  REQUIRE(solver.prepare(kTheta, 0xF));
+  const float near[kHingeCount] = {kTheta[0] + 0.1f, kTheta[1], kTheta[2]};
+  const float far[kHingeCount] = {kTheta[0] + 0.3f, kTheta[1], kTheta[2]};
+  CHECK(solver.solve(near, twists, 0xF, &out));
+  CHECK(solver.refresh_pending());
+  CHECK_FALSE(solver.solve(far, twists, 0xF, &out));
+}
+
+namespace {
+
+// The 16-wheel least squares done the long way, in double: the wheel speeds of
+// each unit unknown (block 1's vx, vy, omega; each hinge rate) through the
+// model's own LKM + RKM + BKM are the columns of A; solve A^T A x = A^T w.
+void brute_force_fit(const Geometry& g, const float theta[kHingeCount], const float wheel_rad_s[kWheelCount],
+                     uint8_t usable_mask, double x[6]) {
+  double a[kWheelCount][6];
+  ChainPoses chain;
+  REQUIRE(chain_poses(g, theta, &chain) == Status::kOk);
+  for (int k = 0; k < 6; ++k) {
+    const float unit[6] = {k == 0 ? 1.0f : 0.0f, k == 1 ? 1.0f : 0.0f, k == 2 ? 1.0f : 0.0f,
+                           k == 3 ? 1.0f : 0.0f, k == 4 ? 1.0f : 0.0f, k == 5 ? 1.0f : 0.0f};
+    Twist2 loco[kBlockCount];
+    Twist2 reco[kBlockCount];
+    REQUIRE(locomotion_twists(g, chain, unit[0], unit[1], unit[2], loco) == Status::kOk);
+    REQUIRE(reconfiguration_twists(g, chain, &unit[3], reco) == Status::kOk);
+    REQUIRE(add_twists(loco, reco, loco) == Status::kOk);
+    float col[kWheelCount];
+    REQUIRE(all_wheel_speeds(g, loco, col) == Status::kOk);
+    for (int w = 0; w < kWheelCount; ++w) a[w][k] = col[w];
+  }
+  double n[6][7] = {};
+  for (int w = 0; w < kWheelCount; ++w) {
+    if ((usable_mask & (1u << (w / kWheelsPerBlock))) == 0) continue;
+    for (int r = 0; r < 6; ++r) {
+      for (int c = 0; c < 6; ++c) n[r][c] += a[w][r] * a[w][c];
+      n[r][6] += a[w][r] * wheel_rad_s[w];
+    }
+  }
+  for (int c = 0; c < 6; ++c) {  // Gauss-Jordan, the matrix is positive definite
+    for (int r = 0; r < 6; ++r) {
+      if (r == c) continue;
+      const double f = n[r][c] / n[c][c];
+      for (int k = c; k < 7; ++k) n[r][k] -= f * n[c][k];
+    }
+  }
+  for (int k = 0; k < 6; ++k) x[k] = n[k][6] / n[k][k];
+}
+
+}  // namespace
+
+TEST_CASE("odometry: the chain fit is the least squares over all 16 wheels, e.g. with a wheel stalled") {
+  // A stalled wheel (reads 0 while the others drive a straight line) or one 10 %
+  // fast: the fit must be the 16-wheel least squares of the model, which the
+  // plant's own motion also minimises, not block 1's four wheels nor the command.
+  const OdometryConfig cfg = nominal();
+  ChainTwistSolver solver;
+  solver.configure(cfg.geom);
+  const Twist2 t{0.045f, -0.02f, 0.1f};
+  const float gains[3] = {0.0f, 1.1f, 1.0f};
+  const uint8_t masks[2] = {0xF, 0xB};
+  for (float g : gains) {
+    for (uint8_t bad = 0; bad < kWheelCount; bad = static_cast<uint8_t>(bad + 5)) {
+      for (uint8_t mask : masks) {
+        float gain[kWheelCount];
+        for (uint8_t w = 0; w < kWheelCount; ++w) gain[w] = w == bad ? g : 1.0f;
+        const WheelSample s = sample_for(cfg, t, kTheta, nullptr, gain);
+        float rad_s[kWheelCount];
+        Twist2 blocks[kBlockCount];
+        for (uint8_t w = 0; w < kWheelCount; ++w) rad_s[w] = wheel_qpps_to_rad_s(s.measured_qpps[w], kCpr, 1);
+        for (uint8_t b = 0; b < kBlockCount; ++b) {
+          blocks[b] = block_twist_from_wheels(cfg.geom.wheel_radius_m, cfg.geom.wheel_distance_m,
+                                              &rad_s[b * kWheelsPerBlock]);
+        }
+        ChainTwist fit{};
+        REQUIRE(solver.prepare(kTheta, mask));
+        REQUIRE(solver.solve(kTheta, blocks, mask, &fit));
+        double want[6];
+        brute_force_fit(cfg.geom, kTheta, rad_s, mask, want);
+        INFO("gain " << g << " on wheel " << int(bad) << ", blocks " << int(mask));
+        CHECK(fit.block1.vx_m_s == doctest::Approx(want[0]).scale(1.0).epsilon(1e-4));
+        CHECK(fit.block1.vy_m_s == doctest::Approx(want[1]).scale(1.0).epsilon(1e-4));
+        CHECK(fit.block1.omega_rad_s == doctest::Approx(want[2]).scale(1.0).epsilon(1e-4));
+        for (uint8_t j = 0; j < kHingeCount; ++j) {
+          CHECK(fit.hinge_rate_rad_s[j] == doctest::Approx(want[3 + j]).scale(1.0).epsilon(1e-4));
+        }
+        if (g != 1.0f && bad < kWheelsPerBlock) {
+          // A bad block-1 wheel: block 1's own four wheels say something else.
+          const float off = fabsf(blocks[0].vx_m_s - fit.block1.vx_m_s) + fabsf(blocks[0].vy_m_s - fit.block1.vy_m_s);
+          CHECK(off > 2e-4f);
+        }
+      }
+    }
+  }
 }

@@ -52,6 +52,10 @@ class PlantConfig:
     encoder_zero_counts: tuple[int, int, int] = (0, 0, 0)
     encoder_direction: tuple[int, int, int] = (1, 1, 1)
     encoder_reply_latency_s: float = 0.001
+    pose_sensor_rate_hz: float = 0.0
+    pose_sensor_noise_m: float = 0.01
+    pose_sensor_noise_deg: float = 1.0
+    pose_sensor_latency_s: float = 0.1
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     start_theta_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     source: str = field(default="<defaults>", compare=False)
@@ -93,6 +97,10 @@ _RANGES: dict[str, tuple[float, float]] = {
     "encoder_counts_per_rev": (2, 65536),
     "hinge_encoder_resolution_deg": (0.0, 45.0),
     "encoder_reply_latency_s": (0.0, 0.05),
+    "pose_sensor_rate_hz": (0.0, 50.0),
+    "pose_sensor_noise_m": (0.0, 1.0),
+    "pose_sensor_noise_deg": (0.0, 45.0),
+    "pose_sensor_latency_s": (0.0, 2.0),
 }
 _SIGN_TUPLES = ("hinge_sides", "encoder_direction")
 

@@ -3,6 +3,11 @@
 Frames are built and parsed by :mod:`htetro._link` (COBS, CRC, sequence numbers) and messages by
 :mod:`htetro._protocol`; only the clock differs from :class:`htetro.Robot`: waiting, retransmission and
 heartbeats run on the world's simulated time, so a scenario is deterministic and as fast as the CPU.
+
+With a pose sensor in the plant (``pose_sensor_rate_hz`` > 0) the host is also the localisation node:
+while it runs, every reading that has reached it goes to the firmware as ``external_pose``, stamped
+with the time it was taken on the firmware's clock (from the telemetry timestamps, as
+:class:`htetro.Robot` does it).
 """
 
 from __future__ import annotations
@@ -11,7 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .. import _protocol as p
+from .._clock import FirmwareClock
 from .._link import FrameDecoder, encode_frame
+from .pose_sensor import PoseReading
 from .world import World
 
 
@@ -47,6 +54,9 @@ class SimHost:
         self.last_state: int | None = None
         self.last_faults = 0
         self._param_index: dict[str, int] | None = None
+        self.clock = FirmwareClock()
+        self.poses_sent = 0
+        self.poses_refused: list[str] = []  # the firmware's nack of each refused reading
         world.on_host_bytes = self._on_bytes
         world.host_whole_frames = True  # _on_bytes changes nothing until a frame's delimiter comes
 
@@ -64,8 +74,10 @@ class SimHost:
             if isinstance(msg, p.Telemetry):
                 self.log.telemetry.append(TelemetrySample(t, msg))
                 self.last_state, self.last_faults = msg.state, msg.faults
+                self.clock.observe(t, msg.time_us)
             elif isinstance(msg, p.Heartbeat):
                 self.last_state, self.last_faults = msg.state, msg.faults
+                self.clock.observe(t, msg.time_us)
             elif isinstance(msg, p.Event):
                 self.log.events.append((t, msg))
                 if msg.code == p.EventCode.SETTLED:
@@ -142,13 +154,38 @@ class SimHost:
     def run(self, duration_s: float, until: Callable[[], bool] | None = None) -> float:
         """Let the world run for ``duration_s`` (or until ``until()``), sending heartbeats as a host must."""
         world = self.world
+        sensor = world.pose_sensor
         end = world.now_s() + duration_s
         while world.now_s() < end - 1e-9:
+            if sensor is not None:
+                due = sensor.take_due(world.now_s())
+                for reading in due:
+                    self.forward_pose(reading)
+                if due:
+                    continue
             beat_at = self._last_sent_s + self.heartbeat_s
             if world.now_s() >= beat_at - 1e-9:
                 self.request(p.HostHeartbeat())
                 continue
-            world.run_until(min(end, beat_at), stop=until)
+            next_at = min(end, beat_at)
+            pose_at = sensor.next_due_s() if sensor is not None else None
+            if pose_at is not None:
+                next_at = min(next_at, max(pose_at, world.now_s()))
+            world.run_until(next_at, stop=until)
             if until is not None and until():
                 break
         return world.now_s()
+
+    def forward_pose(self, reading: PoseReading) -> None:
+        """One sensor reading to the firmware, stamped on its clock; a refusal is kept, not raised
+        (a localisation node keeps sending)."""
+        if not self.clock.known:
+            self.poses_refused.append("firmware clock not known yet")
+            return
+        msg = p.ExternalPose(x_m=reading.x_m, y_m=reading.y_m, heading_rad=reading.heading_rad,
+                             time_us=self.clock.firmware_us(reading.taken_s))
+        try:
+            self.request(msg)
+            self.poses_sent += 1
+        except SimHostError as exc:
+            self.poses_refused.append(str(exc))

@@ -23,6 +23,7 @@ from .encoders import EncoderBusEmulator
 from .fut import ENCODER_PORT, HOST_PORT, PORT_NAMES, ROBOCLAW_PORT, FirmwareUnderTest
 from .native_twin import PLANT, STUCK, NativeTwin
 from .plant import Plant, chain_centres
+from .pose_sensor import PoseSensor
 from .roboclaw import RoboclawBusEmulator, motor_constants
 
 EMULATORS = ("auto", "native", "python")
@@ -131,6 +132,8 @@ class World:
         self.host_whole_frames = False
         self.trace = Trace(every=max(1, trace_every), cfg=self.cfg, native=self.emulators == "native")
         self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
+        # The localisation system the host side forwards (None without one: pose_sensor_rate_hz = 0).
+        self.pose_sensor = PoseSensor(self.cfg) if self.cfg.pose_sensor_rate_hz > 0.0 else None
         self._dt = self.cfg.plant_step_s
         self._step_index = 0
         self._line_free = [0.0, 0.0, 0.0]      # for capture times of bytes towards the firmware
@@ -347,6 +350,8 @@ class World:
                 noise[:twin.noise_count] = self.rng.normal(0.0, self._noise_qpps, twin.noise_count).tolist()
             twin.step(twin.h, self._dt, noise)
         self.plant.step(self.wheel_speeds_rad_s(), self._dt)
+        if self.pose_sensor is not None:
+            self.pose_sensor.on_step(t, self.plant.pose)
         for hook in self.step_hooks:
             hook()
         if self._step_index % self.trace.every == 0:

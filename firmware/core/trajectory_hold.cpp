@@ -1,0 +1,100 @@
+// Trajectory hold. See trajectory_hold.h.
+#include "trajectory_hold.h"
+
+#include <math.h>
+
+namespace htetro {
+namespace {
+
+// Below this heading error R(e) is taken from its series (error < 2e-5 at the
+// edge, a few multiplies instead of a sinf/cosf pair, ~3.6k AVR cycles).
+constexpr float kSeriesLimitRad = 0.25f;
+// Integral gain as a share of the proportional gain squared: k^2 / 4 puts the
+// two poles of the PI on the first-order plant together (critical damping).
+constexpr float kIntegralShare = 0.25f;
+
+float clampf(float v, float limit) { return v > limit ? limit : (v < -limit ? -limit : v); }
+
+void rotation_of(float angle_rad, float* c, float* s) {
+  if (angle_rad < kSeriesLimitRad && angle_rad > -kSeriesLimitRad) {
+    const float a2 = angle_rad * angle_rad;
+    *c = 1.0f - 0.5f * a2 * (1.0f - a2 * (1.0f / 12.0f));
+    *s = angle_rad * (1.0f - a2 * (1.0f / 6.0f) * (1.0f - a2 * 0.05f));
+    return;
+  }
+  *c = static_cast<float>(cosf(angle_rad));
+  *s = static_cast<float>(sinf(angle_rad));
+}
+
+}  // namespace
+
+void TrajectoryHold::configure(const HoldConfig& config) {
+  config_ = config;
+  turn_cap_rad_s_ = config.lever_m > 0.0f ? config.v_max_m_s / config.lever_m : 0.0f;
+}
+
+void TrajectoryHold::turn_reference_to(float heading_rad) {
+  ref_.heading_rad = wrap_angle_rad(heading_rad);
+  ref_cos_ = static_cast<float>(cosf(ref_.heading_rad));
+  ref_sin_ = static_cast<float>(sinf(ref_.heading_rad));
+}
+
+void TrajectoryHold::reframe(const PoseCorrection& c) {
+  if (!active_) return;
+  ref_ = apply_correction(c, ref_);
+  turn_reference_to(ref_.heading_rad);
+}
+
+BodyCommand TrajectoryHold::command(const BodyCommand& motion, const Pose2& pose, bool pose_ok, float dt_s) {
+  if (!(config_.kp_per_s > 0.0f)) return motion;
+  if (!active_) {
+    ref_ = pose;
+    turn_reference_to(pose.heading_rad);
+    int_x_m_s_ = int_y_m_s_ = int_turn_rad_s_ = 0.0f;
+    active_ = true;
+  }
+  BodyCommand out = motion;
+  if (pose_ok) {
+    // Position error in the reference's frame, capped as a velocity.
+    const float ex = ref_.x_m - pose.x_m;
+    const float ey = ref_.y_m - pose.y_m;
+    const float ex_ref = ref_cos_ * ex + ref_sin_ * ey;
+    const float ey_ref = -ref_sin_ * ex + ref_cos_ * ey;
+    const float ki = kIntegralShare * config_.kp_per_s * config_.kp_per_s * dt_s;
+    int_x_m_s_ = clampf(int_x_m_s_ + ki * ex_ref, config_.v_max_m_s);
+    int_y_m_s_ = clampf(int_y_m_s_ + ki * ey_ref, config_.v_max_m_s);
+    float cx = config_.kp_per_s * ex_ref + int_x_m_s_;
+    float cy = config_.kp_per_s * ey_ref + int_y_m_s_;
+    const float c2 = cx * cx + cy * cy;
+    const float cap2 = config_.v_max_m_s * config_.v_max_m_s;
+    if (c2 > cap2) {
+      const float k = config_.v_max_m_s / static_cast<float>(sqrtf(c2));
+      cx *= k;
+      cy *= k;
+    }
+    const float eh = wrap_angle_rad(ref_.heading_rad - pose.heading_rad);
+    float c;
+    float s;
+    rotation_of(eh, &c, &s);
+    const float vx = motion.vx_m_s + cx;
+    const float vy = motion.vy_m_s + cy;
+    out.vx_m_s = c * vx - s * vy;
+    out.vy_m_s = s * vx + c * vy;
+    const float kih = kIntegralShare * config_.kh_per_s * config_.kh_per_s * dt_s;
+    int_turn_rad_s_ = clampf(int_turn_rad_s_ + kih * eh, turn_cap_rad_s_);
+    out.omega_rad_s = motion.omega_rad_s + clampf(config_.kh_per_s * eh + int_turn_rad_s_, turn_cap_rad_s_);
+  }
+  // Advance the reference by the commanded twist (midpoint heading, as odometry).
+  if (motion.omega_rad_s == 0.0f) {
+    ref_.x_m += (ref_cos_ * motion.vx_m_s - ref_sin_ * motion.vy_m_s) * dt_s;
+    ref_.y_m += (ref_sin_ * motion.vx_m_s + ref_cos_ * motion.vy_m_s) * dt_s;
+  } else {
+    const Pose2 next = integrate_pose(ref_, Twist2{motion.vx_m_s, motion.vy_m_s, motion.omega_rad_s}, dt_s);
+    ref_.x_m = next.x_m;
+    ref_.y_m = next.y_m;
+    turn_reference_to(next.heading_rad);
+  }
+  return out;
+}
+
+}  // namespace htetro
