@@ -20,13 +20,14 @@ constexpr uint32_t kMsPer100Ms = 100;
 // the UARTs are serviced between samples.
 constexpr uint16_t kPathSamplesPerPass = 1;
 // No pass starts work that could still run when the control tick is due: a
-// path sample, or a host command (set_shape runs one collides() inline). The
-// longest such unit is ~2.2 ms on the Mega; with less than this left before
+// path sample, or a host command (set_shape runs one collides() inline), or the
+// odometry's refresh of its chain fit (chain walk + factor, ~4.3 ms with the
+// UART interrupts). The longest such unit is that refresh; with less than this left before
 // the tick a pass only services the buses and sends (byte-level work, < 0.5
 // ms): the link reads no frame, the host's bytes wait in the UART's 256-byte
 // RX buffer (75 bytes at 250 kbaud).
 // Without it a unit begun just before the tick delays the cycle by its length.
-constexpr uint32_t kTickGuardUs = 3000;
+constexpr uint32_t kTickGuardUs = 5000;
 
 uint32_t ms_param(const Params& p, ParamId id) { return static_cast<uint32_t>(p.get_int(id)); }
 
@@ -188,7 +189,7 @@ void Firmware::poll() {
   if (time_reached(now_us, next_tick_us_)) {
     control_cycle(now_us);
   } else if (room && odometry_.refresh_pending() && time_to_spare(board_->micros())) {
-    odometry_.refresh();  // the chain fit's factor for a new shape (~2 ms), clear of the tick
+    odometry_.refresh();  // the chain fit's factor for a new shape (~4 ms), clear of the tick
   } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
@@ -288,7 +289,8 @@ void Firmware::configure_odometry() {
 // The wheel speeds as the Roboclaw bus last read them (during the previous
 // cycle), before this cycle's start_cycle() begins new reads, with the hinge
 // angles read in the same cycle; then the encoders are checked against the
-// hinge rates the wheels measured.
+// hinge rates the wheels measured, while reconfiguring (moving, the floor's
+// pull on the chain is as large as a hinge's correction: hinge_check.h).
 void Firmware::update_odometry(uint32_t now_us) {
   const ControllerConfig& cfg = controller_.config();
   WheelSample sample;
@@ -310,7 +312,8 @@ void Firmware::update_odometry(uint32_t now_us) {
   const bool fresh = odometry_.chain_fresh();
   hinge_check_.update(theta_rad, encoder_ok, odometry_.chain_twist().hinge_rate_rad_s,
                       fresh ? odometry_.chain_twist().observed_mask : 0,
-                      static_cast<float>(now_us - before_us) * 1.0e-6f, moving());
+                      static_cast<float>(now_us - before_us) * 1.0e-6f,
+                      state() == RobotState::kReconfiguring);
 }
 
 void Firmware::send_outputs(uint32_t now_us) {

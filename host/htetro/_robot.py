@@ -287,7 +287,8 @@ class Robot:
         measured on this host's ``time.monotonic()`` clock (default: now), converted to the firmware's
         clock from the telemetry timestamps; or give the firmware's ``time_us`` yourself. The first
         pose (or the first after 2 s without one) is taken whole, later ones are blended and gated
-        (parameters pose_gain, pose_gate_m, pose_gate_rad). Raises CommandRefused (OUT_OF_RANGE)
+        (parameters pose_noise_m, pose_noise_rad, odom_drift_m, odom_drift_rad, pose_gate_m,
+        pose_gate_rad). Raises CommandRefused (OUT_OF_RANGE)
         for a pose older than the firmware's history (8 control cycles), BUSY before odometry runs."""
         values = (finite_f32("x", x), finite_f32("y", y), finite_f32("heading", heading))
         if time_us is None:
@@ -297,7 +298,8 @@ class Robot:
             try:
                 time_us = self._reports.clock.firmware_us(when)
             except LookupError:
-                raise InvalidArgument("no telemetry yet: the firmware's clock is unknown; pass time_us") from None
+                raise InvalidArgument("no telemetry yet: the firmware's clock is unknown; "
+                                      "pass time_us") from None
         elif isinstance(time_us, bool) or not isinstance(time_us, int) or not 0 <= time_us < 1 << 32:
             raise InvalidArgument(f"time_us must be a whole number in 0 .. 2**32-1, got {time_us!r}")
         self._session.request(p.ExternalPose(x_m=values[0], y_m=values[1], heading_rad=values[2],

@@ -64,10 +64,13 @@ class EncoderBusEmulator:
         self.requests_ok = 0
         self.bad_frames = 0
         self.silent: set[int] = set()  # fault injection: addresses whose encoder is unplugged
+        # Fault injection: hinge 0..2 -> the angle (deg) its encoder keeps reporting (a slipped or
+        # seized shaft coupling: the encoder answers, the hinge turns, the reading stays).
+        self.stuck: dict[int, float] = {}
 
     def counts(self, hinge: int) -> int:
         cfg = self.cfg
-        deg = math.degrees(self.angle_rad(hinge))
+        deg = self.stuck[hinge] if hinge in self.stuck else math.degrees(self.angle_rad(hinge))
         res = cfg.hinge_encoder_resolution_deg
         if res > 0.0:
             deg = math.floor(deg / res + 0.5) * res

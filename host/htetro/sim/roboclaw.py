@@ -79,6 +79,9 @@ class RoboclawBusEmulator:
         self.bad_packets = 0
         self.ok_packets = 0
         self.silent: set[int] = set()  # fault injection: addresses whose controller is unplugged
+        # Fault injection: motors (controller index, channel 0/1) whose gearbox is jammed: the motor
+        # and its encoder stand still whatever is commanded (reference emulators only).
+        self.stalled: set[tuple[int, int]] = set()
         self.baud_mismatch = False
         self._cmd = np.zeros((n, 2))
         self._latency_s = cfg.roboclaw_reply_latency_s
@@ -280,6 +283,8 @@ class RoboclawBusEmulator:
             if noise is not None:
                 v = 0.0 if target == 0.0 and abs(v) < noise_std else v + noise[k]
             new.append(-top if v < -top else top if v > top else v)
+        for index, channel in self.stalled:
+            new[index * 2 + channel] = 0.0
         half_dt = 0.5 * dt
         counts = self.counts.ravel().tolist()
         self.counts = np.array([c + (s + v) * half_dt for c, s, v in zip(counts, speed, new, strict=True)]
