@@ -23,24 +23,24 @@ float side_times(int8_t side, float x) { return side < 0 ? -x : x; }
 }  // namespace
 
 void ChainTwistSolver::configure(const Geometry& geom) {
-  geom_ = geom;
+  for (uint8_t j = 0; j < kHingeCount; ++j) hinge_side_[j] = geom.hinge_side[j];
   lambda_m2_ = 2.0f * geom.wheel_distance_m * geom.wheel_distance_m;
   configured_ = check_geometry(geom) == Status::kOk;
   ready_ = false;
   pending_ = false;
 }
 
-void ChainTwistSolver::refresh() {
+void ChainTwistSolver::refresh(const Geometry& geom, const float theta_rad[kHingeCount]) {
   pending_ = false;
-  prepare(want_theta_rad_, want_mask_);
+  prepare(geom, theta_rad, want_mask_);
 }
 
-bool ChainTwistSolver::prepare(const float theta_rad[kHingeCount], uint8_t usable_mask) {
+bool ChainTwistSolver::prepare(const Geometry& geom, const float theta_rad[kHingeCount], uint8_t usable_mask) {
   if (ready_ && usable_mask == key_mask_ && memcmp(key_theta_rad_, theta_rad, sizeof key_theta_rad_) == 0) {
     return true;
   }
   ChainPoses chain;
-  if (!configured_ || chain_poses(geom_, theta_rad, &chain) != Status::kOk) {
+  if (!configured_ || chain_poses(geom, theta_rad, &chain) != Status::kOk) {
     ready_ = false;
     return false;
   }
@@ -126,7 +126,6 @@ bool ChainTwistSolver::solve(const float theta_rad[kHingeCount], const Twist2 bl
                              uint8_t usable_mask, ChainTwist* out) {
   if ((usable_mask & 1u) == 0) return false;
   if (!ready_ || usable_mask != key_mask_ || memcmp(key_theta_rad_, theta_rad, sizeof key_theta_rad_) != 0) {
-    memcpy(want_theta_rad_, theta_rad, sizeof want_theta_rad_);
     want_mask_ = usable_mask;
     pending_ = configured_;
   }
@@ -177,7 +176,7 @@ bool ChainTwistSolver::solve(const float theta_rad[kHingeCount], const Twist2 bl
   }
   out->block1 = Twist2{b[0], b[1], b[2]};  // frame 1 is block 1's own frame
   for (uint8_t j = 0; j < kHingeCount; ++j) {
-    out->hinge_rate_rad_s[j] = side_times(geom_.hinge_side[j], b[kFirstTurn + 1 + j]);
+    out->hinge_rate_rad_s[j] = side_times(hinge_side_[j], b[kFirstTurn + 1 + j]);
   }
   out->observed_mask = static_cast<uint8_t>(observed & 0x7u);
   return true;

@@ -59,26 +59,25 @@ class ChainTwistSolver {
              uint8_t usable_mask, ChainTwist* out);
   // The shape or the usable blocks changed since the factor was made.
   bool refresh_pending() const { return pending_; }
-  // Walk the chain and factor for the last shape and blocks solve() saw (~2 ms on the Mega).
-  void refresh();
+  // Walk the chain and factor for the shape read now and the blocks solve()
+  // last saw (~4 ms on the Mega); geom as configure() had it.
+  void refresh(const Geometry& geom, const float theta_rad[kHingeCount]);
   // The same, at once, for the given shape and blocks (tests, start-up).
-  bool prepare(const float theta_rad[kHingeCount], uint8_t usable_mask);
+  bool prepare(const Geometry& geom, const float theta_rad[kHingeCount], uint8_t usable_mask);
 
   static constexpr float kStaleLimitRad = 0.2f;  // factor at most this far (any hinge) from the shape read
 
  private:
   void factor(uint8_t usable_mask);
 
-  Geometry geom_{};
+  int8_t hinge_side_[kHingeCount] = {1, 1, 1};
   float lambda_m2_ = 0.0f;  // 2 L^2: weight of a block's turn rate against its velocity
   bool configured_ = false;
   // Cache key: the angles' bits and the mask the factor was made for.
   float key_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   uint8_t key_mask_ = 0;
   bool ready_ = false;
-  // What the next refresh() factors for.
-  float want_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  uint8_t want_mask_ = 0;
+  uint8_t want_mask_ = 0;   // the blocks the next refresh() factors for
   bool pending_ = false;
   // The walked chain (frame 1): centres and headings of blocks 2..4 (index
   // i - 1; block 1 is the origin, heading 0), the hinge points.

@@ -89,7 +89,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.v_max_m_s = p.get(kVMaxMS);
   c.w_max_rad_s = p.get(kWMaxRadS);
   c.wheel_cpr = p.get(kWheelCpr);
-  c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), c.geom.block_size_m};
+  c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m};
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
   // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
@@ -202,7 +202,6 @@ Controller::Controller() {
 
 void Controller::configure(const Params& params) {
   make_controller_config(params, config_);
-  hold_.configure(config_.hold);
   chain_valid_ = false;  // the geometry may have changed
 }
 
@@ -592,8 +591,8 @@ bool Controller::paper_twists(const float error_rad[kHingeCount], Twist2 twists[
 // move's world-frame trajectory held by feedback on the pose estimate
 // (trajectory_hold.h) turns the command into the twist the LKM gets.
 bool Controller::locomotion_command_twists(Twist2 twists[kBlockCount]) {
-  const BodyCommand cmd =
-      hold_.command(BodyCommand{v1x_m_s_, v1y_m_s_, omega_rad_s_}, pose_, pose_valid_, config_.dt_s);
+  BodyCommand cmd{v1x_m_s_, v1y_m_s_, omega_rad_s_};
+  if (pose_ != nullptr) cmd = hold_.command(config_.hold, cmd, *pose_, pose_valid_, config_.dt_s);
   return walk_chain_now() &&
          locomotion_twists(config_.geom, chain_, cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s, twists) == Status::kOk;
 }
@@ -780,7 +779,7 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
     theta_known_ = theta_known_ || in.hinge_invalid_mask == 0;
   }
   if (phase_ == Phase::kBoot) ++boot_cycles_;
-  pose_ = in.pose;
+  pose_ = &in.pose;  // for this cycle only
   pose_valid_ = in.pose_valid;
   update_faults(in);
 

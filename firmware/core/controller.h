@@ -146,7 +146,7 @@ struct ControllerConfig {
   uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
   WheelRoute route[kWheelCount];
   bool routes_ok = false;
-  HoldConfig hold{0.0f, 0.0f, 0.0f, 1.0f};  // position and heading feedback of a move
+  HoldConfig hold{0.0f, 0.0f, 0.0f, 0.0f};  // position and heading feedback of a move
 };
 
 // Fill `out` from the parameters; false when they cannot be used (the store's
@@ -325,7 +325,7 @@ class Controller {
   float morph_start_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
 
   TrajectoryHold hold_;
-  Pose2 pose_{0.0f, 0.0f, 0.0f};
+  const Pose2* pose_ = nullptr;  // the cycle's pose estimate (ControllerInput), set by cycle()
   bool pose_valid_ = false;
 
   bool motion_active_ = false;

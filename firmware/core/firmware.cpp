@@ -189,7 +189,9 @@ void Firmware::poll() {
   if (time_reached(now_us, next_tick_us_)) {
     control_cycle(now_us);
   } else if (room && odometry_.refresh_pending() && time_to_spare(board_->micros())) {
-    odometry_.refresh();  // the chain fit's factor for a new shape (~4 ms), clear of the tick
+    float theta_rad[kHingeCount];
+    for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad[h] = encoders_.angle_rad(h);
+    odometry_.refresh(controller_.config().geom, theta_rad);  // the chain fit for a new shape (~4 ms)
   } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
@@ -310,8 +312,7 @@ void Firmware::update_odometry(uint32_t now_us) {
   const uint32_t before_us = odometry_.pose_time_us();
   odometry_.update(sample, theta_rad, now_us);
   const bool fresh = odometry_.chain_fresh();
-  hinge_check_.update(theta_rad, encoder_ok, odometry_.chain_twist().hinge_rate_rad_s,
-                      fresh ? odometry_.chain_twist().observed_mask : 0,
+  hinge_check_.update(theta_rad, encoder_ok, odometry_.hinge_rate_rad_s(), fresh ? odometry_.hinges_observed() : 0,
                       static_cast<float>(now_us - before_us) * 1.0e-6f,
                       state() == RobotState::kReconfiguring);
 }
@@ -430,13 +431,12 @@ Status Firmware::reset_pose(float x_m, float y_m, float heading_rad) {
 }
 
 Status Firmware::external_pose(float x_m, float y_m, float heading_rad, uint32_t time_us) {
-  const uint32_t fused_before = odometry_.fixes_fused();
   PoseCorrection c{};
   const Status s = odometry_.fuse(Pose2{x_m, y_m, heading_rad}, time_us,
                                   board_ != nullptr ? board_->micros() : 0, &c);
   // A first fix moves the estimate into the localisation frame: a move in
   // progress keeps its trajectory, expressed in the new frame.
-  if (s == Status::kOk && odometry_.fixes_fused() != fused_before && c.reframe) controller_.reframe_pose(c);
+  if (s == Status::kOk && c.fused && c.reframe) controller_.reframe_pose(c);
   return s;
 }
 

@@ -88,13 +88,14 @@ Pose2 apply_correction(const PoseCorrection& c, const Pose2& pose) {
 
 void Odometry::configure(const OdometryConfig& config) {
   driven_blocks_ = 0;
+  reversed_ = 0;
   for (uint8_t b = 0; b < kBlockCount; ++b) {
     bool all = true;
     for (uint8_t k = 0; k < kWheelsPerBlock; ++k) {
       const uint8_t w = static_cast<uint8_t>(b * kWheelsPerBlock + k);
       const int8_t sign = config.route[w].sign;
       if (sign == 0) all = false;
-      sign_[w] = sign < 0 ? -1 : (sign > 0 ? 1 : 0);
+      if (sign < 0) reversed_ = static_cast<uint16_t>(reversed_ | (1u << w));
     }
     if (all) driven_blocks_ = static_cast<uint8_t>(driven_blocks_ | (1u << b));
   }
@@ -153,7 +154,7 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
     int32_t q[kWheelsPerBlock];
     for (uint8_t k = 0; k < kWheelsPerBlock; ++k) {
       const uint8_t w = static_cast<uint8_t>(b * kWheelsPerBlock + k);
-      q[k] = (usable & (1u << b)) == 0 ? 0 : (sign_[w] < 0 ? -sample.measured_qpps[w] : sample.measured_qpps[w]);
+      q[k] = (usable & (1u << b)) == 0 ? 0 : ((reversed_ >> w) & 1u ? -sample.measured_qpps[w] : sample.measured_qpps[w]);
     }
     const int32_t dx = q[1] - q[3];
     const int32_t dy = q[0] - q[2];
@@ -164,6 +165,7 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
                             per_count_.omega_per_rad_s * static_cast<float>(sum)};
   }
   integrated_ = (usable & 1u) != 0;
+  ChainTwist chain_{};
   if (integrated_ && !moved) {
     // Every wheel reads still (the usual case outside motion): nothing to fit.
     chain_.block1 = Twist2{0.0f, 0.0f, 0.0f};
@@ -183,6 +185,8 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
     return;
   }
   tracking_ = true;
+  for (uint8_t j = 0; j < kHingeCount; ++j) hinge_rate_rad_s_[j] = chain_.hinge_rate_rad_s[j];
+  hinges_observed_ = chain_.observed_mask;
   // The way moved this cycle: |v| dt, a turn and the hinges' turns as their
   // arcs at the lever (|a| + |b| bounds the length without a sqrt).
   const Twist2& t = chain_.block1;
@@ -202,6 +206,8 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
 }
 
 void Odometry::remember(uint32_t now_us) {
+  if (history_count_ != 0 && ++history_skip_ < kHistoryEvery) return;
+  history_skip_ = 0;
   history_[history_head_] = pose_;
   history_us_[history_head_] = now_us;
   history_head_ = static_cast<uint8_t>((history_head_ + 1) % kPoseHistory);
@@ -212,27 +218,28 @@ void Odometry::remember(uint32_t now_us) {
 // a time after the newest one takes the newest (the pose has not moved on
 // since: the next cycle has not run). False when older than the oldest.
 bool Odometry::pose_at(uint32_t time_us, Pose2* out) const {
-  if (history_count_ == 0) return false;
-  uint8_t newer = static_cast<uint8_t>((history_head_ + kPoseHistory - 1) % kPoseHistory);
-  const uint32_t newest_us = history_us_[newer];
-  if (static_cast<int32_t>(time_us - newest_us) >= 0) {
-    *out = history_[newer];
+  if (static_cast<int32_t>(time_us - last_us_) >= 0) {
+    *out = pose_;  // the pose has not moved on since the last cycle
     return true;
   }
-  for (uint8_t n = 1; n < history_count_; ++n) {
-    const uint8_t older = static_cast<uint8_t>((newer + kPoseHistory - 1) % kPoseHistory);
-    const int32_t after_older_us = static_cast<int32_t>(time_us - history_us_[older]);
-    if (after_older_us >= 0) {
-      const float span_us = static_cast<float>(history_us_[newer] - history_us_[older]);
-      const float f = span_us > 0.0f ? static_cast<float>(after_older_us) / span_us : 1.0f;
-      const Pose2& a = history_[older];
-      const Pose2& b = history_[newer];
-      out->x_m = a.x_m + f * (b.x_m - a.x_m);
-      out->y_m = a.y_m + f * (b.y_m - a.y_m);
-      out->heading_rad = wrap_angle_rad(a.heading_rad + f * wrap_angle_rad(b.heading_rad - a.heading_rad));
+  // The present pose, then the remembered ones, newest first.
+  const Pose2* b = &pose_;
+  uint32_t b_us = last_us_;
+  uint8_t i = history_head_;
+  for (uint8_t n = 0; n < history_count_; ++n) {
+    i = static_cast<uint8_t>((i + kPoseHistory - 1) % kPoseHistory);
+    const Pose2* a = &history_[i];
+    const int32_t after_a_us = static_cast<int32_t>(time_us - history_us_[i]);
+    if (after_a_us >= 0) {
+      const float span_us = static_cast<float>(b_us - history_us_[i]);
+      const float f = span_us > 0.0f ? static_cast<float>(after_a_us) / span_us : 1.0f;
+      out->x_m = a->x_m + f * (b->x_m - a->x_m);
+      out->y_m = a->y_m + f * (b->y_m - a->y_m);
+      out->heading_rad = wrap_angle_rad(a->heading_rad + f * wrap_angle_rad(b->heading_rad - a->heading_rad));
       return true;
     }
-    newer = older;
+    b = a;
+    b_us = history_us_[i];
   }
   return false;
 }
@@ -246,6 +253,7 @@ void Odometry::correct(const PoseCorrection& c) {
 }
 
 Status Odometry::fuse(const Pose2& measured, uint32_t time_us, uint32_t now_us, PoseCorrection* applied) {
+  if (applied != nullptr) applied->fused = false;
   if (!isfinite(measured.x_m) || !isfinite(measured.y_m) || !isfinite(measured.heading_rad)) {
     return Status::kNotFinite;
   }
@@ -253,7 +261,6 @@ Status Odometry::fuse(const Pose2& measured, uint32_t time_us, uint32_t now_us, 
   Pose2 then;
   if (static_cast<int32_t>(time_us - now_us) > 0 || !pose_at(time_us, &then)) {
     rejected_ = true;
-    ++fixes_rejected_;
     return Status::kOutOfRange;
   }
   const float ex = measured.x_m - then.x_m;
@@ -268,7 +275,6 @@ Status Odometry::fuse(const Pose2& measured, uint32_t time_us, uint32_t now_us, 
     turn_bias_rad_per_m_ = 0.0f;
   } else if (ex * ex + ey * ey > gate_m_ * gate_m_ || eh > gate_rad_ || eh < -gate_rad_) {
     rejected_ = true;
-    ++fixes_rejected_;
     return Status::kOk;  // heard, and judged an outlier: the flag tells the host
   } else {
     gain = var_m2_ / (var_m2_ + sensor_var_m2_);
@@ -290,12 +296,12 @@ Status Odometry::fuse(const Pose2& measured, uint32_t time_us, uint32_t now_us, 
   c.pivot_after_x_m = then.x_m + gain * ex;
   c.pivot_after_y_m = then.y_m + gain * ey;
   c.turn_rad = gain_h * eh;
+  c.fused = true;
   c.reframe = !recent;
   correct(c);
   external_ = true;
   rejected_ = false;
   last_fix_us_ = now_us;
-  ++fixes_fused_;
   if (applied != nullptr) *applied = c;
   return Status::kOk;
 }

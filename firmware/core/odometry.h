@@ -21,8 +21,8 @@
 // all four of block 1's wheels (code 0) makes odometry invalid: with one wheel
 // unknown block 1's twist cannot be told apart from slip.
 //
-// External pose (fuse() in odometry.cpp): the last kPoseHistory cycles' poses
-// are kept with their times. A pose measured at time t (a localisation
+// External pose (fuse() in odometry.cpp): kPoseHistory past poses are kept
+// with their times, and the present one. A pose measured at time t (a localisation
 // system's, arriving late) is compared with the estimate interpolated at t and
 // blended in with the gain of a scalar Kalman filter per axis: the estimate's
 // variance grows with the distance moved (odometry drift), shrinks with every
@@ -49,7 +49,10 @@ constexpr uint8_t kOdomUnmapped = 1u << 2;  // a block-1 wheel is not driven (wh
 constexpr uint8_t kOdomExternal = 1u << 3;  // an external pose was fused within kExternalHoldUs
 constexpr uint8_t kOdomRejected = 1u << 4;  // the last external pose was refused (too old, or past the gate)
 
-constexpr uint8_t kPoseHistory = 7;            // cycles of poses kept for late external fixes (396 ms back at 66 ms)
+// Poses kept for late external fixes: one every kHistoryEvery integrated
+// cycles, the present pose as the newest point (>= 396 ms back at 66 ms).
+constexpr uint8_t kPoseHistory = 4;
+constexpr uint8_t kHistoryEvery = 2;
 constexpr uint32_t kExternalHoldUs = 2000000;  // an external fix counts as recent this long
 
 // No default member values on purpose: on the AVR an initialised struct is
@@ -106,6 +109,7 @@ struct PoseCorrection {
   float pivot_before_x_m, pivot_before_y_m;
   float pivot_after_x_m, pivot_after_y_m;
   float turn_rad;
+  bool fused;     // a correction was made (not set when refused or gated)
   bool reframe;
 };
 
@@ -129,14 +133,14 @@ class Odometry {
   uint8_t flags() const;
   bool valid() const { return (flags() & kOdomValid) != 0; }
   uint32_t skipped_cycles() const { return skipped_cycles_; }
-  // The last integrated cycle's chain fit (hinge rates for the encoder cross-check).
-  const ChainTwist& chain_twist() const { return chain_; }
+  // The last integrated cycle's hinge rates from the chain fit (for the encoder
+  // cross-check); bit j of hinges_observed(): hinge j's rate was measured.
+  const float* hinge_rate_rad_s() const { return hinge_rate_rad_s_; }
+  uint8_t hinges_observed() const { return integrated_ ? hinges_observed_ : 0; }
   // The chain fit's factor for the present shape is due (refresh() outside the control cycle).
   bool refresh_pending() const { return solver_.refresh_pending(); }
-  void refresh() { solver_.refresh(); }
+  void refresh(const Geometry& geom, const float theta_rad[kHingeCount]) { solver_.refresh(geom, theta_rad); }
   bool chain_fresh() const { return integrated_; }
-  uint32_t fixes_fused() const { return fixes_fused_; }
-  uint32_t fixes_rejected() const { return fixes_rejected_; }
   // Time of the last integrated cycle (the pose refers to it).
   uint32_t pose_time_us() const { return last_us_; }
 
@@ -149,9 +153,10 @@ class Odometry {
   // From the configuration, ready for update(): the inverse BKM's factors per
   // count (r / 2 and -r / (4 L), times 2 pi / counts), each wheel's wiring sign.
   BkmInverse per_count_{0.0f, 0.0f};
-  int8_t sign_[kWheelCount] = {};
+  uint16_t reversed_ = 0;       // bit w: wheel w's wiring sign is -1
   ChainTwistSolver solver_;
-  ChainTwist chain_{};
+  float hinge_rate_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  uint8_t hinges_observed_ = 0;
   uint32_t stale_after_us_ = 0;
   uint8_t driven_blocks_ = 0;   // bit b: all four wheels of block b are driven
   bool mapped_ = false;         // configured, and all four block-1 wheels are driven
@@ -178,11 +183,10 @@ class Odometry {
   uint32_t history_us_[kPoseHistory] = {};
   uint8_t history_head_ = 0;
   uint8_t history_count_ = 0;
+  uint8_t history_skip_ = 0;    // integrated cycles since the last remembered one
   bool external_ = false;       // a fix was fused (at last_fix_us_)
   bool rejected_ = false;       // the last fix was refused
   uint32_t last_fix_us_ = 0;
-  uint32_t fixes_fused_ = 0;
-  uint32_t fixes_rejected_ = 0;
 };
 
 }  // namespace htetro

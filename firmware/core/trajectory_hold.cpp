@@ -28,11 +28,6 @@ void rotation_of(float angle_rad, float* c, float* s) {
 
 }  // namespace
 
-void TrajectoryHold::configure(const HoldConfig& config) {
-  config_ = config;
-  turn_cap_rad_s_ = config.lever_m > 0.0f ? config.v_max_m_s / config.lever_m : 0.0f;
-}
-
 void TrajectoryHold::turn_reference_to(float heading_rad) {
   ref_.heading_rad = wrap_angle_rad(heading_rad);
   ref_cos_ = static_cast<float>(cosf(ref_.heading_rad));
@@ -45,7 +40,9 @@ void TrajectoryHold::reframe(const PoseCorrection& c) {
   turn_reference_to(ref_.heading_rad);
 }
 
-BodyCommand TrajectoryHold::command(const BodyCommand& motion, const Pose2& pose, bool pose_ok, float dt_s) {
+BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand& motion, const Pose2& pose,
+                                    bool pose_ok, float dt_s) {
+  const float turn_cap_rad_s_ = config_.turn_max_rad_s;
   if (!(config_.kp_per_s > 0.0f)) return motion;
   if (!active_) {
     ref_ = pose;

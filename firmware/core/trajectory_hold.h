@@ -31,10 +31,10 @@
 namespace htetro {
 
 struct HoldConfig {
-  float kp_per_s;      // position gain; 0 turns the hold off (commands pass through)
-  float kh_per_s;      // heading gain
-  float v_max_m_s;     // cap on the position correction
-  float lever_m;       // turn correction cap = v_max / lever
+  float kp_per_s;        // position gain; 0 turns the hold off (commands pass through)
+  float kh_per_s;        // heading gain
+  float v_max_m_s;       // cap on the position correction
+  float turn_max_rad_s;  // cap on the turn correction (v_max / the block size)
 };
 
 struct BodyCommand {
@@ -45,7 +45,6 @@ struct BodyCommand {
 
 class TrajectoryHold {
  public:
-  void configure(const HoldConfig& config);
   // The move is over (stop, a fault, a move begun from rest): the next
   // locomotion cycle starts the reference afresh from the estimate. Not called
   // for a move changed on the move, which chains on from the reference.
@@ -55,7 +54,8 @@ class TrajectoryHold {
   // One locomotion cycle of dt_s: the command for the motion (vx, vy, omega in
   // block 1's frame) at the estimate `pose` (`pose_ok` false: open loop,
   // the reference still advances).
-  BodyCommand command(const BodyCommand& motion, const Pose2& pose, bool pose_ok, float dt_s);
+  BodyCommand command(const HoldConfig& config, const BodyCommand& motion, const Pose2& pose, bool pose_ok,
+                      float dt_s);
 
   bool active() const { return active_; }
   const Pose2& reference() const { return ref_; }
@@ -63,8 +63,6 @@ class TrajectoryHold {
  private:
   void turn_reference_to(float heading_rad);
 
-  HoldConfig config_{0.0f, 0.0f, 0.0f, 1.0f};
-  float turn_cap_rad_s_ = 0.0f;
   bool active_ = false;
   Pose2 ref_{0.0f, 0.0f, 0.0f};
   float int_x_m_s_ = 0.0f;      // integral terms, reference frame

@@ -69,7 +69,7 @@ uint32_t drive(Odometry& odo, const OdometryConfig& cfg, const Twist2& twist, in
   for (int i = 0; i < n; ++i) {
     t += kCycleUs;
     odo.update(s, kTheta, t);
-    if (odo.refresh_pending()) odo.refresh();  // as the firmware does between cycles
+    if (odo.refresh_pending()) odo.refresh(cfg.geom, kTheta);  // as the firmware does between cycles
   }
   return t;
 }
@@ -310,7 +310,7 @@ TEST_CASE("chain odometry: the 16-wheel fit recovers block 1's twist and the thr
       INFO("case " << i << " mask " << int(mask));
       CHECK_FALSE(solver.solve(theta, loco, mask, &out));  // no factor for this shape yet
       CHECK(solver.refresh_pending());
-      solver.refresh();
+      solver.refresh(cfg.geom, theta);
       REQUIRE(solver.solve(theta, loco, mask, &out));
       CHECK(out.observed_mask == 0x7);
       CHECK(out.block1.vx_m_s == doctest::Approx(t.vx_m_s).epsilon(1e-3).scale(1.0));
@@ -329,14 +329,14 @@ TEST_CASE("chain odometry: without block 4 hinge 3 is not observed; without bloc
   solver.configure(cfg.geom);
   Twist2 twists[kBlockCount] = {};
   ChainTwist out{};
-  REQUIRE(solver.prepare(kTheta, 0x7));
+  REQUIRE(solver.prepare(cfg.geom, kTheta, 0x7));
   REQUIRE(solver.solve(kTheta, twists, 0x7, &out));
   CHECK(out.observed_mask == 0x3);
   CHECK_FALSE(solver.solve(kTheta, twists, 0xE, &out));
   const float bad[kHingeCount] = {0.1f, -1.0f, 0.2f};
-  CHECK_FALSE(solver.prepare(bad, 0xF));
+  CHECK_FALSE(solver.prepare(cfg.geom, bad, 0xF));
   // A factor a little off the shape read still serves; past the limit it does not.
-  REQUIRE(solver.prepare(kTheta, 0xF));
+  REQUIRE(solver.prepare(cfg.geom, kTheta, 0xF));
   const float near[kHingeCount] = {kTheta[0] + 0.1f, kTheta[1], kTheta[2]};
   const float far[kHingeCount] = {kTheta[0] + 0.3f, kTheta[1], kTheta[2]};
   CHECK(solver.solve(near, twists, 0xF, &out));
@@ -410,7 +410,7 @@ TEST_CASE("odometry: the chain fit is the least squares over all 16 wheels, e.g.
                                               &rad_s[b * kWheelsPerBlock]);
         }
         ChainTwist fit{};
-        REQUIRE(solver.prepare(kTheta, mask));
+        REQUIRE(solver.prepare(cfg.geom, kTheta, mask));
         REQUIRE(solver.solve(kTheta, blocks, mask, &fit));
         double want[6];
         brute_force_fit(cfg.geom, kTheta, rad_s, mask, want);
