@@ -51,8 +51,10 @@ constexpr uint8_t kOdomRejected = 1u << 4;  // the last external pose was refuse
 
 // Poses kept for late external fixes: one every kHistoryEvery integrated
 // cycles, the present pose as the newest point (>= 396 ms back at 66 ms).
-constexpr uint8_t kPoseHistory = 4;
-constexpr uint8_t kHistoryEvery = 2;
+// Linear between points 198 ms apart: exact on a line, 0.03 mm off on the
+// paper's turn (v w dt^2 / 8); SRAM is what is short on the Mega.
+constexpr uint8_t kPoseHistory = 3;
+constexpr uint8_t kHistoryEvery = 3;
 constexpr uint32_t kExternalHoldUs = 2000000;  // an external fix counts as recent this long
 
 // No default member values on purpose: on the AVR an initialised struct is
