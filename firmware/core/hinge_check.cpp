@@ -12,13 +12,6 @@ constexpr float kWindowS = 5.0f;
 // Share of the hinge's own recent travel allowed as disagreement: gain errors,
 // slip and the encoder's one-cycle lag at fast rates stay well inside it.
 constexpr float kTravelShare = 0.5f;
-// A cycle counts only when the wheels turn the hinge at least this fast, or
-// the reading changed. Holding a shape, the wheels turn each hinge slowly
-// against the floor's pull (wheel gain errors: up to ~0.04 rad/s at 10 %)
-// while the floor's slip keeps it still: that is not the encoder's fault, and
-// the wheels cannot see slip. A reconfiguring hinge moves faster (the paper's
-// cap is 0.09 rad/s), and a reading that steps is compared whatever the wheels do.
-constexpr float kMinRateRadS = 0.05f;
 
 float absf(float v) { return v < 0.0f ? -v : v; }
 
@@ -48,7 +41,7 @@ void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
     if (!driving) {
       disagreement_rad_[j] = 0.0f;
       travel_rad_[j] = 0.0f;
-    } else if (compare && (absf(rate_rad_s[j]) >= kMinRateRadS || theta_rad[j] != last_theta_rad_[j])) {
+    } else if (compare) {
       const float wheels_rad = rate_rad_s[j] * dt_s;
       disagreement_rad_[j] = keep * disagreement_rad_[j] + (theta_rad[j] - last_theta_rad_[j]) - wheels_rad;
       travel_rad_[j] = keep * travel_rad_[j] + absf(wheels_rad);

@@ -6,10 +6,7 @@
 // corrections, and the wheels cannot see it), each hinge's encoder change is compared with
 // the wheels' rate integrated over the same cycles. The difference is kept
 // leaky (time constant kWindowS), so the slow disagreement of healthy parts
-// (floor gain errors, slip: a few per cent of the motion) fades, and counted
-// only in cycles where the wheels turn the hinge fast or the reading changes
-// (a held hinge's slow corrections against the floor are slip, not a fault),
-// while a stuck
+// (floor gain errors, slip: a few per cent of the motion) fades, while a stuck
 // encoder (the wheels turn the hinge, the reading stays) or an offset (the
 // reading steps, the wheels saw no turn) builds it up. A hinge whose
 // difference passes base_rad + kTravelShare * (its leaky travel) is
