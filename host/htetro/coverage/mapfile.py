@@ -114,8 +114,10 @@ def _number(meta: dict[str, Any], key: str, path: Path) -> float:
 
 
 def _parse_yaml(text: str, path: Path) -> dict[str, Any]:
-    import yaml
-
+    try:
+        import yaml
+    except ImportError:  # an environment set up before PyYAML became a dependency
+        return _parse_flat_yaml(text, path)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -123,6 +125,35 @@ def _parse_yaml(text: str, path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise MapError(f"{path}: expected a YAML mapping of map_server keys")
     return data
+
+
+def _parse_flat_yaml(text: str, path: Path) -> dict[str, Any]:
+    """The flat ``key: value`` subset map_server files use (numbers, strings, one ``[a, b, c]``)."""
+    out: dict[str, Any] = {}
+    for n, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if ":" not in line:
+            raise MapError(f"{path}:{n}: expected 'key: value', got {raw.strip()!r}")
+        key, val = (part.strip() for part in line.split(":", 1))
+        out[key] = _scalar(val)
+    return out
+
+
+def _scalar(val: str) -> Any:
+    if val.startswith("[") and val.endswith("]"):
+        return [_scalar(v.strip()) for v in val[1:-1].split(",") if v.strip()]
+    if len(val) >= 2 and val[0] == val[-1] and val[0] in "'\"":
+        return val[1:-1]
+    if val.lower() in ("true", "false"):
+        return val.lower() == "true"
+    for conv in (int, float):
+        try:
+            return conv(val)
+        except ValueError:
+            pass
+    return val
 
 
 def load_map(yaml_path: str | Path) -> OccupancyMap:
