@@ -166,3 +166,38 @@ def test_sim_serve_refuses_a_second_client_at_once_and_never_runs_its_bytes():
         thread.join(timeout=5)
         server.port.close()
     assert server.clients == 2
+
+
+def test_a_served_twin_keeps_a_bounded_trace_while_a_run_keeps_all_of_it():
+    from htetro.sim.port import SimSerialPort
+    from htetro.sim.serve import open_server
+    from htetro.sim.world import LIVE_TRACE_SAMPLES
+
+    server = open_server("127.0.0.1:0")  # what `htetro sim serve` runs
+    try:
+        assert server.port.world.trace.samples.maxlen == LIVE_TRACE_SAMPLES
+    finally:
+        server.stop()
+        server.port.close()
+    # the bound holds over many plant steps, and it is the latest samples that stay
+    port = SimSerialPort(speed=None, trace_limit=40)
+    try:
+        world = port.world
+        world.run_until(300 * world.cfg.plant_step_s)
+        samples = world.trace.samples
+        assert len(samples) == 40
+        assert samples[-1].t_s == pytest.approx(world.now_s(), abs=world.cfg.plant_step_s)
+    finally:
+        port.close()
+    quiet = World(trace_limit=0)  # nobody reads it: nothing kept
+    try:
+        quiet.run_until(50 * quiet.cfg.plant_step_s)
+        assert len(quiet.trace.samples) == 0
+    finally:
+        quiet.close()
+    full = World()  # a demo or sweep run keeps every sample
+    try:
+        full.run_until(300 * full.cfg.plant_step_s)
+        assert len(full.trace.samples) >= 300
+    finally:
+        full.close()

@@ -24,7 +24,7 @@ from typing import IO, Any
 
 from .config import PlantConfig, load_plant_config
 from .fut import FirmwareUnderTest
-from .world import World
+from .world import LIVE_TRACE_SAMPLES, World
 
 _SLICE_S = 0.005  # simulated time the background thread runs between looks at the wall clock
 _NUDGE_S = 0.001  # wall time to wait before going on with a slice cut short after host bytes
@@ -34,12 +34,14 @@ class SimSerialPort:
     def __init__(self, *, plant: str | None = None, seed: int | None = None, avr: bool = False,
                  speed: float | None = 1.0, timeout: float | None = None,
                  capture: IO[str] | None = None, cfg: PlantConfig | None = None,
-                 fut: FirmwareUnderTest | None = None, catch_up: bool = True, **_ignored: Any) -> None:
+                 fut: FirmwareUnderTest | None = None, catch_up: bool = True,
+                 trace_limit: int | None = LIVE_TRACE_SAMPLES, **_ignored: Any) -> None:
         if cfg is None:
             cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
         if speed is not None and not speed > 0:
             raise ValueError(f"speed must be a positive factor or None, got {speed!r}")
-        self.world = World(cfg, fut=fut, avr=avr, capture=capture)
+        # A port lives as long as its user wants: only the latest trace samples are kept.
+        self.world = World(cfg, fut=fut, avr=avr, capture=capture, trace_limit=trace_limit)
         self.timeout = timeout
         self.write_timeout: float | None = None
         self.port = "sim"

@@ -29,7 +29,7 @@ from typing import IO
 from .config import ConfigError, load_plant_config
 from .port import SimSerialPort
 from .serve_paced import PacedServer
-from .world import World
+from .world import LIVE_TRACE_SAMPLES, World
 
 DEFAULT_LISTEN = "127.0.0.1:5760"
 _READ_TIMEOUT_S = 0.02
@@ -219,7 +219,7 @@ def open_paced_server(listen: str, *, bootloader: str = "", erased: bool = False
         fut.close()
         raise OSError(f"cannot listen on {listen}: {exc.strerror}") from None
     sock.listen(1)
-    return PacedServer(World(cfg, fut=fut, capture=capture), sock)
+    return PacedServer(World(cfg, fut=fut, capture=capture, trace_limit=LIVE_TRACE_SAMPLES), sock)
 
 
 def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import IO, Any
@@ -27,6 +28,9 @@ from .pose_sensor import PoseSensor
 from .roboclaw import RoboclawBusEmulator, motor_constants
 
 EMULATORS = ("auto", "native", "python")
+# Trace samples a long-lived twin (a port, a served twin) keeps: the latest minute at the default 20 ms
+# plant step, so memory stays flat however long it runs.
+LIVE_TRACE_SAMPLES = 3000
 # The default choice of World(emulators=...): "auto" takes the C++ buses when the back end has them.
 EMULATORS_ENV = "HTETRO_TWIN_EMULATORS"
 
@@ -40,12 +44,21 @@ class Sample:
 
 @dataclass
 class Trace:
-    """The plant's truth, one sample every ``every`` plant steps (block centres worked out when asked)."""
+    """The plant's truth, one sample every ``every`` plant steps (block centres worked out when asked).
+
+    ``limit``: None keeps every sample (a demo or sweep run plots all of it); N keeps the latest N, so
+    a twin served for hours stays at a fixed size; 0 keeps none (nothing reads it)."""
 
     every: int = 1
-    samples: list[Sample] = field(default_factory=list)
     cfg: PlantConfig | None = None
     native: bool = True   # the centres by the native library (the same doubles) when it is there
+    limit: int | None = None
+    samples: deque[Sample] = field(init=False)
+
+    def __post_init__(self) -> None:
+        if self.limit is not None and self.limit < 0:
+            raise ValueError(f"trace limit must be None or >= 0, got {self.limit}")
+        self.samples = deque(maxlen=self.limit)
 
     def times(self) -> np.ndarray:
         return np.array([s.t_s for s in self.samples])
@@ -100,11 +113,12 @@ class World:
     ``emulators``: ``"python"`` runs the readable reference emulators (:mod:`.roboclaw`,
     :mod:`.encoders`) and the exchange loop here; ``"native"`` runs the same in C++ inside the native
     back end (:mod:`.native_twin`, several times faster, the same bytes for a seed); ``"auto"`` (the
-    default, or ``$HTETRO_TWIN_EMULATORS``) takes native when the back end has it."""
+    default, or ``$HTETRO_TWIN_EMULATORS``) takes native when the back end has it.
+    ``trace_every``/``trace_limit``: see :class:`Trace` (the default keeps every plant step)."""
 
     def __init__(self, cfg: PlantConfig | None = None, fut: FirmwareUnderTest | None = None,
                  avr: bool = False, capture: IO[str] | None = None, trace_every: int = 1,
-                 emulators: str | None = None) -> None:
+                 emulators: str | None = None, trace_limit: int | None = None) -> None:
         self.cfg = cfg if cfg is not None else load_plant_config()
         self.rng = np.random.default_rng(self.cfg.seed)
         self.fut = fut if fut is not None else make_firmware(avr)
@@ -130,7 +144,8 @@ class World:
         # (SimHost): the C++ loop may then hand over a frame's start with the rest of it, one return
         # instead of several, and every stop() still sees what it would have seen.
         self.host_whole_frames = False
-        self.trace = Trace(every=max(1, trace_every), cfg=self.cfg, native=self.emulators == "native")
+        self.trace = Trace(every=max(1, trace_every), cfg=self.cfg, native=self.emulators == "native",
+                           limit=trace_limit)
         self.step_hooks: list[Callable[[], None]] = []  # called after every plant step
         # The localisation system the host side forwards (None without one: pose_sensor_rate_hz = 0).
         self.pose_sensor = PoseSensor(self.cfg) if self.cfg.pose_sensor_rate_hz > 0.0 else None
@@ -354,7 +369,7 @@ class World:
             self.pose_sensor.on_step(t, self.plant.pose)
         for hook in self.step_hooks:
             hook()
-        if self._step_index % self.trace.every == 0:
+        if self._step_index % self.trace.every == 0 and self.trace.limit != 0:
             self._record()
 
     def _record(self) -> None:
