@@ -2,9 +2,11 @@
 """Host-link figures over a TCP socket to the simulated robot (the firmware's own link code), as JSON.
 
     PYTHONPATH=host python3 bench/link_bench.py [--seconds 5] [--pings 200] [--port socket://HOST:PORT]
+                                                [--startup-timeout 180]
 
-Without --port it starts ``htetro sim serve`` on a free local port (simulated time follows the wall
-clock; the serial line inside runs at the firmware's 250000 baud) and stops it afterwards.
+Without --port it starts ``htetro sim serve`` on a port the server picks, waits for its ready line
+(simulated time follows the wall clock; the serial line inside runs at the firmware's 250000 baud) and
+stops it afterwards.
 
 - frame overhead: bytes a frame adds to its payload on the wire;
 - command round trip: host_heartbeat -> ack, as seen by htetro.Robot (min / median / p95 / max);
@@ -18,10 +20,11 @@ import argparse
 import contextlib
 import json
 import os
-import socket
+import queue
 import statistics
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -36,28 +39,50 @@ from htetro._link import FRAME_OVERHEAD  # noqa: E402
 PERIODS_MS = (66, 33, 20, 15, 12, 10)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+# `htetro sim serve` prints this once it listens (htetro/sim/serve.py); the URL follows it.
+READY_MARK = " on socket://"
+STARTUP_TIMEOUT_S = 180.0  # generous: a loaded machine takes long to import and build the twin
 
 
-def start_server() -> tuple[subprocess.Popen[bytes], str]:
-    port = free_port()
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "host"))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "htetro.cli", "sim", "serve", "--listen", f"127.0.0.1:{port}"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
-        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+def wait_until_ready(proc: subprocess.Popen[str], timeout_s: float) -> str:
+    """The socket:// URL from the server's ready line on stderr. Exits with one clear line when the
+    server dies first or says nothing within ``timeout_s``; stderr is drained afterwards too."""
+    lines: queue.Queue[str | None] = queue.Queue()
+
+    def pump() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.put(line)
+        lines.put(None)
+
+    threading.Thread(target=pump, name="sim-serve-stderr", daemon=True).start()
+    said: list[str] = []
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            line = lines.get(timeout=left)
+        except queue.Empty:
             break
-        if proc.poll() is not None:
-            raise SystemExit(f"sim serve exited: {proc.stderr.read().decode() if proc.stderr else ''}")
-        time.sleep(0.1)
-    time.sleep(0.3)  # let the probe connection's departure be noticed
-    return proc, f"socket://127.0.0.1:{port}"
+        if line is None:
+            proc.wait()
+            raise SystemExit(f"link_bench: 'htetro sim serve' exited (code {proc.returncode}) before it "
+                             f"was ready: {''.join(said).strip() or 'no output'}")
+        said.append(line)
+        if READY_MARK in line:
+            return "socket://" + line.split(READY_MARK, 1)[1].split()[0]
+    proc.kill()
+    proc.wait()
+    raise SystemExit(f"link_bench: 'htetro sim serve' was not ready within {timeout_s:.0f} s "
+                     f"(raise --startup-timeout on a loaded machine): {''.join(said).strip() or 'no output'}")
+
+
+def start_server(timeout_s: float = STARTUP_TIMEOUT_S) -> tuple[subprocess.Popen[str], str]:
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "host"))
+    proc = subprocess.Popen(  # port 0: the server picks a free one and names it in its ready line
+        [sys.executable, "-m", "htetro.cli", "sim", "serve", "--listen", "127.0.0.1:0"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    return proc, wait_until_ready(proc, timeout_s)
 
 
 def pct(values: list[float], q: float) -> float:
@@ -159,11 +184,13 @@ def main() -> int:
     ap.add_argument("--port", default=None, help="socket://HOST:PORT of a running 'htetro sim serve'")
     ap.add_argument("--seconds", type=float, default=5.0, help="per telemetry rate")
     ap.add_argument("--pings", type=int, default=200)
+    ap.add_argument("--startup-timeout", type=float, default=STARTUP_TIMEOUT_S,
+                    help="seconds to wait for the started server's ready line")
     args = ap.parse_args()
     proc = None
     url = args.port
     if url is None:
-        proc, url = start_server()
+        proc, url = start_server(args.startup_timeout)
     try:
         robot = Robot.connect(url, timeout_s=10.0)
         try:
