@@ -250,6 +250,7 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
     // Settled reports its own duration and paper mode begins again from the first hinge.
     reconfig_cycles_ = 0;
     active_hinge_ = kHingeCount;
+    started_pos_ = 0;
   }
   if (path_.running()) {
     enter(Phase::kCheckingPath);
@@ -356,6 +357,7 @@ void Controller::enter(Phase next) {
   reset_pids();
   reconfig_cycles_ = 0;
   active_hinge_ = kHingeCount;
+  started_pos_ = 0;
   if (next != Phase::kCheckingPath && next != Phase::kMorphChecking) path_.cancel();
   // Locomoting in a held shape: the fast reference rests at the target.
   if (next == Phase::kLocomoting) ref_.hold(target_rad_);
@@ -564,11 +566,18 @@ void Controller::paper_rates(const float error_rad[kHingeCount], float rate_rad_
     if (settle_[config_.path.order[k]] < config_.settle_cycles) active_pos = k;
   }
   const uint8_t active = active_pos < kHingeCount ? config_.path.order[active_pos] : kHingeCount;
-  if (active != active_hinge_ && active < kHingeCount) pid_[active].reset();  // a new set-point
   active_hinge_ = active;
+  // A hinge that has started keeps going to its target when an earlier one leaves
+  // the band again (slip, a coarse encoder): sending it back to its start made the
+  // two chase each other and never settle.
+  if (active_pos < kHingeCount && active_pos > started_pos_) {
+    started_pos_ = active_pos;
+    pid_[active].reset();  // a new set-point: its hold integrator no longer applies
+  }
+  const uint8_t moving_to = active_pos > started_pos_ ? active_pos : started_pos_;
   for (uint8_t k = 0; k < kHingeCount; ++k) {
     const uint8_t h = config_.path.order[k];
-    const float e = k <= active_pos ? error_rad[h] : hold_rad_[h] - theta_rad_[h];
+    const float e = k <= moving_to ? error_rad[h] : hold_rad_[h] - theta_rad_[h];
     rate_rad_s[h] = pid_[h].update(e, theta_rad_[h], config_.dt_s, config_.gains[h], config_.rate_max_rad_s);
   }
 }

@@ -317,6 +317,10 @@ class Controller {
   float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   uint16_t settle_[kHingeCount] = {0, 0, 0};
   uint8_t active_hinge_ = kHingeCount;
+  // Paper: the furthest place in the order that has started its move this run. A
+  // hinge that has started keeps its target even when an earlier one drifts out of
+  // the band (it is not sent back to where it started).
+  uint8_t started_pos_ = 0;
   Pid pid_[kHingeCount];
   PathCheck path_;   // checked, then (RECONFIGURING, morph) executed
   Reference ref_;    // fast: where the hinges should be

@@ -175,6 +175,26 @@ TEST_CASE("paper: a waiting hinge knocked off its place is held back while anoth
   CHECK(fabsf(r.in.theta_rad[2]) < 1.0f * kDeg);
 }
 
+TEST_CASE("paper: a started hinge keeps its target when an earlier one leaves the band again") {
+  // The harsh plant's stall (slip, 2 deg encoders): hinge 1 drifted out of the band while hinge 3 was
+  // on its way, and hinge 3 was sent back to where it started, again and again.
+  test::ControllerRig r(0, 0, 0);
+  r.cycle(false);
+  REQUIRE(r.shape_deg(10, 10, 10) == Status::kOk);
+  for (int i = 0; i < 400 && r.ctl.active_hinge() != 2; ++i) r.cycle();
+  REQUIRE(r.ctl.active_hinge() == 2);
+  for (int i = 0; i < 10; ++i) r.cycle();
+  REQUIRE(r.in.theta_rad[2] > 2 * kDeg);  // hinge 3 on its way
+  r.in.theta_rad[0] += 3 * kDeg;          // hinge 1 knocked out of the band
+  r.cycle();
+  CHECK(r.ctl.active_hinge() == 0);
+  CHECK(r.ctl.rate_cmd_rad_s()[0] < 0.0f);  // hinge 1 back to its target
+  CHECK(r.ctl.rate_cmd_rad_s()[2] > 0.0f);  // hinge 3 still towards its target, not back to 0
+  for (int i = 0; i < 400 && r.ctl.state() == RobotState::kReconfiguring; ++i) r.cycle();
+  CHECK(r.ctl.state() == RobotState::kIdle);
+  CHECK(fabsf(r.in.theta_rad[2] - 10 * kDeg) <= r.ctl.config().settle_band_rad);
+}
+
 TEST_CASE("pid: a cycle the wheels' scaling cut integrates nothing that pushed further") {
   Pid pid;
   const PidGains g{1.0f, 2.0f, 0.0f};
