@@ -22,7 +22,6 @@ from __future__ import annotations
 import ctypes
 import os
 from collections.abc import Sequence
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -91,15 +90,16 @@ _DEFAULT_LIBRARY = Path(__file__).resolve().parent / "_native" / "libhtetro_nati
 def library_path() -> Path:
     """The shared library that :func:`load_library` opens."""
     override = os.environ.get(_ENV_VAR)
-    if override:
-        return Path(override)
-    # Resolved once: load_library() runs on every call, and a realpath() each time was most of a
-    # block_poses() call (the coverage planner makes thousands).
-    return _DEFAULT_LIBRARY
+    return Path(override) if override else _DEFAULT_LIBRARY
 
 
-@lru_cache(maxsize=4)
-def _load(path: Path) -> ctypes.CDLL:
+# The library opened last and the value of $HTETRO_NATIVE_LIB it was chosen by. load_library() runs on
+# every call: building and hashing a Path each time was ~40 % of a block_poses() call (the coverage
+# planner makes thousands), so a call only compares the variable's raw value with the one seen last.
+_opened: tuple[str | None, ctypes.CDLL] | None = None
+
+
+def _open(path: Path) -> ctypes.CDLL:
     if not path.is_file():
         raise NativeLibraryError(
             f"native kinematics library not found at {path}: run `make native` (or set {_ENV_VAR})"
@@ -115,8 +115,15 @@ def _load(path: Path) -> ctypes.CDLL:
 
 
 def load_library() -> ctypes.CDLL:
-    """Open (once) and return the compiled core."""
-    return _load(library_path())
+    """Open (once per value of ``$HTETRO_NATIVE_LIB``) and return the compiled core."""
+    global _opened
+    override = os.environ.get(_ENV_VAR) or None
+    opened = _opened
+    if opened is not None and opened[0] == override:
+        return opened[1]
+    lib = _open(Path(override) if override else _DEFAULT_LIBRARY)
+    _opened = (override, lib)
+    return lib
 
 
 def _declare(lib: ctypes.CDLL) -> None:

@@ -379,6 +379,29 @@ def test_missing_library_names_the_build_command(monkeypatch: pytest.MonkeyPatch
         native.block_poses([0.0, 0.0, 0.0])
 
 
+def test_the_library_path_is_resolved_once_per_value_of_the_variable(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Any
+) -> None:
+    built = native.library_path()
+    resolved: list[str] = []
+    real_path = native.Path
+
+    def counting_path(*parts: Any) -> Any:
+        resolved.append(str(parts[0]))
+        return real_path(*parts)
+
+    monkeypatch.setattr(native, "Path", counting_path)
+    monkeypatch.setenv("HTETRO_NATIVE_LIB", str(built))
+    for _ in range(50):
+        native.block_poses([0.0, 1.5708, 3.1416])
+    assert resolved == [str(built)]  # the first call after the change, then never again
+    monkeypatch.setenv("HTETRO_NATIVE_LIB", str(tmp_path / "other.so"))  # a new value is honoured
+    with pytest.raises(native.NativeLibraryError, match=r"other\.so"):
+        native.block_poses([0.0, 0.0, 0.0])
+    monkeypatch.delenv("HTETRO_NATIVE_LIB")  # and unset it is the built one again
+    assert native.block_poses([0.0, 0.0, 0.0]).shape == (4, 3)
+
+
 def test_sixteen_wheels_at_once_match_per_block_calls() -> None:
     twists = native.locomotion_twists(np.radians([45, 45, 180]), 0.0, 0.0, 0.154)
     all16 = native.wheel_speeds(twists)
