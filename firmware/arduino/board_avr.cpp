@@ -18,8 +18,10 @@ namespace {
 
 constexpr uint8_t kStackPaint = 0xC5;
 // Left in .noinit by reboot() so that the watchdog reset it causes is told apart
-// from a hang.
+// from a hang, and by the watchdog's interrupt just before the reset of a hang: a bootloader
+// may clear MCUSR (WDRF) before the firmware starts, this survives.
 constexpr uint8_t kSoftwareResetMagic = 0xA5;
+constexpr uint8_t kWatchdogResetMagic = 0x5A;
 // Written once the firmware runs: SRAM holds it through every reset but a loss of power, whose
 // SRAM comes up random (a chance of 2^-32 to read as this).
 constexpr uint32_t kWarmMarker = 0x68746574ul;
@@ -69,6 +71,18 @@ extern "C" void htetro_early_init() {
   for (uint8_t* p = &_end; p <= &__stack; ++p) *p = kStackPaint;
 }
 
+// The watchdog runs in interrupt-and-reset mode: a hang's first time-out lands here (the hardware
+// then clears WDIE, so the next time-out resets even if this never ran, e.g. with interrupts off).
+// Note the cause where the reset keeps it, and reset in 16 ms rather than one more period later
+// (off, then on: a period change alone does not restart simavr's watchdog timer; harmless on the chip).
+ISR(WDT_vect) {
+  htetro_reset_magic = kWatchdogResetMagic;
+  wdt_disable();
+  wdt_enable(WDTO_15MS);
+  for (;;) {
+  }
+}
+
 ISR(USART0_RX_vect) { uart0.on_rx_complete(); }
 ISR(USART0_UDRE_vect) { uart0.on_data_register_empty(); }
 ISR(USART1_RX_vect) { uart1.on_rx_complete(); }
@@ -80,7 +94,9 @@ namespace htetro {
 namespace avr {
 
 namespace {
-ResetCause decode_reset(uint8_t mcusr, bool software, uint8_t uart0, bool warm) {
+ResetCause decode_reset(uint8_t mcusr, uint8_t magic, uint8_t uart0, bool warm) {
+  const bool software = magic == kSoftwareResetMagic;
+  if (magic == kWatchdogResetMagic) return ResetCause::kWatchdog;  // whatever a bootloader left
   if (mcusr == 0) {
     // The stk500v2 bootloader clears MCUSR before it starts the application; what else it leaves
     // tells the cause. After a watchdog reset it jumps to the application at once, so UART0 is as
@@ -117,7 +133,7 @@ void AvrEeprom::update(uint16_t addr, uint8_t value) {
 }
 
 AvrBoard::AvrBoard()
-    : cause_(decode_reset(htetro_mcusr_at_boot, htetro_reset_magic == kSoftwareResetMagic, htetro_uart0_at_boot,
+    : cause_(decode_reset(htetro_mcusr_at_boot, htetro_reset_magic, htetro_uart0_at_boot,
                           htetro_warm_marker == kWarmMarker)) {
   htetro_reset_magic = 0;
   htetro_warm_marker = kWarmMarker;
@@ -137,8 +153,13 @@ uint32_t AvrBoard::micros() { return ::micros(); }
 void AvrBoard::feed_watchdog() { wdt_reset(); }
 
 void AvrBoard::start_watchdog() {
+  // WDTO_250MS in interrupt-and-reset mode (WDIE | WDE), by the timed sequence of wdt_enable().
+  const uint8_t sreg = SREG;
+  cli();
   wdt_reset();
-  wdt_enable(WDTO_250MS);
+  WDTCSR = _BV(WDCE) | _BV(WDE);
+  WDTCSR = _BV(WDIE) | _BV(WDE) | WDTO_250MS;
+  SREG = sreg;
 }
 
 void AvrBoard::reboot() {

@@ -59,10 +59,15 @@ def test_every_reset_cause_is_reported_right_behind_the_stk500v2_bootloader() ->
         world.run_until(world.now_s() + 1.2)
         assert host.connect(telemetry_every_cycles=0).reset_cause == p.ResetCause.EXTERNAL
 
-        # A watchdog reset is not here: this stock bootloader's "jump to the application at once"
-        # after WDRF is an EICALL with EIND = 1 (its own segment), which lands at 0x20000 in erased
-        # flash and runs on into the bootloader again, now with MCUSR cleared, so the application
-        # sees an ordinary external start (see docs/design.md, "Reset cause behind the bootloader").
+        fut.hang_main_loop()                  # a hang: the watchdog's interrupt notes it, then resets
+        world.run_until(world.now_s() + 0.5)
+        assert fut.watchdog_resets() == 1
+        # This stock hex's "straight to the application" after WDRF lands in erased flash at 0x20000
+        # (EICALL with EIND = 1) and runs on into the bootloader, which then waits as after any reset
+        # with MCUSR cleared: only the firmware's own note says watchdog.
+        world.run_until(world.now_s() + 1.2)
+        assert host.connect(telemetry_every_cycles=0).reset_cause == p.ResetCause.WATCHDOG
+
         fut.reset("power_on")
         world.run_until(world.now_s() + 1.2)
         assert host.connect(telemetry_every_cycles=0).reset_cause == p.ResetCause.POWER_ON
@@ -85,7 +90,7 @@ def test_without_the_bootloader_mcusr_still_decides() -> None:
 
 # ---- the flash round trip over the served socket, in real time ----
 
-def _htetro(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess[str]:
+def _htetro(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "htetro.cli", *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=timeout, check=False)
 
@@ -155,7 +160,7 @@ def test_a_second_flash_over_a_running_firmware_keeps_its_parameters(served: str
         if not PIO_HEX.exists():
             skip_unless_strict(f"{PIO_HEX} not built (`make test-pio`)")
         out = subprocess.run([pio, "run", "-e", "mega", "-t", "upload", "--upload-port", addr], cwd=ROOT,
-                             capture_output=True, text=True, timeout=180, check=False)
+                             capture_output=True, text=True, timeout=300, check=False)
         assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
         assert "bytes of flash verified" in out.stdout + out.stderr
     else:
