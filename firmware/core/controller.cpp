@@ -90,6 +90,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.w_max_rad_s = p.get(kWMaxRadS);
   c.wheel_cpr = p.get(kWheelCpr);
   c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m};
+  c.wheel_counts_per_rad = c.wheel_cpr / kTwoPi;
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
   // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
@@ -774,7 +775,7 @@ void Controller::send(ControllerOutput& out) {
     const WheelRoute& r = config_.route[w];
     if (r.sign == 0) continue;  // not driven
     out.speed_qpps[r.controller][r.channel] =
-        wheel_rad_s_to_qpps(out.wheel_rad_s[w], config_.wheel_cpr, r.sign);
+        wheel_rad_s_to_qpps_per_rad(out.wheel_rad_s[w], config_.wheel_counts_per_rad, r.sign);
   }
 }
 

@@ -85,7 +85,7 @@ bool is_geometry_param(uint8_t id) {
 // ~1200 cycles each per telemetry frame on the AVR.
 int32_t own_sense_qpps(const ControllerOutput& out, const ControllerConfig& cfg, uint8_t wheel) {
   const WheelRoute& r = cfg.route[wheel];
-  if (r.sign == 0) return wheel_rad_s_to_qpps(out.wheel_rad_s[wheel], cfg.wheel_cpr, 1);
+  if (r.sign == 0) return wheel_rad_s_to_qpps_per_rad(out.wheel_rad_s[wheel], cfg.wheel_counts_per_rad, 1);
   const int32_t wired = out.speed_qpps[r.controller][r.channel];
   if (r.sign > 0) return wired;
   return wired == INT32_MIN ? INT32_MAX : -wired;

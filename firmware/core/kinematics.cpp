@@ -355,4 +355,13 @@ int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign)
   return kin::round_half_away_i32(magnitude, negative);
 }
 
+int32_t wheel_rad_s_to_qpps_per_rad(float rate_rad_s, float counts_per_rad, int8_t sign) {
+  if ((sign != 1 && sign != -1) || !kin::is_finite(rate_rad_s) || !positive_finite(counts_per_rad)) {
+    return 0;
+  }
+  const float magnitude = kin::abs_f(rate_rad_s) * counts_per_rad;
+  const bool negative = kin::sign_bit(rate_rad_s) != (sign < 0);
+  return kin::round_half_away_i32(magnitude, negative);
+}
+
 }  // namespace htetro

@@ -130,6 +130,10 @@ float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s);
 // motor's wiring sign, rounded to nearest and saturated to int32. A sign other
 // than +-1, or a non-finite/non-positive input, gives 0 (the safe command).
 int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign);
+// The same with the scale given per radian (counts_per_rev / (2 pi), worked out
+// once): no float division per wheel (~500 cycles on the AVR, 16 a cycle). The
+// product may differ from the per-revolution form by the last bit of the float.
+int32_t wheel_rad_s_to_qpps_per_rad(float rate_rad_s, float counts_per_rad, int8_t sign);
 
 // *out = true when blocks (1,3), (1,4) or (2,4) overlap by more than
 // kCollisionTolerance_m. Adjacent blocks share a hinge and cannot overlap.
