@@ -26,7 +26,8 @@ float Pid::update(float error_rad, float measured_rad, float dt_s, const PidGain
   }
   const float p = gains.kp * error_rad;
   // Derivative on measurement: d(error)/dt = -d(measured)/dt for a fixed target.
-  const float d = has_prev_ ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
+  // (No D gain, as under the fast controller: no term, and no division, ~500 AVR cycles.)
+  const float d = has_prev_ && gains.kd != 0.0f ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
   prev_measured_rad_ = measured_rad;
   has_prev_ = true;
 
