@@ -93,6 +93,7 @@ typedef struct profile_slot {
   int used;
   int in_call;
   uint16_t entry_sp;
+  uint32_t return_pc; /* byte address the call returns to (read from the stack at entry) */
   uint64_t start;
   uint64_t calls;
   uint64_t* starts;
@@ -576,7 +577,10 @@ static void profile_step(htsa* h, uint16_t sp) {
   avr_t* avr = h->avr;
   for (int i = 0; i < h->profiles_active; i++) {
     profile_slot* s = &h->profiles[i];
-    if (s->in_call && sp > s->entry_sp) { /* returned: the return address is off the stack */
+    /* Returned: the return address is off the stack and the core is at it. SP alone is not enough:
+       SP is written a byte at a time (SPH, then SPL), so a callee freeing a frame across a 256-byte
+       page passes through an SP above the entry's for one instruction. */
+    if (s->in_call && sp > s->entry_sp && avr->pc == s->return_pc) {
       uint64_t now = htsa_now(h);
       profile_record(s, s->start, now - s->start);
       s->in_call = 0;
@@ -584,6 +588,9 @@ static void profile_step(htsa* h, uint16_t sp) {
     if (!s->in_call && avr->pc == s->pc) {
       s->in_call = 1;
       s->entry_sp = sp;
+      /* The 3-byte return address, pushed low byte first: high byte at SP+1 (word address). */
+      s->return_pc = 2u * (((uint32_t)avr->data[sp + 1] << 16) | ((uint32_t)avr->data[sp + 2] << 8) |
+                           (uint32_t)avr->data[sp + 3]);
       s->start = htsa_now(h);
     }
   }
