@@ -125,12 +125,15 @@ void ChainTwistSolver::factor(uint8_t usable_mask) {
 bool ChainTwistSolver::solve(const float theta_rad[kHingeCount], const Twist2 block_twist[kBlockCount],
                              uint8_t usable_mask, ChainTwist* out) {
   if ((usable_mask & 1u) == 0) return false;
-  if (!ready_ || usable_mask != key_mask_ || memcmp(key_theta_rad_, theta_rad, sizeof key_theta_rad_) != 0) {
+  const bool same_shape = memcmp(key_theta_rad_, theta_rad, sizeof key_theta_rad_) == 0;
+  if (!ready_ || usable_mask != key_mask_ || !same_shape) {
     want_mask_ = usable_mask;
     pending_ = configured_;
   }
   if (!ready_ || usable_mask != key_mask_) return false;
-  for (uint8_t j = 0; j < kHingeCount; ++j) {
+  // The factor's own shape (every cycle the chain holds still) needs no
+  // staleness check: three float subtractions and six compares saved.
+  for (uint8_t j = 0; !same_shape && j < kHingeCount; ++j) {
     const float off = theta_rad[j] - key_theta_rad_[j];
     if (off > kStaleLimitRad || off < -kStaleLimitRad) return false;
   }

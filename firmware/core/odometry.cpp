@@ -192,11 +192,13 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
   const Twist2& t = chain_.block1;
   const float turns_rad_s = absf(t.omega_rad_s) + absf(chain_.hinge_rate_rad_s[0]) +
                             absf(chain_.hinge_rate_rad_s[1]) + absf(chain_.hinge_rate_rad_s[2]);
-  const float way_m = (absf(t.vx_m_s) + absf(t.vy_m_s) + turn_lever_m_ * turns_rad_s) * dt_s;
+  const float way_m_s = absf(t.vx_m_s) + absf(t.vy_m_s) + turn_lever_m_ * turns_rad_s;
+  const float way_m = way_m_s * dt_s;
   // The wheels miss a turn the floor adds (gain errors between wheels): the
-  // fixes measure it per metre, and it is added here.
+  // fixes measure it per metre, and it is added here (per metre of the way's
+  // rate: no division by dt).
   Twist2 turned = t;
-  turned.omega_rad_s += dt_s > 0.0f ? turn_bias_rad_per_m_ * way_m / dt_s : 0.0f;
+  turned.omega_rad_s += turn_bias_rad_per_m_ * way_m_s;
   pose_ = integrate_pose(pose_, turned, dt_s);
   way_since_fix_m_ += way_m;
   // The estimate's uncertainty grows with the way moved.
