@@ -267,19 +267,26 @@ Status reconfiguration_twists(const Geometry& geom, const ChainPoses& chain,
   if (status != Status::kOk) return status;
   if (!kin::all_finite(theta_rate_rad_s, kHingeCount)) return Status::kNotFinite;
   Twist2 twists[kBlockCount];
-  for (uint8_t i = 0; i < kBlockCount; ++i) {
+  // Block i (0-based) is carried by hinges 0..i-1; each turns it about its
+  // present hinge point h_j at w_j = s_j * rate_j. Block 0 gets no term: it
+  // stays still. The sum over the hinges, v_i = sum_j w_j z x (c_i - h_j), is
+  // z x (W_i c_i - H_i) with the running sums W_i = sum_j w_j and
+  // H_i = sum_j w_j h_j: two products a hinge and two a block instead of two
+  // differences and two products for every (block, hinge) pair (27 float
+  // operations instead of 42, ~1.8k AVR cycles a call).
+  twists[0] = Twist2{0.0f, 0.0f, 0.0f};
+  float omega_rad_s = 0.0f;
+  Vec2 moment{0.0f, 0.0f};  // H_i
+  for (uint8_t i = 1; i < kBlockCount; ++i) {
+    const uint8_t j = static_cast<uint8_t>(i - 1);
+    const float w_rad_s = kin::with_side(geom.hinge_side[j], theta_rate_rad_s[j]);
+    omega_rad_s += w_rad_s;
+    moment.x += w_rad_s * chain.hinge_x_m[j];
+    moment.y += w_rad_s * chain.hinge_y_m[j];
     const Pose2& c = chain.pose[i];
-    Vec2 v{0.0f, 0.0f};
-    float omega_rad_s = 0.0f;
-    // Block i (0-based) is carried by hinges 0..i-1; each turns it about its
-    // present hinge point at s_j * rate_j. Block 0 gets no term: it stays still.
-    for (uint8_t j = 0; j < i; ++j) {
-      const float w_rad_s = kin::with_side(geom.hinge_side[j], theta_rate_rad_s[j]);
-      const Vec2 dv = cross_z(w_rad_s, c.x_m - chain.hinge_x_m[j], c.y_m - chain.hinge_y_m[j]);
-      v.x += dv.x;
-      v.y += dv.y;
-      omega_rad_s += w_rad_s;
-    }
+    const float rx_m_rad_s = omega_rad_s * c.x_m - moment.x;  // z x r = (-r_y, r_x)
+    const float ry_m_rad_s = omega_rad_s * c.y_m - moment.y;
+    const Vec2 v{-ry_m_rad_s, rx_m_rad_s};
     twists[i] = to_own_frame(kin::turn_of(chain, i), v, omega_rad_s);
   }
   return publish(twists, out);
