@@ -171,7 +171,7 @@ def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: lis
     traj.mkdir(exist_ok=True)
     for r in results:
         (traj / f"{traj_file_name(r.name)}.csv").write_text(r.trajectory_csv())
-    plots = [] if ns.no_plots else write_plots(out, results, cfg)
+    plots = [] if ns.no_plots else write_plots(out, results, cfg, ctl)
     (out / "report.md").write_text(render_markdown(report, results, cfg, backend, plots, scenarios))
     s = summary
     print(f"htetro demo ({ctl}): {len(results)} scenarios, reconfiguration RMSE {s['reconfig_rmse_deg']} deg "
@@ -326,7 +326,8 @@ def _c1_moved(r: CaseResult) -> float:
 
 # ------------------------------------------------------------------------------------------ plots
 
-def write_plots(out: Path, results: list[CaseResult], cfg: PlantConfig) -> list[tuple[str, str]]:
+def write_plots(out: Path, results: list[CaseResult], cfg: PlantConfig,
+                controller: str = "paper") -> list[tuple[str, str]]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -338,18 +339,23 @@ def write_plots(out: Path, results: list[CaseResult], cfg: PlantConfig) -> list[
 
     first = by_name.get(PAPER_RECONFIG.name)
     if first is not None and len(first.t_s):
-        fig, axes = plt.subplots(1, 3, figsize=(13, 4.4))
         start = np.array(PAPER_RECONFIG.start_deg)
         target = np.array(PAPER_RECONFIG.shape_deg)
+        # paper: one hinge at a time, a panel each; fast: all hinges together on the straight line in
+        # angle space (this case's line is collision-free), one panel
+        one_at_a_time = controller == "paper"
+        fig, axes_grid = plt.subplots(1, 3 if one_at_a_time else 1, figsize=(13, 4.4) if one_at_a_time
+                                      else (7, 4.8), squeeze=False)
+        axes = list(axes_grid[0])
         moving = _moving_hinge(first)
         for j, ax in enumerate(axes):
-            # expected: only hinge j turns, from the shape before to the shape after, block 1 fixed
-            lo = np.concatenate([target[:j], start[j:]])
-            hi = np.concatenate([target[:j + 1], start[j + 1:]])
+            # expected: block 1 fixed; paper: only hinge j turns; fast: all three along the line
+            lo = np.concatenate([target[:j], start[j:]]) if one_at_a_time else start
+            hi = np.concatenate([target[:j + 1], start[j + 1:]]) if one_at_a_time else target
             pose0 = first.centres[0, 0, 0], first.centres[0, 0, 1], 0.0
             path = np.array([chain_pose(cfg, pose0, np.radians(lo + (hi - lo) * f)).centres
                              for f in np.linspace(0, 1, 60)])
-            sel = moving == j
+            sel = moving == j if one_at_a_time else np.ones(len(first.t_s), dtype=bool)
             for b in range(4):
                 ax.plot(path[:, b, 0], path[:, b, 1], color="gold", lw=4, alpha=0.7,
                         label="expected" if b == 0 else None)
@@ -357,14 +363,16 @@ def write_plots(out: Path, results: list[CaseResult], cfg: PlantConfig) -> list[
                         label="traced" if b == 0 else None)
                 ax.annotate(f"c{b + 1}", path[-1, b], fontsize=8)
             _draw_blocks(ax, cfg, (pose0[0], pose0[1], 0.0), np.radians(hi), "0.6")
-            ax.set_title(f"({'abc'[j]}) reconfiguration through hinge {j + 1}")
+            ax.set_title(f"({'abc'[j]}) reconfiguration through hinge {j + 1}" if one_at_a_time
+                         else "all three hinges together (fast controller)")
             ax.set_aspect("equal")
             ax.grid(alpha=0.3)
             ax.set_xlabel("x (m)")
         axes[0].set_ylabel("y (m)")
         axes[0].legend(loc="best", fontsize=8)
         fig.suptitle(f"Fig. 7 style: I -> [35,20,90]; final {[round(v, 1) for v in first.final_deg or []]}, "
-                     f"RMSE {_fmt(first.rmse_deg)} deg (paper: [37,23,90], 2.08 deg), block-1 drift "
+                     f"RMSE {_fmt(first.rmse_deg)} deg (paper: [37,23,90], 2.08 deg),"
+                     f"{' ' if one_at_a_time else chr(10)}block-1 drift "
                      f"{_fmt((first.block1_drift_m or 0) * 100, 1)} cm (paper: 2-3 cm)", fontsize=10)
         fig.tight_layout()
         fig.savefig(out / "fig7_reconfiguration.png", dpi=110)
