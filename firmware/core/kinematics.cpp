@@ -157,15 +157,18 @@ Twist2 to_own_frame(kin::Rotation r, Vec2 v_frame1_m_s, float omega_rad_s) {
 }
 
 // BKM (eq. 7) for a checked geometry given as 1/r and L.
-Status block_wheels(float inv_r_per_m, float wheel_distance_m, const Twist2& twist,
+Status block_wheels(float inv_r_per_m, float spin_rad_per_rad, const Twist2& twist,
                     float out_rad_s[kWheelsPerBlock]) {
   const float parts[3] = {twist.vx_m_s, twist.vy_m_s, twist.omega_rad_s};
   if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
-  // Eq. 7: wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X.
-  const float spin_m_s = wheel_distance_m * twist.omega_rad_s;
-  const float wheels_rad_s[kWheelsPerBlock] = {
-      (twist.vy_m_s - spin_m_s) * inv_r_per_m, (twist.vx_m_s - spin_m_s) * inv_r_per_m,
-      (-twist.vy_m_s - spin_m_s) * inv_r_per_m, (-twist.vx_m_s - spin_m_s) * inv_r_per_m};
+  // Eq. 7: wheels at (-L,0), (0,L), (L,0), (0,-L) driving +Y, +X, -Y, -X. Each
+  // term is scaled by 1/r before the sums (spin_rad_per_rad = L / r): three
+  // products a block instead of five.
+  const float vx_rad_s = twist.vx_m_s * inv_r_per_m;
+  const float vy_rad_s = twist.vy_m_s * inv_r_per_m;
+  const float spin_rad_s = twist.omega_rad_s * spin_rad_per_rad;
+  const float wheels_rad_s[kWheelsPerBlock] = {vy_rad_s - spin_rad_s, vx_rad_s - spin_rad_s,
+                                               -vy_rad_s - spin_rad_s, -vx_rad_s - spin_rad_s};
   if (!kin::all_finite(wheels_rad_s, kWheelsPerBlock)) return Status::kOutOfRange;  // overflow
   for (uint8_t k = 0; k < kWheelsPerBlock; ++k) out_rad_s[k] = wheels_rad_s[k];
   return Status::kOk;
@@ -307,7 +310,8 @@ Status add_twists(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount], Twis
 Status wheel_speeds(const Geometry& geom, const Twist2& twist, float out_rad_s[kWheelsPerBlock]) {
   const Status status = check_geometry(geom);
   if (status != Status::kOk) return status;
-  return block_wheels(1.0f / geom.wheel_radius_m, geom.wheel_distance_m, twist, out_rad_s);
+  const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
+  return block_wheels(inv_r_per_m, geom.wheel_distance_m * inv_r_per_m, twist, out_rad_s);
 }
 
 Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
@@ -316,9 +320,10 @@ Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
   const Status status = check_geometry(geom);
   if (status != Status::kOk) return status;
   const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
+  const float spin_rad_per_rad = geom.wheel_distance_m * inv_r_per_m;
   float wheels_rad_s[kWheelCount];
   for (uint8_t i = 0; i < kBlockCount; ++i) {
-    const Status s = block_wheels(inv_r_per_m, geom.wheel_distance_m, twists[i], &wheels_rad_s[i * kWheelsPerBlock]);
+    const Status s = block_wheels(inv_r_per_m, spin_rad_per_rad, twists[i], &wheels_rad_s[i * kWheelsPerBlock]);
     if (s != Status::kOk) return s;
   }
   for (uint8_t k = 0; k < kWheelCount; ++k) out_rad_s[k] = wheels_rad_s[k];
