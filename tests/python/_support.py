@@ -53,6 +53,17 @@ def import_or_skip(module: str, reason: str) -> ModuleType:
         skip_unless_strict(f"{reason} ({exc})", module=True)
 
 
+def sim_available() -> bool:
+    """Whether the in-process simulated robot starts (the native library is built and loads)."""
+    try:
+        from htetro.sim import open_sim_port
+
+        open_sim_port(speed=None, timeout=0.01).close()
+        return True
+    except Exception:
+        return False
+
+
 def kinematics_generator() -> ModuleType:
     """tools/gen_kinematics_vectors.py, imported (it is a script, not part of the package)."""
     spec = importlib.util.spec_from_file_location(

@@ -9,24 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from _support import require
+from _support import require, sim_available
 from htetro import _protocol as p
 from htetro.cli import main
 
 SIM = ["--port", "sim", "--sim-speed", "10"]
 
 
-def _sim_available() -> bool:
-    try:
-        from htetro.sim import open_sim_port
-
-        open_sim_port(speed=None, timeout=0.01).close()
-        return True
-    except Exception:
-        return False
-
-
-needs_sim = require(_sim_available(), "the simulated robot cannot start")
+needs_sim = require(sim_available(), "the simulated robot cannot start")
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str]) -> str:

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from _support import import_or_skip, require
+from _support import import_or_skip, require, sim_available
 from htetro import native
 
 import_or_skip("foxglove", "foxglove-sdk (the [viz] extra) is not installed")
@@ -31,18 +31,7 @@ from htetro.viz import topics  # noqa: E402
 from htetro.viz.bridge import COMMAND_TOPIC, Bridge  # noqa: E402
 from htetro.viz.scene import Geometry, Tracker  # noqa: E402
 
-
-def _sim_available() -> bool:
-    try:
-        from htetro.sim import open_sim_port
-
-        open_sim_port(speed=None, timeout=0.01).close()
-        return True
-    except Exception:
-        return False
-
-
-needs_sim = require(_sim_available(), "the simulated robot cannot start (native library not built)")
+needs_sim = require(sim_available(), "the simulated robot cannot start (native library not built)")
 SPEED = 10.0
 SUBPROTOCOL = "foxglove.sdk.v1"
 WAIT_S = 20.0  # generous: the machine may be busy; every wait ends as soon as its condition holds

@@ -20,23 +20,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from _support import ROOT, require, skip_unless_strict
+from _support import ROOT, require, sim_available, skip_unless_strict
 from htetro import native
 from htetro.viz.dash import Dashboard
 from htetro.viz.scene import Geometry, Tracker
 
-
-def _sim_available() -> bool:
-    try:
-        from htetro.sim import open_sim_port
-
-        open_sim_port(speed=None, timeout=0.01).close()
-        return True
-    except Exception:
-        return False
-
-
-needs_sim = require(_sim_available(), "the simulated robot cannot start (native library not built)")
+needs_sim = require(sim_available(), "the simulated robot cannot start (native library not built)")
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync"]

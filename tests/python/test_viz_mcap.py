@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from _support import import_or_skip, require
+from _support import import_or_skip, require, sim_available
 from htetro import native
 
 import_or_skip("foxglove", "foxglove-sdk (the [viz] extra) is not installed")
@@ -25,18 +25,7 @@ from htetro.cli import main  # noqa: E402
 from htetro.sim import demo  # noqa: E402
 from htetro.viz import record, topics  # noqa: E402
 
-
-def _sim_available() -> bool:
-    try:
-        from htetro.sim import open_sim_port
-
-        open_sim_port(speed=None, timeout=0.01).close()
-        return True
-    except Exception:
-        return False
-
-
-needs_sim = require(_sim_available(), "the simulated robot cannot start (native library not built)")
+needs_sim = require(sim_available(), "the simulated robot cannot start (native library not built)")
 
 JSON_SCHEMAS = {topics.STATE_TOPIC: "htetro.State", topics.HINGES_TOPIC: "htetro.HingeStates",
                 topics.WHEELS_TOPIC: "htetro.WheelSpeeds", topics.BUSES_TOPIC: "htetro.BusStats"}
@@ -120,7 +109,7 @@ SCENARIO = {"name": "bend then drive", "start_deg": [0, 90, 0], "shape_deg": [0,
 @pytest.fixture(scope="module")
 def demo_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``htetro demo --mcap`` of one scenario: bend a hinge, then drive straight for 4 s."""
-    if not _sim_available():
+    if not sim_available():
         pytest.skip("the simulated robot cannot start")  # strict mode turns this into a failure
     tmp = tmp_path_factory.mktemp("demo")
     scenarios = tmp / "cases.json"
