@@ -22,7 +22,7 @@ import contextlib
 import math
 import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -489,6 +489,16 @@ class Executor:
             prev = (st.x_m, st.y_m)
         self._report_progress(len(steps), len(steps))
 
+    def _poses(self) -> Iterator[tuple[Any, Pose]]:
+        """Each fresh frame with the pose it gives (frames without a pose are passed over); a robot
+        that faults or is e-stopped ends the step as a deviation."""
+        for t in self._frames():
+            p = self._tick(t)
+            if t.state in ("FAULT", "ESTOP"):
+                raise _Deviation(f"robot in {t.state}: {', '.join(t.faults)}")
+            if p is not None:
+                yield t, p
+
     def _frames(self) -> Any:
         """Telemetry frames, skipping any that a newer one has overtaken (acting on a stale pose when the
         host falls behind is what makes a robot overshoot)."""
@@ -513,12 +523,7 @@ class Executor:
         best_s = -math.inf
         best_t = self._t_now
         try:
-            for t in self._frames():
-                p = self._tick(t)
-                if t.state in ("FAULT", "ESTOP"):
-                    raise _Deviation(f"robot in {t.state}: {', '.join(t.faults)}")
-                if p is None:
-                    continue
+            for t, p in self._poses():
                 ex, ey = p[0] - x0, p[1] - y0
                 s = ex * ux + ey * uy
                 cross = -ex * uy + ey * ux
@@ -558,12 +563,7 @@ class Executor:
         best_e = math.inf
         best_t = self._t_now
         try:
-            for t in self._frames():
-                p = self._tick(t)
-                if t.state in ("FAULT", "ESTOP"):
-                    raise _Deviation(f"robot in {t.state}: {', '.join(t.faults)}")
-                if p is None:
-                    continue
+            for t, p in self._poses():
                 err = _wrap(st.heading_rad - p[2])
                 if abs(err) <= o.arrive_rad:
                     return
