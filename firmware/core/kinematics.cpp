@@ -245,8 +245,11 @@ Status locomotion_twists(const Geometry& geom, const ChainPoses& chain, float v1
   const float motion[3] = {v1x_m_s, v1y_m_s, omega_rad_s};
   if (!kin::all_finite(motion, 3)) return Status::kNotFinite;
   Twist2 twists[kBlockCount];
-  // c_1 is the origin of frame 1, so c_i - c_1 is c_i itself.
-  for (uint8_t i = 0; i < kBlockCount; ++i) {
+  // c_1 is the origin of frame 1, so c_i - c_1 is c_i itself, and block 1's
+  // twist is the motion itself (no lever arm, no turn: eight float operations
+  // on zeros and ones saved).
+  twists[0] = Twist2{v1x_m_s, v1y_m_s, omega_rad_s};
+  for (uint8_t i = 1; i < kBlockCount; ++i) {
     const Pose2& c = chain.pose[i];
     const Vec2 spin = cross_z(omega_rad_s, c.x_m, c.y_m);
     twists[i] = to_own_frame(kin::turn_of(chain, i), Vec2{v1x_m_s + spin.x, v1y_m_s + spin.y}, omega_rad_s);
