@@ -75,6 +75,14 @@ POSE_FEEDBACK = {
     "external_pose_fuse": "_ZN6htetro8Odometry4fuseE",
 }
 
+# The telemetry frame of each control cycle, per call: the whole send (fill, encode, CRC, COBS, queue and
+# the copy into the UART ring), the firmware's field fill and the copy into the UART ring alone.
+TELEMETRY = {
+    "send_telemetry": "_ZN6htetro4Link14send_telemetryEm",
+    "fill_telemetry": "_ZN6htetro8Firmware14fill_telemetryE",
+    "link_flush_tx": "_ZN6htetro4Link8flush_txEv",
+}
+
 # Where the main loop's time goes: share of the measured run spent in each (interrupts taken
 # inside included). Functions missing from an ELF (another build's names) are left out.
 SHARES = {
@@ -191,7 +199,7 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
     cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
     fw = RecordingAvr(elf)
     slots = {name: fw.profile(symbol(fw, prefix)) for name, prefix in FUNCTIONS.items()}
-    for name, prefix in {**SHARES, **POSE_FEEDBACK}.items():
+    for name, prefix in {**SHARES, **POSE_FEEDBACK, **TELEMETRY}.items():
         address = find_symbol(fw, prefix)
         if address is not None:
             slots[name] = fw.profile(address)
@@ -256,6 +264,8 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
                       for name in SHARES if name in profiles},
         "pose_feedback": {name: stats_cycles([c for _, c in profiles[name]], freq)
                           for name in POSE_FEEDBACK if name in profiles},
+        "telemetry": {name: stats_cycles([c for _, c in profiles[name]], freq)
+                      for name in TELEMETRY if name in profiles},
         "kinematics": {name: stats_cycles([c for _, c in profiles[name]], freq)
                        for name in ("chain_poses", "locomotion_twists", "reconfiguration_twists",
                                     "all_wheel_speeds")},

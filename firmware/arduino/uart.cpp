@@ -1,6 +1,7 @@
 #include "uart.h"
 
 #include <avr/io.h>
+#include <string.h>
 #include <util/atomic.h>
 
 namespace htetro {
@@ -43,13 +44,19 @@ size_t Uart::write(const uint8_t* data, size_t len) {
   const size_t room = tx_free();
   const size_t n = len < room ? len : room;
   if (n == 0) return 0;
-  uint8_t head = tx_head_;
-  for (size_t i = 0; i < n; ++i) {
-    tx_buf_[head] = data[i];
-    head = static_cast<uint8_t>((head + 1) & tx_mask_);
+  // One or two block copies (the ring is a power of two; the ISR only reads below tail): a byte loop
+  // through the members cost ~25 cycles a byte, ~5k for a telemetry frame.
+  const uint8_t head = tx_head_;
+  const size_t to_ring_end = static_cast<size_t>(tx_mask_) + 1 - head;
+  if (n <= to_ring_end) {
+    memcpy(tx_buf_ + head, data, n);
+  } else {
+    memcpy(tx_buf_ + head, data, to_ring_end);
+    memcpy(tx_buf_, data + to_ring_end, n - to_ring_end);
   }
+  const uint8_t new_head = static_cast<uint8_t>((head + n) & tx_mask_);
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    tx_head_ = head;
+    tx_head_ = new_head;
     // Clear a stale "transmit complete" so tx_idle() waits for these bytes.
     *regs_.ucsra = static_cast<uint8_t>((*regs_.ucsra & kUcsraKeep) | _BV(TXC0));
     written_ = true;

@@ -1,5 +1,7 @@
 #include "link.h"
 
+#include <string.h>
+
 #include "crc.h"
 
 namespace htetro {
@@ -72,67 +74,102 @@ bool is_query(uint8_t id) {
 
 }  // namespace
 
-// ---------------------------------------------------------------------------- frame writer
+// ---------------------------------------------------------------------------- frame builder
 
-// put() only appends the raw byte; finish() runs the CRC and COBS over the frame once, in place. Per byte
-// behind the virtual put that is an append, not a CRC step and COBS bookkeeping (the Mega spent ~200
-// cycles a byte, ~36k a telemetry frame, on the streaming version).
-Link::FrameWriter::FrameWriter(Link& link)
-    : link_(link), crc_(proto::kFrameCrcInit), code_index_(link.tx_head_), code_(1) {
-  link_.tx_push(0);  // placeholder for the first COBS code
+namespace {
+
+// The portable payload encoder: the generated field-by-field little-endian writer into a buffer.
+class BufferSink final : public proto::Sink {
+ public:
+  explicit BufferSink(uint8_t* out) : next_(out) {}
+  void put(uint8_t byte) override { *next_++ = byte; }
+
+ private:
+  uint8_t* next_;
+};
+
+#if defined(__BYTE_ORDER__) && defined(__ORDER_LITTLE_ENDIAN__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+constexpr bool kCpuIsLittleEndian = true;
+#else
+constexpr bool kCpuIsLittleEndian = false;
+#endif
+
+// The generator declares a message's fields in wire order with fixed-size types (IEEE-754 binary32
+// floats), so on a little-endian CPU a struct without padding (the AVR aligns nothing) is its payload
+// byte for byte: one block copy instead of ~190 virtual put() calls (~8k cycles a telemetry frame on the
+// Mega). Elsewhere (the native build pads the structs) the field-by-field encoder runs; both give the
+// bytes the shared protocol vectors pin.
+template <class M>
+void encode_payload(const M& msg, uint8_t* out) {
+  if (kCpuIsLittleEndian && sizeof(M) == M::kPayloadBytes) {
+    memcpy(out, &msg, M::kPayloadBytes);
+  } else {
+    BufferSink sink(out);
+    encode(msg, sink);
+  }
 }
 
-void Link::FrameWriter::raw(uint8_t byte) { link_.tx_push(byte); }
+// Frame buffer layout: [COBS code][length seq id payload...][crc_hi crc_lo][delimiter].
+constexpr uint8_t kBodyAt = 1;
+constexpr uint8_t kPayloadAt = kBodyAt + proto::kFrameHeaderBytes;
 
-void Link::FrameWriter::put(uint8_t byte) { raw(byte); }
-
-void Link::FrameWriter::finish() {
-  // The raw frame is the ring from just after the code placeholder to the head, in one run or two when
-  // it wraps (uint8_t positions wrap with the 256-byte ring).
-  const uint8_t first = static_cast<uint8_t>(code_index_ + 1);
-  const uint8_t end = link_.tx_head_;
-  if (end >= first) {
-    crc_ = crc16_1021(crc_, &link_.tx_[first], static_cast<size_t>(end - first));
-  } else {
-    crc_ = crc16_1021(crc_, &link_.tx_[first], kTxCapacity - first);
-    crc_ = crc16_1021(crc_, link_.tx_, end);
-  }
-  crc_ = static_cast<uint16_t>(crc_ ^ proto::kFrameCrcXorOut);
-  raw(static_cast<uint8_t>(crc_ >> 8));
-  raw(static_cast<uint8_t>(crc_));
-  // COBS in place: the placeholder and each zero become the distance to the next zero (or to the end).
-  // A frame is one block (< 254 bytes, asserted above), so no code ever reaches kCobsFullBlock.
-  // Locals: a store through a uint8_t pointer may alias any member, so members would be re-read per byte.
-  uint8_t* const ring = link_.tx_;
-  const uint8_t stop = link_.tx_head_;
-  uint8_t code_at = code_index_;
+// Appends the CRC to the body (header + payload, at kBodyAt) and COBS-encodes it in place: the code
+// placeholder and each zero become the distance to the next zero (or to the end). A frame is one COBS
+// block (< 254 bytes, asserted above), so uint8_t positions suffice and no code reaches kCobsFullBlock.
+void seal_frame(uint8_t* frame, uint8_t body_bytes) {
+  const uint16_t crc =
+      static_cast<uint16_t>(crc16_1021(proto::kFrameCrcInit, frame + kBodyAt, body_bytes) ^ proto::kFrameCrcXorOut);
+  const uint8_t crc_at = static_cast<uint8_t>(kBodyAt + body_bytes);
+  frame[crc_at] = static_cast<uint8_t>(crc >> 8);
+  frame[crc_at + 1] = static_cast<uint8_t>(crc);
+  const uint8_t end = static_cast<uint8_t>(crc_at + proto::kFrameCrcBytes);
+  uint8_t code_at = 0;
   uint8_t code = 1;
-  for (uint8_t i = first; i != stop; ++i) {
-    if (ring[i] == 0) {
-      ring[code_at] = code;
+  for (uint8_t i = kBodyAt; i != end; ++i) {
+    if (frame[i] == 0) {
+      frame[code_at] = code;
       code_at = i;
       code = 1;
     } else {
       ++code;
     }
   }
-  ring[code_at] = code;
-  code_index_ = code_at;
-  code_ = code;
-  link_.tx_push(kDelimiter);
+  frame[code_at] = code;
+  frame[end] = kDelimiter;
 }
 
+}  // namespace
+
+// A frame is built whole on the stack (at most 207 bytes, no static SRAM), then copied into the TX ring
+// in one or two block copies. The stack frame is what lets the payload be one memcpy and the CRC and
+// COBS run over one contiguous run.
 template <class M>
 bool Link::send(const M& msg) {
-  if (tx_free() < proto::encoded_frame_bytes(M::kPayloadBytes)) return false;
-  FrameWriter w(*this);
-  w.put(M::kPayloadBytes);  // the length byte: under the CRC, so a frame one byte off fails
-  w.put(tx_seq_++);
-  w.put(static_cast<uint8_t>(M::id()));
-  encode(msg, w);
-  w.finish();
+  constexpr size_t kFrameBytes = proto::encoded_frame_bytes(M::kPayloadBytes);
+  static_assert(kFrameBytes == kPayloadAt + M::kPayloadBytes + proto::kFrameCrcBytes + 1, "frame layout");
+  if (tx_free() < kFrameBytes) return false;
+  uint8_t frame[kFrameBytes];
+  frame[kBodyAt + kLengthAt] = M::kPayloadBytes;  // under the CRC, so a frame one byte off fails
+  frame[kBodyAt + kSeqAt] = tx_seq_++;
+  frame[kBodyAt + kIdAt] = static_cast<uint8_t>(M::id());
+  encode_payload(msg, frame + kPayloadAt);
+  seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
+  queue_tx(frame, static_cast<uint8_t>(kFrameBytes));
   ++stats_.tx_frames;
   return true;
+}
+
+void Link::queue_tx(const uint8_t* bytes, uint8_t len) {
+  const uint8_t head = tx_head_;
+  const size_t to_ring_end = kTxCapacity - head;
+  if (len <= to_ring_end) {
+    memcpy(&tx_[head], bytes, len);
+  } else {
+    memcpy(&tx_[head], bytes, to_ring_end);
+    memcpy(tx_, bytes + to_ring_end, len - to_ring_end);
+  }
+  tx_head_ = static_cast<uint8_t>(head + len);
+  tx_count_ = static_cast<uint16_t>(tx_count_ + len);
 }
 
 size_t Link::tx_free() const { return kTxCapacity - tx_count_; }

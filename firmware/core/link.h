@@ -8,7 +8,8 @@
 // Frame on the wire: COBS(length, seq, msg_id, payload..., crc_hi, crc_lo) 0x00 (protocol/README.md).
 // Nothing blocks: received bytes are taken only while the TX ring has room for the largest reply,
 // so a command is never executed without its answer; reports that do not fit are dropped and counted.
-// Static memory: an RX buffer of one encoded frame (206 bytes), a 256-byte TX ring, 4 queued events.
+// Static memory: an RX buffer of one encoded frame (206 bytes), a 256-byte TX ring, 4 queued events; a
+// frame is built on the stack (<= 207 bytes) and copied into the ring whole.
 #pragma once
 
 #include <stddef.h>
@@ -63,24 +64,10 @@ class Link {
  private:
   enum class ReplyKind : uint8_t { kAck, kNack, kReexecute, kParamValue };
 
-  // Builds one frame in the TX ring: put() appends raw bytes, finish() runs the CRC and the
-  // COBS encoding over them once, in place (no second buffer).
-  class FrameWriter : public proto::Sink {
-   public:
-    explicit FrameWriter(Link& link);
-    void put(uint8_t byte) override;
-    void finish();
-   private:
-    void raw(uint8_t byte);
-    Link& link_;
-    uint16_t crc_;
-    uint8_t code_index_;  // ring position of the pending COBS code byte
-    uint8_t code_;
-  };
-
   template <class M>
   bool send(const M& msg);
   size_t tx_free() const;
+  void queue_tx(const uint8_t* bytes, uint8_t len);  // the caller has checked tx_free()
   void tx_push(uint8_t byte) {
     tx_[tx_head_++] = byte;
     ++tx_count_;

@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-// Byte sink the encoders write a payload into (the link streams it into its TX ring, no copy).
+// Byte sink the encoders write a payload into (the link: a frame buffer on the stack).
 class Sink {
  public:
   virtual void put(uint8_t byte) = 0;

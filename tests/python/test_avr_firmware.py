@@ -8,6 +8,7 @@ after a watchdog reset of a hung main loop, and reconfigures and moves within th
 from __future__ import annotations
 
 import io
+import itertools
 
 import pytest
 
@@ -21,6 +22,7 @@ if not default_elf_path().exists():
     skip_unless_strict(f"{default_elf_path()} not built (`make avr`)", module=True)
 
 from _support import check_host_link_loss_stops_the_wheels, check_saved_parameter_survives_a_reset
+from htetro.sim.config import load_plant_config
 from htetro.sim.fut import FirmwareUnderTest
 from htetro.sim.host import SimHost
 from htetro.sim.runner import run_scenario
@@ -122,3 +124,29 @@ def test_paper_scenarios_within_the_papers_bars(scenario) -> None:  # type: igno
     assert res.block1_drift_m is not None and res.block1_drift_m < BLOCK1_DRIFT_M
     if scenario.motion is not None:
         assert res.max_dev_deg is not None and res.max_dev_deg < LOCOMOTION_MAX_DEV_DEG
+
+
+def test_every_telemetry_frame_carries_each_field_in_its_place() -> None:
+    # The AVR build copies the Telemetry struct's memory image as the payload (firmware/core/link.cpp);
+    # a field out of place would show here as a counter that does not count or an angle that is not one.
+    world = World(load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0)), fut=AvrFirmware())
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=1)
+    host.run(1.0)
+    host.request(p.SetMotion(v_m_s=0.03, phi_rad=0.5, omega_rad_s=0.0))
+    host.run(1.0)
+    frames = [s.msg for s in host.log.telemetry]
+    assert host.log.decode_errors == 0 and len(frames) >= 28
+    for before, after in itertools.pairwise(frames):
+        assert after.cycle == before.cycle + 1                              # one frame a control cycle
+        assert abs((after.time_us - before.time_us) - 66000) < 20000       # taken after the cycle ran
+        assert after.link_tx_frames > before.link_tx_frames
+    last = frames[-1]
+    assert last.link_rx_frames >= 3 and last.link_rx_errors == 0 and last.link_tx_dropped == 0
+    assert 0 < last.loop_last_us <= last.loop_max_us < 66000 and last.overruns == 0
+    assert min(abs(theta) for theta in last.theta_rad) > 0.3                # the chain is not straight
+    true_theta = world.plant.theta
+    assert max(abs(theta - true) for theta, true in zip(last.theta_rad, true_theta, strict=True)) < 0.02
+    assert any(q != 0 for q in last.wheel_cmd_qpps) and any(q != 0 for q in last.wheel_meas_qpps)
+    assert last.bus_transactions[0] > 0 and last.bus_transactions[1] > 0
+    world.close()
