@@ -99,14 +99,20 @@ Vec2 rotate_back(Rotation r, Vec2 v) { return Vec2{r.c * v.x + r.s * v.y, -r.s *
 void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain* chain) {
   const float half_m = 0.5f * geom.block_size_m;
   chain->pose[0] = Pose2{0.0f, 0.0f, 0.0f};
-  Rotation turn{1.0f, 0.0f};
-  chain->cos_heading[0] = turn.c;
-  chain->sin_heading[0] = turn.s;
+  chain->cos_heading[0] = 1.0f;
+  chain->sin_heading[0] = 0.0f;
+  // The hinge offsets (a/2, s a/2) and (-a/2, s a/2) turned by (c, s) are sums
+  // of the two products c a/2 and s a/2 (exactly the same floats as the full
+  // rotation: only signs differ), worked out once a frame and used for both
+  // of its hinge points: two products a hinge instead of eight.
+  float half_c_m = half_m;  // frame 1: c = 1, s = 0
+  float half_s_m = 0.0f;
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     const Pose2& here = chain->pose[j];
-    const float side_y_m = with_side(geom.hinge_side[j], half_m);
+    const bool left = geom.hinge_side[j] < 0;
     // Hinge j at p_j = (a/2, s a/2) in frame j, expressed in frame 1.
-    const Vec2 p = rotate(turn, Vec2{half_m, side_y_m});
+    const Vec2 p = left ? Vec2{half_c_m + half_s_m, half_s_m - half_c_m}
+                        : Vec2{half_c_m - half_s_m, half_s_m + half_c_m};
     const Vec2 hinge{here.x_m + p.x, here.y_m + p.y};
     chain->hinge_x_m[j] = hinge.x;
     chain->hinge_y_m[j] = hinge.y;
@@ -114,10 +120,13 @@ void walk_chain(const Geometry& geom, const float theta_rad[kHingeCount], Chain*
     // The heading is summed (not wrapped) and its rotation computed afresh
     // rather than composed, so rounding does not build up along the chain.
     const float heading_rad = here.heading_rad + with_side(geom.hinge_side[j], theta_rad[j]);
-    turn = rotation_of(heading_rad);
+    const Rotation turn = rotation_of(heading_rad);
     chain->cos_heading[j + 1] = turn.c;
     chain->sin_heading[j + 1] = turn.s;
-    const Vec2 q = rotate(turn, Vec2{-half_m, side_y_m});
+    half_c_m = turn.c * half_m;
+    half_s_m = turn.s * half_m;
+    const Vec2 q = left ? Vec2{-half_c_m + half_s_m, -half_s_m - half_c_m}
+                        : Vec2{-half_c_m - half_s_m, -half_s_m + half_c_m};
     chain->pose[j + 1] = Pose2{hinge.x - q.x, hinge.y - q.y, heading_rad};
   }
 }
