@@ -673,14 +673,12 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   if (!walk_chain_now()) return;
   Twist2 twists[kBlockCount];
   Twist2 part[kBlockCount];
-  if (with_locomotion) {
-    if (!locomotion_command_twists(twists)) return;
-  } else {
-    for (uint8_t b = 0; b < kBlockCount; ++b) twists[b] = Twist2{0.0f, 0.0f, 0.0f};
-  }
+  if (with_locomotion && !locomotion_command_twists(twists)) return;
+  // Without locomotion the feedback's twists are the cycle's (no twelve
+  // additions of zeros, ~1.3k AVR cycles).
   if (reconfiguration_twists(config_.geom, chain_, feedback, part) != Status::kOk ||
-      add_twists(twists, part, twists) != Status::kOk ||
-      all_wheel_speeds(config_.geom, twists, out.wheel_rad_s) != Status::kOk) {
+      (with_locomotion && add_twists(twists, part, twists) != Status::kOk) ||
+      all_wheel_speeds(config_.geom, with_locomotion ? twists : part, out.wheel_rad_s) != Status::kOk) {
     zero(out);
     return;
   }
