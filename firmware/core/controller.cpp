@@ -21,6 +21,16 @@ bool resolve_auto(const Params& p, ParamId id, bool fast) {
   return v == kAuto ? fast : v != 0;
 }
 
+// The float's sign bit (set for negatives and -0) and "is +-0", read from its
+// bits: a few instructions on the AVR, where a float compare is a library call.
+uint32_t float_bits(float x) {
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return bits;
+}
+bool sign_set(float x) { return (float_bits(x) >> 31) != 0; }
+bool is_zero(float x) { return (float_bits(x) << 1) == 0; }
+
 float max_abs(const float* v, uint8_t n) {
   float m = 0.0f;
   for (uint8_t k = 0; k < n; ++k) m = fmaxf(m, absf(v[k]));
@@ -701,12 +711,14 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     // division is ~500 cycles on the AVR).
     float best_room = limit_rad_s;
     float best_b = largest;
+    // (b and the wheels are finite here: all_wheel_speeds checked them.)
     for (uint8_t k = 0; k < kWheelCount; ++k) {
       const float b = unit_rad_s[k];
-      if (b == 0.0f) continue;
-      const float mag = b > 0.0f ? b : -b;
-      float room = b > 0.0f ? limit_rad_s - out.wheel_rad_s[k] : limit_rad_s + out.wheel_rad_s[k];
-      if (room < 0.0f) room = 0.0f;
+      if (is_zero(b)) continue;
+      const bool forward = !sign_set(b);
+      const float mag = forward ? b : -b;
+      float room = forward ? limit_rad_s - out.wheel_rad_s[k] : limit_rad_s + out.wheel_rad_s[k];
+      if (sign_set(room)) room = 0.0f;
       if (room * best_b < best_room * mag) {
         best_room = room;
         best_b = mag;
