@@ -31,6 +31,19 @@ uint32_t float_bits(float x) {
 bool sign_set(float x) { return (float_bits(x) >> 31) != 0; }
 bool is_zero(float x) { return (float_bits(x) << 1) == 0; }
 
+// The largest magnitude of finite values, by their bits (finite floats
+// without their sign bit order as their unsigned integers).
+float max_abs_finite(const float* v, uint8_t n) {
+  uint32_t largest_bits = 0;
+  for (uint8_t k = 0; k < n; ++k) {
+    const uint32_t bits = float_bits(v[k]) & 0x7FFFFFFFu;
+    if (bits > largest_bits) largest_bits = bits;
+  }
+  float m;
+  memcpy(&m, &largest_bits, sizeof m);
+  return m;
+}
+
 float max_abs(const float* v, uint8_t n) {
   float m = 0.0f;
   for (uint8_t k = 0; k < n; ++k) m = fmaxf(m, absf(v[k]));
@@ -704,7 +717,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
       return;
     }
     const float limit_rad_s = config_.motor_max_rad_s * (1.0f - config_.wheel_margin);
-    const float largest = max_abs(unit_rad_s, kWheelCount);
+    const float largest = max_abs_finite(unit_rad_s, kWheelCount);  // checked finite above
     const float unloaded = largest > 0.0f ? limit_rad_s / largest : 0.0f;
     // The smallest room_k / |b_k| (room_k: what wheel k has left in b's
     // direction), kept as a fraction: one division instead of sixteen (a float

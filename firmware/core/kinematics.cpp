@@ -343,13 +343,20 @@ Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
 }
 
 float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s) {
-  float largest_rad_s = 0.0f;
+  // The largest magnitude by its bits: finite floats without their sign bit
+  // order as their unsigned integers (an integer compare instead of a float
+  // compare call on the AVR).
+  uint32_t largest_bits = 0;
   bool usable = positive_finite(limit_rad_s);
   for (uint8_t k = 0; k < kWheelCount && usable; ++k) {
     usable = kin::is_finite(wheel_rad_s[k]);
-    const float magnitude = kin::abs_f(wheel_rad_s[k]);
-    if (magnitude > largest_rad_s) largest_rad_s = magnitude;
+    uint32_t bits;
+    memcpy(&bits, &wheel_rad_s[k], sizeof bits);
+    bits &= 0x7FFFFFFFu;
+    if (bits > largest_bits) largest_bits = bits;
   }
+  float largest_rad_s;
+  memcpy(&largest_rad_s, &largest_bits, sizeof largest_rad_s);
   if (!usable) {
     // Garbage in: stop every wheel rather than scale NaN or trust a bad limit.
     for (uint8_t k = 0; k < kWheelCount; ++k) wheel_rad_s[k] = 0.0f;
