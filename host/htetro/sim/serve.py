@@ -185,10 +185,9 @@ def _say_and_close(conn: socket.socket, line: str, first_bytes_s: float = 0.5, l
     conn.close()
 
 
-def open_server(listen: str, *, realtime: bool = False, avr: bool = False, capture: IO[str] | None = None,
-                plant: str | None = None, seed: int | None = None) -> Server:
+def _listening_socket(listen: str) -> socket.socket:
+    """A TCP socket listening on ``listen`` (HOST:PORT) for one client, or OSError in one line."""
     host, port_no = parse_listen(listen)
-    cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -197,6 +196,13 @@ def open_server(listen: str, *, realtime: bool = False, avr: bool = False, captu
         sock.close()
         raise OSError(f"cannot listen on {listen}: {exc.strerror}") from None
     sock.listen(1)
+    return sock
+
+
+def open_server(listen: str, *, realtime: bool = False, avr: bool = False, capture: IO[str] | None = None,
+                plant: str | None = None, seed: int | None = None) -> Server:
+    cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
+    sock = _listening_socket(listen)
     sim = SimSerialPort(cfg=cfg, avr=avr, speed=1.0, catch_up=realtime, timeout=_READ_TIMEOUT_S,
                         capture=capture)
     return Server(sim, sock)
@@ -207,18 +213,13 @@ def open_paced_server(listen: str, *, bootloader: str = "", erased: bool = False
                       seed: int | None = None) -> PacedServer:
     from .avr_fut import AvrFirmware, default_bootloader_path
 
-    host, port_no = parse_listen(listen)
     cfg = load_plant_config(plant) if seed is None else load_plant_config(plant, seed=seed)
     fut = AvrFirmware(bootloader=bootloader or default_bootloader_path(), erased=erased)
-    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
-        sock.bind((host, port_no))
-    except OSError as exc:
-        sock.close()
+        sock = _listening_socket(listen)
+    except OSError:
         fut.close()
-        raise OSError(f"cannot listen on {listen}: {exc.strerror}") from None
-    sock.listen(1)
+        raise
     return PacedServer(World(cfg, fut=fut, capture=capture, trace_limit=LIVE_TRACE_SAMPLES), sock)
 
 
