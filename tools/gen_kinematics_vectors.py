@@ -44,15 +44,7 @@ GEOMETRIES = [
     ref.RefGeometry(block_size_m=0.2, hinge_sides=(1, -1, -1), wheel_radius_m=0.03, wheel_distance_m=0.08),
 ]
 
-TETROMINOES_DEG = {
-    "I": (0, 0, 0),
-    "L": (0, 0, 180),
-    "S": (0, 90, 180),
-    "O": (0, 180, 0),
-    "Z": (90, 180, 90),
-    "J": (180, 90, 180),
-    "T": (180, 180, 90),
-}
+TETROMINOES_DEG = ref.TETROMINOES_DEG
 PAPER_SHAPES_DEG = [(35, 20, 90), (45, 45, 180), (80, 22, 64)]
 
 

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "COLLISION_TOLERANCE_M",
+    "TETROMINOES_DEG",
     "THETA_TOLERANCE_RAD",
     "InputNotFiniteError",
     "InputOutOfRangeError",
@@ -43,6 +44,16 @@ __all__ = [
 
 #: Hinge angles may leave [0, pi] by this much (float32 pi is 8.7e-8 above pi).
 THETA_TOLERANCE_RAD = 1e-5
+#: The seven tetrominoes as hinge angles (theta1, theta2, theta3) in degrees (docs/model.md).
+TETROMINOES_DEG: dict[str, tuple[int, int, int]] = {
+    "I": (0, 0, 0),
+    "L": (0, 0, 180),
+    "S": (0, 90, 180),
+    "O": (0, 180, 0),
+    "Z": (90, 180, 90),
+    "J": (180, 90, 180),
+    "T": (180, 180, 90),
+}
 #: Blocks overlapping by no more than this penetration depth only touch.
 COLLISION_TOLERANCE_M = 1e-4
 #: The non-adjacent block pairs that can overlap (0-based): (1,3), (1,4), (2,4).

@@ -38,19 +38,14 @@ from scipy import ndimage, signal
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from ..reference import TETROMINOES_DEG
 from .footprint import BoolGrid, KernelMaker, RobotGeometry
 from .mapfile import FREE, OccupancyMap
 
 Shape = tuple[float, float, float]
 
 TETROMINOES: dict[str, Shape] = {
-    "I": (0.0, 0.0, 0.0),
-    "L": (0.0, 0.0, 180.0),
-    "S": (0.0, 90.0, 180.0),
-    "O": (0.0, 180.0, 0.0),
-    "Z": (90.0, 180.0, 90.0),
-    "J": (180.0, 90.0, 180.0),
-    "T": (180.0, 180.0, 90.0),
+    name: (float(t1), float(t2), float(t3)) for name, (t1, t2, t3) in TETROMINOES_DEG.items()
 }
 MODES = ("any", "I", "O", "tetrominoes")
 _ANGLES = (0.0, 90.0, 180.0)
