@@ -75,12 +75,13 @@ POSE_FEEDBACK = {
     "external_pose_fuse": "_ZN6htetro8Odometry4fuseE",
 }
 
-# The telemetry frame of each control cycle, per call: the whole send (fill, encode, CRC, COBS, queue and
-# the copy into the UART ring), the firmware's field fill and the copy into the UART ring alone.
+# The telemetry frame of each control cycle, per call: the whole send (fill, encode, CRC, COBS and the
+# copy into the UART ring), the firmware's field fill, and the UART driver's write (every frame's copy
+# into its ring, not only telemetry's).
 TELEMETRY = {
     "send_telemetry": "_ZN6htetro4Link14send_telemetryEm",
     "fill_telemetry": "_ZN6htetro8Firmware14fill_telemetryE",
-    "link_flush_tx": "_ZN6htetro4Link8flush_txEv",
+    "uart_write": "_ZN6htetro3avr4Uart5writeE",
 }
 
 # Where the main loop's time goes: share of the measured run spent in each (interrupts taken

@@ -5,7 +5,6 @@
 namespace htetro {
 namespace {
 
-constexpr uint16_t kPoly1021 = 0x1021u;
 constexpr uint16_t kTopBit = 0x8000u;
 constexpr uint16_t kTableSize = 256;
 

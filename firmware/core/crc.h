@@ -11,8 +11,21 @@ namespace htetro {
 // CRC-16 with polynomial 0x1021, MSB first, no reflection, no final XOR.
 // init 0x0000 is CRC-16/XMODEM (Roboclaw packet serial); init 0xFFFF is
 // CRC-16/CCITT-FALSE (the host protocol's frame check).
+constexpr uint16_t kPoly1021 = 0x1021u;
 uint16_t crc16_1021(uint16_t crc, const uint8_t* data, size_t len);
 uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte);
+
+// What the register holds after a frame and then its own check (the CRC with final XOR `xorout`, sent
+// most significant byte first) went through it: the same for every frame, so a receiver checks a frame
+// in the pass that reads it, without knowing in advance where the frame ends. It is `xorout` fed into
+// a zero register (0x1D0F for CRC-16/GENIBUS); worked out bitwise here, so it is not a typed-in number.
+constexpr uint16_t crc16_1021_residue(uint16_t xorout) {
+  uint16_t crc = xorout;  // the two bytes of xorout fed into a zero register: 16 steps of the divisor
+  for (uint8_t bit = 0; bit < 16; ++bit) {
+    crc = (crc & 0x8000u) ? static_cast<uint16_t>((crc << 1) ^ kPoly1021) : static_cast<uint16_t>(crc << 1);
+  }
+  return crc;
+}
 
 constexpr uint16_t kCrcXmodemInit = 0x0000;
 constexpr uint16_t kCrcCcittFalseInit = 0xFFFF;

@@ -24,12 +24,14 @@ static_assert(HTETRO_SAME(ResetCause::kWatchdog, proto::ResetCause::kWatchdog), 
 static_assert(HTETRO_SAME(ResetCause::kSoftware, proto::ResetCause::kSoftware), "ResetCause");
 static_assert(HTETRO_SAME(ResetCause::kUnknown, proto::ResetCause::kUnknown), "ResetCause");
 #undef HTETRO_SAME
-static_assert(Link::kTxCapacity == 256, "the TX ring's uint8_t index wraps at 256");
 static_assert(proto::kMaxPayload + proto::kFrameHeaderBytes + proto::kFrameCrcBytes < 254,
               "one COBS block per frame keeps the size arithmetic exact");
+static_assert(Link::kRxMaxEncodedBytes < 256 && proto::kMaxPayload + proto::kFrameHeaderBytes +
+                                                    proto::kFrameCrcBytes < 256,
+              "the receiver counts a frame's bytes in uint8_t");
 
-constexpr size_t Link::kRxCapacity;
-constexpr size_t Link::kTxCapacity;
+constexpr size_t Link::kRxMaxEncodedBytes;
+constexpr size_t Link::kRxKeptBytes;
 constexpr uint8_t Link::kEventQueue;
 
 namespace {
@@ -44,23 +46,8 @@ constexpr size_t kIdAt = 2;
 constexpr size_t kReplyRoom = proto::encoded_frame_bytes(proto::kMaxReplyPayload);
 // Sequence numbers within this many behind the last command are old retransmissions.
 constexpr uint8_t kSeqHalfWindow = 128;
-
-// Decodes COBS in place (the output is never longer than the input); returns false on a code
-// that runs past the end or a zero inside the frame.
-bool cobs_decode(uint8_t* buf, size_t len, size_t* out_len) {
-  size_t in = 0;
-  size_t out = 0;
-  while (in < len) {
-    const uint8_t code = buf[in++];
-    if (code == 0) return false;
-    const size_t block = static_cast<size_t>(code - 1);
-    if (in + block > len) return false;
-    for (size_t i = 0; i < block; ++i) buf[out++] = buf[in++];
-    if (code != kCobsFullBlock && in < len) buf[out++] = 0;
-  }
-  *out_len = out;
-  return true;
-}
+// The CRC register after an intact frame, its own CRC included.
+constexpr uint16_t kFrameCrcResidue = crc16_1021_residue(proto::kFrameCrcXorOut);
 
 bool is_stop(uint8_t id) {
   return id == static_cast<uint8_t>(proto::MsgId::kStop) || id == static_cast<uint8_t>(proto::MsgId::kEstop);
@@ -140,9 +127,9 @@ void seal_frame(uint8_t* frame, uint8_t body_bytes) {
 
 }  // namespace
 
-// A frame is built whole on the stack (at most 207 bytes, no static SRAM), then copied into the TX ring
-// in one or two block copies. The stack frame is what lets the payload be one memcpy and the CRC and
-// COBS run over one contiguous run.
+// A frame is built whole on the stack (at most 207 bytes, no static SRAM), then written into the port's
+// TX ring in one call. The stack frame is what lets the payload be one memcpy and the CRC and COBS run
+// over one contiguous run.
 template <class M>
 bool Link::send(const M& msg) {
   constexpr size_t kFrameBytes = proto::encoded_frame_bytes(M::kPayloadBytes);
@@ -154,38 +141,9 @@ bool Link::send(const M& msg) {
   frame[kBodyAt + kIdAt] = static_cast<uint8_t>(M::id());
   encode_payload(msg, frame + kPayloadAt);
   seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
-  queue_tx(frame, static_cast<uint8_t>(kFrameBytes));
+  port_->write(frame, kFrameBytes);  // takes it whole: tx_free() was checked
   ++stats_.tx_frames;
   return true;
-}
-
-void Link::queue_tx(const uint8_t* bytes, uint8_t len) {
-  const uint8_t head = tx_head_;
-  const size_t to_ring_end = kTxCapacity - head;
-  if (len <= to_ring_end) {
-    memcpy(&tx_[head], bytes, len);
-  } else {
-    memcpy(&tx_[head], bytes, to_ring_end);
-    memcpy(tx_, bytes + to_ring_end, len - to_ring_end);
-  }
-  tx_head_ = static_cast<uint8_t>(head + len);
-  tx_count_ = static_cast<uint16_t>(tx_count_ + len);
-}
-
-size_t Link::tx_free() const { return kTxCapacity - tx_count_; }
-
-void Link::flush_tx() {
-  while (tx_count_ > 0) {
-    const uint8_t tail = static_cast<uint8_t>(tx_head_ - tx_count_);
-    size_t chunk = kTxCapacity - tail;  // contiguous bytes up to the end of the ring
-    if (chunk > tx_count_) chunk = tx_count_;
-    const size_t room = port_->tx_free();
-    if (chunk > room) chunk = room;
-    if (chunk == 0) return;
-    const size_t written = port_->write(&tx_[tail], chunk);
-    tx_count_ = static_cast<uint16_t>(tx_count_ - written);
-    if (written < chunk) return;
-  }
 }
 
 // ---------------------------------------------------------------------------------- public
@@ -193,16 +151,15 @@ void Link::flush_tx() {
 void Link::begin(BytePort& port, App& app) {
   port_ = &port;
   app_ = &app;
-  // A delimiter first ends whatever the host's receiver holds (bootloader output, a frame cut by the
-  // reset), so the boot hello is not lost glued to it.
-  tx_push(kDelimiter);
   hello_pending_ = true;  // tells a host waiting through the DTR reset that we are up
 }
 
 void Link::poll(uint32_t now_us) {
   if (port_ == nullptr) return;
-  flush_tx();
-  if (hello_pending_ && tx_free() >= kReplyRoom) {
+  if (hello_pending_ && tx_free() > kReplyRoom) {
+    // A delimiter first ends whatever the host's receiver holds (bootloader output, a frame cut by
+    // the reset), so the boot hello is not lost glued to it.
+    port_->write(&kDelimiter, 1);
     send_hello(0);
     hello_pending_ = false;
   }
@@ -223,7 +180,6 @@ void Link::poll(uint32_t now_us) {
       send_heartbeat(now_us);
     }
   }
-  flush_tx();
 }
 
 void Link::on_control_cycle(uint32_t now_us) {
@@ -247,9 +203,7 @@ bool Link::send_telemetry(uint32_t /*now_us*/) {
   t.link_tx_frames = stats_.tx_frames + 1;  // this one included
   t.link_tx_dropped = stats_.tx_dropped;
   t.link_rx_overruns = port_->rx_overruns();
-  const bool sent = send(t);
-  flush_tx();
-  return sent;
+  return send(t);
 }
 
 bool Link::send_event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1,
@@ -283,47 +237,71 @@ void Link::send_heartbeat(uint32_t now_us) {
 
 // ---------------------------------------------------------------------------------- receive
 
+// The frame is COBS-decoded and fed to the CRC byte by byte as it arrives; only its first kRxKeptBytes
+// decoded bytes are stored. The checks are those of a decoder over the whole frame: a code that runs
+// past the end, too short, longer than the protocol allows, a length byte or CRC that disagree.
 void Link::take_byte(uint8_t byte, uint32_t now_us) {
   if (byte == kDelimiter) {
     if (rx_discarding_) {
       rx_discarding_ = false;  // the oversize frame ends here; resynchronised
-    } else if (rx_len_ > 0) {
-      handle_frame(rx_len_, now_us);
+    } else if (rx_encoded_ > 0) {
+      end_frame(now_us);
     }
-    rx_len_ = 0;
+    rx_restart();
     return;
   }
   if (rx_discarding_) return;
-  if (rx_len_ >= kRxCapacity) {
+  if (rx_encoded_ >= kRxMaxEncodedBytes) {
     ++stats_.rx_errors;
     ++stats_.rx_oversize;
     rx_discarding_ = true;
-    rx_len_ = 0;
+    rx_restart();
     return;
   }
-  rx_[rx_len_++] = byte;
+  ++rx_encoded_;
+  if (rx_block_left_ > 0) {
+    --rx_block_left_;
+    rx_keep(byte);
+    return;
+  }
+  // A COBS code: the zero that ended the block before (none after a full block), then code - 1 bytes.
+  if (rx_zero_next_) rx_keep(0);
+  rx_block_left_ = static_cast<uint8_t>(byte - 1);
+  rx_zero_next_ = byte != kCobsFullBlock;
 }
 
-void Link::handle_frame(size_t encoded_len, uint32_t now_us) {
-  size_t n = 0;
-  if (!cobs_decode(rx_, encoded_len, &n) || n < kMinRawFrame ||
-      n - kMinRawFrame > proto::kMaxPayload) {
-    ++stats_.rx_errors;
+void Link::rx_keep(uint8_t decoded_byte) {
+  rx_crc_ = crc16_1021_byte(rx_crc_, decoded_byte);
+  if (rx_decoded_ < kRxKeptBytes) rx_[rx_decoded_] = decoded_byte;
+  ++rx_decoded_;  // at most kRxMaxEncodedBytes - 1: a frame never decodes longer than it is encoded
+}
+
+void Link::rx_restart() {
+  rx_encoded_ = 0;
+  rx_decoded_ = 0;
+  rx_block_left_ = 0;
+  rx_zero_next_ = false;
+  rx_crc_ = proto::kFrameCrcInit;
+}
+
+void Link::end_frame(uint32_t now_us) {
+  const size_t n = rx_decoded_;
+  if (rx_block_left_ != 0 || n < kMinRawFrame || n - kMinRawFrame > proto::kMaxPayload) {
+    ++stats_.rx_errors;  // a COBS code running past the delimiter, or a size no frame has
     return;
   }
   const size_t payload_len = n - kMinRawFrame;
-  const uint16_t wire_crc = static_cast<uint16_t>((rx_[n - 2] << 8) | rx_[n - 1]);
-  const uint16_t crc = static_cast<uint16_t>(
-      crc16_1021(proto::kFrameCrcInit, rx_, n - proto::kFrameCrcBytes) ^ proto::kFrameCrcXorOut);
   // A damaged copy (a byte lost, added or changed) is dropped unanswered: its seq and id cannot be
   // trusted, and answering it would make the intact retransmission a "duplicate" of a wrong answer.
-  if (rx_[kLengthAt] != payload_len || crc != wire_crc) {
+  if (rx_[kLengthAt] != payload_len || rx_crc_ != kFrameCrcResidue) {
     ++stats_.rx_errors;
     return;
   }
   ++stats_.rx_frames;
   host_seen_ = true;
   last_valid_frame_us_ = now_us;
+  // The payload holds min(payload_len, kMaxHostPayload) bytes: every handler checks the length against
+  // its message's size before it reads one, so a longer payload is refused with BAD_LENGTH unread.
   dispatch(rx_[kSeqAt], rx_[kIdAt], rx_ + proto::kFrameHeaderBytes, payload_len);
 }
 

@@ -6,10 +6,13 @@
 //   for (;;) { link.poll(now_us); ... if (cycle ran) link.on_control_cycle(now_us); }
 //
 // Frame on the wire: COBS(length, seq, msg_id, payload..., crc_hi, crc_lo) 0x00 (protocol/README.md).
-// Nothing blocks: received bytes are taken only while the TX ring has room for the largest reply,
-// so a command is never executed without its answer; reports that do not fit are dropped and counted.
-// Static memory: an RX buffer of one encoded frame (206 bytes), a 256-byte TX ring, 4 queued events; a
-// frame is built on the stack (<= 207 bytes) and copied into the ring whole.
+// Nothing blocks: received bytes are taken only while the port's TX ring has room for the largest
+// reply, so a command is never executed without its answer; reports that do not fit are dropped and
+// counted.
+// Static memory: the bytes of one received frame that a host message can use (header, the largest host
+// payload, CRC: 21 bytes; the frame is decoded and checked as it arrives), 4 queued events. A frame is
+// built on the stack (<= 207 bytes) and written into the port's TX ring whole: the link has no ring of
+// its own (the board's UART ring holds a telemetry frame and the largest reply together).
 #pragma once
 
 #include <stddef.h>
@@ -24,7 +27,7 @@ namespace htetro {
 struct LinkStats {
   uint32_t rx_frames = 0;      // frames with a good CRC
   uint32_t rx_errors = 0;      // frames dropped: COBS error, CRC error, too short, oversize
-  uint32_t rx_oversize = 0;    // of which longer than the RX buffer
+  uint32_t rx_oversize = 0;    // of which longer than the protocol's largest frame (kMaxPayload)
   uint32_t rx_duplicates = 0;  // retransmissions answered again, not executed
   uint32_t tx_frames = 0;      // frames queued for the host
   uint32_t tx_dropped = 0;     // reports not sent for lack of TX room
@@ -34,9 +37,13 @@ struct LinkStats {
 
 class Link {
  public:
-  // Sizes in bytes. The RX buffer holds one encoded frame without its delimiter.
-  static constexpr size_t kRxCapacity = proto::kMaxEncodedFrame - 1;
-  static constexpr size_t kTxCapacity = 256;  // an index of uint8_t wraps by itself
+  // Sizes in bytes. A frame of up to proto::kMaxPayload payload bytes is taken (decoded, CRC-checked,
+  // answered); one longer than that is dropped and counted (rx_oversize). Of a frame the receiver keeps
+  // the first kRxKeptBytes decoded bytes: a payload longer than any host message is only counted, then
+  // refused (BAD_LENGTH) like any payload of the wrong size.
+  static constexpr size_t kRxMaxEncodedBytes = proto::kMaxEncodedFrame - 1;  // without the delimiter
+  static constexpr size_t kRxKeptBytes =
+      proto::kFrameHeaderBytes + proto::kMaxHostPayload + proto::kFrameCrcBytes;
   static constexpr uint8_t kEventQueue = 4;
 
   void begin(BytePort& port, App& app);
@@ -66,15 +73,11 @@ class Link {
 
   template <class M>
   bool send(const M& msg);
-  size_t tx_free() const;
-  void queue_tx(const uint8_t* bytes, uint8_t len);  // the caller has checked tx_free()
-  void tx_push(uint8_t byte) {
-    tx_[tx_head_++] = byte;
-    ++tx_count_;
-  }
-  void flush_tx();
+  size_t tx_free() const { return port_->tx_free(); }
   void take_byte(uint8_t byte, uint32_t now_us);
-  void handle_frame(size_t encoded_len, uint32_t now_us);
+  void rx_keep(uint8_t decoded_byte);
+  void rx_restart();
+  void end_frame(uint32_t now_us);
   void dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len);
   void execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len);
   void replay(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len);
@@ -93,13 +96,15 @@ class Link {
   BytePort* port_ = nullptr;
   App* app_ = nullptr;
 
-  uint8_t rx_[kRxCapacity] = {};
-  size_t rx_len_ = 0;
-  bool rx_discarding_ = false;  // an oversize frame: drop bytes up to the next delimiter
+  // The frame being received, decoded as its bytes arrive: length, seq, id, payload..., crc_hi, crc_lo.
+  uint8_t rx_[kRxKeptBytes] = {};  // the first decoded bytes (all a host message needs)
+  uint8_t rx_encoded_ = 0;         // COBS bytes of the frame so far, at most kRxMaxEncodedBytes
+  uint8_t rx_decoded_ = 0;         // decoded bytes so far (kept or only counted)
+  uint8_t rx_block_left_ = 0;      // data bytes still due in the present COBS block
+  bool rx_zero_next_ = false;      // the present block ends in a zero, if another block follows
+  bool rx_discarding_ = false;     // an oversize frame: drop bytes up to the next delimiter
+  uint16_t rx_crc_ = proto::kFrameCrcInit;  // over every decoded byte, the frame's own CRC included
 
-  uint8_t tx_[kTxCapacity] = {};
-  uint8_t tx_head_ = 0;     // next byte written; the oldest unsent is tx_head_ - tx_count_
-  uint16_t tx_count_ = 0;  // bytes queued, 0..kTxCapacity
   uint8_t tx_seq_ = 0;
 
   // Duplicate suppression: the last command executed and how it was answered.
@@ -118,7 +123,7 @@ class Link {
   uint32_t heartbeat_period_us_ = 0;
   uint32_t last_heartbeat_us_ = 0;
   bool heartbeat_started_ = false;
-  bool hello_pending_ = false;
+  bool hello_pending_ = false;  // the boot hello, after a delimiter
 
   proto::Event events_[kEventQueue];
   uint8_t event_count_ = 0;

@@ -28,6 +28,8 @@ constexpr size_t encoded_frame_bytes(size_t payload_bytes) {
 constexpr size_t kMaxEncodedFrame = encoded_frame_bytes(kMaxPayload);
 // The largest reply: the link keeps TX room for one before it runs a command.
 constexpr uint8_t kMaxReplyPayload = 52;
+// The largest host message (command or query): all the link's receiver keeps of a frame's payload.
+constexpr uint8_t kMaxHostPayload = 16;
 
 // The firmware's state machine (controller). Reported in hello, heartbeat and telemetry.
 enum class RobotState : uint8_t {

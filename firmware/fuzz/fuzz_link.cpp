@@ -6,6 +6,7 @@
 #include <stdlib.h>
 
 #include "app.h"
+#include "board_limits.h"
 #include "crc.h"
 #include "link.h"
 #include "protocol_gen.h"
@@ -19,7 +20,8 @@ class FuzzPort final : public BytePort {
   const uint8_t* data = nullptr;
   size_t len = 0;
   size_t pos = 0;
-  size_t tx_room = 64;  // like the Mega's UART ring
+  static constexpr size_t kTxRing = board::kHostTxBytes - 1;  // the Mega's host TX ring holds this
+  size_t tx_room = kTxRing;
   uint8_t frame[512];
   size_t frame_len = 0;
 
@@ -33,9 +35,9 @@ class FuzzPort final : public BytePort {
     return k;
   }
   size_t tx_free() const override { return tx_room; }
-  bool tx_idle() const override { return tx_room == 64; }
+  bool tx_idle() const override { return tx_room == kTxRing; }
   uint32_t rx_overruns() const override { return 0; }
-  void drain() { tx_room = 64; }
+  void drain() { tx_room = kTxRing; }
 
  private:
   void check_byte(uint8_t b) {

@@ -15,6 +15,7 @@ from .parse import (
     camel,
     kconst,
     max_defined_payload,
+    max_host_payload,
     max_reply_payload,
     payload_bytes,
 )
@@ -155,6 +156,8 @@ def emit(d: Definition, h: int) -> str:
         "constexpr size_t kMaxEncodedFrame = encoded_frame_bytes(kMaxPayload);",
         "// The largest reply: the link keeps TX room for one before it runs a command.",
         f"constexpr uint8_t kMaxReplyPayload = {max_reply_payload(d)};",
+        "// The largest host message (command or query): all the link's receiver keeps of a frame's payload.",
+        f"constexpr uint8_t kMaxHostPayload = {max_host_payload(d)};",
         "",
     ]
     for ename, e in d["enums"].items():

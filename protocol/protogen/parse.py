@@ -93,6 +93,11 @@ def max_reply_payload(d: Definition) -> int:
     return max(payload_bytes(m) for m in d["messages"] if m["kind"] == "reply")
 
 
+def max_host_payload(d: Definition) -> int:
+    """The largest payload the host sends (commands and queries): what the firmware's receiver keeps."""
+    return max(payload_bytes(m) for m in d["messages"] if m["kind"] in ("command", "query"))
+
+
 def max_defined_payload(d: Definition) -> int:
     return max(payload_bytes(m) for m in d["messages"])
 

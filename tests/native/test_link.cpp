@@ -263,6 +263,78 @@ TEST_CASE("link: garbage, an oversize frame and a bad CRC are dropped; the next 
   CHECK(rig.link.stats().rx_frames == 1);
 }
 
+TEST_CASE("link: the receiver keeps exactly what the largest host message needs") {
+  // kRxKeptBytes comes from the protocol generator's kMaxHostPayload: every command and query fits,
+  // and the largest fills it (a new, longer host message in htetro.json grows the buffer by itself).
+  size_t largest = 0;
+  for (int id = 0; id < proto::kFromFirmwareBit; ++id) {
+    proto::with_message_type(static_cast<uint8_t>(id), [&](auto& m) {
+      if (m.kPayloadBytes > largest) largest = m.kPayloadBytes;
+    });
+  }
+  CHECK(largest == proto::ExternalPose::kPayloadBytes);  // today's largest: x, y, heading, time
+  CHECK(largest == proto::kMaxHostPayload);
+  CHECK(Link::kRxKeptBytes == proto::kFrameHeaderBytes + largest + proto::kFrameCrcBytes);
+}
+
+TEST_CASE("link: a payload longer than its message is refused BAD_LENGTH up to the protocol's largest") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  const uint8_t nack_bad_length = static_cast<uint8_t>(proto::NackReason::kBadLength);
+  // Far longer than the receiver keeps, within max_payload: decoded, CRC-checked, answered.
+  rig.send(frame(1, static_cast<uint8_t>(proto::MsgId::kSetShape), Bytes(100, 0x3F)));
+  CHECK(only_reply<proto::Nack>(rig, 1).reason == nack_bad_length);
+  CHECK(rig.app.shape_calls == 0);
+  rig.send(frame(2, static_cast<uint8_t>(proto::MsgId::kExternalPose), Bytes(proto::kMaxHostPayload + 1, 7)));
+  CHECK(only_reply<proto::Nack>(rig, 2).reason == nack_bad_length);
+  // An e-stop is obeyed whatever its length, also one of the largest payload, with zeros in it.
+  Bytes long_estop(proto::kMaxPayload, 0);
+  long_estop[17] = 9;
+  rig.send(frame(3, static_cast<uint8_t>(proto::MsgId::kEstop), long_estop));
+  CHECK(rig.app.estop_calls == 1);
+  CHECK(only_reply<proto::Nack>(rig, 3).reason == nack_bad_length);
+  // A long frame with a CRC error is dropped like any other.
+  Bytes damaged = frame(4, static_cast<uint8_t>(proto::MsgId::kEstop), Bytes(150, 0x11));
+  damaged[120] ^= 0x04;
+  rig.send(damaged);
+  CHECK(rig.take().empty());
+  CHECK(rig.app.estop_calls == 1);
+  CHECK(rig.link.stats().rx_errors == 1);
+  CHECK(rig.link.stats().rx_oversize == 0);
+  CHECK(rig.link.stats().rx_frames == 3);
+}
+
+TEST_CASE("link: a frame longer than the protocol allows is dropped unanswered and counted as oversize") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  // One byte over max_payload, with a correct length byte and CRC: not a frame of this protocol.
+  rig.send(frame(5, static_cast<uint8_t>(proto::MsgId::kEstop), Bytes(proto::kMaxPayload + 1, 0x22)));
+  CHECK(rig.take().empty());
+  CHECK(rig.app.estop_calls == 0);
+  CHECK(rig.link.stats().rx_oversize == 1);
+  CHECK(rig.link.stats().rx_errors == 1);
+  CHECK(rig.link.stats().rx_frames == 0);
+  // The receiver is in step again at the next delimiter.
+  rig.send(frame_of(6, proto::Stop{}));
+  only_reply<proto::Ack>(rig, 6);
+  CHECK(rig.app.stop_calls == 1);
+  CHECK(rig.link.stats().rx_oversize == 1);
+}
+
+TEST_CASE("link: a COBS code that runs past the delimiter is a damaged frame") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  Bytes cut = frame_of(7, proto::Stop{});  // 01 05 07 12 .. .. 00 after COBS: cut its last byte
+  cut.erase(cut.end() - 2);
+  rig.send(cut);
+  CHECK(rig.take().empty());
+  CHECK(rig.link.stats().rx_errors == 1);
+  CHECK(rig.app.stop_calls == 0);
+}
+
 TEST_CASE("link: a corrupted stream never runs a command that was not sent, and resynchronises") {
   std::mt19937 rng(1234);
   for (int round = 0; round < 200; ++round) {
@@ -315,11 +387,8 @@ TEST_CASE("link: with no TX room the link leaves commands in the UART instead of
   Rig rig;
   rig.pump();
   rig.take();
-  rig.port.tx_room = 0;
-  // Fill the link's own ring (a telemetry frame and an event) until it cannot take a reply.
-  REQUIRE(rig.link.send_telemetry(rig.now_us));
-  REQUIRE(rig.link.send_event(proto::EventCode::kSettled, proto::EventLevel::kInfo, 0, 0, rig.now_us));
-  rig.link.poll(rig.now_us);
+  // The port's TX ring one byte short of the largest reply (a telemetry frame and an event are in it).
+  rig.port.tx_room = proto::encoded_frame_bytes(proto::kMaxReplyPayload) - 1;
   rig.port.push(frame_of(30, proto::Stop{}));
   for (int i = 0; i < 50; ++i) rig.link.poll(rig.now_us);
   CHECK(rig.app.stop_calls == 0);
@@ -327,13 +396,18 @@ TEST_CASE("link: with no TX room the link leaves commands in the UART instead of
   CHECK(rig.link.stats().tx_dropped == 0);
   CHECK_FALSE(rig.link.send_telemetry(rig.now_us));  // no room: dropped and counted
   CHECK(rig.link.stats().tx_dropped == 1);
+  REQUIRE(rig.link.send_event(proto::EventCode::kSettled, proto::EventLevel::kInfo, 0, 0, rig.now_us));
+  rig.link.poll(rig.now_us);  // the event fits: it goes out, the stop still waits
+  CHECK(rig.app.stop_calls == 0);
   rig.port.tx_room = InstantPort::kUnlimited;
   rig.pump(40);
   CHECK(rig.app.stop_calls == 1);
   std::vector<Frame> frames = rig.take();
-  REQUIRE(frames.size() == 3);
+  REQUIRE(frames.size() == 2);
+  proto::Event event;
+  CHECK(as(frames[0], &event));
   proto::Ack ack;
-  CHECK(as(frames[2], &ack));
+  REQUIRE(as(frames[1], &ack));
   CHECK(ack.re_seq == 30);
 }
 

@@ -14,6 +14,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "board_limits.h"
 #include "test_link_support.h"
 
 using namespace htetro;
@@ -231,8 +232,10 @@ TEST_CASE("protocol vectors: no single-byte insertion, deletion or substitution 
 
 TEST_CASE("protocol: frame sizes fit the firmware's buffers") {
   CHECK(proto::Telemetry::kPayloadBytes <= proto::kMaxPayload);
-  CHECK(proto::encoded_frame_bytes(proto::Telemetry::kPayloadBytes) <= Link::kTxCapacity);
+  // The link writes frames straight into the board's host TX ring, which holds size - 1 bytes: a
+  // telemetry frame and the largest reply fit in it together.
+  const size_t ring_holds = board::kHostTxBytes - 1;
   CHECK(proto::encoded_frame_bytes(proto::Telemetry::kPayloadBytes) +
-            proto::encoded_frame_bytes(proto::kMaxReplyPayload) <= Link::kTxCapacity);
+            proto::encoded_frame_bytes(proto::kMaxReplyPayload) <= ring_holds);
   CHECK(proto::encoded_frame_bytes(0) == 7);  // overhead: COBS 1, length, seq, id, CRC 2, 0x00
 }
