@@ -114,6 +114,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.wheel_cpr = p.get(kWheelCpr);
   c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m};
   c.wheel_counts_per_rad = c.wheel_cpr / kTwoPi;
+  c.estimate = HingeEstimateConfig{kTwoPi / p.get(kEncCpr), 1.0f, 0.1f};
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
   // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
@@ -262,6 +263,9 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
     return Status::kOk;
   }
 
+  // A reconfiguration from rest holds block 1 where it begins (a re-target keeps
+  // the place the first one began at; a move's hand-back, its paused reference).
+  if (phase_ == Phase::kIdle) hold_.cancel();
   path_ = check;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     target_rad_[h] = target_rad[h];
@@ -391,7 +395,6 @@ void Controller::enter(Phase next) {
 // are held where they were; the fast reference starts along the path.
 void Controller::begin_reshaping() {
   enter(Phase::kReshaping);
-  for (uint8_t h = 0; h < kHingeCount; ++h) hold_rad_[h] = path_.start_rad()[h];
   ref_.start(path_);
 }
 
@@ -429,7 +432,6 @@ void Controller::stage_morph(const PathCheck& check) {
 void Controller::begin_morph() {
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     target_rad_[h] = path_.target_rad()[h];
-    morph_start_rad_[h] = path_.start_rad()[h];
     settle_[h] = 0;
   }
   has_target_ = true;
@@ -445,8 +447,10 @@ void Controller::begin_morph() {
 // than handback_rad means the hinges are where no collision check looked.
 // Returns the first such hinge, kHingeCount when none.
 uint8_t Controller::off_path_hinge() const {
-  const float* from = fast() ? ref_.leg_start_rad() : morph_start_rad_;
-  const float* to = fast() ? ref_.leg_end_rad() : target_rad_;
+  // (The reference starts on the path in both controllers; paper's rests at its
+  // one leg's start, the straight line start..target.)
+  const float* from = ref_.leg_start_rad();
+  const float* to = ref_.leg_end_rad();
   float delta_rad[kHingeCount];
   float len2 = 0.0f;
   float along = 0.0f;
@@ -601,16 +605,18 @@ void Controller::paper_rates(const float error_rad[kHingeCount], float rate_rad_
   const uint8_t moving_to = active_pos > started_pos_ ? active_pos : started_pos_;
   for (uint8_t k = 0; k < kHingeCount; ++k) {
     const uint8_t h = config_.path.order[k];
-    const float e = k <= moving_to ? error_rad[h] : hold_rad_[h] - theta_rad_[h];
+    const float e = k <= moving_to ? error_rad[h] : path_.start_rad()[h] - theta_rad_[h];
     rate_rad_s[h] = pid_[h].update(e, theta_rad_[h], config_.dt_s, config_.gains[h], config_.rate_max_rad_s);
   }
 }
 
-bool Controller::walk_chain_now() {
+bool Controller::walk_chain_now() { return walk_chain(theta_rad_); }
+
+bool Controller::walk_chain(const float at_rad[kHingeCount]) {
   // Bitwise: the walk is a pure function of the angles' bits.
-  if (chain_valid_ && memcmp(chain_theta_rad_, theta_rad_, sizeof chain_theta_rad_) == 0) return true;
-  chain_valid_ = chain_poses(config_.geom, theta_rad_, &chain_) == Status::kOk;
-  memcpy(chain_theta_rad_, theta_rad_, sizeof chain_theta_rad_);
+  if (chain_valid_ && memcmp(chain_theta_rad_, at_rad, sizeof chain_theta_rad_) == 0) return true;
+  chain_valid_ = chain_poses(config_.geom, at_rad, &chain_) == Status::kOk;
+  memcpy(chain_theta_rad_, at_rad, sizeof chain_theta_rad_);
   return chain_valid_;
 }
 
@@ -620,14 +626,30 @@ bool Controller::paper_twists(const float error_rad[kHingeCount], Twist2 twists[
 }
 
 // The one place the locomotion command (V, phi, omega of block 1) becomes the
-// four blocks' twists at the measured shape, once a locomotion cycle: the
-// move's world-frame trajectory held by feedback on the pose estimate
-// (trajectory_hold.h) turns the command into the twist the LKM gets.
+// command the LKM gets, once a locomotion cycle: the move's world-frame
+// trajectory held by feedback on the pose estimate (trajectory_hold.h). Not
+// moving (fast, reshaping), the command is zero and the same feedback holds
+// block 1 where the reconfiguration began, or where a handed-back move's
+// reference paused: the RKM keeps block 1 still only as far as the wheels do
+// what they are told (docs/state_machine.md).
+BodyCommand Controller::held_command(bool moving) {
+  const BodyCommand motion = moving ? BodyCommand{v1x_m_s_, v1y_m_s_, omega_rad_s_} : BodyCommand{0.0f, 0.0f, 0.0f};
+  return in_ != nullptr ? hold_.command(config_.hold, motion, in_->pose, in_->pose_valid, config_.dt_s) : motion;
+}
+
+// Block 1 can be held in place: a pose to hold by and the hold on (hold_kp > 0).
+bool Controller::holds_place() const {
+  return in_ != nullptr && in_->pose_valid && config_.hold.kp_per_s > 0.0f;
+}
+
+// The four blocks' twists for block 1's `cmd` at the chain last walked.
+bool Controller::body_twists(const BodyCommand& cmd, Twist2 twists[kBlockCount]) const {
+  return locomotion_twists(config_.geom, chain_, cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s, twists) == Status::kOk;
+}
+
 bool Controller::locomotion_command_twists(Twist2 twists[kBlockCount]) {
-  BodyCommand cmd{v1x_m_s_, v1y_m_s_, omega_rad_s_};
-  if (pose_ != nullptr) cmd = hold_.command(config_.hold, cmd, *pose_, pose_valid_, config_.dt_s);
-  return walk_chain_now() &&
-         locomotion_twists(config_.geom, chain_, cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s, twists) == Status::kOk;
+  const BodyCommand cmd = held_command(true);
+  return walk_chain_now() && body_twists(cmd, twists);
 }
 
 void Controller::reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
@@ -689,19 +711,41 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   float ref_fb[kHingeCount];
   ref_.delayed_rad(config_.track_lag_cycles, ref_fb);
   float feedback[kHingeCount];
+  // The feedback's hinge angles: the estimate (hinge_estimate.h; reading and
+  // wheel rates, both taken during the last cycle) a cycle on, where the hinges
+  // are as this command reaches the wheels, so compared with the reference a
+  // cycle younger; without measured rates, the reading.
+  float ref_ahead[kHingeCount];
+  ref_.delayed_rad(config_.track_lag_cycles - 1.0f, ref_ahead);
   for (uint8_t h = 0; h < kHingeCount; ++h) {
-    feedback[h] = pid_[h].update(ref_fb[h] - theta_rad_[h], theta_rad_[h], config_.dt_s, config_.fast_gains,
-                                 config_.feedback_cap_rad_s);
+    const bool ahead = estimate_.known(h);
+    const float at_rad = ahead ? estimate_.ahead_rad(h, in_->hinge_rate_rad_s[h], config_.dt_s) : theta_rad_[h];
+    feedback[h] = pid_[h].update((ahead ? ref_ahead[h] : ref_fb[h]) - at_rad, at_rad, config_.dt_s,
+                                 config_.fast_gains, config_.feedback_cap_rad_s);
   }
-  if (!walk_chain_now()) return;
+  // The kinematics run at the shape the hinges have while the wheels act: the
+  // measurement plus the reference's way since the reference it is compared
+  // with (at the wheels' limit a hinge turns ~4 deg a cycle, and a chain
+  // walked a cycle behind moves block 1 when the RKM means it to stay). At rest
+  // that is the measurement, whose walk is kept while it reads the same.
+  float lead_rad[kHingeCount];
+  const float* ref_now = ref_.now_rad();
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    const float lead = theta_rad_[h] + (ref_now[h] - ref_fb[h]);
+    // Not past a stop of the hinge range the kinematics take (a reference
+    // braking onto 0 or pi while the hinge is there already).
+    lead_rad[h] = lead < 0.0f || lead > kPi ? theta_rad_[h] : lead;
+  }
+  if (!walk_chain(lead_rad)) return;
   Twist2 twists[kBlockCount];
   Twist2 part[kBlockCount];
-  if (with_locomotion && !locomotion_command_twists(twists)) return;
+  const bool with_body = with_locomotion || holds_place();
+  if (with_body && !body_twists(held_command(with_locomotion), twists)) return;
   // Without locomotion the feedback's twists are the cycle's (no twelve
   // additions of zeros, ~1.3k AVR cycles).
   if (reconfiguration_twists(config_.geom, chain_, feedback, part) != Status::kOk ||
-      (with_locomotion && add_twists(twists, part, twists) != Status::kOk) ||
-      all_wheel_speeds(config_.geom, with_locomotion ? twists : part, out.wheel_rad_s) != Status::kOk) {
+      (with_body && add_twists(twists, part, twists) != Status::kOk) ||
+      all_wheel_speeds(config_.geom, with_body ? twists : part, out.wheel_rad_s) != Status::kOk) {
     zero(out);
     return;
   }
@@ -808,12 +852,13 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
   // refuse, say, leaves every wheel and every hinge rate at zero).
   for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;
   if (finite3(in.theta_rad)) {
+    const uint8_t rates = theta_known_ ? static_cast<uint8_t>(in.hinge_rate_mask & ~in.hinge_invalid_mask) : 0;
+    estimate_.update(config_.estimate, in.theta_rad, theta_rad_, in.hinge_rate_rad_s, rates, config_.dt_s);
     for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad_[h] = in.theta_rad[h];
     theta_known_ = theta_known_ || in.hinge_invalid_mask == 0;
   }
   if (phase_ == Phase::kBoot) ++boot_cycles_;
-  pose_ = &in.pose;  // for this cycle only
-  pose_valid_ = in.pose_valid;
+  in_ = &in;  // for this cycle only
   update_faults(in);
 
   float error_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};

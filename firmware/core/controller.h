@@ -38,6 +38,7 @@
 #include <stdint.h>
 
 #include "event_queue.h"
+#include "hinge_estimate.h"
 #include "kinematics.h"
 #include "params.h"
 #include "path.h"
@@ -90,6 +91,8 @@ struct ControllerInput {
   bool host_timeout = false;         // no valid host frame for host_timeout_ms
   bool overrun_fault = false;        // overrun_limit late cycles in a row
   uint8_t hinge_disagree_mask = 0;   // bit i: hinge i's encoder disagrees with the wheels (HingeCheck)
+  float hinge_rate_rad_s[kHingeCount] = {0.0f, 0.0f, 0.0f};  // the hinge rates the wheels measured
+  uint8_t hinge_rate_mask = 0;       // bit i: hinge i's rate was measured (chain odometry)
   Pose2 pose{0.0f, 0.0f, 0.0f};      // block 1's pose estimate (odometry + external fixes)
   bool pose_valid = false;           // the estimate tracked this cycle
 };
@@ -148,6 +151,7 @@ struct ControllerConfig {
   WheelRoute route[kWheelCount];
   bool routes_ok = false;
   HoldConfig hold{0.0f, 0.0f, 0.0f, 0.0f};  // position and heading feedback of a move
+  HingeEstimateConfig estimate{0.0f, 0.0f, 0.0f};  // fast: the hinges between the encoder's steps
 };
 
 // Fill `out` from the parameters; false when they cannot be used (the store's
@@ -253,6 +257,8 @@ class Controller {
   // The path being checked or executed (its plan: how many legs, through which corners).
   const PathCheck& path() const { return path_; }
   const Reference& reference() const { return ref_; }
+  // The fast feedback's hinge angles: the reading refined by the wheels' rates.
+  const float* estimate_rad() const { return estimate_.angle_rad(); }
   // Hinge being moved in paper mode (0..2), kHingeCount when none / all.
   uint8_t active_hinge() const { return active_hinge_; }
   uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }
@@ -291,6 +297,9 @@ class Controller {
   void locomote(const float error_rad[kHingeCount], ControllerOutput& out);
   // The one place a locomotion command (V, phi, omega) becomes block twists.
   bool locomotion_command_twists(Twist2 twists[kBlockCount]);
+  BodyCommand held_command(bool moving);
+  bool holds_place() const;
+  bool body_twists(const BodyCommand& cmd, Twist2 twists[kBlockCount]) const;
   void hand_back(uint8_t hinge, const float error_rad[kHingeCount], ControllerOutput& out);
   void stage_morph(const PathCheck& check);
   void begin_morph();
@@ -300,6 +309,7 @@ class Controller {
   void send(ControllerOutput& out);
   void saw_scale(float scale);
   bool walk_chain_now();
+  bool walk_chain(const float at_rad[kHingeCount]);
   void zero(ControllerOutput& out);
 
   ControllerConfig config_;
@@ -314,7 +324,6 @@ class Controller {
   bool theta_known_ = false;
   float target_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool has_target_ = false;
-  float hold_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};  // paper: where waiting hinges are held
   float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   uint16_t settle_[kHingeCount] = {0, 0, 0};
   uint8_t active_hinge_ = kHingeCount;
@@ -325,13 +334,10 @@ class Controller {
   Pid pid_[kHingeCount];
   PathCheck path_;   // checked, then (RECONFIGURING, morph) executed
   Reference ref_;    // fast: where the hinges should be
-  // Paper's morph: the start of the checked straight line, the reference of the
-  // morph's hand-back rule.
-  float morph_start_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
 
+  HingeEstimate estimate_;  // fast: the feedback's hinge angles (reading + wheels' rates)
   TrajectoryHold hold_;
-  const Pose2* pose_ = nullptr;  // the cycle's pose estimate (ControllerInput), set by cycle()
-  bool pose_valid_ = false;
+  const ControllerInput* in_ = nullptr;  // the cycle's input (pose, hinge rates), set by cycle()
 
   bool motion_active_ = false;
   float v_m_s_ = 0.0f;

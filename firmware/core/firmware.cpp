@@ -238,6 +238,8 @@ ControllerInput Firmware::gather_input(uint32_t now_us) const {
   const uint8_t limit = static_cast<uint8_t>(params_.get_int(kOverrunLimit));
   in.overrun_fault = limit != 0 && loop_.late_in_row >= limit;
   in.hinge_disagree_mask = hinge_check_.distrusted_mask();
+  for (uint8_t h = 0; h < kHingeCount; ++h) in.hinge_rate_rad_s[h] = odometry_.hinge_rate_rad_s()[h];
+  in.hinge_rate_mask = odometry_.hinges_observed();
   in.pose = odometry_.pose();
   in.pose_valid = odometry_.valid();
   return in;

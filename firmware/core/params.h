@@ -95,7 +95,7 @@ enum ParamCheck : uint8_t {
   /* fast: share of the motor limit kept free for the feedback and the disturbances */ \
   X(kWheelMargin, "wheel_margin", kFloat, kCheckNone, 0.08f, 0, 0.5f, "frac")        \
   /* fast: feedback from the planned reference, and its age against the measurement */ \
-  X(kFastKp, "fast_kp", kFloat, kCheckNone, 3.0f, 0, 100, "1/s")                     \
+  X(kFastKp, "fast_kp", kFloat, kCheckNone, 7.0f, 0, 100, "1/s")                     \
   X(kFastKi, "fast_ki", kFloat, kCheckNone, 1.0f, 0, 100, "1/s2")                    \
   X(kTrackLagS, "track_lag_s", kFloat, kCheckNone, 0.09f, 0, 0.3f, "s")               \
   /* controller selector */                                                          \
