@@ -1,20 +1,14 @@
 #include "crc.h"
 
-#include "progmem.h"
-
 namespace htetro {
 namespace {
 
 constexpr uint16_t kTopBit = 0x8000u;
-constexpr uint16_t kTableSize = 256;
+constexpr uint16_t kTableSize = sizeof(Crc1021Table::entry) / sizeof(Crc1021Table::entry[0]);
 
 // CRC-16/0x1021 of one byte fed into a zero register: entry b of the table is
 // the remainder of b x^16, so a byte costs one lookup instead of eight shifts.
 // The table is made by the compiler from the polynomial, not typed in.
-struct Crc1021Table {
-  uint16_t entry[kTableSize];
-};
-
 constexpr Crc1021Table make_crc1021_table() {
   Crc1021Table t{};
   for (uint16_t b = 0; b < kTableSize; ++b) {
@@ -28,30 +22,17 @@ constexpr Crc1021Table make_crc1021_table() {
   return t;
 }
 
-// In flash on the AVR: 512 bytes of SRAM would be an eighth of the budget.
-// Read only through htetro_flash_u8 (LPM there), never as a plain array.
-constexpr Crc1021Table kCrc1021 HTETRO_PROGMEM = make_crc1021_table();
-
-uint16_t crc1021_entry(uint8_t index) {
-  const uint8_t* const p = reinterpret_cast<const uint8_t*>(&kCrc1021.entry[index]);
-  // Both targets are little-endian; the pair of byte reads is what pgm_read_word does.
-  return static_cast<uint16_t>(htetro_flash_u8(p) | (static_cast<uint16_t>(htetro_flash_u8(p + 1)) << 8));
-}
-
-// The register's top byte meets the data byte; what falls out of the top is
-// the table's remainder, and the low byte shifts up unchanged.
-// Measured on the 16 MHz Mega: ~110 cycles a byte bitwise, ~30 with the table.
-inline uint16_t crc1021_step(uint16_t crc, uint8_t byte) {
-  const uint8_t index = static_cast<uint8_t>((crc >> 8) ^ byte);
-  return static_cast<uint16_t>((crc << 8) ^ crc1021_entry(index));
-}
-
 }  // namespace
 
-uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte) { return crc1021_step(crc, byte); }
+// In flash on the AVR: 512 bytes of SRAM would be an eighth of the budget. constexpr: filled at compile
+// time (external linkage from the declaration in crc.h).
+constexpr Crc1021Table kCrc1021Table HTETRO_PROGMEM = make_crc1021_table();
 
+uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte) { return crc16_1021_step(crc, byte); }
+
+// Measured on the 16 MHz Mega: ~110 cycles a byte bitwise, ~30 with the table read a byte at a time.
 uint16_t crc16_1021(uint16_t crc, const uint8_t* data, size_t len) {
-  for (size_t i = 0; i < len; ++i) crc = crc1021_step(crc, data[i]);  // inlined: no call a byte
+  for (size_t i = 0; i < len; ++i) crc = crc16_1021_step(crc, data[i]);  // inlined: no call a byte
   return crc;
 }
 

@@ -6,6 +6,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "progmem.h"
+
 namespace htetro {
 
 // CRC-16 with polynomial 0x1021, MSB first, no reflection, no final XOR.
@@ -14,6 +16,21 @@ namespace htetro {
 constexpr uint16_t kPoly1021 = 0x1021u;
 uint16_t crc16_1021(uint16_t crc, const uint8_t* data, size_t len);
 uint16_t crc16_1021_byte(uint16_t crc, uint8_t byte);
+
+// Entry b is the remainder of b x^16: one lookup instead of eight shifts a byte. Made by the compiler
+// from the polynomial (crc.cpp), in flash on the AVR: read it only through htetro_flash_u16.
+struct Crc1021Table {
+  uint16_t entry[256];
+};
+extern const Crc1021Table kCrc1021Table HTETRO_PROGMEM;
+
+// One byte through the register, inline for loops that do more per byte than the CRC (the link's
+// frame pass): the register's top byte meets the data byte, the table gives what falls out of the
+// top, and the low byte shifts up unchanged. One word read from flash (~14 cycles on the Mega).
+inline uint16_t crc16_1021_step(uint16_t crc, uint8_t byte) {
+  const uint8_t index = static_cast<uint8_t>((crc >> 8) ^ byte);
+  return static_cast<uint16_t>((crc << 8) ^ htetro_flash_u16(&kCrc1021Table.entry[index]));
+}
 
 // What the register holds after a frame and then its own check (the CRC with final XOR `xorout`, sent
 // most significant byte first) went through it: the same for every frame, so a receiver checks a frame

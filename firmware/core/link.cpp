@@ -1,6 +1,6 @@
 #include "link.h"
 
-#include <string.h>
+#include <stddef.h>
 
 #include "crc.h"
 
@@ -81,69 +81,119 @@ constexpr bool kCpuIsLittleEndian = true;
 constexpr bool kCpuIsLittleEndian = false;
 #endif
 
-// The generator declares a message's fields in wire order with fixed-size types (IEEE-754 binary32
-// floats), so on a little-endian CPU a struct without padding (the AVR aligns nothing) is its payload
-// byte for byte: one block copy instead of ~190 virtual put() calls (~8k cycles a telemetry frame on the
-// Mega). Elsewhere (the native build pads the structs) the field-by-field encoder runs; both give the
-// bytes the shared protocol vectors pin.
-template <class M>
-void encode_payload(const M& msg, uint8_t* out) {
-  if (kCpuIsLittleEndian && sizeof(M) == M::kPayloadBytes) {
-    memcpy(out, &msg, M::kPayloadBytes);
-  } else {
-    BufferSink sink(out);
-    encode(msg, sink);
-  }
-}
-
 // Frame buffer layout: [COBS code][length seq id payload...][crc_hi crc_lo][delimiter].
 constexpr uint8_t kBodyAt = 1;
 constexpr uint8_t kPayloadAt = kBodyAt + proto::kFrameHeaderBytes;
 
-// Appends the CRC to the body (header + payload, at kBodyAt) and COBS-encodes it in place: the code
-// placeholder and each zero become the distance to the next zero (or to the end). A frame is one COBS
-// block (< 254 bytes, asserted above), so uint8_t positions suffice and no code reaches kCobsFullBlock.
+// Appends the CRC to the body (header + payload, at kBodyAt) and COBS-encodes it in place, in one pass:
+// each byte goes through the CRC and, if it is a zero, becomes the distance to the next zero (the code
+// placeholder at frame[0] likewise), then the CRC's two bytes get the same zero test. A frame is one COBS
+// block (< 254 bytes, asserted above), so a distance fits a uint8_t and no code reaches kCobsFullBlock.
+// The loop runs on pointers with the table CRC inline (~25 cycles a byte on the Mega; the separate CRC
+// and COBS loops it replaces took ~48).
 void seal_frame(uint8_t* frame, uint8_t body_bytes) {
-  const uint16_t crc =
-      static_cast<uint16_t>(crc16_1021(proto::kFrameCrcInit, frame + kBodyAt, body_bytes) ^ proto::kFrameCrcXorOut);
-  const uint8_t crc_at = static_cast<uint8_t>(kBodyAt + body_bytes);
-  frame[crc_at] = static_cast<uint8_t>(crc >> 8);
-  frame[crc_at + 1] = static_cast<uint8_t>(crc);
-  const uint8_t end = static_cast<uint8_t>(crc_at + proto::kFrameCrcBytes);
-  uint8_t code_at = 0;
-  uint8_t code = 1;
-  for (uint8_t i = kBodyAt; i != end; ++i) {
-    if (frame[i] == 0) {
-      frame[code_at] = code;
-      code_at = i;
-      code = 1;
-    } else {
-      ++code;
+  uint8_t* code_at = frame;
+  uint8_t* p = frame + kBodyAt;
+  uint16_t crc = proto::kFrameCrcInit;
+  uint8_t left = body_bytes;  // a count down, not an end pointer: one register pair fewer in the loop
+  do {  // a body holds at least its header
+    const uint8_t byte = *p;
+    crc = crc16_1021_step(crc, byte);
+    if (byte == 0) {
+      *code_at = static_cast<uint8_t>(p - code_at);
+      code_at = p;
     }
+    ++p;
+  } while (--left != 0);
+  crc = static_cast<uint16_t>(crc ^ proto::kFrameCrcXorOut);
+  const uint8_t crc_bytes[proto::kFrameCrcBytes] = {static_cast<uint8_t>(crc >> 8), static_cast<uint8_t>(crc)};
+  for (const uint8_t byte : crc_bytes) {
+    *p = byte;
+    if (byte == 0) {
+      *code_at = static_cast<uint8_t>(p - code_at);
+      code_at = p;
+    }
+    ++p;
   }
-  frame[code_at] = code;
-  frame[end] = kDelimiter;
+  *code_at = static_cast<uint8_t>(p - code_at);
+  *p = kDelimiter;
+}
+
+// The generator declares a message's fields in wire order with fixed-size types (IEEE-754 binary32
+// floats), so on a little-endian CPU a struct without padding (the AVR aligns nothing) is its payload
+// byte for byte. Such a message is built right inside its frame (FrameImage): filling it is writing the
+// payload, with no encoder and no copy (~190 virtual put() calls were ~8k cycles a telemetry frame on
+// the Mega, the block copy that replaced them ~1.7k). Elsewhere (the native build pads most structs) the
+// message is built apart and the generated field-by-field encoder writes it into the frame. Both give
+// the bytes the shared protocol vectors pin.
+template <class M>
+constexpr bool is_wire_image() {
+  return kCpuIsLittleEndian && sizeof(M) == M::kPayloadBytes;
+}
+template <bool kWireImage>
+struct PayloadPath {};
+
+template <class M>
+constexpr size_t frame_bytes() {
+  return proto::encoded_frame_bytes(M::kPayloadBytes);
+}
+
+template <class M>
+struct FrameImage {
+  uint8_t head[kPayloadAt];  // COBS code, length, seq, id
+  M msg;                     // the payload
+  uint8_t tail[proto::kFrameCrcBytes + 1];  // CRC, delimiter
+};
+
+template <class M>
+void put_header(uint8_t* frame, uint8_t seq) {
+  static_assert(frame_bytes<M>() == kPayloadAt + M::kPayloadBytes + proto::kFrameCrcBytes + 1, "frame layout");
+  frame[kBodyAt + kLengthAt] = M::kPayloadBytes;  // under the CRC, so a frame one byte off fails
+  frame[kBodyAt + kSeqAt] = seq;
+  frame[kBodyAt + kIdAt] = static_cast<uint8_t>(M::id());
+}
+
+template <class M, class Fill, class Out>
+void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<true>) {
+  static_assert(offsetof(FrameImage<M>, msg) == kPayloadAt, "the message is the payload");
+  static_assert(offsetof(FrameImage<M>, tail) == kPayloadAt + M::kPayloadBytes, "the CRC follows it");
+  FrameImage<M> image;  // the message's own initialisers zero it; head and tail are written below
+  fill(image.msg);
+  uint8_t* const frame = reinterpret_cast<uint8_t*>(&image);
+  put_header<M>(frame, seq);
+  seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
+  out(frame);
+}
+
+template <class M, class Fill, class Out>
+void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<false>) {
+  M msg;
+  fill(msg);
+  uint8_t frame[frame_bytes<M>()];
+  put_header<M>(frame, seq);
+  BufferSink sink(frame + kPayloadAt);
+  encode(msg, sink);
+  seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
+  out(frame);
 }
 
 }  // namespace
 
 // A frame is built whole on the stack (at most 207 bytes, no static SRAM), then written into the port's
-// TX ring in one call. The stack frame is what lets the payload be one memcpy and the CRC and COBS run
-// over one contiguous run.
-template <class M>
-bool Link::send(const M& msg) {
-  constexpr size_t kFrameBytes = proto::encoded_frame_bytes(M::kPayloadBytes);
-  static_assert(kFrameBytes == kPayloadAt + M::kPayloadBytes + proto::kFrameCrcBytes + 1, "frame layout");
-  if (tx_free() < kFrameBytes) return false;
-  uint8_t frame[kFrameBytes];
-  frame[kBodyAt + kLengthAt] = M::kPayloadBytes;  // under the CRC, so a frame one byte off fails
-  frame[kBodyAt + kSeqAt] = tx_seq_++;
-  frame[kBodyAt + kIdAt] = static_cast<uint8_t>(M::id());
-  encode_payload(msg, frame + kPayloadAt);
-  seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
-  port_->write(frame, kFrameBytes);  // takes it whole: tx_free() was checked
+// TX ring in one call. The stack frame is what lets the CRC and COBS run over one contiguous run.
+template <class M, class Fill>
+bool Link::send_built(Fill fill) {
+  if (tx_free() < frame_bytes<M>()) return false;
+  BytePort& port = *port_;
+  auto out = [&port](const uint8_t* frame) { port.write(frame, frame_bytes<M>()); };  // takes it whole
+  build_frame<M>(tx_seq_++, fill, out, PayloadPath<is_wire_image<M>()>{});
   ++stats_.tx_frames;
   return true;
+}
+
+template <class M>
+bool Link::send(const M& msg) {
+  return send_built<M>([&msg](M& m) { m = msg; });
 }
 
 // ---------------------------------------------------------------------------------- public
@@ -195,15 +245,15 @@ bool Link::send_telemetry(uint32_t /*now_us*/) {
     ++stats_.tx_dropped;
     return false;
   }
-  proto::Telemetry t;
-  app_->fill_telemetry(t);
-  t.link_rx_frames = stats_.rx_frames;
-  t.link_rx_errors = stats_.rx_errors;
-  t.link_rx_duplicates = stats_.rx_duplicates;
-  t.link_tx_frames = stats_.tx_frames + 1;  // this one included
-  t.link_tx_dropped = stats_.tx_dropped;
-  t.link_rx_overruns = port_->rx_overruns();
-  return send(t);
+  return send_built<proto::Telemetry>([this](proto::Telemetry& t) {
+    app_->fill_telemetry(t);
+    t.link_rx_frames = stats_.rx_frames;
+    t.link_rx_errors = stats_.rx_errors;
+    t.link_rx_duplicates = stats_.rx_duplicates;
+    t.link_tx_frames = stats_.tx_frames + 1;  // this one included
+    t.link_tx_dropped = stats_.tx_dropped;
+    t.link_rx_overruns = port_->rx_overruns();
+  });
 }
 
 bool Link::send_event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1,

@@ -73,6 +73,8 @@ class Link {
 
   template <class M>
   bool send(const M& msg);
+  template <class M, class Fill>
+  bool send_built(Fill fill);  // fill(M&) writes the message where the frame is built
   size_t tx_free() const { return port_->tx_free(); }
   void take_byte(uint8_t byte, uint32_t now_us);
   void rx_keep(uint8_t decoded_byte);
