@@ -258,24 +258,21 @@ bool Link::send_telemetry(uint32_t /*now_us*/) {
 
 bool Link::send_event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1,
                       uint32_t now_us) {
-  if (event_count_ >= kEventQueue) {
-    ++stats_.tx_dropped;
-    return false;
-  }
-  proto::Event& e = events_[event_count_++];
+  proto::Event e;
   e.time_us = now_us;
   e.code = static_cast<uint8_t>(code);
   e.level = static_cast<uint8_t>(level);
   e.arg0 = arg0;
   e.arg1 = arg1;
+  if (!events_.push(e)) {  // full: the new one is dropped, the queued ones keep their order
+    ++stats_.tx_dropped;
+    return false;
+  }
   return true;
 }
 
 void Link::flush_events() {
-  uint8_t sent = 0;
-  while (sent < event_count_ && send(events_[sent])) ++sent;
-  for (uint8_t i = sent; i < event_count_; ++i) events_[i - sent] = events_[i];
-  event_count_ = static_cast<uint8_t>(event_count_ - sent);
+  while (!events_.empty() && send(events_.front())) events_.drop_front();
 }
 
 void Link::send_heartbeat(uint32_t now_us) {

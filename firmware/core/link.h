@@ -19,6 +19,7 @@
 #include <stdint.h>
 
 #include "app.h"
+#include "event_queue.h"
 #include "hal.h"
 #include "protocol_gen.h"
 
@@ -127,8 +128,7 @@ class Link {
   bool heartbeat_started_ = false;
   bool hello_pending_ = false;  // the boot hello, after a delimiter
 
-  proto::Event events_[kEventQueue];
-  uint8_t event_count_ = 0;
+  EventQueue<proto::Event, kEventQueue> events_;  // sent oldest first as TX room allows
 
   LinkStats stats_;
 };

@@ -488,6 +488,46 @@ TEST_CASE("link: heartbeat at its period, events queued, last valid frame time f
   only_reply<proto::Ack>(rig, 1);
 }
 
+TEST_CASE("link: queued events go out oldest first as TX room allows, across many fills of the queue") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  const size_t event_frame = proto::encoded_frame_bytes(proto::Event::kPayloadBytes);
+  int32_t next_sent = 0;    // arg0 of the next event offered
+  int32_t next_seen = 0;    // arg0 the host must see next
+  uint32_t dropped = 0;
+  for (int round = 0; round < 25; ++round) {
+    // Offer 1..4 events, then let 0..2 frames' worth of room open: the queue fills, drains, wraps.
+    const int offered = 1 + round % 4;
+    for (int k = 0; k < offered; ++k) {
+      if (rig.link.send_event(proto::EventCode::kSettled, proto::EventLevel::kInfo, next_sent, 0, 1)) {
+        ++next_sent;
+      } else {
+        ++dropped;  // full: this one is refused, the queued ones stay
+      }
+    }
+    rig.port.tx_room = event_frame * static_cast<size_t>(round % 3);
+    rig.link.poll(rig.now_us);
+    for (const Frame& f : rig.take()) {
+      proto::Event e;
+      REQUIRE(as(f, &e));
+      CHECK(e.arg0 == next_seen);
+      ++next_seen;
+    }
+  }
+  rig.port.tx_room = InstantPort::kUnlimited;
+  rig.pump(1);
+  for (const Frame& f : rig.take()) {
+    proto::Event e;
+    REQUIRE(as(f, &e));
+    CHECK(e.arg0 == next_seen);
+    ++next_seen;
+  }
+  CHECK(next_seen == next_sent);  // every accepted event arrived, in order, once
+  CHECK(dropped > 0);
+  CHECK(rig.link.stats().tx_dropped == dropped);
+}
+
 TEST_CASE("link: an e-stop is obeyed even when its frame has a wrong length") {
   Rig rig;
   rig.pump();
