@@ -1,24 +1,18 @@
 // Handlers, selector and state machine. See controller.h and docs/state_machine.md.
 #include "controller.h"
 
+#include "config.h"
+
 #include <math.h>
 #include <string.h>
 
 namespace htetro {
 namespace {
 
-constexpr float kMsPerS = 1000.0f;
-constexpr uint8_t kAuto = 2;  // move_correct / morph_moving: on under fast, off under paper
-
 float absf(float v) { return v < 0.0f ? -v : v; }
 
 bool finite3(const float v[kHingeCount]) {
   return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
-}
-
-bool resolve_auto(const Params& p, ParamId id, bool fast) {
-  const int32_t v = p.get_int(id);
-  return v == kAuto ? fast : v != 0;
 }
 
 // The float's sign bit (set for negatives and -0) and "is +-0", read from its
@@ -65,77 +59,6 @@ RobotState state_of(Phase phase) {
     case Phase::kEstop: return RobotState::kEstop;
   }
   return RobotState::kFault;
-}
-
-// ---------------------------------------------------------------- configuration
-
-bool make_controller_config(const Params& p, ControllerConfig& c) {
-  c.geom.block_size_m = p.get(kBlockSizeM);
-  c.geom.hinge_side[0] = static_cast<int8_t>(p.get_int(kHinge1Side));
-  c.geom.hinge_side[1] = static_cast<int8_t>(p.get_int(kHinge2Side));
-  c.geom.hinge_side[2] = static_cast<int8_t>(p.get_int(kHinge3Side));
-  c.geom.wheel_radius_m = p.get(kWheelRadiusM);
-  c.geom.wheel_distance_m = p.get(kWheelDistM);
-  c.kind = p.get_int(kController) == 0 ? ControllerKind::kPaper : ControllerKind::kFast;
-  const bool fast = c.kind == ControllerKind::kFast;
-  const ParamId gains[kHingeCount][3] = {
-      {kPid1Kp, kPid1Ki, kPid1Kd}, {kPid2Kp, kPid2Ki, kPid2Kd}, {kPid3Kp, kPid3Ki, kPid3Kd}};
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    c.gains[h].kp = p.get(gains[h][0]);
-    c.gains[h].ki = p.get(gains[h][1]);
-    c.gains[h].kd = p.get(gains[h][2]);
-  }
-  c.fast_gains.kp = p.get(kFastKp);
-  c.fast_gains.ki = p.get(kFastKi);
-  c.fast_gains.kd = 0.0f;
-  c.rate_max_rad_s = p.get(kRateMaxRadS);
-  const float period_ms = p.get(kLoopPeriodMs);
-  c.dt_s = period_ms / kMsPerS;
-  c.settle_band_rad = p.get(kSettleBandRad);
-  // t_T in whole cycles, rounded up: "stayed in the band for at least t_T".
-  c.settle_cycles = static_cast<uint16_t>(ceilf(p.get(kSettleMs) / period_ms));
-  // A hand-back threshold inside the settle band would flap between the handlers
-  // every cycle (settled, yet past the threshold): it is never below the band.
-  c.handback_rad = fmaxf(p.get(kHandbackRad), c.settle_band_rad);
-  c.simultaneous = p.get_bool(kSimultaneous);
-  c.move_correct = resolve_auto(p, kMoveCorrect, fast);
-  c.morph_moving = resolve_auto(p, kMorphMoving, fast);
-  c.wheel_margin = p.get(kWheelMargin);
-  c.motor_max_rad_s = p.get(kMotorMaxRadS);
-  c.accel_per_speed_1_s = p.get(kMotorAccelRadS2) / c.motor_max_rad_s;
-  c.track_lag_cycles = fminf(p.get(kTrackLagS) / c.dt_s, static_cast<float>(Reference::kMaxLag));
-  // The hinge rate one wheel at top speed gives across one block: a scale for
-  // the feedback's own cap (the wheels' scaling limits it further).
-  c.feedback_cap_rad_s = c.motor_max_rad_s * c.geom.wheel_radius_m / c.geom.block_size_m;
-  c.theta_min_rad = p.get(kThetaMinRad);
-  c.theta_max_rad = p.get(kThetaMaxRad);
-  c.v_max_m_s = p.get(kVMaxMS);
-  c.w_max_rad_s = p.get(kWMaxRadS);
-  c.wheel_cpr = p.get(kWheelCpr);
-  c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m};
-  c.wheel_counts_per_rad = c.wheel_cpr / kTwoPi;
-  c.estimate = HingeEstimateConfig{kTwoPi / p.get(kEncCpr), 1.0f, 0.1f};
-  // The encoders get stale_cycles to deliver a first reading, plus one cycle
-  // for the request in flight when the probe ends.
-  c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
-  c.path.geom = c.geom;
-  c.path.step_rad = p.get(kPathStepRad);
-  bool ok = decode_hinge_order(p.get(kHingeOrder), c.path.order);
-  uint16_t used = 0;  // bit 2*controller+channel: slot already taken
-  for (uint8_t w = 0; w < kWheelCount; ++w) {
-    WheelRoute& r = c.route[w];
-    if (!decode_wheel_map(p.get(static_cast<ParamId>(kWheelMapB1W1 + w)), r)) {
-      r = WheelRoute{0, 0, 0};
-      ok = false;
-      continue;
-    }
-    if (r.sign == 0) continue;  // not driven
-    const uint16_t bit = static_cast<uint16_t>(1u << (2 * r.controller + r.channel));
-    if (used & bit) ok = false;
-    used = static_cast<uint16_t>(used | bit);
-  }
-  c.routes_ok = ok && check_geometry(c.geom) == Status::kOk && c.theta_min_rad < c.theta_max_rad;
-  return c.routes_ok;
 }
 
 // ---------------------------------------------------------------- reference (fast)
@@ -257,7 +180,7 @@ Status Controller::set_shape(const float target_rad[kHingeCount], uint16_t inlin
                                                                 : PathMode::kHingeByHinge);
   PathCheck check;
   check.start(theta_rad_, target_rad, config_.path, mode);
-  if (check.advance(config_.path, inline_samples) != Status::kOk) return Status::kCollision;
+  if (check.advance(config_.geom, config_.path, inline_samples) != Status::kOk) return Status::kCollision;
   if (morph) {
     stage_morph(check);
     return Status::kOk;
@@ -357,7 +280,7 @@ Status Controller::clear() {
 
 bool Controller::background(uint16_t max_samples) {
   if (!path_.running()) return false;
-  const bool refused = path_.advance(config_.path, max_samples) != Status::kOk;
+  const bool refused = path_.advance(config_.geom, config_.path, max_samples) != Status::kOk;
   if (refused) push_event(ControllerEvent::kPathRefused, static_cast<uint32_t>(Status::kCollision));
   if (phase_ == Phase::kMorphChecking) {
     // A refused morph changes nothing: the robot keeps moving in its shape.

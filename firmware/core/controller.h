@@ -139,13 +139,12 @@ struct ControllerConfig {
   float accel_per_speed_1_s = 5.12f;  // motor accel / motor limit (1/s)
   float track_lag_cycles = 1.5f;   // the reference's age the measurement is compared with
   float feedback_cap_rad_s = 0.656f;  // fast: cap of each hinge's feedback
-  PathConfig path;                 // geometry, sample step and the paper's hinge order
+  PathConfig path;                 // sample step and the paper's hinge order
   float theta_min_rad = 0.0f;
   float theta_max_rad = kPi;
   float v_max_m_s = 0.2f;
   float w_max_rad_s = 1.0f;
   float motor_max_rad_s = kNominalMotorMaxRadS;
-  float wheel_cpr = static_cast<float>(kNominalWheelCpr);
   float wheel_counts_per_rad = static_cast<float>(kNominalWheelCpr) / kTwoPi;  // wheel_cpr / (2 pi)
   uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
   WheelRoute route[kWheelCount];
@@ -154,9 +153,7 @@ struct ControllerConfig {
   HingeEstimateConfig estimate{0.0f, 0.0f, 0.0f};  // fast: the hinges between the encoder's steps
 };
 
-// Fill `out` from the parameters; false when they cannot be used (the store's
-// checks make that impossible; the controller then commands zero).
-bool make_controller_config(const Params& params, ControllerConfig& out);
+// make_controller_config (config.h) fills it from the parameter table.
 
 // The fast controller's reference: a point moving along the legs of a checked
 // path, and its last few positions (the feedback compares the measurement with
@@ -204,7 +201,8 @@ class Controller {
  public:
   Controller();
 
-  // Take the parameters in force (call again whenever they change).
+  // Take the parameters in force (call again whenever they change):
+  // make_controller_config (config.h), and the chain walked afresh.
   void configure(const Params& params);
 
   // Host commands. Refused (state unchanged) with: kBusy in BOOT or without a

@@ -4,6 +4,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "config.h"
 #include "timeout.h"
 
 #ifndef HTETRO_BUILD_ID
@@ -14,7 +15,6 @@ namespace htetro {
 namespace {
 
 constexpr uint32_t kUsPerMs = 1000;
-constexpr uint32_t kMsPer100Ms = 100;
 // The path check uses the spare time between control cycles one sample a pass
 // (a sample, one collides() call, takes up to ~2.2 ms on the 16 MHz Mega), so
 // the UARTs are serviced between samples.
@@ -28,8 +28,6 @@ constexpr uint16_t kPathSamplesPerPass = 1;
 // RX buffer (75 bytes at 250 kbaud).
 // Without it a unit begun just before the tick delays the cycle by its length.
 constexpr uint32_t kTickGuardUs = 5000;
-
-uint32_t ms_param(const Params& p, ParamId id) { return static_cast<uint32_t>(p.get_int(id)); }
 
 int16_t saturate_i16(int32_t v) {
   return static_cast<int16_t>(v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v));
@@ -54,11 +52,6 @@ static_assert(kOdomValid == proto::mask_of(proto::OdomFlag::kValid) &&
                   kOdomGap == proto::mask_of(proto::OdomFlag::kGap) &&
                   kOdomUnmapped == proto::mask_of(proto::OdomFlag::kUnmapped),
               "odometry flag bits must match the protocol's OdomFlag");
-
-// Odometry skips a cycle whose block-1 readings are older than this many
-// control periods: the round-robin speed reads reach every controller at least
-// once a cycle when the bus is healthy, so two periods means reads were lost.
-constexpr uint32_t kOdomStaleCycles = 2;
 
 bool is_encoder_param(uint8_t id) { return id >= kEncCpr && id <= kEncStaleCycles; }
 
@@ -101,19 +94,23 @@ void Firmware::setup(Board& board) {
   if (reset_cause_ == ResetCause::kWatchdog) info_flags_ |= proto::mask_of(proto::FaultBit::kWatchdogReset);
   param_load_ = params_.load(board.eeprom());
   if (param_load_ != ParamLoad::kLoaded) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
-  controller_.configure(params_);
-  configure_odometry();
-  params_seen_ = params_.generation();
+  apply_params();
 
-  board.port(PortId::kHost).begin(static_cast<uint32_t>(params_.get_int(kHostBaud)));
-  board.port(PortId::kRoboclaw).begin(static_cast<uint32_t>(params_.get_int(kRoboclawBaud)));
-  board.port(PortId::kEncoder).begin(static_cast<uint32_t>(params_.get_int(kEncoderBaud)));
+  // The ports' baud rates take effect here only (a change waits for the next boot).
+  PortConfig ports;
+  make_port_config(params_, ports);
+  RoboclawConfig rc;
+  make_roboclaw_config(params_, rc);
+  EncoderConfig ec;
+  make_encoder_config(params_, ec);
+  board.port(PortId::kHost).begin(ports.host_baud);
+  board.port(PortId::kRoboclaw).begin(rc.baud);
+  board.port(PortId::kEncoder).begin(ec.baud);
 
   const uint32_t now_us = board.micros();
   begin_buses(now_us);
   host_port_.attach(board.port(PortId::kHost));
-  link_.begin(host_port_, *this);
-  link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
+  link_.begin(host_port_, *this);  // its heartbeat period: apply_params() above
   event(proto::EventCode::kBooted, proto::EventLevel::kInfo, static_cast<int32_t>(reset_cause_),
         static_cast<int32_t>(param_table_hash()));
   if (param_load_ != ParamLoad::kLoaded) {
@@ -126,53 +123,43 @@ void Firmware::setup(Board& board) {
 
 void Firmware::begin_buses(uint32_t now_us) {
   RoboclawConfig rc;
-  rc.count = kRoboclawMax;
-  rc.baud = static_cast<uint32_t>(params_.get_int(kRoboclawBaud));
-  rc.reply_timeout_us = ms_param(params_, kRcTimeoutMs) * kUsPerMs;
-  rc.cycle_budget_us = ms_param(params_, kRcBudgetMs) * kUsPerMs;
-  rc.retries = static_cast<uint8_t>(params_.get_int(kRcRetries));
-  rc.fault_after_failures = static_cast<uint8_t>(params_.get_int(kRcMissLimit));
-  // Command 14 counts in 100 ms; round up so the motors never stop earlier than asked.
-  rc.serial_timeout_100ms =
-      static_cast<uint8_t>((ms_param(params_, kRcFailsafeMs) + kMsPer100Ms - 1) / kMsPer100Ms);
+  make_roboclaw_config(params_, rc);
   roboclaw_.begin(board_->port(PortId::kRoboclaw), rc);
   roboclaw_.start_probe(now_us);
   begin_encoders();
 }
 
 void Firmware::begin_encoders() {
-  const uint32_t cpr = static_cast<uint32_t>(params_.get_int(kEncCpr));
-  modbus_.configure(static_cast<uint16_t>(params_.get_int(kEncRegister)), cpr);
+  ModbusConfig mc;
+  make_modbus_config(params_, mc);
+  modbus_.configure(mc.register_address, mc.counts_per_rev);
   EncoderConfig ec;
-  const ParamId addr[kHingeCount] = {kEnc1Addr, kEnc2Addr, kEnc3Addr};
-  const ParamId zero[kHingeCount] = {kEnc1Zero, kEnc2Zero, kEnc3Zero};
-  const ParamId dir[kHingeCount] = {kEnc1Dir, kEnc2Dir, kEnc3Dir};
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    ec.address[h] = static_cast<uint8_t>(params_.get_int(addr[h]));
-    ec.zero_offset_counts[h] = params_.get_int(zero[h]);
-    ec.direction[h] = static_cast<int8_t>(params_.get_int(dir[h]));
-  }
-  ec.baud = static_cast<uint32_t>(params_.get_int(kEncoderBaud));
-  ec.counts_per_rev = cpr;
-  ec.reply_timeout_us = ms_param(params_, kEncTimeoutMs) * kUsPerMs;
-  ec.max_step_rad = params_.get(kEncMaxStepRad);
-  ec.stale_after_cycles = static_cast<uint8_t>(params_.get_int(kEncStaleCycles));
+  make_encoder_config(params_, ec);
   encoders_.begin(board_->port(PortId::kEncoder), modbus_, ec);
   hinge_check_.trust_all();  // recalibrated (or first set): the cross-check starts afresh
 }
 
 // Parameters that take effect at once (ports, baud rates and Roboclaw bus
-// settings only at the next boot; encoder calibration when it is set).
+// settings only at the next boot; encoder calibration when it is set). Every
+// module's config comes from config.h; this only hands them over.
 void Firmware::apply_params() {
+  make_firmware_config(params_, config_);
   controller_.configure(params_);
-  configure_odometry();
-  link_.set_heartbeat_period_us(ms_param(params_, kHeartbeatMs) * kUsPerMs);
+  OdometryConfig oc;
+  make_odometry_config(params_, oc);
+  odometry_.configure(oc);
+  HingeCheckConfig hc;
+  make_hinge_check_config(params_, hc);
+  hinge_check_.configure(hc);
+  PortConfig ports;
+  make_port_config(params_, ports);
+  link_.set_heartbeat_period_us(ports.heartbeat_period_us);
   params_seen_ = params_.generation();
 }
 
 // ---------------------------------------------------------------- main loop
 
-uint32_t Firmware::period_us() const { return ms_param(params_, kLoopPeriodMs) * kUsPerMs; }
+uint32_t Firmware::period_us() const { return config_.period_us; }
 
 bool Firmware::moving() const {
   return state() == RobotState::kReconfiguring || state() == RobotState::kLocomoting;
@@ -233,10 +220,8 @@ ControllerInput Firmware::gather_input(uint32_t now_us) const {
   }
   in.roboclaw_ready = roboclaw_.probe_done();
   in.roboclaw_missing_mask = roboclaw_.missing_mask();
-  const uint32_t timeout_us = ms_param(params_, kHostTimeoutMs) * kUsPerMs;
-  in.host_timeout = link_.host_seen() && now_us - link_.last_valid_frame_us() > timeout_us;
-  const uint8_t limit = static_cast<uint8_t>(params_.get_int(kOverrunLimit));
-  in.overrun_fault = limit != 0 && loop_.late_in_row >= limit;
+  in.host_timeout = link_.host_seen() && now_us - link_.last_valid_frame_us() > config_.host_timeout_us;
+  in.overrun_fault = config_.overrun_limit != 0 && loop_.late_in_row >= config_.overrun_limit;
   in.hinge_disagree_mask = hinge_check_.distrusted_mask();
   for (uint8_t h = 0; h < kHingeCount; ++h) in.hinge_rate_rad_s[h] = odometry_.hinge_rate_rad_s()[h];
   in.hinge_rate_mask = odometry_.hinges_observed();
@@ -260,34 +245,6 @@ void Firmware::control_cycle(uint32_t now_us) {
   ++loop_.cycles;
   loop_.exec_last_us = board_->micros() - start_us;
   if (loop_.exec_last_us > loop_.exec_max_us) loop_.exec_max_us = loop_.exec_last_us;
-}
-
-// Odometry follows the controller's view of the robot: its geometry, counts per
-// revolution and the wheel routes (the parameter table's wheel map).
-void Firmware::configure_odometry() {
-  const ControllerConfig& cfg = controller_.config();
-  OdometryConfig oc;
-  oc.geom = cfg.geom;
-  oc.counts_per_rev = cfg.wheel_cpr;
-  for (uint8_t w = 0; w < kWheelCount; ++w) {
-    oc.route[w] = cfg.route[w];
-    // Routes that failed to decode are unusable: treat the wheels as not driven.
-    if (!cfg.routes_ok) oc.route[w].sign = 0;
-  }
-  oc.stale_after_us = kOdomStaleCycles * period_us();
-  const float noise_m = params_.get(kPoseNoiseM);
-  const float noise_rad = params_.get(kPoseNoiseRad);
-  const float drift_m = params_.get(kOdomDriftM);
-  const float drift_rad = params_.get(kOdomDriftRad);
-  oc.sensor_var_m2 = noise_m * noise_m;
-  oc.sensor_var_rad2 = noise_rad * noise_rad;
-  oc.drift_var_m2_per_m = drift_m * drift_m;
-  oc.drift_var_rad2_per_m = drift_rad * drift_rad;
-  oc.turn_lever_m = cfg.geom.block_size_m;
-  oc.gate_m = params_.get(kPoseGateM);
-  oc.gate_rad = params_.get(kPoseGateRad);
-  odometry_.configure(oc);
-  hinge_check_.configure(params_.get(kHingeCheckRad));
 }
 
 // The wheel speeds as the Roboclaw bus last read them (during the previous
@@ -381,7 +338,7 @@ uint32_t Firmware::faults() const {
 
 Status Firmware::set_shape(const float theta_rad[3]) {
   const RobotState before = state();
-  const Status s = controller_.set_shape(theta_rad, static_cast<uint16_t>(params_.get_int(kPathInline)));
+  const Status s = controller_.set_shape(theta_rad, config_.path_inline_samples);
   if (s == Status::kCollision) {
     event(proto::EventCode::kShapeRefused, proto::EventLevel::kError, static_cast<int32_t>(s), 0);
   }

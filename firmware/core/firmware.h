@@ -15,6 +15,7 @@
 #include <stdint.h>
 
 #include "app.h"
+#include "config.h"
 #include "controller.h"
 #include "encoder_modbus.h"
 #include "hal.h"
@@ -110,7 +111,6 @@ class Firmware final : public App {
   void update_timing(uint32_t now_us);
   ControllerInput gather_input(uint32_t now_us) const;
   void send_outputs(uint32_t now_us);
-  void configure_odometry();
   void update_odometry(uint32_t now_us);
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
   void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);
@@ -120,6 +120,7 @@ class Firmware final : public App {
 
   Board* board_ = nullptr;
   Params params_;
+  FirmwareConfig config_;           // the loop's own settings (config.h), from params_
   ParamLoad param_load_ = ParamLoad::kBlank;
   uint16_t params_seen_ = 0;        // Params::generation() the controller has
   ResetCause reset_cause_ = ResetCause::kUnknown;

@@ -17,9 +17,9 @@ float absf(float v) { return v < 0.0f ? -v : v; }
 
 }  // namespace
 
-void HingeCheck::configure(float base_rad) {
-  base_rad_ = base_rad;
-  if (!(base_rad > 0.0f)) trust_all();
+void HingeCheck::configure(const HingeCheckConfig& config) {
+  base_rad_ = config.base_rad;
+  if (!(base_rad_ > 0.0f)) trust_all();
 }
 
 void HingeCheck::trust_all() {

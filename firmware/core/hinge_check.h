@@ -21,10 +21,14 @@
 
 namespace htetro {
 
+struct HingeCheckConfig {
+  float base_rad = 0.1f;  // disagreement allowed beyond the travel share; 0 turns the check off
+};
+
 class HingeCheck {
  public:
   // base_rad 0 turns the check off (and trusts every hinge).
-  void configure(float base_rad);
+  void configure(const HingeCheckConfig& config);
   // One control cycle: encoder angles (bit j of encoder_ok: a good reading),
   // the wheels' hinge rates (bit j of observed: measured this cycle), dt_s,
   // and whether the wheels are driven (nothing is compared at rest).

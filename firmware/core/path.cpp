@@ -152,7 +152,7 @@ bool PathCheck::next_sample(const PathConfig& config) {
   }
 }
 
-Status PathCheck::advance(const PathConfig& config, uint16_t max_samples) {
+Status PathCheck::advance(const Geometry& geom, const PathConfig& config, uint16_t max_samples) {
   for (uint16_t n = 0; running_ && n < max_samples; ++n) {
     if (!next_sample(config)) {
       running_ = false;  // every sample of this plan is clear
@@ -161,7 +161,7 @@ Status PathCheck::advance(const PathConfig& config, uint16_t max_samples) {
     ++checked_;
     bool hit = false;
     // Samples stay inside the box start..target, both already range-checked.
-    const Status s = collides(config.geom, sample_, &hit);
+    const Status s = collides(geom, sample_, &hit);
     if (s == Status::kOk && !hit) continue;
     if (!next_candidate()) {
       running_ = false;

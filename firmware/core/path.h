@@ -38,8 +38,8 @@ enum class PathMode : uint8_t {
   kPlanned = 2,       // fast: the direct line, else the detours above
 };
 
+// The robot's geometry is passed beside it (the controller's own copy).
 struct PathConfig {
-  Geometry geom;
   float step_rad = 0.035f;
   uint8_t order[kHingeCount] = {0, 1, 2};
 };
@@ -66,7 +66,7 @@ class PathCheck {
              const PathConfig& config, PathMode mode);
   // Check up to max_samples more samples. kOk while running or once a path is
   // found clear (see running()); kCollision when every candidate collides.
-  Status advance(const PathConfig& config, uint16_t max_samples);
+  Status advance(const Geometry& geom, const PathConfig& config, uint16_t max_samples);
   bool running() const { return running_; }
   void cancel() { running_ = false; }
   uint16_t samples_checked() const { return checked_; }

@@ -12,6 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "config.h"
 #include "controller.h"
 #include "support_controller.h"
 
@@ -85,7 +86,7 @@ TEST_CASE("fast: the planned path is the reference's first clear candidate") {
     REQUIRE(make_controller_config(p, cfg));
     PathCheck check;
     check.start(a, b, cfg.path, PathMode::kPlanned);
-    const Status s = check.advance(cfg.path, 60000);
+    const Status s = check.advance(cfg.geom, cfg.path, 60000);
     CHECK_FALSE(check.running());
     if (v["corners"].is_null()) {
       CHECK(s == Status::kCollision);

@@ -328,3 +328,25 @@ TEST_CASE("firmware: geometry and wheel-map parameters are refused while moving,
   run(*fw, *b, 100000);
   CHECK(app.param_set(kWheelRadiusM, 0.03f, &in_force) == Status::kOk);  // and idle, geometry is
 }
+
+TEST_CASE("firmware: a parameter set through the link reaches the loop and the controller at once") {
+  // The Firmware takes every module's config from config.h on each change (tests/native/test_config.cpp
+  // checks the tables); here the wiring: the loop's period and the controller's gains follow a param_set.
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  App& app = *fw;
+  float in_force = 0.0f;
+  REQUIRE(app.param_set(kFastKp, 4.5f, &in_force) == Status::kOk);
+  CHECK(fw->controller().config().fast_gains.kp == 4.5f);
+  REQUIRE(app.param_set(kLoopPeriodMs, 100.0f, &in_force) == Status::kOk);
+  CHECK(fw->controller().config().dt_s == doctest::Approx(0.1f));
+  proto::Hello hello{};
+  app.fill_hello(hello);
+  CHECK(hello.control_period_us == 100000u);
+  const uint32_t cycles = fw->loop_stats().cycles;
+  run(*fw, *b, 1000000);
+  CHECK(fw->loop_stats().cycles - cycles == doctest::Approx(10).epsilon(0.11));
+}

@@ -8,6 +8,7 @@
 
 #include <vector>
 
+#include "config.h"
 #include "controller.h"
 #include "support_controller.h"
 
