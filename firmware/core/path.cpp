@@ -43,6 +43,29 @@ float leg_length(const float a[kHingeCount], const float b[kHingeCount]) {
   return m;
 }
 
+// A leg between corners a and b moves the hinges of a ^ b, each by |target_h - start_h| (the same
+// float leg_length() gets from the corners: the others move by an exact zero), so its length is
+// the largest of those. Worked out for the eight hinge sets once per candidate search: the corner
+// arithmetic for 13 candidates of up to 3 legs, twice each, was ~65k cycles (4 ms) on the Mega, inside
+// set_shape's answer and longer than the main loop's guard before the control tick.
+struct LegLengths {
+  float of_set[1u << kHingeCount];  // index: the hinge set a leg moves (bit h = hinge h)
+};
+
+LegLengths leg_lengths(const float start_rad[kHingeCount], const float target_rad[kHingeCount]) {
+  float change[kHingeCount];
+  for (uint8_t h = 0; h < kHingeCount; ++h) change[h] = absf(target_rad[h] - start_rad[h]);
+  LegLengths out;
+  for (uint8_t set = 0; set < (1u << kHingeCount); ++set) {
+    float m = 0.0f;
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      if (set & bit(h)) m = fmaxf(m, change[h]);
+    }
+    out.of_set[set] = m;
+  }
+  return out;
+}
+
 }  // namespace
 
 void path_corner(const float start_rad[kHingeCount], const float target_rad[kHingeCount],
@@ -96,25 +119,25 @@ void PathCheck::start(const float start_rad[kHingeCount], const float target_rad
 // it a copy of a shorter one). The direct line goes first even when start and
 // target are the same shape.
 bool PathCheck::next_candidate() {
+  const LegLengths lengths = leg_lengths(start_, target_);
   uint8_t best = kCandidateCount;
   float best_len = 0.0f;
   for (uint8_t k = 0; k < kCandidateCount; ++k) {
     if (!(untried_ & (1u << k))) continue;
     const PathPlan p = candidate_plan(k);
     bool degenerate = false;
-    float from[kHingeCount];
-    float to[kHingeCount];
-    path_corner(start_, target_, kCornerStart, from);
-    for (uint8_t l = 0; l < p.legs && k != 0; ++l) {
-      path_corner(start_, target_, p.corner[l], to);
-      degenerate = degenerate || leg_length(from, to) <= 0.0f;
-      for (uint8_t h = 0; h < kHingeCount; ++h) from[h] = to[h];
+    float len = 0.0f;  // summed leg by leg, as path_length() does
+    uint8_t from = kCornerStart;
+    for (uint8_t l = 0; l < p.legs; ++l) {
+      const float leg = lengths.of_set[from ^ p.corner[l]];
+      degenerate = degenerate || (k != 0 && leg <= 0.0f);
+      len += leg;
+      from = p.corner[l];
     }
     if (degenerate) {
       untried_ = static_cast<uint16_t>(untried_ & ~(1u << k));
       continue;
     }
-    const float len = path_length(start_, target_, p);
     if (best == kCandidateCount || len < best_len) {
       best = k;
       best_len = len;
