@@ -10,6 +10,7 @@
 #include <random>
 #include <vector>
 
+#include "config.h"
 #include "constants.h"
 #include "controller.h"
 #include "params.h"
@@ -104,7 +105,7 @@ TEST_CASE("path: candidates are tried shortest first, as path_length() orders th
     const std::vector<PathPlan> order = expected_order(a, b);
     REQUIRE(!order.empty());
     CHECK(same_plan(check.plan(), order[0]));  // the direct line, set up at once
-    const Status s = check.advance(cfg.path, 60000);
+    const Status s = check.advance(cfg.geom, cfg.path, 60000);
     REQUIRE_FALSE(check.running());
     ++checked;
     if (s != Status::kOk) {
