@@ -100,6 +100,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m};
   c.wheel_counts_per_rad = p.get(kWheelCpr) / kTwoPi;
   c.estimate = HingeEstimateConfig{kTwoPi / p.get(kEncCpr), 1.0f, 0.1f};
+  if (wheel_factors(c.geom, &c.wheel_factors) != Status::kOk) c.wheel_factors = WheelFactors{0.0f, 0.0f};
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
   // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);

@@ -575,6 +575,7 @@ bool Controller::locomotion_command_twists(Twist2 twists[kBlockCount]) {
   return walk_chain_now() && body_twists(cmd, twists);
 }
 
+
 void Controller::reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out) {
   ++reconfig_cycles_;
   if (all_settled() && (!fast() || ref_.done())) {
@@ -660,15 +661,17 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     lead_rad[h] = lead < 0.0f || lead > kPi ? theta_rad_[h] : lead;
   }
   if (!walk_chain(lead_rad)) return;
-  Twist2 twists[kBlockCount];
-  Twist2 part[kBlockCount];
+  // a: the feedback's hinge rates (and block 1's motion, or the hold of its
+  // place) straight to the wheels, RKM + LKM + BKM in one pass
+  // (kinematics.h chain_wheel_speeds).
   const bool with_body = with_locomotion || holds_place();
-  if (with_body && !body_twists(held_command(with_locomotion), twists)) return;
-  // Without locomotion the feedback's twists are the cycle's (no twelve
-  // additions of zeros, ~1.3k AVR cycles).
-  if (reconfiguration_twists(config_.geom, chain_, feedback, part) != Status::kOk ||
-      (with_body && add_twists(twists, part, twists) != Status::kOk) ||
-      all_wheel_speeds(config_.geom, with_body ? twists : part, out.wheel_rad_s) != Status::kOk) {
+  Twist2 motion{0.0f, 0.0f, 0.0f};
+  if (with_body) {
+    const BodyCommand cmd = held_command(with_locomotion);
+    motion = Twist2{cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s};
+  }
+  if (chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, feedback, with_body ? &motion : nullptr,
+                         out.wheel_rad_s) != Status::kOk) {
     zero(out);
     return;
   }
@@ -678,8 +681,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] = feedback[h];
   if (!ref_.done()) {
     float unit_rad_s[kWheelCount];
-    if (reconfiguration_twists(config_.geom, chain_, dir, part) != Status::kOk ||
-        all_wheel_speeds(config_.geom, part, unit_rad_s) != Status::kOk) {
+    if (chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, dir, nullptr, unit_rad_s) != Status::kOk) {
       zero(out);
       return;
     }

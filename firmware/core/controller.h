@@ -146,6 +146,7 @@ struct ControllerConfig {
   float w_max_rad_s = 1.0f;
   float motor_max_rad_s = kNominalMotorMaxRadS;
   float wheel_counts_per_rad = static_cast<float>(kNominalWheelCpr) / kTwoPi;  // wheel_cpr / (2 pi)
+  WheelFactors wheel_factors{0.0f, 0.0f};  // 1 / r and L / r of geom (kinematics.h)
   uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
   WheelRoute route[kWheelCount];
   bool routes_ok = false;

@@ -342,6 +342,79 @@ Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
   return Status::kOk;
 }
 
+Status wheel_factors(const Geometry& geom, WheelFactors* out) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  const float inv_r_per_m = 1.0f / geom.wheel_radius_m;
+  *out = WheelFactors{inv_r_per_m, geom.wheel_distance_m * inv_r_per_m};
+  return Status::kOk;
+}
+
+Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, const ChainPoses& chain,
+                          const float rate_rad_s[kHingeCount], const Twist2* motion,
+                          float out_rad_s[kWheelCount]) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  if (!kin::all_finite(rate_rad_s, kHingeCount)) return Status::kNotFinite;
+  if (motion != nullptr) {
+    const float parts[3] = {motion->vx_m_s, motion->vy_m_s, motion->omega_rad_s};
+    if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
+  }
+  const float inv_r = factors.inv_r_per_m;
+  const float spin_per = factors.spin_rad_per_rad;
+  float wheels_rad_s[kWheelCount];
+  // Each block's twist is summed from the same products, in the same order, as
+  // reconfiguration_twists() and locomotion_twists() make them (and
+  // add_twists() adds them); then the BKM as in block_wheels().
+  float omega_rad_s = 0.0f;  // RKM: the running sums over the hinges carrying the block
+  Vec2 moment{0.0f, 0.0f};
+  for (uint8_t i = 0; i < kBlockCount; ++i) {
+    float vx_m_s = 0.0f;
+    float vy_m_s = 0.0f;
+    float turn_rad_s = 0.0f;
+    if (i > 0) {
+      const uint8_t j = static_cast<uint8_t>(i - 1);
+      const float w_rad_s = kin::with_side(geom.hinge_side[j], rate_rad_s[j]);
+      omega_rad_s += w_rad_s;
+      moment.x += w_rad_s * chain.hinge_x_m[j];
+      moment.y += w_rad_s * chain.hinge_y_m[j];
+      const Pose2& c = chain.pose[i];
+      const kin::Rotation r = kin::turn_of(chain, i);
+      const float rx_m_rad_s = omega_rad_s * c.x_m - moment.x;
+      const float ry_m_rad_s = omega_rad_s * c.y_m - moment.y;
+      const Vec2 v = kin::rotate_back(r, Vec2{-ry_m_rad_s, rx_m_rad_s});
+      vx_m_s = v.x;
+      vy_m_s = v.y;
+      turn_rad_s = omega_rad_s;
+      if (motion != nullptr) {
+        const Vec2 spin = cross_z(motion->omega_rad_s, c.x_m, c.y_m);
+        const Vec2 m = kin::rotate_back(r, Vec2{motion->vx_m_s + spin.x, motion->vy_m_s + spin.y});
+        vx_m_s = m.x + vx_m_s;
+        vy_m_s = m.y + vy_m_s;
+        turn_rad_s = motion->omega_rad_s + turn_rad_s;
+      }
+    } else if (motion != nullptr) {
+      vx_m_s = motion->vx_m_s;  // block 1 is the motion itself
+      vy_m_s = motion->vy_m_s;
+      turn_rad_s = motion->omega_rad_s;
+    } else {
+      for (uint8_t k = 0; k < kWheelsPerBlock; ++k) wheels_rad_s[k] = 0.0f;  // block 1 stays still
+      continue;
+    }
+    const float vx_rad_s = vx_m_s * inv_r;
+    const float vy_rad_s = vy_m_s * inv_r;
+    const float spin_rad_s = turn_rad_s * spin_per;
+    float* w = &wheels_rad_s[i * kWheelsPerBlock];
+    w[0] = vy_rad_s - spin_rad_s;
+    w[1] = vx_rad_s - spin_rad_s;
+    w[2] = -vy_rad_s - spin_rad_s;
+    w[3] = -vx_rad_s - spin_rad_s;
+  }
+  if (!kin::all_finite(wheels_rad_s, kWheelCount)) return Status::kOutOfRange;  // overflow
+  for (uint8_t k = 0; k < kWheelCount; ++k) out_rad_s[k] = wheels_rad_s[k];
+  return Status::kOk;
+}
+
 float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s) {
   // The largest magnitude by its bits: finite floats without their sign bit
   // order as their unsigned integers (an integer compare instead of a float

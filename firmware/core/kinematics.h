@@ -120,6 +120,26 @@ Status wheel_speeds(const Geometry& geom, const Twist2& twist, float out_rad_s[k
 Status all_wheel_speeds(const Geometry& geom, const Twist2 twists[kBlockCount],
                         float out_rad_s[kWheelCount]);
 
+// The BKM's two factors, 1 / r and L / r, worked out once for a geometry (a
+// float division is ~500 cycles on the AVR): the same floats all_wheel_speeds()
+// uses. kOk only for a geometry check_geometry() accepts; *out untouched otherwise.
+struct WheelFactors {
+  float inv_r_per_m;       // 1 / r
+  float spin_rad_per_rad;  // L / r: wheel rad/s per block rad/s of turn
+};
+Status wheel_factors(const Geometry& geom, WheelFactors* out);
+
+// The 16 wheel speeds of a walked chain whose hinges turn at rate_rad_s and,
+// when motion is not null, whose block 1 moves with that twist (in frame 1,
+// as locomotion_twists() takes it): the RKM, the LKM and the BKM in one pass,
+// with no block twists built, checked and copied on the way. The same floats as
+// all_wheel_speeds(add_twists(locomotion_twists(...), reconfiguration_twists(...)))
+// (or of the RKM alone), up to the sign of a zero. Non-finite rates or motion give
+// kNotFinite, a result that overflows kOutOfRange; out is untouched on error.
+Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, const ChainPoses& chain,
+                          const float rate_rad_s[kHingeCount], const Twist2* motion,
+                          float out_rad_s[kWheelCount]);
+
 // When any |wheel| exceeds limit_rad_s, scale all 16 by one common factor so
 // the largest sits exactly at the limit (the shape is kept, only slower).
 // Returns the factor applied: 1 when none exceeds it. A non-finite wheel speed

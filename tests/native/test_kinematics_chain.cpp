@@ -117,6 +117,68 @@ TEST_CASE("kinematics: all_wheel_speeds equals wheel_speeds block by block") {
   }
 }
 
+// Equal as floats (== takes -0 for +0: the fused pass skips additions of zeros).
+bool same_wheels(const float a[kWheelCount], const float b[kWheelCount]) {
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    if (!(a[k] == b[k])) return false;
+  }
+  return true;
+}
+
+TEST_CASE("kinematics: chain_wheel_speeds equals the BKM of the LKM plus the RKM, float for float") {
+  Geometry geom;
+  Lcg rng;
+  for (int n = 0; n < 2000; ++n) {
+    geom.hinge_side[n % kHingeCount] = static_cast<int8_t>(n % 7 < 3 ? -1 : 1);
+    WheelFactors factors{};
+    REQUIRE(wheel_factors(geom, &factors) == Status::kOk);
+    const float theta[kHingeCount] = {rng.uniform(0.0f, 3.14159f), rng.uniform(0.0f, 3.14159f),
+                                      rng.uniform(0.0f, 3.14159f)};
+    ChainPoses chain;
+    REQUIRE(chain_poses(geom, theta, &chain) == Status::kOk);
+    const float rate[kHingeCount] = {rng.uniform(-2.0f, 2.0f), rng.uniform(-2.0f, 2.0f), rng.uniform(-2.0f, 2.0f)};
+    const Twist2 motion{rng.uniform(-0.2f, 0.2f), rng.uniform(-0.2f, 0.2f), rng.uniform(-1.0f, 1.0f)};
+
+    Twist2 rkm[kBlockCount];
+    Twist2 lkm[kBlockCount];
+    Twist2 sum[kBlockCount];
+    float want[kWheelCount];
+    float got[kWheelCount];
+    REQUIRE(reconfiguration_twists(geom, chain, rate, rkm) == Status::kOk);
+    REQUIRE(all_wheel_speeds(geom, rkm, want) == Status::kOk);
+    REQUIRE(chain_wheel_speeds(geom, factors, chain, rate, nullptr, got) == Status::kOk);
+    CHECK(same_wheels(got, want));
+
+    REQUIRE(locomotion_twists(geom, chain, motion.vx_m_s, motion.vy_m_s, motion.omega_rad_s, lkm) == Status::kOk);
+    REQUIRE(add_twists(lkm, rkm, sum) == Status::kOk);
+    REQUIRE(all_wheel_speeds(geom, sum, want) == Status::kOk);
+    REQUIRE(chain_wheel_speeds(geom, factors, chain, rate, &motion, got) == Status::kOk);
+    CHECK(same_wheels(got, want));
+  }
+}
+
+TEST_CASE("kinematics: chain_wheel_speeds refuses bad input and leaves the wheels alone") {
+  Geometry geom;
+  WheelFactors factors{};
+  REQUIRE(wheel_factors(geom, &factors) == Status::kOk);
+  const float theta[kHingeCount] = {0.5f, 0.6f, 0.7f};
+  ChainPoses chain;
+  REQUIRE(chain_poses(geom, theta, &chain) == Status::kOk);
+  float out[kWheelCount];
+  for (float& w : out) w = 7.0f;
+  const float bad_rate[kHingeCount] = {0.0f, NAN, 0.0f};
+  const float rate[kHingeCount] = {0.1f, 0.2f, 0.3f};
+  const Twist2 bad_motion{0.0f, INFINITY, 0.0f};
+  const Twist2 huge_motion{3.0e38f, 3.0e38f, 3.0e38f};
+  CHECK(chain_wheel_speeds(geom, factors, chain, bad_rate, nullptr, out) == Status::kNotFinite);
+  CHECK(chain_wheel_speeds(geom, factors, chain, rate, &bad_motion, out) == Status::kNotFinite);
+  CHECK(chain_wheel_speeds(geom, factors, chain, rate, &huge_motion, out) == Status::kOutOfRange);
+  for (float w : out) CHECK(w == 7.0f);
+  geom.wheel_radius_m = 0.0f;
+  CHECK(wheel_factors(geom, &factors) == Status::kOutOfRange);
+  CHECK(chain_wheel_speeds(geom, factors, chain, rate, nullptr, out) == Status::kOutOfRange);
+}
+
 TEST_CASE("kinematics: wheel_rad_s_to_qpps rounds exactly as the float definition") {
   Lcg rng;
   const int8_t signs[2] = {1, -1};
