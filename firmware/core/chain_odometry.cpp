@@ -30,20 +30,22 @@ void ChainTwistSolver::configure(const Geometry& geom) {
   pending_ = false;
 }
 
-void ChainTwistSolver::refresh(const Geometry& geom, const float theta_rad[kHingeCount]) {
+void ChainTwistSolver::refresh(const Geometry& geom, const float theta_rad[kHingeCount], const ChainPoses* walked) {
   pending_ = false;
-  prepare(geom, theta_rad, want_mask_);
+  prepare(geom, theta_rad, want_mask_, walked);
 }
 
-bool ChainTwistSolver::prepare(const Geometry& geom, const float theta_rad[kHingeCount], uint8_t usable_mask) {
+bool ChainTwistSolver::prepare(const Geometry& geom, const float theta_rad[kHingeCount], uint8_t usable_mask,
+                               const ChainPoses* walked) {
   if (ready_ && usable_mask == key_mask_ && memcmp(key_theta_rad_, theta_rad, sizeof key_theta_rad_) == 0) {
     return true;
   }
-  ChainPoses chain;
-  if (!configured_ || chain_poses(geom, theta_rad, &chain) != Status::kOk) {
+  ChainPoses own;
+  if (!configured_ || (walked == nullptr && chain_poses(geom, theta_rad, &own) != Status::kOk)) {
     ready_ = false;
     return false;
   }
+  const ChainPoses& chain = walked != nullptr ? *walked : own;
   for (uint8_t i = 1; i < kBlockCount; ++i) {
     cx_m_[i - 1] = chain.pose[i].x_m;
     cy_m_[i - 1] = chain.pose[i].y_m;

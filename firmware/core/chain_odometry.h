@@ -61,9 +61,12 @@ class ChainTwistSolver {
   bool refresh_pending() const { return pending_; }
   // Walk the chain and factor for the shape read now and the blocks solve()
   // last saw (~4 ms on the Mega); geom as configure() had it.
-  void refresh(const Geometry& geom, const float theta_rad[kHingeCount]);
+  // `walked`, when not null, is the chain already walked at exactly theta_rad
+  // (the controller's, chain_poses() of the same geometry): not walked again.
+  void refresh(const Geometry& geom, const float theta_rad[kHingeCount], const ChainPoses* walked = nullptr);
   // The same, at once, for the given shape and blocks (tests, start-up).
-  bool prepare(const Geometry& geom, const float theta_rad[kHingeCount], uint8_t usable_mask);
+  bool prepare(const Geometry& geom, const float theta_rad[kHingeCount], uint8_t usable_mask,
+               const ChainPoses* walked = nullptr);
 
   static constexpr float kStaleLimitRad = 0.2f;  // factor at most this far (any hinge) from the shape read
 

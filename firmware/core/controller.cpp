@@ -543,6 +543,24 @@ bool Controller::walk_chain(const float at_rad[kHingeCount]) {
   return chain_valid_;
 }
 
+void Controller::prepare_chain(const float theta_rad[kHingeCount]) {
+  if (!fast()) {
+    walk_chain(theta_rad);
+    return;
+  }
+  // The fast cycle walks the chain at the lead angles: they follow from the
+  // reading and the reference as the last cycle left it.
+  float ref_fb[kHingeCount];
+  ref_.delayed_rad(config_.track_lag_cycles, ref_fb);
+  float lead_rad[kHingeCount];
+  lead_angles(theta_rad, ref_fb, lead_rad);
+  walk_chain(lead_rad);
+}
+
+const ChainPoses* Controller::chain_at(const float theta_rad[kHingeCount]) const {
+  return chain_valid_ && memcmp(chain_theta_rad_, theta_rad, sizeof chain_theta_rad_) == 0 ? &chain_ : nullptr;
+}
+
 bool Controller::paper_twists(const float error_rad[kHingeCount], Twist2 twists[kBlockCount], bool all_hinges) {
   paper_rates(error_rad, rate_cmd_rad_s_, all_hinges);
   return walk_chain_now() && reconfiguration_twists(config_.geom, chain_, rate_cmd_rad_s_, twists) == Status::kOk;
@@ -625,6 +643,19 @@ void Controller::locomote(const float error_rad[kHingeCount], ControllerOutput& 
   drive(twists, out);
 }
 
+// The fast cycle's kinematic shape: the reading plus the reference's way since
+// ref_fb, the reference it is compared with (fast_cycle).
+void Controller::lead_angles(const float theta_rad[kHingeCount], const float ref_fb[kHingeCount],
+                             float lead_rad[kHingeCount]) const {
+  const float* ref_now = ref_.now_rad();
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    const float lead = theta_rad[h] + (ref_now[h] - ref_fb[h]);
+    // Not past a stop of the hinge range the kinematics take (a reference
+    // braking onto 0 or pi while the hinge is there already).
+    lead_rad[h] = lead < 0.0f || lead > kPi ? theta_rad[h] : lead;
+  }
+}
+
 // One cycle of the fast controller. Wheel speeds are linear in the hinge rates
 // and the twist, so the cycle's wheels are w = a + s * b: a from the locomotion
 // and the feedback, b from a unit speed along the present leg. s, the path
@@ -653,13 +684,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   // walked a cycle behind moves block 1 when the RKM means it to stay). At rest
   // that is the measurement, whose walk is kept while it reads the same.
   float lead_rad[kHingeCount];
-  const float* ref_now = ref_.now_rad();
-  for (uint8_t h = 0; h < kHingeCount; ++h) {
-    const float lead = theta_rad_[h] + (ref_now[h] - ref_fb[h]);
-    // Not past a stop of the hinge range the kinematics take (a reference
-    // braking onto 0 or pi while the hinge is there already).
-    lead_rad[h] = lead < 0.0f || lead > kPi ? theta_rad_[h] : lead;
-  }
+  lead_angles(theta_rad_, ref_fb, lead_rad);
   if (!walk_chain(lead_rad)) return;
   // a: the feedback's hinge rates (and block 1's motion, or the hold of its
   // place) straight to the wheels, RKM + LKM + BKM in one pass

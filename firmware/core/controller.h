@@ -232,6 +232,16 @@ class Controller {
   // One control cycle.
   void cycle(const ControllerInput& in, ControllerOutput& out);
 
+  // The chain walk (the trigonometry of the shape, ~16k AVR cycles) for hinge
+  // angles read between cycles: the Firmware calls it once the encoders have
+  // delivered, and the next cycle at these angles finds the walk done (the fast
+  // controller's at its lead angles, which follow from these and the reference
+  // the last cycle left). The walk depends on the shape alone, so it is made
+  // when the shape read changes.
+  void prepare_chain(const float theta_rad[kHingeCount]);
+  // The walked chain if it is at exactly these angles (their bits), else null.
+  const ChainPoses* chain_at(const float theta_rad[kHingeCount]) const;
+
   Phase phase() const { return phase_; }
   RobotState state() const { return state_of(phase_); }
   uint32_t faults() const { return faults_; }          // latched
@@ -309,6 +319,8 @@ class Controller {
   void saw_scale(float scale);
   bool walk_chain_now();
   bool walk_chain(const float at_rad[kHingeCount]);
+  void lead_angles(const float theta_rad[kHingeCount], const float ref_fb[kHingeCount],
+                   float lead_rad[kHingeCount]) const;
   void zero(ControllerOutput& out);
 
   ControllerConfig config_;

@@ -175,10 +175,17 @@ void Firmware::poll() {
   encoders_.poll(now_us);
   if (time_reached(now_us, next_tick_us_)) {
     control_cycle(now_us);
+  } else if (room && !chain_prepared_ && encoders_.cycle_done() && time_to_spare(board_->micros())) {
+    // The hinges of this period are read: their chain walk (~1 ms) now, not in the next cycle.
+    float theta_rad[kHingeCount];
+    for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad[h] = encoders_.angle_rad(h);
+    controller_.prepare_chain(theta_rad);
+    chain_prepared_ = true;
   } else if (room && odometry_.refresh_pending() && time_to_spare(board_->micros())) {
     float theta_rad[kHingeCount];
     for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad[h] = encoders_.angle_rad(h);
-    odometry_.refresh(controller_.config().geom, theta_rad);  // the chain fit for a new shape (~4 ms)
+    // The chain fit for a new shape (~3 ms; the walk is the controller's when at these angles).
+    odometry_.refresh(controller_.config().geom, theta_rad, controller_.chain_at(theta_rad));
   } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
@@ -240,6 +247,7 @@ void Firmware::control_cycle(uint32_t now_us) {
   controller_.cycle(gather_input(now_us), out_);
   send_outputs(now_us);
   encoders_.start_cycle(now_us);
+  chain_prepared_ = false;
   report_changes(now_us, before, faults_before);
   link_.on_control_cycle(now_us);
   ++loop_.cycles;

@@ -138,6 +138,7 @@ class Firmware final : public App {
 
   LoopStats loop_;
   uint32_t next_tick_us_ = 0;
+  bool chain_prepared_ = false;     // the controller walked the chain for this cycle's hinge readings
   RobotState reported_state_ = RobotState::kBoot;
   uint32_t reported_faults_ = 0;
 };

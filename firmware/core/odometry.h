@@ -141,7 +141,9 @@ class Odometry {
   uint8_t hinges_observed() const { return integrated_ ? hinges_observed_ : 0; }
   // The chain fit's factor for the present shape is due (refresh() outside the control cycle).
   bool refresh_pending() const { return solver_.refresh_pending(); }
-  void refresh(const Geometry& geom, const float theta_rad[kHingeCount]) { solver_.refresh(geom, theta_rad); }
+  void refresh(const Geometry& geom, const float theta_rad[kHingeCount], const ChainPoses* walked = nullptr) {
+    solver_.refresh(geom, theta_rad, walked);
+  }
   bool chain_fresh() const { return integrated_; }
   // Time of the last integrated cycle (the pose refers to it).
   uint32_t pose_time_us() const { return last_us_; }

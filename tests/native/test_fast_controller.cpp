@@ -5,6 +5,7 @@
 #include <doctest/doctest.h>
 
 #include <math.h>
+#include <string.h>
 
 #include <fstream>
 #include <string>
@@ -255,4 +256,30 @@ TEST_CASE("params: the settle band is never below the hinge encoder step") {
   CHECK(p.set(kSettleBandRad, 2.0f * kPi / 360.0f) == Status::kOk);  // exactly one step
   REQUIRE(p.set(kSettleBandRad, 0.035f) == Status::kOk);  // widen first, then the coarse encoder
   CHECK(p.set(kEncCpr, 180.0f) == Status::kOk);
+}
+
+TEST_CASE("fast: a chain walked before the cycle (prepare_chain) changes no bit of the cycle's output") {
+  // Two controllers on the same plant: one walks the chain inside each cycle, the other has it
+  // prepared between cycles (as the Firmware does once the encoders have delivered).
+  FastRig inside(10, 20, 30);
+  FastRig prepared(10, 20, 30);
+  inside.boot();
+  prepared.boot();
+  REQUIRE(inside.shape_deg(35, 20, 90) == Status::kOk);
+  REQUIRE(prepared.shape_deg(35, 20, 90) == Status::kOk);
+  for (int n = 0; n < 40; ++n) {
+    prepared.ctl.prepare_chain(prepared.in.theta_rad);
+    inside.cycle();
+    prepared.cycle();
+    CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
+    CHECK(memcmp(inside.out.speed_qpps, prepared.out.speed_qpps, sizeof inside.out.speed_qpps) == 0);
+  }
+  const float other[3] = {0.1f, 0.2f, 0.3f};
+  CHECK(prepared.ctl.chain_at(other) == nullptr);  // only the very angles walked
+  const float bad[3] = {0.1f, NAN, 0.3f};
+  prepared.ctl.prepare_chain(bad);
+  CHECK(prepared.ctl.chain_at(bad) == nullptr);    // no chain for angles the walk refuses
+  prepared.cycle();                                 // the cycle walks its own angles again
+  inside.cycle();
+  CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
 }

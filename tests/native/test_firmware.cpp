@@ -182,6 +182,24 @@ TEST_CASE("firmware: set_shape through the App drives wheels with command 37") {
   CHECK(t.loop_max_us >= t.loop_last_us);
 }
 
+TEST_CASE("firmware: the hinges' chain is walked between cycles, once the encoders have delivered") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  b->encoders.counts[0] = 50;  // a new shape read: the walk at the old angles no longer serves
+  const uint32_t cycles = fw->loop_stats().cycles;
+  while (fw->loop_stats().cycles == cycles) run(*fw, *b, 100);
+  float theta[kHingeCount];
+  // The reads of this period complete a few ms after the tick; the walk follows in the main loop.
+  run(*fw, *b, 20000);
+  REQUIRE(fw->loop_stats().cycles == cycles + 1);
+  for (uint8_t h = 0; h < kHingeCount; ++h) theta[h] = fw->encoders().angle_rad(h);
+  CHECK(theta[0] == doctest::Approx(50 * kDeg));
+  CHECK(fw->controller().chain_at(theta) != nullptr);
+}
+
 TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
   auto b = std::make_unique<FakeBoard>();
   auto fw = std::make_unique<Firmware>();
