@@ -151,6 +151,7 @@ Controller::Controller() {
 void Controller::configure(const Params& params) {
   make_controller_config(params, config_);
   chain_valid_ = false;  // the geometry may have changed
+  unit_valid_ = false;
 }
 
 Status Controller::command_allowed() const {
@@ -538,6 +539,7 @@ bool Controller::walk_chain_now() { return walk_chain(theta_rad_); }
 bool Controller::walk_chain(const float at_rad[kHingeCount]) {
   // Bitwise: the walk is a pure function of the angles' bits.
   if (chain_valid_ && memcmp(chain_theta_rad_, at_rad, sizeof chain_theta_rad_) == 0) return true;
+  unit_valid_ = false;  // made at the old chain
   chain_valid_ = chain_poses(config_.geom, at_rad, &chain_) == Status::kOk;
   memcpy(chain_theta_rad_, at_rad, sizeof chain_theta_rad_);
   return chain_valid_;
@@ -549,12 +551,23 @@ void Controller::prepare_chain(const float theta_rad[kHingeCount]) {
     return;
   }
   // The fast cycle walks the chain at the lead angles: they follow from the
-  // reading and the reference as the last cycle left it.
+  // reading and the reference as the last cycle left it. With a leg under way,
+  // its unit wheels too: the next cycle's b.
   float ref_fb[kHingeCount];
   ref_.delayed_rad(config_.track_lag_cycles, ref_fb);
   float lead_rad[kHingeCount];
   lead_angles(theta_rad, ref_fb, lead_rad);
-  walk_chain(lead_rad);
+  if (walk_chain(lead_rad) && !ref_.done()) unit_wheels();
+}
+
+const float* Controller::unit_wheels() {
+  const float* dir = ref_.direction();
+  if (!unit_valid_ || memcmp(unit_dir_, dir, sizeof unit_dir_) != 0) {
+    memcpy(unit_dir_, dir, sizeof unit_dir_);
+    unit_valid_ = chain_valid_ && chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, dir, nullptr,
+                                                     unit_rad_s_) == Status::kOk;
+  }
+  return unit_valid_ ? unit_rad_s_ : nullptr;
 }
 
 const ChainPoses* Controller::chain_at(const float theta_rad[kHingeCount]) const {
@@ -705,8 +718,8 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   float rate_rad_s[kHingeCount];
   for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] = feedback[h];
   if (!ref_.done()) {
-    float unit_rad_s[kWheelCount];
-    if (chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, dir, nullptr, unit_rad_s) != Status::kOk) {
+    const float* unit_rad_s = unit_wheels();  // b: usually made between cycles (prepare_chain)
+    if (unit_rad_s == nullptr) {
       zero(out);
       return;
     }

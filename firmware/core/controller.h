@@ -321,6 +321,10 @@ class Controller {
   bool walk_chain(const float at_rad[kHingeCount]);
   void lead_angles(const float theta_rad[kHingeCount], const float ref_fb[kHingeCount],
                    float lead_rad[kHingeCount]) const;
+  // fast: the 16 wheels of a unit speed along the present leg at the walked
+  // chain (made at most once per chain walk and leg); null when the
+  // kinematics refuse them.
+  const float* unit_wheels();
   void zero(ControllerOutput& out);
 
   ControllerConfig config_;
@@ -363,6 +367,12 @@ class Controller {
   ChainPoses chain_{};
   float chain_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool chain_valid_ = false;
+  // fast: the wheels of a unit speed along unit_dir_ at chain_ (valid when
+  // unit_valid_): they depend only on the shape and the leg, so prepare_chain()
+  // makes them with the walk, between cycles.
+  float unit_rad_s_[kWheelCount] = {};
+  float unit_dir_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  bool unit_valid_ = false;
 
   EventQueue<EventRecord, kEventQueue> events_;
 };
