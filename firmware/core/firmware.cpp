@@ -148,6 +148,7 @@ void Firmware::apply_params() {
   OdometryConfig oc;
   make_odometry_config(params_, oc);
   odometry_.configure(oc);
+  fit_ready_ = false;  // made for the old configuration
   HingeCheckConfig hc;
   make_hinge_check_config(params_, hc);
   hinge_check_.configure(hc);
@@ -185,7 +186,12 @@ void Firmware::poll() {
     float theta_rad[kHingeCount];
     for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad[h] = encoders_.angle_rad(h);
     // The chain fit for a new shape (~3 ms; the walk is the controller's when at these angles).
+    // A fit made already keeps its factor, at most a cycle old, as an in-cycle fit would.
     odometry_.refresh(controller_.config().geom, theta_rad, controller_.chain_at(theta_rad));
+  } else if (room && !fit_ready_ && roboclaw_.cycle_done() && encoders_.cycle_done() &&
+             time_to_spare(board_->micros())) {
+    // Both buses are done: every reading the next cycle integrates is in. Its fit now (~1.6 ms).
+    fit_wheels(next_tick_us_);
   } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
@@ -257,19 +263,17 @@ void Firmware::control_cycle(uint32_t now_us) {
 
 // The wheel speeds as the Roboclaw bus last read them (during the previous
 // cycle), before this cycle's start_cycle() begins new reads, with the hinge
-// angles read in the same cycle; then the encoders are checked against the
-// hinge rates the wheels measured, while reconfiguring (moving, the floor's
-// pull on the chain is as large as a hinge's correction: hinge_check.h).
+// angles read in the same cycle, integrated over the time since the last
+// cycle; then the encoders are checked against the hinge rates the wheels
+// measured, while reconfiguring (moving, the floor's pull on the chain is as
+// large as a hinge's correction: hinge_check.h). The fit of those readings
+// (usable blocks, block twists, the chain least squares: ~25k AVR cycles)
+// depends on nothing that changes once both buses are done, so the main loop
+// makes it then (fit_wheels(), poll()); only when a bus was still busy at the
+// tick is it made here.
 void Firmware::update_odometry(uint32_t now_us) {
-  const ControllerConfig& cfg = controller_.config();
-  WheelSample sample;
-  for (uint8_t w = 0; w < kWheelCount; ++w) {
-    const WheelRoute& r = cfg.route[w];
-    const bool driven = r.sign != 0 && r.controller < kRoboclawMax;
-    sample.measured_qpps[w] = driven ? roboclaw_.measured_qpps(r.controller, r.channel) : 0;
-    sample.age_us[w] = driven ? roboclaw_.measurement_age_us(r.controller, now_us) : 0xFFFFFFFFu;
-    sample.present[w] = driven && (roboclaw_.missing_mask() & (1u << r.controller)) == 0;
-  }
+  if (!fit_ready_) fit_wheels(now_us);  // not made between cycles (a bus still busy): now
+  fit_ready_ = false;                   // the next cycle's readings are new
   float theta_rad[kHingeCount];
   uint8_t encoder_ok = 0;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
@@ -277,11 +281,38 @@ void Firmware::update_odometry(uint32_t now_us) {
     if (encoders_.valid(h)) encoder_ok = static_cast<uint8_t>(encoder_ok | (1u << h));
   }
   const uint32_t before_us = odometry_.pose_time_us();
-  odometry_.update(sample, theta_rad, now_us);
+  odometry_.integrate(fit_, now_us);
   const bool fresh = odometry_.chain_fresh();
   hinge_check_.update(theta_rad, encoder_ok, odometry_.hinge_rate_rad_s(), fresh ? odometry_.hinges_observed() : 0,
                       static_cast<float>(now_us - before_us) * 1.0e-6f,
                       state() == RobotState::kReconfiguring);
+}
+
+// The odometry's fit of the wheel readings the cycle at tick_us integrates, with the hinge
+// angles read for it; the readings' ages count to that tick.
+void Firmware::fit_wheels(uint32_t tick_us) {
+  const uint32_t now_us = tick_us;
+  const ControllerConfig& cfg = controller_.config();
+  // Each controller's reading age and presence once (8, not 16 times), then the wheels.
+  uint32_t age_us[kRoboclawMax];
+  const uint8_t missing = roboclaw_.missing_mask();
+  uint8_t present = 0;
+  for (uint8_t c = 0, bit = 1; c < kRoboclawMax; ++c, bit = static_cast<uint8_t>(bit << 1)) {
+    age_us[c] = roboclaw_.measurement_age_us(c, now_us);
+    if ((missing & bit) == 0) present = static_cast<uint8_t>(present | bit);
+  }
+  WheelSample sample;
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    const WheelRoute& r = cfg.route[w];
+    const bool driven = r.sign != 0 && r.controller < kRoboclawMax;
+    sample.measured_qpps[w] = driven ? roboclaw_.measured_qpps(r.controller, r.channel) : 0;
+    sample.age_us[w] = driven ? age_us[r.controller] : 0xFFFFFFFFu;
+    sample.present[w] = driven && ((present >> r.controller) & 1u) != 0;
+  }
+  float theta_rad[kHingeCount];
+  for (uint8_t h = 0; h < kHingeCount; ++h) theta_rad[h] = encoders_.angle_rad(h);
+  odometry_.fit(sample, theta_rad, &fit_);
+  fit_ready_ = true;
 }
 
 void Firmware::send_outputs(uint32_t now_us) {

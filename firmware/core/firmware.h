@@ -83,6 +83,8 @@ class Firmware final : public App {
   const ControllerOutput& last_output() const { return out_; }
   const Odometry& odometry() const { return odometry_; }
   const HingeCheck& hinge_check() const { return hinge_check_; }
+  // The odometry's fit of the next cycle's readings is made (between cycles, both buses done).
+  bool wheel_fit_ready() const { return fit_ready_; }
 
   // App: host commands and reports (called by the link).
   Status set_shape(const float theta_rad[3]) override;
@@ -112,6 +114,7 @@ class Firmware final : public App {
   ControllerInput gather_input(uint32_t now_us) const;
   void send_outputs(uint32_t now_us);
   void update_odometry(uint32_t now_us);
+  void fit_wheels(uint32_t tick_us);
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
   void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);
   uint32_t period_us() const;
@@ -139,6 +142,8 @@ class Firmware final : public App {
   LoopStats loop_;
   uint32_t next_tick_us_ = 0;
   bool chain_prepared_ = false;     // the controller walked the chain for this cycle's hinge readings
+  WheelFit fit_{};                  // the odometry's fit of the readings the next cycle integrates
+  bool fit_ready_ = false;          // fit_ holds them (made between cycles, both buses done)
   RobotState reported_state_ = RobotState::kBoot;
   uint32_t reported_faults_ = 0;
 };

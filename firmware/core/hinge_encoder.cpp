@@ -75,10 +75,6 @@ void HingeEncoderBus::start_cycle(uint32_t now_us) {
   hinge_ = 0;
 }
 
-bool HingeEncoderBus::cycle_done() const {
-  return state_ == State::kIdle && hinge_ >= kHingeCount && !pending_cycle_;
-}
-
 void HingeEncoderBus::poll_step(uint32_t now_us) {
   if (port_ == nullptr) return;
   if (state_ == State::kAwaitReply) {

@@ -93,7 +93,8 @@ class HingeEncoderBus {
     if (nothing_due(now_us)) return;
     poll_step(now_us);
   }
-  bool cycle_done() const;
+  // Inline: the main loop asks every pass until the cycle's reads are in.
+  bool cycle_done() const { return state_ == State::kIdle && hinge_ >= kHingeCount && !pending_cycle_; }
 
   bool valid(uint8_t hinge) const;          // has a good, non-stale reading
   float angle_rad(uint8_t hinge) const;     // last accepted angle (check valid())

@@ -138,13 +138,12 @@ uint8_t Odometry::usable_blocks(const WheelSample& sample) const {
 }
 
 void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCount], uint32_t now_us) {
-  // The first cycle only starts the clock: the pose refers to no earlier time. A reset_pose taken
-  // during the main-loop pass stamps a time after this cycle's pass time: that step is "before",
-  // not 71.6 minutes ahead as the unsigned difference says, so it integrates nothing.
-  const int32_t elapsed_us = static_cast<int32_t>(now_us - last_us_);
-  const float dt_s = timed_ && elapsed_us > 0 ? static_cast<float>(elapsed_us) * kSPerUs : 0.0f;
-  last_us_ = now_us;
-  timed_ = true;
+  WheelFit f;
+  fit(sample, theta_rad, &f);
+  integrate(f, now_us);
+}
+
+void Odometry::fit(const WheelSample& sample, const float theta_rad[kHingeCount], WheelFit* out) {
   const uint8_t usable = mapped_ ? usable_blocks(sample) : 0;
   Twist2 block_twist[kBlockCount];
   bool moved = false;
@@ -164,14 +163,15 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
                             per_count_.half_radius_m * static_cast<float>(dy),
                             per_count_.omega_per_rad_s * static_cast<float>(sum)};
   }
-  integrated_ = (usable & 1u) != 0;
-  ChainTwist chain_{};
-  if (integrated_ && !moved) {
+  out->integrated = (usable & 1u) != 0;
+  ChainTwist& chain_ = out->chain;
+  chain_ = ChainTwist{};
+  if (out->integrated && !moved) {
     // Every wheel reads still (the usual case outside motion): nothing to fit.
     chain_.block1 = Twist2{0.0f, 0.0f, 0.0f};
     for (uint8_t j = 0; j < kHingeCount; ++j) chain_.hinge_rate_rad_s[j] = 0.0f;
     chain_.observed_mask = observed_hinges(usable);
-  } else if (integrated_ && !solver_.solve(theta_rad, block_twist, usable, &chain_)) {
+  } else if (out->integrated && !solver_.solve(theta_rad, block_twist, usable, &chain_)) {
     // No factor for this shape yet (refreshed between cycles), or no usable
     // shape (an angle outside the hinge range, say an encoder not read yet):
     // block 1's own wheels still give its twist; no hinge rate.
@@ -179,6 +179,18 @@ void Odometry::update(const WheelSample& sample, const float theta_rad[kHingeCou
     for (uint8_t j = 0; j < kHingeCount; ++j) chain_.hinge_rate_rad_s[j] = 0.0f;
     chain_.observed_mask = 0;
   }
+}
+
+void Odometry::integrate(const WheelFit& fit, uint32_t now_us) {
+  // The first cycle only starts the clock: the pose refers to no earlier time. A reset_pose taken
+  // during the main-loop pass stamps a time after this cycle's pass time: that step is "before",
+  // not 71.6 minutes ahead as the unsigned difference says, so it integrates nothing.
+  const int32_t elapsed_us = static_cast<int32_t>(now_us - last_us_);
+  const float dt_s = timed_ && elapsed_us > 0 ? static_cast<float>(elapsed_us) * kSPerUs : 0.0f;
+  last_us_ = now_us;
+  timed_ = true;
+  integrated_ = fit.integrated;
+  const ChainTwist& chain_ = fit.chain;
   if (!integrated_) {
     ++skipped_cycles_;
     gap_ = gap_ || tracking_;  // before the first reading (the boot probe) nothing is lost

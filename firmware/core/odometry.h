@@ -117,6 +117,13 @@ struct PoseCorrection {
 
 Pose2 apply_correction(const PoseCorrection& c, const Pose2& pose);
 
+// What one cycle's wheel readings say before anything is integrated: block 1's
+// twist and the hinge rates of the chain fit (Odometry::fit()).
+struct WheelFit {
+  ChainTwist chain;
+  bool integrated;  // block 1's wheels were usable: the pose can be integrated
+};
+
 class Odometry {
  public:
   // New geometry, counts or routes; the pose is kept. Until the first call odometry is invalid.
@@ -124,8 +131,18 @@ class Odometry {
   // Set the pose at now_us; the next update integrates from then. Clears the
   // gap flag, the history and the external fix (the next fix is taken whole).
   void reset(const Pose2& pose, uint32_t now_us);
-  // One control cycle at now_us with the latest readings, at the hinge angles theta_rad.
+  // One control cycle at now_us with the latest readings, at the hinge angles theta_rad:
+  // fit() then integrate().
   void update(const WheelSample& sample, const float theta_rad[kHingeCount], uint32_t now_us);
+  // The wheels' part of update(): the usable blocks, their twists and the chain
+  // fit (the costly part, ~25k AVR cycles). It depends on the readings, the
+  // angles and the factor in hand only, so a caller holding all three still may
+  // make it before the cycle that integrates it (the Firmware does, once the
+  // buses are done).
+  void fit(const WheelSample& sample, const float theta_rad[kHingeCount], WheelFit* out);
+  // The time part of update(): the fit integrated over the time since the last
+  // cycle, the pose's history and variance.
+  void integrate(const WheelFit& fit, uint32_t now_us);
   // Fuse a pose measured at time_us (see the header comment). kBusy before the
   // first integrated cycle, kNotFinite, kOutOfRange when older than the history
   // or later than now_us; kOk when fused or refused by the gate (flag Rejected).

@@ -139,10 +139,6 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
   return true;
 }
 
-bool RoboclawBus::cycle_done() const {
-  return probe_finished_ && state_ == State::kIdle && !retry_pending_ && job_index_ >= job_count_;
-}
-
 uint8_t RoboclawBus::reply_max(Op op) const {
   switch (op) {
     case Op::kVersion: return kVersionReplyMax;

@@ -81,7 +81,10 @@ class RoboclawBus {
     poll_step(now_us);
   }
 
-  bool cycle_done() const;  // probe or cycle finished, bus idle
+  // Probe or cycle finished, bus idle. Inline: the main loop asks every pass until it is.
+  bool cycle_done() const {
+    return probe_finished_ && state_ == State::kIdle && !retry_pending_ && job_index_ >= job_count_;
+  }
   bool probe_done() const { return probe_finished_; }
 
   // Bit c set: controller c failed fault_after_failures exchanges in a row.

@@ -200,6 +200,25 @@ TEST_CASE("firmware: the hinges' chain is walked between cycles, once the encode
   CHECK(fw->controller().chain_at(theta) != nullptr);
 }
 
+TEST_CASE("firmware: the odometry's fit of a period's readings is made once both buses are done") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  for (auto& u : b->roboclaws.units) u.m1 = u.m2 = 0;
+  const uint32_t cycles = fw->loop_stats().cycles;
+  while (fw->loop_stats().cycles == cycles) run(*fw, *b, 100);
+  CHECK_FALSE(fw->wheel_fit_ready());  // the readings of this period are still on the bus
+  run(*fw, *b, 50000);                 // all read well before the next tick (66 ms)
+  REQUIRE(fw->loop_stats().cycles == cycles + 1);
+  CHECK(fw->roboclaw().cycle_done());
+  CHECK(fw->wheel_fit_ready());
+  run(*fw, *b, 20000);                 // the tick integrates it
+  CHECK(fw->loop_stats().cycles == cycles + 2);
+  CHECK(fw->odometry().valid());
+}
+
 TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
   auto b = std::make_unique<FakeBoard>();
   auto fw = std::make_unique<Firmware>();

@@ -3,6 +3,7 @@
 #include <doctest/doctest.h>
 
 #include <math.h>
+#include <string.h>
 
 #include "kinematics.h"
 #include "odometry.h"
@@ -429,4 +430,38 @@ TEST_CASE("odometry: the chain fit is the least squares over all 16 wheels, e.g.
       }
     }
   }
+}
+
+TEST_CASE("odometry: a fit made before the cycle and integrated at it is update(), bit for bit") {
+  // The Firmware fits the readings once both buses are done and integrates the fit at the tick.
+  const OdometryConfig cfg = nominal();
+  Odometry at_once;
+  Odometry split;
+  at_once.configure(cfg);
+  split.configure(cfg);
+  const float rates[kHingeCount] = {0.2f, -0.1f, 0.3f};
+  const WheelSample s = sample_for(cfg, Twist2{0.05f, -0.02f, 0.3f}, kTheta, rates);
+  uint32_t t = 1000;
+  for (int i = 0; i < 30; ++i) {
+    WheelFit fit;
+    split.fit(s, kTheta, &fit);  // between cycles
+    t += kCycleUs;
+    split.integrate(fit, t);     // at the tick
+    at_once.update(s, kTheta, t);
+    CHECK(memcmp(&split.pose(), &at_once.pose(), sizeof(Pose2)) == 0);
+    CHECK(memcmp(split.hinge_rate_rad_s(), at_once.hinge_rate_rad_s(), 3 * sizeof(float)) == 0);
+    CHECK(split.flags() == at_once.flags());
+    CHECK(split.hinges_observed() == at_once.hinges_observed());
+    if (at_once.refresh_pending()) at_once.refresh(cfg.geom, kTheta);
+    if (split.refresh_pending()) split.refresh(cfg.geom, kTheta);
+  }
+  CHECK(at_once.hinges_observed() == 0x7);  // the fit ran (not only block 1's own twist)
+  WheelSample stale = s;
+  for (uint8_t w = 0; w < 4; ++w) stale.age_us[w] = 3 * kCycleUs;  // block 1 stale
+  WheelFit fit;
+  split.fit(stale, kTheta, &fit);
+  CHECK_FALSE(fit.integrated);
+  split.integrate(fit, t + kCycleUs);
+  CHECK_FALSE(split.valid());
+  CHECK((split.flags() & kOdomGap) != 0);
 }
