@@ -12,8 +12,9 @@ and fails when it drifts from the committed copy. Two kinds of case, one per lin
 - ``plan``: the path the fast controller must take from ``start_deg`` to ``target_deg``: the corners
   (path.h: bit h set = hinge h at the target) its legs end at, the first clear candidate in the
   controller's order (the direct line, two legs through one corner, hinge by hinge), or ``null`` when
-  every candidate collides. Only cases whose every sample checked is at least 0.5 mm from contact or
-  overlap are kept, so float32 and float64 cannot decide a sample differently.
+  every candidate is refused (overlap, or a pair closer than ``path_margin_m`` that does not touch where
+  the leg starts or ends: docs/state_machine.md). Only cases whose every decision is at least 0.5 mm from
+  its threshold are kept, so float32 and float64 cannot decide a sample differently.
 
 Usage: python3 tools/gen_controller_vectors.py [--check]
 """
@@ -42,6 +43,7 @@ SEED = 20261215
 MOTOR_MAX_RAD_S = 5.86      # the parameter defaults the native test runs with
 WHEEL_MARGIN = 0.08
 PATH_STEP_RAD = 0.035
+PATH_CLEARANCE_M = ref.PATH_CLEARANCE_M  # path_margin_m's default
 ROBUST_M = 0.0005
 ORDERS = list(itertools.permutations(range(3)))
 # Straight lines that collide (a detour is needed) and ones that do not, found on a 15 deg grid. No pair
@@ -98,16 +100,20 @@ def plan_length(a: np.ndarray, b: np.ndarray, plan: list[int]) -> tuple[float, b
 
 
 def plan_clear(a: np.ndarray, b: np.ndarray, plan: list[int]) -> tuple[bool, float]:
-    """(every sample clear, the smallest distance of any sample from the contact/overlap boundary)."""
-    pts = [a] + [corner(a, b, m) for m in plan]
+    """(every sample clear by the firmware's rule: no overlap, the clearance kept by every pair not touching
+    where the leg starts or ends; the smallest distance of any sample's decision from its threshold)."""
+    tol = ref.COLLISION_TOLERANCE_M
     closest = math.inf
-    for p, q in itertools.pairwise(pts):
-        n = math.ceil(float(np.abs(q - p).max()) / PATH_STEP_RAD)
-        for k in range(1, n + 1):
-            x = q if k == n else p + (q - p) * (k / n)
-            pen = float(ref.pair_penetrations(x).max())
-            closest = min(closest, abs(pen))
-            if pen > 1e-4:
+    for p, q, samples in ref.path_legs(a, b, plan, PATH_STEP_RAD):
+        exempt = ref.path_exempt_pairs(p, q, PATH_CLEARANCE_M)
+        need = np.where(exempt, -tol, PATH_CLEARANCE_M - tol)
+        if samples:
+            stops = np.concatenate([ref.pair_gaps(p), ref.pair_gaps(q)])
+            closest = min(closest, float(np.min(np.abs(stops - (PATH_CLEARANCE_M - tol)))))
+        for x in samples:
+            margin = ref.pair_gaps(x) - need
+            closest = min(closest, float(np.min(np.abs(margin))))
+            if float(np.min(margin)) < 0:
                 return False, closest
     return True, closest
 
@@ -149,7 +155,8 @@ def build() -> list[dict[str, Any]]:
 
 def render(cases: list[dict[str, Any]]) -> str:
     head = {"format": FORMAT, "generator": "tools/gen_controller_vectors.py",
-            "motor_max_rad_s": MOTOR_MAX_RAD_S, "wheel_margin": WHEEL_MARGIN, "path_step_rad": PATH_STEP_RAD}
+            "motor_max_rad_s": MOTOR_MAX_RAD_S, "wheel_margin": WHEEL_MARGIN, "path_step_rad": PATH_STEP_RAD,
+            "path_margin_m": PATH_CLEARANCE_M}
     return "\n".join([json.dumps(head)] + [json.dumps(c) for c in cases]) + "\n"
 
 

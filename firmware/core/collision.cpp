@@ -55,6 +55,15 @@ bool squares_overlap(const Square& a, const Square& b, float half_m) {
   return true;
 }
 
+// The largest gap of the two shadows over the four edge normals (the SAT's
+// separation; negative: the smallest overlap).
+float squares_gap_m(const Square& a, const Square& b, float half_m) {
+  const Vec2 axes[4] = {a.u, a.v, b.u, b.v};
+  float gap_m = -overlap_on_m(a, b, axes[0], half_m);
+  for (uint8_t k = 1; k < 4; ++k) gap_m = fmaxf(gap_m, -overlap_on_m(a, b, axes[k], half_m));
+  return gap_m;
+}
+
 // The circle bounds above; squared, so no sqrtf.
 struct CentreBounds {
   float apart_above_m2;     // d^2 beyond this: disjoint (circumscribed circles apart)
@@ -74,7 +83,69 @@ bool pair_overlaps(const Square& a, const Square& b, const CentreBounds& bounds,
   return squares_overlap(a, b, half_m);
 }
 
+constexpr float kSqrt2 = 1.41421356f;
+
+// Pairs (1,3), (1,4), (2,4) as 0-based indices; adjacent pairs share a hinge
+// and the hinge range 0..pi keeps them side by side.
+const uint8_t kPairs[kCollisionPairs][2] = {{0, 2}, {0, 3}, {1, 3}};
+
+void squares_of(const ChainPoses& chain, Square sq[kBlockCount]) {
+  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i], kin::turn_of(chain, i));
+}
+
+// Centres farther apart than this keep a gap of at least need_m (> 0) on one of
+// a's own axes: the centres are at least d / sqrt 2 apart along one of them, a's
+// shadow there is a / 2 and b's at most a / sqrt 2 each side. Squared.
+float apart_for_gap_m2(float block_size_m, float need_m) {
+  const float d_m = kSqrt2 * need_m + (0.5f * kSqrt2 + 1.0f) * block_size_m;
+  return d_m * d_m;
+}
+
 }  // namespace
+
+Status pair_gaps(const Geometry& geom, const float theta_rad[kHingeCount], float out_m[kCollisionPairs]) {
+  Status status = kin::check_shape(geom, theta_rad);
+  if (status == Status::kOk) status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  kin::Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  Square sq[kBlockCount];
+  squares_of(chain, sq);
+  for (uint8_t k = 0; k < kCollisionPairs; ++k) {
+    out_m[k] = squares_gap_m(sq[kPairs[k][0]], sq[kPairs[k][1]], 0.5f * geom.block_size_m);
+  }
+  return Status::kOk;
+}
+
+Status too_close(const Geometry& geom, const float theta_rad[kHingeCount], float clearance_m, uint8_t exempt_mask,
+                 bool* out) {
+  Status status = kin::check_shape(geom, theta_rad);
+  if (status == Status::kOk) status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  kin::Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  Square sq[kBlockCount];
+  squares_of(chain, sq);
+  const float half_m = 0.5f * geom.block_size_m;
+  const CentreBounds overlap = centre_bounds(geom.block_size_m);
+  const float need_m = clearance_m - kCollisionTolerance_m;
+  const float apart_m2 = need_m > 0.0f ? apart_for_gap_m2(geom.block_size_m, need_m) : overlap.apart_above_m2;
+  bool hit = false;
+  for (uint8_t k = 0; k < kCollisionPairs && !hit; ++k) {
+    const Square& a = sq[kPairs[k][0]];
+    const Square& b = sq[kPairs[k][1]];
+    if ((exempt_mask >> k) & 1u || need_m <= -kCollisionTolerance_m) {
+      hit = pair_overlaps(a, b, overlap, half_m);  // overlap only: bit for bit collides()
+      continue;
+    }
+    const Vec2 d{b.centre.x - a.centre.x, b.centre.y - a.centre.y};
+    const float d2_m2 = dot(d, d);
+    if (d2_m2 > apart_m2) continue;
+    hit = d2_m2 < overlap.overlap_below_m2 || squares_gap_m(a, b, half_m) < need_m;
+  }
+  *out = hit;
+  return Status::kOk;
+}
 
 Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* out) {
   const Status status = kin::check_shape(geom, theta_rad);
@@ -88,14 +159,13 @@ Status collides(const Geometry& geom, const ChainPoses& chain, bool* out) {
   const Status status = check_geometry(geom);
   if (status != Status::kOk) return status;
   Square sq[kBlockCount];
-  for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i], kin::turn_of(chain, i));
+  squares_of(chain, sq);
   const float half_m = 0.5f * geom.block_size_m;
   const CentreBounds bounds = centre_bounds(geom.block_size_m);
-  // Block pairs (1,3), (1,4), (2,4) as 0-based indices; adjacent pairs share a
-  // hinge and the hinge range 0..pi keeps them side by side.
-  const uint8_t pairs[3][2] = {{0, 2}, {0, 3}, {1, 3}};
   bool hit = false;
-  for (uint8_t k = 0; k < 3 && !hit; ++k) hit = pair_overlaps(sq[pairs[k][0]], sq[pairs[k][1]], bounds, half_m);
+  for (uint8_t k = 0; k < kCollisionPairs && !hit; ++k) {
+    hit = pair_overlaps(sq[kPairs[k][0]], sq[kPairs[k][1]], bounds, half_m);
+  }
   *out = hit;
   return Status::kOk;
 }

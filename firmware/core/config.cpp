@@ -105,6 +105,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   // for the request in flight when the probe ends.
   c.boot_grace_cycles = static_cast<uint16_t>(p.get_int(kEncStaleCycles) + 1);
   c.path.step_rad = p.get(kPathStepRad);
+  c.path.clearance_m = p.get(kPathMarginM);
   const bool order_ok = decode_hinge_order(p.get(kHingeOrder), c.path.order);
   const bool routes_ok = make_wheel_routes(p, c.route);
   c.routes_ok = order_ok && routes_ok && check_geometry(c.geom) == Status::kOk && c.theta_min_rad < c.theta_max_rad;

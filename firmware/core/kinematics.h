@@ -35,6 +35,8 @@ constexpr float kThetaTolerance_rad = 1.0e-5f;
 // 1e-7 m, so 0.1 mm separates "touching" from real overlap with a wide margin
 // and is far below anything the mechanism can resolve (1 deg encoders).
 constexpr float kCollisionTolerance_m = 1.0e-4f;
+// The non-adjacent block pairs: (1,3), (1,4), (2,4), bit k of a pair mask.
+constexpr uint8_t kCollisionPairs = 3;
 
 // Physical constants of the model. Defaults are the robot's nominal values (constants.h,
 // as the parameter table's); the firmware fills this from its parameter table.
@@ -161,5 +163,15 @@ Status collides(const Geometry& geom, const float theta_rad[kHingeCount], bool* 
 
 // The same test on a walked chain.
 Status collides(const Geometry& geom, const ChainPoses& chain, bool* out);
+
+// Gap (m) of the pairs (1,3), (1,4), (2,4) on the best of their four edge
+// normals: 0 touching, negative an overlap (minus its depth). A lower bound of
+// the pairs' distance (collision.cpp).
+Status pair_gaps(const Geometry& geom, const float theta_rad[kHingeCount], float out_m[kCollisionPairs]);
+
+// *out = true when a pair overlaps (as collides()) or a pair whose bit is not
+// set in exempt_mask has a gap under clearance_m (less the same tolerance).
+Status too_close(const Geometry& geom, const float theta_rad[kHingeCount], float clearance_m, uint8_t exempt_mask,
+                 bool* out);
 
 }  // namespace htetro

@@ -109,6 +109,9 @@ enum ParamCheck : uint8_t {
   /* 1: a shape set while moving morphs on the move (LKM + RKM); 0: stop, reconfigure */ \
   X(kMorphMoving, "morph_moving", kU8, kCheckNone, 2, 0, 2, "0/1/2a")                \
   X(kPathStepRad, "path_step_rad", kFloat, kCheckNone, 0.035f, 0.005f, 0.2f, "rad")  \
+  /* gap a path keeps between blocks not touching where a leg starts or ends (path.h): */ \
+  /* 1 cm is ~1 deg of hinge lag at the chain's longest lever; 0 checks overlap only */ \
+  X(kPathMarginM, "path_margin_m", kFloat, kCheckNone, 0.01f, 0, 0.1f, "m")           \
   /* path samples checked inside the set-shape command, each ~2 ms of main loop on */ \
   /* the Mega (the rest run between cycles, clear of the tick; the target is always) */ \
   X(kPathInline, "path_inline", kU16, kCheckNone, 0, 0, 2000, "count")               \

@@ -154,37 +154,58 @@ bool PathCheck::next_candidate() {
 void PathCheck::begin_leg() {
   leg_ = 0;
   index_ = 0;
+  stops_ = 0;
 }
 
-bool PathCheck::next_sample(const PathConfig& config) {
+// A stop closer than the clearance for pair k exempts it on the leg: a gap
+// check there (not an overlap) would refuse every tetromino's own contacts.
+void PathCheck::note_stop(const Geometry& geom, const PathConfig& config, const float stop_rad[kHingeCount]) {
+  float gap_m[kCollisionPairs];
+  if (pair_gaps(geom, stop_rad, gap_m) != Status::kOk) return;  // an invalid stop: its samples will say so
+  for (uint8_t k = 0; k < kCollisionPairs; ++k) {
+    if (gap_m[k] < config.clearance_m - kCollisionTolerance_m) exempt_ = static_cast<uint8_t>(exempt_ | (1u << k));
+  }
+}
+
+PathCheck::Step PathCheck::next_step(const Geometry& geom, const PathConfig& config) {
   float from[kHingeCount];
   float to[kHingeCount];
+  constexpr uint8_t kBothStops = 2;
   for (;;) {
-    if (leg_ >= plan_.legs) return false;
+    if (leg_ >= plan_.legs) return Step::kDone;
     leg_start(leg_, from);
     leg_end(leg_, to);
     const uint16_t count = static_cast<uint16_t>(ceilf(leg_length(from, to) / config.step_rad));
+    if (index_ < count && config.clearance_m > 0.0f && stops_ < kBothStops) {
+      if (stops_ == 0) exempt_ = 0;
+      note_stop(geom, config, stops_ == 0 ? from : to);
+      ++stops_;
+      return Step::kStop;
+    }
     if (index_ < count) {
       ++index_;
       const float f = static_cast<float>(index_) / static_cast<float>(count);
       for (uint8_t h = 0; h < kHingeCount; ++h) sample_[h] = index_ == count ? to[h] : from[h] + (to[h] - from[h]) * f;
-      return true;
+      return Step::kSample;
     }
     ++leg_;
     index_ = 0;
+    stops_ = 0;
   }
 }
 
 Status PathCheck::advance(const Geometry& geom, const PathConfig& config, uint16_t max_samples) {
   for (uint16_t n = 0; running_ && n < max_samples; ++n) {
-    if (!next_sample(config)) {
+    const Step step = next_step(geom, config);
+    if (step == Step::kDone) {
       running_ = false;  // every sample of this plan is clear
       break;
     }
+    if (step == Step::kStop) continue;
     ++checked_;
     bool hit = false;
     // Samples stay inside the box start..target, both already range-checked.
-    const Status s = collides(geom, sample_, &hit);
+    const Status s = too_close(geom, sample_, config.clearance_m, exempt_, &hit);
     if (s == Status::kOk && !hit) continue;
     if (!next_candidate()) {
       running_ = false;

@@ -18,6 +18,17 @@
 // Samples are every path_step_rad of the leading hinge along each leg. A sample
 // costs ~2.2 ms on the Mega, so the check runs a few samples at a time between
 // control cycles (advance()); wheels stay at zero meanwhile.
+//
+// Clearance (path_clearance_m): a sample is clear when no two blocks overlap
+// and every pair keeps at least the clearance between them (its gap on the best
+// of the four edge normals, too_close() in kinematics.h), so hinges lagging
+// their plan do not make blocks touch. Except a pair already closer than the
+// clearance where the leg starts or ends (the shapes the robot stands at: the
+// start, the target, a detour's corner): such a pair is checked for overlap
+// only on that leg. Every tetromino but I has blocks touching (O three pairs),
+// and a shape change into or out of one must stay possible. Before a leg's
+// samples its two stops' gaps are taken (one step of the budget each); a
+// clearance of 0 skips them and checks overlap alone.
 #pragma once
 
 #include <stdint.h>
@@ -41,6 +52,7 @@ enum class PathMode : uint8_t {
 // The robot's geometry is passed beside it (the controller's own copy).
 struct PathConfig {
   float step_rad = 0.035f;
+  float clearance_m = 0.01f;  // gap kept between blocks not touching at a leg's ends (0: overlap only)
   uint8_t order[kHingeCount] = {0, 1, 2};
 };
 
@@ -81,9 +93,13 @@ class PathCheck {
   uint8_t candidates_tried() const { return tried_; }
 
  private:
+  enum class Step : uint8_t { kDone, kStop, kSample };
   bool next_candidate();                           // false when none is left
   void begin_leg();                                // back to the plan's first sample
-  bool next_sample(const PathConfig& config);     // false when the plan is exhausted
+  // The next unit of work: kSample (sample_ set), kStop (a leg stop's gaps
+  // noted in exempt_), kDone when the plan is exhausted.
+  Step next_step(const Geometry& geom, const PathConfig& config);
+  void note_stop(const Geometry& geom, const PathConfig& config, const float stop_rad[kHingeCount]);
 
   float start_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float target_[kHingeCount] = {0.0f, 0.0f, 0.0f};
@@ -94,6 +110,8 @@ class PathCheck {
   uint8_t leg_ = 0;
   uint16_t index_ = 0;    // sample number on the leg (every step_rad of its leading hinge)
   uint16_t checked_ = 0;
+  uint8_t exempt_ = 0;    // bit k: pair k is closer than the clearance at a stop of this leg
+  uint8_t stops_ = 0;     // this leg's stops noted (0, 1: its start, 2: its end too)
   bool running_ = false;
 };
 

@@ -10,6 +10,7 @@
 #include <stdint.h>
 
 #include "kinematics.h"
+#include "path.h"
 
 using htetro::Geometry;
 using htetro::Pose2;
@@ -140,6 +141,57 @@ uint8_t htk_collides(const float* geom, const float theta_rad[3], uint8_t* out) 
   bool hit = false;
   if (status == Status::kOk) status = htetro::collides(g, theta_rad, &hit);
   if (status == Status::kOk) *out = hit ? 1u : 0u;
+  return code(status);
+}
+
+// The firmware's path check (path.h) from start to target, run to the end:
+// mode 0 the paper's hinge-by-hinge path in order[3] (0-based hinges), 1 the
+// straight line only, 2 planned (the fast controller's thirteen candidates).
+// corners_out[3] and *legs_out: the chosen path (path.h's corners). A shape
+// change the firmware refuses (a colliding target, no clear candidate) returns
+// kCollision, outputs untouched.
+uint8_t htk_plan_path(const float* geom, const float start_rad[3], const float target_rad[3], float step_rad,
+                      float clearance_m, uint8_t mode, const uint8_t order[3], uint8_t corners_out[3],
+                      uint8_t* legs_out) {
+  Geometry g;
+  const Status status = unpack_geometry(geom, &g);
+  if (status != Status::kOk) return code(status);
+  if (!(step_rad > 0.0f) || !(clearance_m >= 0.0f) || step_rad > 1.0e30f || clearance_m > 1.0e30f || mode > 2) {
+    return code(Status::kOutOfRange);
+  }
+  htetro::PathConfig config;
+  config.step_rad = step_rad;
+  config.clearance_m = clearance_m;
+  uint8_t seen = 0;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (order[h] >= kHingeCount) return code(Status::kOutOfRange);
+    config.order[h] = order[h];
+    seen = static_cast<uint8_t>(seen | (1u << order[h]));
+  }
+  if (seen != 0x7) return code(Status::kOutOfRange);
+  bool hit = false;  // the start only has to be a valid shape; a colliding target is refused (set_shape)
+  Status s = htetro::collides(g, start_rad, &hit);
+  if (s == Status::kOk) s = htetro::collides(g, target_rad, &hit);
+  if (s != Status::kOk) return code(s);
+  if (hit) return code(Status::kCollision);
+  htetro::PathCheck check;
+  check.start(start_rad, target_rad, config, static_cast<htetro::PathMode>(mode));
+  while (check.running()) {
+    if (check.advance(g, config, 1000) != Status::kOk) return code(Status::kCollision);
+  }
+  for (uint8_t l = 0; l < htetro::kPathMaxLegs; ++l) corners_out[l] = check.plan().corner[l];
+  *legs_out = check.plan().legs;
+  return code(Status::kOk);
+}
+
+uint8_t htk_pair_gaps(const float* geom, const float theta_rad[3], float out_m[3]) {
+  Geometry g;
+  Status status = unpack_geometry(geom, &g);
+  float gaps[htetro::kCollisionPairs];
+  if (status == Status::kOk) status = htetro::pair_gaps(g, theta_rad, gaps);
+  if (status == Status::kOk) {
+    for (uint8_t k = 0; k < htetro::kCollisionPairs; ++k) out_m[k] = gaps[k];
+  }
   return code(status);
 }
 

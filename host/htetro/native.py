@@ -30,6 +30,8 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "DEFAULT_BLOCK_SIZE_M",
     "DEFAULT_HINGE_SIDES",
+    "DEFAULT_PATH_MARGIN_M",
+    "DEFAULT_PATH_STEP_RAD",
     "DEFAULT_WHEEL_DISTANCE_M",
     "DEFAULT_WHEEL_RADIUS_M",
     "ENCODER_COUNTS_PER_REV",
@@ -41,6 +43,8 @@ __all__ = [
     "library_path",
     "load_library",
     "locomotion_twists",
+    "pair_gaps",
+    "plan_path",
     "reconfiguration_twists",
     "scale_to_limit",
     "wheel_rad_s_to_qpps",
@@ -52,6 +56,9 @@ DEFAULT_HINGE_SIDES: tuple[int, int, int] = (-1, 1, 1)
 DEFAULT_WHEEL_RADIUS_M = 0.028
 DEFAULT_WHEEL_DISTANCE_M = 0.095
 ENCODER_COUNTS_PER_REV = 8256.0
+#: The path check's defaults (parameters path_margin_m and path_step_rad).
+DEFAULT_PATH_MARGIN_M = 0.01
+DEFAULT_PATH_STEP_RAD = 0.035
 
 #: Names of the core's Status codes (firmware/core/status.h).
 STATUS_NAMES = {
@@ -140,6 +147,9 @@ def _declare(lib: ctypes.CDLL) -> None:
         "htk_scale_to_limit": (f, [p, f]),
         "htk_wheel_rad_s_to_qpps": (ctypes.c_int32, [f, f, i8]),
         "htk_collides": (u8, [p, p, ctypes.POINTER(u8)]),
+        "htk_pair_gaps": (u8, [p, p, p]),
+        "htk_plan_path": (u8, [p, p, p, f, f, u8, ctypes.POINTER(u8), ctypes.POINTER(u8),
+                               ctypes.POINTER(u8)]),
     }
     for name, (restype, argtypes) in signatures.items():
         fn = getattr(lib, name)
@@ -313,3 +323,61 @@ def collides(
     hit = ctypes.c_uint8(0)
     _check("collides", load_library().htk_collides(_ptr(geom), _ptr(th), ctypes.byref(hit)))
     return bool(hit.value)
+
+
+def pair_gaps(
+    theta: ArrayLike,
+    *,
+    block_size_m: float = _Geom.a,
+    hinge_sides: Sequence[int] = _Geom.s,
+    wheel_radius_m: float = _Geom.r,
+    wheel_distance_m: float = _Geom.ell,
+) -> _F32:
+    """Gaps (m) of the block pairs (1,3), (1,4), (2,4) on the best of their edge normals (0 touching,
+    negative an overlap): what the firmware's path check compares with ``path_margin_m``."""
+    geom = _geometry(block_size_m, hinge_sides, wheel_radius_m, wheel_distance_m)
+    th = _vector(theta, 3, "theta")
+    out = np.zeros(3, dtype=np.float32)
+    _check("pair_gaps", load_library().htk_pair_gaps(_ptr(geom), _ptr(th), _ptr(out)))
+    return out
+
+
+def plan_path(
+    start: ArrayLike,
+    target: ArrayLike,
+    *,
+    mode: str = "planned",
+    margin_m: float = DEFAULT_PATH_MARGIN_M,
+    step_rad: float = DEFAULT_PATH_STEP_RAD,
+    hinge_order: Sequence[int] = (0, 1, 2),
+    block_size_m: float = _Geom.a,
+    hinge_sides: Sequence[int] = _Geom.s,
+    wheel_radius_m: float = _Geom.r,
+    wheel_distance_m: float = _Geom.ell,
+) -> tuple[int, ...] | None:
+    """The path the firmware's path check takes from ``start`` to ``target`` (radians), as the corners its
+    legs end at (bit h of a corner: hinge h at the target; ``(7,)`` is the straight line), or None when
+    the firmware refuses the change (a colliding target, or no candidate clear of overlap and of the
+    clearance ``margin_m``: docs/state_machine.md "Path check").
+
+    ``mode``: ``planned`` (the fast controller: the straight line, else a detour), ``straight`` (the
+    straight line or nothing: paper's simultaneous mode, a morph on the move) or ``hinge_by_hinge``
+    (the paper's path in ``hinge_order``, 0-based)."""
+    modes = {"hinge_by_hinge": 0, "straight": 1, "planned": 2}
+    if mode not in modes:
+        raise ValueError(f"mode must be one of {sorted(modes)}, got {mode!r}")
+    order = list(hinge_order)
+    if sorted(order) != [0, 1, 2]:
+        raise ValueError(f"hinge_order must be a permutation of 0, 1, 2, got {hinge_order!r}")
+    geom = _geometry(block_size_m, hinge_sides, wheel_radius_m, wheel_distance_m)
+    a = _vector(start, 3, "start")
+    b = _vector(target, 3, "target")
+    order_arr = (ctypes.c_uint8 * 3)(*order)
+    corners = (ctypes.c_uint8 * 3)()
+    legs = ctypes.c_uint8(0)
+    status = load_library().htk_plan_path(_ptr(geom), _ptr(a), _ptr(b), float(step_rad), float(margin_m),
+                                          modes[mode], order_arr, corners, ctypes.byref(legs))
+    if status == 3:  # collision: the firmware refuses this change
+        return None
+    _check("plan_path", status)
+    return tuple(int(corners[k]) for k in range(legs.value))

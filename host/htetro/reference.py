@@ -18,6 +18,7 @@ block's own frame, headings not wrapped.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,6 +28,8 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "COLLISION_TOLERANCE_M",
+    "PATH_CANDIDATES",
+    "PATH_CLEARANCE_M",
     "TETROMINOES_DEG",
     "THETA_TOLERANCE_RAD",
     "InputNotFiniteError",
@@ -36,8 +39,15 @@ __all__ = [
     "collides",
     "hinge_points",
     "locomotion_twists",
+    "pair_gaps",
     "pair_penetrations",
+    "path_clear",
+    "path_exempt_pairs",
+    "path_legs",
+    "path_length",
+    "plan_path",
     "reconfiguration_twists",
+    "sample_clear",
     "wheel_rad_s_to_qpps",
     "wheel_speeds",
 ]
@@ -273,3 +283,110 @@ def pair_penetrations(theta_rad: ArrayLike, geom: RefGeometry = DEFAULT) -> Arra
 def collides(theta_rad: ArrayLike, geom: RefGeometry = DEFAULT) -> bool:
     """True when some non-adjacent pair overlaps by more than :data:`COLLISION_TOLERANCE_M`."""
     return bool(np.max(pair_penetrations(theta_rad, geom)) > COLLISION_TOLERANCE_M)
+
+
+#: Default of the firmware's ``path_clearance_m``: the gap a path keeps between two blocks (m).
+PATH_CLEARANCE_M = 0.01
+#: The path candidates in the firmware's order (``path.h``): the direct line, two legs through one corner
+#: (bit h of a corner: hinge h at the target), hinge by hinge in each of the six orders. Ties in length
+#: go to the earlier candidate.
+PATH_CANDIDATES: tuple[tuple[int, ...], ...] = (
+    (7,),
+    *((m, 7) for m in range(1, 7)),
+    *((1 << o[0], (1 << o[0]) | (1 << o[1]), 7)
+      for o in ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))),
+)
+
+
+def pair_gaps(theta_rad: ArrayLike, geom: RefGeometry = DEFAULT) -> Array:
+    """Gap (m) between the blocks of the pairs (1,3), (1,4), (2,4) on the best of their four edge normals.
+
+    0 means touching, negative an overlap (minus its depth). The gap is never more than the pair's distance
+    (a lower bound of it: two corners facing each other diagonally are ``sqrt 2`` times further apart).
+    """
+    return -pair_penetrations(theta_rad, geom)
+
+
+def path_exempt_pairs(start_rad: ArrayLike, target_rad: ArrayLike, clearance_m: float = PATH_CLEARANCE_M,
+                      geom: RefGeometry = DEFAULT) -> tuple[bool, bool, bool]:
+    """Which pairs the clearance does not apply to on a leg from start to target (the shapes the robot
+    stands at): those already closer than the clearance at one of them (a tetromino's own contacts),
+    checked for overlap only. The same rule as the firmware's path check (``path.h``)."""
+    limit = clearance_m - COLLISION_TOLERANCE_M
+    near = np.minimum(pair_gaps(start_rad, geom), pair_gaps(target_rad, geom)) < limit
+    return (bool(near[0]), bool(near[1]), bool(near[2]))
+
+
+def sample_clear(theta_rad: ArrayLike, exempt: Sequence[bool], clearance_m: float = PATH_CLEARANCE_M,
+                 geom: RefGeometry = DEFAULT) -> bool:
+    """A path sample is clear when no pair overlaps and every pair not ``exempt`` keeps the clearance."""
+    gaps = pair_gaps(theta_rad, geom)
+    for gap, free in zip(gaps, exempt, strict=True):
+        need = -COLLISION_TOLERANCE_M if free else clearance_m - COLLISION_TOLERANCE_M
+        if gap < need:
+            return False
+    return True
+
+
+def path_legs(start_rad: ArrayLike, target_rad: ArrayLike, corners: Sequence[int],
+              step_rad: float) -> list[tuple[Array, Array, list[Array]]]:
+    """Each leg of a path as (its start, its end, the firmware's samples on it: every ``step_rad`` of its
+    leading hinge, the end included, the start excluded)."""
+    a = _finite_vector(start_rad, 3, "start_rad")
+    b = _finite_vector(target_rad, 3, "target_rad")
+    points = [a] + [np.where([(m >> h) & 1 for h in range(3)], b, a) for m in corners]
+    out: list[tuple[Array, Array, list[Array]]] = []
+    for p, q in itertools.pairwise(points):
+        n = math.ceil(float(np.abs(q - p).max()) / step_rad)
+        out.append((p, q, [q if k == n else p + (q - p) * (k / n) for k in range(1, n + 1)]))
+    return out
+
+
+def path_clear(start_rad: ArrayLike, target_rad: ArrayLike, corners: Sequence[int], *,
+               step_rad: float = 0.035, clearance_m: float = PATH_CLEARANCE_M,
+               geom: RefGeometry = DEFAULT) -> bool:
+    """Every sample of the path is clear; the pairs exempt from the clearance are chosen per leg, from
+    the shapes the leg starts and ends at (where the robot stands still)."""
+    for p, q, samples in path_legs(start_rad, target_rad, corners, step_rad):
+        exempt = path_exempt_pairs(p, q, clearance_m, geom)
+        if not all(sample_clear(x, exempt, clearance_m, geom) for x in samples):
+            return False
+    return True
+
+
+def path_length(start_rad: ArrayLike, target_rad: ArrayLike, corners: Sequence[int]) -> tuple[float, bool]:
+    """(sum over the legs of the largest hinge change, whether some leg does not move)."""
+    a = _finite_vector(start_rad, 3, "start_rad")
+    b = _finite_vector(target_rad, 3, "target_rad")
+    points = [a] + [np.where([(m >> h) & 1 for h in range(3)], b, a) for m in corners]
+    legs = [float(np.abs(q - p).max()) for p, q in itertools.pairwise(points)]
+    return sum(legs), any(leg <= 0 for leg in legs)
+
+
+def plan_path(start_rad: ArrayLike, target_rad: ArrayLike, *, step_rad: float = 0.035,
+              clearance_m: float = PATH_CLEARANCE_M, hinge_order: Sequence[int] | None = None,
+              straight_only: bool = False, geom: RefGeometry = DEFAULT) -> tuple[int, ...] | None:
+    """The path the firmware takes from start to target, as the corners its legs end at; None when it
+    refuses the shape change (the path check's ``kCollision``).
+
+    By default the fast controller's choice: the shortest of :data:`PATH_CANDIDATES` whose every sample is
+    clear (a candidate with a leg that does not move is skipped, except the direct line). ``straight_only``:
+    the direct line or nothing (the paper's simultaneous mode, a morph on the move); ``hinge_order`` (0-based
+    hinges, e.g. ``(0, 1, 2)``): the paper's hinge-by-hinge path in that order or nothing."""
+    if hinge_order is not None:
+        o = list(hinge_order)
+        candidates: Sequence[tuple[int, ...]] = [(1 << o[0], (1 << o[0]) | (1 << o[1]), 7)]
+    elif straight_only:
+        candidates = [(7,)]
+    else:
+        candidates = PATH_CANDIDATES
+    order = []
+    for k, corners in enumerate(candidates):
+        length, degenerate = path_length(start_rad, target_rad, corners)
+        if degenerate and hinge_order is None and corners != (7,):
+            continue
+        order.append((length, k, corners))
+    for _, _, corners in sorted(order):
+        if path_clear(start_rad, target_rad, corners, step_rad=step_rad, clearance_m=clearance_m, geom=geom):
+            return corners
+    return None

@@ -107,6 +107,9 @@ def test_the_plant_file_the_firmware_defaults_and_the_python_reference_agree() -
         "encoder baud": (plant["encoder_baud"], cfg.encoder_baud, fw["enc_baud"], None, None, None),
         "encoder cpr": (plant["encoder_counts_per_rev"], cfg.encoder_counts_per_rev, fw["enc_cpr"],
                         None, None, None),
+        "path margin": (None, None, fw["path_margin_m"], reference.PATH_CLEARANCE_M,
+                        native.DEFAULT_PATH_MARGIN_M, None),
+        "path step": (None, None, fw["path_step_rad"], None, native.DEFAULT_PATH_STEP_RAD, None),
     }
     assert reference.wheel_rad_s_to_qpps.__defaults__ == (8256.0, 1)
     for name, values in rows.items():

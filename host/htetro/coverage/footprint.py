@@ -37,6 +37,7 @@ class RobotGeometry:
 
     block_size_m: float = native.DEFAULT_BLOCK_SIZE_M
     hinge_sides: tuple[int, int, int] = native.DEFAULT_HINGE_SIDES
+    path_margin_m: float = native.DEFAULT_PATH_MARGIN_M
 
     def blocks(self, theta_deg: tuple[float, float, float], heading_rad: float = 0.0) -> NDArray[np.float64]:
         """(4, 3) block centres and headings relative to block 1, turned by ``heading_rad``."""
@@ -52,6 +53,14 @@ class RobotGeometry:
     def self_collides(self, theta_deg: tuple[float, float, float]) -> bool:
         return native.collides(np.radians(theta_deg), block_size_m=self.block_size_m,
                                hinge_sides=self.hinge_sides)
+
+    def straight_change_clear(self, a_deg: tuple[float, float, float],
+                              b_deg: tuple[float, float, float]) -> bool:
+        """The firmware's path check accepts the straight line in angle space from a to b (no overlap and
+        ``path_margin_m`` kept, docs/state_machine.md "Path check"): the only change the planner sweeps."""
+        return native.plan_path(np.radians(a_deg), np.radians(b_deg), mode="straight",
+                                margin_m=self.path_margin_m, block_size_m=self.block_size_m,
+                                hinge_sides=self.hinge_sides) == (7,)
 
     def reach_m(self) -> float:
         """An upper bound of any block corner's distance from block 1's centre, in any shape."""
@@ -180,8 +189,11 @@ class KernelMaker:
 
     def _reconfig_sweep(self, a_deg: tuple[float, float, float], b_deg: tuple[float, float, float],
                         quarter: int, heading_rad: float | None = None) -> BoolGrid | None:
-        """Body kernel swept along the straight line in angle space from a to b; None if the line
-        self-collides somewhere (the firmware would refuse it)."""
+        """Body kernel swept along the straight line in angle space from a to b; None if the firmware's
+        path check would not take that line (a self-collision or a pair within the path margin) or a finer
+        sample of it self-collides."""
+        if not self.geometry.straight_change_clear(a_deg, b_deg):
+            return None
         reach = self.geometry.reach_m()
         span = max(abs(math.radians(x - y)) for x, y in zip(a_deg, b_deg, strict=True))
         n = max(1, math.ceil(span * reach / SWEEP_CHORD_M))
