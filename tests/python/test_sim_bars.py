@@ -116,7 +116,9 @@ def test_demo_writes_trajectories_and_both_controllers_side_by_side(tmp_path):
         small, move = report["cases"]
         assert small["settled"] is True and small["motion_start_s"] is None and small["handbacks"] == 0
         assert 0 < small["settle_time_s"] <= small["reconfig_time_s"]
-        assert move["motion_start_s"] is not None and move["motion_start_s"] >= move["reconfig_time_s"]
+        # reconfig_time_s is rounded to 10 ms, motion_start_s to 1 ms: the move starts at the settled event.
+        assert move["motion_start_s"] is not None
+        assert move["motion_start_s"] >= move["reconfig_time_s"] - 0.005
         lines = (out / ctl / "traj" / "small_to__40_20_90_.csv").read_text().splitlines()
         assert lines[0] == "t_s,x_m,y_m,heading_rad,theta1_deg,theta2_deg,theta3_deg"
         rows = [[float(v) for v in line.split(",")] for line in lines[1:]]
