@@ -76,12 +76,17 @@ bool is_geometry_param(uint8_t id) {
 // is symmetric, so this is the conversion with sign +1 exactly; the int32 edge
 // maps to the other edge, beyond int16 either way). Saves 16 conversions of
 // ~1200 cycles each per telemetry frame on the AVR.
+// A count on a Roboclaw channel in the wheel's own sense: the wiring sign (+1 or -1) taken out by a
+// branch, not a multiply (an int32 product is a library call on the AVR, 16 x 2 a frame).
+int32_t own_sense(int32_t wired, int8_t sign) {
+  if (sign > 0) return wired;
+  return wired == INT32_MIN ? INT32_MAX : -wired;
+}
+
 int32_t own_sense_qpps(const ControllerOutput& out, const ControllerConfig& cfg, uint8_t wheel) {
   const WheelRoute& r = cfg.route[wheel];
   if (r.sign == 0) return wheel_rad_s_to_qpps_per_rad(out.wheel_rad_s[wheel], cfg.wheel_counts_per_rad, 1);
-  const int32_t wired = out.speed_qpps[r.controller][r.channel];
-  if (r.sign > 0) return wired;
-  return wired == INT32_MIN ? INT32_MAX : -wired;
+  return own_sense(out.speed_qpps[r.controller][r.channel], r.sign);
 }
 
 }  // namespace
@@ -481,7 +486,7 @@ void Firmware::fill_telemetry(proto::Telemetry& out) {
     const WheelRoute& r = cfg.route[w];
     out.wheel_cmd_qpps[w] = saturate_i16(own_sense_qpps(out_, cfg, w));
     out.wheel_meas_qpps[w] =
-        r.sign == 0 ? 0 : saturate_i16(r.sign * roboclaw_.measured_qpps(r.controller, r.channel));
+        r.sign == 0 ? 0 : saturate_i16(own_sense(roboclaw_.measured_qpps(r.controller, r.channel), r.sign));
   }
   out.loop_last_us = loop_.exec_last_us;
   out.loop_max_us = loop_.exec_max_us;

@@ -26,6 +26,7 @@ constexpr float kDeg = kPi / 180.0f;
 struct RoboclawFarm {
   struct Unit {
     bool present = true;
+    bool hold_readings = false;  // read 79 answers m1/m2 as set by the test, not the last command
     int versions = 0;
     int speed_commands = 0;
     uint8_t serial_timeout = 0xEE;
@@ -53,8 +54,10 @@ struct RoboclawFarm {
       reply = {0xFF};
     } else if (f[1] == 37 && f.size() == 12 && xmodem_ok(f)) {
       ++u.speed_commands;
-      u.m1 = be32(&f[2]);
-      u.m2 = be32(&f[6]);
+      if (!u.hold_readings) {
+        u.m1 = be32(&f[2]);
+        u.m2 = be32(&f[6]);
+      }
       speed_frames.push_back(f);
       reply = {0xFF};
     } else if (f[1] == 79 && f.size() == 2) {
@@ -217,6 +220,43 @@ TEST_CASE("firmware: the odometry's fit of a period's readings is made once both
   run(*fw, *b, 20000);                 // the tick integrates it
   CHECK(fw->loop_stats().cycles == cycles + 2);
   CHECK(fw->odometry().valid());
+}
+
+TEST_CASE("firmware: telemetry's measured wheel speeds are in the wheel's own sense, clamped to int16") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->state() == RobotState::kIdle);
+  // Half the wheels wired backwards (a negative wheel-map code), so the sign is taken out for real.
+  App& app = *fw;
+  for (uint8_t w = 0; w < kWheelCount; w += 2) {
+    const uint8_t id = static_cast<uint8_t>(kWheelMapB1W1 + w);
+    float in_force = 0.0f;
+    REQUIRE(app.param_set(id, -fw->params().get(static_cast<ParamId>(id)), &in_force) == Status::kOk);
+  }
+  // Readings of every size and sign, up to the int32 edge, on both channels of all eight.
+  const int32_t readings[8][2] = {{1200, -1200},    {32767, -32768}, {32768, -32769}, {40000, -40000},
+                                  {INT32_MAX, INT32_MIN}, {0, 1},  {-7, 7},         {123456, -5}};
+  for (uint8_t c = 0; c < 8; ++c) {
+    b->roboclaws.units[c].hold_readings = true;
+    b->roboclaws.units[c].m1 = readings[c][0];
+    b->roboclaws.units[c].m2 = readings[c][1];
+  }
+  run(*fw, *b, 300000);
+  proto::Telemetry t;
+  app.fill_telemetry(t);
+  int negative_wired = 0;
+  for (uint8_t w = 0; w < kWheelCount; ++w) {
+    CAPTURE(static_cast<int>(w));
+    const WheelRoute& r = fw->controller().config().route[w];
+    REQUIRE(r.sign != 0);  // the default map drives every wheel
+    const int64_t own = static_cast<int64_t>(r.sign) * readings[r.controller][r.channel];
+    const int64_t clamped = own > INT16_MAX ? INT16_MAX : (own < INT16_MIN ? INT16_MIN : own);
+    CHECK(t.wheel_meas_qpps[w] == clamped);
+    if (r.sign < 0) ++negative_wired;
+  }
+  CHECK(negative_wired == kWheelCount / 2);
 }
 
 TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
