@@ -289,8 +289,21 @@ void Firmware::update_odometry(uint32_t now_us) {
   odometry_.integrate(fit_, now_us);
   const bool fresh = odometry_.chain_fresh();
   hinge_check_.update(theta_rad, encoder_ok, odometry_.hinge_rate_rad_s(), fresh ? odometry_.hinges_observed() : 0,
-                      static_cast<float>(now_us - before_us) * 1.0e-6f,
-                      state() == RobotState::kReconfiguring);
+                      static_cast<float>(now_us - before_us) * 1.0e-6f, hinge_motion(), body_motion());
+}
+
+// What the encoder cross-check compares (hinge_check.h): reshaping, locomoting with the
+// shape held by the hinge feedback, or nothing.
+HingeMotion Firmware::hinge_motion() const {
+  if (state() == RobotState::kReconfiguring) return HingeMotion::kReshaping;
+  if (state() == RobotState::kLocomoting && controller_.config().move_correct) return HingeMotion::kLocomoting;
+  return HingeMotion::kRest;
+}
+
+float Firmware::body_motion() const {
+  if (state() != RobotState::kLocomoting) return 0.0f;
+  const Twist2 cmd{controller_.motion_vx_m_s(), controller_.motion_vy_m_s(), controller_.motion_omega_rad_s()};
+  return body_motion_rad_s(cmd, controller_.config().geom.block_size_m);
 }
 
 // The odometry's fit of the wheel readings the cycle at tick_us integrates, with the hinge

@@ -114,6 +114,8 @@ class Firmware final : public App {
   ControllerInput gather_input(uint32_t now_us) const;
   void send_outputs(uint32_t now_us);
   void update_odometry(uint32_t now_us);
+  HingeMotion hinge_motion() const;
+  float body_motion() const;  // block 1's commanded motion for the cross-check (rad/s)
   void fit_wheels(uint32_t tick_us);
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
   void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);

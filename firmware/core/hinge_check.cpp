@@ -12,8 +12,15 @@ constexpr float kWindowS = 5.0f;
 // Share of the hinge's own recent travel allowed as disagreement: gain errors,
 // slip and the encoder's one-cycle lag at fast rates stay well inside it.
 constexpr float kTravelShare = 0.5f;
+// Locomoting: share of the body's recent motion (rad: way over the block size,
+// plus turn) allowed as disagreement. The floor's pull on a held chain with
+// 10 % gain errors, 8 % slip, motor lag and speed noise answered by the hinge
+// feedback stays within 0.76 of the allowance in the twin (bench/hinge_check_bench.py,
+// 198 runs); a stuck encoder's runaway feedback passes it in 1-3 s.
+constexpr float kMotionShare = 0.25f;
 
 float absf(float v) { return v < 0.0f ? -v : v; }
+float minf(float a, float b) { return a < b ? a : b; }
 
 }  // namespace
 
@@ -22,30 +29,48 @@ void HingeCheck::configure(const HingeCheckConfig& config) {
   if (!(base_rad_ > 0.0f)) trust_all();
 }
 
-void HingeCheck::trust_all() {
-  distrusted_ = 0;
-  have_last_ = 0;
+void HingeCheck::restart() {
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     disagreement_rad_[j] = 0.0f;
     travel_rad_[j] = 0.0f;
   }
+  motion_rad_ = 0.0f;
+}
+
+void HingeCheck::trust_all() {
+  distrusted_ = 0;
+  have_last_ = 0;
+  restart();
+}
+
+float HingeCheck::allowance_rad(uint8_t hinge) const {
+  const float motion = motion_ == HingeMotion::kLocomoting ? kMotionShare * motion_rad_ : 0.0f;
+  return base_rad_ + kTravelShare * travel_rad_[hinge] + motion;
 }
 
 void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
-                        const float rate_rad_s[kHingeCount], uint8_t observed, float dt_s, bool driving) {
+                        const float rate_rad_s[kHingeCount], uint8_t observed, float dt_s, HingeMotion motion,
+                        float body_rad_s) {
   if (!(base_rad_ > 0.0f)) return;
+  // A change of what is compared starts afresh: a reshaping's travel is no
+  // allowance for the move after it, nor the other way round.
+  if (motion != motion_) restart();
+  motion_ = motion;
   const float keep = dt_s < kWindowS ? 1.0f - dt_s * (1.0f / kWindowS) : 0.0f;
+  const bool locomoting = motion == HingeMotion::kLocomoting;
+  if (locomoting) motion_rad_ = keep * motion_rad_ + body_rad_s * dt_s;
+  const float allowed_rad = base_rad_ + (locomoting ? kMotionShare * motion_rad_ : 0.0f);
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     const uint8_t bit = static_cast<uint8_t>(1u << j);
-    const bool compare = driving && (encoder_ok & bit) && (observed & bit) && (have_last_ & bit);
-    if (!driving) {
-      disagreement_rad_[j] = 0.0f;
-      travel_rad_[j] = 0.0f;
-    } else if (compare) {
+    if (motion != HingeMotion::kRest && (encoder_ok & bit) && (observed & bit) && (have_last_ & bit)) {
       const float wheels_rad = rate_rad_s[j] * dt_s;
-      disagreement_rad_[j] = keep * disagreement_rad_[j] + (theta_rad[j] - last_theta_rad_[j]) - wheels_rad;
-      travel_rad_[j] = keep * travel_rad_[j] + absf(wheels_rad);
-      if (absf(disagreement_rad_[j]) > base_rad_ + kTravelShare * travel_rad_[j]) {
+      const float encoder_rad = theta_rad[j] - last_theta_rad_[j];
+      disagreement_rad_[j] = keep * disagreement_rad_[j] + encoder_rad - wheels_rad;
+      // Locomoting, the travel counts only what both saw (a held hinge's
+      // feedback against the floor moves the wheels, not the hinge).
+      const float travel = locomoting ? minf(absf(wheels_rad), absf(encoder_rad)) : absf(wheels_rad);
+      travel_rad_[j] = keep * travel_rad_[j] + travel;
+      if (absf(disagreement_rad_[j]) > allowed_rad + kTravelShare * travel_rad_[j]) {
         distrusted_ = static_cast<uint8_t>(distrusted_ | bit);
       }
     }

@@ -1,18 +1,35 @@
 // Cross-check of the hinge encoders against the hinge rates the 16 wheels
 // measure (the chain least squares of chain_odometry.h).
 //
-// While the robot reconfigures (block 1 held still, the hinges driven: in
-// locomotion the floor's pull on the moving chain is as large as the hinges'
-// corrections, and the wheels cannot see it), each hinge's encoder change is compared with
-// the wheels' rate integrated over the same cycles. The difference is kept
-// leaky (time constant kWindowS), so the slow disagreement of healthy parts
-// (floor gain errors, slip: a few per cent of the motion) fades, while a stuck
-// encoder (the wheels turn the hinge, the reading stays) or an offset (the
-// reading steps, the wheels saw no turn) builds it up. A hinge whose
-// difference passes base_rad + kTravelShare * (its leaky travel) is
-// distrusted: the controller raises HINGEn_DISAGREES, a persistent fault that
-// a `clear` does not lift. Only recalibrating that encoder (its enc parameters)
-// or a restart trusts it again.
+// Each hinge's encoder change is compared with the wheels' rate integrated
+// over the same cycles. The difference is kept leaky (time constant
+// kWindowS), so the slow disagreement of healthy parts (floor gain errors,
+// slip: a few per cent of the motion) fades, while a stuck encoder (the wheels
+// turn the hinge, the reading stays) or an offset (the reading steps, the
+// wheels saw no turn) builds it up. A hinge whose difference passes its
+// allowance is distrusted: the controller raises HINGEn_DISAGREES, a persistent
+// fault that a `clear` does not lift. Only recalibrating that encoder (its enc
+// parameters) or a restart trusts it again.
+//
+// The allowance depends on what the robot does:
+//   - reshaping (RECONFIGURING: block 1 held, the hinges driven): base_rad +
+//     kTravelShare * the hinge's leaky travel by the wheels;
+//   - locomoting with the shape held (move_correct): the hinges should stand
+//     still, but the floor pulls the moving chain (gain errors, slip) and the
+//     hinge feedback's answer shows in the wheels as a hinge rate the encoder
+//     never sees. That pull grows with the speed, so the allowance is base_rad +
+//     kMotionShare * the leaky body motion (|vx| + |vy| over the block size, plus
+//     |omega|: rad) + kTravelShare * the travel both the encoder and the wheels
+//     saw (a morph on the move). A stuck encoder leaves the hinge feedback
+//     chasing a reading that never comes (the wheels drive the hinge on and on),
+//     an offset steps the reading with no turn in the wheels: both build the
+//     difference past that allowance.
+//   - at rest, or locomoting without shape holding (paper's move_correct off:
+//     the floor turns the unheld hinges, which the wheels do not see): nothing is
+//     compared and the difference starts afresh.
+// A stuck encoder that reads exactly what the controller wants while the robot
+// only drives straight is not seen: nothing then turns that hinge by the
+// wheels (docs/state_machine.md).
 #pragma once
 
 #include <stdint.h>
@@ -22,7 +39,23 @@
 namespace htetro {
 
 struct HingeCheckConfig {
-  float base_rad = 0.1f;  // disagreement allowed beyond the travel share; 0 turns the check off
+  float base_rad = 0.1f;  // disagreement always allowed; 0 turns the check off
+};
+
+// Block 1's motion as a rate of the chain's own scale: |vx| + |vy| over the
+// block size, plus |omega| (rad/s). The floor's pull on a held chain grows with it.
+inline float body_motion_rad_s(const Twist2& body, float block_size_m) {
+  const float vx = body.vx_m_s < 0.0f ? -body.vx_m_s : body.vx_m_s;
+  const float vy = body.vy_m_s < 0.0f ? -body.vy_m_s : body.vy_m_s;
+  const float w = body.omega_rad_s < 0.0f ? -body.omega_rad_s : body.omega_rad_s;
+  return (vx + vy) / block_size_m + w;
+}
+
+// What the robot does this cycle (HingeCheck::update).
+enum class HingeMotion : uint8_t {
+  kRest = 0,        // wheels not driven, or the shape not held while moving: nothing compared
+  kReshaping = 1,   // RECONFIGURING
+  kLocomoting = 2,  // LOCOMOTING with the shape held (or morphing on the move)
 };
 
 class HingeCheck {
@@ -31,21 +64,27 @@ class HingeCheck {
   void configure(const HingeCheckConfig& config);
   // One control cycle: encoder angles (bit j of encoder_ok: a good reading),
   // the wheels' hinge rates (bit j of observed: measured this cycle), dt_s,
-  // and whether the wheels are driven (nothing is compared at rest).
+  // what the robot does and, locomoting, block 1's commanded motion (body_motion_rad_s).
   void update(const float theta_rad[kHingeCount], uint8_t encoder_ok, const float rate_rad_s[kHingeCount],
-              uint8_t observed, float dt_s, bool driving);
+              uint8_t observed, float dt_s, HingeMotion motion, float body_rad_s);
   // Encoder recalibrated: start it afresh, trusted.
   void trust_all();
   uint8_t distrusted_mask() const { return distrusted_; }
   float disagreement_rad(uint8_t hinge) const { return disagreement_rad_[hinge]; }
+  // The disagreement hinge j may have now (the mode last seen); diagnostics.
+  float allowance_rad(uint8_t hinge) const;
 
  private:
+  void restart();
+
   float base_rad_ = 0.0f;
   float last_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float disagreement_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float travel_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float motion_rad_ = 0.0f;  // leaky body motion, locomoting
   uint8_t have_last_ = 0;   // bit j: last_theta_rad_[j] is a reading
   uint8_t distrusted_ = 0;
+  HingeMotion motion_ = HingeMotion::kRest;
 };
 
 }  // namespace htetro

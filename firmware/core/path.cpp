@@ -15,6 +15,12 @@ constexpr uint8_t kFirstCornerCandidate = 1;
 constexpr uint8_t kFirstOrderCandidate = 7;
 const uint8_t kOrders[6][kHingeCount] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
 
+// PathCheck::leg_stops_: the exempt pairs and which of the leg's two stops are noted.
+constexpr uint8_t kLegPairBits = 0x07;
+constexpr uint8_t kLegStartNoted = 0x40;
+constexpr uint8_t kLegEndNoted = 0x80;
+constexpr uint8_t kLegBothNoted = kLegStartNoted | kLegEndNoted;
+
 uint8_t bit(uint8_t hinge) { return static_cast<uint8_t>(1u << hinge); }
 
 PathPlan order_plan(const uint8_t order[kHingeCount]) {
@@ -154,7 +160,7 @@ bool PathCheck::next_candidate() {
 void PathCheck::begin_leg() {
   leg_ = 0;
   index_ = 0;
-  stops_ = 0;
+  leg_stops_ = 0;
 }
 
 // A stop closer than the clearance for pair k exempts it on the leg: a gap
@@ -163,23 +169,24 @@ void PathCheck::note_stop(const Geometry& geom, const PathConfig& config, const 
   float gap_m[kCollisionPairs];
   if (pair_gaps(geom, stop_rad, gap_m) != Status::kOk) return;  // an invalid stop: its samples will say so
   for (uint8_t k = 0; k < kCollisionPairs; ++k) {
-    if (gap_m[k] < config.clearance_m - kCollisionTolerance_m) exempt_ = static_cast<uint8_t>(exempt_ | (1u << k));
+    if (gap_m[k] < config.clearance_m - kCollisionTolerance_m) {
+      leg_stops_ = static_cast<uint8_t>(leg_stops_ | (1u << k));
+    }
   }
 }
 
 PathCheck::Step PathCheck::next_step(const Geometry& geom, const PathConfig& config) {
   float from[kHingeCount];
   float to[kHingeCount];
-  constexpr uint8_t kBothStops = 2;
   for (;;) {
     if (leg_ >= plan_.legs) return Step::kDone;
     leg_start(leg_, from);
     leg_end(leg_, to);
     const uint16_t count = static_cast<uint16_t>(ceilf(leg_length(from, to) / config.step_rad));
-    if (index_ < count && config.clearance_m > 0.0f && stops_ < kBothStops) {
-      if (stops_ == 0) exempt_ = 0;
-      note_stop(geom, config, stops_ == 0 ? from : to);
-      ++stops_;
+    if (index_ < count && config.clearance_m > 0.0f && (leg_stops_ & kLegBothNoted) != kLegBothNoted) {
+      const bool at_start = (leg_stops_ & kLegStartNoted) == 0;
+      note_stop(geom, config, at_start ? from : to);
+      leg_stops_ = static_cast<uint8_t>(leg_stops_ | (at_start ? kLegStartNoted : kLegEndNoted));
       return Step::kStop;
     }
     if (index_ < count) {
@@ -190,7 +197,7 @@ PathCheck::Step PathCheck::next_step(const Geometry& geom, const PathConfig& con
     }
     ++leg_;
     index_ = 0;
-    stops_ = 0;
+    leg_stops_ = 0;
   }
 }
 
@@ -205,7 +212,7 @@ Status PathCheck::advance(const Geometry& geom, const PathConfig& config, uint16
     ++checked_;
     bool hit = false;
     // Samples stay inside the box start..target, both already range-checked.
-    const Status s = too_close(geom, sample_, config.clearance_m, exempt_, &hit);
+    const Status s = too_close(geom, sample_, config.clearance_m, static_cast<uint8_t>(leg_stops_ & kLegPairBits), &hit);
     if (s == Status::kOk && !hit) continue;
     if (!next_candidate()) {
       running_ = false;

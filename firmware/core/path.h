@@ -97,7 +97,7 @@ class PathCheck {
   bool next_candidate();                           // false when none is left
   void begin_leg();                                // back to the plan's first sample
   // The next unit of work: kSample (sample_ set), kStop (a leg stop's gaps
-  // noted in exempt_), kDone when the plan is exhausted.
+  // noted in leg_stops_), kDone when the plan is exhausted.
   Step next_step(const Geometry& geom, const PathConfig& config);
   void note_stop(const Geometry& geom, const PathConfig& config, const float stop_rad[kHingeCount]);
 
@@ -110,8 +110,9 @@ class PathCheck {
   uint8_t leg_ = 0;
   uint16_t index_ = 0;    // sample number on the leg (every step_rad of its leading hinge)
   uint16_t checked_ = 0;
-  uint8_t exempt_ = 0;    // bit k: pair k is closer than the clearance at a stop of this leg
-  uint8_t stops_ = 0;     // this leg's stops noted (0, 1: its start, 2: its end too)
+  // This leg's stops: bit k (kLegPairBits) pair k is closer than the clearance at one of
+  // them; kLegStartNoted / kLegEndNoted: that stop's gaps are taken.
+  uint8_t leg_stops_ = 0;
   bool running_ = false;
 };
 

@@ -200,4 +200,13 @@ int hts_eeprom_set(hts_sim* sim, const uint8_t* data, size_t n) {
 
 uint32_t hts_eeprom_writes(const hts_sim* sim) { return sim->board.sim_eeprom().writes(); }
 
+uint8_t hts_hinge_check(const hts_sim* sim, float* out) {
+  const htetro::HingeCheck& check = sim->firmware->hinge_check();
+  for (uint8_t j = 0; j < htetro::kHingeCount; ++j) {
+    out[j] = check.disagreement_rad(j);
+    out[htetro::kHingeCount + j] = check.allowance_rad(j);
+  }
+  return check.distrusted_mask();
+}
+
 }  // extern "C"

@@ -94,6 +94,10 @@ int hts_eeprom_set(hts_sim* sim, const uint8_t* data, size_t n);
 /* EEPROM cell writes that changed a value (wear). */
 uint32_t hts_eeprom_writes(const hts_sim* sim);
 
+/* Diagnostics of the hinge encoder cross-check (hinge_check.h): out[0..2] each hinge's disagreement
+ * (rad), out[3..5] the disagreement it may have now (rad); returns the distrusted mask. */
+uint8_t hts_hinge_check(const hts_sim* sim, float* out);
+
 #ifdef __cplusplus
 }
 #endif

@@ -202,6 +202,63 @@ def test_a_stuck_hinge_encoder_is_named_and_a_clear_does_not_trust_it_again() ->
         world.close()
 
 
+def _moving(shape_deg: tuple[float, float, float], v: float, phi: float, omega: float,
+            emulators: str | None = None, **plant: object) -> tuple[World, SimHost]:
+    """The robot in ``shape_deg`` (settled), then moving with (v, phi, omega)."""
+    world, host = _connected(emulators=emulators, start_theta_deg=shape_deg, **plant)
+    settled0 = host.settled_count
+    host.request(p.SetShape(theta_rad=tuple(math.radians(x) for x in shape_deg)))
+    host.run(20.0, until=lambda: host.settled_count > settled0)
+    host.request(p.SetMotion(v_m_s=v, phi_rad=phi, omega_rad_s=omega))
+    host.run(1.0)
+    assert host.last_state == p.RobotState.LOCOMOTING
+    return world, host
+
+
+def test_an_encoder_stuck_during_a_move_is_named_and_a_clear_does_not_trust_it_again() -> None:
+    # Issue 10: the cross-check ran only while reconfiguring. Moving with the shape held, the encoder of
+    # hinge 2 keeps reporting 3 deg off: the feedback chases it, the wheels turn the hinge on and on
+    # while the reading stays. Named within a few seconds, the wheels stop, and `clear` does not trust it.
+    world, host = _moving((80.0, 22.0, 64.0), 0.05, 0.0, 0.0, emulators="python")
+    disagrees = 1 << p.FaultBit.HINGE2_DISAGREES
+    try:
+        host.run(2.0)
+        assert host.last_faults & disagrees == 0
+        world.encoders.stuck = {1: math.degrees(float(world.plant.theta[1])) + 3.0}
+        t0 = world.now_s()
+        host.run(10.0, until=lambda: host.last_faults & disagrees != 0)
+        assert host.last_faults & disagrees, hex(host.last_faults)
+        assert world.now_s() - t0 < 5.0
+        assert host.last_state == p.RobotState.FAULT
+        with pytest.raises(SimHostError, match="FAULT or ESTOP"):
+            host.request(p.ClearFault())
+        host.run(0.5)
+        assert host.last_state == p.RobotState.FAULT
+    finally:
+        world.close()
+
+
+@pytest.mark.parametrize("plant", [
+    {"motor_gain_error_std": 0.10},
+    {"hinge_friction": 0.01},
+    {"motor_gain_error_std": 0.10, "wheel_slip_std": 0.08, "motor_time_constant_s": 0.2,
+     "wheel_speed_noise_std": 0.2},
+], ids=["gain 10%", "friction x10", "gain 10% slip 8% tau 0.2 noise 0.2"])
+def test_healthy_encoders_are_not_distrusted_while_moving_on_harsh_floors(plant: dict[str, float]) -> None:
+    # The floor pulls the held chain and the feedback's answer shows as hinge rates in the wheels the
+    # encoders never see: inside the allowance (bench/hinge_check_bench.py: worst 0.76 of it, 198 runs).
+    mask = sum(1 << (p.FaultBit.HINGE1_DISAGREES + j) for j in range(3))
+    for shape, (v, phi, omega) in (((45.0, 45.0, 180.0), (0.0, 0.0, 0.154)),
+                                   ((0.0, 90.0, 180.0), (0.03, math.pi / 4, 0.05))):
+        world, host = _moving(shape, v, phi, omega, **plant)
+        try:
+            host.run(12.0)
+            assert host.last_faults & mask == 0, (shape, hex(host.last_faults))
+            assert host.last_state == p.RobotState.LOCOMOTING
+        finally:
+            world.close()
+
+
 def test_firmware_clock_maps_host_time_through_the_wrap_and_a_restart() -> None:
     clock = FirmwareClock(rate=2.0)
     with pytest.raises(LookupError):

@@ -67,6 +67,7 @@ def load_library() -> ctypes.CDLL:
         "hts_eeprom_get": (sz, [p, ctypes.POINTER(u8), sz]),
         "hts_eeprom_set": (ctypes.c_int, [p, ctypes.c_char_p, sz]),
         "hts_eeprom_writes": (u32, [p]),
+        "hts_hinge_check": (u8, [p, ctypes.POINTER(ctypes.c_float)]),
     }
     for name, (res, args) in sigs.items():
         fn = getattr(lib, name)
@@ -242,6 +243,13 @@ class NativeFirmware:
 
     def eeprom_writes(self) -> int:
         return int(self._lib.hts_eeprom_writes(self._handle()))
+
+    def hinge_check(self) -> tuple[int, list[float], list[float]]:
+        """The encoder cross-check's state (firmware/core/hinge_check.h): (distrusted mask, each hinge's
+        disagreement in rad, the disagreement it may have now in rad)."""
+        out = (ctypes.c_float * 6)()
+        mask = int(self._lib.hts_hinge_check(self._handle(), out))
+        return mask, [float(v) for v in out[:3]], [float(v) for v in out[3:]]
 
     def close(self) -> None:
         if self._h:

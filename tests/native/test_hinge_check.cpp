@@ -1,0 +1,98 @@
+// HingeCheck (hinge_check.h): the encoders against the hinge rates the wheels measure, reshaping and
+// locomoting. The twin runs it against the emulated robot (tests/python/test_pose_feedback.py).
+#include <doctest/doctest.h>
+
+#include "hinge_check.h"
+
+using namespace htetro;
+
+namespace {
+
+constexpr float kDt = 0.066f;
+
+// Runs `seconds` of cycles: hinge 0's encoder moves at enc_rate, the wheels say wheel_rate (rad/s;
+// wheel_ramp_rad_s2 adds a rate growing with time, as a feedback chasing a reading that never comes).
+struct Rig {
+  HingeCheck check;
+  float theta[kHingeCount] = {1.0f, 1.0f, 1.0f};
+  float t = 0.0f;
+  Rig() {
+    HingeCheckConfig c;
+    c.base_rad = 0.1f;
+    check.configure(c);
+  }
+  // Seconds until hinge 0 is distrusted, or -1 when it never is.
+  float run(float seconds, HingeMotion motion, float body_rad_s, float enc_rate, float wheel_rate,
+            float wheel_ramp_rad_s2 = 0.0f) {
+    const float end = t + seconds;
+    float start = t;
+    while (t < end) {
+      const float rates[kHingeCount] = {wheel_rate + wheel_ramp_rad_s2 * (t - start), 0.0f, 0.0f};
+      theta[0] += enc_rate * kDt;
+      check.update(theta, 0x7, rates, 0x7, kDt, motion, body_rad_s);
+      t += kDt;
+      if (check.distrusted_mask() & 1u) return t - start;
+    }
+    return -1.0f;
+  }
+};
+
+constexpr float kBody = 0.2f;  // V = 0.05 m/s over the 0.25 m block
+
+}  // namespace
+
+TEST_CASE("hinge check: reshaping, a stuck encoder is distrusted and a 5 % gain error is not") {
+  Rig healthy;
+  CHECK(healthy.run(20.0f, HingeMotion::kReshaping, 0.0f, 0.5f, 0.5f * 1.05f) < 0.0f);
+  Rig stuck;
+  const float after = stuck.run(20.0f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.5f);
+  CHECK(after > 0.0f);
+  CHECK(after < 1.0f);  // 0.1 + 0.5 * travel: 0.2 rad of travel at 0.5 rad/s
+  CHECK(stuck.check.distrusted_mask() == 0x1);
+}
+
+TEST_CASE("hinge check: locomoting, the hinge feedback's steady answer to the floor is no alarm") {
+  // The floor pulls the moving chain; the feedback holds the hinge still (the encoder does not move)
+  // by a steady hinge rate in the wheels, proportional to the speed: 0.06 rad/s at V 0.05 m/s (the
+  // twin's worst plants show up to ~0.5 of the allowance: bench/hinge_check_bench.py).
+  Rig r;
+  CHECK(r.run(60.0f, HingeMotion::kLocomoting, kBody, 0.0f, 0.06f) < 0.0f);
+  CHECK(r.check.disagreement_rad(0) < -0.25f);      // it is there, inside the allowance
+  CHECK(r.check.allowance_rad(0) > 0.3f);
+  // The same answer at a crawl would be a stuck encoder: the allowance follows the motion.
+  Rig slow;
+  CHECK(slow.run(60.0f, HingeMotion::kLocomoting, 0.02f, 0.0f, 0.06f) > 0.0f);
+}
+
+TEST_CASE("hinge check: locomoting, a stuck encoder's runaway feedback is distrusted") {
+  // The encoder reads 1.5 deg off the target and never changes: the feedback drives the hinge at
+  // kp * 0.026 rad and its integrator adds ki * 0.026 rad/s each second (fast_kp 7, fast_ki 1).
+  Rig r;
+  const float after = r.run(20.0f, HingeMotion::kLocomoting, kBody, 0.0f, 0.18f, 0.026f);
+  CHECK(after > 0.0f);
+  CHECK(after < 6.0f);
+}
+
+TEST_CASE("hinge check: locomoting, a morph's travel seen by both is allowed, an offset step is not") {
+  Rig morph;  // a shape changed on the move: both see 0.3 rad/s, the wheels 10 % more
+  CHECK(morph.run(6.0f, HingeMotion::kLocomoting, kBody, 0.3f, 0.33f) < 0.0f);
+  // The reading steps 0.15 rad (under the jump check's 0.25) with no turn in the wheels, moving slowly
+  // (V 0.0125 m/s); at speed the allowance for the floor's pull hides a step that small.
+  Rig step;
+  step.run(2.0f, HingeMotion::kLocomoting, 0.05f, 0.0f, 0.0f);
+  step.theta[0] += 0.15f;
+  CHECK(step.run(0.2f, HingeMotion::kLocomoting, 0.05f, 0.0f, 0.0f) > 0.0f);
+}
+
+TEST_CASE("hinge check: nothing is compared at rest or without shape holding, and a new mode starts afresh") {
+  Rig r;
+  // Paper's move_correct off: the floor turns the unheld hinge, which the wheels do not see.
+  CHECK(r.run(20.0f, HingeMotion::kRest, 0.0f, 0.05f, 0.0f) < 0.0f);
+  CHECK(r.check.disagreement_rad(0) == 0.0f);
+  // 0.08 rad built up reshaping does not carry into the move that follows.
+  r.run(1.0f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.08f);
+  CHECK(r.check.disagreement_rad(0) < -0.05f);
+  r.run(0.07f, HingeMotion::kLocomoting, kBody, 0.0f, 0.0f);
+  CHECK(r.check.disagreement_rad(0) == 0.0f);
+  CHECK(r.check.distrusted_mask() == 0);
+}
