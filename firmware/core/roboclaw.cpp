@@ -29,6 +29,10 @@ constexpr uint32_t kForgetMeasurementUs = 10000000ul;
 
 uint8_t bit_of(uint8_t controller) { return static_cast<uint8_t>(1u << controller); }
 
+// The controller after c (< count) in a round of count: (c + 1) % count without the division, which is
+// a ~200-cycle library call on the AVR (start_cycle's two round-robin walks made 16 of them a cycle).
+uint8_t next_in_round(uint8_t c, uint8_t count) { return c + 1u >= count ? 0 : static_cast<uint8_t>(c + 1u); }
+
 void put_be32(uint8_t* out, int32_t value) {
   const uint32_t u = static_cast<uint32_t>(value);
   out[0] = static_cast<uint8_t>(u >> 24);
@@ -57,6 +61,7 @@ void RoboclawBus::begin(BytePort& port, const RoboclawConfig& config) {
   port_ = &port;
   config_ = config;
   if (config_.count > kRoboclawMax) config_.count = kRoboclawMax;
+  read_next_ = recover_next_ = 0;  // the round-robin cursors stay below count (next_in_round)
   state_ = State::kIdle;
   job_count_ = job_index_ = 0;
   retry_pending_ = false;
@@ -124,16 +129,16 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
     if (!(missing_mask_ & bit_of(c))) queue(c, Op::kSpeeds);
   }
   // One missing controller per cycle, in turn, is tried again (budget allowing).
-  for (uint8_t k = 0; k < config_.count; ++k) {
-    const uint8_t c = static_cast<uint8_t>((recover_next_ + k) % config_.count);
+  uint8_t c = recover_next_;
+  for (uint8_t k = 0; k < config_.count && missing_mask_ != 0; ++k, c = next_in_round(c, config_.count)) {
     if (missing_mask_ & bit_of(c)) {
       queue(c, Op::kSpeeds);
-      recover_next_ = static_cast<uint8_t>((c + 1) % config_.count);
+      recover_next_ = next_in_round(c, config_.count);
       break;
     }
   }
-  for (uint8_t k = 0; k < config_.count; ++k) {
-    const uint8_t c = static_cast<uint8_t>((read_next_ + k) % config_.count);
+  c = read_next_;
+  for (uint8_t k = 0; k < config_.count; ++k, c = next_in_round(c, config_.count)) {
     if (!(missing_mask_ & bit_of(c))) queue(c, Op::kReadSpeeds);
   }
   return true;
@@ -191,7 +196,7 @@ bool RoboclawBus::take_next_job(uint32_t now_us) {
       ++rstats_.skipped_reads;
       continue;
     }
-    if (job.op == Op::kReadSpeeds) read_next_ = static_cast<uint8_t>((job.controller + 1) % config_.count);
+    if (job.op == Op::kReadSpeeds) read_next_ = next_in_round(job.controller, config_.count);
     current_ = job;
     attempt_ = 0;
     return true;
