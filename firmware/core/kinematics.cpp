@@ -363,41 +363,33 @@ Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, con
   const float inv_r = factors.inv_r_per_m;
   const float spin_per = factors.spin_rad_per_rad;
   float wheels_rad_s[kWheelCount];
-  // Each block's twist is summed from the same products, in the same order, as
-  // reconfiguration_twists() and locomotion_twists() make them (and
-  // add_twists() adds them); then the BKM as in block_wheels().
-  float omega_rad_s = 0.0f;  // RKM: the running sums over the hinges carrying the block
-  Vec2 moment{0.0f, 0.0f};
+  // Block i turns with the motion's rate plus the hinges' carrying it, W_i, and
+  // moves, in frame 1, as v1 + z x ((w1 + W_i) c_i - H_i), H_i the hinge
+  // points weighted by their rates (the LKM's lever arm and the RKM's in one
+  // product, docs/model.md superposition): one rotation into the block's frame
+  // instead of one for each model and a sum of the twists.
+  const float v1x_m_s = motion != nullptr ? motion->vx_m_s : 0.0f;
+  const float v1y_m_s = motion != nullptr ? motion->vy_m_s : 0.0f;
+  float turn_rad_s = motion != nullptr ? motion->omega_rad_s : 0.0f;
+  Vec2 moment{0.0f, 0.0f};  // H_i
   for (uint8_t i = 0; i < kBlockCount; ++i) {
-    float vx_m_s = 0.0f;
-    float vy_m_s = 0.0f;
-    float turn_rad_s = 0.0f;
+    float vx_m_s = v1x_m_s;  // block 1: the motion itself
+    float vy_m_s = v1y_m_s;
     if (i > 0) {
       const uint8_t j = static_cast<uint8_t>(i - 1);
       const float w_rad_s = kin::with_side(geom.hinge_side[j], rate_rad_s[j]);
-      omega_rad_s += w_rad_s;
+      turn_rad_s += w_rad_s;
       moment.x += w_rad_s * chain.hinge_x_m[j];
       moment.y += w_rad_s * chain.hinge_y_m[j];
       const Pose2& c = chain.pose[i];
-      const kin::Rotation r = kin::turn_of(chain, i);
-      const float rx_m_rad_s = omega_rad_s * c.x_m - moment.x;
-      const float ry_m_rad_s = omega_rad_s * c.y_m - moment.y;
-      const Vec2 v = kin::rotate_back(r, Vec2{-ry_m_rad_s, rx_m_rad_s});
+      const float rx_m_rad_s = turn_rad_s * c.x_m - moment.x;  // z x r = (-r_y, r_x)
+      const float ry_m_rad_s = turn_rad_s * c.y_m - moment.y;
+      const Vec2 frame1 = motion != nullptr ? Vec2{v1x_m_s - ry_m_rad_s, v1y_m_s + rx_m_rad_s}
+                                            : Vec2{-ry_m_rad_s, rx_m_rad_s};
+      const Vec2 v = kin::rotate_back(kin::turn_of(chain, i), frame1);
       vx_m_s = v.x;
       vy_m_s = v.y;
-      turn_rad_s = omega_rad_s;
-      if (motion != nullptr) {
-        const Vec2 spin = cross_z(motion->omega_rad_s, c.x_m, c.y_m);
-        const Vec2 m = kin::rotate_back(r, Vec2{motion->vx_m_s + spin.x, motion->vy_m_s + spin.y});
-        vx_m_s = m.x + vx_m_s;
-        vy_m_s = m.y + vy_m_s;
-        turn_rad_s = motion->omega_rad_s + turn_rad_s;
-      }
-    } else if (motion != nullptr) {
-      vx_m_s = motion->vx_m_s;  // block 1 is the motion itself
-      vy_m_s = motion->vy_m_s;
-      turn_rad_s = motion->omega_rad_s;
-    } else {
+    } else if (motion == nullptr) {
       for (uint8_t k = 0; k < kWheelsPerBlock; ++k) wheels_rad_s[k] = 0.0f;  // block 1 stays still
       continue;
     }

@@ -134,10 +134,12 @@ Status wheel_factors(const Geometry& geom, WheelFactors* out);
 // The 16 wheel speeds of a walked chain whose hinges turn at rate_rad_s and,
 // when motion is not null, whose block 1 moves with that twist (in frame 1,
 // as locomotion_twists() takes it): the RKM, the LKM and the BKM in one pass,
-// with no block twists built, checked and copied on the way. The same floats as
+// with no block twists built, checked and copied on the way, and each block's
+// two velocities summed before its one rotation. The same numbers as
 // all_wheel_speeds(add_twists(locomotion_twists(...), reconfiguration_twists(...)))
-// (or of the RKM alone), up to the sign of a zero. Non-finite rates or motion give
-// kNotFinite, a result that overflows kOutOfRange; out is untouched on error.
+// up to float rounding (bit for bit for the RKM alone). Non-finite rates or
+// motion give kNotFinite, a result that overflows kOutOfRange; out is untouched
+// on error.
 Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, const ChainPoses& chain,
                           const float rate_rad_s[kHingeCount], const Twist2* motion,
                           float out_rad_s[kWheelCount]);

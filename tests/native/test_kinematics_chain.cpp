@@ -125,7 +125,18 @@ bool same_wheels(const float a[kWheelCount], const float b[kWheelCount]) {
   return true;
 }
 
-TEST_CASE("kinematics: chain_wheel_speeds equals the BKM of the LKM plus the RKM, float for float") {
+// Equal to rounding: the motion's and the hinges' velocities are summed before
+// one rotation (the golden vectors' tolerance, 2e-5 of the case's scale).
+bool near_wheels(const float a[kWheelCount], const float b[kWheelCount]) {
+  float scale = 1.0f;
+  for (uint8_t k = 0; k < kWheelCount; ++k) scale = fmaxf(scale, fabsf(b[k]));
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    if (!(fabsf(a[k] - b[k]) <= 2e-5f * scale)) return false;
+  }
+  return true;
+}
+
+TEST_CASE("kinematics: chain_wheel_speeds equals the BKM of the LKM plus the RKM (the RKM alone float for float)") {
   Geometry geom;
   Lcg rng;
   for (int n = 0; n < 2000; ++n) {
@@ -153,7 +164,7 @@ TEST_CASE("kinematics: chain_wheel_speeds equals the BKM of the LKM plus the RKM
     REQUIRE(add_twists(lkm, rkm, sum) == Status::kOk);
     REQUIRE(all_wheel_speeds(geom, sum, want) == Status::kOk);
     REQUIRE(chain_wheel_speeds(geom, factors, chain, rate, &motion, got) == Status::kOk);
-    CHECK(same_wheels(got, want));
+    CHECK(near_wheels(got, want));
   }
 }
 
