@@ -801,11 +801,13 @@ void Controller::send(ControllerOutput& out) {
   for (uint8_t c = 0; c < kRoboclawCount; ++c) {
     for (uint8_t ch = 0; ch < kRoboclawChannelCount; ++ch) out.speed_qpps[c][ch] = 0;
   }
+  int8_t sign[kWheelCount];
+  for (uint8_t w = 0; w < kWheelCount; ++w) sign[w] = config_.route[w].sign;
+  int32_t qpps[kWheelCount];
+  wheels_rad_s_to_qpps_per_rad(out.wheel_rad_s, config_.wheel_counts_per_rad, sign, qpps);
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = config_.route[w];
-    if (r.sign == 0) continue;  // not driven
-    out.speed_qpps[r.controller][r.channel] =
-        wheel_rad_s_to_qpps_per_rad(out.wheel_rad_s[w], config_.wheel_counts_per_rad, r.sign);
+    if (r.sign != 0) out.speed_qpps[r.controller][r.channel] = qpps[w];  // 0: not driven
   }
 }
 

@@ -460,4 +460,19 @@ int32_t wheel_rad_s_to_qpps_per_rad(float rate_rad_s, float counts_per_rad, int8
   return kin::round_half_away_i32(magnitude, negative);
 }
 
+void wheels_rad_s_to_qpps_per_rad(const float rate_rad_s[kWheelCount], float counts_per_rad,
+                                  const int8_t sign[kWheelCount], int32_t out_qpps[kWheelCount]) {
+  const bool usable = positive_finite(counts_per_rad);
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    const float rate = rate_rad_s[k];
+    const int8_t s = sign[k];
+    if (!usable || (s != 1 && s != -1) || !kin::is_finite(rate)) {
+      out_qpps[k] = 0;
+      continue;
+    }
+    const bool negative = kin::sign_bit(rate) != (s < 0);
+    out_qpps[k] = kin::round_half_away_i32(kin::abs_f(rate) * counts_per_rad, negative);
+  }
+}
+
 }  // namespace htetro

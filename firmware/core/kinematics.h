@@ -158,6 +158,10 @@ int32_t wheel_rad_s_to_qpps(float rate_rad_s, float counts_per_rev, int8_t sign)
 // once): no float division per wheel (~500 cycles on the AVR, 16 a cycle). The
 // product may differ from the per-revolution form by the last bit of the float.
 int32_t wheel_rad_s_to_qpps_per_rad(float rate_rad_s, float counts_per_rad, int8_t sign);
+// All 16 at once, the scale checked once: out_qpps[k] is
+// wheel_rad_s_to_qpps_per_rad(rate_rad_s[k], counts_per_rad, sign[k]).
+void wheels_rad_s_to_qpps_per_rad(const float rate_rad_s[kWheelCount], float counts_per_rad,
+                                  const int8_t sign[kWheelCount], int32_t out_qpps[kWheelCount]);
 
 // *out = true when blocks (1,3), (1,4) or (2,4) overlap by more than
 // kCollisionTolerance_m. Adjacent blocks share a hinge and cannot overlap.

@@ -268,3 +268,22 @@ TEST_CASE("collision: the centre-distance shortcuts agree with the plain SAT") {
   CHECK(hits > 1000);              // both answers well represented
   CHECK(compared - hits > 1000);
 }
+
+TEST_CASE("kinematics: wheels_rad_s_to_qpps_per_rad is the per-wheel conversion, wheel by wheel") {
+  Lcg rng;
+  for (int n = 0; n < 500; ++n) {
+    float rate[kWheelCount];
+    int8_t sign[kWheelCount];
+    for (uint8_t k = 0; k < kWheelCount; ++k) {
+      rate[k] = rng.uniform(-8.0f, 8.0f);
+      sign[k] = static_cast<int8_t>(k % 5 == 0 ? 0 : (k % 3 == 0 ? -1 : 1));
+    }
+    rate[n % kWheelCount] = n % 7 == 0 ? NAN : (n % 11 == 0 ? 3.0e38f : rate[n % kWheelCount]);
+    const float counts_per_rad = n % 50 == 0 ? -1.0f : rng.uniform(10.0f, 5000.0f);
+    int32_t all[kWheelCount];
+    wheels_rad_s_to_qpps_per_rad(rate, counts_per_rad, sign, all);
+    for (uint8_t k = 0; k < kWheelCount; ++k) {
+      CHECK(all[k] == wheel_rad_s_to_qpps_per_rad(rate[k], counts_per_rad, sign[k]));
+    }
+  }
+}
