@@ -25,6 +25,16 @@ uint32_t float_bits(float x) {
 bool sign_set(float x) { return (float_bits(x) >> 31) != 0; }
 bool is_zero(float x) { return (float_bits(x) << 1) == 0; }
 
+// log2(num / |den|) in units of 2^-23, to within +-0.0861 * 2^23, for a finite
+// num >= 0 and a finite den != 0: the difference of the bits without the sign
+// (a positive float's bits are 2^23 (e + m) for the value 2^e (1 + m), and
+// m - log2(1 + m) lies in [0, 0.0861)). Two such keys more than kRatioKeySlack
+// apart order their ratios for certain.
+int32_t ratio_key(float num, float den) {
+  return static_cast<int32_t>(float_bits(num) & 0x7FFFFFFFu) - static_cast<int32_t>(float_bits(den) & 0x7FFFFFFFu);
+}
+constexpr int32_t kRatioKeySlack = 0x200000;  // 2^21: 0.25 in log2, > 2 x 0.0861
+
 // The largest magnitude of finite values, by their bits (finite floats
 // without their sign bit order as their unsigned integers).
 float max_abs_finite(const float* v, uint8_t n) {
@@ -45,6 +55,46 @@ float max_abs(const float* v, uint8_t n) {
 }
 
 }  // namespace
+
+float wheel_limited_speed(const float a_rad_s[kWheelCount], const float b_rad_s[kWheelCount], float limit_rad_s,
+                          float largest_b_rad_s) {
+  // The smallest room_k / |b_k| (room_k: what wheel k has left in b's
+  // direction), kept as a fraction: one division instead of sixteen (a float
+  // division is ~500 cycles on the AVR). The ratios are ranked first by the
+  // floats' bits: for a positive float, bits / 2^23 - 127 is its log2 to
+  // within 0.0861, so a wheel whose bits(room) - bits(|b|) lies more than
+  // kRatioKeySlack above the smallest cannot hold the smallest ratio. Only
+  // the others get the exact test (two products and a compare each), in wheel
+  // order as before: the same choice, for a few integer operations a wheel.
+  float room_rad_s[kWheelCount];
+  int32_t key[kWheelCount];
+  int32_t key_min = ratio_key(limit_rad_s, largest_b_rad_s);  // the unloaded bound competes too
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    const float b = b_rad_s[k];
+    if (is_zero(b)) {
+      key[k] = INT32_MAX;  // no bound from a wheel b does not move
+      continue;
+    }
+    const bool forward = !sign_set(b);
+    float room = forward ? limit_rad_s - a_rad_s[k] : limit_rad_s + a_rad_s[k];
+    if (sign_set(room)) room = 0.0f;
+    room_rad_s[k] = room;
+    key[k] = ratio_key(room, b);
+    if (key[k] < key_min) key_min = key[k];
+  }
+  float best_room = limit_rad_s;
+  float best_b = largest_b_rad_s;
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    if (key[k] == INT32_MAX || key[k] > key_min + kRatioKeySlack) continue;
+    const float b = b_rad_s[k];
+    const float mag = sign_set(b) ? -b : b;
+    if (room_rad_s[k] * best_b < best_room * mag) {
+      best_room = room_rad_s[k];
+      best_b = mag;
+    }
+  }
+  return best_b > 0.0f ? best_room / best_b : 0.0f;
+}
 
 RobotState state_of(Phase phase) {
   switch (phase) {
@@ -726,25 +776,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     const float limit_rad_s = config_.motor_max_rad_s * (1.0f - config_.wheel_margin);
     const float largest = max_abs_finite(unit_rad_s, kWheelCount);  // checked finite above
     const float unloaded = largest > 0.0f ? limit_rad_s / largest : 0.0f;
-    // The smallest room_k / |b_k| (room_k: what wheel k has left in b's
-    // direction), kept as a fraction: one division instead of sixteen (a float
-    // division is ~500 cycles on the AVR).
-    float best_room = limit_rad_s;
-    float best_b = largest;
-    // (b and the wheels are finite here: all_wheel_speeds checked them.)
-    for (uint8_t k = 0; k < kWheelCount; ++k) {
-      const float b = unit_rad_s[k];
-      if (is_zero(b)) continue;
-      const bool forward = !sign_set(b);
-      const float mag = forward ? b : -b;
-      float room = forward ? limit_rad_s - out.wheel_rad_s[k] : limit_rad_s + out.wheel_rad_s[k];
-      if (sign_set(room)) room = 0.0f;
-      if (room * best_b < best_room * mag) {
-        best_room = room;
-        best_b = mag;
-      }
-    }
-    const float bound = best_b > 0.0f ? best_room / best_b : 0.0f;
+    const float bound = wheel_limited_speed(out.wheel_rad_s, unit_rad_s, limit_rad_s, largest);
     const float accel = unloaded * config_.accel_per_speed_1_s;
     const float remaining = ref_.remaining_rad();
     // The fastest speed from which, a cycle at a time, the reference still

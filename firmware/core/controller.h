@@ -156,6 +156,12 @@ struct ControllerConfig {
 
 // make_controller_config (config.h) fills it from the parameter table.
 
+// fast: the largest s >= 0 with every |a_k + s b_k| <= limit_rad_s (each wheel's
+// room in b's direction, never below 0, over |b_k|), and at most
+// limit_rad_s / largest_b_rad_s (largest_b_rad_s = max |b_k| > 0). Finite inputs.
+float wheel_limited_speed(const float a_rad_s[kWheelCount], const float b_rad_s[kWheelCount], float limit_rad_s,
+                          float largest_b_rad_s);
+
 // The fast controller's reference: a point moving along the legs of a checked
 // path, and its last few positions (the feedback compares the measurement with
 // the reference of track_lag_cycles ago, as old as the measurement is).

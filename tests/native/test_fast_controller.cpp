@@ -7,6 +7,8 @@
 #include <math.h>
 #include <string.h>
 
+#include <cmath>
+
 #include <fstream>
 #include <string>
 #include <vector>
@@ -282,4 +284,49 @@ TEST_CASE("fast: a chain walked before the cycle (prepare_chain) changes no bit 
   prepared.cycle();                                 // the cycle walks its own angles again
   inside.cycle();
   CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
+}
+
+namespace {
+// The plain scan the key ranking replaced: every wheel's exact test, in order.
+float plain_wheel_limited_speed(const float a[kWheelCount], const float b[kWheelCount], float limit, float largest) {
+  float best_room = limit;
+  float best_b = largest;
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    if (b[k] == 0.0f) continue;
+    const bool forward = !std::signbit(b[k]);
+    const float mag = forward ? b[k] : -b[k];
+    float room = forward ? limit - a[k] : limit + a[k];
+    if (std::signbit(room)) room = 0.0f;
+    if (room * best_b < best_room * mag) {
+      best_room = room;
+      best_b = mag;
+    }
+  }
+  return best_b > 0.0f ? best_room / best_b : 0.0f;
+}
+}  // namespace
+
+TEST_CASE("fast: the path-speed bound ranks the wheels by their floats' bits yet picks what the plain scan picks") {
+  uint32_t x = 12345u;
+  auto uniform = [&x](float lo, float hi) {
+    x = x * 1664525u + 1013904223u;
+    return lo + (hi - lo) * static_cast<float>(x >> 8) / 16777216.0f;
+  };
+  const float limit = 5.4f;
+  for (int n = 0; n < 20000; ++n) {
+    float a[kWheelCount];
+    float b[kWheelCount];
+    float largest = 0.0f;
+    for (uint8_t k = 0; k < kWheelCount; ++k) {
+      // Wheels near the limit, past it, near-ties, zeros in b: the cases the ranking must not miss.
+      a[k] = n % 4 == 0 ? uniform(-1.2f, 1.2f) * limit : uniform(-0.5f, 0.5f);
+      b[k] = (k + n) % 9 == 0 ? 0.0f : uniform(-3.0f, 3.0f);
+      if (n % 5 == 0 && k > 0) b[k] = b[k - 1] * (1.0f + 1e-7f * static_cast<float>(k));
+      largest = fmaxf(largest, fabsf(b[k]));
+    }
+    if (!(largest > 0.0f)) continue;
+    const float want = plain_wheel_limited_speed(a, b, limit, largest);
+    const float got = wheel_limited_speed(a, b, limit, largest);
+    CHECK(memcmp(&got, &want, sizeof got) == 0);
+  }
 }
