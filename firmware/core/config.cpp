@@ -90,6 +90,8 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.motor_max_rad_s = p.get(kMotorMaxRadS);
   c.accel_per_speed_1_s = p.get(kMotorAccelRadS2) / c.motor_max_rad_s;
   c.track_lag_cycles = fminf(p.get(kTrackLagS) / c.dt_s, static_cast<float>(Reference::kMaxLag));
+  c.lag = Reference::split(c.track_lag_cycles);
+  c.lag_ahead = Reference::split(c.track_lag_cycles - 1.0f);
   // The hinge rate one wheel at top speed gives across one block: a scale for
   // the feedback's own cap (the wheels' scaling limits it further).
   c.feedback_cap_rad_s = c.motor_max_rad_s * c.geom.wheel_radius_m / c.geom.block_size_m;

@@ -180,14 +180,25 @@ void Reference::push(const float at_rad[kHingeCount]) {
   for (uint8_t h = 0; h < kHingeCount; ++h) hist_[head_][h] = at_rad[h];
 }
 
-void Reference::delayed_rad(float cycles, float out_rad[kHingeCount]) const {
+LagSplit Reference::split(float cycles) {
   const float c = cycles < 0.0f ? 0.0f : (cycles > kMaxLag ? static_cast<float>(kMaxLag) : cycles);
   const uint8_t whole = static_cast<uint8_t>(c);
-  const float frac = c - static_cast<float>(whole);
-  const float* newer = hist_[(head_ + kMaxLag + 1 - whole) % (kMaxLag + 1)];
-  const float* older = hist_[(head_ + 2 * (kMaxLag + 1) - whole - 1) % (kMaxLag + 1)];
+  return LagSplit{whole, c - static_cast<float>(whole)};
+}
+
+void Reference::delayed_rad(float cycles, float out_rad[kHingeCount]) const { delayed_rad(split(cycles), out_rad); }
+
+void Reference::delayed_rad(const LagSplit& lag, float out_rad[kHingeCount]) const {
+  constexpr uint8_t kRing = kMaxLag + 1;
+  // Ring positions whole and whole + 1 back from head_ (head_, whole < kRing):
+  // one conditional wrap each, no division.
+  uint8_t newer_at = static_cast<uint8_t>(head_ + kRing - lag.whole);
+  if (newer_at >= kRing) newer_at = static_cast<uint8_t>(newer_at - kRing);
+  const uint8_t older_at = newer_at == 0 ? static_cast<uint8_t>(kRing - 1) : static_cast<uint8_t>(newer_at - 1);
+  const float* newer = hist_[newer_at];
+  const float* older = hist_[older_at];
   for (uint8_t h = 0; h < kHingeCount; ++h) {
-    out_rad[h] = whole < kMaxLag ? newer[h] + (older[h] - newer[h]) * frac : newer[h];
+    out_rad[h] = lag.whole < kMaxLag ? newer[h] + (older[h] - newer[h]) * lag.frac : newer[h];
   }
 }
 
@@ -604,7 +615,7 @@ void Controller::prepare_chain(const float theta_rad[kHingeCount]) {
   // reading and the reference as the last cycle left it. With a leg under way,
   // its unit wheels too: the next cycle's b.
   float ref_fb[kHingeCount];
-  ref_.delayed_rad(config_.track_lag_cycles, ref_fb);
+  ref_.delayed_rad(config_.lag, ref_fb);
   float lead_rad[kHingeCount];
   lead_angles(theta_rad, ref_fb, lead_rad);
   if (walk_chain(lead_rad) && !ref_.done()) unit_wheels();
@@ -727,14 +738,14 @@ void Controller::lead_angles(const float theta_rad[kHingeCount], const float ref
 // / top speed times the unloaded bound), and that still stops at the leg's end.
 void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   float ref_fb[kHingeCount];
-  ref_.delayed_rad(config_.track_lag_cycles, ref_fb);
+  ref_.delayed_rad(config_.lag, ref_fb);
   float feedback[kHingeCount];
   // The feedback's hinge angles: the estimate (hinge_estimate.h; reading and
   // wheel rates, both taken during the last cycle) a cycle on, where the hinges
   // are as this command reaches the wheels, so compared with the reference a
   // cycle younger; without measured rates, the reading.
   float ref_ahead[kHingeCount];
-  ref_.delayed_rad(config_.track_lag_cycles - 1.0f, ref_ahead);
+  ref_.delayed_rad(config_.lag_ahead, ref_ahead);
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     const bool ahead = estimate_.known(h);
     const float at_rad = ahead ? estimate_.ahead_rad(h, in_->hinge_rate_rad_s[h], config_.dt_s) : theta_rad_[h];

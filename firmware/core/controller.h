@@ -122,6 +122,14 @@ enum class Phase : uint8_t {
 RobotState state_of(Phase phase);
 
 // Values derived from the parameter table (refreshed by configure()).
+// A delay of the fast reference in cycles, clamped to its history: whole cycles
+// and the fraction between two (Reference::split(); worked out once per
+// configuration, where a float-to-integer conversion is a library call).
+struct LagSplit {
+  uint8_t whole;
+  float frac;
+};
+
 struct ControllerConfig {
   Geometry geom;
   ControllerKind kind = ControllerKind::kFast;
@@ -138,6 +146,8 @@ struct ControllerConfig {
   float wheel_margin = 0.08f;
   float accel_per_speed_1_s = 5.12f;  // motor accel / motor limit (1/s)
   float track_lag_cycles = 1.5f;   // the reference's age the measurement is compared with
+  LagSplit lag{1, 0.5f};           // track_lag_cycles, split
+  LagSplit lag_ahead{0, 0.5f};     // track_lag_cycles - 1, split (the estimate a cycle ahead)
   float feedback_cap_rad_s = 0.656f;  // fast: cap of each hinge's feedback
   PathConfig path;                 // sample step and the paper's hinge order
   float theta_min_rad = 0.0f;
@@ -183,6 +193,8 @@ class Reference {
   const float* now_rad() const { return hist_[head_]; }
   // Where the reference was `cycles` ago (fractions interpolate; at most kMaxLag).
   void delayed_rad(float cycles, float out_rad[kHingeCount]) const;
+  void delayed_rad(const LagSplit& lag, float out_rad[kHingeCount]) const;  // the same, split
+  static LagSplit split(float cycles);
   const float* leg_start_rad() const { return from_; }
   const float* leg_end_rad() const { return to_; }
   const float* final_rad() const { return final_; }
