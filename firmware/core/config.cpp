@@ -99,7 +99,8 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.theta_max_rad = p.get(kThetaMaxRad);
   c.v_max_m_s = p.get(kVMaxMS);
   c.w_max_rad_s = p.get(kWMaxRadS);
-  c.hold = HoldConfig{p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m};
+  c.hold = make_hold_config(p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m,
+                            c.dt_s);
   c.wheel_counts_per_rad = p.get(kWheelCpr) / kTwoPi;
   c.estimate = HingeEstimateConfig{kTwoPi / p.get(kEncCpr), 1.0f, 0.1f};
   if (wheel_factors(c.geom, &c.wheel_factors) != Status::kOk) c.wheel_factors = WheelFactors{0.0f, 0.0f};

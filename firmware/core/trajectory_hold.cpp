@@ -2,6 +2,7 @@
 #include "trajectory_hold.h"
 
 #include <math.h>
+#include <string.h>
 
 namespace htetro {
 namespace {
@@ -15,6 +16,13 @@ constexpr float kIntegralShare = 0.25f;
 
 float clampf(float v, float limit) { return v > limit ? limit : (v < -limit ? -limit : v); }
 
+// +-0 from the float's bits (a float compare is a library call on the AVR).
+bool is_zero(float x) {
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return (bits << 1) == 0;
+}
+
 void rotation_of(float angle_rad, float* c, float* s) {
   if (angle_rad < kSeriesLimitRad && angle_rad > -kSeriesLimitRad) {
     const float a2 = angle_rad * angle_rad;
@@ -27,6 +35,11 @@ void rotation_of(float angle_rad, float* c, float* s) {
 }
 
 }  // namespace
+
+HoldConfig make_hold_config(float kp_per_s, float kh_per_s, float v_max_m_s, float turn_max_rad_s, float dt_s) {
+  return HoldConfig{kp_per_s, kh_per_s, v_max_m_s, turn_max_rad_s, kIntegralShare * kp_per_s * kp_per_s * dt_s,
+                    kIntegralShare * kh_per_s * kh_per_s * dt_s};
+}
 
 void TrajectoryHold::turn_reference_to(float heading_rad) {
   ref_.heading_rad = wrap_angle_rad(heading_rad);
@@ -57,7 +70,7 @@ BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand
     const float ey = ref_.y_m - pose.y_m;
     const float ex_ref = ref_cos_ * ex + ref_sin_ * ey;
     const float ey_ref = -ref_sin_ * ex + ref_cos_ * ey;
-    const float ki = kIntegralShare * config_.kp_per_s * config_.kp_per_s * dt_s;
+    const float ki = config_.int_gain_per_cycle;
     int_x_m_s_ = clampf(int_x_m_s_ + ki * ex_ref, config_.v_max_m_s);
     int_y_m_s_ = clampf(int_y_m_s_ + ki * ey_ref, config_.v_max_m_s);
     float cx = config_.kp_per_s * ex_ref + int_x_m_s_;
@@ -77,11 +90,13 @@ BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand
     const float vy = motion.vy_m_s + cy;
     out.vx_m_s = c * vx - s * vy;
     out.vy_m_s = s * vx + c * vy;
-    const float kih = kIntegralShare * config_.kh_per_s * config_.kh_per_s * dt_s;
+    const float kih = config_.turn_int_gain_per_cycle;
     int_turn_rad_s_ = clampf(int_turn_rad_s_ + kih * eh, turn_cap_rad_s_);
     out.omega_rad_s = motion.omega_rad_s + clampf(config_.kh_per_s * eh + int_turn_rad_s_, turn_cap_rad_s_);
   }
   // Advance the reference by the commanded twist (midpoint heading, as odometry).
+  // Holding a place (no motion: the fast controller's reshaping) it stays.
+  if (is_zero(motion.vx_m_s) && is_zero(motion.vy_m_s) && is_zero(motion.omega_rad_s)) return out;
   if (motion.omega_rad_s == 0.0f) {
     ref_.x_m += (ref_cos_ * motion.vx_m_s - ref_sin_ * motion.vy_m_s) * dt_s;
     ref_.y_m += (ref_sin_ * motion.vx_m_s + ref_cos_ * motion.vy_m_s) * dt_s;

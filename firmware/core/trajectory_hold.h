@@ -35,7 +35,14 @@ struct HoldConfig {
   float kh_per_s;        // heading gain
   float v_max_m_s;       // cap on the position correction
   float turn_max_rad_s;  // cap on the turn correction (v_max / the block size)
+  // The integrators' gains per control period (k^2 / 4 dt, make_hold_config()):
+  // worked out once, not with four products every cycle.
+  float int_gain_per_cycle;
+  float turn_int_gain_per_cycle;
 };
+
+// The hold's configuration for a control period of dt_s.
+HoldConfig make_hold_config(float kp_per_s, float kh_per_s, float v_max_m_s, float turn_max_rad_s, float dt_s);
 
 struct BodyCommand {
   float vx_m_s;       // block 1's velocity in its own frame
@@ -51,9 +58,9 @@ class TrajectoryHold {
   void cancel() { active_ = false; }
   // The estimate changed frame: carry the reference along.
   void reframe(const PoseCorrection& c);
-  // One locomotion cycle of dt_s: the command for the motion (vx, vy, omega in
-  // block 1's frame) at the estimate `pose` (`pose_ok` false: open loop,
-  // the reference still advances).
+  // One locomotion cycle of dt_s (the period `config` was made for): the
+  // command for the motion (vx, vy, omega in block 1's frame) at the estimate
+  // `pose` (`pose_ok` false: open loop, the reference still advances).
   BodyCommand command(const HoldConfig& config, const BodyCommand& motion, const Pose2& pose, bool pose_ok,
                       float dt_s);
 
