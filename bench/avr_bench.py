@@ -65,7 +65,7 @@ FUNCTIONS = {
 
 # Position and heading feedback, per call (issue 10): the 16-wheel odometry with its chain
 # least squares (the factor runs only when the shape or the usable blocks change), the hinge
-# cross-check, the trajectory hold, the fusion of one external pose.
+# cross-check, the trajectory hold, the fusion of one external pose, the fast feedback's hinge estimate.
 POSE_FEEDBACK = {
     "odometry_update": "_ZN6htetro8Odometry6updateE",
     "chain_solve": "_ZN6htetro16ChainTwistSolver5solveE",
@@ -73,6 +73,7 @@ POSE_FEEDBACK = {
     "hinge_check": "_ZN6htetro10HingeCheck6updateE",
     "trajectory_hold": "_ZN6htetro14TrajectoryHold7commandE",
     "external_pose_fuse": "_ZN6htetro8Odometry4fuseE",
+    "hinge_estimate": "_ZN6htetro13HingeEstimate6updateE",
 }
 
 # The telemetry frame of each control cycle, per call: the whole send (fill, encode, CRC, COBS and the

@@ -13,8 +13,10 @@ and four locomotion cases of the paper's set. Per plant and controller, from the
 - ``drift_m``: block 1's largest drift while reconfiguring; ``heading_drift_deg``;
   ``path_error_m``: largest block-centre distance from the commanded rigid motion; ``handbacks``.
 
-Usage: ``python3 bench/controller_bench.py [--seeds 3] [--jobs N] [--quick] [--out FILE]``; ``--quick``
-is two plants, two seeds, three scenarios. Prints the JSON (and writes it to ``--out``).
+Usage: ``python3 bench/controller_bench.py [--seeds 3] [--jobs N] [--quick] [--out FILE] [--plants A,B]
+[--controllers fast] [--kind locomotion] [--set fast_kp=5 ...]``; ``--quick`` is two plants, two seeds,
+three scenarios; ``--set`` puts a firmware parameter on every run (a gain checked over the matrix).
+Prints the JSON (and writes it to ``--out``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import math
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,16 +64,43 @@ SCENARIOS: tuple[Scenario, ...] = (RECONFIG_CASES[0], RECONFIG_CASES[1], RECONFI
                                    LOCOMOTION_CASES[4], LOCOMOTION_CASES[9])
 
 
-def build_runs(plants: list[str], scenarios: tuple[Scenario, ...], seeds: list[int]) -> list[Run]:
+def build_runs(plants: list[str], scenarios: tuple[Scenario, ...], seeds: list[int],
+               controllers: tuple[str, ...] = ("paper", "fast"),
+               settings: dict[str, float] | None = None) -> list[Run]:
+    """Every plant x seed x scenario x controller; ``settings``: firmware parameters on top of each
+    plant's own (a gain being tried, say)."""
     runs = []
     for name in plants:
         overrides, params = PLANTS[name]
+        firmware = {**params, **(settings or {})}
         for seed in seeds:
             cfg: PlantConfig = load_plant_config(seed=seed, **overrides)
             for sc in scenarios:
-                for ctl in ("paper", "fast"):
-                    runs.append(Run(name, cfg, sc, ctl, params=tuple(params.items())))
+                for ctl in controllers:
+                    runs.append(Run(name, cfg, sc, ctl, params=tuple(firmware.items())))
     return runs
+
+
+def _setting(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not sep or not name or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"expected NAME=NUMBER (a firmware parameter), got {text!r}")
+    return name, number
+
+
+def _names(known: list[str], what: str) -> Callable[[str], list[str]]:
+    def parse(text: str) -> list[str]:
+        names = [n.strip() for n in text.split(",") if n.strip()]
+        unknown = [n for n in names if n not in known]
+        if unknown or not names:
+            raise argparse.ArgumentTypeError(f"unknown {what} {', '.join(unknown) or text!r}; "
+                                             f"known: {', '.join(known)}")
+        return names
+    return parse
 
 
 def _stat(values: list[float], how: str, nd: int) -> float | None:
@@ -110,11 +140,23 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--plants", type=_names(list(PLANTS), "plant"), default=None,
+                    help="comma-separated plant names (default: all)")
+    ap.add_argument("--controllers", type=_names(["paper", "fast"], "controller"), default=None,
+                    help="paper, fast or both (default)")
+    ap.add_argument("--kind", choices=("reconfiguration", "locomotion"), default=None,
+                    help="only the reconfigurations or only the locomotion cases")
+    ap.add_argument("--set", type=_setting, action="append", default=[], metavar="NAME=NUMBER",
+                    help="a firmware parameter for every run, on top of the plant's (repeatable)")
     ns = ap.parse_args()
-    plants = ["default", "combined"] if ns.quick else list(PLANTS)
+    plants = ns.plants or (["default", "combined"] if ns.quick else list(PLANTS))
     seeds = list(range(1, (2 if ns.quick else ns.seeds) + 1))
     scenarios = SCENARIOS[:2] + SCENARIOS[6:7] if ns.quick else SCENARIOS
-    runs = build_runs(plants, scenarios, seeds)
+    if ns.kind:
+        scenarios = tuple(sc for sc in scenarios if sc.kind == ns.kind)
+    controllers = tuple(ns.controllers or ("paper", "fast"))
+    settings = dict(ns.set)
+    runs = build_runs(plants, scenarios, seeds, controllers, settings)
     rows: list[dict[str, Any] | None] = [None] * len(runs)
     wall0, cpu_s = time.perf_counter(), 0.0
     for n, (i, outcome) in enumerate(execute(runs, jobs=ns.jobs or default_jobs()), 1):
@@ -125,10 +167,10 @@ def main() -> int:
     table: dict[str, dict[str, Any]] = {}
     for name in plants:
         table[name] = {}
-        for ctl in ("paper", "fast"):
+        for ctl in controllers:
             sel = [r for r in rows if r is not None and r["plant"] == name and r["controller"] == ctl]
             table[name][ctl] = summarise(sel)
-    result = {"seeds": seeds, "scenarios": [sc.name for sc in scenarios],
+    result = {"seeds": seeds, "scenarios": [sc.name for sc in scenarios], "settings": settings,
               "plants": {n: {"plant": PLANTS[n][0], "firmware": PLANTS[n][1]} for n in plants},
               "results": table, "wall_s": round(time.perf_counter() - wall0, 1), "cpu_s": round(cpu_s, 1)}
     text = json.dumps(result, indent=1)
