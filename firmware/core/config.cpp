@@ -73,10 +73,11 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   }
   c.fast_gains.kp = p.get(kFastKp);
   c.fast_gains.ki = p.get(kFastKi);
-  c.fast_gains.kd = 0.0f;
+  c.fast_gains.kd = p.get(kFastKd);
   c.rate_max_rad_s = p.get(kRateMaxRadS);
   const float period_ms = p.get(kLoopPeriodMs);
   c.dt_s = period_ms / kMsPerS;
+  c.per_cycle_1_s = kMsPerS / period_ms;
   c.settle_band_rad = p.get(kSettleBandRad);
   // t_T in whole cycles, rounded up: "stayed in the band for at least t_T".
   c.settle_cycles = static_cast<uint16_t>(ceilf(p.get(kSettleMs) / period_ms));
@@ -99,10 +100,11 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.theta_max_rad = p.get(kThetaMaxRad);
   c.v_max_m_s = p.get(kVMaxMS);
   c.w_max_rad_s = p.get(kWMaxRadS);
+  c.hold_reshaping = p.get_bool(kHoldReshape);
   c.hold = make_hold_config(p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m,
                             c.dt_s);
   c.wheel_counts_per_rad = p.get(kWheelCpr) / kTwoPi;
-  c.estimate = HingeEstimateConfig{kTwoPi / p.get(kEncCpr), 1.0f, 0.1f};
+  c.estimate = HingeEstimateConfig{kTwoPi / p.get(kEncCpr)};
   if (wheel_factors(c.geom, &c.wheel_factors) != Status::kOk) c.wheel_factors = WheelFactors{0.0f, 0.0f};
   // The encoders get stale_cycles to deliver a first reading, plus one cycle
   // for the request in flight when the probe ends.

@@ -652,9 +652,12 @@ BodyCommand Controller::held_command(bool moving) {
   return in_ != nullptr ? hold_.command(config_.hold, motion, in_->pose, in_->pose_valid, config_.dt_s) : motion;
 }
 
-// Block 1 can be held in place: a pose to hold by and the hold on (hold_kp > 0).
+// Block 1 is held in place while reshaping: asked for (hold_reshape), a pose to
+// hold by and the hold on (hold_kp > 0). Off by default: on odometry alone, or
+// a centimetre-class pose sensor, the estimate is no better than the drift it
+// would correct, and holding it moved block 1 more, not less (docs/state_machine.md).
 bool Controller::holds_place() const {
-  return in_ != nullptr && in_->pose_valid && config_.hold.kp_per_s > 0.0f;
+  return config_.hold_reshaping && in_ != nullptr && in_->pose_valid && config_.hold.kp_per_s > 0.0f;
 }
 
 // The four blocks' twists for block 1's `cmd` at the chain last walked.
@@ -746,11 +749,20 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   // cycle younger; without measured rates, the reading.
   float ref_ahead[kHingeCount];
   ref_.delayed_rad(config_.lag_ahead, ref_ahead);
+  const bool holding = ref_.done();
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     const bool ahead = estimate_.known(h);
     const float at_rad = ahead ? estimate_.ahead_rad(h, in_->hinge_rate_rad_s[h], config_.dt_s) : theta_rad_[h];
-    feedback[h] = pid_[h].update((ahead ? ref_ahead[h] : ref_fb[h]) - at_rad, at_rad, config_.dt_s,
-                                 config_.fast_gains, config_.feedback_cap_rad_s);
+    // Holding a shape (the reference at rest: moving in it, or settling), the
+    // rate the wheels measured over the last cycle against the reference's over
+    // the same stretch: damping that acts as soon as the wheels move the hinge,
+    // a motor lag before its angle shows it. (Along a moving reference it only
+    // dragged: the hinges lag its braking, and time to the band grew by 10 %.)
+    const float rate_error = ahead && holding
+                                 ? (ref_ahead[h] - ref_fb[h]) * config_.per_cycle_1_s - in_->hinge_rate_rad_s[h]
+                                 : 0.0f;
+    feedback[h] = pid_[h].update_with_rate((ahead ? ref_ahead[h] : ref_fb[h]) - at_rad, rate_error, config_.dt_s,
+                                           config_.fast_gains, config_.feedback_cap_rad_s);
   }
   // The kinematics run at the shape the hinges have while the wheels act: the
   // measurement plus the reference's way since the reference it is compared

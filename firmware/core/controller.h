@@ -137,6 +137,7 @@ struct ControllerConfig {
   PidGains fast_gains;             // fast: feedback on the reference (every hinge)
   float rate_max_rad_s = 0.09f;    // paper: the PIDs' output cap
   float dt_s = 0.066f;
+  float per_cycle_1_s = 1.0f / 0.066f;  // 1 / dt_s (a division is ~500 cycles on the AVR)
   float settle_band_rad = 0.026f;
   uint16_t settle_cycles = 16;
   float handback_rad = 0.07f;
@@ -161,7 +162,8 @@ struct ControllerConfig {
   WheelRoute route[kWheelCount];
   bool routes_ok = false;
   HoldConfig hold{0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};  // position and heading feedback of a move
-  HingeEstimateConfig estimate{0.0f, 0.0f, 0.0f};  // fast: the hinges between the encoder's steps
+  bool hold_reshaping = false;     // fast: block 1 held in place while reshaping too (hold_reshape)
+  HingeEstimateConfig estimate{0.0f};  // fast: the hinges between the encoder's steps
 };
 
 // make_controller_config (config.h) fills it from the parameter table.

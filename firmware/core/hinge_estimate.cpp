@@ -1,6 +1,8 @@
 // Hinge estimate between encoder steps. See hinge_estimate.h.
 #include "hinge_estimate.h"
 
+#include <string.h>
+
 namespace htetro {
 namespace {
 
@@ -10,8 +12,17 @@ namespace {
 // plants), and the reading's time within the cycle moves by a fraction of one.
 constexpr float kCrossingSlack = 1.5f;
 
-float absf(float v) { return v < 0.0f ? -v : v; }
-float clampf(float v, float lo, float hi) { return v < lo ? lo : (v > hi ? hi : v); }
+// The float's bits: the magnitude of finite floats orders as the integers of
+// their bits without the sign, a few instructions on the AVR, where a float
+// compare is a library call (the update runs every cycle for three hinges).
+uint32_t bits_of(float x) {
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return bits;
+}
+uint32_t magnitude_bits(float x) { return bits_of(x) & 0x7FFFFFFFu; }
+bool negative(float x) { return (bits_of(x) >> 31) != 0; }
+float absf(float x) { return negative(x) ? -x : x; }
 
 }  // namespace
 
@@ -19,31 +30,33 @@ void HingeEstimate::update(const HingeEstimateConfig& config, const float readin
                            const float previous_rad[kHingeCount], const float rate_rad_s[kHingeCount],
                            uint8_t rate_mask, float dt_s) {
   const float half = 0.5f * config.step_rad;
+  const uint32_t half_bits = magnitude_bits(half);
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     const uint8_t bit = static_cast<uint8_t>(1u << h);
     const float y = reading_rad[h];
     if (!(rate_mask & bit) || !(known_mask_ & bit)) {
       // Start (or fall back) on the reading; the rates join from the next cycle.
       angle_rad_[h] = y;
-      bias_rad_s_[h] = 0.0f;
       known_mask_ = static_cast<uint8_t>((rate_mask & bit) ? (known_mask_ | bit) : (known_mask_ & ~bit));
       continue;
     }
-    const float rate = rate_rad_s[h] + bias_rad_s_[h];
-    const float predicted = angle_rad_[h] + rate * dt_s;
-    float lo = y - half;
-    float hi = y + half;
-    const float reach = kCrossingSlack * absf(rate) * dt_s;
-    if (y > previous_rad[h]) {
-      hi = clampf(lo + reach, lo, hi);  // came in across the lower edge
-    } else if (y < previous_rad[h]) {
-      lo = clampf(hi - reach, lo, hi);  // across the upper edge
+    const float rate = rate_rad_s[h];
+    // Where the prediction is, from the reading (the cell is |off| <= half).
+    const float off = angle_rad_[h] + rate * dt_s - y;
+    if (bits_of(y) == bits_of(previous_rad[h])) {
+      // Same cell: kept inside it.
+      angle_rad_[h] = magnitude_bits(off) > half_bits ? y + (negative(off) ? -half : half) : y + off;
+      continue;
     }
-    const float kept = clampf(predicted, lo, hi);
-    const float correction = kept - predicted;
-    angle_rad_[h] = kept;
-    bias_rad_s_[h] = clampf(bias_rad_s_[h] + correction * config.bias_gain_1_s, -config.bias_max_rad_s,
-                            config.bias_max_rad_s);
+    // A crossing: the hinge came in by the new cell's near edge during the last
+    // cycle, so it is at most `reach` past it.
+    const float reach = kCrossingSlack * absf(rate) * dt_s;
+    const bool up = y > previous_rad[h];
+    const float edge = up ? -half : half;
+    const float inner = reach < config.step_rad ? (up ? edge + reach : edge - reach) : -edge;
+    const float lo = up ? edge : inner;
+    const float hi = up ? inner : edge;
+    angle_rad_[h] = y + (off < lo ? lo : (off > hi ? hi : off));
   }
 }
 

@@ -3,27 +3,28 @@
 //
 // An absolute hinge encoder reads the centre of the cell of step q
 // (2 pi / enc_cpr) the hinge is in: the truth is anywhere in [y - q/2, y + q/2],
-// and feedback on y alone sees nothing until the hinge has crossed a whole
-// cell (2 deg on a coarse encoder): the hinge wanders inside it, and the step
-// at a crossing kicks the feedback. The chain odometry (chain_odometry.h)
-// measures each hinge's rate from the wheels every cycle; this observer
-// integrates that rate plus a learnt bias and keeps the result inside what
-// the encoder says:
-//   - predicted:  x = x + (rate + bias) dt;
-//   - the cell:   x is clamped into [y - q/2, y + q/2];
+// and feedback on y alone sees nothing until the hinge has crossed into the
+// next cell (2 deg on a coarse encoder): the hinge wanders inside it, and the
+// step at a crossing kicks the feedback, which chatters at higher gains. The
+// chain odometry (chain_odometry.h) measures each hinge's rate from the wheels
+// every cycle; this observer integrates that rate and keeps the result inside
+// what the encoder says:
+//   - predicted:  x = x + rate dt;
+//   - the cell:   x is kept inside [y - q/2, y + q/2] (its edge drags an
+//     estimate that lags behind the hinge);
 //   - a crossing: when the reading changed, the hinge crossed the new cell's
 //     near edge during the last cycle, so it is at most
-//     (|rate + bias| dt) x kCrossingSlack past it;
-//   - the bias:   every clamp is the prediction's error since the last one:
-//     bias += clamp x bias_gain (1/s), capped at bias_max. It learns what
-//     the wheels do not see (the floor's pull on a chain whose wheels have a
-//     gain error or slip: under locomotion that is as large as a hinge's
-//     correction, hinge_check.h).
-// Without a measured rate (a block's wheels stale or missing, odometry not
-// tracking) the estimate is the reading itself. The estimate is never more
-// than q/2 from the reading, so the controller's guard rails (the settle
-// band, the hand-back threshold, the path check) work on the reading as they
-// did; only the feedback uses the estimate.
+//     |rate| dt x kCrossingSlack past it: the estimate learns the hinge's
+//     place to a fraction of the step there.
+// What the wheels do not see (the floor's pull on a chain whose wheels have a
+// gain error or slip) shows at the cell's edges and crossings; the feedback's
+// integrator takes out its steady part. (A bias learnt from the crossings was
+// tried: it made the default plant's hinges wander more, and the harsh one's
+// no less.) Without a measured rate (a block's wheels stale or missing,
+// odometry not tracking) the estimate is the reading itself. The estimate is
+// never more than q/2 from the reading, so the controller's guard rails (the
+// settle band, the hand-back threshold, the path check) work on the reading as
+// they did; only the fast feedback uses the estimate.
 #pragma once
 
 #include <stdint.h>
@@ -33,14 +34,12 @@
 namespace htetro {
 
 struct HingeEstimateConfig {
-  float step_rad;      // the encoder's step, 2 pi / enc_cpr
-  float bias_gain_1_s; // share of a clamp that goes into the bias, per second of it
-  float bias_max_rad_s;
+  float step_rad;  // the encoder's step, 2 pi / enc_cpr
 };
 
 class HingeEstimate {
  public:
-  // Follow the reading from the next update on (no rate history, no bias).
+  // Follow the reading from the next update on (no rate history).
   void reset() { known_mask_ = 0; }
   // One cycle: `reading_rad` this cycle's accepted angles, `previous_rad` last
   // cycle's, `rate_rad_s` the wheels' hinge rates over the last cycle (bit j
@@ -51,18 +50,16 @@ class HingeEstimate {
   // At the reading's time.
   const float* angle_rad() const { return angle_rad_; }
   // Hinge j `horizon_s` after the reading at the wheels' rate `rate_rad_s`
-  // (this cycle's, the one update() took) plus the bias: where it is when the
-  // wheels get the cycle's command. The reading itself while no rate is known.
+  // (this cycle's, the one update() took): where it is when the wheels get
+  // the cycle's command. The reading itself while no rate is known.
   float ahead_rad(uint8_t hinge, float rate_rad_s, float horizon_s) const {
-    if (!known(hinge)) return angle_rad_[hinge];
-    return angle_rad_[hinge] + (rate_rad_s + bias_rad_s_[hinge]) * horizon_s;
+    return known(hinge) ? angle_rad_[hinge] + rate_rad_s * horizon_s : angle_rad_[hinge];
   }
   // Hinge j's estimate runs on measured rates (else it is the reading).
   bool known(uint8_t hinge) const { return (known_mask_ & (1u << hinge)) != 0; }
 
  private:
   float angle_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  float bias_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   uint8_t known_mask_ = 0;  // bit j: hinge j's estimate runs on measured rates
 };
 

@@ -97,6 +97,8 @@ enum ParamCheck : uint8_t {
   /* fast: feedback from the planned reference, and its age against the measurement */ \
   X(kFastKp, "fast_kp", kFloat, kCheckNone, 7.0f, 0, 100, "1/s")                     \
   X(kFastKi, "fast_ki", kFloat, kCheckNone, 1.0f, 0, 100, "1/s2")                    \
+  /* fast: damping on the hinge rate the wheels measure, against the reference's */  \
+  X(kFastKd, "fast_kd", kFloat, kCheckNone, 0.6f, 0, 10, "1")                         \
   X(kTrackLagS, "track_lag_s", kFloat, kCheckNone, 0.09f, 0, 0.3f, "s")               \
   /* controller selector */                                                          \
   X(kSettleBandRad, "settle_band_rad", kFloat, kCheckNone, 0.026f, 0.001f, 0.5f, "rad") \
@@ -121,6 +123,9 @@ enum ParamCheck : uint8_t {
   X(kHoldKp, "hold_kp", kFloat, kCheckNone, 1.0f, 0, 20.0f, "1/s")                   \
   X(kHoldKh, "hold_kh", kFloat, kCheckNone, 1.0f, 0, 20.0f, "1/s")                   \
   X(kHoldVMax, "hold_v_max", kFloat, kCheckNone, 0.05f, 0, 1.0f, "m/s")              \
+  /* fast: block 1 held in place while reshaping too; worth it with a pose sensor */  \
+  /* much finer than the centimetre a reshaping drifts (docs/state_machine.md) */     \
+  X(kHoldReshape, "hold_reshape", kBool, kCheckNone, 0, 0, 1, "bool")                \
   /* fusion: sensor noise (std) and odometry drift (std growth per sqrt(m)) */     \
   X(kPoseNoiseM, "pose_noise_m", kFloat, kCheckNone, 0.01f, 0.0001f, 10.0f, "m")      \
   X(kPoseNoiseRad, "pose_noise_rad", kFloat, kCheckNone, 0.0175f, 0.0001f, 3.2f, "rad") \

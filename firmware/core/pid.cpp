@@ -17,20 +17,34 @@ void Pid::reset() {
   has_prev_ = false;
 }
 
+bool Pid::inputs_ok(float a, float b, float dt_s, float out_max_rad_s) {
+  if (!isfinite(a) || !isfinite(b) || !isfinite(dt_s) || dt_s <= 0.0f || !isfinite(out_max_rad_s) ||
+      out_max_rad_s <= 0.0f) {
+    reset();
+    return false;
+  }
+  return true;
+}
+
 float Pid::update(float error_rad, float measured_rad, float dt_s, const PidGains& gains,
                   float out_max_rad_s) {
-  if (!isfinite(error_rad) || !isfinite(measured_rad) || !isfinite(dt_s) || dt_s <= 0.0f ||
-      !isfinite(out_max_rad_s) || out_max_rad_s <= 0.0f) {
-    reset();
-    return 0.0f;
-  }
+  if (!inputs_ok(error_rad, measured_rad, dt_s, out_max_rad_s)) return 0.0f;
   const float p = gains.kp * error_rad;
   // Derivative on measurement: d(error)/dt = -d(measured)/dt for a fixed target.
-  // (No D gain, as under the fast controller: no term, and no division, ~500 AVR cycles.)
+  // (No D gain: no term, and no division, ~500 AVR cycles.)
   const float d = has_prev_ && gains.kd != 0.0f ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
   prev_measured_rad_ = measured_rad;
   has_prev_ = true;
+  return finish(p, d, error_rad, dt_s, gains, out_max_rad_s);
+}
 
+float Pid::update_with_rate(float error_rad, float rate_error_rad_s, float dt_s, const PidGains& gains,
+                            float out_max_rad_s) {
+  if (!inputs_ok(error_rad, rate_error_rad_s, dt_s, out_max_rad_s)) return 0.0f;
+  return finish(gains.kp * error_rad, gains.kd * rate_error_rad_s, error_rad, dt_s, gains, out_max_rad_s);
+}
+
+float Pid::finish(float p, float d, float error_rad, float dt_s, const PidGains& gains, float out_max_rad_s) {
   const float step = gains.ki * error_rad * dt_s;
   const float unsat = p + integral_rad_s_ + d;
   // Integrate only while unsaturated, or when the step pulls the output back in.

@@ -30,6 +30,11 @@ class Pid {
   // One step. error_rad = target - measured; measured_rad for the derivative.
   float update(float error_rad, float measured_rad, float dt_s, const PidGains& gains,
                float out_max_rad_s);
+  // The same with the derivative on a rate error the caller measured (the
+  // reference's rate minus the hinge's, as the wheels see it: no finite
+  // difference of a reading that moves in encoder steps).
+  float update_with_rate(float error_rad, float rate_error_rad_s, float dt_s, const PidGains& gains,
+                         float out_max_rad_s);
 
   // The rate actually commanded was scale * the last output (0 <= scale < 1:
   // the 16 wheels were scaled to the motor limit): undo the last integration
@@ -40,6 +45,9 @@ class Pid {
   float last_output_rad_s() const { return output_rad_s_; }
 
  private:
+  bool inputs_ok(float a, float b, float dt_s, float out_max_rad_s);
+  float finish(float p, float d, float error_rad, float dt_s, const PidGains& gains, float out_max_rad_s);
+
   float integral_rad_s_ = 0.0f;
   float prev_measured_rad_ = 0.0f;
   float output_rad_s_ = 0.0f;

@@ -165,6 +165,38 @@ TEST_CASE("fast: a hinge pushed off while the others move is pulled back (held a
   CHECK(r.ctl.state() == RobotState::kIdle);
 }
 
+TEST_CASE("fast: reshaping with hold_reshape, block 1 is held where the reconfiguration began") {
+  // The RKM keeps block 1 still only as far as the wheels do what they are told; asked to (a fine
+  // pose sensor), the cycle adds the LKM of the trajectory hold's correction with a zero command.
+  const float cases[3][2] = {{0.0f, 1.0f}, {1.0f, 0.0f}, {1.0f, 1.0f}};  // hold_reshape, hold_kp
+  for (const auto& c : cases) {
+    const float hold_kp = c[0] > 0.0f ? c[1] : 0.0f;  // held only with both
+    CAPTURE(c[0]);
+    CAPTURE(c[1]);
+    FastRig r(20, 20, 0);
+    r.set(kHoldReshape, c[0]);
+    r.set(kHoldKp, c[1]);
+    r.in.pose = Pose2{0.5f, -0.2f, 0.3f};
+    r.in.pose_valid = true;
+    r.boot();
+    REQUIRE(r.shape_deg(20, 20, 90) == Status::kOk);
+    r.cycle();  // the hold takes the pose the reconfiguration begins at
+    r.in.pose.x_m += 0.01f * cosf(0.3f);  // block 1 pushed 1 cm along its own x
+    r.in.pose.y_m += 0.01f * sinf(0.3f);
+    r.cycle();
+    REQUIRE(r.ctl.state() == RobotState::kReconfiguring);
+    const Geometry& g = r.ctl.config().geom;
+    const Twist2 block1 = block_twist_from_wheels(g.wheel_radius_m, g.wheel_distance_m, &r.out.wheel_rad_s[0]);
+    if (hold_kp > 0.0f) {
+      CHECK(block1.vx_m_s < -0.5f * hold_kp * 0.01f);  // back towards where it began
+      CHECK(fabsf(block1.vy_m_s) < 1e-4f);
+      CHECK(fabsf(block1.omega_rad_s) < 1e-3f);
+    } else {
+      CHECK(fabsf(block1.vx_m_s) < 1e-5f);  // the RKM alone: block 1 still
+    }
+  }
+}
+
 TEST_CASE("paper: a waiting hinge knocked off its place is held back while another moves") {
   test::ControllerRig r(0, 0, 0);
   r.cycle(false);

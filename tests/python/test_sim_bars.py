@@ -2,7 +2,9 @@
 
 Bars for the paper's controller: reconfiguration RMSE <= 2.17 deg, hinge deviation while moving <= 4 deg,
 block-1 drift while reconfiguring <= 3 cm. The fast controller (the default): time to a 1 deg band at most
-1.3x the straight line's saturation bound, final RMSE <= 0.5 deg, hinge deviation while moving <= 1 deg.
+1.3x the straight line's saturation bound, final RMSE <= 0.5 deg, hinge deviation while moving <= 1 deg,
+block-1 drift while reconfiguring <= 1 cm (issue 10; the fast controller holds block 1 where the
+reconfiguration began by its pose feedback).
 A subset of the paper's set runs here; `htetro demo` runs all of it, `bench/controller_bench.py` the plant
 matrix.
 """
@@ -18,7 +20,7 @@ from _support import skip_unless_strict
 from htetro.sim.bounds import saturation_bound_s
 from htetro.sim.native_fut import NativeLibraryError, load_library
 from htetro.sim.runner import run_scenario
-from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, RECONFIG_CASES
+from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, RECONFIG_CASES, Scenario
 
 try:
     load_library()
@@ -28,6 +30,7 @@ except NativeLibraryError as exc:  # pragma: no cover
 RMSE_BAR_DEG = 2.17
 DEV_BAR_DEG = 4.0
 DRIFT_BAR_M = 0.03
+FAST_DRIFT_BAR_M = 0.01
 
 
 @pytest.mark.parametrize("sc", [PAPER_RECONFIG, RECONFIG_CASES[5]], ids=lambda s: s.name)
@@ -60,15 +63,19 @@ def test_locomotion_keeps_the_shape_and_follows_the_command(sc, controller):
         assert travelled < 0.04  # turning about c1: the paper saw c1 move 4 cm
 
 
-@pytest.mark.parametrize("sc", [PAPER_RECONFIG, RECONFIG_CASES[5]], ids=lambda s: s.name)
-def test_fast_reconfiguration_is_near_the_wheels_limit(sc):
+# I->[90,90,90] and the diagonal Z's I->[90,180,90] swing the most mass the farthest: they drifted 1.5 and
+# 1.2 cm before block 1 was held in place while reshaping.
+@pytest.mark.parametrize("sc", [PAPER_RECONFIG, RECONFIG_CASES[1], RECONFIG_CASES[5],
+                                Scenario("reconfig I->Z[90,180,90]", (0.0, 0.0, 0.0), (90.0, 180.0, 90.0))],
+                         ids=lambda s: s.name)
+def test_fast_reconfiguration_is_near_the_wheels_limit_and_stays_in_place(sc):
     r = run_scenario(sc, controller="fast")
     assert r.ok and r.settled, r.error
     bound = saturation_bound_s(sc.start_deg, sc.shape_deg)
     # no controller beats the bound; the fast one is within 1.3x of it
     assert r.settle_time_s is not None and bound < r.settle_time_s <= 1.3 * bound
     assert r.rmse_deg is not None and r.rmse_deg <= 0.5
-    assert r.block1_drift_m is not None and r.block1_drift_m <= DRIFT_BAR_M
+    assert r.block1_drift_m is not None and r.block1_drift_m <= FAST_DRIFT_BAR_M
 
 
 def test_demo_writes_the_report_in_the_issue_schema(tmp_path):
