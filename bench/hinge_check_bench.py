@@ -10,7 +10,8 @@ Stuck runs (python emulators, the fault injection ``encoders.stuck``): the robot
 hinge's encoder keeps reporting a fixed angle (its reading then, or that plus an offset); figures: the
 time to HINGEn_DISAGREES (or none), and how far the true hinge had gone from its target by then.
 
-Prints JSON. Usage: ``python3 bench/hinge_check_bench.py [--seeds 2] [--quick]``.
+Prints JSON. Usage: ``python3 bench/hinge_check_bench.py [--seeds 2] [--quick] [--duration-scale 1]
+[--plants NAME ...]``.
 """
 
 from __future__ import annotations
@@ -85,9 +86,10 @@ def _start(world: World, params: dict[str, float], shape: tuple[float, float, fl
     return host
 
 
-def healthy(plant: str, move: str, seed: int) -> dict[str, Any]:
+def healthy(plant: str, move: str, seed: int, scale: float = 1.0) -> dict[str, Any]:
     overrides, params = PLANTS[plant]
     shape, (v, phi, w), seconds, morph = MOVES[move]
+    seconds *= scale
     world = World(load_plant_config(seed=seed, start_theta_deg=shape, **overrides))
     try:
         host = _start(world, params, shape)
@@ -139,12 +141,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="default and combined plants only, no stuck runs")
+    ap.add_argument("--duration-scale", type=float, default=1.0, help="longer moves (the morph at half)")
+    ap.add_argument("--plants", nargs="*", choices=list(PLANTS), help="these plants only")
     ns = ap.parse_args()
     t0 = time.monotonic()
-    plants = ["default", "combined"] if ns.quick else list(PLANTS)
+    plants = ns.plants or (["default", "combined"] if ns.quick else list(PLANTS))
     out: dict[str, Any] = {"healthy": {}, "stuck": {}}
     for plant in plants:
-        runs = [healthy(plant, m, s) for m in MOVES for s in range(1, ns.seeds + 1)]
+        runs = [healthy(plant, m, s, ns.duration_scale) for m in MOVES for s in range(1, ns.seeds + 1)]
         out["healthy"][plant] = {"worst_ratio": round(max(r["ratio"] for r in runs), 3),
                                  "alarms": sum(r["alarm"] for r in runs), "runs": len(runs),
                                  "worst_disagreement_rad": round(max(r["rad"] for r in runs), 3),

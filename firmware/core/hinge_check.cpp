@@ -12,15 +12,18 @@ constexpr float kWindowS = 5.0f;
 // Share of the hinge's own recent travel allowed as disagreement: gain errors,
 // slip and the encoder's one-cycle lag at fast rates stay well inside it.
 constexpr float kTravelShare = 0.5f;
-// Locomoting: share of the body's recent motion (rad: way over the block size,
-// plus turn) allowed as disagreement. The floor's pull on a held chain with
-// 10 % gain errors, 8 % slip, motor lag and speed noise answered by the hinge
-// feedback stays within 0.76 of the allowance in the twin (bench/hinge_check_bench.py,
-// 198 runs); a stuck encoder's runaway feedback passes it in 1-3 s.
-constexpr float kMotionShare = 0.25f;
+// Locomoting: share of the hinge's own recent travel by its encoder (a morph on
+// the move: the floor's gain errors act on the hinges' motion too, unlike when
+// block 1 is held).
+constexpr float kMovingTravelShare = 0.75f;
+// Locomoting: share of the body's recent motion (body_motion_rad_s) allowed as
+// disagreement. The floor's pull on a held chain with 10 % gain errors, 8 %
+// slip, motor lag and speed noise answered by the hinge feedback stays within
+// 0.9 of the allowance in the twin over 40-60 s moves (bench/hinge_check_bench.py);
+// a stuck encoder's runaway feedback passes it in 1-4 s.
+constexpr float kMotionShare = 0.3f;
 
 float absf(float v) { return v < 0.0f ? -v : v; }
-float minf(float a, float b) { return a < b ? a : b; }
 
 }  // namespace
 
@@ -44,8 +47,10 @@ void HingeCheck::trust_all() {
 }
 
 float HingeCheck::allowance_rad(uint8_t hinge) const {
-  const float motion = motion_ == HingeMotion::kLocomoting ? kMotionShare * motion_rad_ : 0.0f;
-  return base_rad_ + kTravelShare * travel_rad_[hinge] + motion;
+  if (motion_ == HingeMotion::kLocomoting) {
+    return base_rad_ + kMotionShare * motion_rad_ + kMovingTravelShare * travel_rad_[hinge];
+  }
+  return base_rad_ + kTravelShare * travel_rad_[hinge];
 }
 
 void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
@@ -60,17 +65,18 @@ void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
   const bool locomoting = motion == HingeMotion::kLocomoting;
   if (locomoting) motion_rad_ = keep * motion_rad_ + body_rad_s * dt_s;
   const float allowed_rad = base_rad_ + (locomoting ? kMotionShare * motion_rad_ : 0.0f);
+  const float travel_share = locomoting ? kMovingTravelShare : kTravelShare;
   for (uint8_t j = 0; j < kHingeCount; ++j) {
     const uint8_t bit = static_cast<uint8_t>(1u << j);
     if (motion != HingeMotion::kRest && (encoder_ok & bit) && (observed & bit) && (have_last_ & bit)) {
       const float wheels_rad = rate_rad_s[j] * dt_s;
       const float encoder_rad = theta_rad[j] - last_theta_rad_[j];
       disagreement_rad_[j] = keep * disagreement_rad_[j] + encoder_rad - wheels_rad;
-      // Locomoting, the travel counts only what both saw (a held hinge's
-      // feedback against the floor moves the wheels, not the hinge).
-      const float travel = locomoting ? minf(absf(wheels_rad), absf(encoder_rad)) : absf(wheels_rad);
+      // Locomoting, the travel is the encoder's (a held hinge's feedback
+      // against the floor moves the wheels, not the hinge).
+      const float travel = locomoting ? absf(encoder_rad) : absf(wheels_rad);
       travel_rad_[j] = keep * travel_rad_[j] + travel;
-      if (absf(disagreement_rad_[j]) > allowed_rad + kTravelShare * travel_rad_[j]) {
+      if (absf(disagreement_rad_[j]) > allowed_rad + travel_share * travel_rad_[j]) {
         distrusted_ = static_cast<uint8_t>(distrusted_ | bit);
       }
     }

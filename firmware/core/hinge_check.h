@@ -18,12 +18,13 @@
 //     still, but the floor pulls the moving chain (gain errors, slip) and the
 //     hinge feedback's answer shows in the wheels as a hinge rate the encoder
 //     never sees. That pull grows with the speed, so the allowance is base_rad +
-//     kMotionShare * the leaky body motion (|vx| + |vy| over the block size, plus
-//     |omega|: rad) + kTravelShare * the travel both the encoder and the wheels
-//     saw (a morph on the move). A stuck encoder leaves the hinge feedback
-//     chasing a reading that never comes (the wheels drive the hinge on and on),
-//     an offset steps the reading with no turn in the wheels: both build the
-//     difference past that allowance.
+//     kMotionShare * the leaky body motion (body_motion_rad_s: rad) +
+//     kMovingTravelShare * the hinge's leaky travel by its encoder (a morph on
+//     the move). A stuck encoder leaves the hinge feedback chasing a reading
+//     that never comes (the wheels drive the hinge on and on, the encoder shows
+//     no travel): the difference builds past that allowance. An offset step
+//     under the jump check counts as the encoder's own travel here (it is named
+//     while reshaping, or as an implausible jump past enc_max_step).
 //   - at rest, or locomoting without shape holding (paper's move_correct off:
 //     the floor turns the unheld hinges, which the wheels do not see): nothing is
 //     compared and the difference starts afresh.
@@ -42,13 +43,17 @@ struct HingeCheckConfig {
   float base_rad = 0.1f;  // disagreement always allowed; 0 turns the check off
 };
 
+// A turn moves the chain's far blocks up to about this many block sizes from block 1.
+constexpr float kTurnReachBlocks = 3.0f;
+
 // Block 1's motion as a rate of the chain's own scale: |vx| + |vy| over the
-// block size, plus |omega| (rad/s). The floor's pull on a held chain grows with it.
+// block size, plus |omega| times the turn's reach in blocks (rad/s). The
+// floor's pull on a held chain grows with it.
 inline float body_motion_rad_s(const Twist2& body, float block_size_m) {
   const float vx = body.vx_m_s < 0.0f ? -body.vx_m_s : body.vx_m_s;
   const float vy = body.vy_m_s < 0.0f ? -body.vy_m_s : body.vy_m_s;
   const float w = body.omega_rad_s < 0.0f ? -body.omega_rad_s : body.omega_rad_s;
-  return (vx + vy) / block_size_m + w;
+  return (vx + vy) / block_size_m + kTurnReachBlocks * w;
 }
 
 // What the robot does this cycle (HingeCheck::update).

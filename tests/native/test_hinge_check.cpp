@@ -73,15 +73,23 @@ TEST_CASE("hinge check: locomoting, a stuck encoder's runaway feedback is distru
   CHECK(after < 6.0f);
 }
 
-TEST_CASE("hinge check: locomoting, a morph's travel seen by both is allowed, an offset step is not") {
-  Rig morph;  // a shape changed on the move: both see 0.3 rad/s, the wheels 10 % more
-  CHECK(morph.run(6.0f, HingeMotion::kLocomoting, kBody, 0.3f, 0.33f) < 0.0f);
-  // The reading steps 0.15 rad (under the jump check's 0.25) with no turn in the wheels, moving slowly
-  // (V 0.0125 m/s); at speed the allowance for the floor's pull hides a step that small.
+TEST_CASE("hinge check: locomoting, a morph's travel is allowed, a stuck encoder in a morph is not") {
+  Rig morph;  // a shape changed on the move: both see 0.3 rad/s, the wheels 30 % more
+  CHECK(morph.run(6.0f, HingeMotion::kLocomoting, kBody, 0.3f, 0.39f) < 0.0f);
+  Rig stuck;  // the wheels turn the hinge at 0.3 rad/s toward the new shape, the reading stays
+  const float after = stuck.run(6.0f, HingeMotion::kLocomoting, kBody, 0.0f, 0.3f);
+  CHECK(after > 0.0f);
+  CHECK(after < 1.0f);
+  // An offset step under the jump check (enc_max_step 0.25 rad) counts as the encoder's own travel
+  // while moving and is not named here (reshaping it is: a turn the wheels did not see).
   Rig step;
   step.run(2.0f, HingeMotion::kLocomoting, 0.05f, 0.0f, 0.0f);
   step.theta[0] += 0.15f;
-  CHECK(step.run(0.2f, HingeMotion::kLocomoting, 0.05f, 0.0f, 0.0f) > 0.0f);
+  CHECK(step.run(0.2f, HingeMotion::kLocomoting, 0.05f, 0.0f, 0.0f) < 0.0f);
+  Rig reshaping;
+  reshaping.run(1.0f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.0f);
+  reshaping.theta[0] += 0.15f;
+  CHECK(reshaping.run(0.2f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.0f) > 0.0f);
 }
 
 TEST_CASE("hinge check: nothing is compared at rest or without shape holding, and a new mode starts afresh") {

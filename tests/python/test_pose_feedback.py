@@ -246,7 +246,7 @@ def test_an_encoder_stuck_during_a_move_is_named_and_a_clear_does_not_trust_it_a
 ], ids=["gain 10%", "friction x10", "gain 10% slip 8% tau 0.2 noise 0.2"])
 def test_healthy_encoders_are_not_distrusted_while_moving_on_harsh_floors(plant: dict[str, float]) -> None:
     # The floor pulls the held chain and the feedback's answer shows as hinge rates in the wheels the
-    # encoders never see: inside the allowance (bench/hinge_check_bench.py: worst 0.76 of it, 198 runs).
+    # encoders never see: inside the allowance (bench/hinge_check_bench.py: worst 0.9 of it, long moves).
     mask = sum(1 << (p.FaultBit.HINGE1_DISAGREES + j) for j in range(3))
     for shape, (v, phi, omega) in (((45.0, 45.0, 180.0), (0.0, 0.0, 0.154)),
                                    ((0.0, 90.0, 180.0), (0.03, math.pi / 4, 0.05))):
