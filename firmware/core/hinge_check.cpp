@@ -19,8 +19,9 @@ constexpr float kMovingTravelShare = 0.75f;
 // Locomoting: share of the body's recent motion (body_motion_rad_s) allowed as
 // disagreement. The floor's pull on a held chain with 10 % gain errors, 8 %
 // slip, motor lag and speed noise answered by the hinge feedback stays within
-// 0.9 of the allowance in the twin over 40-60 s moves (bench/hinge_check_bench.py);
-// a stuck encoder's runaway feedback passes it in 1-4 s.
+// 0.52 of the allowance in the twin over 40-60 s moves (0.90 with the fast
+// feedback before its D term; bench/hinge_check_bench.py); a stuck encoder's
+// runaway feedback passes it in 1-6 s.
 constexpr float kMotionShare = 0.3f;
 
 float absf(float v) { return v < 0.0f ? -v : v; }
