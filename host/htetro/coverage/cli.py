@@ -275,8 +275,10 @@ def _run_robot(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
     robot = Robot.connect(ns.port)
     try:
         p = robot.params
+        # The robot's own path margin: the planner sweeps only the shape changes its path check takes.
         geometry = RobotGeometry(float(p["block_size_m"]),
-                                 (int(p["hinge1_side"]), int(p["hinge2_side"]), int(p["hinge3_side"])))
+                                 (int(p["hinge1_side"]), int(p["hinge2_side"]), int(p["hinge3_side"])),
+                                 float(p["path_margin_m"]))
         return _execute(ns, occ, out, robot, geometry, OdometryPose(), None, backend=ns.port, plant=None)
     finally:
         robot.close()
