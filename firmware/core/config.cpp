@@ -89,6 +89,7 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.morph_moving = resolve_auto(p, kMorphMoving, fast);
   c.wheel_margin = p.get(kWheelMargin);
   c.motor_max_rad_s = p.get(kMotorMaxRadS);
+  c.wheel_limit_rad_s = c.motor_max_rad_s * (1.0f - c.wheel_margin);
   c.accel_per_speed_1_s = p.get(kMotorAccelRadS2) / c.motor_max_rad_s;
   c.track_lag_cycles = fminf(p.get(kTrackLagS) / c.dt_s, static_cast<float>(Reference::kMaxLag));
   c.lag = Reference::split(c.track_lag_cycles);

@@ -627,6 +627,13 @@ const float* Controller::unit_wheels() {
     memcpy(unit_dir_, dir, sizeof unit_dir_);
     unit_valid_ = chain_valid_ && chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, dir, nullptr,
                                                      unit_rad_s_) == Status::kOk;
+    if (unit_valid_) {
+      // What follows from b alone: its largest wheel and the path acceleration
+      // the motors allow along it (motor accel / top speed times the unloaded bound).
+      unit_largest_rad_s_ = max_abs_finite(unit_rad_s_, kWheelCount);  // checked finite above
+      const float unloaded = unit_largest_rad_s_ > 0.0f ? config_.wheel_limit_rad_s / unit_largest_rad_s_ : 0.0f;
+      unit_accel_rad_s2_ = unloaded * config_.accel_per_speed_1_s;
+    }
   }
   return unit_valid_ ? unit_rad_s_ : nullptr;
 }
@@ -796,11 +803,10 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
       zero(out);
       return;
     }
-    const float limit_rad_s = config_.motor_max_rad_s * (1.0f - config_.wheel_margin);
-    const float largest = max_abs_finite(unit_rad_s, kWheelCount);  // checked finite above
-    const float unloaded = largest > 0.0f ? limit_rad_s / largest : 0.0f;
+    const float limit_rad_s = config_.wheel_limit_rad_s;
+    const float largest = unit_largest_rad_s_;  // made with b (unit_wheels)
     const float bound = wheel_limited_speed(out.wheel_rad_s, unit_rad_s, limit_rad_s, largest);
-    const float accel = unloaded * config_.accel_per_speed_1_s;
+    const float accel = unit_accel_rad_s2_;
     const float remaining = ref_.remaining_rad();
     // The fastest speed from which, a cycle at a time, the reference still
     // stops at the leg's end: v dt + v^2 / (2 a) <= remaining, solved for v.

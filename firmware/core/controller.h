@@ -145,6 +145,7 @@ struct ControllerConfig {
   bool move_correct = true;        // resolved: "auto" is on under fast, off under paper
   bool morph_moving = true;
   float wheel_margin = 0.08f;
+  float wheel_limit_rad_s = kNominalMotorMaxRadS * (1.0f - 0.08f);  // motor_max_rad_s * (1 - wheel_margin)
   float accel_per_speed_1_s = 5.12f;  // motor accel / motor limit (1/s)
   float track_lag_cycles = 1.5f;   // the reference's age the measurement is compared with
   LagSplit lag{1, 0.5f};           // track_lag_cycles, split
@@ -392,6 +393,8 @@ class Controller {
   // makes them with the walk, between cycles.
   float unit_rad_s_[kWheelCount] = {};
   float unit_dir_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float unit_largest_rad_s_ = 0.0f;  // max |b_k|
+  float unit_accel_rad_s2_ = 0.0f;   // the path acceleration along b the motors allow
   bool unit_valid_ = false;
 
   EventQueue<EventRecord, kEventQueue> events_;
