@@ -2,6 +2,9 @@
 #include <doctest/doctest.h>
 
 #include <math.h>
+#include <stdint.h>
+
+#include <cmath>
 
 #include "pid.h"
 
@@ -80,4 +83,53 @@ TEST_CASE("pid: bad dt or inputs give zero and reset") {
   CHECK(pid.integral_rad_s() == 0.0f);
   CHECK(pid.update(NAN, 0.0f, kDt, g, kCap) == 0.0f);
   CHECK(pid.update(0.1f, 0.0f, kDt, g, 0.0f) == 0.0f);
+}
+
+namespace {
+// The update as it was written with float compares, for the bit-test version to match.
+struct FloatComparePid {
+  float integral = 0.0f, prev = 0.0f, output = 0.0f;
+  bool has_prev = false;
+  static float clamp(float v, float lo, float hi) { return v < lo ? lo : (v > hi ? hi : v); }
+  float update(float e, float m, float dt, const PidGains& g, float cap) {
+    if (!std::isfinite(e) || !std::isfinite(m) || !std::isfinite(dt) || dt <= 0.0f || !std::isfinite(cap) ||
+        cap <= 0.0f) {
+      *this = FloatComparePid{};
+      return 0.0f;
+    }
+    const float p = g.kp * e;
+    const float d = has_prev && g.kd != 0.0f ? -g.kd * (m - prev) / dt : 0.0f;
+    prev = m;
+    has_prev = true;
+    const float step = g.ki * e * dt;
+    const float unsat = p + integral + d;
+    const bool high = unsat >= cap && step > 0.0f;
+    const bool low = unsat <= -cap && step < 0.0f;
+    if (!high && !low) integral = clamp(integral + step, -cap, cap);
+    output = clamp(p + integral + d, -cap, cap);
+    return output;
+  }
+};
+}  // namespace
+
+TEST_CASE("pid: the bit tests decide as the float compares did") {
+  uint32_t x = 777u;
+  auto uniform = [&x](float lo, float hi) {
+    x = x * 1664525u + 1013904223u;
+    return lo + (hi - lo) * static_cast<float>(x >> 8) / 16777216.0f;
+  };
+  for (int run = 0; run < 200; ++run) {
+    const PidGains g{uniform(0.0f, 10.0f), uniform(0.0f, 5.0f), run % 3 == 0 ? uniform(0.0f, 1.0f) : 0.0f};
+    Pid pid;
+    FloatComparePid ref;
+    for (int n = 0; n < 100; ++n) {
+      const float cap = n % 17 == 0 ? -1.0f : uniform(0.05f, 2.0f);  // a bad cap resets both
+      const float e = n % 23 == 0 ? 0.0f : uniform(-1.5f, 1.5f);
+      const float m = uniform(0.0f, 3.1f);
+      const float got = pid.update(e, m, 0.066f, g, cap);
+      const float want = ref.update(e, m, 0.066f, g, cap);
+      CHECK(got == want);  // == takes -0 for +0 (no addition of a zero D term)
+      CHECK(pid.integral_rad_s() == ref.integral);
+    }
+  }
 }
