@@ -1,6 +1,9 @@
 // Hinge encoder cross-check. See hinge_check.h.
 #include "hinge_check.h"
 
+#include <stdint.h>
+#include <string.h>
+
 namespace htetro {
 namespace {
 
@@ -24,7 +27,15 @@ constexpr float kMovingTravelShare = 0.75f;
 // runaway feedback passes it in 1-6 s.
 constexpr float kMotionShare = 0.3f;
 
-float absf(float v) { return v < 0.0f ? -v : v; }
+// |v| by clearing the sign bit (a float compare is a library call on the AVR;
+// -0 gives +0, which every use here adds or compares alike).
+float absf(float v) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  bits &= 0x7FFFFFFFu;
+  memcpy(&v, &bits, sizeof v);
+  return v;
+}
 
 }  // namespace
 

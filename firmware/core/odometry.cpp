@@ -2,13 +2,22 @@
 #include "odometry.h"
 
 #include <math.h>
+#include <string.h>
 
 namespace htetro {
 namespace {
 
 constexpr float kSPerUs = 1.0e-6f;
 
-float absf(float v) { return v < 0.0f ? -v : v; }
+// |v| by clearing the sign bit (a float compare is a library call on the AVR;
+// -0 gives +0, which every use here adds or compares alike).
+float absf(float v) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  bits &= 0x7FFFFFFFu;
+  memcpy(&v, &bits, sizeof v);
+  return v;
+}
 
 // Learning the turn the floor adds per metre: a tenth of each fix's heading
 // correction, only after 2 mm of way (standing still, a correction is noise),
