@@ -16,6 +16,8 @@ prints JSON:
 - cycles of one kinematics evaluation (the core's ``chain_poses`` chain walk, ``locomotion_twists``,
   ``reconfiguration_twists``, ``all_wheel_speeds``).
 
+- what the control cycle is made of (``control_cycle_parts``): per call, and the cycles of the calls made
+  inside a control cycle per control cycle;
 - where the main loop's time goes (``run_share``): calls, cycles and share of the run of the host
   link's poll, the two bus drivers' poll steps (the part past their inline early out) and the
   six UART interrupts.
@@ -68,6 +70,7 @@ FUNCTIONS = {
 # cross-check, the trajectory hold, the fusion of one external pose, the fast feedback's hinge estimate.
 POSE_FEEDBACK = {
     "odometry_update": "_ZN6htetro8Odometry6updateE",
+    "odometry_fit": "_ZN6htetro8Odometry3fitE",
     "chain_solve": "_ZN6htetro16ChainTwistSolver5solveE",
     "chain_factor": "_ZN6htetro16ChainTwistSolver6factorE",
     "hinge_check": "_ZN6htetro10HingeCheck6updateE",
@@ -83,6 +86,23 @@ TELEMETRY = {
     "send_telemetry": "_ZN6htetro4Link14send_telemetryEm",
     "fill_telemetry": "_ZN6htetro8Firmware14fill_telemetryE",
     "uart_write": "_ZN6htetro3avr4Uart5writeE",
+}
+
+# What the control cycle is made of, per call and per control cycle (the calls that start inside one,
+# interrupts taken inside included): the controller's cycle, the odometry's integration and the hinge
+# cross-check at the tick, the one-pass wheel speeds (feedback and motion; the unit direction's is made
+# between cycles), the path-speed bound, the wheels' QPPS, the Roboclaw bus's cycle start and the link's
+# share (telemetry). The odometry's fit of the wheel readings and the chain walk run between cycles
+# (pose_feedback odometry_fit, kinematics chain_poses; they count in the main-loop load). Left out when
+# the profiler's slots run out.
+CONTROL_CYCLE_PARTS = {
+    "controller_cycle": "_ZN6htetro10Controller5cycleE",
+    "update_odometry": "_ZN6htetro8Firmware15update_odometryEm",
+    "chain_wheel_speeds": "_ZN6htetro18chain_wheel_speeds",
+    "wheel_limited_speed": "_ZN6htetro19wheel_limited_speed",
+    "controller_send": "_ZN6htetro10Controller4sendE",
+    "roboclaw_start_cycle": "_ZN6htetro11RoboclawBus11start_cycleEm",
+    "link_on_control_cycle": "_ZN6htetro4Link16on_control_cycleEm",
 }
 
 # Where the main loop's time goes: share of the measured run spent in each (interrupts taken
@@ -148,6 +168,20 @@ def stats_cycles(values: list[int], freq: float) -> dict[str, Any]:
             "mean_us": round(mean / freq * 1e6, 1), "max_us": round(max(values) / freq * 1e6, 1)}
 
 
+def in_cycle_per_cycle(calls: list[tuple[int, int]], cycles: list[tuple[int, int]]) -> int:
+    """Cycles of the calls that start inside a control cycle, per control cycle."""
+    if not cycles:
+        return 0
+    spans = sorted(cycles)
+    total, i = 0, 0
+    for start, length in sorted(calls):
+        while i < len(spans) and spans[i][0] + spans[i][1] <= start:
+            i += 1
+        if i < len(spans) and spans[i][0] <= start:
+            total += length
+    return round(total / len(spans))
+
+
 def bus_occupancy(fw: RecordingAvr, port: int, starts_s: list[float], period_s: float) -> dict[str, Any]:
     baud = fw.actual_baud(port)
     byte_s = 10.0 / baud if baud else 0.0
@@ -205,6 +239,13 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
         address = find_symbol(fw, prefix)
         if address is not None:
             slots[name] = fw.profile(address)
+    for name, prefix in CONTROL_CYCLE_PARTS.items():
+        address = find_symbol(fw, prefix)
+        if address is not None:
+            try:
+                slots[name] = fw.profile(address)
+            except RuntimeError:                             # all profiler slots taken: leave it out
+                break
     world = World(cfg, fut=fw)
     host = SimHost(world)
     hello = host.connect(telemetry_every_cycles=telemetry_every)
@@ -268,6 +309,9 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
                           for name in POSE_FEEDBACK if name in profiles},
         "telemetry": {name: stats_cycles([c for _, c in profiles[name]], freq)
                       for name in TELEMETRY if name in profiles},
+        "control_cycle_parts": {name: {**stats_cycles([c for _, c in profiles[name]], freq),
+                                       "cycles_per_control_cycle": in_cycle_per_cycle(profiles[name], cc)}
+                                for name in CONTROL_CYCLE_PARTS if name in profiles},
         "kinematics": {name: stats_cycles([c for _, c in profiles[name]], freq)
                        for name in ("chain_poses", "locomotion_twists", "reconfiguration_twists",
                                     "all_wheel_speeds")},
