@@ -9,7 +9,15 @@
 namespace htetro {
 namespace {
 
-float absf(float v) { return v < 0.0f ? -v : v; }
+// |v| by clearing the sign bit (a float compare is a library call on the AVR;
+// -0 gives +0, which every use here compares alike).
+float absf(float v) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  bits &= 0x7FFFFFFFu;
+  memcpy(&v, &bits, sizeof v);
+  return v;
+}
 
 bool finite3(const float v[kHingeCount]) {
   return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
