@@ -78,6 +78,11 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   const float period_ms = p.get(kLoopPeriodMs);
   c.dt_s = period_ms / kMsPerS;
   c.per_cycle_1_s = kMsPerS / period_ms;
+  // The motor's first-order lag over one cycle: the share of a new command's step
+  // the speed has reached a cycle on.
+  const float persist = static_cast<float>(exp(static_cast<double>(-c.dt_s / p.get(kMotorTauS))));
+  c.rate_cmd_blend = 1.0f - persist;
+  c.disturbance_gain = p.get(kFastKdist) * persist * persist;
   c.settle_band_rad = p.get(kSettleBandRad);
   // t_T in whole cycles, rounded up: "stayed in the band for at least t_T".
   c.settle_cycles = static_cast<uint16_t>(ceilf(p.get(kSettleMs) / period_ms));

@@ -778,6 +778,16 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
                                  : 0.0f;
     feedback[h] = pid_[h].update_with_rate((ahead ? ref_ahead[h] : ref_fb[h]) - at_rad, rate_error, config_.dt_s,
                                            config_.fast_gains, config_.feedback_cap_rad_s);
+    // Holding, the disturbance the motors' own loops leave (speed noise, gain
+    // error): the rate the wheels measured against the one the commands give
+    // through the motor lag, countered at once, not a lag later by its angle.
+    // Off by default (fast_kdist 0): across the bench's plants it traded the
+    // combined plant's deviation against the speed-noise plant's (docs/design.md).
+    if (ahead && holding && config_.disturbance_gain > 0.0f) {
+      const float counter = config_.disturbance_gain * (rate_expected_rad_s_[h] - in_->hinge_rate_rad_s[h]);
+      const float cap = config_.feedback_cap_rad_s;
+      feedback[h] = fminf(fmaxf(feedback[h] + counter, -cap), cap);
+    }
   }
   // The kinematics run at the shape the hinges have while the wheels act: the
   // measurement plus the reference's way since the reference it is compared
@@ -882,6 +892,15 @@ void Controller::send(ControllerOutput& out) {
 
 void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
   zero(out);
+  // Last cycle's hinge rates through the motor lag. The wheels measured their
+  // rates over that cycle, so they are compared with the model half-way.
+  if (config_.disturbance_gain > 0.0f) {
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      const float step = config_.rate_cmd_blend * (rate_cmd_rad_s_[h] - rate_model_rad_s_[h]);
+      rate_expected_rad_s_[h] = rate_model_rad_s_[h] + 0.5f * step;
+      rate_model_rad_s_[h] += step;
+    }
+  }
   // Nothing driven unless a handler says so this cycle (an angle the kinematics
   // refuse, say, leaves every wheel and every hinge rate at zero).
   for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;

@@ -151,6 +151,11 @@ struct ControllerConfig {
   LagSplit lag{1, 0.5f};           // track_lag_cycles, split
   LagSplit lag_ahead{0, 0.5f};     // track_lag_cycles - 1, split (the estimate a cycle ahead)
   float feedback_cap_rad_s = 0.656f;  // fast: cap of each hinge's feedback
+  // fast: gain on the hinge-rate disturbance the wheels measure, fast_kdist times
+  // exp(-2 dt / motor_tau_s), the share of it still there when the counter acts
+  // (a measurement a cycle old, a command a cycle on); 0 = off
+  float disturbance_gain = 0.0f;
+  float rate_cmd_blend = 0.73f;    // 1 - exp(-dt / motor_tau_s): the motor lag per cycle
   PathConfig path;                 // sample step and the paper's hinge order
   float theta_min_rad = 0.0f;
   float theta_max_rad = kPi;
@@ -361,6 +366,11 @@ class Controller {
   float target_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool has_target_ = false;
   float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  // fast_kdist: the hinge rates the commands give through the motors' lag, at
+  // the cycle's end and half-way through it (what the wheels should have measured
+  // over it without a disturbance).
+  float rate_model_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float rate_expected_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   uint16_t settle_[kHingeCount] = {0, 0, 0};
   uint8_t active_hinge_ = kHingeCount;
   // Paper: the furthest place in the order that has started its move this run. A

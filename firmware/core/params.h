@@ -99,6 +99,11 @@ enum ParamCheck : uint8_t {
   X(kFastKi, "fast_ki", kFloat, kCheckNone, 1.0f, 0, 100, "1/s2")                    \
   /* fast: damping on the hinge rate the wheels measure, against the reference's */  \
   X(kFastKd, "fast_kd", kFloat, kCheckNone, 0.6f, 0, 10, "1")                         \
+  /* fast, holding: the hinge-rate disturbance the wheels measure (the rate the */ \
+  /* commands give through a motor lag of motor_tau_s, minus the measured), fed */ \
+  /* back at that gain; 0 = off (docs/design.md has the bench figures) */ \
+  X(kFastKdist, "fast_kdist", kFloat, kCheckNone, 0.0f, 0, 5, "1")                   \
+  X(kMotorTauS, "motor_tau_s", kFloat, kCheckNone, 0.05f, 0.001f, 2.0f, "s")          \
   X(kTrackLagS, "track_lag_s", kFloat, kCheckNone, 0.09f, 0, 0.3f, "s")               \
   /* controller selector */                                                          \
   X(kSettleBandRad, "settle_band_rad", kFloat, kCheckNone, 0.026f, 0.001f, 0.5f, "rad") \

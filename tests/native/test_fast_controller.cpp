@@ -197,6 +197,34 @@ TEST_CASE("fast: reshaping with hold_reshape, block 1 is held where the reconfig
   }
 }
 
+TEST_CASE("fast: fast_kdist counters a hinge rate the wheels measured but the commands did not give") {
+  // Holding a shape, the wheels report hinge 1 turning at 0.05 rad/s (a motor's speed noise, say) while
+  // its encoder still reads the target. The D term damps it either way; fast_kdist adds the counter to
+  // the disturbance: the measured rate against the rate the commands give through the motor lag.
+  const float kdist = 1.0f;
+  const float tau_s = 0.2f;
+  float cmd[2] = {0.0f, 0.0f};
+  for (int on = 0; on < 2; ++on) {
+    FastRig r(20, 20, 90);
+    r.set(kFastKdist, on ? kdist : 0.0f);
+    r.set(kMotorTauS, tau_s);
+    r.set(kSettleMs, 5000.0f);  // still settling after the cycles below
+    r.boot();
+    REQUIRE(r.shape_deg(20, 20, 90) == Status::kOk);
+    r.in.hinge_rate_mask = 0x7;  // the chain odometry measures every hinge (0 so far)
+    for (int i = 0; i < 10; ++i) r.cycle(false);
+    REQUIRE(r.ctl.state() == RobotState::kReconfiguring);  // settling: the reference at rest
+    r.in.hinge_rate_rad_s[0] = 0.05f;
+    r.cycle(false);
+    cmd[on] = r.ctl.rate_cmd_rad_s()[0];
+    CHECK(r.out.scale == 1.0f);  // not at the wheels' limit: the rates are the feedback's
+    if (on) CHECK(r.ctl.config().disturbance_gain == doctest::Approx(kdist * expf(-2.0f * 0.066f / tau_s)));
+  }
+  CHECK(cmd[0] < 0.0f);  // the D term alone
+  const float gain = kdist * expf(-2.0f * 0.066f / tau_s);
+  CHECK(cmd[1] - cmd[0] == doctest::Approx(-gain * 0.05f).epsilon(0.02));
+}
+
 TEST_CASE("paper: a waiting hinge knocked off its place is held back while another moves") {
   test::ControllerRig r(0, 0, 0);
   r.cycle(false);
