@@ -782,7 +782,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     // error): the rate the wheels measured against the one the commands give
     // through the motor lag, countered at once, not a lag later by its angle.
     // Off by default (fast_kdist 0): across the bench's plants it traded the
-    // combined plant's deviation against the speed-noise plant's (docs/design.md).
+    // combined plant's deviation against the speed-noise plant's (docs/state_machine.md).
     if (ahead && holding && config_.disturbance_gain > 0.0f) {
       const float counter = config_.disturbance_gain * (rate_expected_rad_s_[h] - in_->hinge_rate_rad_s[h]);
       const float cap = config_.feedback_cap_rad_s;

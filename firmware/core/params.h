@@ -101,7 +101,7 @@ enum ParamCheck : uint8_t {
   X(kFastKd, "fast_kd", kFloat, kCheckNone, 0.6f, 0, 10, "1")                         \
   /* fast, holding: the hinge-rate disturbance the wheels measure (the rate the */ \
   /* commands give through a motor lag of motor_tau_s, minus the measured), fed */ \
-  /* back at that gain; 0 = off (docs/design.md has the bench figures) */ \
+  /* back at that gain; 0 = off (docs/state_machine.md has the bench figures) */ \
   X(kFastKdist, "fast_kdist", kFloat, kCheckNone, 0.0f, 0, 5, "1")                   \
   X(kMotorTauS, "motor_tau_s", kFloat, kCheckNone, 0.05f, 0.001f, 2.0f, "s")          \
   X(kTrackLagS, "track_lag_s", kFloat, kCheckNone, 0.09f, 0, 0.3f, "s")               \
