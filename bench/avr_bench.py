@@ -1,8 +1,9 @@
 """What the real firmware.elf costs on the ATmega2560, measured in simavr against the emulated robot.
 
 Runs the binary in the twin (Roboclaw and encoder emulators, plant) with a host that subscribes to
-telemetry (every cycle by default), through a locomotion phase and a reconfiguration phase, and
-prints JSON:
+telemetry (every cycle by default), through a locomotion phase, a reconfiguration phase and a shape
+change while moving and turning (the heaviest mode; ``--no-morph-on-the-move`` leaves it out), and
+prints JSON (``control_cycle_by_phase``: the control cycle's figures per phase):
 
 - CPU cycles of each control cycle (``Firmware::control_cycle``, ISRs taken inside included): mean, max,
   and the max as a share of the 66 ms period; and the load of the whole main loop (every ``poll()``
@@ -230,7 +231,21 @@ def _reported(host: SimHost) -> dict[str, Any]:
             "overruns": last.overruns, "link_rx_overruns": last.link_rx_overruns}
 
 
-def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
+def by_phase(cc: list[tuple[int, int]], phase_starts: list[tuple[str, float]], t_end: float,
+             freq: float, period_cycles: float) -> dict[str, Any]:
+    """Control cycle figures per phase of the run: (start cycle count, cycles) samples split at the
+    phases' start times (simulated seconds, measured from boot like the profiler's counts)."""
+    out: dict[str, Any] = {}
+    bounds = [*phase_starts, ("", t_end)]
+    for (name, t0), (_, t1) in itertools.pairwise(bounds):
+        cycles = [c for s, c in cc if t0 <= s / freq < t1]
+        if cycles:
+            out[name] = {**stats_cycles(cycles, freq),
+                         "max_share_of_period": round(max(cycles) / period_cycles, 4)}
+    return out
+
+
+def run(elf: Path, seconds: float, telemetry_every: int, morph_on_the_move: bool = True) -> dict[str, Any]:
     wall0 = time.perf_counter()
     cfg = load_plant_config().replace(start_theta_deg=(80.0, 22.0, 64.0))
     fw = RecordingAvr(elf)
@@ -257,12 +272,31 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
     t_measure = world.now_s()
     for slot in slots.values():
         fw.profile_take(slot)                                # measure from here on: booted and settled
+    phase_starts: list[tuple[str, float]] = []
+
+    def phase(name: str) -> None:
+        phase_starts.append((name, world.now_s()))
+
+    phase("move")
     host.request(p.SetMotion(v_m_s=0.045, phi_rad=-math.pi / 4, omega_rad_s=0.0))
     host.run(seconds / 2)
     host.request(p.Stop())
     host.run(0.5)
+    phase("reshape")
     host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in (35.0, 20.0, 90.0))))
     host.run(seconds / 2)
+    if morph_on_the_move:
+        # The heaviest mode: a new shape reached while moving and turning (the shape's wheels, the
+        # motion's and the trajectory hold's turning reference in every cycle), from a settled shape.
+        settled = host.settled_count
+        host.run(10.0, until=lambda: host.settled_count > settled)
+        phase("morph_on_the_move_turning")
+        host.request(p.SetMotion(v_m_s=0.045, phi_rad=-math.pi / 4, omega_rad_s=0.1))
+        host.run(1.0)
+        host.request(p.SetShape(theta_rad=tuple(math.radians(v) for v in (80.0, 22.0, 64.0))))
+        host.run(seconds / 2)
+        host.request(p.Stop())
+        host.run(0.5)
     t_end = world.now_s()
     profiles = {name: fw.profile_take(slot) for name, slot in slots.items()}
     freq = float(fw.freq_hz)
@@ -283,6 +317,7 @@ def run(elf: Path, seconds: float, telemetry_every: int) -> dict[str, Any]:
         "control_period_ms": period_s * 1e3,
         "measured_s": round(t_end - t_measure, 2),
         "telemetry_every_cycles": telemetry_every,
+        "control_cycle_by_phase": by_phase(cc, phase_starts, t_end, freq, period_cycles),
         "control_cycle": {**stats_cycles(cc_cycles, freq),
                           "max_share_of_period": round(max(cc_cycles) / period_cycles, 4) if cc else None,
                           "mean_share_of_period": round(statistics.fmean(cc_cycles) / period_cycles, 4)
@@ -336,8 +371,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=6.0, help="simulated seconds measured (half moving)")
     ap.add_argument("--telemetry-every", type=int, default=1,
                     help="telemetry frame every N control cycles (1, the default, is the heaviest load)")
+    ap.add_argument("--no-morph-on-the-move", action="store_true",
+                    help="leave out the last phase (a shape change while moving and turning, the heaviest)")
     args = ap.parse_args()
-    print(json.dumps(run(args.elf, args.seconds, args.telemetry_every), indent=2))
+    print(json.dumps(run(args.elf, args.seconds, args.telemetry_every, not args.no_morph_on_the_move),
+                     indent=2))
 
 
 if __name__ == "__main__":
