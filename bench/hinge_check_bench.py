@@ -31,25 +31,15 @@ from htetro.sim.config import load_plant_config
 from htetro.sim.host import SimHost
 from htetro.sim.world import World
 
-ENCODER_2DEG = ({"hinge_encoder_resolution_deg": 2.0, "encoder_counts_per_rev": 180},
-                {"settle_band_rad": math.radians(2.0), "enc_cpr": 180.0})
-UNDRIVEN_MAP = [[1, 2, 11, 12], [21, 22, 31, 32], [0, 42, 51, 52], [61, 62, 71, 72]]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from controller_bench import PLANTS as MATRIX
+
+# The plant matrix is controller_bench's (one definition), plus the combined plant at 10 % gain error:
+# the check's allowance must hold on the harshest floor too.
+COMBINED_OVERRIDES, COMBINED_PARAMS = MATRIX["combined"]
 PLANTS: dict[str, tuple[dict[str, Any], dict[str, float]]] = {
-    "default": ({}, {}),
-    "gain 5%": ({"motor_gain_error_std": 0.05}, {}),
-    "gain 10%": ({"motor_gain_error_std": 0.10}, {}),
-    "slip 8%": ({"wheel_slip_std": 0.08}, {}),
-    "noise 0.2": ({"wheel_speed_noise_std": 0.2}, {}),
-    "encoder 2 deg": ENCODER_2DEG,
-    "tau 0.2 s": ({"motor_time_constant_s": 0.2}, {}),
-    "friction x10": ({"hinge_friction": 0.01}, {}),
-    "wheel b3w1 undriven": ({"wheel_map": UNDRIVEN_MAP}, {"wheel_b3w1": 0.0}),
-    "combined": ({"motor_gain_error_std": 0.05, "wheel_slip_std": 0.08, "motor_time_constant_s": 0.2,
-                  "hinge_encoder_resolution_deg": 2.0, "encoder_counts_per_rev": 180,
-                  "wheel_speed_noise_std": 0.2}, ENCODER_2DEG[1]),
-    "combined, gain 10%": ({"motor_gain_error_std": 0.10, "wheel_slip_std": 0.08,
-                            "motor_time_constant_s": 0.2, "hinge_encoder_resolution_deg": 2.0,
-                            "encoder_counts_per_rev": 180, "wheel_speed_noise_std": 0.2}, ENCODER_2DEG[1]),
+    **MATRIX,
+    "combined, gain 10%": ({**COMBINED_OVERRIDES, "motor_gain_error_std": 0.10}, COMBINED_PARAMS),
 }
 # name: (shape deg, (V, phi, omega), seconds, shape set on the move after half of it or None)
 MOVES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], float,
