@@ -47,6 +47,29 @@ void TrajectoryHold::turn_reference_to(float heading_rad) {
   ref_sin_ = static_cast<float>(sinf(ref_.heading_rad));
 }
 
+// The midpoint rule of integrate_pose() with the reference's cached (cos, sin)
+// turned by half a step, then by the other half: a step turns by well under
+// kSeriesLimitRad, so the rotations come from the series (a few multiplies)
+// instead of two sinf/cosf pairs a cycle (the hold turning: max 20.4k -> 17.3k
+// AVR cycles, bench/avr_bench.py).
+void TrajectoryHold::advance_turning(const BodyCommand& motion, float dt_s) {
+  float half_c;
+  float half_s;
+  rotation_of(0.5f * motion.omega_rad_s * dt_s, &half_c, &half_s);
+  const float mid_c = ref_cos_ * half_c - ref_sin_ * half_s;
+  const float mid_s = ref_sin_ * half_c + ref_cos_ * half_s;
+  ref_.x_m += (mid_c * motion.vx_m_s - mid_s * motion.vy_m_s) * dt_s;
+  ref_.y_m += (mid_s * motion.vx_m_s + mid_c * motion.vy_m_s) * dt_s;
+  const float c = mid_c * half_c - mid_s * half_s;
+  const float s = mid_s * half_c + mid_c * half_s;
+  // One Newton step back onto the unit circle, so rounding cannot grow the
+  // pair's length over a long turn (its direction drifts by rounding only).
+  const float unit = 1.5f - 0.5f * (c * c + s * s);
+  ref_cos_ = c * unit;
+  ref_sin_ = s * unit;
+  ref_.heading_rad = wrap_angle_rad(ref_.heading_rad + motion.omega_rad_s * dt_s);
+}
+
 void TrajectoryHold::reframe(const PoseCorrection& c) {
   if (!active_) return;
   ref_ = apply_correction(c, ref_);
@@ -101,10 +124,7 @@ BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand
     ref_.x_m += (ref_cos_ * motion.vx_m_s - ref_sin_ * motion.vy_m_s) * dt_s;
     ref_.y_m += (ref_sin_ * motion.vx_m_s + ref_cos_ * motion.vy_m_s) * dt_s;
   } else {
-    const Pose2 next = integrate_pose(ref_, Twist2{motion.vx_m_s, motion.vy_m_s, motion.omega_rad_s}, dt_s);
-    ref_.x_m = next.x_m;
-    ref_.y_m = next.y_m;
-    turn_reference_to(next.heading_rad);
+    advance_turning(motion, dt_s);
   }
   return out;
 }

@@ -69,6 +69,7 @@ class TrajectoryHold {
 
  private:
   void turn_reference_to(float heading_rad);
+  void advance_turning(const BodyCommand& motion, float dt_s);
 
   bool active_ = false;
   Pose2 ref_{0.0f, 0.0f, 0.0f};
