@@ -93,6 +93,18 @@ void squares_of(const ChainPoses& chain, Square sq[kBlockCount]) {
   for (uint8_t i = 0; i < kBlockCount; ++i) sq[i] = square_of(chain.pose[i], kin::turn_of(chain, i));
 }
 
+// The four blocks' squares for a shape, after the shape and geometry checks
+// every query by angles makes first.
+Status squares_at(const Geometry& geom, const float theta_rad[kHingeCount], Square sq[kBlockCount]) {
+  Status status = kin::check_shape(geom, theta_rad);
+  if (status == Status::kOk) status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  kin::Chain chain;
+  kin::walk_chain(geom, theta_rad, &chain);
+  squares_of(chain, sq);
+  return Status::kOk;
+}
+
 // Centres farther apart than this keep a gap of at least need_m (> 0) on one of
 // a's own axes: the centres are at least d / sqrt 2 apart along one of them, a's
 // shadow there is a / 2 and b's at most a / sqrt 2 each side. Squared.
@@ -104,13 +116,9 @@ float apart_for_gap_m2(float block_size_m, float need_m) {
 }  // namespace
 
 Status pair_gaps(const Geometry& geom, const float theta_rad[kHingeCount], float out_m[kCollisionPairs]) {
-  Status status = kin::check_shape(geom, theta_rad);
-  if (status == Status::kOk) status = check_geometry(geom);
-  if (status != Status::kOk) return status;
-  kin::Chain chain;
-  kin::walk_chain(geom, theta_rad, &chain);
   Square sq[kBlockCount];
-  squares_of(chain, sq);
+  const Status status = squares_at(geom, theta_rad, sq);
+  if (status != Status::kOk) return status;
   for (uint8_t k = 0; k < kCollisionPairs; ++k) {
     out_m[k] = squares_gap_m(sq[kPairs[k][0]], sq[kPairs[k][1]], 0.5f * geom.block_size_m);
   }
@@ -119,13 +127,9 @@ Status pair_gaps(const Geometry& geom, const float theta_rad[kHingeCount], float
 
 Status too_close(const Geometry& geom, const float theta_rad[kHingeCount], float clearance_m, uint8_t exempt_mask,
                  bool* out) {
-  Status status = kin::check_shape(geom, theta_rad);
-  if (status == Status::kOk) status = check_geometry(geom);
-  if (status != Status::kOk) return status;
-  kin::Chain chain;
-  kin::walk_chain(geom, theta_rad, &chain);
   Square sq[kBlockCount];
-  squares_of(chain, sq);
+  const Status status = squares_at(geom, theta_rad, sq);
+  if (status != Status::kOk) return status;
   const float half_m = 0.5f * geom.block_size_m;
   const CentreBounds overlap = centre_bounds(geom.block_size_m);
   const float need_m = clearance_m - kCollisionTolerance_m;
