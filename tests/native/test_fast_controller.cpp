@@ -9,7 +9,6 @@
 
 #include <cmath>
 
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -18,12 +17,14 @@
 #include "config.h"
 #include "controller.h"
 #include "support_controller.h"
+#include "support_vectors.h"
 
 using namespace htetro;
 
 namespace {
 
 constexpr float kDeg = kPi / 180.0f;
+constexpr const char* kVectorFile = "tests/vectors/controller_fast.json";
 
 struct FastRig : test::ControllerRig {
   FastRig(float a = 0, float b = 0, float c = 0) : ControllerRig(a, b, c, ControllerKind::kFast) {}
@@ -38,19 +39,7 @@ struct FastRig : test::ControllerRig {
   }
 };
 
-std::vector<nlohmann::json> vectors(const char* kind) {
-  std::ifstream file(HTETRO_SOURCE_DIR "/tests/vectors/controller_fast.json");
-  REQUIRE(file.good());
-  std::vector<nlohmann::json> out;
-  std::string line;
-  std::getline(file, line);  // the header
-  while (std::getline(file, line)) {
-    nlohmann::json j = nlohmann::json::parse(line);
-    if (j["kind"] == kind) out.push_back(j);
-  }
-  REQUIRE(!out.empty());
-  return out;
-}
+std::vector<nlohmann::json> vectors(const char* kind) { return test::vectors_of_kind(kVectorFile, kind); }
 
 }  // namespace
 

@@ -4,7 +4,6 @@
 
 #include <math.h>
 
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -12,34 +11,18 @@
 
 #include "config.h"
 #include "path.h"
+#include "support_vectors.h"
 
 using namespace htetro;
 
 namespace {
 
 constexpr float kDeg = kPi / 180.0f;
+constexpr const char* kVectorFile = "tests/vectors/path_clearance.json";
 
-nlohmann::json header() {
-  std::ifstream file(HTETRO_SOURCE_DIR "/tests/vectors/path_clearance.json");
-  REQUIRE(file.good());
-  std::string line;
-  std::getline(file, line);
-  return nlohmann::json::parse(line);
-}
+nlohmann::json header() { return test::vector_header(kVectorFile); }
 
-std::vector<nlohmann::json> vectors(const char* kind) {
-  std::ifstream file(HTETRO_SOURCE_DIR "/tests/vectors/path_clearance.json");
-  REQUIRE(file.good());
-  std::vector<nlohmann::json> out;
-  std::string line;
-  std::getline(file, line);  // the header
-  while (std::getline(file, line)) {
-    nlohmann::json j = nlohmann::json::parse(line);
-    if (j["kind"] == kind) out.push_back(j);
-  }
-  REQUIRE(!out.empty());
-  return out;
-}
+std::vector<nlohmann::json> vectors(const char* kind) { return test::vectors_of_kind(kVectorFile, kind); }
 
 void to_rad(const nlohmann::json& deg, float out[kHingeCount]) {
   const std::vector<double> d = deg;
