@@ -389,6 +389,16 @@ void Controller::enter(Phase next) {
 void Controller::begin_reshaping() {
   enter(Phase::kReshaping);
   ref_.start(path_);
+  prepare_new_leg();
+}
+
+// A leg begun between cycles, after prepare_chain() for the hinges the next
+// cycle gets: the lead angles follow from the new reference, and the leg's
+// unit wheels (~13k AVR cycles) are made now, not in the leg's first cycle.
+// Both are pure functions of the reading and the reference, which nothing
+// changes before the tick; inside a cycle (a hand-back) nothing is prepared.
+void Controller::prepare_new_leg() {
+  if (prepared_) prepare_chain(prepared_theta_rad_);
 }
 
 // Back to the target from the measured shape by the direct line, unchecked: the
@@ -432,6 +442,7 @@ void Controller::begin_morph() {
   reconfig_cycles_ = 0;
   reset_pids();
   ref_.start(path_);
+  prepare_new_leg();
 }
 
 // The morph's hand-back measure (in place of the error to the target, which is
@@ -615,6 +626,8 @@ bool Controller::walk_chain(const float at_rad[kHingeCount]) {
 }
 
 void Controller::prepare_chain(const float theta_rad[kHingeCount]) {
+  if (theta_rad != prepared_theta_rad_) memcpy(prepared_theta_rad_, theta_rad, sizeof prepared_theta_rad_);
+  prepared_ = true;
   if (!fast()) {
     walk_chain(theta_rad);
     return;
@@ -891,6 +904,7 @@ void Controller::send(ControllerOutput& out) {
 }
 
 void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
+  prepared_ = false;  // made for this cycle's reading; the next is prepared anew
   zero(out);
   // Last cycle's hinge rates through the motor lag. The wheels measured their
   // rates over that cycle, so they are compared with the model half-way.

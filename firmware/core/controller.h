@@ -264,6 +264,9 @@ class Controller {
   // controller's at its lead angles, which follow from these and the reference
   // the last cycle left). The walk depends on the shape alone, so it is made
   // when the shape read changes.
+  // A leg begun between cycles (a shape command, a path check done in
+  // background()) after this call makes it again at the same angles, so the
+  // first cycle of the leg finds its unit wheels made too.
   void prepare_chain(const float theta_rad[kHingeCount]);
   // The walked chain if it is at exactly these angles (their bits), else null.
   const ChainPoses* chain_at(const float theta_rad[kHingeCount]) const;
@@ -320,6 +323,7 @@ class Controller {
   bool all_settled() const;
   void reset_pids();
   void begin_reshaping();
+  void prepare_new_leg();
   void reshape_from_here();
   // paper
   void paper_rates(const float error_rad[kHingeCount], float rate_rad_s[kHingeCount], bool all_hinges);
@@ -406,6 +410,10 @@ class Controller {
   float unit_largest_rad_s_ = 0.0f;  // max |b_k|
   float unit_accel_rad_s2_ = 0.0f;   // the path acceleration along b the motors allow
   bool unit_valid_ = false;
+  // The angles prepare_chain() was last given since the last cycle (valid when
+  // prepared_): a leg begun after it is prepared for again at them.
+  float prepared_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  bool prepared_ = false;
 
   EventQueue<EventRecord, kEventQueue> events_;
 };

@@ -335,6 +335,48 @@ TEST_CASE("fast: a chain walked before the cycle (prepare_chain) changes no bit 
   CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
 }
 
+TEST_CASE("fast: a leg begun between cycles after prepare_chain (a shape, a morph) changes no bit of the output") {
+  // The Firmware prepares the chain once the encoders have delivered; a shape command or a
+  // morph's path check done after that begins a leg, and the controller prepares again for it.
+  FastRig inside(10, 20, 30);
+  FastRig prepared(10, 20, 30);
+  inside.boot();
+  prepared.boot();
+  auto both = [&](int cycles) {
+    for (int n = 0; n < cycles; ++n) {
+      prepared.ctl.prepare_chain(prepared.in.theta_rad);
+      inside.cycle();
+      prepared.cycle();
+      CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
+      CHECK(memcmp(inside.out.speed_qpps, prepared.out.speed_qpps, sizeof inside.out.speed_qpps) == 0);
+    }
+  };
+  prepared.ctl.prepare_chain(prepared.in.theta_rad);
+  REQUIRE(inside.shape_deg(35, 20, 90) == Status::kOk);  // from rest: the leg begins in set_shape
+  REQUIRE(prepared.shape_deg(35, 20, 90) == Status::kOk);
+  inside.cycle();
+  prepared.cycle();
+  CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
+  both(80);
+  REQUIRE(inside.ctl.state() == RobotState::kIdle);
+  REQUIRE(inside.ctl.set_motion(0.03f, 0.5f, 0.1f) == Status::kOk);
+  REQUIRE(prepared.ctl.set_motion(0.03f, 0.5f, 0.1f) == Status::kOk);
+  both(10);
+  REQUIRE(inside.ctl.state() == RobotState::kLocomoting);
+  prepared.ctl.prepare_chain(prepared.in.theta_rad);
+  REQUIRE(inside.shape_deg(60, 30, 70, 0) == Status::kOk);  // a morph checked in background()
+  REQUIRE(prepared.shape_deg(60, 30, 70, 0) == Status::kOk);
+  while (inside.ctl.background(50)) {
+  }
+  while (prepared.ctl.background(50)) {
+  }
+  REQUIRE(prepared.ctl.morphing());
+  inside.cycle();
+  prepared.cycle();
+  CHECK(memcmp(inside.out.wheel_rad_s, prepared.out.wheel_rad_s, sizeof inside.out.wheel_rad_s) == 0);
+  both(20);
+}
+
 namespace {
 // The plain scan the key ranking replaced: every wheel's exact test, in order.
 float plain_wheel_limited_speed(const float a[kWheelCount], const float b[kWheelCount], float limit, float largest) {
