@@ -13,14 +13,20 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 
+import numpy as np
 import pytest
 
 from _support import skip_unless_strict
+from htetro import _protocol as p
 from htetro.sim.bounds import saturation_bound_s
+from htetro.sim.config import load_plant_config
+from htetro.sim.host import SimHost
 from htetro.sim.native_fut import NativeLibraryError, load_library
 from htetro.sim.runner import run_scenario
 from htetro.sim.scenarios import PAPER_RECONFIG, PAPER_STRAIGHT, PAPER_TURN, RECONFIG_CASES, Scenario
+from htetro.sim.world import World
 
 try:
     load_library()
@@ -76,6 +82,52 @@ def test_fast_reconfiguration_is_near_the_wheels_limit_and_stays_in_place(sc):
     assert r.settle_time_s is not None and bound < r.settle_time_s <= 1.3 * bound
     assert r.rmse_deg is not None and r.rmse_deg <= 0.5
     assert r.block1_drift_m is not None and r.block1_drift_m <= FAST_DRIFT_BAR_M
+
+
+def _time_to_band_s(world: World, host: SimHost, target_deg: tuple[float, float, float]) -> float:
+    """Set ``target_deg`` and run to the settled event; the time from the command to the moment every
+    hinge (plant truth) entered a 1 deg band around the target for good."""
+    target = np.radians(target_deg)
+    entered = [math.nan]
+
+    def watch() -> None:
+        if not np.all(np.abs(world.plant.theta - target) <= math.radians(1.0)):
+            entered[0] = math.nan
+        elif math.isnan(entered[0]):
+            entered[0] = world.now_s()
+
+    settled = host.settled_count
+    t0 = world.now_s()
+    world.step_hooks.append(watch)
+    host.request(p.SetShape(theta_rad=tuple(float(v) for v in target)))
+    host.run(20.0, until=lambda: host.settled_count > settled)
+    world.step_hooks.remove(watch)
+    assert host.settled_count > settled and not math.isnan(entered[0])
+    return entered[0] - t0
+
+
+def test_fast_reshape_right_after_a_move_and_a_stop_is_as_fast_as_from_rest():
+    """[80,22,64] -> [35,20,90] takes more than 4 s, as the AVR bench's run shows: not a detour (the
+    straight line is clear) nor a stale reference after the stop, but the change itself. Hinge 1 swings
+    the other three blocks around block 1, which the wheels allow at most 45 deg in 4.06 s (the bound);
+    the controller takes the same time from rest and right after a move and a stop."""
+    shape, new_shape = (80.0, 22.0, 64.0), (35.0, 20.0, 90.0)
+    world = World(load_plant_config().replace(start_theta_deg=shape))
+    host = SimHost(world)
+    host.connect(telemetry_every_cycles=3)
+    host.run(1.0)
+    _time_to_band_s(world, host, shape)
+    host.request(p.SetMotion(v_m_s=0.045, phi_rad=-math.pi / 4, omega_rad_s=0.0))
+    host.run(3.0)
+    host.request(p.Stop())
+    host.run(0.5)
+    stopped_deg = tuple(float(v) for v in np.degrees(world.plant.theta))
+    after_stop = _time_to_band_s(world, host, new_shape)
+    bound = saturation_bound_s(stopped_deg, new_shape)
+    assert 4.0 < bound < 4.2
+    assert bound < after_stop <= 1.2 * bound
+    from_rest = run_scenario(Scenario("reconfig [80,22,64]->[35,20,90]", shape, new_shape), controller="fast")
+    assert from_rest.settle_time_s is not None and abs(after_stop - from_rest.settle_time_s) < 0.15
 
 
 def test_demo_writes_the_report_in_the_issue_schema(tmp_path):
