@@ -22,7 +22,20 @@ constexpr Crc1021Table make_crc1021_table() {
   return t;
 }
 
+constexpr Crc1021SplitTable make_crc1021_split() {
+  Crc1021SplitTable t{};
+  const Crc1021Table whole = make_crc1021_table();
+  for (uint16_t b = 0; b < kTableSize; ++b) {
+    t.high[b] = static_cast<uint8_t>(whole.entry[b] >> 8);
+    t.low[b] = static_cast<uint8_t>(whole.entry[b]);
+  }
+  return t;
+}
+
 }  // namespace
+
+// Page-aligned, so that an index is the low byte of the address (the AVR frame pass relies on it).
+alignas(256) constexpr Crc1021SplitTable kCrc1021Split HTETRO_PROGMEM = make_crc1021_split();
 
 // In flash on the AVR: 512 bytes of SRAM would be an eighth of the budget. constexpr: filled at compile
 // time (external linkage from the declaration in crc.h).

@@ -24,6 +24,15 @@ struct Crc1021Table {
 };
 extern const Crc1021Table kCrc1021Table HTETRO_PROGMEM;
 
+// The same table split into its high and its low bytes, each on its own 256-byte page of flash: a byte
+// then costs two LPMs at an address whose low byte is the index, nothing to add (the link's hand-written
+// frame pass on the AVR, link.cpp: ~20 cycles a byte against ~31 with the word table).
+struct Crc1021SplitTable {
+  uint8_t high[256];
+  uint8_t low[256];
+};
+extern const Crc1021SplitTable kCrc1021Split HTETRO_PROGMEM;
+
 // One byte through the register, inline for loops that do more per byte than the CRC (the link's
 // frame pass): the register's top byte meets the data byte, the table gives what falls out of the
 // top, and the low byte shifts up unchanged. One word read from flash (~14 cycles on the Mega).

@@ -15,6 +15,7 @@ namespace htetro {
 namespace {
 
 constexpr uint32_t kUsPerMs = 1000;
+constexpr int32_t kOneFloatBits = 0x3F800000;  // 1.0f in IEEE-754 binary32
 // The path check uses the spare time between control cycles one sample a pass
 // (a sample, one collides() call, takes up to ~2.2 ms on the 16 MHz Mega), so
 // the UARTs are serviced between samples.
@@ -28,6 +29,16 @@ constexpr uint16_t kPathSamplesPerPass = 1;
 // RX buffer (75 bytes at 250 kbaud).
 // Without it a unit begun just before the tick delays the cycle by its length.
 constexpr uint32_t kTickGuardUs = 5000;
+
+// x < 1.0f by the float's bits read as a signed integer (a float compare is a library call on the AVR,
+// and faults() runs three times a cycle): a float's order is its bits' order among non-negative floats,
+// and every negative float (negative bits) is below one as well. The same answer for every float but NaN
+// (the scale is never NaN: scale_to_limit()).
+bool below_one(float x) {
+  int32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  return bits < kOneFloatBits;
+}
 
 int16_t saturate_i16(int32_t v) {
   return static_cast<int16_t>(v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v));
@@ -387,7 +398,7 @@ void Firmware::report_changes(uint32_t now_us, RobotState before, uint32_t fault
 
 uint32_t Firmware::faults() const {
   uint32_t f = controller_.faults() | info_flags_;
-  if (out_.scale < 1.0f) f |= proto::mask_of(proto::FaultBit::kWheelSaturated);
+  if (below_one(out_.scale)) f |= proto::mask_of(proto::FaultBit::kWheelSaturated);
   return f;
 }
 
@@ -494,12 +505,20 @@ void Firmware::fill_telemetry(proto::Telemetry& out) {
   out.odom_y_m = pose.y_m;
   out.odom_heading_rad = pose.heading_rad;
   out.odom_flags = odometry_.flags();
-  // Both wheel arrays in the wheel's own sense (wiring sign taken out), block-major.
+  // Both wheel arrays in the wheel's own sense (wiring sign taken out), block-major. One pass over the
+  // routes with the two tables read in place (no call a wheel: ~90 cycles a wheel on the AVR, ~210 before).
+  const int32_t* measured = roboclaw_.measured_table();
   for (uint8_t w = 0; w < kWheelCount; ++w) {
     const WheelRoute& r = cfg.route[w];
-    out.wheel_cmd_qpps[w] = saturate_i16(own_sense_qpps(out_, cfg, w));
-    out.wheel_meas_qpps[w] =
-        r.sign == 0 ? 0 : saturate_i16(own_sense(roboclaw_.measured_qpps(r.controller, r.channel), r.sign));
+    if (r.sign == 0) {
+      out.wheel_cmd_qpps[w] = saturate_i16(own_sense_qpps(out_, cfg, w));
+      out.wheel_meas_qpps[w] = 0;
+    } else {
+      out.wheel_cmd_qpps[w] = own_sense_i16(out_.speed_qpps[r.controller][r.channel], r.sign);
+      out.wheel_meas_qpps[w] = r.controller < kRoboclawMax && r.channel < kRoboclawChannels
+                                   ? own_sense_i16(measured[r.controller * kRoboclawChannels + r.channel], r.sign)
+                                   : 0;
+    }
   }
   out.loop_last_us = loop_.exec_last_us;
   out.loop_max_us = loop_.exec_max_us;

@@ -31,6 +31,21 @@ namespace htetro {
 constexpr uint8_t kFirmwareVersion[3] = {0, 1, 0};
 
 // Loop timing figures reported in telemetry.
+// A wheel count read in the wiring's sense -> the wheel's own sense (sign +1 or -1), saturated to int16 as
+// telemetry carries it: the value of the int32 negation then the clamp, for every int32, without either
+// (a handful of byte compares on the AVR).
+#if defined(__GNUC__)
+__attribute__((always_inline))  // two uses a wheel in the telemetry's loop: a call each costs more than it
+#endif
+inline int16_t own_sense_i16(int32_t wired, int8_t sign) {
+  const int16_t low = static_cast<int16_t>(wired);
+  const bool fits = static_cast<int32_t>(low) == wired;
+  if (sign > 0) return fits ? low : (wired < 0 ? INT16_MIN : INT16_MAX);
+  // -low fits unless low is INT16_MIN (its negation saturates to INT16_MAX, as -wired does).
+  if (fits) return low == INT16_MIN ? INT16_MAX : static_cast<int16_t>(-low);
+  return wired < 0 ? INT16_MAX : INT16_MIN;
+}
+
 struct LoopStats {
   uint32_t exec_last_us = 0;   // execution time of the last control cycle
   uint32_t exec_max_us = 0;    // worst execution time since boot

@@ -1,6 +1,7 @@
 #include "link.h"
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "crc.h"
 
@@ -94,8 +95,47 @@ constexpr uint8_t kPayloadAt = kBodyAt + proto::kFrameHeaderBytes;
 void seal_frame(uint8_t* frame, uint8_t body_bytes) {
   uint8_t* code_at = frame;
   uint8_t* p = frame + kBodyAt;
-  uint16_t crc = proto::kFrameCrcInit;
   uint8_t left = body_bytes;  // a count down, not an end pointer: one register pair fewer in the loop
+#if defined(__AVR__)
+  // The same loop by hand with the page-aligned split table (crc.h): the index is the table's address
+  // low byte, so a byte costs 20 cycles where avr-gcc's best with the word table took 31 (~2k a telemetry
+  // frame). The frame is under 256 bytes, so a code is the low bytes' difference.
+  uint8_t crc_hi = static_cast<uint8_t>(proto::kFrameCrcInit >> 8);
+  uint8_t crc_lo = static_cast<uint8_t>(proto::kFrameCrcInit);
+  const uint8_t page = static_cast<uint8_t>(reinterpret_cast<uintptr_t>(&kCrc1021Split.high[0]) >> 8);
+  uint8_t in;
+  uint8_t t;
+  asm volatile(
+      "1:\n\t"
+      "ld   %[b], X+\n\t"      // the byte
+      "mov  r30, %[hi]\n\t"    // index = top of the register ^ byte
+      "eor  r30, %[b]\n\t"
+      "mov  r31, %[page]\n\t"
+      "lpm  %[t], Z\n\t"       // new top = old low ^ high[index]
+      "eor  %[t], %[lo]\n\t"
+      "inc  r31\n\t"
+      "lpm  %[lo], Z\n\t"      // new low = low[index]
+      "mov  %[hi], %[t]\n\t"
+      "tst  %[b]\n\t"
+      "brne 2f\n\t"
+      "movw r30, %[c]\n\t"     // a zero at X - 1: its code is the distance from the last one
+      "mov  %[t], %A[p]\n\t"
+      "sub  %[t], %A[c]\n\t"
+      "dec  %[t]\n\t"
+      "st   Z, %[t]\n\t"
+      "movw %[c], %[p]\n\t"
+      "subi %A[c], 1\n\t"
+      "sbci %B[c], 0\n\t"
+      "2:\n\t"
+      "dec  %[n]\n\t"
+      "brne 1b\n\t"
+      : [b] "=&r"(in), [t] "=&r"(t), [hi] "+r"(crc_hi), [lo] "+r"(crc_lo), [c] "+d"(code_at),
+        [n] "+r"(left), [p] "+x"(p)
+      : [page] "r"(page)
+      : "r30", "r31", "memory");
+  uint16_t crc = static_cast<uint16_t>((static_cast<uint16_t>(crc_hi) << 8) | crc_lo);
+#else
+  uint16_t crc = proto::kFrameCrcInit;
   do {  // a body holds at least its header
     const uint8_t byte = *p;
     crc = crc16_1021_step(crc, byte);
@@ -105,6 +145,7 @@ void seal_frame(uint8_t* frame, uint8_t body_bytes) {
     }
     ++p;
   } while (--left != 0);
+#endif
   crc = static_cast<uint16_t>(crc ^ proto::kFrameCrcXorOut);
   const uint8_t crc_bytes[proto::kFrameCrcBytes] = {static_cast<uint8_t>(crc >> 8), static_cast<uint8_t>(crc)};
   for (const uint8_t byte : crc_bytes) {
@@ -145,6 +186,14 @@ struct FrameImage {
   uint8_t tail[proto::kFrameCrcBytes + 1];  // CRC, delimiter
 };
 
+// Storage for a FrameImage that runs none of the message's initialisers (a union's members are left
+// unconstructed by its empty constructor).
+template <class M>
+union UnbuiltImage {
+  UnbuiltImage() {}
+  FrameImage<M> image;
+};
+
 template <class M>
 void put_header(uint8_t* frame, uint8_t seq) {
   static_assert(frame_bytes<M>() == kPayloadAt + M::kPayloadBytes + proto::kFrameCrcBytes + 1, "frame layout");
@@ -157,7 +206,12 @@ template <class M, class Fill, class Out>
 void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<true>) {
   static_assert(offsetof(FrameImage<M>, msg) == kPayloadAt, "the message is the payload");
   static_assert(offsetof(FrameImage<M>, tail) == kPayloadAt + M::kPayloadBytes, "the CRC follows it");
-  FrameImage<M> image;  // the message's own initialisers zero it; head and tail are written below
+  // Not constructed: the message's own initialisers would zero its payload first (~750 cycles a
+  // telemetry frame on the Mega) for bytes the fill writes anyway. Every fill writes the whole message:
+  // send() copies one, and the telemetry's fill sets every field (pinned in test_firmware.cpp:
+  // "telemetry's fill writes every byte of the message").
+  UnbuiltImage<M> unbuilt;
+  FrameImage<M>& image = unbuilt.image;
   fill(image.msg);
   uint8_t* const frame = reinterpret_cast<uint8_t*>(&image);
   put_header<M>(frame, seq);

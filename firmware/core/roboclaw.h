@@ -97,6 +97,9 @@ class RoboclawBus {
 
   // Last speed read back with command 79 (0 until one arrived).
   int32_t measured_qpps(uint8_t controller, uint8_t channel) const;
+  // The same for all controllers at once, controller-major (kRoboclawChannels a row), for a caller that
+  // reads many (telemetry) and checks the indices itself.
+  const int32_t* measured_table() const { return &measured_qpps_[0][0]; }
   // Microseconds since that reading; 0xFFFFFFFF if none yet, or if it is older than 10 s at a cycle start.
   uint32_t measurement_age_us(uint8_t controller, uint32_t now_us) const;
 

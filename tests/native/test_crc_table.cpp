@@ -44,3 +44,22 @@ TEST_CASE("crc16_1021 over a buffer equals byte-by-byte and detects a flipped bi
   data[150] ^= 0x10;
   CHECK(crc16_ccitt_false(data, sizeof data) != want);
 }
+
+TEST_CASE("the split table (the AVR frame pass's) is the word table's high and low bytes, page-aligned") {
+  // The AVR's hand-written pass in link.cpp steps the register as
+  //   top' = low ^ high[top ^ byte], low' = low[top ^ byte]:
+  // the same step as crc16_1021_byte's for every register and byte when the halves match the table.
+  uint32_t mismatches = 0;
+  for (uint32_t crc = 0; crc <= 0xFFFFu; ++crc) {
+    for (uint32_t byte = 0; byte <= 0xFFu; ++byte) {
+      const uint8_t index = static_cast<uint8_t>((crc >> 8) ^ byte);
+      const uint16_t split = static_cast<uint16_t>(
+          (static_cast<uint16_t>(static_cast<uint8_t>(crc) ^ kCrc1021Split.high[index]) << 8) |
+          kCrc1021Split.low[index]);
+      if (split != bitwise_1021(static_cast<uint16_t>(crc), static_cast<uint8_t>(byte))) ++mismatches;
+    }
+  }
+  CHECK(mismatches == 0);
+  CHECK(reinterpret_cast<uintptr_t>(&kCrc1021Split.high[0]) % 256 == 0);
+  CHECK(&kCrc1021Split.low[0] == &kCrc1021Split.high[0] + 256);
+}

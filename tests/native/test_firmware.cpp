@@ -3,6 +3,7 @@
 #include <doctest/doctest.h>
 
 #include <math.h>
+#include <string.h>
 
 #include <memory>
 #include <vector>
@@ -257,6 +258,67 @@ TEST_CASE("firmware: telemetry's measured wheel speeds are in the wheel's own se
     if (r.sign < 0) ++negative_wired;
   }
   CHECK(negative_wired == kWheelCount / 2);
+}
+
+TEST_CASE("firmware: own_sense_i16 is the int32 negation then the int16 clamp, for every kind of int32") {
+  auto reference = [](int32_t wired, int8_t sign) {
+    const int64_t own = sign > 0 ? wired : -static_cast<int64_t>(wired);
+    return static_cast<int16_t>(own > INT16_MAX ? INT16_MAX : (own < INT16_MIN ? INT16_MIN : own));
+  };
+  std::vector<int32_t> values = {INT32_MIN, INT32_MIN + 1, INT32_MAX, INT32_MAX - 1, 0, 1, -1};
+  for (int32_t edge : {32767, 32768, 32769, 65535, 65536, 65537}) {  // around both int16 edges and wraps
+    for (int32_t d = -2; d <= 2; ++d) {
+      values.push_back(edge + d);
+      values.push_back(-(edge + d));
+    }
+  }
+  uint32_t x = 12345u;
+  for (int i = 0; i < 200000; ++i) {  // xorshift: every magnitude, both signs
+    x ^= x << 13;
+    x ^= x >> 17;
+    x ^= x << 5;
+    values.push_back(static_cast<int32_t>(x >> (x & 31u)) * ((x & 64u) != 0 ? -1 : 1));
+    values.push_back(static_cast<int32_t>(x));
+  }
+  int mismatches = 0;
+  for (const int32_t v : values) {
+    for (const int8_t sign : {int8_t{1}, int8_t{-1}}) {
+      if (own_sense_i16(v, sign) != reference(v, sign)) ++mismatches;
+    }
+  }
+  CHECK(mismatches == 0);
+}
+
+TEST_CASE("firmware: telemetry's fill writes every byte of the message") {
+  // The AVR builds the frame in storage the message's initialisers never zeroed (link.cpp): a field the
+  // fill skipped would go out as stack garbage. Two messages prefilled with different bytes must encode
+  // alike after the fill, the link's own fields set as Link::send_telemetry sets them.
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  REQUIRE(fw->set_shape(target) == Status::kOk);
+  run(*fw, *b, 300000);
+  struct Collect final : proto::Sink {
+    Bytes bytes;
+    void put(uint8_t byte) override { bytes.push_back(byte); }
+  };
+  App& app = *fw;
+  Bytes encoded[2];
+  const uint8_t patterns[2] = {0xA5, 0x5A};
+  for (int k = 0; k < 2; ++k) {
+    proto::Telemetry t;
+    memset(&t, patterns[k], sizeof t);
+    app.fill_telemetry(t);
+    t.link_rx_frames = t.link_rx_errors = t.link_rx_duplicates = 0;
+    t.link_tx_frames = t.link_tx_dropped = t.link_rx_overruns = 0;
+    Collect c;
+    encode(t, c);
+    encoded[k] = c.bytes;
+  }
+  REQUIRE(encoded[0].size() == proto::Telemetry::kPayloadBytes);
+  CHECK(encoded[0] == encoded[1]);
 }
 
 TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
