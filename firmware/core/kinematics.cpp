@@ -39,24 +39,28 @@ bool all_finite(const float* values, uint8_t count) {
 }
 
 int32_t round_half_away_i32(float magnitude, bool negative) {
-  // magnitude = mantissa * 2^(exponent - 23), the hidden bit in the mantissa.
-  constexpr uint8_t kMantissaBits = 23;
-  constexpr int16_t kExponentBias = 127;
+  // magnitude = mantissa * 2^(biased - 150), the hidden bit in the mantissa.
   constexpr uint32_t kMantissaMask = 0x007FFFFFu;
   constexpr uint32_t kHiddenBit = 0x00800000u;
-  constexpr int16_t kInt32Exponent = 31;  // 2^31 and up (inf included) is past int32
+  constexpr uint8_t kHalfExponent = 126;   // 2^-1: below it (zero, subnormals) rounds to 0
+  constexpr uint8_t kUnitExponent = 150;   // 2^23: an integer already
+  constexpr uint8_t kInt32Exponent = 158;  // 2^31 and up (inf included) is past int32
   uint32_t bits;
   memcpy(&bits, &magnitude, sizeof bits);
-  const int16_t exponent = static_cast<int16_t>((bits >> kMantissaBits) & 0xFFu) - kExponentBias;
-  if (exponent >= kInt32Exponent) return negative ? INT32_MIN : INT32_MAX;
-  if (exponent < -1) return 0;  // below 0.5, zero and subnormals included
+  // The biased exponent from the two top bytes (the sign bit is clear): byte
+  // moves and one shift each, where a 23-bit shift of the word is a loop of
+  // single-bit steps on the AVR (~120 cycles, 16 conversions a cycle).
+  const uint8_t biased = static_cast<uint8_t>((static_cast<uint8_t>(bits >> 24) << 1) |
+                                              (static_cast<uint8_t>(bits >> 16) >> 7));
+  if (biased >= kInt32Exponent) return negative ? INT32_MIN : INT32_MAX;
+  if (biased < kHalfExponent) return 0;
   const uint32_t mantissa = (bits & kMantissaMask) | kHiddenBit;
   uint32_t count;
-  if (exponent >= kMantissaBits) {
-    count = mantissa << (exponent - kMantissaBits);  // already an integer, below 2^31
+  if (biased >= kUnitExponent) {
+    count = mantissa << static_cast<uint8_t>(biased - kUnitExponent);  // by 0..7: below 2^31
   } else {
     // floor(m + 0.5), exact: keep one bit below the units, add it, drop it.
-    uint8_t shift = static_cast<uint8_t>(kMantissaBits - 1 - exponent);  // 0..23
+    uint8_t shift = static_cast<uint8_t>(kUnitExponent - 1 - biased);  // 0..23
     uint32_t kept = mantissa;
     // Whole bytes first: a constant 8/16-bit shift is register moves, a
     // variable one a loop of single-bit steps.

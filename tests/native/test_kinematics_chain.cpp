@@ -8,7 +8,10 @@
 #include <stdint.h>
 #include <string.h>
 
+#include <initializer_list>
+
 #include "kinematics.h"
+#include "kinematics_internal.h"
 
 using namespace htetro;
 
@@ -216,6 +219,62 @@ TEST_CASE("kinematics: wheel_rad_s_to_qpps rounds exactly as the float definitio
   CHECK(wheel_rad_s_to_qpps(NAN, 8256.0f, 1) == 0);
   CHECK(wheel_rad_s_to_qpps(1.0f, 8256.0f, 0) == 0);
   CHECK(wheel_rad_s_to_qpps(1.0f, -1.0f, 1) == 0);
+}
+
+namespace {
+// round_half_away_i32's definition in double (exact for every float magnitude: m + 1/2 needs at
+// most 25 significant bits), saturated at int32's ends; inf and NaN saturate.
+int32_t round_half_away_by_double(float magnitude, bool negative) {
+  const double m = static_cast<double>(magnitude);
+  if (!(m < 2147483648.0)) return negative ? INT32_MIN : INT32_MAX;
+  const int32_t r = static_cast<int32_t>(floor(m + 0.5));
+  return negative ? -r : r;
+}
+}  // namespace
+
+TEST_CASE("kinematics: round_half_away_i32 is floor(m + 1/2) saturated, bit pattern by bit pattern") {
+  // Every exponent (zero, subnormals, inf and NaN included) with mantissas at both ends, at the
+  // half-unit bits and at random, both signs; then the edges by value.
+  uint32_t x = 20261215u;
+  uint32_t mismatches = 0;
+  uint32_t cases = 0;
+  for (uint32_t exponent = 0; exponent < 256; ++exponent) {
+    for (uint32_t n = 0; n < 4096; ++n) {
+      x = x * 1664525u + 1013904223u;
+      uint32_t mantissa = x >> 9;
+      if (n < 24) mantissa = 1u << n;                 // a single bit: the units and half-units
+      if (n >= 24 && n < 48) mantissa = (1u << (n - 24)) - 1u;  // the bits below one
+      if (n == 48) mantissa = 0x7FFFFFu;
+      const uint32_t bits = (exponent << 23) | (mantissa & 0x7FFFFFu);
+      float magnitude;
+      memcpy(&magnitude, &bits, sizeof magnitude);
+      for (const bool negative : {false, true}) {
+        ++cases;
+        if (kin::round_half_away_i32(magnitude, negative) != round_half_away_by_double(magnitude, negative)) {
+          ++mismatches;
+        }
+      }
+    }
+  }
+  CHECK(cases == 256u * 4096u * 2u);
+  CHECK(mismatches == 0);
+  const float edges[] = {0.0f, 1.0e-45f, 1.17549435e-38f, 0.25f, 0.49999997f, 0.5f, 0.50000006f, 1.0f, 1.5f,
+                         2.5f, 3.49999976f, 3.5f, 4095.5f, 7700.4995f, 7700.5f, 8388607.0f, 8388607.5f,
+                         8388608.0f, 8388609.0f, 16777215.0f, 16777216.0f, 16777218.0f, 1.0e9f,
+                         2147483520.0f, 2147483648.0f, 3.4028235e38f, INFINITY, NAN};
+  for (const float m : edges) {
+    for (const bool negative : {false, true}) {
+      CAPTURE(m);
+      CAPTURE(negative);
+      CHECK(kin::round_half_away_i32(m, negative) == round_half_away_by_double(m, negative));
+    }
+  }
+  CHECK(kin::round_half_away_i32(2.5f, false) == 3);  // halves away from zero
+  CHECK(kin::round_half_away_i32(2.5f, true) == -3);
+  CHECK(kin::round_half_away_i32(0.49999997f, false) == 0);
+  CHECK(kin::round_half_away_i32(2147483520.0f, false) == 2147483520);  // the largest float below 2^31
+  CHECK(kin::round_half_away_i32(2147483648.0f, true) == INT32_MIN);
+  CHECK(kin::round_half_away_i32(INFINITY, false) == INT32_MAX);
 }
 
 namespace {
