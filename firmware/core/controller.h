@@ -167,7 +167,7 @@ struct ControllerConfig {
   uint16_t boot_grace_cycles = 4;  // cycles after the probe for the first hinge readings
   WheelRoute route[kWheelCount];
   bool routes_ok = false;
-  HoldConfig hold{0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};  // position and heading feedback of a move
+  HoldConfig hold{0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};  // position and heading feedback of a move
   bool hold_reshaping = false;     // fast: block 1 held in place while reshaping too (hold_reshape)
   HingeEstimateConfig estimate{0.0f};  // fast: the hinges between the encoder's steps
 };

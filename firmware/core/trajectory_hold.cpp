@@ -4,6 +4,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "float_bits.h"
+
 namespace htetro {
 namespace {
 
@@ -14,14 +16,9 @@ constexpr float kSeriesLimitRad = 0.25f;
 // two poles of the PI on the first-order plant together (critical damping).
 constexpr float kIntegralShare = 0.25f;
 
-float clampf(float v, float limit) { return v > limit ? limit : (v < -limit ? -limit : v); }
-
-// +-0 from the float's bits (a float compare is a library call on the AVR).
-bool is_zero(float x) {
-  uint32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  return (bits << 1) == 0;
-}
+// v within [-limit, limit], by the floats' bits (float_bits.h).
+float clampf(float v, float limit) { return fbits::clamp_sym(v, limit); }
+using fbits::is_zero;
 
 void rotation_of(float angle_rad, float* c, float* s) {
   if (angle_rad < kSeriesLimitRad && angle_rad > -kSeriesLimitRad) {
@@ -38,7 +35,7 @@ void rotation_of(float angle_rad, float* c, float* s) {
 
 HoldConfig make_hold_config(float kp_per_s, float kh_per_s, float v_max_m_s, float turn_max_rad_s, float dt_s) {
   return HoldConfig{kp_per_s, kh_per_s, v_max_m_s, turn_max_rad_s, kIntegralShare * kp_per_s * kp_per_s * dt_s,
-                    kIntegralShare * kh_per_s * kh_per_s * dt_s};
+                    kIntegralShare * kh_per_s * kh_per_s * dt_s, v_max_m_s * v_max_m_s};
 }
 
 void TrajectoryHold::turn_reference_to(float heading_rad) {
@@ -53,9 +50,15 @@ void TrajectoryHold::turn_reference_to(float heading_rad) {
 // instead of two sinf/cosf pairs a cycle (the hold turning: max 20.4k -> 17.3k
 // AVR cycles, bench/avr_bench.py).
 void TrajectoryHold::advance_turning(const BodyCommand& motion, float dt_s) {
-  float half_c;
-  float half_s;
-  rotation_of(0.5f * motion.omega_rad_s * dt_s, &half_c, &half_s);
+  // The half step's rotation is the same every cycle of a turn at one rate:
+  // made when the half step's bits change.
+  const float half_step_rad = 0.5f * motion.omega_rad_s * dt_s;
+  if (fbits::bits_of(half_step_rad) != fbits::bits_of(half_step_rad_)) {
+    half_step_rad_ = half_step_rad;
+    rotation_of(half_step_rad, &half_c_, &half_s_);
+  }
+  const float half_c = half_c_;
+  const float half_s = half_s_;
   const float mid_c = ref_cos_ * half_c - ref_sin_ * half_s;
   const float mid_s = ref_sin_ * half_c + ref_cos_ * half_s;
   ref_.x_m += (mid_c * motion.vx_m_s - mid_s * motion.vy_m_s) * dt_s;
@@ -99,8 +102,7 @@ BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand
     float cx = config_.kp_per_s * ex_ref + int_x_m_s_;
     float cy = config_.kp_per_s * ey_ref + int_y_m_s_;
     const float c2 = cx * cx + cy * cy;
-    const float cap2 = config_.v_max_m_s * config_.v_max_m_s;
-    if (c2 > cap2) {
+    if (fbits::greater(c2, config_.v_max2_m2_s2)) {  // c2 is a sum of squares, never NaN for finite poses
       const float k = config_.v_max_m_s / static_cast<float>(sqrtf(c2));
       cx *= k;
       cy *= k;
@@ -120,7 +122,7 @@ BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand
   // Advance the reference by the commanded twist (midpoint heading, as odometry).
   // Holding a place (no motion: the fast controller's reshaping) it stays.
   if (is_zero(motion.vx_m_s) && is_zero(motion.vy_m_s) && is_zero(motion.omega_rad_s)) return out;
-  if (motion.omega_rad_s == 0.0f) {
+  if (is_zero(motion.omega_rad_s)) {
     ref_.x_m += (ref_cos_ * motion.vx_m_s - ref_sin_ * motion.vy_m_s) * dt_s;
     ref_.y_m += (ref_sin_ * motion.vx_m_s + ref_cos_ * motion.vy_m_s) * dt_s;
   } else {

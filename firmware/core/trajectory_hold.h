@@ -39,6 +39,7 @@ struct HoldConfig {
   // worked out once, not with four products every cycle.
   float int_gain_per_cycle;
   float turn_int_gain_per_cycle;
+  float v_max2_m2_s2;  // v_max_m_s squared, the cap on the correction's square
 };
 
 // The hold's configuration for a control period of dt_s.
@@ -78,6 +79,11 @@ class TrajectoryHold {
   float int_turn_rad_s_ = 0.0f;
   float ref_cos_ = 1.0f;   // of ref_.heading_rad, kept: a straight move needs no trig a cycle
   float ref_sin_ = 0.0f;
+  // The rotation by half a turning step, made for half_step_rad_ (its bits;
+  // 0 is never asked for: a turn has a rate).
+  float half_step_rad_ = 0.0f;
+  float half_c_ = 1.0f;
+  float half_s_ = 0.0f;
 };
 
 }  // namespace htetro

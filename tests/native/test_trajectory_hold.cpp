@@ -55,3 +55,24 @@ TEST_CASE("trajectory hold: a turning move's reference follows the midpoint rule
     CHECK(worst_m < 2e-3);
   }
 }
+
+TEST_CASE("trajectory hold: a turn whose rate changes on the move turns at each new rate") {
+  // The half step's rotation is kept from cycle to cycle while the rate stays: one hold through
+  // rates that change (and change back, and stop) must still follow the midpoint rule.
+  const HoldConfig config = make_hold_config(1.0f, 1.0f, 0.05f, 0.2f, kDt_s);
+  const Pose2 start{0.3f, -0.2f, 2.9f};
+  const BodyCommand motions[] = {{0.045f, -0.03f, 0.1f}, {0.0f, 0.05f, 1.5f}, {0.045f, -0.03f, 0.1f},
+                                 {0.1f, 0.0f, -0.4f}, {0.06f, 0.02f, 0.0f}, {0.1f, 0.0f, 0.4f}};
+  TrajectoryHold hold;
+  PlainReference plain{start.x_m, start.y_m, start.heading_rad};
+  double worst_m = 0.0;
+  for (int i = 0; i < 3000; ++i) {
+    const BodyCommand& m = motions[(i / 50) % 6];
+    hold.command(config, m, start, false, kDt_s);
+    plain.step(m, kDt_s);
+    const Pose2& ref = hold.reference();
+    worst_m = std::fmax(worst_m, std::hypot(ref.x_m - plain.x_m, ref.y_m - plain.y_m));
+    REQUIRE(std::fabs(wrapped_difference_rad(ref.heading_rad, plain.heading_rad)) < 1e-3);
+  }
+  CHECK(worst_m < 1e-4);
+}
