@@ -2,6 +2,7 @@
 #include "controller.h"
 
 #include "config.h"
+#include "float_bits.h"
 
 #include <math.h>
 #include <string.h>
@@ -152,7 +153,13 @@ void Reference::begin_leg() {
     leg_len_rad_ = 0.0f;
     for (uint8_t h = 0; h < kHingeCount; ++h) leg_len_rad_ = fmaxf(leg_len_rad_, absf(to_[h] - from_[h]));
     if (leg_len_rad_ > 0.0f) {
-      for (uint8_t h = 0; h < kHingeCount; ++h) dir_[h] = (to_[h] - from_[h]) / leg_len_rad_;
+      float len2 = 0.0f;
+      for (uint8_t h = 0; h < kHingeCount; ++h) {
+        const float delta = to_[h] - from_[h];
+        dir_[h] = delta / leg_len_rad_;
+        len2 += delta * delta;
+      }
+      inv_len2_ = len2 > 0.0f ? 1.0f / len2 : 0.0f;
       along_rad_ = 0.0f;
       return;
     }
@@ -161,7 +168,7 @@ void Reference::begin_leg() {
     from_[h] = to_[h] = final_[h];
     dir_[h] = 0.0f;
   }
-  leg_len_rad_ = along_rad_ = 0.0f;
+  leg_len_rad_ = along_rad_ = inv_len2_ = 0.0f;
 }
 
 void Reference::advance(float speed_rad_s, float dt_s) {
@@ -456,20 +463,22 @@ uint8_t Controller::off_path_hinge() const {
   const float* from = ref_.leg_start_rad();
   const float* to = ref_.leg_end_rad();
   float delta_rad[kHingeCount];
-  float len2 = 0.0f;
   float along = 0.0f;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     delta_rad[h] = to[h] - from[h];
-    len2 += delta_rad[h] * delta_rad[h];
     along += (theta_rad_[h] - from[h]) * delta_rad[h];
   }
-  // Fraction of the line covered, clamped to the segment; a zero-length line is
-  // its end (the plain error rule).
-  float f = len2 > 0.0f ? along / len2 : 1.0f;
-  f = f < 0.0f ? 0.0f : (f > 1.0f ? 1.0f : f);
+  // Fraction of the line covered (by the leg's 1 / |delta|^2, made when the
+  // leg began), clamped to the segment; a zero-length line is its end (the
+  // plain error rule). The compares on the floats' bits: they are finite.
+  const float inv_len2 = ref_.leg_inv_len2();
+  float f = fbits::is_zero(inv_len2) ? 1.0f : along * inv_len2;
+  f = fbits::sign_set(f) ? 0.0f : (fbits::greater(f, 1.0f) ? 1.0f : f);
+  const uint32_t band_bits = fbits::bits_of(config_.handback_rad);
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     const float on_line_rad = from[h] + f * delta_rad[h];
-    if (absf(theta_rad_[h] - on_line_rad) > config_.handback_rad) return h;
+    // |x| > band for a finite x and band >= 0: magnitudes order as their bits.
+    if ((fbits::bits_of(theta_rad_[h] - on_line_rad) & 0x7FFFFFFFu) > band_bits) return h;
   }
   return kHingeCount;
 }
@@ -654,6 +663,8 @@ const float* Controller::unit_wheels() {
       unit_largest_rad_s_ = max_abs_finite(unit_rad_s_, kWheelCount);  // checked finite above
       const float unloaded = unit_largest_rad_s_ > 0.0f ? config_.wheel_limit_rad_s / unit_largest_rad_s_ : 0.0f;
       unit_accel_rad_s2_ = unloaded * config_.accel_per_speed_1_s;
+      const float a_dt2 = unit_accel_rad_s2_ * config_.dt_s * config_.dt_s;
+      unit_stop_gain_ = a_dt2 > 0.0f ? 2.0f / a_dt2 : 0.0f;
     }
   }
   return unit_valid_ ? unit_rad_s_ : nullptr;
@@ -841,12 +852,13 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     const float remaining = ref_.remaining_rad();
     // The fastest speed from which, a cycle at a time, the reference still
     // stops at the leg's end: v dt + v^2 / (2 a) <= remaining, solved for v.
+    // (2 / (a dt^2) was made with b: no division here.)
     const float a_dt = accel * config_.dt_s;
     // (A braking run shorter than a cycle is one step: at most remaining / dt.)
-    const float one_step = remaining / config_.dt_s;
+    const float one_step = remaining * config_.per_cycle_1_s;
     float stop = one_step;
-    if (a_dt > 0.0f) {
-      stop = fminf(a_dt * (sqrtf(0.25f + 2.0f * remaining / (a_dt * config_.dt_s)) - 0.5f), one_step);
+    if (!fbits::is_zero(unit_stop_gain_)) {
+      stop = fminf(a_dt * (sqrtf(0.25f + remaining * unit_stop_gain_) - 0.5f), one_step);
     }
     speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
     if (!(speed_rad_s > 0.0f)) speed_rad_s = 0.0f;

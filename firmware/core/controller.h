@@ -205,6 +205,9 @@ class Reference {
   static LagSplit split(float cycles);
   const float* leg_start_rad() const { return from_; }
   const float* leg_end_rad() const { return to_; }
+  // 1 / |end - start|^2 of the present leg (0 for a zero-length one), worked
+  // out when the leg begins (a division is ~480 AVR cycles).
+  float leg_inv_len2() const { return inv_len2_; }
   const float* final_rad() const { return final_; }
 
  private:
@@ -218,6 +221,7 @@ class Reference {
   float dir_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float final_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float leg_len_rad_ = 0.0f;
+  float inv_len2_ = 0.0f;
   float along_rad_ = 0.0f;
   float speed_rad_s_ = 0.0f;
   float hist_[kMaxLag + 1][kHingeCount] = {};
@@ -409,6 +413,7 @@ class Controller {
   float unit_dir_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float unit_largest_rad_s_ = 0.0f;  // max |b_k|
   float unit_accel_rad_s2_ = 0.0f;   // the path acceleration along b the motors allow
+  float unit_stop_gain_ = 0.0f;      // 2 / (accel dt^2) for the stop distance (0: no acceleration)
   bool unit_valid_ = false;
   // The angles prepare_chain() was last given since the last cycle (valid when
   // prepared_): a leg begun after it is prepared for again at them.
