@@ -37,6 +37,22 @@ float absf(float v) {
   return v;
 }
 
+uint32_t float_bits(float v) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  return bits;
+}
+
+constexpr uint32_t kInfinityBits = 0x7F800000u;
+
+// a > b for a float a >= +0 (or NaN) and a float b >= +0, by the bits (a float compare is a library
+// call on the AVR): non-negative floats order as their bits; a NaN compares false either side.
+bool above(float a, float b) {
+  const uint32_t a_bits = float_bits(a);
+  const uint32_t b_bits = float_bits(b);
+  return a_bits > b_bits && a_bits <= kInfinityBits;
+}
+
 }  // namespace
 
 void HingeCheck::configure(const HingeCheckConfig& config) {
@@ -88,7 +104,7 @@ void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
       // against the floor moves the wheels, not the hinge).
       const float travel = locomoting ? absf(encoder_rad) : absf(wheels_rad);
       travel_rad_[j] = keep * travel_rad_[j] + travel;
-      if (absf(disagreement_rad_[j]) > allowed_rad + travel_share * travel_rad_[j]) {
+      if (above(absf(disagreement_rad_[j]), allowed_rad + travel_share * travel_rad_[j])) {
         distrusted_ = static_cast<uint8_t>(distrusted_ | bit);
       }
     }

@@ -34,6 +34,7 @@
 #pragma once
 
 #include <stdint.h>
+#include <string.h>
 
 #include "kinematics.h"
 
@@ -49,11 +50,16 @@ constexpr float kTurnReachBlocks = 3.0f;
 // Block 1's motion as a rate of the chain's own scale: |vx| + |vy| over the
 // block size, plus |omega| times the turn's reach in blocks (rad/s). The
 // floor's pull on a held chain grows with it.
+// The magnitudes by the sign bit (a float compare is a library call on the AVR; a -0 becomes +0).
 inline float body_motion_rad_s(const Twist2& body, float block_size_m) {
-  const float vx = body.vx_m_s < 0.0f ? -body.vx_m_s : body.vx_m_s;
-  const float vy = body.vy_m_s < 0.0f ? -body.vy_m_s : body.vy_m_s;
-  const float w = body.omega_rad_s < 0.0f ? -body.omega_rad_s : body.omega_rad_s;
-  return (vx + vy) / block_size_m + kTurnReachBlocks * w;
+  const auto magnitude = [](float v) {
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    bits &= 0x7FFFFFFFu;
+    memcpy(&v, &bits, sizeof v);
+    return v;
+  };
+  return (magnitude(body.vx_m_s) + magnitude(body.vy_m_s)) / block_size_m + kTurnReachBlocks * magnitude(body.omega_rad_s);
 }
 
 // What the robot does this cycle (HingeCheck::update).

@@ -19,6 +19,20 @@ float absf(float v) {
   return v;
 }
 
+uint32_t float_bits(float v) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  return bits;
+}
+
+constexpr uint32_t kMagnitudeBits = 0x7FFFFFFFu;
+// The bits of pi/4, pi/2, 3pi/4 and 5pi/4 as floats (rounded to nearest), to compare magnitudes with.
+constexpr uint32_t kPiBits = 0x40490FDBu;              // kPi, 3.14159274
+constexpr uint32_t kQuarterPiBits = 0x3F490FDBu;       // 0.785398185
+constexpr uint32_t kHalfPiBits = 0x3FC90FDBu;          // 1.57079637
+constexpr uint32_t kThreeQuarterPiBits = 0x4016CBE4u;  // 2.35619450
+constexpr uint32_t kFiveQuarterPiBits = 0x407B53D1u;   // 3.92699075
+
 // Learning the turn the floor adds per metre: a tenth of each fix's heading
 // correction, only after 2 mm of way (standing still, a correction is noise),
 // at most 1 rad/m (10 % gain error between the sides of a 0.1 m wheel base).
@@ -65,7 +79,11 @@ float wrap_angle_rad(float angle_rad) {
   // In range (every cycle but the one crossing +-pi) costs two compares. Otherwise fmodf, which is
   // exact for every finite float (x - 2 pi floor(x / 2 pi) loses the range from about 1e7 rad on,
   // where float32 rounding of the product exceeds pi), then one exact shift into [-pi, pi).
-  if (angle_rad >= -kPi && angle_rad < kPi) return angle_rad;
+  // The range test by the bits (two float compares are library calls on the AVR): |a| < pi, or a is
+  // -pi itself; a NaN's magnitude bits are above pi's, as its compares are false.
+  const uint32_t bits = float_bits(angle_rad);
+  const uint32_t mag = bits & kMagnitudeBits;
+  if (mag < kPiBits || (mag == kPiBits && (bits >> 31) != 0)) return angle_rad;
   // avr-libc declares fmodf as fmod (double is 32-bit there).
   float r = static_cast<float>(fmodf(angle_rad, kTwoPi));  // (-2 pi, 2 pi), the sign of angle_rad
   if (r >= kPi) r -= kTwoPi;
@@ -73,16 +91,43 @@ float wrap_angle_rad(float angle_rad) {
   return r;
 }
 
+SinCos sin_cos(float angle_rad) {
+  // avr-libc's sinf and cosf are ~1.8k AVR cycles each; sqrtf is ~0.5k. The one of smaller magnitude
+  // comes from the library, the other from it by 1 - x^2 >= 1/2 (no cancellation: within ~2 ulp).
+  // Where |sin| < |cos|: |a| < pi/4 or 3pi/4 < |a| < 5pi/4; elsewhere in |a| < 5pi/4 the other way.
+  const uint32_t mag = float_bits(absf(angle_rad));  // positive floats order as their bits
+  SinCos out;
+  if (mag >= kFiveQuarterPiBits) {  // beyond (or NaN): both from the library
+    out.sin = static_cast<float>(sinf(angle_rad));
+    out.cos = static_cast<float>(cosf(angle_rad));
+  } else if (mag < kQuarterPiBits || mag > kThreeQuarterPiBits) {
+    out.sin = static_cast<float>(sinf(angle_rad));  // avr-libc's sinf is double (= float)
+    const float c = static_cast<float>(sqrtf(1.0f - out.sin * out.sin));
+    out.cos = mag > kHalfPiBits ? -c : c;
+  } else {
+    out.cos = static_cast<float>(cosf(angle_rad));
+    const float s = static_cast<float>(sqrtf(1.0f - out.cos * out.cos));
+    out.sin = float_bits(angle_rad) >> 31 ? -s : s;
+  }
+  return out;
+}
+
 Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {
-  // A robot standing still (every cycle outside motion) costs no sinf/cosf.
-  if (twist.vx_m_s == 0.0f && twist.vy_m_s == 0.0f && twist.omega_rad_s == 0.0f) return pose;
-  const float mid_rad = pose.heading_rad + 0.5f * twist.omega_rad_s * dt_s;
-  const float c = static_cast<float>(cosf(mid_rad));  // avr-libc's cosf is double (= float)
-  const float s = static_cast<float>(sinf(mid_rad));
+  // A robot standing still (every cycle outside motion) costs no sinf/cosf. (+-0 by the bits: a float
+  // compare is a library call on the AVR.)
+  if (((float_bits(twist.vx_m_s) | float_bits(twist.vy_m_s) | float_bits(twist.omega_rad_s)) & kMagnitudeBits) == 0) {
+    return pose;
+  }
+  // The turn once: (0.5 w) dt and 0.5 (w dt) are the same float (a halving is exact).
+  const float turn_rad = twist.omega_rad_s * dt_s;
+  const float mid_rad = pose.heading_rad + 0.5f * turn_rad;
+  const SinCos sc = sin_cos(mid_rad);
+  const float c = sc.cos;
+  const float s = sc.sin;
   Pose2 out;
   out.x_m = pose.x_m + (c * twist.vx_m_s - s * twist.vy_m_s) * dt_s;
   out.y_m = pose.y_m + (s * twist.vx_m_s + c * twist.vy_m_s) * dt_s;
-  out.heading_rad = wrap_angle_rad(pose.heading_rad + twist.omega_rad_s * dt_s);
+  out.heading_rad = wrap_angle_rad(pose.heading_rad + turn_rad);
   return out;
 }
 
@@ -219,7 +264,8 @@ void Odometry::integrate(const WheelFit& fit, uint32_t now_us) {
   // fixes measure it per metre, and it is added here (per metre of the way's
   // rate: no division by dt).
   Twist2 turned = t;
-  turned.omega_rad_s += turn_bias_rad_per_m_ * way_m_s;
+  // Not before a fix has taught a bias (adding +0 changes no value; only a -0 turn would become +0).
+  if (float_bits(turn_bias_rad_per_m_) != 0) turned.omega_rad_s += turn_bias_rad_per_m_ * way_m_s;
   pose_ = integrate_pose(pose_, turned, dt_s);
   way_since_fix_m_ += way_m;
   // The estimate's uncertainty grows with the way moved.

@@ -101,6 +101,14 @@ Twist2 block_twist_from_wheels(const BkmInverse& inv, const float wheel_rad_s[kW
 // The angle in [-pi, pi).
 float wrap_angle_rad(float angle_rad);
 
+// sinf and cosf of one angle for about the cost of one of them on the AVR (the other by a square
+// root), within a few ulp of the pair. Any float: beyond 5 pi / 4 in magnitude both come from the library.
+struct SinCos {
+  float sin;
+  float cos;
+};
+SinCos sin_cos(float angle_rad);
+
 // `pose` moved by `twist` (in the body frame) for dt_s, heading at mid-step.
 Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s);
 

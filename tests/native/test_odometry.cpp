@@ -5,6 +5,8 @@
 #include <math.h>
 #include <string.h>
 
+#include <vector>
+
 #include "kinematics.h"
 #include "odometry.h"
 
@@ -464,4 +466,55 @@ TEST_CASE("odometry: a fit made before the cycle and integrated at it is update(
   split.integrate(fit, t + kCycleUs);
   CHECK_FALSE(split.valid());
   CHECK((split.flags() & kOdomGap) != 0);
+}
+
+TEST_CASE("odometry: sin_cos is sinf and cosf within 2e-7 for every kind of angle, one of them exactly") {
+  // The pose step's pair: the smaller in magnitude from the library, the other by a square root.
+  std::vector<float> angles = {0.0f, -0.0f, kPi, -kPi, 0.5f * kPi, -0.5f * kPi, 0.25f * kPi, -0.25f * kPi,
+                               0.75f * kPi, -0.75f * kPi, 1.25f * kPi, -1.25f * kPi, 1e-30f, -1e-8f, 100.0f,
+                               -1234.5f};
+  for (const float edge : {0.25f * kPi, 0.5f * kPi, 0.75f * kPi, kPi, 1.25f * kPi}) {
+    float up = edge, down = edge;
+    for (int k = 0; k < 4; ++k) {  // the region boundaries, a few ulp either side
+      up = nextafterf(up, 10.0f);
+      down = nextafterf(down, 0.0f);
+      for (const float a : {up, down, -up, -down}) angles.push_back(a);
+    }
+  }
+  uint32_t x = 2463534242u;
+  for (int i = 0; i < 200000; ++i) {
+    x ^= x << 13;
+    x ^= x >> 17;
+    x ^= x << 5;
+    angles.push_back(-5.0f + 10.0f * static_cast<float>(x >> 8) / 16777216.0f);
+  }
+  int far = 0;
+  int neither_exact = 0;
+  for (const float a : angles) {
+    const SinCos sc = sin_cos(a);
+    const float s = sinf(a);
+    const float c = cosf(a);
+    if (fabs(sc.sin - sin(static_cast<double>(a))) > 2e-7 || fabs(sc.cos - cos(static_cast<double>(a))) > 2e-7) {
+      ++far;
+    }
+    if (memcmp(&sc.sin, &s, sizeof s) != 0 && memcmp(&sc.cos, &c, sizeof c) != 0) ++neither_exact;
+  }
+  CHECK(far == 0);
+  CHECK(neither_exact == 0);
+  const SinCos bad = sin_cos(NAN);
+  CHECK(isnan(bad.sin));
+  CHECK(isnan(bad.cos));
+}
+
+TEST_CASE("odometry: wrap_angle_rad's range test at its edges") {
+  CHECK(wrap_angle_rad(-kPi) == -kPi);
+  CHECK(wrap_angle_rad(kPi) == -kPi);
+  CHECK(wrap_angle_rad(nextafterf(kPi, 0.0f)) == nextafterf(kPi, 0.0f));
+  CHECK(wrap_angle_rad(nextafterf(-kPi, 0.0f)) == nextafterf(-kPi, 0.0f));
+  const float below = nextafterf(-kPi, -10.0f);
+  CHECK(wrap_angle_rad(below) == doctest::Approx(below + 2 * M_PI).epsilon(1e-6));
+  CHECK(wrap_angle_rad(below) < kPi);
+  CHECK(wrap_angle_rad(-0.0f) == 0.0f);
+  CHECK(isnan(wrap_angle_rad(NAN)));
+  CHECK(wrap_angle_rad(INFINITY) != wrap_angle_rad(INFINITY));  // fmodf(inf) is NaN, as before
 }
