@@ -133,6 +133,7 @@ void Reference::start(const PathCheck& path) {
     for (uint8_t h = 0; h < kHingeCount; ++h) hist_[k][h] = path.start_rad()[h];
   }
   head_ = 0;
+  ++version_;
   begin_leg();
 }
 
@@ -141,6 +142,7 @@ void Reference::hold(const float at_rad[kHingeCount]) {
   leg_ = 0;
   speed_rad_s_ = 0.0f;
   for (uint8_t h = 0; h < kHingeCount; ++h) final_[h] = at_rad[h];
+  ++version_;
   begin_leg();
   // The history keeps where the reference was: a held shape is approached at
   // the feedback's pace, not by a jump of the delayed reference.
@@ -191,6 +193,7 @@ void Reference::advance(float speed_rad_s, float dt_s) {
 }
 
 void Reference::push(const float at_rad[kHingeCount]) {
+  ++version_;
   head_ = static_cast<uint8_t>((head_ + 1) % (kMaxLag + 1));
   for (uint8_t h = 0; h < kHingeCount; ++h) hist_[head_][h] = at_rad[h];
 }
@@ -228,6 +231,7 @@ void Controller::configure(const Params& params) {
   make_controller_config(params, config_);
   chain_valid_ = false;  // the geometry may have changed
   unit_valid_ = false;
+  lead_ready_ = false;   // and the reference's delay
 }
 
 Status Controller::command_allowed() const {
@@ -644,11 +648,11 @@ void Controller::prepare_chain(const float theta_rad[kHingeCount]) {
   // The fast cycle walks the chain at the lead angles: they follow from the
   // reading and the reference as the last cycle left it. With a leg under way,
   // its unit wheels too: the next cycle's b.
-  float ref_fb[kHingeCount];
-  ref_.delayed_rad(config_.lag, ref_fb);
-  float lead_rad[kHingeCount];
-  lead_angles(theta_rad, ref_fb, lead_rad);
-  if (walk_chain(lead_rad) && !ref_.done()) unit_wheels();
+  ref_.delayed_rad(config_.lag, prepared_ref_fb_rad_);
+  lead_angles(theta_rad, prepared_ref_fb_rad_, prepared_lead_rad_);
+  prepared_ref_version_ = ref_.version();
+  lead_ready_ = true;
+  if (walk_chain(prepared_lead_rad_) && !ref_.done()) unit_wheels();
 }
 
 const float* Controller::unit_wheels() {
@@ -779,8 +783,16 @@ void Controller::lead_angles(const float theta_rad[kHingeCount], const float ref
 // motor limit, that the motors can reach from last cycle's (motor acceleration
 // / top speed times the unloaded bound), and that still stops at the leg's end.
 void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
+  // The reference of track_lag ago and the lead angles (below) as prepare_chain()
+  // made them for this reading and this reference, else worked out here.
+  const bool prepared = lead_ready_ && prepared_ref_version_ == ref_.version() &&
+                        memcmp(prepared_theta_rad_, theta_rad_, sizeof prepared_theta_rad_) == 0;
   float ref_fb[kHingeCount];
-  ref_.delayed_rad(config_.lag, ref_fb);
+  if (prepared) {
+    memcpy(ref_fb, prepared_ref_fb_rad_, sizeof ref_fb);
+  } else {
+    ref_.delayed_rad(config_.lag, ref_fb);
+  }
   float feedback[kHingeCount];
   // The feedback's hinge angles: the estimate (hinge_estimate.h; reading and
   // wheel rates, both taken during the last cycle) a cycle on, where the hinges
@@ -819,7 +831,11 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
   // walked a cycle behind moves block 1 when the RKM means it to stay). At rest
   // that is the measurement, whose walk is kept while it reads the same.
   float lead_rad[kHingeCount];
-  lead_angles(theta_rad_, ref_fb, lead_rad);
+  if (prepared) {
+    memcpy(lead_rad, prepared_lead_rad_, sizeof lead_rad);
+  } else {
+    lead_angles(theta_rad_, ref_fb, lead_rad);
+  }
   if (!walk_chain(lead_rad)) return;
   // a: the feedback's hinge rates (and block 1's motion, or the hold of its
   // place) straight to the wheels, RKM + LKM + BKM in one pass
@@ -917,6 +933,11 @@ void Controller::send(ControllerOutput& out) {
 
 void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
   prepared_ = false;  // made for this cycle's reading; the next is prepared anew
+  run_cycle(in, out);
+  lead_ready_ = false;
+}
+
+void Controller::run_cycle(const ControllerInput& in, ControllerOutput& out) {
   zero(out);
   // Last cycle's hinge rates through the motor lag. The wheels measured their
   // rates over that cycle, so they are compared with the model half-way.

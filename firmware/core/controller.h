@@ -203,6 +203,9 @@ class Reference {
   void delayed_rad(float cycles, float out_rad[kHingeCount]) const;
   void delayed_rad(const LagSplit& lag, float out_rad[kHingeCount]) const;  // the same, split
   static LagSplit split(float cycles);
+  // Changes whenever the reference does (start, hold, advance): what was
+  // worked out from it stays valid while this reads the same.
+  uint8_t version() const { return version_; }
   const float* leg_start_rad() const { return from_; }
   const float* leg_end_rad() const { return to_; }
   // 1 / |end - start|^2 of the present leg (0 for a zero-length one), worked
@@ -226,6 +229,7 @@ class Reference {
   float speed_rad_s_ = 0.0f;
   float hist_[kMaxLag + 1][kHingeCount] = {};
   uint8_t head_ = 0;
+  uint8_t version_ = 0;
 };
 
 class Controller {
@@ -318,6 +322,7 @@ class Controller {
   static constexpr uint8_t kEventQueue = 4;
   bool fast() const { return config_.kind == ControllerKind::kFast; }
 
+  void run_cycle(const ControllerInput& in, ControllerOutput& out);
   Status command_allowed() const;
   void enter(Phase next);
   void push_event(ControllerEvent event, uint32_t detail) { events_.push_overwrite(EventRecord{event, detail}); }
@@ -419,6 +424,14 @@ class Controller {
   // prepared_): a leg begun after it is prepared for again at them.
   float prepared_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool prepared_ = false;
+  // fast: what prepare_chain() worked out on the way to the walk, the delayed
+  // reference and the lead angles: the next cycle takes them while the
+  // reference is the version they came from and the reading the angles they
+  // were made for (lead_ready_ lasts until the end of the next cycle).
+  float prepared_ref_fb_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float prepared_lead_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  uint8_t prepared_ref_version_ = 0;
+  bool lead_ready_ = false;
 
   EventQueue<EventRecord, kEventQueue> events_;
 };
