@@ -75,34 +75,37 @@ float wheel_limited_speed(const float a_rad_s[kWheelCount], const float b_rad_s[
   // kRatioKeySlack above the smallest cannot hold the smallest ratio. Only
   // the others get the exact test (two products and a compare each), in wheel
   // order as before: the same choice, for a few integer operations a wheel.
+  // Only the rooms are kept (the keys are a subtraction of bits, made again
+  // in the second pass): a small frame, where 128 B of arrays pushed every
+  // local out of the AVR's short displacements.
   float room_rad_s[kWheelCount];
-  int32_t key[kWheelCount];
   int32_t key_min = ratio_key(limit_rad_s, largest_b_rad_s);  // the unloaded bound competes too
   for (uint8_t k = 0; k < kWheelCount; ++k) {
-    const float b = b_rad_s[k];
-    if (is_zero(b)) {
-      key[k] = INT32_MAX;  // no bound from a wheel b does not move
-      continue;
-    }
-    const bool forward = !sign_set(b);
-    float room = forward ? limit_rad_s - a_rad_s[k] : limit_rad_s + a_rad_s[k];
+    const uint32_t b_bits = float_bits(b_rad_s[k]);
+    if ((b_bits << 1) == 0) continue;  // no bound from a wheel b does not move
+    float room = (b_bits >> 31) == 0 ? limit_rad_s - a_rad_s[k] : limit_rad_s + a_rad_s[k];
     if (sign_set(room)) room = 0.0f;
     room_rad_s[k] = room;
-    key[k] = ratio_key(room, b);
-    if (key[k] < key_min) key_min = key[k];
+    const int32_t key = static_cast<int32_t>(float_bits(room)) - static_cast<int32_t>(b_bits & 0x7FFFFFFFu);
+    if (key < key_min) key_min = key;
   }
+  const int32_t key_max = key_min + kRatioKeySlack;
   float best_room = limit_rad_s;
   float best_b = largest_b_rad_s;
   for (uint8_t k = 0; k < kWheelCount; ++k) {
-    if (key[k] == INT32_MAX || key[k] > key_min + kRatioKeySlack) continue;
-    const float b = b_rad_s[k];
-    const float mag = sign_set(b) ? -b : b;
-    if (room_rad_s[k] * best_b < best_room * mag) {
-      best_room = room_rad_s[k];
+    const uint32_t b_bits = float_bits(b_rad_s[k]);
+    if ((b_bits << 1) == 0) continue;
+    const float room = room_rad_s[k];
+    const uint32_t mag_bits = b_bits & 0x7FFFFFFFu;
+    if (static_cast<int32_t>(float_bits(room)) - static_cast<int32_t>(mag_bits) > key_max) continue;
+    float mag;
+    memcpy(&mag, &mag_bits, sizeof mag);
+    if (room * best_b < best_room * mag) {
+      best_room = room;
       best_b = mag;
     }
   }
-  return best_b > 0.0f ? best_room / best_b : 0.0f;
+  return !is_zero(best_b) && !sign_set(best_b) ? best_room / best_b : 0.0f;  // best_b > 0 (finite inputs)
 }
 
 RobotState state_of(Phase phase) {
