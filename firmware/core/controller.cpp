@@ -470,10 +470,12 @@ uint8_t Controller::off_path_hinge() const {
   const float* from = ref_.leg_start_rad();
   const float* to = ref_.leg_end_rad();
   float delta_rad[kHingeCount];
+  float from_start_rad[kHingeCount];  // theta - from, for the fraction and the deviation alike
   float along = 0.0f;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     delta_rad[h] = to[h] - from[h];
-    along += (theta_rad_[h] - from[h]) * delta_rad[h];
+    from_start_rad[h] = theta_rad_[h] - from[h];
+    along += from_start_rad[h] * delta_rad[h];
   }
   // Fraction of the line covered (by the leg's 1 / |delta|^2, made when the
   // leg began), clamped to the segment; a zero-length line is its end (the
@@ -483,9 +485,10 @@ uint8_t Controller::off_path_hinge() const {
   f = fbits::sign_set(f) ? 0.0f : (fbits::greater(f, 1.0f) ? 1.0f : f);
   const uint32_t band_bits = fbits::bits_of(config_.handback_rad);
   for (uint8_t h = 0; h < kHingeCount; ++h) {
-    const float on_line_rad = from[h] + f * delta_rad[h];
-    // |x| > band for a finite x and band >= 0: magnitudes order as their bits.
-    if ((fbits::bits_of(theta_rad_[h] - on_line_rad) & 0x7FFFFFFFu) > band_bits) return h;
+    // The deviation from the nearest point from + f delta; |x| > band for a
+    // finite x and band >= 0: magnitudes order as their bits.
+    const float off_line_rad = from_start_rad[h] - f * delta_rad[h];
+    if ((fbits::bits_of(off_line_rad) & 0x7FFFFFFFu) > band_bits) return h;
   }
   return kHingeCount;
 }
@@ -881,7 +884,11 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     }
     speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
     if (!(speed_rad_s > 0.0f)) speed_rad_s = 0.0f;
-    for (uint8_t k = 0; k < kWheelCount; ++k) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];
+    // Block 1's four wheels (and any other that b leaves still) have b = 0:
+    // nothing to add (a -0 stays -0, which every use reads as 0).
+    for (uint8_t k = 0; k < kWheelCount; ++k) {
+      if (!fbits::is_zero(unit_rad_s[k])) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];
+    }
     for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] += speed_rad_s * dir[h];
   }
   send(out);

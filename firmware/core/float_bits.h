@@ -47,5 +47,13 @@ inline float clamp_sym(float v, float limit) {
   return key > top ? limit : (key < -top ? -limit : v);
 }
 
+// v < lo ? lo : (v > hi ? hi : v) for non-NaN lo <= hi, exactly (a NaN v
+// comes back as it is, as from the float compares).
+inline float clamp_to(float v, float lo, float hi) {
+  if (is_nan(v)) return v;
+  const int32_t key = order_key(v);
+  return key < order_key(lo) ? lo : (key > order_key(hi) ? hi : v);
+}
+
 }  // namespace fbits
 }  // namespace htetro

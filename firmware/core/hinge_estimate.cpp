@@ -3,6 +3,8 @@
 
 #include <string.h>
 
+#include "float_bits.h"
+
 namespace htetro {
 namespace {
 
@@ -50,13 +52,16 @@ void HingeEstimate::update(const HingeEstimateConfig& config, const float readin
     }
     // A crossing: the hinge came in by the new cell's near edge during the last
     // cycle, so it is at most `reach` past it.
+    // (The compares on the floats' bits, float_bits.h: the readings are
+    // finite, reach and the step >= 0.)
     const float reach = kCrossingSlack * absf(rate) * dt_s;
-    const bool up = y > previous_rad[h];
+    const bool up = fbits::greater(y, previous_rad[h]);
     const float edge = up ? -half : half;
-    const float inner = reach < config.step_rad ? (up ? edge + reach : edge - reach) : -edge;
+    const float inner = magnitude_bits(reach) < magnitude_bits(config.step_rad) ? (up ? edge + reach : edge - reach)
+                                                                               : -edge;
     const float lo = up ? edge : inner;
     const float hi = up ? inner : edge;
-    angle_rad_[h] = y + (off < lo ? lo : (off > hi ? hi : off));
+    angle_rad_[h] = y + fbits::clamp_to(off, lo, hi);
   }
 }
 

@@ -58,17 +58,16 @@ float Pid::update(float error_rad, float measured_rad, float dt_s, const PidGain
   const float d = has_prev_ && !is_zero(gains.kd) ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
   prev_measured_rad_ = measured_rad;
   has_prev_ = true;
-  return finish(p, d, error_rad, dt_s, gains, out_max_rad_s);
+  return finish(p, d, gains.ki * error_rad * dt_s, out_max_rad_s);
 }
 
 float Pid::update_with_rate(float error_rad, float rate_error_rad_s, float dt_s, const PidGains& gains,
                             float out_max_rad_s) {
   if (!inputs_ok(error_rad, rate_error_rad_s, dt_s, out_max_rad_s)) return 0.0f;
-  return finish(gains.kp * error_rad, gains.kd * rate_error_rad_s, error_rad, dt_s, gains, out_max_rad_s);
+  return finish(gains.kp * error_rad, gains.kd * rate_error_rad_s, gains.ki * error_rad * dt_s, out_max_rad_s);
 }
 
-float Pid::finish(float p, float d, float error_rad, float dt_s, const PidGains& gains, float out_max_rad_s) {
-  const float step = gains.ki * error_rad * dt_s;
+float Pid::finish(float p, float d, float step, float out_max_rad_s) {
   const bool with_d = !is_zero(d);  // no addition of a zero (no D gain, or no D this step)
   const float unsat = with_d ? p + integral_rad_s_ + d : p + integral_rad_s_;
   // Integrate only while unsaturated, or when the step pulls the output back in.
@@ -76,12 +75,14 @@ float Pid::finish(float p, float d, float error_rad, float dt_s, const PidGains&
   const bool saturated_high = unsat_key >= order_key(out_max_rad_s) && positive(step);
   const bool saturated_low = unsat_key <= order_key(-out_max_rad_s) && negative(step);
   last_step_rad_s_ = 0.0f;
+  float sum = unsat;  // the integrator unchanged: the output is the unsaturated sum, clamped
   if (!saturated_high && !saturated_low) {
     const float before = integral_rad_s_;
     integral_rad_s_ = clampf(integral_rad_s_ + step, -out_max_rad_s, out_max_rad_s);
     last_step_rad_s_ = integral_rad_s_ - before;
+    sum = with_d ? p + integral_rad_s_ + d : p + integral_rad_s_;
   }
-  output_rad_s_ = clampf(with_d ? p + integral_rad_s_ + d : p + integral_rad_s_, -out_max_rad_s, out_max_rad_s);
+  output_rad_s_ = clampf(sum, -out_max_rad_s, out_max_rad_s);
   return output_rad_s_;
 }
 

@@ -46,7 +46,9 @@ class Pid {
 
  private:
   bool inputs_ok(float a, float b, float dt_s, float out_max_rad_s);
-  float finish(float p, float d, float error_rad, float dt_s, const PidGains& gains, float out_max_rad_s);
+  // step: the integrator's step this update (ki * error * dt); four floats,
+  // so every argument travels in registers on the AVR.
+  float finish(float p, float d, float step, float out_max_rad_s);
 
   float integral_rad_s_ = 0.0f;
   float prev_measured_rad_ = 0.0f;
