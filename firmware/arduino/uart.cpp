@@ -1,11 +1,37 @@
 #include "uart.h"
 
 #include <avr/io.h>
-#include <string.h>
 #include <util/atomic.h>
 
 namespace htetro {
 namespace avr {
+namespace {
+
+// n bytes (n < 256: a ring holds at most 255) four at a time: 4.75 cycles a byte against avr-libc
+// memcpy's 8 (a telemetry frame's copy ~1.8k -> ~1.0k cycles).
+void copy_ring_bytes(uint8_t* to, const uint8_t* from, uint8_t n) {
+  uint8_t quads = static_cast<uint8_t>(n >> 2);
+  if (quads != 0) {
+    asm volatile(
+        "1:\n\t"
+        "ld __tmp_reg__, Z+\n\t"
+        "st X+, __tmp_reg__\n\t"
+        "ld __tmp_reg__, Z+\n\t"
+        "st X+, __tmp_reg__\n\t"
+        "ld __tmp_reg__, Z+\n\t"
+        "st X+, __tmp_reg__\n\t"
+        "ld __tmp_reg__, Z+\n\t"
+        "st X+, __tmp_reg__\n\t"
+        "dec %[q]\n\t"
+        "brne 1b\n\t"
+        : [q] "+r"(quads), "+x"(to), "+z"(from)
+        :
+        : "memory");
+  }
+  for (n &= 3u; n != 0; --n) *to++ = *from++;
+}
+
+}  // namespace
 
 void Uart::begin(uint32_t baud) {
   if (baud == 0) return;
@@ -49,10 +75,10 @@ size_t Uart::write(const uint8_t* data, size_t len) {
   const uint8_t head = tx_head_;
   const size_t to_ring_end = static_cast<size_t>(tx_mask_) + 1 - head;
   if (n <= to_ring_end) {
-    memcpy(tx_buf_ + head, data, n);
+    copy_ring_bytes(tx_buf_ + head, data, static_cast<uint8_t>(n));
   } else {
-    memcpy(tx_buf_ + head, data, to_ring_end);
-    memcpy(tx_buf_, data + to_ring_end, n - to_ring_end);
+    copy_ring_bytes(tx_buf_ + head, data, static_cast<uint8_t>(to_ring_end));
+    copy_ring_bytes(tx_buf_, data + to_ring_end, static_cast<uint8_t>(n - to_ring_end));
   }
   const uint8_t new_head = static_cast<uint8_t>((head + n) & tx_mask_);
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {

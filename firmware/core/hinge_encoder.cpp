@@ -203,17 +203,9 @@ float HingeEncoderBus::counts_to_rad(uint8_t hinge, uint32_t counts) const {
   return wrap_from(angle, config_.angle_min_rad);
 }
 
-bool HingeEncoderBus::valid(uint8_t hinge) const {
-  return hinge < kHingeCount && has_reading_[hinge] && failed_cycles_[hinge] < config_.stale_after_cycles;
-}
-
-float HingeEncoderBus::angle_rad(uint8_t hinge) const { return hinge < kHingeCount ? angle_rad_[hinge] : 0.0f; }
-
 uint32_t HingeEncoderBus::raw_counts(uint8_t hinge) const {
   return hinge < kHingeCount ? raw_counts_[hinge] : 0;
 }
-
-uint8_t HingeEncoderBus::fault_bits(uint8_t hinge) const { return hinge < kHingeCount ? faults_[hinge] : 0; }
 
 uint8_t HingeEncoderBus::fault_mask() const {
   uint8_t mask = 0;

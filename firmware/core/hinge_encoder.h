@@ -96,10 +96,15 @@ class HingeEncoderBus {
   // Inline: the main loop asks every pass until the cycle's reads are in.
   bool cycle_done() const { return state_ == State::kIdle && hinge_ >= kHingeCount && !pending_cycle_; }
 
-  bool valid(uint8_t hinge) const;          // has a good, non-stale reading
-  float angle_rad(uint8_t hinge) const;     // last accepted angle (check valid())
+  // Inline: the control cycle asks each of them a few times a hinge (a call each was ~25 AVR cycles).
+  bool valid(uint8_t hinge) const {  // has a good, non-stale reading
+    return hinge < kHingeCount && has_reading_[hinge] && failed_cycles_[hinge] < config_.stale_after_cycles;
+  }
+  float angle_rad(uint8_t hinge) const {    // last accepted angle (check valid())
+    return hinge < kHingeCount ? angle_rad_[hinge] : 0.0f;
+  }
   uint32_t raw_counts(uint8_t hinge) const; // last raw reading that passed the checks
-  uint8_t fault_bits(uint8_t hinge) const;
+  uint8_t fault_bits(uint8_t hinge) const { return hinge < kHingeCount ? faults_[hinge] : 0; }
   uint8_t fault_mask() const;               // bit i: hinge i not valid()
   // Forget the jump reference: the next good reading is accepted wherever it is.
   void clear_faults();

@@ -158,7 +158,7 @@ class Odometry {
 
   const Pose2& pose() const { return pose_; }
   uint8_t flags() const;
-  bool valid() const { return (flags() & kOdomValid) != 0; }
+  bool valid() const { return integrated_; }  // flags()'s kOdomValid, without the other flags' work
   uint32_t skipped_cycles() const { return skipped_cycles_; }
   // The last integrated cycle's hinge rates from the chain fit (for the encoder
   // cross-check); bit j of hinges_observed(): hinge j's rate was measured.

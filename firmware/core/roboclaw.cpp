@@ -115,32 +115,55 @@ void RoboclawBus::stop_all() {
 bool RoboclawBus::start_cycle(uint32_t now_us) {
   if (!probe_finished_) return false;
   if (!cycle_done()) ++rstats_.cycle_overruns;
-  job_count_ = job_index_ = 0;
+  job_index_ = 0;
   retry_pending_ = false;  // a retry of the old cycle is dropped with it
   cycle_end_us_ = now_us + config_.cycle_budget_us;
   forget_old_measurements(now_us);
+  // The job list in four walks over the controllers with a moving bit (a variable shift is a loop on
+  // the AVR) and the jobs written in place: at most count set-ups + count commands + one recovery +
+  // count reads <= 3 count - 2 jobs (a set-up and a read only for an answering controller), inside
+  // kMaxJobs; the bound is kept as queue() kept it.
+  const uint8_t count = config_.count;
+  const uint8_t missing = missing_mask_;
+  const uint8_t setup = static_cast<uint8_t>(needs_setup_mask_ & ~missing);
+  uint8_t n = 0;
+  auto add = [this, &n](uint8_t controller, Op op) {
+    if (n < kMaxJobs) jobs_[n++] = Job{controller, op};
+  };
   // A controller back from the missing list gets its serial timeout first.
-  for (uint8_t c = 0; c < config_.count; ++c) {
-    if ((needs_setup_mask_ & ~missing_mask_) & bit_of(c)) queue(c, Op::kSetTimeout);
+  uint8_t bit = 1;
+  for (uint8_t c = 0; c < count; ++c, bit = static_cast<uint8_t>(bit << 1)) {
+    if (setup & bit) add(c, Op::kSetTimeout);
   }
   // Answering controllers first: a dead one costs a timeout and a 10 ms gap, and must
   // not push the live ones' commands out of the cycle.
-  for (uint8_t c = 0; c < config_.count; ++c) {
-    if (!(missing_mask_ & bit_of(c))) queue(c, Op::kSpeeds);
+  bit = 1;
+  for (uint8_t c = 0; c < count; ++c, bit = static_cast<uint8_t>(bit << 1)) {
+    if (!(missing & bit)) add(c, Op::kSpeeds);
   }
   // One missing controller per cycle, in turn, is tried again (budget allowing).
-  uint8_t c = recover_next_;
-  for (uint8_t k = 0; k < config_.count && missing_mask_ != 0; ++k, c = next_in_round(c, config_.count)) {
-    if (missing_mask_ & bit_of(c)) {
-      queue(c, Op::kSpeeds);
-      recover_next_ = next_in_round(c, config_.count);
-      break;
+  if (missing != 0) {
+    uint8_t c = recover_next_;
+    for (uint8_t k = 0; k < count; ++k, c = next_in_round(c, count)) {
+      if (missing & bit_of(c)) {
+        add(c, Op::kSpeeds);
+        recover_next_ = next_in_round(c, count);
+        break;
+      }
     }
   }
-  c = read_next_;
-  for (uint8_t k = 0; k < config_.count; ++k, c = next_in_round(c, config_.count)) {
-    if (!(missing_mask_ & bit_of(c))) queue(c, Op::kReadSpeeds);
+  uint8_t c = read_next_;
+  bit = bit_of(c);
+  for (uint8_t k = 0; k < count; ++k) {
+    if (!(missing & bit)) add(c, Op::kReadSpeeds);
+    if (++c >= count) {
+      c = 0;
+      bit = 1;
+    } else {
+      bit = static_cast<uint8_t>(bit << 1);
+    }
   }
+  job_count_ = n;
   return true;
 }
 
@@ -371,9 +394,10 @@ int32_t RoboclawBus::measured_qpps(uint8_t controller, uint8_t channel) const {
 }
 
 void RoboclawBus::forget_old_measurements(uint32_t now_us) {
-  for (uint8_t c = 0; c < kRoboclawMax; ++c) {
-    if ((measured_mask_ & bit_of(c)) && now_us - measured_at_us_[c] > kForgetMeasurementUs) {
-      measured_mask_ = static_cast<uint8_t>(measured_mask_ & ~bit_of(c));
+  uint8_t bit = 1;
+  for (uint8_t c = 0; c < kRoboclawMax; ++c, bit = static_cast<uint8_t>(bit << 1)) {
+    if ((measured_mask_ & bit) && now_us - measured_at_us_[c] > kForgetMeasurementUs) {
+      measured_mask_ = static_cast<uint8_t>(measured_mask_ & ~bit);
     }
   }
 }
