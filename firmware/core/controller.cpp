@@ -57,6 +57,47 @@ float max_abs_finite(const float* v, uint8_t n) {
   return m;
 }
 
+// wheel_limited_speed's first pass: each moving wheel's room in b's
+// direction (never below 0) into room_rad_s, and the smallest key of
+// room / |b| (the unloaded bound's included).
+__attribute__((noinline)) int32_t wheel_rooms(const float a_rad_s[kWheelCount], const float b_rad_s[kWheelCount],
+                                              float limit_rad_s, float largest_b_rad_s,
+                                              float room_rad_s[kWheelCount]) {
+  int32_t key_min = ratio_key(limit_rad_s, largest_b_rad_s);  // the unloaded bound competes too
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    const uint32_t b_bits = float_bits(b_rad_s[k]);
+    if ((b_bits << 1) == 0) continue;  // no bound from a wheel b does not move
+    float room = (b_bits >> 31) == 0 ? limit_rad_s - a_rad_s[k] : limit_rad_s + a_rad_s[k];
+    if (sign_set(room)) room = 0.0f;
+    room_rad_s[k] = room;
+    const int32_t key = static_cast<int32_t>(float_bits(room)) - static_cast<int32_t>(b_bits & 0x7FFFFFFFu);
+    if (key < key_min) key_min = key;
+  }
+  return key_min;
+}
+
+// Its second pass: the exact tests, in wheel order, of the wheels whose key is
+// at most key_max; the smallest room / |b| as that fraction.
+__attribute__((noinline)) float smallest_ratio(const float b_rad_s[kWheelCount], const float room_rad_s[kWheelCount],
+                                               int32_t key_max, float limit_rad_s, float largest_b_rad_s) {
+  float best_room = limit_rad_s;
+  float best_b = largest_b_rad_s;
+  for (uint8_t k = 0; k < kWheelCount; ++k) {
+    const uint32_t b_bits = float_bits(b_rad_s[k]);
+    if ((b_bits << 1) == 0) continue;
+    const float room = room_rad_s[k];
+    const uint32_t mag_bits = b_bits & 0x7FFFFFFFu;
+    if (static_cast<int32_t>(float_bits(room)) - static_cast<int32_t>(mag_bits) > key_max) continue;
+    float mag;
+    memcpy(&mag, &mag_bits, sizeof mag);
+    if (room * best_b < best_room * mag) {
+      best_room = room;
+      best_b = mag;
+    }
+  }
+  return !is_zero(best_b) && !sign_set(best_b) ? best_room / best_b : 0.0f;  // best_b > 0 (finite inputs)
+}
+
 float max_abs(const float* v, uint8_t n) {
   float m = 0.0f;
   for (uint8_t k = 0; k < n; ++k) m = fmaxf(m, absf(v[k]));
@@ -76,36 +117,11 @@ float wheel_limited_speed(const float a_rad_s[kWheelCount], const float b_rad_s[
   // the others get the exact test (two products and a compare each), in wheel
   // order as before: the same choice, for a few integer operations a wheel.
   // Only the rooms are kept (the keys are a subtraction of bits, made again
-  // in the second pass): a small frame, where 128 B of arrays pushed every
-  // local out of the AVR's short displacements.
+  // in the second pass), in this frame: each pass is a function of its own,
+  // whose locals then stay within the AVR's short frame displacements.
   float room_rad_s[kWheelCount];
-  int32_t key_min = ratio_key(limit_rad_s, largest_b_rad_s);  // the unloaded bound competes too
-  for (uint8_t k = 0; k < kWheelCount; ++k) {
-    const uint32_t b_bits = float_bits(b_rad_s[k]);
-    if ((b_bits << 1) == 0) continue;  // no bound from a wheel b does not move
-    float room = (b_bits >> 31) == 0 ? limit_rad_s - a_rad_s[k] : limit_rad_s + a_rad_s[k];
-    if (sign_set(room)) room = 0.0f;
-    room_rad_s[k] = room;
-    const int32_t key = static_cast<int32_t>(float_bits(room)) - static_cast<int32_t>(b_bits & 0x7FFFFFFFu);
-    if (key < key_min) key_min = key;
-  }
-  const int32_t key_max = key_min + kRatioKeySlack;
-  float best_room = limit_rad_s;
-  float best_b = largest_b_rad_s;
-  for (uint8_t k = 0; k < kWheelCount; ++k) {
-    const uint32_t b_bits = float_bits(b_rad_s[k]);
-    if ((b_bits << 1) == 0) continue;
-    const float room = room_rad_s[k];
-    const uint32_t mag_bits = b_bits & 0x7FFFFFFFu;
-    if (static_cast<int32_t>(float_bits(room)) - static_cast<int32_t>(mag_bits) > key_max) continue;
-    float mag;
-    memcpy(&mag, &mag_bits, sizeof mag);
-    if (room * best_b < best_room * mag) {
-      best_room = room;
-      best_b = mag;
-    }
-  }
-  return !is_zero(best_b) && !sign_set(best_b) ? best_room / best_b : 0.0f;  // best_b > 0 (finite inputs)
+  const int32_t key_min = wheel_rooms(a_rad_s, b_rad_s, limit_rad_s, largest_b_rad_s, room_rad_s);
+  return smallest_ratio(b_rad_s, room_rad_s, key_min + kRatioKeySlack, limit_rad_s, largest_b_rad_s);
 }
 
 RobotState state_of(Phase phase) {
@@ -184,7 +200,7 @@ void Reference::advance(float speed_rad_s, float dt_s) {
     return;
   }
   along_rad_ += speed_rad_s * dt_s;
-  if (along_rad_ >= leg_len_rad_) {
+  if (!fbits::less(along_rad_, leg_len_rad_)) {  // along >= len (both finite)
     for (uint8_t h = 0; h < kHingeCount; ++h) at[h] = to_[h];
     ++leg_;
     begin_leg();
@@ -800,6 +816,66 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     ref_.delayed_rad(config_.lag, ref_fb);
   }
   float feedback[kHingeCount];
+  fast_feedback(ref_fb, feedback);
+  {
+    // The kinematics run at the shape the hinges have while the wheels act: the
+    // measurement plus the reference's way since the reference it is compared
+    // with (at the wheels' limit a hinge turns ~4 deg a cycle, and a chain
+    // walked a cycle behind moves block 1 when the RKM means it to stay). At rest
+    // that is the measurement, whose walk is kept while it reads the same.
+    float lead_rad[kHingeCount];
+    if (prepared) {
+      memcpy(lead_rad, prepared_lead_rad_, sizeof lead_rad);
+    } else {
+      lead_angles(theta_rad_, ref_fb, lead_rad);
+    }
+    if (!walk_chain(lead_rad)) return;
+  }
+  // a: the feedback's hinge rates (and block 1's motion, or the hold of its
+  // place) straight to the wheels, RKM + LKM + BKM in one pass
+  // (kinematics.h chain_wheel_speeds).
+  {
+    const bool with_body = with_locomotion || holds_place();
+    Twist2 motion{0.0f, 0.0f, 0.0f};
+    if (with_body) {
+      const BodyCommand cmd = held_command(with_locomotion);
+      motion = Twist2{cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s};
+    }
+    if (chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, feedback, with_body ? &motion : nullptr,
+                           out.wheel_rad_s) != Status::kOk) {
+      zero(out);
+      return;
+    }
+  }
+  float speed_rad_s = 0.0f;
+  if (!ref_.done()) {
+    const float* unit_rad_s = unit_wheels();  // b: usually made between cycles (prepare_chain)
+    if (unit_rad_s == nullptr) {
+      zero(out);
+      return;
+    }
+    speed_rad_s = path_speed(out.wheel_rad_s, unit_rad_s);
+    // Block 1's four wheels (and any other that b leaves still) have b = 0:
+    // nothing to add (a -0 stays -0, which every use reads as 0).
+    for (uint8_t k = 0; k < kWheelCount; ++k) {
+      if (!fbits::is_zero(unit_rad_s[k])) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];
+    }
+  }
+  send(out);
+  const float* dir = ref_.direction();  // zero when done
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    const float rate_rad_s = ref_.done() ? feedback[h] : feedback[h] + speed_rad_s * dir[h];
+    rate_cmd_rad_s_[h] = rate_rad_s * out.scale;
+  }
+  saw_scale(out.scale);
+  ref_.advance(speed_rad_s * out.scale, config_.dt_s);
+}
+
+// The fast feedback's hinge rates on the reference of track_lag ago, ref_fb.
+// (Its own function, as path_speed(), so that each one's locals stay within
+// the AVR's short frame displacements.)
+__attribute__((noinline)) void Controller::fast_feedback(const float ref_fb[kHingeCount],
+                                                         float feedback[kHingeCount]) {
   // The feedback's hinge angles: the estimate (hinge_estimate.h; reading and
   // wheel rates, both taken during the last cycle) a cycle on, where the hinges
   // are as this command reaches the wheels, so compared with the reference a
@@ -825,76 +901,36 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     // through the motor lag, countered at once, not a lag later by its angle.
     // Off by default (fast_kdist 0): across the bench's plants it traded the
     // combined plant's deviation against the speed-noise plant's (docs/state_machine.md).
-    if (ahead && holding && config_.disturbance_gain > 0.0f) {
+    if (ahead && holding && fbits::positive(config_.disturbance_gain)) {
       const float counter = config_.disturbance_gain * (rate_expected_rad_s_[h] - in_->hinge_rate_rad_s[h]);
       const float cap = config_.feedback_cap_rad_s;
       feedback[h] = fminf(fmaxf(feedback[h] + counter, -cap), cap);
     }
   }
-  // The kinematics run at the shape the hinges have while the wheels act: the
-  // measurement plus the reference's way since the reference it is compared
-  // with (at the wheels' limit a hinge turns ~4 deg a cycle, and a chain
-  // walked a cycle behind moves block 1 when the RKM means it to stay). At rest
-  // that is the measurement, whose walk is kept while it reads the same.
-  float lead_rad[kHingeCount];
-  if (prepared) {
-    memcpy(lead_rad, prepared_lead_rad_, sizeof lead_rad);
-  } else {
-    lead_angles(theta_rad_, ref_fb, lead_rad);
+}
+
+// The path speed s of a leg under way: the largest that keeps every
+// |a_k + s b_k| within the wheel limit, that the motors reach from last
+// cycle's, and from which the reference still stops at the leg's end.
+__attribute__((noinline)) float Controller::path_speed(const float a_rad_s[kWheelCount],
+                                                       const float unit_rad_s[kWheelCount]) const {
+  const float limit_rad_s = config_.wheel_limit_rad_s;
+  const float largest = unit_largest_rad_s_;  // made with b (unit_wheels)
+  const float bound = wheel_limited_speed(a_rad_s, unit_rad_s, limit_rad_s, largest);
+  const float accel = unit_accel_rad_s2_;
+  const float remaining = ref_.remaining_rad();
+  // The fastest speed from which, a cycle at a time, the reference still
+  // stops at the leg's end: v dt + v^2 / (2 a) <= remaining, solved for v.
+  // (2 / (a dt^2) was made with b: no division here.)
+  const float a_dt = accel * config_.dt_s;
+  // (A braking run shorter than a cycle is one step: at most remaining / dt.)
+  const float one_step = remaining * config_.per_cycle_1_s;
+  float stop = one_step;
+  if (!fbits::is_zero(unit_stop_gain_)) {
+    stop = fminf(a_dt * (sqrtf(0.25f + remaining * unit_stop_gain_) - 0.5f), one_step);
   }
-  if (!walk_chain(lead_rad)) return;
-  // a: the feedback's hinge rates (and block 1's motion, or the hold of its
-  // place) straight to the wheels, RKM + LKM + BKM in one pass
-  // (kinematics.h chain_wheel_speeds).
-  const bool with_body = with_locomotion || holds_place();
-  Twist2 motion{0.0f, 0.0f, 0.0f};
-  if (with_body) {
-    const BodyCommand cmd = held_command(with_locomotion);
-    motion = Twist2{cmd.vx_m_s, cmd.vy_m_s, cmd.omega_rad_s};
-  }
-  if (chain_wheel_speeds(config_.geom, config_.wheel_factors, chain_, feedback, with_body ? &motion : nullptr,
-                         out.wheel_rad_s) != Status::kOk) {
-    zero(out);
-    return;
-  }
-  float speed_rad_s = 0.0f;
-  const float* dir = ref_.direction();
-  float rate_rad_s[kHingeCount];
-  for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] = feedback[h];
-  if (!ref_.done()) {
-    const float* unit_rad_s = unit_wheels();  // b: usually made between cycles (prepare_chain)
-    if (unit_rad_s == nullptr) {
-      zero(out);
-      return;
-    }
-    const float limit_rad_s = config_.wheel_limit_rad_s;
-    const float largest = unit_largest_rad_s_;  // made with b (unit_wheels)
-    const float bound = wheel_limited_speed(out.wheel_rad_s, unit_rad_s, limit_rad_s, largest);
-    const float accel = unit_accel_rad_s2_;
-    const float remaining = ref_.remaining_rad();
-    // The fastest speed from which, a cycle at a time, the reference still
-    // stops at the leg's end: v dt + v^2 / (2 a) <= remaining, solved for v.
-    // (2 / (a dt^2) was made with b: no division here.)
-    const float a_dt = accel * config_.dt_s;
-    // (A braking run shorter than a cycle is one step: at most remaining / dt.)
-    const float one_step = remaining * config_.per_cycle_1_s;
-    float stop = one_step;
-    if (!fbits::is_zero(unit_stop_gain_)) {
-      stop = fminf(a_dt * (sqrtf(0.25f + remaining * unit_stop_gain_) - 0.5f), one_step);
-    }
-    speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
-    if (!(speed_rad_s > 0.0f)) speed_rad_s = 0.0f;
-    // Block 1's four wheels (and any other that b leaves still) have b = 0:
-    // nothing to add (a -0 stays -0, which every use reads as 0).
-    for (uint8_t k = 0; k < kWheelCount; ++k) {
-      if (!fbits::is_zero(unit_rad_s[k])) out.wheel_rad_s[k] += speed_rad_s * unit_rad_s[k];
-    }
-    for (uint8_t h = 0; h < kHingeCount; ++h) rate_rad_s[h] += speed_rad_s * dir[h];
-  }
-  send(out);
-  for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = rate_rad_s[h] * out.scale;
-  saw_scale(out.scale);
-  ref_.advance(speed_rad_s * out.scale, config_.dt_s);
+  const float speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config_.dt_s, bound), stop);
+  return fbits::positive(speed_rad_s) ? speed_rad_s : 0.0f;
 }
 
 // Anti-windup against the wheels: the PIDs learn the share of their output the
@@ -951,7 +987,7 @@ void Controller::run_cycle(const ControllerInput& in, ControllerOutput& out) {
   zero(out);
   // Last cycle's hinge rates through the motor lag. The wheels measured their
   // rates over that cycle, so they are compared with the model half-way.
-  if (config_.disturbance_gain > 0.0f) {
+  if (fbits::positive(config_.disturbance_gain)) {
     for (uint8_t h = 0; h < kHingeCount; ++h) {
       const float step = config_.rate_cmd_blend * (rate_cmd_rad_s_[h] - rate_model_rad_s_[h]);
       rate_expected_rad_s_[h] = rate_model_rad_s_[h] + 0.5f * step;

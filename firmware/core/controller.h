@@ -339,6 +339,8 @@ class Controller {
   bool paper_twists(const float error_rad[kHingeCount], Twist2 twists[kBlockCount], bool all_hinges);
   // fast
   void fast_cycle(bool with_locomotion, ControllerOutput& out);
+  void fast_feedback(const float ref_fb[kHingeCount], float feedback[kHingeCount]);
+  float path_speed(const float a_rad_s[kWheelCount], const float unit_rad_s[kWheelCount]) const;
   // both
   void reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
   void locomotion_cycle(const float error_rad[kHingeCount], ControllerOutput& out);

@@ -47,6 +47,9 @@ inline float clamp_sym(float v, float limit) {
   return key > top ? limit : (key < -top ? -limit : v);
 }
 
+// x > 0, false for NaN and +-0.
+inline bool positive(float x) { return static_cast<int32_t>(bits_of(x)) > 0 && !is_nan(x); }
+
 // v < lo ? lo : (v > hi ? hi : v) for non-NaN lo <= hi, exactly (a NaN v
 // comes back as it is, as from the float compares).
 inline float clamp_to(float v, float lo, float hi) {

@@ -354,19 +354,18 @@ Status wheel_factors(const Geometry& geom, WheelFactors* out) {
   return Status::kOk;
 }
 
-Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, const ChainPoses& chain,
-                          const float rate_rad_s[kHingeCount], const Twist2* motion,
-                          float out_rad_s[kWheelCount]) {
-  const Status status = check_geometry(geom);
-  if (status != Status::kOk) return status;
-  if (!kin::all_finite(rate_rad_s, kHingeCount)) return Status::kNotFinite;
-  if (motion != nullptr) {
-    const float parts[3] = {motion->vx_m_s, motion->vy_m_s, motion->omega_rad_s};
-    if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
-  }
+namespace {
+
+// chain_wheel_speeds()'s pass for checked inputs, into `wheels_rad_s` (not
+// finite after an overflow). A function of its own, not inlined: the 16
+// wheels' buffer stays in the caller's frame, so the pass's own locals are
+// within the AVR's short frame displacements (with the buffer in the same
+// frame each of them took an extra pointer adjustment: ~1.3k cycles a call).
+__attribute__((noinline)) void chain_wheel_pass(const Geometry& geom, const WheelFactors& factors,
+                                                const ChainPoses& chain, const float rate_rad_s[kHingeCount],
+                                                const Twist2* motion, float wheels_rad_s[kWheelCount]) {
   const float inv_r = factors.inv_r_per_m;
   const float spin_per = factors.spin_rad_per_rad;
-  float wheels_rad_s[kWheelCount];
   // Block i turns with the motion's rate plus the hinges' carrying it, W_i, and
   // moves, in frame 1, as v1 + z x ((w1 + W_i) c_i - H_i), H_i the hinge
   // points weighted by their rates (the LKM's lever arm and the RKM's in one
@@ -406,6 +405,22 @@ Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, con
     w[2] = -vy_rad_s - spin_rad_s;
     w[3] = -vx_rad_s - spin_rad_s;
   }
+}
+
+}  // namespace
+
+Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, const ChainPoses& chain,
+                          const float rate_rad_s[kHingeCount], const Twist2* motion,
+                          float out_rad_s[kWheelCount]) {
+  const Status status = check_geometry(geom);
+  if (status != Status::kOk) return status;
+  if (!kin::all_finite(rate_rad_s, kHingeCount)) return Status::kNotFinite;
+  if (motion != nullptr) {
+    const float parts[3] = {motion->vx_m_s, motion->vy_m_s, motion->omega_rad_s};
+    if (!kin::all_finite(parts, 3)) return Status::kNotFinite;
+  }
+  float wheels_rad_s[kWheelCount];
+  chain_wheel_pass(geom, factors, chain, rate_rad_s, motion, wheels_rad_s);
   if (!kin::all_finite(wheels_rad_s, kWheelCount)) return Status::kOutOfRange;  // overflow
   for (uint8_t k = 0; k < kWheelCount; ++k) out_rad_s[k] = wheels_rad_s[k];
   return Status::kOk;

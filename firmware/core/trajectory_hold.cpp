@@ -21,7 +21,7 @@ float clampf(float v, float limit) { return fbits::clamp_sym(v, limit); }
 using fbits::is_zero;
 
 void rotation_of(float angle_rad, float* c, float* s) {
-  if (angle_rad < kSeriesLimitRad && angle_rad > -kSeriesLimitRad) {
+  if (fbits::bits_of(fbits::abs_of(angle_rad)) < fbits::bits_of(kSeriesLimitRad)) {  // |angle| < limit, NaN not
     const float a2 = angle_rad * angle_rad;
     *c = 1.0f - 0.5f * a2 * (1.0f - a2 * (1.0f / 12.0f));
     *s = angle_rad * (1.0f - a2 * (1.0f / 6.0f) * (1.0f - a2 * 0.05f));
@@ -82,7 +82,7 @@ void TrajectoryHold::reframe(const PoseCorrection& c) {
 BodyCommand TrajectoryHold::command(const HoldConfig& config_, const BodyCommand& motion, const Pose2& pose,
                                     bool pose_ok, float dt_s) {
   const float turn_cap_rad_s_ = config_.turn_max_rad_s;
-  if (!(config_.kp_per_s > 0.0f)) return motion;
+  if (!fbits::positive(config_.kp_per_s)) return motion;
   if (!active_) {
     ref_ = pose;
     turn_reference_to(pose.heading_rad);
