@@ -6,8 +6,9 @@ change while moving and turning (the heaviest mode; ``--no-morph-on-the-move`` l
 prints JSON (``control_cycle_by_phase``: the control cycle's figures per phase):
 
 - CPU cycles of each control cycle (``Firmware::control_cycle``, ISRs taken inside included): mean, max,
-  and the max as a share of the 66 ms period; and the load of the whole main loop (every ``poll()``
-  pass minus what an idle pass costs, over the run time);
+  and the max as a share of the 66 ms period, per phase with what the phase's longest cycle held
+  (``peak_cycle_parts``: the parts below that ran inside it, calls and cycles); and the load of the
+  whole main loop (every ``poll()`` pass minus what an idle pass costs, over the run time);
 - control loop period jitter (intervals between successive control cycles, against the period);
 - per bus, bytes each way per cycle, the wire-time minimum for those bytes (10 bits each at the port's
   rate) and the span the bus was active per cycle (first byte's start to last byte's end, the peers'
@@ -231,17 +232,35 @@ def _reported(host: SimHost) -> dict[str, Any]:
             "overruns": last.overruns, "link_rx_overruns": last.link_rx_overruns}
 
 
+def calls_inside(calls: list[tuple[int, int]], start: int, length: int) -> tuple[int, int]:
+    """How many of `calls` (start, cycles) start inside [start, start + length), and their cycles."""
+    inside = [c for s, c in calls if start <= s < start + length]
+    return len(inside), sum(inside)
+
+
 def by_phase(cc: list[tuple[int, int]], phase_starts: list[tuple[str, float]], t_end: float,
-             freq: float, period_cycles: float) -> dict[str, Any]:
+             freq: float, period_cycles: float,
+             parts: dict[str, list[tuple[int, int]]] | None = None) -> dict[str, Any]:
     """Control cycle figures per phase of the run: (start cycle count, cycles) samples split at the
-    phases' start times (simulated seconds, measured from boot like the profiler's counts)."""
+    phases' start times (simulated seconds, measured from boot like the profiler's counts). With
+    `parts` (name -> its calls), `peak_cycle_parts` says what the phase's longest cycle held: per
+    part, the calls that started inside it and their cycles."""
     out: dict[str, Any] = {}
     bounds = [*phase_starts, ("", t_end)]
     for (name, t0), (_, t1) in itertools.pairwise(bounds):
-        cycles = [c for s, c in cc if t0 <= s / freq < t1]
-        if cycles:
-            out[name] = {**stats_cycles(cycles, freq),
-                         "max_share_of_period": round(max(cycles) / period_cycles, 4)}
+        samples = [(s, c) for s, c in cc if t0 <= s / freq < t1]
+        if not samples:
+            continue
+        cycles = [c for _, c in samples]
+        share = max(cycles) / period_cycles
+        out[name] = {**stats_cycles(cycles, freq), "max_share_of_period": round(share, 4),
+                     f"cpu_share_max<={TARGET_CPU_SHARE:.2f}": share <= TARGET_CPU_SHARE}
+        if parts:
+            peak_start, peak_cycles = max(samples, key=lambda sc: sc[1])
+            out[name]["peak_cycle_parts"] = {
+                part: {"calls": n, "cycles": total}
+                for part, (n, total) in ((p, calls_inside(calls, peak_start, peak_cycles))
+                                         for p, calls in parts.items()) if n}
     return out
 
 
@@ -317,7 +336,8 @@ def run(elf: Path, seconds: float, telemetry_every: int, morph_on_the_move: bool
         "control_period_ms": period_s * 1e3,
         "measured_s": round(t_end - t_measure, 2),
         "telemetry_every_cycles": telemetry_every,
-        "control_cycle_by_phase": by_phase(cc, phase_starts, t_end, freq, period_cycles),
+        "control_cycle_by_phase": by_phase(cc, phase_starts, t_end, freq, period_cycles, {
+            name: profiles[name] for name in (*CONTROL_CYCLE_PARTS, *POSE_FEEDBACK) if name in profiles}),
         "control_cycle": {**stats_cycles(cc_cycles, freq),
                           "max_share_of_period": round(max(cc_cycles) / period_cycles, 4) if cc else None,
                           "mean_share_of_period": round(statistics.fmean(cc_cycles) / period_cycles, 4)
