@@ -80,7 +80,11 @@ size_t Uart::write(const uint8_t* data, size_t len) {
     copy_ring_bytes(tx_buf_ + head, data, static_cast<uint8_t>(to_ring_end));
     copy_ring_bytes(tx_buf_, data + to_ring_end, static_cast<uint8_t>(n - to_ring_end));
   }
-  const uint8_t new_head = static_cast<uint8_t>((head + n) & tx_mask_);
+  publish(static_cast<uint8_t>((head + n) & tx_mask_));
+  return n;
+}
+
+void Uart::publish(uint8_t new_head) {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     tx_head_ = new_head;
     // Clear a stale "transmit complete" so tx_idle() waits for these bytes.
@@ -88,8 +92,21 @@ size_t Uart::write(const uint8_t* data, size_t len) {
     written_ = true;
     *regs_.ucsrb |= _BV(UDRIE0);
   }
-  return n;
 }
+
+uint8_t* Uart::reserve_write(size_t len) {
+  if (len == 0 || len > tx_free()) return nullptr;
+  if (tx_head_ == tx_tail_) {
+    // Empty: both ends to the start (the ISR sends nothing while they are equal, whatever their value).
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { tx_head_ = tx_tail_ = 0; }
+  }
+  const uint8_t head = tx_head_;
+  // The bytes from head on are free up to tx_free(); contiguous only up to the ring's end.
+  if (len > static_cast<size_t>(tx_mask_) + 1 - head) return nullptr;
+  return tx_buf_ + head;
+}
+
+void Uart::commit_write(size_t len) { publish(static_cast<uint8_t>((tx_head_ + len) & tx_mask_)); }
 
 bool Uart::tx_idle() const {
   if (!written_) return true;

@@ -43,6 +43,9 @@ class Uart final : public BytePort {
   int read() override;
   size_t write(const uint8_t* data, size_t len) override;
   size_t tx_free() const override;
+  // In place: an empty ring is rewound to its start first, so a frame up to the ring's room is contiguous.
+  uint8_t* reserve_write(size_t len) override;
+  void commit_write(size_t len) override;
   bool tx_idle() const override;
   uint32_t rx_overruns() const override;
   uint32_t framing_errors() const;
@@ -78,6 +81,8 @@ class Uart final : public BytePort {
   }
 
  private:
+  void publish(uint8_t new_head);  // the bytes up to new_head go out
+
   // UCSRnA flags are cleared by writing 1 (TXC) or must be written 0 (FE, DOR, UPE);
   // only U2X and MPCM are settings worth keeping in a read-modify-write.
   static constexpr uint8_t kUcsraKeep = _BV(U2X0) | _BV(MPCM0);

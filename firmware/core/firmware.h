@@ -68,6 +68,8 @@ class HeldPort final : public BytePort {
   size_t tx_free() const override { return port_->tx_free(); }
   bool tx_idle() const override { return port_->tx_idle(); }
   uint32_t rx_overruns() const override { return port_->rx_overruns(); }
+  uint8_t* reserve_write(size_t len) override { return port_->reserve_write(len); }
+  void commit_write(size_t len) override { port_->commit_write(len); }
 
  private:
   BytePort* port_ = nullptr;

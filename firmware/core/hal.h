@@ -19,6 +19,15 @@ class BytePort {
   virtual size_t tx_free() const = 0;    // room left in the TX buffer
   virtual bool tx_idle() const = 0;      // every written byte has left the wire
   virtual uint32_t rx_overruns() const = 0;  // bytes lost to a full RX buffer
+  // A frame written in place: len contiguous bytes of the TX buffer to fill, sent once commit_write(len)
+  // is called; nullptr when the port cannot offer them (then write() as usual). No other write may come
+  // between the two. Saves the copy of a frame built elsewhere (the Mega's UART; other ports need not).
+  virtual uint8_t* reserve_write(size_t len) {
+    (void)len;
+    return nullptr;
+  }
+  virtual void commit_write(size_t len) { (void)len; }
+
  protected:
   ~BytePort() = default;
 };

@@ -202,10 +202,20 @@ void put_header(uint8_t* frame, uint8_t seq) {
   frame[kBodyAt + kIdAt] = static_cast<uint8_t>(M::id());
 }
 
-template <class M, class Fill, class Out>
-void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<true>) {
+template <class M, class Fill>
+void build_frame(uint8_t seq, Fill& fill, BytePort& port, PayloadPath<true>) {
   static_assert(offsetof(FrameImage<M>, msg) == kPayloadAt, "the message is the payload");
   static_assert(offsetof(FrameImage<M>, tail) == kPayloadAt + M::kPayloadBytes, "the CRC follows it");
+  uint8_t* const in_place = alignof(M) == 1 ? port.reserve_write(frame_bytes<M>()) : nullptr;
+  if (in_place != nullptr) {
+    // Built where it is sent from (the Mega's TX ring): no frame on the stack and no copy (~1k cycles a
+    // telemetry frame). The fill writes the whole message, as below.
+    fill(*reinterpret_cast<M*>(in_place + kPayloadAt));
+    put_header<M>(in_place, seq);
+    seal_frame(in_place, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
+    port.commit_write(frame_bytes<M>());
+    return;
+  }
   // Not constructed: the message's own initialisers would zero its payload first (~750 cycles a
   // telemetry frame on the Mega) for bytes the fill writes anyway. Every fill writes the whole message:
   // send() copies one, and the telemetry's fill sets every field (pinned in test_firmware.cpp:
@@ -216,11 +226,11 @@ void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<true>) {
   uint8_t* const frame = reinterpret_cast<uint8_t*>(&image);
   put_header<M>(frame, seq);
   seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
-  out(frame);
+  port.write(frame, frame_bytes<M>());  // takes it whole (send_built checked the room)
 }
 
-template <class M, class Fill, class Out>
-void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<false>) {
+template <class M, class Fill>
+void build_frame(uint8_t seq, Fill& fill, BytePort& port, PayloadPath<false>) {
   M msg;
   fill(msg);
   uint8_t frame[frame_bytes<M>()];
@@ -228,19 +238,18 @@ void build_frame(uint8_t seq, Fill& fill, Out& out, PayloadPath<false>) {
   BufferSink sink(frame + kPayloadAt);
   encode(msg, sink);
   seal_frame(frame, static_cast<uint8_t>(proto::kFrameHeaderBytes + M::kPayloadBytes));
-  out(frame);
+  port.write(frame, frame_bytes<M>());  // takes it whole (send_built checked the room)
 }
 
 }  // namespace
 
-// A frame is built whole on the stack (at most 207 bytes, no static SRAM), then written into the port's
-// TX ring in one call. The stack frame is what lets the CRC and COBS run over one contiguous run.
+// A frame is built whole in one contiguous run, for the CRC and COBS pass: in the port's own TX buffer
+// when it offers one (reserve_write: the Mega's UART with room up to its ring's end), else on the stack
+// (at most 207 bytes, no static SRAM) and then written into the port in one call.
 template <class M, class Fill>
 bool Link::send_built(Fill fill) {
   if (tx_free() < frame_bytes<M>()) return false;
-  BytePort& port = *port_;
-  auto out = [&port](const uint8_t* frame) { port.write(frame, frame_bytes<M>()); };  // takes it whole
-  build_frame<M>(tx_seq_++, fill, out, PayloadPath<is_wire_image<M>()>{});
+  build_frame<M>(tx_seq_++, fill, *port_, PayloadPath<is_wire_image<M>()>{});
   ++stats_.tx_frames;
   return true;
 }

@@ -536,3 +536,33 @@ TEST_CASE("link: an e-stop is obeyed even when its frame has a wrong length") {
   CHECK(rig.app.estop_calls == 1);
   CHECK(only_reply<proto::Nack>(rig, 5).reason == static_cast<uint8_t>(proto::NackReason::kBadLength));
 }
+
+TEST_CASE("link: a frame built in the port's own buffer is the frame the copy path sends, byte for byte") {
+  // The Mega's UART offers its TX ring (reserve_write): frames are built there with no copy. The same
+  // session on a port that offers it and on one that does not must put the same bytes on the wire.
+  Rig copied;
+  Rig in_place;
+  in_place.port.in_place = true;
+  for (Rig* rig : {&copied, &in_place}) {
+    rig->app.hello.build_id = 0xBEEF;
+    rig->pump();
+    proto::TelemetrySubscribe sub;
+    sub.period_cycles = 1;
+    rig->send(frame_of(1, sub));
+    rig->send(frame_of(2, shape_msg(0.5f, 0.6f, 0.7f)));
+    rig->app.shape_status = Status::kCollision;
+    rig->send(frame_of(3, shape_msg(0.1f, 0.2f, 0.3f)));  // nacked
+    rig->send(frame_of(3, shape_msg(0.1f, 0.2f, 0.3f)));  // its duplicate
+    for (int i = 0; i < 5; ++i) {
+      rig->link.send_event(proto::EventCode::kSettled, proto::EventLevel::kInfo, i, -i, rig->now_us);
+      rig->link.on_control_cycle(rig->now_us);
+      rig->pump();
+    }
+    rig->send(frame_of(4, hello_req()));
+  }
+  CHECK(in_place.port.commits > 0);  // the acks and nacks at least (wire images here)
+  CHECK(in_place.port.bad_commits == 0);
+  CHECK(in_place.port.tx.size() > 500);
+  CHECK(in_place.port.tx == copied.port.tx);
+  CHECK(frames_in(in_place.port.tx).size() == frames_in(copied.port.tx).size());
+}

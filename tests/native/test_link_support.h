@@ -40,6 +40,19 @@ class InstantPort final : public BytePort {
   size_t tx_free() const override { return tx_room; }
   bool tx_idle() const override { return true; }
   uint32_t rx_overruns() const override { return overruns; }
+  // With in_place set, frames may be built in the port's own buffer (as on the Mega's UART).
+  uint8_t* reserve_write(size_t len) override {
+    if (!in_place || len > tx_room || len > sizeof staging) return nullptr;
+    memset(staging, 0xA5, sizeof staging);  // what a ring holds from earlier frames: not zeros
+    reserved = len;
+    return staging;
+  }
+  void commit_write(size_t len) override {
+    if (len != reserved) ++bad_commits;  // not what was reserved: another write came between
+    reserved = 0;
+    ++commits;
+    write(staging, len);
+  }
 
   void push(const Bytes& b) { rx.insert(rx.end(), b.begin(), b.end()); }
 
@@ -48,6 +61,11 @@ class InstantPort final : public BytePort {
   Bytes tx;
   size_t tx_room = kUnlimited;
   uint32_t overruns = 0;
+  bool in_place = false;
+  uint8_t staging[256] = {};
+  size_t reserved = 0;
+  int commits = 0;
+  int bad_commits = 0;
 };
 
 // Records what the link asked for; statuses are scripted.
