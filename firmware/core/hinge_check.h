@@ -50,7 +50,10 @@ constexpr float kTurnReachBlocks = 3.0f;
 // Block 1's motion as a rate of the chain's own scale: |vx| + |vy| over the
 // block size, plus |omega| times the turn's reach in blocks (rad/s). The
 // floor's pull on a held chain grows with it.
-// The magnitudes by the sign bit (a float compare is a library call on the AVR; a -0 becomes +0).
+// The magnitudes by the sign bit (a float compare is a library call on the AVR; a -0 becomes +0). A
+// block size that is a power of two (the nominal 0.25 m) is divided by as a product with its reciprocal,
+// which is then exact: both are the one correctly rounded value of the same real number, bit for bit
+// (a float division is ~500 AVR cycles). Other sizes are divided by.
 inline float body_motion_rad_s(const Twist2& body, float block_size_m) {
   const auto magnitude = [](float v) {
     uint32_t bits;
@@ -59,7 +62,22 @@ inline float body_motion_rad_s(const Twist2& body, float block_size_m) {
     memcpy(&v, &bits, sizeof v);
     return v;
   };
-  return (magnitude(body.vx_m_s) + magnitude(body.vy_m_s)) / block_size_m + kTurnReachBlocks * magnitude(body.omega_rad_s);
+  const float way_m_s = magnitude(body.vx_m_s) + magnitude(body.vy_m_s);
+  uint32_t size_bits;
+  memcpy(&size_bits, &block_size_m, sizeof size_bits);
+  float per_block_rad_s;
+  // A positive power of two 2^e with a normal reciprocal: biased exponent 1..253, no mantissa bits. Its
+  // reciprocal's bits are (254 - E) << 23 = 0x7F000000 - its bits (no shifts: a shift by 23 is a loop
+  // on the AVR).
+  if ((size_bits & 0x807FFFFFu) == 0 && size_bits >= 0x00800000u && size_bits <= 0x7E800000u) {
+    const uint32_t inverse_bits = 0x7F000000u - size_bits;
+    float inverse;
+    memcpy(&inverse, &inverse_bits, sizeof inverse);
+    per_block_rad_s = way_m_s * inverse;
+  } else {
+    per_block_rad_s = way_m_s / block_size_m;
+  }
+  return per_block_rad_s + kTurnReachBlocks * magnitude(body.omega_rad_s);
 }
 
 // What the robot does this cycle (HingeCheck::update).

@@ -92,41 +92,94 @@ constexpr uint8_t kPayloadAt = kBodyAt + proto::kFrameHeaderBytes;
 // block (< 254 bytes, asserted above), so a distance fits a uint8_t and no code reaches kCobsFullBlock.
 // The loop runs on pointers with the table CRC inline (~25 cycles a byte on the Mega; the separate CRC
 // and COBS loops it replaces took ~48).
+static_assert(proto::kFrameHeaderBytes >= 2, "the AVR pass takes the body's bytes two at a time, at least once");
 void seal_frame(uint8_t* frame, uint8_t body_bytes) {
   uint8_t* code_at = frame;
   uint8_t* p = frame + kBodyAt;
   uint8_t left = body_bytes;  // a count down, not an end pointer: one register pair fewer in the loop
 #if defined(__AVR__)
   // The same loop by hand with the page-aligned split table (crc.h): the index is the table's address
-  // low byte, so a byte costs 20 cycles where avr-gcc's best with the word table took 31 (~2k a telemetry
-  // frame). The frame is under 256 bytes, so a code is the low bytes' difference.
+  // low byte, so a byte costs 17.5 cycles (two a loop, the register's top byte alternating between two
+  // registers) where avr-gcc's best with the word table took 31 (~2.5k a telemetry frame). Z's high
+  // byte stays on the low table's page between bytes. A zero byte takes its code: the distance from the
+  // last one, the low bytes' difference (a frame is under 256 bytes). An odd count takes one byte first.
   uint8_t crc_hi = static_cast<uint8_t>(proto::kFrameCrcInit >> 8);
   uint8_t crc_lo = static_cast<uint8_t>(proto::kFrameCrcInit);
   const uint8_t page = static_cast<uint8_t>(reinterpret_cast<uintptr_t>(&kCrc1021Split.high[0]) >> 8);
   uint8_t in;
   uint8_t t;
   asm volatile(
-      "1:\n\t"
-      "ld   %[b], X+\n\t"      // the byte
-      "mov  r30, %[hi]\n\t"    // index = top of the register ^ byte
-      "eor  r30, %[b]\n\t"
       "mov  r31, %[page]\n\t"
-      "lpm  %[t], Z\n\t"       // new top = old low ^ high[index]
+      "inc  r31\n\t"
+      "sbrs %[n], 0\n\t"
+      "rjmp 5f\n\t"
+      "ld   %[b], X+\n\t"
+      "mov  r30, %[hi]\n\t"
+      "eor  r30, %[b]\n\t"
+      "dec  r31\n\t"
+      "lpm  %[t], Z\n\t"
       "eor  %[t], %[lo]\n\t"
       "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"      // new low = low[index]
-      "mov  %[hi], %[t]\n\t"
+      "lpm  %[lo], Z\n\t"
       "tst  %[b]\n\t"
-      "brne 2f\n\t"
-      "movw r30, %[c]\n\t"     // a zero at X - 1: its code is the distance from the last one
-      "mov  %[t], %A[p]\n\t"
-      "sub  %[t], %A[c]\n\t"
-      "dec  %[t]\n\t"
-      "st   Z, %[t]\n\t"
+      "brne 6f\n\t"
+      "movw r30, %[c]\n\t"
+      "mov  %[b], %A[p]\n\t"
+      "sub  %[b], %A[c]\n\t"
+      "dec  %[b]\n\t"
+      "st   Z, %[b]\n\t"
       "movw %[c], %[p]\n\t"
       "subi %A[c], 1\n\t"
       "sbci %B[c], 0\n\t"
-      "2:\n\t"
+      "mov  r31, %[page]\n\t"
+      "inc  r31\n\t"
+      "6:\n\t"
+      "mov  %[hi], %[t]\n\t"
+      "5:\n\t"
+      "lsr  %[n]\n\t"
+      "1:\n\t"
+      "ld   %[b], X+\n\t"
+      "mov  r30, %[hi]\n\t"
+      "eor  r30, %[b]\n\t"
+      "dec  r31\n\t"
+      "lpm  %[t], Z\n\t"
+      "eor  %[t], %[lo]\n\t"
+      "inc  r31\n\t"
+      "lpm  %[lo], Z\n\t"
+      "tst  %[b]\n\t"
+      "brne 3f\n\t"
+      "movw r30, %[c]\n\t"
+      "mov  %[b], %A[p]\n\t"
+      "sub  %[b], %A[c]\n\t"
+      "dec  %[b]\n\t"
+      "st   Z, %[b]\n\t"
+      "movw %[c], %[p]\n\t"
+      "subi %A[c], 1\n\t"
+      "sbci %B[c], 0\n\t"
+      "mov  r31, %[page]\n\t"
+      "inc  r31\n\t"
+      "3:\n\t"
+      "ld   %[b], X+\n\t"
+      "mov  r30, %[t]\n\t"
+      "eor  r30, %[b]\n\t"
+      "dec  r31\n\t"
+      "lpm  %[hi], Z\n\t"
+      "eor  %[hi], %[lo]\n\t"
+      "inc  r31\n\t"
+      "lpm  %[lo], Z\n\t"
+      "tst  %[b]\n\t"
+      "brne 4f\n\t"
+      "movw r30, %[c]\n\t"
+      "mov  %[b], %A[p]\n\t"
+      "sub  %[b], %A[c]\n\t"
+      "dec  %[b]\n\t"
+      "st   Z, %[b]\n\t"
+      "movw %[c], %[p]\n\t"
+      "subi %A[c], 1\n\t"
+      "sbci %B[c], 0\n\t"
+      "mov  r31, %[page]\n\t"
+      "inc  r31\n\t"
+      "4:\n\t"
       "dec  %[n]\n\t"
       "brne 1b\n\t"
       : [b] "=&r"(in), [t] "=&r"(t), [hi] "+r"(crc_hi), [lo] "+r"(crc_lo), [c] "+d"(code_at),

@@ -2,6 +2,10 @@
 // locomoting. The twin runs it against the emulated robot (tests/python/test_pose_feedback.py).
 #include <doctest/doctest.h>
 
+#include <string.h>
+
+#include <initializer_list>
+
 #include "hinge_check.h"
 
 using namespace htetro;
@@ -103,4 +107,44 @@ TEST_CASE("hinge check: nothing is compared at rest or without shape holding, an
   r.run(0.07f, HingeMotion::kLocomoting, kBody, 0.0f, 0.0f);
   CHECK(r.check.disagreement_rad(0) == 0.0f);
   CHECK(r.check.distrusted_mask() == 0);
+}
+
+TEST_CASE("hinge check: body_motion_rad_s is the plain formula bit for bit, power-of-two block or not") {
+  // The nominal 0.25 m block is divided by as a product with its exact reciprocal.
+  const auto plain = [](const Twist2& b, float size) {
+    const float vx = b.vx_m_s < 0.0f ? -b.vx_m_s : b.vx_m_s;
+    const float vy = b.vy_m_s < 0.0f ? -b.vy_m_s : b.vy_m_s;
+    const float w = b.omega_rad_s < 0.0f ? -b.omega_rad_s : b.omega_rad_s;
+    return (vx + vy) / size + kTurnReachBlocks * w;
+  };
+  uint32_t x = 88172645u;
+  const auto next = [&x]() {
+    x ^= x << 13;
+    x ^= x >> 17;
+    x ^= x << 5;
+    return x;
+  };
+  const auto any_float = [&next]() {  // every exponent: tiny (subnormal results), huge, negative
+    const uint32_t bits = next() & 0xFF7FFFFFu;  // no NaN or infinity
+    float f;
+    memcpy(&f, &bits, sizeof f);
+    return f;
+  };
+  int differ = 0;
+  int checked = 0;
+  for (const float size : {0.25f, 0.5f, 0.125f, 1.0f, 0.0625f, 0.3f, 0.2f, 0.05f, 1e-30f, 3e38f}) {
+    for (int i = 0; i < 20000; ++i) {
+      const bool tiny = (i & 1) != 0;
+      const Twist2 b = tiny ? Twist2{any_float(), any_float(), any_float()}
+                            : Twist2{static_cast<float>(static_cast<int32_t>(next())) * 1e-10f,
+                                     static_cast<float>(static_cast<int32_t>(next())) * 1e-10f,
+                                     static_cast<float>(static_cast<int32_t>(next())) * 1e-9f};
+      const float got = body_motion_rad_s(b, size);
+      const float want = plain(b, size);
+      ++checked;
+      if (memcmp(&got, &want, sizeof got) != 0 && !(got == 0.0f && want == 0.0f)) ++differ;
+    }
+  }
+  CHECK(checked == 200000);
+  CHECK(differ == 0);
 }
