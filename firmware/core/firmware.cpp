@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "config.h"
+#include "float_bits.h"
 #include "timeout.h"
 
 #ifndef HTETRO_BUILD_ID
@@ -34,11 +35,7 @@ constexpr uint32_t kTickGuardUs = 5000;
 // and faults() runs three times a cycle): a float's order is its bits' order among non-negative floats,
 // and every negative float (negative bits) is below one as well. The same answer for every float but NaN
 // (the scale is never NaN: scale_to_limit()).
-bool below_one(float x) {
-  int32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  return bits < kOneFloatBits;
-}
+bool below_one(float x) { return static_cast<int32_t>(fbits::bits_of(x)) < kOneFloatBits; }
 
 int16_t saturate_i16(int32_t v) {
   return static_cast<int16_t>(v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v));
@@ -297,10 +294,13 @@ void Firmware::update_odometry(uint32_t now_us) {
     if (encoders_.valid(h)) encoder_ok = static_cast<uint8_t>(encoder_ok | (1u << h));
   }
   const uint32_t before_us = odometry_.pose_time_us();
-  odometry_.integrate(fit_, now_us);
+  const float step_s = odometry_.integrate(fit_, now_us);
+  // The same interval in seconds as the odometry's step, converted once: float(int32) and
+  // float(uint32) of one positive count are one float. With no step (+0) it is converted here.
+  const float dt_s = fbits::bits_of(step_s) != 0 ? step_s : static_cast<float>(now_us - before_us) * 1.0e-6f;
   const bool fresh = odometry_.chain_fresh();
   hinge_check_.update(theta_rad, encoder_ok, odometry_.hinge_rate_rad_s(), fresh ? odometry_.hinges_observed() : 0,
-                      static_cast<float>(now_us - before_us) * 1.0e-6f, hinge_motion(), body_motion());
+                      dt_s, hinge_motion(), body_motion());
 }
 
 // What the encoder cross-check compares (hinge_check.h): reshaping, locomoting with the

@@ -2,7 +2,8 @@
 #include "hinge_check.h"
 
 #include <stdint.h>
-#include <string.h>
+
+#include "float_bits.h"
 
 namespace htetro {
 namespace {
@@ -27,29 +28,16 @@ constexpr float kMovingTravelShare = 0.75f;
 // runaway feedback passes it in 1-6 s.
 constexpr float kMotionShare = 0.3f;
 
-// |v| by clearing the sign bit (a float compare is a library call on the AVR;
-// -0 gives +0, which every use here adds or compares alike).
-float absf(float v) {
-  uint32_t bits;
-  memcpy(&bits, &v, sizeof bits);
-  bits &= 0x7FFFFFFFu;
-  memcpy(&v, &bits, sizeof v);
-  return v;
-}
-
-uint32_t float_bits(float v) {
-  uint32_t bits;
-  memcpy(&bits, &v, sizeof bits);
-  return bits;
-}
+using fbits::abs_of;
+using fbits::bits_of;
 
 constexpr uint32_t kInfinityBits = 0x7F800000u;
 
 // a > b for a float a >= +0 (or NaN) and a float b >= +0, by the bits (a float compare is a library
 // call on the AVR): non-negative floats order as their bits; a NaN compares false either side.
 bool above(float a, float b) {
-  const uint32_t a_bits = float_bits(a);
-  const uint32_t b_bits = float_bits(b);
+  const uint32_t a_bits = bits_of(a);
+  const uint32_t b_bits = bits_of(b);
   return a_bits > b_bits && a_bits <= kInfinityBits;
 }
 
@@ -102,9 +90,9 @@ void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
       disagreement_rad_[j] = keep * disagreement_rad_[j] + encoder_rad - wheels_rad;
       // Locomoting, the travel is the encoder's (a held hinge's feedback
       // against the floor moves the wheels, not the hinge).
-      const float travel = locomoting ? absf(encoder_rad) : absf(wheels_rad);
+      const float travel = locomoting ? abs_of(encoder_rad) : abs_of(wheels_rad);
       travel_rad_[j] = keep * travel_rad_[j] + travel;
-      if (above(absf(disagreement_rad_[j]), allowed_rad + travel_share * travel_rad_[j])) {
+      if (above(abs_of(disagreement_rad_[j]), allowed_rad + travel_share * travel_rad_[j])) {
         distrusted_ = static_cast<uint8_t>(distrusted_ | bit);
       }
     }

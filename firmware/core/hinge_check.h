@@ -34,8 +34,8 @@
 #pragma once
 
 #include <stdint.h>
-#include <string.h>
 
+#include "float_bits.h"
 #include "kinematics.h"
 
 namespace htetro {
@@ -55,29 +55,18 @@ constexpr float kTurnReachBlocks = 3.0f;
 // which is then exact: both are the one correctly rounded value of the same real number, bit for bit
 // (a float division is ~500 AVR cycles). Other sizes are divided by.
 inline float body_motion_rad_s(const Twist2& body, float block_size_m) {
-  const auto magnitude = [](float v) {
-    uint32_t bits;
-    memcpy(&bits, &v, sizeof bits);
-    bits &= 0x7FFFFFFFu;
-    memcpy(&v, &bits, sizeof v);
-    return v;
-  };
-  const float way_m_s = magnitude(body.vx_m_s) + magnitude(body.vy_m_s);
-  uint32_t size_bits;
-  memcpy(&size_bits, &block_size_m, sizeof size_bits);
+  const float way_m_s = fbits::abs_of(body.vx_m_s) + fbits::abs_of(body.vy_m_s);
+  const uint32_t size_bits = fbits::bits_of(block_size_m);
   float per_block_rad_s;
   // A positive power of two 2^e with a normal reciprocal: biased exponent 1..253, no mantissa bits. Its
   // reciprocal's bits are (254 - E) << 23 = 0x7F000000 - its bits (no shifts: a shift by 23 is a loop
   // on the AVR).
   if ((size_bits & 0x807FFFFFu) == 0 && size_bits >= 0x00800000u && size_bits <= 0x7E800000u) {
-    const uint32_t inverse_bits = 0x7F000000u - size_bits;
-    float inverse;
-    memcpy(&inverse, &inverse_bits, sizeof inverse);
-    per_block_rad_s = way_m_s * inverse;
+    per_block_rad_s = way_m_s * fbits::from_bits(0x7F000000u - size_bits);
   } else {
     per_block_rad_s = way_m_s / block_size_m;
   }
-  return per_block_rad_s + kTurnReachBlocks * magnitude(body.omega_rad_s);
+  return per_block_rad_s + kTurnReachBlocks * fbits::abs_of(body.omega_rad_s);
 }
 
 // What the robot does this cycle (HingeCheck::update).

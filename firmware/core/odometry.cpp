@@ -2,36 +2,40 @@
 #include "odometry.h"
 
 #include <math.h>
-#include <string.h>
+
+#include "float_bits.h"
 
 namespace htetro {
 namespace {
 
 constexpr float kSPerUs = 1.0e-6f;
 
-// |v| by clearing the sign bit (a float compare is a library call on the AVR;
-// -0 gives +0, which every use here adds or compares alike).
-float absf(float v) {
-  uint32_t bits;
-  memcpy(&bits, &v, sizeof bits);
-  bits &= 0x7FFFFFFFu;
-  memcpy(&v, &bits, sizeof v);
-  return v;
-}
-
-uint32_t float_bits(float v) {
-  uint32_t bits;
-  memcpy(&bits, &v, sizeof bits);
-  return bits;
-}
+using fbits::abs_of;
+using fbits::bits_of;
 
 constexpr uint32_t kMagnitudeBits = 0x7FFFFFFFu;
-// The bits of pi/4, pi/2, 3pi/4 and 5pi/4 as floats (rounded to nearest), to compare magnitudes with.
+// The bits of pi, pi/4, 3pi/4 and 5pi/4 as floats (rounded to nearest), to compare magnitudes with
+// (floats order as their bits; |x| by the sign bit: a float compare is a library call on the AVR).
 constexpr uint32_t kPiBits = 0x40490FDBu;              // kPi, 3.14159274
 constexpr uint32_t kQuarterPiBits = 0x3F490FDBu;       // 0.785398185
-constexpr uint32_t kHalfPiBits = 0x3FC90FDBu;          // 1.57079637
 constexpr uint32_t kThreeQuarterPiBits = 0x4016CBE4u;  // 2.35619450
 constexpr uint32_t kFiveQuarterPiBits = 0x407B53D1u;   // 3.92699075
+
+// pi/2 and pi in two parts each: a head of 8 significant bits (a - head is exact for the angles it is
+// taken from, Sterbenz) and the float nearest the rest.
+constexpr float kHalfPiHigh = 1.5703125f;
+constexpr float kHalfPiLow = 4.83826794897e-4f;
+constexpr float kPiHigh = 3.140625f;
+constexpr float kPiLow = 9.67653589793e-4f;
+
+// sin r for |r| <= pi/4 (Cephes' sinf polynomial).
+float sin_near_zero(float r) {
+  const float z = r * r;
+  return ((-1.9515295891e-4f * z + 8.3321608736e-3f) * z - 1.6666654611e-1f) * z * r + r;
+}
+
+// cos r >= 0 from s = sin r, |s| <= sin(pi/4) + a little.
+float cos_from_sin(float s) { return static_cast<float>(sqrtf(1.0f - s * s)); }
 
 // Learning the turn the floor adds per metre: a tenth of each fix's heading
 // correction, only after 2 mm of way (standing still, a correction is noise),
@@ -81,7 +85,7 @@ float wrap_angle_rad(float angle_rad) {
   // where float32 rounding of the product exceeds pi), then one exact shift into [-pi, pi).
   // The range test by the bits (two float compares are library calls on the AVR): |a| < pi, or a is
   // -pi itself; a NaN's magnitude bits are above pi's, as its compares are false.
-  const uint32_t bits = float_bits(angle_rad);
+  const uint32_t bits = bits_of(angle_rad);
   const uint32_t mag = bits & kMagnitudeBits;
   if (mag < kPiBits || (mag == kPiBits && (bits >> 31) != 0)) return angle_rad;
   // avr-libc declares fmodf as fmod (double is 32-bit there).
@@ -92,22 +96,35 @@ float wrap_angle_rad(float angle_rad) {
 }
 
 SinCos sin_cos(float angle_rad) {
-  // avr-libc's sinf and cosf are ~1.8k AVR cycles each; sqrtf is ~0.5k. The one of smaller magnitude
-  // comes from the library, the other from it by 1 - x^2 >= 1/2 (no cancellation: within ~2 ulp).
-  // Where |sin| < |cos|: |a| < pi/4 or 3pi/4 < |a| < 5pi/4; elsewhere in |a| < 5pi/4 the other way.
-  const uint32_t mag = float_bits(absf(angle_rad));  // positive floats order as their bits
+  // avr-libc's sinf and cosf are ~1.8k AVR cycles each, sqrtf ~0.5k. The angle is brought within pi/4
+  // of 0 (the nearest multiple of pi/2 taken off in two parts: the first has few bits, so the first
+  // subtraction is exact), the sine there comes from a degree-7 polynomial (~1k: five products, three
+  // sums; the single-precision minimax of Cephes' sinf, ~1 ulp on [-pi/4, pi/4]) and the cosine from it
+  // by 1 - s^2 >= 1/2 (no cancellation, ~2 ulp). Beyond 5 pi / 4 in magnitude (never for a heading at
+  // mid-step) and for NaN: both from the library.
+  const uint32_t bits = bits_of(angle_rad);
+  const uint32_t mag = bits & kMagnitudeBits;  // positive floats order as their bits
+  const bool negative = (bits >> 31) != 0;
   SinCos out;
-  if (mag >= kFiveQuarterPiBits) {  // beyond (or NaN): both from the library
-    out.sin = static_cast<float>(sinf(angle_rad));
-    out.cos = static_cast<float>(cosf(angle_rad));
-  } else if (mag < kQuarterPiBits || mag > kThreeQuarterPiBits) {
+  if (mag >= kFiveQuarterPiBits) {
     out.sin = static_cast<float>(sinf(angle_rad));  // avr-libc's sinf is double (= float)
-    const float c = static_cast<float>(sqrtf(1.0f - out.sin * out.sin));
-    out.cos = mag > kHalfPiBits ? -c : c;
-  } else {
     out.cos = static_cast<float>(cosf(angle_rad));
-    const float s = static_cast<float>(sqrtf(1.0f - out.cos * out.cos));
-    out.sin = float_bits(angle_rad) >> 31 ? -s : s;
+    return out;
+  }
+  if (mag < kQuarterPiBits) {
+    out.sin = sin_near_zero(angle_rad);
+    out.cos = cos_from_sin(out.sin);
+  } else if (mag <= kThreeQuarterPiBits) {  // a = +-pi/2 + r: sin a = +-cos r, cos a = -+sin r
+    const float r = negative ? (angle_rad + kHalfPiHigh) + kHalfPiLow : (angle_rad - kHalfPiHigh) - kHalfPiLow;
+    const float sr = sin_near_zero(r);
+    const float cr = cos_from_sin(sr);
+    out.sin = negative ? -cr : cr;
+    out.cos = negative ? sr : -sr;
+  } else {  // a = +-pi + r: sin a = -sin r, cos a = -cos r
+    const float r = negative ? (angle_rad + kPiHigh) + kPiLow : (angle_rad - kPiHigh) - kPiLow;
+    const float sr = sin_near_zero(r);
+    out.sin = -sr;
+    out.cos = -cos_from_sin(sr);
   }
   return out;
 }
@@ -115,7 +132,7 @@ SinCos sin_cos(float angle_rad) {
 Pose2 integrate_pose(const Pose2& pose, const Twist2& twist, float dt_s) {
   // A robot standing still (every cycle outside motion) costs no sinf/cosf. (+-0 by the bits: a float
   // compare is a library call on the AVR.)
-  if (((float_bits(twist.vx_m_s) | float_bits(twist.vy_m_s) | float_bits(twist.omega_rad_s)) & kMagnitudeBits) == 0) {
+  if (((bits_of(twist.vx_m_s) | bits_of(twist.vy_m_s) | bits_of(twist.omega_rad_s)) & kMagnitudeBits) == 0) {
     return pose;
   }
   // The turn once: (0.5 w) dt and 0.5 (w dt) are the same float (a halving is exact).
@@ -235,7 +252,7 @@ void Odometry::fit(const WheelSample& sample, const float theta_rad[kHingeCount]
   }
 }
 
-void Odometry::integrate(const WheelFit& fit, uint32_t now_us) {
+float Odometry::integrate(const WheelFit& fit, uint32_t now_us) {
   // The first cycle only starts the clock: the pose refers to no earlier time. A reset_pose taken
   // during the main-loop pass stamps a time after this cycle's pass time: that step is "before",
   // not 71.6 minutes ahead as the unsigned difference says, so it integrates nothing.
@@ -248,7 +265,7 @@ void Odometry::integrate(const WheelFit& fit, uint32_t now_us) {
   if (!integrated_) {
     ++skipped_cycles_;
     gap_ = gap_ || tracking_;  // before the first reading (the boot probe) nothing is lost
-    return;
+    return dt_s;
   }
   tracking_ = true;
   for (uint8_t j = 0; j < kHingeCount; ++j) hinge_rate_rad_s_[j] = chain_.hinge_rate_rad_s[j];
@@ -256,22 +273,23 @@ void Odometry::integrate(const WheelFit& fit, uint32_t now_us) {
   // The way moved this cycle: |v| dt, a turn and the hinges' turns as their
   // arcs at the lever (|a| + |b| bounds the length without a sqrt).
   const Twist2& t = chain_.block1;
-  const float turns_rad_s = absf(t.omega_rad_s) + absf(chain_.hinge_rate_rad_s[0]) +
-                            absf(chain_.hinge_rate_rad_s[1]) + absf(chain_.hinge_rate_rad_s[2]);
-  const float way_m_s = absf(t.vx_m_s) + absf(t.vy_m_s) + turn_lever_m_ * turns_rad_s;
+  const float turns_rad_s = abs_of(t.omega_rad_s) + abs_of(chain_.hinge_rate_rad_s[0]) +
+                            abs_of(chain_.hinge_rate_rad_s[1]) + abs_of(chain_.hinge_rate_rad_s[2]);
+  const float way_m_s = abs_of(t.vx_m_s) + abs_of(t.vy_m_s) + turn_lever_m_ * turns_rad_s;
   const float way_m = way_m_s * dt_s;
   // The wheels miss a turn the floor adds (gain errors between wheels): the
   // fixes measure it per metre, and it is added here (per metre of the way's
   // rate: no division by dt).
   Twist2 turned = t;
   // Not before a fix has taught a bias (adding +0 changes no value; only a -0 turn would become +0).
-  if (float_bits(turn_bias_rad_per_m_) != 0) turned.omega_rad_s += turn_bias_rad_per_m_ * way_m_s;
+  if (bits_of(turn_bias_rad_per_m_) != 0) turned.omega_rad_s += turn_bias_rad_per_m_ * way_m_s;
   pose_ = integrate_pose(pose_, turned, dt_s);
   way_since_fix_m_ += way_m;
   // The estimate's uncertainty grows with the way moved.
   var_m2_ += drift_var_m2_per_m_ * way_m;
   var_rad2_ += drift_var_rad2_per_m_ * way_m;
   remember(now_us);
+  return dt_s;
 }
 
 void Odometry::remember(uint32_t now_us) {

@@ -149,8 +149,9 @@ class Odometry {
   // buses are done).
   void fit(const WheelSample& sample, const float theta_rad[kHingeCount], WheelFit* out);
   // The time part of update(): the fit integrated over the time since the last
-  // cycle, the pose's history and variance.
-  void integrate(const WheelFit& fit, uint32_t now_us);
+  // cycle, the pose's history and variance. Returns that time (s; +0 for none: the
+  // first cycle, or a reset stamped after now_us), skipped cycle or not.
+  float integrate(const WheelFit& fit, uint32_t now_us);
   // Fuse a pose measured at time_us (see the header comment). kBusy before the
   // first integrated cycle, kNotFinite, kOutOfRange when older than the history
   // or later than now_us; kOk when fused or refused by the gate (flag Rejected).

@@ -468,11 +468,12 @@ TEST_CASE("odometry: a fit made before the cycle and integrated at it is update(
   CHECK((split.flags() & kOdomGap) != 0);
 }
 
-TEST_CASE("odometry: sin_cos is sinf and cosf within 2e-7 for every kind of angle, one of them exactly") {
-  // The pose step's pair: the smaller in magnitude from the library, the other by a square root.
+TEST_CASE("odometry: sin_cos is within 2e-7 of the true sine and cosine for every kind of angle") {
+  // The pose step's pair (a polynomial within pi/4 of a multiple of pi/2, the other by a square root)
+  // against the double-precision functions, and against the float library's pair it replaces.
   std::vector<float> angles = {0.0f, -0.0f, kPi, -kPi, 0.5f * kPi, -0.5f * kPi, 0.25f * kPi, -0.25f * kPi,
                                0.75f * kPi, -0.75f * kPi, 1.25f * kPi, -1.25f * kPi, 1e-30f, -1e-8f, 100.0f,
-                               -1234.5f};
+                               -1234.5f, 1e-40f};
   for (const float edge : {0.25f * kPi, 0.5f * kPi, 0.75f * kPi, kPi, 1.25f * kPi}) {
     float up = edge, down = edge;
     for (int k = 0; k < 4; ++k) {  // the region boundaries, a few ulp either side
@@ -482,25 +483,28 @@ TEST_CASE("odometry: sin_cos is sinf and cosf within 2e-7 for every kind of angl
     }
   }
   uint32_t x = 2463534242u;
-  for (int i = 0; i < 200000; ++i) {
+  for (int i = 0; i < 400000; ++i) {
     x ^= x << 13;
     x ^= x >> 17;
     x ^= x << 5;
     angles.push_back(-5.0f + 10.0f * static_cast<float>(x >> 8) / 16777216.0f);
   }
   int far = 0;
-  int neither_exact = 0;
+  int far_from_library = 0;
+  double worst = 0.0;
   for (const float a : angles) {
     const SinCos sc = sin_cos(a);
-    const float s = sinf(a);
-    const float c = cosf(a);
-    if (fabs(sc.sin - sin(static_cast<double>(a))) > 2e-7 || fabs(sc.cos - cos(static_cast<double>(a))) > 2e-7) {
-      ++far;
-    }
-    if (memcmp(&sc.sin, &s, sizeof s) != 0 && memcmp(&sc.cos, &c, sizeof c) != 0) ++neither_exact;
+    const double es = fabs(sc.sin - sin(static_cast<double>(a)));
+    const double ec = fabs(sc.cos - cos(static_cast<double>(a)));
+    worst = fmax(worst, fmax(es, ec));
+    if (es > 2e-7 || ec > 2e-7) ++far;
+    if (fabsf(sc.sin - sinf(a)) > 2.5e-7f || fabsf(sc.cos - cosf(a)) > 2.5e-7f) ++far_from_library;
   }
+  CAPTURE(worst);
   CHECK(far == 0);
-  CHECK(neither_exact == 0);
+  CHECK(far_from_library == 0);
+  CHECK(sin_cos(0.0f).cos == 1.0f);
+  CHECK(sin_cos(0.0f).sin == 0.0f);
   const SinCos bad = sin_cos(NAN);
   CHECK(isnan(bad.sin));
   CHECK(isnan(bad.cos));
