@@ -17,6 +17,16 @@ Usage: ``python3 bench/controller_bench.py [--seeds 3] [--jobs N] [--quick] [--o
 [--controllers fast] [--kind locomotion] [--set fast_kp=5 ...]``; ``--quick`` is two plants, two seeds,
 three scenarios; ``--set`` puts a firmware parameter on every run (a gain checked over the matrix).
 Prints the JSON (and writes it to ``--out``).
+
+``--random-changes N [--random-seed S]``: instead of the scenarios, N collision-free straight-line
+changes drawn at random (issue 10's "any collision-free straight-line change"): a third from the I
+shape, a third between any two shapes, a third small (the largest hinge change 2-20 deg) from any
+shape; both shapes clear and the straight line between them the path the firmware takes. The fast
+controller on the default plant unless ``--plants`` / ``--controllers`` say otherwise, ``--seeds``
+seeds each. Per change the time to the 1 deg band over the saturation bound and over the
+acceleration-aware bound (``htetro.sim.bounds.acceleration_bound_s``: the motors' acceleration limit
+too, which is all of a short change), final RMSE and block-1 drift; per plant their spread, split at a
+saturation bound of 1 s.
 """
 
 from __future__ import annotations
@@ -24,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import random
 import statistics
 import sys
 import time
@@ -33,7 +44,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "host"))
 
-from htetro.sim.bounds import saturation_bound_s
+from htetro import native
+from htetro.sim.bounds import acceleration_bound_s, saturation_bound_s
 from htetro.sim.campaign import Run, default_jobs, execute
 from htetro.sim.config import PlantConfig, load_plant_config
 from htetro.sim.scenarios import LOCOMOTION_CASES, RECONFIG_CASES, Scenario
@@ -62,6 +74,78 @@ PLANTS: dict[str, tuple[dict[str, Any], dict[str, float]]] = {
 SCENARIOS: tuple[Scenario, ...] = (RECONFIG_CASES[0], RECONFIG_CASES[1], RECONFIG_CASES[3], RECONFIG_CASES[4],
                                    RECONFIG_CASES[5], RECONFIG_CASES[8], *LOCOMOTION_CASES[:2],
                                    LOCOMOTION_CASES[4], LOCOMOTION_CASES[9])
+
+
+SHORT_BOUND_S = 1.0  # random changes: "short" below this saturation bound (the ramps are >= 20 % of it)
+
+
+def random_changes(count: int, seed: int) -> tuple[Scenario, ...]:
+    """``count`` collision-free straight-line changes (whole degrees), drawn in turn from I, between any
+    two shapes and small from any shape; deterministic for ``seed``."""
+    rng = random.Random(seed)
+    out: list[Scenario] = []
+    while len(out) < count:
+        kind = ("from I", "any", "small")[len(out) % 3]
+        start = (0, 0, 0) if kind == "from I" else tuple(rng.randint(0, 180) for _ in range(3))
+        if kind == "small":
+            size = rng.uniform(2.0, 20.0)
+            way = [rng.uniform(-1.0, 1.0) for _ in range(3)]
+            longest = max(abs(w) for w in way)
+            target = tuple(min(180, max(0, round(a + size * w / longest)))
+                           for a, w in zip(start, way, strict=True))
+        else:
+            target = tuple(rng.randint(0, 180) for _ in range(3))
+        if max(abs(a - b) for a, b in zip(start, target, strict=True)) < 2:
+            continue  # inside the 1 deg band's reach from the start: nothing to time
+        a_rad = [math.radians(v) for v in start]
+        b_rad = [math.radians(v) for v in target]
+        if native.collides(a_rad) or native.collides(b_rad) or native.plan_path(a_rad, b_rad) != (7,):
+            continue
+        out.append(Scenario(f"{kind} {list(start)}->{list(target)}", _deg3(start), _deg3(target)))
+    return tuple(out)
+
+
+def _deg3(v: tuple[int, ...]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _spread(values: list[float]) -> dict[str, Any]:
+    if not values:
+        return {"count": 0}
+    return {"count": len(values), "median": round(statistics.median(values), 3), "max": round(max(values), 3),
+            "over_1_3": sum(v > 1.3 for v in values), "over_1_1": sum(v > 1.1 for v in values)}
+
+
+def summarise_changes(rows: list[dict[str, Any]], bounds: dict[str, tuple[float, float]]) -> dict[str, Any]:
+    """Random changes of one plant and controller: the two ratios' spread (all, short, long), RMSE,
+    drift, and the ten changes farthest over each bound."""
+    timed = []
+    for r in rows:
+        sat, acc = bounds[r["scenario"]]
+        t = r.get("settle_time_s")
+        if r["settled"] and t is not None:
+            timed.append({"change": r["scenario"], "seed": r["seed"], "bound_s": round(sat, 3),
+                          "acceleration_bound_s": round(acc, 3), "time_s": round(t, 3),
+                          "over_bound": round(t / sat, 3), "over_acceleration_bound": round(t / acc, 3)})
+    short = [c for c in timed if c["bound_s"] < SHORT_BOUND_S]
+    long = [c for c in timed if c["bound_s"] >= SHORT_BOUND_S]
+    return {
+        "runs": len(rows),
+        "settled_share": round(sum(bool(r["settled"]) for r in rows) / len(rows), 3) if rows else None,
+        "time_over_bound": {"all": _spread([c["over_bound"] for c in timed]),
+                            f"bound < {SHORT_BOUND_S:g} s": _spread([c["over_bound"] for c in short]),
+                            f"bound >= {SHORT_BOUND_S:g} s": _spread([c["over_bound"] for c in long])},
+        "time_over_acceleration_bound": {
+            "all": _spread([c["over_acceleration_bound"] for c in timed]),
+            f"bound < {SHORT_BOUND_S:g} s": _spread([c["over_acceleration_bound"] for c in short]),
+            f"bound >= {SHORT_BOUND_S:g} s": _spread([c["over_acceleration_bound"] for c in long])},
+        "rmse_deg": {"mean": _stat([r["rmse_deg"] for r in rows], "mean", 3),
+                     "max": _stat([r["rmse_deg"] for r in rows], "max", 3)},
+        "drift_m": _stat([r["block1_drift_m"] for r in rows], "max", 4),
+        "not_settled": sorted(f"{r['scenario']} (seed {r['seed']})" for r in rows if not r["settled"]),
+        "worst": sorted(timed, key=lambda c: -c["over_bound"])[:10],
+        "worst_over_acceleration_bound": sorted(timed, key=lambda c: -c["over_acceleration_bound"])[:10],
+    }
 
 
 def build_runs(plants: list[str], scenarios: tuple[Scenario, ...], seeds: list[int],
@@ -148,13 +232,19 @@ def main() -> int:
                     help="only the reconfigurations or only the locomotion cases")
     ap.add_argument("--set", type=_setting, action="append", default=[], metavar="NAME=NUMBER",
                     help="a firmware parameter for every run, on top of the plant's (repeatable)")
+    ap.add_argument("--random-changes", type=int, default=0, metavar="N",
+                    help="N random collision-free straight-line changes instead of the scenarios")
+    ap.add_argument("--random-seed", type=int, default=1, help="draws of --random-changes (default 1)")
     ns = ap.parse_args()
-    plants = ns.plants or (["default", "combined"] if ns.quick else list(PLANTS))
+    changes = ns.random_changes > 0
+    plants = ns.plants or (["default", "combined"] if ns.quick else ["default"] if changes else list(PLANTS))
     seeds = list(range(1, (2 if ns.quick else ns.seeds) + 1))
     scenarios = SCENARIOS[:2] + SCENARIOS[6:7] if ns.quick else SCENARIOS
+    if changes:
+        scenarios = random_changes(ns.random_changes, ns.random_seed)
     if ns.kind:
         scenarios = tuple(sc for sc in scenarios if sc.kind == ns.kind)
-    controllers = tuple(ns.controllers or ("paper", "fast"))
+    controllers = tuple(ns.controllers or (("fast",) if changes else ("paper", "fast")))
     settings = dict(ns.set)
     runs = build_runs(plants, scenarios, seeds, controllers, settings)
     rows: list[dict[str, Any] | None] = [None] * len(runs)
@@ -164,13 +254,17 @@ def main() -> int:
         cpu_s += outcome.cpu_s
         print(f"\r{n}/{len(runs)}", end="", file=sys.stderr)
     print(file=sys.stderr)
+    bounds = {sc.name: (saturation_bound_s(sc.start_deg, sc.shape_deg),
+                        acceleration_bound_s(sc.start_deg, sc.shape_deg))
+              for sc in scenarios} if changes else {}
     table: dict[str, dict[str, Any]] = {}
     for name in plants:
         table[name] = {}
         for ctl in controllers:
             sel = [r for r in rows if r is not None and r["plant"] == name and r["controller"] == ctl]
-            table[name][ctl] = summarise(sel)
+            table[name][ctl] = summarise_changes(sel, bounds) if changes else summarise(sel)
     result = {"seeds": seeds, "scenarios": [sc.name for sc in scenarios], "settings": settings,
+              **({"random_changes": ns.random_changes, "random_seed": ns.random_seed} if changes else {}),
               "plants": {n: {"plant": PLANTS[n][0], "firmware": PLANTS[n][1]} for n in plants},
               "results": table, "wall_s": round(time.perf_counter() - wall0, 1), "cpu_s": round(cpu_s, 1)}
     text = json.dumps(result, indent=1)

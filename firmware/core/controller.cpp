@@ -181,6 +181,7 @@ void Reference::begin_leg() {
         len2 += delta * delta;
       }
       inv_len2_ = len2 > 0.0f ? 1.0f / len2 : 0.0f;
+      dir_norm2_inv_ = leg_len_rad_ * leg_len_rad_ * inv_len2_;  // |dir|^2 >= 1: its largest component is +-1
       along_rad_ = 0.0f;
       return;
     }
@@ -189,7 +190,11 @@ void Reference::begin_leg() {
     from_[h] = to_[h] = final_[h];
     dir_[h] = 0.0f;
   }
-  leg_len_rad_ = along_rad_ = inv_len2_ = 0.0f;
+  leg_len_rad_ = along_rad_ = inv_len2_ = dir_norm2_inv_ = 0.0f;
+}
+
+float Reference::along_leg(const float rate_rad_s[kHingeCount]) const {
+  return (rate_rad_s[0] * dir_[0] + rate_rad_s[1] * dir_[1] + rate_rad_s[2] * dir_[2]) * dir_norm2_inv_;
 }
 
 void Reference::advance(float speed_rad_s, float dt_s) {
@@ -688,6 +693,7 @@ const float* Controller::unit_wheels() {
       // the motors allow along it (motor accel / top speed times the unloaded bound).
       unit_largest_rad_s_ = max_abs_finite(unit_rad_s_, kWheelCount);  // checked finite above
       const float unloaded = unit_largest_rad_s_ > 0.0f ? config_.wheel_limit_rad_s / unit_largest_rad_s_ : 0.0f;
+      unit_unloaded_rad_s_ = unloaded;
       unit_accel_rad_s2_ = unloaded * config_.accel_per_speed_1_s;
       const float a_dt2 = unit_accel_rad_s2_ * config_.dt_s * config_.dt_s;
       unit_stop_gain_ = a_dt2 > 0.0f ? 2.0f / a_dt2 : 0.0f;
@@ -854,7 +860,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
       zero(out);
       return;
     }
-    speed_rad_s = path_speed(out.wheel_rad_s, unit_rad_s);
+    speed_rad_s = path_speed(out.wheel_rad_s, unit_rad_s, feedback);
     // Block 1's four wheels (and any other that b leaves still) have b = 0:
     // nothing to add (a -0 stays -0, which every use reads as 0).
     for (uint8_t k = 0; k < kWheelCount; ++k) {
@@ -913,10 +919,23 @@ __attribute__((noinline)) void Controller::fast_feedback(const float ref_fb[kHin
 // |a_k + s b_k| within the wheel limit, that the motors reach from last
 // cycle's, and from which the reference still stops at the leg's end.
 __attribute__((noinline)) float Controller::path_speed(const float a_rad_s[kWheelCount],
-                                                       const float unit_rad_s[kWheelCount]) const {
+                                                       const float unit_rad_s[kWheelCount],
+                                                       const float feedback[kHingeCount]) const {
   const float limit_rad_s = config_.wheel_limit_rad_s;
   const float largest = unit_largest_rad_s_;  // made with b (unit_wheels)
-  const float bound = wheel_limited_speed(a_rad_s, unit_rad_s, limit_rad_s, largest);
+  // The feedback's share along the leg, where the hinges are behind the
+  // reference (catching up), takes its wheels from the margin, not from the
+  // path speed: what puts them behind (slip, hinge friction, the motors' gain)
+  // lasts as long as the move, and charged to the path speed it slowed the
+  // reference by as much, cycle after cycle (random changes on the twin: 2-3 %
+  // of the time, up to 7 %). Should it need more than the margin, send()
+  // scales every wheel to the motor limit and the PIDs see what was achieved.
+  // (Capped at the margin, the hinges met the reference's end farther
+  // behind, and I->[35,20,90] hovered at the 1 deg band's edge on 2 of 20 seeds.)
+  const float along = ref_.along_leg(feedback);
+  const float catching_up = fbits::sign_set(along) ? 0.0f : along;
+  const float bound = fminf(wheel_limited_speed(a_rad_s, unit_rad_s, limit_rad_s, largest) + catching_up,
+                            unit_unloaded_rad_s_);
   const float accel = unit_accel_rad_s2_;
   const float remaining = ref_.remaining_rad();
   // The fastest speed from which, a cycle at a time, the reference still

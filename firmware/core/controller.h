@@ -194,6 +194,9 @@ class Reference {
   // Unit direction of the present leg (largest component +-1); zero when done.
   const float* direction() const { return dir_; }
   float remaining_rad() const { return done() ? 0.0f : leg_len_rad_ - along_rad_; }
+  // The component along the present leg of hinge rates `rate_rad_s`, in the
+  // leg's speed units (rate . dir / |dir|^2); 0 when done.
+  float along_leg(const float rate_rad_s[kHingeCount]) const;
   float speed_rad_s() const { return speed_rad_s_; }
   // Move on by speed * dt_s along the leg (the speed achieved this cycle). At a
   // leg's end the next leg begins at rest.
@@ -225,6 +228,7 @@ class Reference {
   float final_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float leg_len_rad_ = 0.0f;
   float inv_len2_ = 0.0f;
+  float dir_norm2_inv_ = 0.0f;  // 1 / |dir|^2 = leg_len^2 / |end - start|^2, once per leg
   float along_rad_ = 0.0f;
   float speed_rad_s_ = 0.0f;
   float hist_[kMaxLag + 1][kHingeCount] = {};
@@ -340,7 +344,8 @@ class Controller {
   // fast
   void fast_cycle(bool with_locomotion, ControllerOutput& out);
   void fast_feedback(const float ref_fb[kHingeCount], float feedback[kHingeCount]);
-  float path_speed(const float a_rad_s[kWheelCount], const float unit_rad_s[kWheelCount]) const;
+  float path_speed(const float a_rad_s[kWheelCount], const float unit_rad_s[kWheelCount],
+                   const float feedback[kHingeCount]) const;
   // both
   void reshape_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
   void locomotion_cycle(const float error_rad[kHingeCount], ControllerOutput& out);
@@ -421,6 +426,7 @@ class Controller {
   float unit_largest_rad_s_ = 0.0f;  // max |b_k|
   float unit_accel_rad_s2_ = 0.0f;   // the path acceleration along b the motors allow
   float unit_stop_gain_ = 0.0f;      // 2 / (accel dt^2) for the stop distance (0: no acceleration)
+  float unit_unloaded_rad_s_ = 0.0f; // the path speed that puts b's largest wheel at the limit
   bool unit_valid_ = false;
   // The angles prepare_chain() was last given since the last cycle (valid when
   // prepared_): a leg begun after it is prepared for again at them.

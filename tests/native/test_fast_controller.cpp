@@ -140,6 +140,47 @@ TEST_CASE("fast: every wheel stays at or under the limit, and the move uses it; 
   CHECK(cycles * 0.066f < 1.74f * 1.3f + 1.0f + 0.2f);
 }
 
+namespace {
+
+// The way the fast reference has left of I -> [35,20,90] after `cycles` cycles (its one leg is 90
+// deg of hinge 3), on the rig's plant with the hinges making only `efficiency` of the commanded rate
+// (slip, friction); the fastest wheel seen, in `busiest`.
+float reference_left_rad(float efficiency, int cycles, float& busiest) {
+  FastRig r(0, 0, 0);
+  r.set(kTrackLagS, 0.0f);  // the rig's plant has no delay
+  r.boot();
+  REQUIRE(r.shape_deg(35, 20, 90) == Status::kOk);
+  busiest = 0.0f;
+  for (int i = 0; i < cycles; ++i) {
+    r.ctl.cycle(r.in, r.out);
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      r.in.theta_rad[h] += efficiency * r.ctl.rate_cmd_rad_s()[h] * r.ctl.config().dt_s;
+    }
+    busiest = fmaxf(busiest, r.max_wheel());
+  }
+  REQUIRE_FALSE(r.ctl.reference().done());
+  return r.ctl.reference().remaining_rad();
+}
+
+}  // namespace
+
+TEST_CASE("fast: hinges behind the reference do not slow it; their catching up rides on the wheels' margin") {
+  // A plant that makes 95 % of the commanded rate leaves the hinges behind the reference all along,
+  // and the feedback asks for the rest. Charged to the path speed, that slowed the reference by as
+  // much (after 25 cycles 21.9 deg of the 90 left instead of 17.9 on a lossless plant); within the
+  // 8 % margin it runs as on a lossless plant (18.1 deg left: its shape, so its wheels, lag a little).
+  float lossless_busiest = 0.0f;
+  float lossy_busiest = 0.0f;
+  const float lossless = reference_left_rad(1.0f, 25, lossless_busiest);
+  const float lossy = reference_left_rad(0.95f, 25, lossy_busiest);
+  CHECK(lossy <= lossless + 0.3f * kDeg);
+  FastRig r;
+  const float limit = r.ctl.config().motor_max_rad_s;
+  CHECK(lossless_busiest <= limit * (1.0f - r.ctl.config().wheel_margin) * 1.0001f);
+  CHECK(lossy_busiest > limit * (1.0f - r.ctl.config().wheel_margin) * 1.02f);  // the margin in use
+  CHECK(lossy_busiest <= limit * 1.0001f);                                      // and never past it
+}
+
 TEST_CASE("fast: a hinge pushed off while the others move is pulled back (held all the time)") {
   FastRig r(20, 20, 0);
   r.set(kTrackLagS, 0.0f);
