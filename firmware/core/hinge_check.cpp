@@ -72,18 +72,18 @@ float HingeCheck::allowance_rad(uint8_t hinge) const {
 void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
                         const float rate_rad_s[kHingeCount], uint8_t observed, float dt_s, HingeMotion motion,
                         float body_rad_s) {
-  if (!(base_rad_ > 0.0f)) return;
+  if (!fbits::positive(base_rad_)) return;  // the float tests by their bits (float_bits.h), exactly
   // A change of what is compared starts afresh: a reshaping's travel is no
   // allowance for the move after it, nor the other way round.
   if (motion != motion_) restart();
   motion_ = motion;
-  const float keep = dt_s < kWindowS ? 1.0f - dt_s * (1.0f / kWindowS) : 0.0f;
+  const float keep = fbits::less(dt_s, kWindowS) ? 1.0f - dt_s * (1.0f / kWindowS) : 0.0f;
   const bool locomoting = motion == HingeMotion::kLocomoting;
   if (locomoting) motion_rad_ = keep * motion_rad_ + body_rad_s * dt_s;
   const float allowed_rad = base_rad_ + (locomoting ? kMotionShare * motion_rad_ : 0.0f);
   const float travel_share = locomoting ? kMovingTravelShare : kTravelShare;
-  for (uint8_t j = 0; j < kHingeCount; ++j) {
-    const uint8_t bit = static_cast<uint8_t>(1u << j);
+  uint8_t bit = 1;
+  for (uint8_t j = 0; j < kHingeCount; ++j, bit = static_cast<uint8_t>(bit << 1)) {
     if (motion != HingeMotion::kRest && (encoder_ok & bit) && (observed & bit) && (have_last_ & bit)) {
       const float wheels_rad = rate_rad_s[j] * dt_s;
       const float encoder_rad = theta_rad[j] - last_theta_rad_[j];
@@ -92,7 +92,10 @@ void HingeCheck::update(const float theta_rad[kHingeCount], uint8_t encoder_ok,
       // against the floor moves the wheels, not the hinge).
       const float travel = locomoting ? abs_of(encoder_rad) : abs_of(wheels_rad);
       travel_rad_[j] = keep * travel_rad_[j] + travel;
-      if (above(abs_of(disagreement_rad_[j]), allowed_rad + travel_share * travel_rad_[j])) {
+      // Within the allowance's fixed part (a healthy hinge, nearly always) it is within the whole: a
+      // non-negative added never lowers a float sum. Only then is the travel's part worked out.
+      const float off_rad = abs_of(disagreement_rad_[j]);
+      if (above(off_rad, allowed_rad) && above(off_rad, allowed_rad + travel_share * travel_rad_[j])) {
         distrusted_ = static_cast<uint8_t>(distrusted_ | bit);
       }
     }

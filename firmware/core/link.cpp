@@ -357,11 +357,8 @@ void Link::on_control_cycle(uint32_t now_us) {
 
 bool Link::send_telemetry(uint32_t /*now_us*/) {
   if (app_ == nullptr) return false;
-  if (tx_free() < proto::encoded_frame_bytes(proto::Telemetry::kPayloadBytes)) {
-    ++stats_.tx_dropped;
-    return false;
-  }
-  return send_built<proto::Telemetry>([this](proto::Telemetry& t) {
+  // send_built() refuses only for want of TX room: then the frame is dropped and counted.
+  const bool sent = send_built<proto::Telemetry>([this](proto::Telemetry& t) {
     app_->fill_telemetry(t);
     t.link_rx_frames = stats_.rx_frames;
     t.link_rx_errors = stats_.rx_errors;
@@ -370,6 +367,8 @@ bool Link::send_telemetry(uint32_t /*now_us*/) {
     t.link_tx_dropped = stats_.tx_dropped;
     t.link_rx_overruns = port_->rx_overruns();
   });
+  if (!sent) ++stats_.tx_dropped;
+  return sent;
 }
 
 bool Link::send_event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1,

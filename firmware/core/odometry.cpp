@@ -297,7 +297,8 @@ void Odometry::remember(uint32_t now_us) {
   history_skip_ = 0;
   history_[history_head_] = pose_;
   history_us_[history_head_] = now_us;
-  history_head_ = static_cast<uint8_t>((history_head_ + 1) % kPoseHistory);
+  // The next slot by a compare (a modulo is a library call on the AVR).
+  history_head_ = static_cast<uint8_t>(history_head_ + 1u >= kPoseHistory ? 0 : history_head_ + 1u);
   if (history_count_ < kPoseHistory) ++history_count_;
 }
 

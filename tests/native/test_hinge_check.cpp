@@ -148,3 +148,93 @@ TEST_CASE("hinge check: body_motion_rad_s is the plain formula bit for bit, powe
   CHECK(checked == 200000);
   CHECK(differ == 0);
 }
+
+namespace {
+
+// HingeCheck::update as it was written with float compares, |x| by branches, 1u << j and the
+// allowance always summed: the bit tests and the short cut must decide and keep the same values.
+struct PlainCheck {
+  float base = 0.1f, last[3] = {}, dis[3] = {}, travel[3] = {}, motion_rad = 0.0f;
+  uint8_t have_last = 0, distrusted = 0;
+  HingeMotion motion = HingeMotion::kRest;
+  static float mag(float v) { return v < 0.0f ? -v : v; }
+  void update(const float theta[3], uint8_t ok, const float rate[3], uint8_t observed, float dt, HingeMotion m,
+              float body) {
+    if (!(base > 0.0f)) return;
+    if (m != motion) {
+      for (int j = 0; j < 3; ++j) dis[j] = travel[j] = 0.0f;
+      motion_rad = 0.0f;
+    }
+    motion = m;
+    const float keep = dt < 5.0f ? 1.0f - dt * (1.0f / 5.0f) : 0.0f;
+    const bool loco = m == HingeMotion::kLocomoting;
+    if (loco) motion_rad = keep * motion_rad + body * dt;
+    const float allowed = base + (loco ? 0.3f * motion_rad : 0.0f);
+    const float share = loco ? 0.75f : 0.5f;
+    for (uint8_t j = 0; j < 3; ++j) {
+      const uint8_t bit = static_cast<uint8_t>(1u << j);
+      if (m != HingeMotion::kRest && (ok & bit) && (observed & bit) && (have_last & bit)) {
+        const float wheels = rate[j] * dt;
+        const float enc = theta[j] - last[j];
+        dis[j] = keep * dis[j] + enc - wheels;
+        travel[j] = keep * travel[j] + (loco ? mag(enc) : mag(wheels));
+        if (mag(dis[j]) > allowed + share * travel[j]) distrusted = static_cast<uint8_t>(distrusted | bit);
+      }
+      if (ok & bit) {
+        last[j] = theta[j];
+        have_last = static_cast<uint8_t>(have_last | bit);
+      } else {
+        have_last = static_cast<uint8_t>(have_last & ~bit);
+      }
+    }
+  }
+};
+
+}  // namespace
+
+TEST_CASE("hinge check: update decides and keeps exactly what the plain float form does, over random runs") {
+  uint32_t x = 1u;
+  const auto next = [&x]() {
+    x ^= x << 13;
+    x ^= x >> 17;
+    x ^= x << 5;
+    return x;
+  };
+  const auto uniform = [&next](float lo, float hi) {
+    return lo + (hi - lo) * static_cast<float>(next() >> 8) / 16777216.0f;
+  };
+  int alarms = 0;
+  int differ = 0;
+  for (int run = 0; run < 300; ++run) {
+    HingeCheck check;
+    check.configure(HingeCheckConfig{run % 7 == 0 ? 0.02f : 0.1f});
+    PlainCheck plain;
+    plain.base = run % 7 == 0 ? 0.02f : 0.1f;
+    float theta[3] = {uniform(-2, 2), uniform(-2, 2), uniform(-2, 2)};
+    const float stuck_rate = uniform(-0.3f, 0.3f);  // the wheels turn hinge 0, its encoder may not
+    for (int k = 0; k < 400; ++k) {
+      const HingeMotion m = static_cast<HingeMotion>((k / 60 + run) % 3);
+      const float dt = (next() & 63u) == 0 ? uniform(0.0f, 7.0f) : uniform(0.05f, 0.08f);
+      float rate[3];
+      for (int j = 0; j < 3; ++j) {
+        rate[j] = uniform(-0.1f, 0.1f);
+        if (run % 2 == 0 || j != 0) theta[j] += rate[j] * dt * uniform(0.9f, 1.1f) + uniform(-0.002f, 0.002f);
+      }
+      rate[0] += run % 2 == 0 ? 0.0f : stuck_rate;
+      const uint8_t ok = (next() & 15u) == 0 ? static_cast<uint8_t>(next() & 7u) : 7u;
+      const uint8_t observed = (next() & 15u) == 0 ? static_cast<uint8_t>(next() & 7u) : 7u;
+      const float body = uniform(0.0f, 1.0f);
+      check.update(theta, ok, rate, observed, dt, m, body);
+      plain.update(theta, ok, rate, observed, dt, m, body);
+      if (check.distrusted_mask() != plain.distrusted) ++differ;
+      for (uint8_t j = 0; j < 3; ++j) {
+        const float a = check.disagreement_rad(j);
+        if (memcmp(&a, &plain.dis[j], sizeof a) != 0) ++differ;
+      }
+    }
+    if (plain.distrusted != 0) ++alarms;
+  }
+  CHECK(differ == 0);
+  CHECK(alarms > 30);   // the runs reach the alarm, both ways of deciding it are exercised
+  CHECK(alarms < 300);
+}
