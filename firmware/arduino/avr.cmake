@@ -41,6 +41,8 @@ set_target_properties(arduino_core PROPERTIES CXX_EXTENSIONS ON C_STANDARD 11 C_
 add_library(htetro_core STATIC ${HTETRO_CORE_SOURCES})
 target_include_directories(htetro_core PUBLIC ${CMAKE_SOURCE_DIR}/firmware/core)
 target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
+# The board supplies the link's frame pass (firmware/arduino/frame_pass_avr.cpp, frame_pass.h).
+target_compile_definitions(htetro_core PUBLIC HTETRO_BOARD_FRAME_PASS)
 set_target_properties(htetro_core PROPERTIES CXX_EXTENSIONS ON)  # -std=gnu++14
 
 file(GLOB HTETRO_AVR_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/arduino/*.cpp)

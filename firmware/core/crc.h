@@ -25,8 +25,8 @@ struct Crc1021Table {
 extern const Crc1021Table kCrc1021Table HTETRO_PROGMEM;
 
 // The same table split into its high and its low bytes, each on its own 256-byte page of flash: a byte
-// then costs two LPMs at an address whose low byte is the index, nothing to add (the link's hand-written
-// frame pass on the AVR, link.cpp: ~20 cycles a byte against ~31 with the word table).
+// then costs two LPMs at an address whose low byte is the index, nothing to add (the Mega's hand-written
+// frame pass, firmware/arduino/frame_pass_avr.cpp: 17.5 cycles a byte against ~31 with the word table).
 struct Crc1021SplitTable {
   uint8_t high[256];
   uint8_t low[256];

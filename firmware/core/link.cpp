@@ -4,6 +4,7 @@
 #include <stdint.h>
 
 #include "crc.h"
+#include "frame_pass.h"
 
 namespace htetro {
 
@@ -86,120 +87,15 @@ constexpr bool kCpuIsLittleEndian = false;
 constexpr uint8_t kBodyAt = 1;
 constexpr uint8_t kPayloadAt = kBodyAt + proto::kFrameHeaderBytes;
 
-// Appends the CRC to the body (header + payload, at kBodyAt) and COBS-encodes it in place, in one pass:
-// each byte goes through the CRC and, if it is a zero, becomes the distance to the next zero (the code
+// Appends the CRC to the body (header + payload, at kBodyAt) and COBS-encodes it in place: the body's
+// bytes in one pass (frame_pass.h: the CRC, and each zero becomes the distance to the next zero, the code
 // placeholder at frame[0] likewise), then the CRC's two bytes get the same zero test. A frame is one COBS
 // block (< 254 bytes, asserted above), so a distance fits a uint8_t and no code reaches kCobsFullBlock.
-// The loop runs on pointers with the table CRC inline (~25 cycles a byte on the Mega; the separate CRC
-// and COBS loops it replaces took ~48).
-static_assert(proto::kFrameHeaderBytes >= 2, "the AVR pass takes the body's bytes two at a time, at least once");
 void seal_frame(uint8_t* frame, uint8_t body_bytes) {
-  uint8_t* code_at = frame;
-  uint8_t* p = frame + kBodyAt;
-  uint8_t left = body_bytes;  // a count down, not an end pointer: one register pair fewer in the loop
-#if defined(__AVR__)
-  // The same loop by hand with the page-aligned split table (crc.h): the index is the table's address
-  // low byte, so a byte costs 17.5 cycles (two a loop, the register's top byte alternating between two
-  // registers) where avr-gcc's best with the word table took 31 (~2.5k a telemetry frame). Z's high
-  // byte stays on the low table's page between bytes. A zero byte takes its code: the distance from the
-  // last one, the low bytes' difference (a frame is under 256 bytes). An odd count takes one byte first.
-  uint8_t crc_hi = static_cast<uint8_t>(proto::kFrameCrcInit >> 8);
-  uint8_t crc_lo = static_cast<uint8_t>(proto::kFrameCrcInit);
-  const uint8_t page = static_cast<uint8_t>(reinterpret_cast<uintptr_t>(&kCrc1021Split.high[0]) >> 8);
-  uint8_t in;
-  uint8_t t;
-  asm volatile(
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "sbrs %[n], 0\n\t"
-      "rjmp 5f\n\t"
-      "ld   %[b], X+\n\t"
-      "mov  r30, %[hi]\n\t"
-      "eor  r30, %[b]\n\t"
-      "dec  r31\n\t"
-      "lpm  %[t], Z\n\t"
-      "eor  %[t], %[lo]\n\t"
-      "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"
-      "tst  %[b]\n\t"
-      "brne 6f\n\t"
-      "movw r30, %[c]\n\t"
-      "mov  %[b], %A[p]\n\t"
-      "sub  %[b], %A[c]\n\t"
-      "dec  %[b]\n\t"
-      "st   Z, %[b]\n\t"
-      "movw %[c], %[p]\n\t"
-      "subi %A[c], 1\n\t"
-      "sbci %B[c], 0\n\t"
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "6:\n\t"
-      "mov  %[hi], %[t]\n\t"
-      "5:\n\t"
-      "lsr  %[n]\n\t"
-      "1:\n\t"
-      "ld   %[b], X+\n\t"
-      "mov  r30, %[hi]\n\t"
-      "eor  r30, %[b]\n\t"
-      "dec  r31\n\t"
-      "lpm  %[t], Z\n\t"
-      "eor  %[t], %[lo]\n\t"
-      "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"
-      "tst  %[b]\n\t"
-      "brne 3f\n\t"
-      "movw r30, %[c]\n\t"
-      "mov  %[b], %A[p]\n\t"
-      "sub  %[b], %A[c]\n\t"
-      "dec  %[b]\n\t"
-      "st   Z, %[b]\n\t"
-      "movw %[c], %[p]\n\t"
-      "subi %A[c], 1\n\t"
-      "sbci %B[c], 0\n\t"
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "3:\n\t"
-      "ld   %[b], X+\n\t"
-      "mov  r30, %[t]\n\t"
-      "eor  r30, %[b]\n\t"
-      "dec  r31\n\t"
-      "lpm  %[hi], Z\n\t"
-      "eor  %[hi], %[lo]\n\t"
-      "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"
-      "tst  %[b]\n\t"
-      "brne 4f\n\t"
-      "movw r30, %[c]\n\t"
-      "mov  %[b], %A[p]\n\t"
-      "sub  %[b], %A[c]\n\t"
-      "dec  %[b]\n\t"
-      "st   Z, %[b]\n\t"
-      "movw %[c], %[p]\n\t"
-      "subi %A[c], 1\n\t"
-      "sbci %B[c], 0\n\t"
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "4:\n\t"
-      "dec  %[n]\n\t"
-      "brne 1b\n\t"
-      : [b] "=&r"(in), [t] "=&r"(t), [hi] "+r"(crc_hi), [lo] "+r"(crc_lo), [c] "+d"(code_at),
-        [n] "+r"(left), [p] "+x"(p)
-      : [page] "r"(page)
-      : "r30", "r31", "memory");
-  uint16_t crc = static_cast<uint16_t>((static_cast<uint16_t>(crc_hi) << 8) | crc_lo);
-#else
-  uint16_t crc = proto::kFrameCrcInit;
-  do {  // a body holds at least its header
-    const uint8_t byte = *p;
-    crc = crc16_1021_step(crc, byte);
-    if (byte == 0) {
-      *code_at = static_cast<uint8_t>(p - code_at);
-      code_at = p;
-    }
-    ++p;
-  } while (--left != 0);
-#endif
-  crc = static_cast<uint16_t>(crc ^ proto::kFrameCrcXorOut);
+  const FramePass pass = crc_cobs_pass(frame, frame + kBodyAt, body_bytes, proto::kFrameCrcInit);
+  uint8_t* code_at = pass.last_code;
+  uint8_t* p = frame + kBodyAt + body_bytes;
+  const uint16_t crc = static_cast<uint16_t>(pass.crc ^ proto::kFrameCrcXorOut);
   const uint8_t crc_bytes[proto::kFrameCrcBytes] = {static_cast<uint8_t>(crc >> 8), static_cast<uint8_t>(crc)};
   for (const uint8_t byte : crc_bytes) {
     *p = byte;

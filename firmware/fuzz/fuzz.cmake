@@ -12,7 +12,8 @@ set(HTETRO_FUZZ_SECONDS 20 CACHE STRING "length of the bounded fuzz run")
 set(HTETRO_FUZZ_SOURCES
   ${CMAKE_SOURCE_DIR}/firmware/fuzz/fuzz_link.cpp
   ${CMAKE_SOURCE_DIR}/firmware/core/link.cpp
-  ${CMAKE_SOURCE_DIR}/firmware/core/crc.cpp)
+  ${CMAKE_SOURCE_DIR}/firmware/core/crc.cpp
+  ${CMAKE_SOURCE_DIR}/firmware/core/frame_pass.cpp)
 set(HTETRO_FUZZ_BIN ${CMAKE_BINARY_DIR}/fuzz_link)
 add_custom_command(
   OUTPUT ${HTETRO_FUZZ_BIN}
