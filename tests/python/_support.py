@@ -64,15 +64,19 @@ def sim_available() -> bool:
         return False
 
 
-def kinematics_generator() -> ModuleType:
-    """tools/gen_kinematics_vectors.py, imported (it is a script, not part of the package)."""
-    spec = importlib.util.spec_from_file_location(
-        "gen_kinematics_vectors", ROOT / "tools" / "gen_kinematics_vectors.py"
-    )
+def load_script(relative_path: str) -> ModuleType:
+    """A script of the repository (a bench, a generator: not part of the package), imported by path."""
+    path = ROOT / relative_path
+    spec = importlib.util.spec_from_file_location(path.stem, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def kinematics_generator() -> ModuleType:
+    """tools/gen_kinematics_vectors.py, imported."""
+    return load_script("tools/gen_kinematics_vectors.py")
 
 
 def param_index(host: SimHost, name: str) -> int:

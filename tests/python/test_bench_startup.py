@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from types import ModuleType
 
 import pytest
 
-from _support import ROOT
+from _support import load_script
 
 
 def link_bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("link_bench", ROOT / "bench" / "link_bench.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench/link_bench.py")
 
 
 def fake_server(script: str) -> subprocess.Popen[str]:

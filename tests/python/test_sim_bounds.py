@@ -4,14 +4,13 @@ straight-line change", the bench's ``--random-changes``)."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from types import ModuleType
 
 import numpy as np
 import pytest
 
-from _support import ROOT, skip_unless_strict
+from _support import load_script, skip_unless_strict
 from htetro import native
 from htetro.sim.bounds import acceleration_bound_s, saturation_bound_s, unit_wheel_speeds
 from htetro.sim.native_fut import NativeLibraryError, load_library
@@ -28,11 +27,7 @@ ACCEL_RAD_S2 = 30.0
 
 
 def controller_bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("controller_bench", ROOT / "bench" / "controller_bench.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench/controller_bench.py")
 
 
 def test_a_tiny_change_is_all_ramps_the_motors_allow():
