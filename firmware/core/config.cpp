@@ -62,6 +62,18 @@ bool make_wheel_routes(const Params& p, WheelRoute route[kWheelCount]) {
   return ok;
 }
 
+// The disturbance counter is fully in at this multiple of lag_engage_s: the
+// bench's quick motors (0.05 s) read 0.10-0.18 s (persistence up to 0.69) and
+// its slow ones (0.2 s) 0.23-0.4 s (0.75-0.85), so the ramp (0.19-0.24 s) lies
+// between them.
+constexpr float kLagFullOverEngage = 1.25f;
+// Moving in a held shape, the fast integrator works on the encoder's reading for
+// encoders coarser than 1 deg a step: the estimate's cell, and so what it can
+// carry of what the wheels miss, is wider than the default encoder's (a 2 deg
+// encoder: 2.0 -> 1.2 deg worst deviation moving; on the 1 deg one the
+// estimate is the finer signal, and the reading's made no difference there).
+constexpr float kFineEncoderCpr = 360.0f;
+
 bool make_controller_config(const Params& p, ControllerConfig& c) {
   make_geometry(p, c.geom);
   c.kind = p.get_int(kController) == 0 ? ControllerKind::kPaper : ControllerKind::kFast;
@@ -78,11 +90,17 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   const float period_ms = p.get(kLoopPeriodMs);
   c.dt_s = period_ms / kMsPerS;
   c.per_cycle_1_s = kMsPerS / period_ms;
-  // The motor's first-order lag over one cycle: the share of a new command's step
-  // the speed has reached a cycle on.
-  const float persist = static_cast<float>(exp(static_cast<double>(-c.dt_s / p.get(kMotorTauS))));
-  c.rate_cmd_blend = 1.0f - persist;
-  c.disturbance_gain = p.get(kFastKdist) * persist * persist;
+  // The motors' lag as a persistence per cycle (motor_lag.h): where the estimate
+  // starts (or, not estimating, stays), and the range over which the
+  // disturbance counter comes in: from a lag of lag_engage_s, fully at 1.25 times it.
+  c.kdist = p.get(kFastKdist);
+  c.integrate_reading = p.get(kEncCpr) < kFineEncoderCpr;
+  c.motor_lag.estimate = p.get_bool(kMotorLagEst);
+  c.motor_lag.rho_start = static_cast<float>(exp(static_cast<double>(-c.dt_s / p.get(kMotorTauS))));
+  const float engage_s = p.get(kLagEngageS);
+  c.motor_lag.rho_engage = static_cast<float>(exp(static_cast<double>(-c.dt_s / engage_s)));
+  const float rho_full = static_cast<float>(exp(static_cast<double>(-c.dt_s / (kLagFullOverEngage * engage_s))));
+  c.motor_lag.engage_per_rho = 1.0f / (rho_full - c.motor_lag.rho_engage);  // > 0: exp rises with the lag
   c.settle_band_rad = p.get(kSettleBandRad);
   // t_T in whole cycles, rounded up: "stayed in the band for at least t_T".
   c.settle_cycles = static_cast<uint16_t>(ceilf(p.get(kSettleMs) / period_ms));

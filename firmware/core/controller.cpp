@@ -33,6 +33,10 @@ uint32_t float_bits(float x) {
 }
 bool sign_set(float x) { return (float_bits(x) >> 31) != 0; }
 bool is_zero(float x) { return (float_bits(x) << 1) == 0; }
+// The disturbance counter waits after a twist change until the wheels have at
+// most this share of it still to go (motor_lag.h's persistence, cycle by cycle):
+// 5 %, three lags (15 cycles on the combined plant's 0.2 s motors).
+constexpr float kTwistSettled = 0.05f;
 
 // log2(num / |den|) in units of 2^-23, to within +-0.0861 * 2^23, for a finite
 // num >= 0 and a finite den != 0: the difference of the bits without the sign
@@ -253,6 +257,7 @@ Controller::Controller() {
 
 void Controller::configure(const Params& params) {
   make_controller_config(params, config_);
+  motor_lag_.reset(config_.motor_lag);
   chain_valid_ = false;  // the geometry may have changed
   unit_valid_ = false;
   lead_ready_ = false;   // and the reference's delay
@@ -342,6 +347,7 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
   v1x_m_s_ = v_m_s * static_cast<float>(cosf(phi_rad));
   v1y_m_s_ = v_m_s * static_cast<float>(sinf(phi_rad));
   motion_active_ = true;
+  twist_left_ = 1.0f;  // the wheels' way to the new twist: all of it
   if (!has_target_) {
     // Hold the shape the robot has now; it is settled by definition.
     for (uint8_t h = 0; h < kHingeCount; ++h) {
@@ -822,7 +828,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
     ref_.delayed_rad(config_.lag, ref_fb);
   }
   float feedback[kHingeCount];
-  fast_feedback(ref_fb, feedback);
+  fast_feedback(ref_fb, with_locomotion, feedback);
   {
     // The kinematics run at the shape the hinges have while the wheels act: the
     // measurement plus the reference's way since the reference it is compared
@@ -880,7 +886,7 @@ void Controller::fast_cycle(bool with_locomotion, ControllerOutput& out) {
 // The fast feedback's hinge rates on the reference of track_lag ago, ref_fb.
 // (Its own function, as path_speed(), so that each one's locals stay within
 // the AVR's short frame displacements.)
-__attribute__((noinline)) void Controller::fast_feedback(const float ref_fb[kHingeCount],
+__attribute__((noinline)) void Controller::fast_feedback(const float ref_fb[kHingeCount], bool with_locomotion,
                                                          float feedback[kHingeCount]) {
   // The feedback's hinge angles: the estimate (hinge_estimate.h; reading and
   // wheel rates, both taken during the last cycle) a cycle on, where the hinges
@@ -889,6 +895,8 @@ __attribute__((noinline)) void Controller::fast_feedback(const float ref_fb[kHin
   float ref_ahead[kHingeCount];
   ref_.delayed_rad(config_.lag_ahead, ref_ahead);
   const bool holding = ref_.done();
+  const float counter_gain = counter_on_ ? disturbance_gain() : 0.0f;
+  const bool reading_integral = with_locomotion && config_.integrate_reading;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     const bool ahead = estimate_.known(h);
     const float at_rad = ahead ? estimate_.ahead_rad(h, in_->hinge_rate_rad_s[h], config_.dt_s) : theta_rad_[h];
@@ -900,15 +908,23 @@ __attribute__((noinline)) void Controller::fast_feedback(const float ref_fb[kHin
     const float rate_error = ahead && holding
                                  ? (ref_ahead[h] - ref_fb[h]) * config_.per_cycle_1_s - in_->hinge_rate_rad_s[h]
                                  : 0.0f;
-    feedback[h] = pid_[h].update_with_rate((ahead ? ref_ahead[h] : ref_fb[h]) - at_rad, rate_error, config_.dt_s,
-                                           config_.fast_gains, config_.feedback_cap_rad_s);
-    // Holding, the disturbance the motors' own loops leave (speed noise, gain
-    // error): the rate the wheels measured against the one the commands give
-    // through the motor lag, countered at once, not a lag later by its angle.
-    // Off by default (fast_kdist 0): across the bench's plants it traded the
-    // combined plant's deviation against the speed-noise plant's (docs/state_machine.md).
-    if (ahead && holding && fbits::positive(config_.disturbance_gain)) {
-      const float counter = config_.disturbance_gain * (rate_expected_rad_s_[h] - in_->hinge_rate_rad_s[h]);
+    const float error = (ahead ? ref_ahead[h] : ref_fb[h]) - at_rad;
+    // Moving in a held shape on a coarse encoder (config.cpp), the
+    // integrator works on the encoder's reading (against the reference as old
+    // as it): what the wheels do not see (a gain error, slip, the floor's pull)
+    // biases the estimate inside its cell, while the hinges' wander dithers the
+    // reading across the cells, so over the integrator's second the reading is
+    // the unbiased one. At rest nothing dithers it (docs/state_machine.md).
+    const float i_error =
+        reading_integral && ahead && holding ? ref_fb[h] - theta_rad_[h] : error;
+    feedback[h] = pid_[h].update_with_rate(error, rate_error, i_error, config_.dt_s, config_.fast_gains,
+                                           config_.feedback_cap_rad_s);
+    // Holding, the disturbance the motors' own loops leave (speed noise): the
+    // rate the wheels measured against the one the commands give through the
+    // motors' lag, countered at once, not a lag later by its angle; only on
+    // motors slow enough for it to help (update_motor_lag(), motor_lag.h).
+    if (ahead && holding && counter_on_) {
+      const float counter = counter_gain * (rate_model_rad_s_[h] - in_->hinge_rate_rad_s[h]);
       const float cap = config_.feedback_cap_rad_s;
       feedback[h] = fminf(fmaxf(feedback[h] + counter, -cap), cap);
     }
@@ -996,6 +1012,48 @@ void Controller::send(ControllerOutput& out) {
   }
 }
 
+// The motors' lag from last cycle's commands and the rates the wheels measured
+// over it (motor_lag.h), then the disturbance counter's model: last cycle's
+// commanded hinge rates through that lag, what the wheels should have measured
+// without a disturbance. While the counter is off (quick motors) the model
+// just follows the measurement, at no cost, and starts from it when it engages.
+void Controller::update_motor_lag(const ControllerInput& in) {
+  // Samples from reshaping only, where the commands excite the lag (the hinges
+  // at the wheels' limit) and nothing else moves the wheels: moving in a held
+  // shape the hinge commands are small corrections, and a wheel that does not
+  // follow its command there (stalled) read as slow motors and engaged the
+  // counter; a morph on the move is the control cycle's heaviest mode.
+  const bool drove = phase_ == Phase::kReshaping;
+  const uint8_t measured = static_cast<uint8_t>(in.hinge_rate_mask & ~in.hinge_invalid_mask);
+  motor_lag_.update(config_.motor_lag, rate_cmd_rad_s_, in.hinge_rate_rad_s, drove ? measured : 0);
+  // A new twist's wheels reach their speeds through the same lag, each read at
+  // its own time of the cycle: the chain fit reads their acceleration as hinge
+  // motion the hinge commands did not give, and a counter to it moved the
+  // hinges (on the combined plant 2.5 -> 3.4 deg right after a move began). So
+  // the counter waits until the wheels are within kTwistSettled of the twist.
+  const float rho = motor_lag_.persistence();
+  const bool twist_settled = fbits::less(twist_left_, kTwistSettled);
+  if (!twist_settled) twist_left_ *= rho;
+  counter_on_ = motor_lag_.engaged() && twist_settled && config_.kdist > 0.0f;
+  if (counter_on_) {
+    const float blend = 1.0f - rho;
+    for (uint8_t h = 0; h < kHingeCount; ++h) {
+      rate_model_rad_s_[h] += blend * (rate_cmd_rad_s_[h] - rate_model_rad_s_[h]);
+    }
+  } else {
+    memcpy(rate_model_rad_s_, in.hinge_rate_rad_s, sizeof rate_model_rad_s_);
+  }
+}
+
+// fast_kdist times the engagement times the persistence squared: the share of a
+// disturbance still there a measurement (a cycle old) and a command (a cycle
+// on) later, as far as the lag makes the counter useful; 0 while it is off.
+float Controller::disturbance_gain() const {
+  if (!counter_on_) return 0.0f;
+  const float rho = motor_lag_.persistence();
+  return config_.kdist * motor_lag_.engagement() * rho * rho;
+}
+
 void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
   prepared_ = false;  // made for this cycle's reading; the next is prepared anew
   run_cycle(in, out);
@@ -1004,15 +1062,7 @@ void Controller::cycle(const ControllerInput& in, ControllerOutput& out) {
 
 void Controller::run_cycle(const ControllerInput& in, ControllerOutput& out) {
   zero(out);
-  // Last cycle's hinge rates through the motor lag. The wheels measured their
-  // rates over that cycle, so they are compared with the model half-way.
-  if (fbits::positive(config_.disturbance_gain)) {
-    for (uint8_t h = 0; h < kHingeCount; ++h) {
-      const float step = config_.rate_cmd_blend * (rate_cmd_rad_s_[h] - rate_model_rad_s_[h]);
-      rate_expected_rad_s_[h] = rate_model_rad_s_[h] + 0.5f * step;
-      rate_model_rad_s_[h] += step;
-    }
-  }
+  update_motor_lag(in);
   // Nothing driven unless a handler says so this cycle (an angle the kinematics
   // refuse, say, leaves every wheel and every hinge rate at zero).
   for (uint8_t h = 0; h < kHingeCount; ++h) rate_cmd_rad_s_[h] = 0.0f;

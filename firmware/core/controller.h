@@ -40,6 +40,7 @@
 #include "event_queue.h"
 #include "hinge_estimate.h"
 #include "kinematics.h"
+#include "motor_lag.h"
 #include "params.h"
 #include "path.h"
 #include "protocol_gen.h"
@@ -151,11 +152,14 @@ struct ControllerConfig {
   LagSplit lag{1, 0.5f};           // track_lag_cycles, split
   LagSplit lag_ahead{0, 0.5f};     // track_lag_cycles - 1, split (the estimate a cycle ahead)
   float feedback_cap_rad_s = 0.656f;  // fast: cap of each hinge's feedback
-  // fast: gain on the hinge-rate disturbance the wheels measure, fast_kdist times
-  // exp(-2 dt / motor_tau_s), the share of it still there when the counter acts
-  // (a measurement a cycle old, a command a cycle on); 0 = off
-  float disturbance_gain = 0.0f;
-  float rate_cmd_blend = 0.73f;    // 1 - exp(-dt / motor_tau_s): the motor lag per cycle
+  // fast, holding: the gain on the hinge-rate disturbance the wheels measure
+  // (fast_kdist); the controller scales it by the share of a disturbance still
+  // there when the counter acts (the persistence squared: a measurement a cycle
+  // old, a command a cycle on) and by how far the motors' lag makes it useful
+  // (MotorLag::engagement()); 0 = off
+  float kdist = 0.0f;
+  MotorLagConfig motor_lag;        // the motors' lag: estimated online or as set (motor_lag.h)
+  bool integrate_reading = false;  // fast, moving in a held shape: the integrator on the reading (coarse encoders)
   PathConfig path;                 // sample step and the paper's hinge order
   float theta_min_rad = 0.0f;
   float theta_max_rad = kPi;
@@ -309,6 +313,9 @@ class Controller {
   const Reference& reference() const { return ref_; }
   // The fast feedback's hinge angles: the reading refined by the wheels' rates.
   const float* estimate_rad() const { return estimate_.angle_rad(); }
+  // The motors' lag as estimated (or as set), and the disturbance counter's gain this cycle.
+  const MotorLag& motor_lag() const { return motor_lag_; }
+  float disturbance_gain() const;
   // Hinge being moved in paper mode (0..2), kHingeCount when none / all.
   uint8_t active_hinge() const { return active_hinge_; }
   uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }
@@ -332,6 +339,7 @@ class Controller {
   void push_event(ControllerEvent event, uint32_t detail) { events_.push_overwrite(EventRecord{event, detail}); }
   void drop_targets();
   void update_faults(const ControllerInput& in);
+  void update_motor_lag(const ControllerInput& in);
   void update_settle(const float error_rad[kHingeCount]);
   bool all_settled() const;
   void reset_pids();
@@ -343,7 +351,7 @@ class Controller {
   bool paper_twists(const float error_rad[kHingeCount], Twist2 twists[kBlockCount], bool all_hinges);
   // fast
   void fast_cycle(bool with_locomotion, ControllerOutput& out);
-  void fast_feedback(const float ref_fb[kHingeCount], float feedback[kHingeCount]);
+  void fast_feedback(const float ref_fb[kHingeCount], bool with_locomotion, float feedback[kHingeCount]);
   float path_speed(const float a_rad_s[kWheelCount], const float unit_rad_s[kWheelCount],
                    const float feedback[kHingeCount]) const;
   // both
@@ -386,11 +394,13 @@ class Controller {
   float target_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   bool has_target_ = false;
   float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  // fast_kdist: the hinge rates the commands give through the motors' lag, at
-  // the cycle's end and half-way through it (what the wheels should have measured
-  // over it without a disturbance).
+  // fast_kdist: the hinge rates the commands give through the motors' lag (what
+  // the wheels should measure this cycle without a disturbance); while the
+  // counter is off, the measured rates (a warm start).
   float rate_model_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  float rate_expected_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  bool counter_on_ = false;        // the disturbance counter acts this cycle (update_motor_lag)
+  float twist_left_ = 0.0f;        // share of the last twist change the wheels have still to go
+  MotorLag motor_lag_;             // the motors' lag, from commanded and measured hinge rates
   uint16_t settle_[kHingeCount] = {0, 0, 0};
   uint8_t active_hinge_ = kHingeCount;
   // Paper: the furthest place in the order that has started its move this run. A

@@ -102,8 +102,13 @@ enum ParamCheck : uint8_t {
   /* fast, holding: the hinge-rate disturbance the wheels measure (the rate the */ \
   /* commands give through a motor lag of motor_tau_s, minus the measured), fed */ \
   /* back at that gain; 0 = off (docs/state_machine.md has the bench figures) */ \
-  X(kFastKdist, "fast_kdist", kFloat, kCheckNone, 0.0f, 0, 5, "1")                   \
+  X(kFastKdist, "fast_kdist", kFloat, kCheckNone, 2.0f, 0, 5, "1")                   \
   X(kMotorTauS, "motor_tau_s", kFloat, kCheckNone, 0.05f, 0.001f, 2.0f, "s")          \
+  /* fast: the motors' lag (command to measured hinge rate) estimated online, */    \
+  /* from motor_tau_s on (0: motor_tau_s as set); the counter comes in from an */   \
+  /* estimated lag of lag_engage_s, fully at 1.25 times it (motor_lag.h) */       \
+  X(kMotorLagEst, "motor_lag_est", kBool, kCheckNone, 1, 0, 1, "bool")               \
+  X(kLagEngageS, "lag_engage_s", kFloat, kCheckNone, 0.19f, 0.01f, 2.0f, "s")         \
   X(kTrackLagS, "track_lag_s", kFloat, kCheckNone, 0.09f, 0, 0.3f, "s")               \
   /* controller selector */                                                          \
   X(kSettleBandRad, "settle_band_rad", kFloat, kCheckNone, 0.026f, 0.001f, 0.5f, "rad") \

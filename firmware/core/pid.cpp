@@ -67,6 +67,13 @@ float Pid::update_with_rate(float error_rad, float rate_error_rad_s, float dt_s,
   return finish(gains.kp * error_rad, gains.kd * rate_error_rad_s, gains.ki * error_rad * dt_s, out_max_rad_s);
 }
 
+float Pid::update_with_rate(float error_rad, float rate_error_rad_s, float integral_error_rad, float dt_s,
+                            const PidGains& gains, float out_max_rad_s) {
+  if (!inputs_ok(error_rad, rate_error_rad_s, dt_s, out_max_rad_s)) return 0.0f;
+  return finish(gains.kp * error_rad, gains.kd * rate_error_rad_s, gains.ki * integral_error_rad * dt_s,
+                out_max_rad_s);
+}
+
 float Pid::finish(float p, float d, float step, float out_max_rad_s) {
   const bool with_d = !is_zero(d);  // no addition of a zero (no D gain, or no D this step)
   const float unsat = with_d ? p + integral_rad_s_ + d : p + integral_rad_s_;

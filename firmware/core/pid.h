@@ -35,6 +35,9 @@ class Pid {
   // difference of a reading that moves in encoder steps).
   float update_with_rate(float error_rad, float rate_error_rad_s, float dt_s, const PidGains& gains,
                          float out_max_rad_s);
+  // The same, the integrator fed `integral_error_rad` in place of error_rad.
+  float update_with_rate(float error_rad, float rate_error_rad_s, float integral_error_rad, float dt_s,
+                         const PidGains& gains, float out_max_rad_s);
 
   // The rate actually commanded was scale * the last output (0 <= scale < 1:
   // the 16 wheels were scaled to the motor limit): undo the last integration

@@ -209,4 +209,12 @@ uint8_t hts_hinge_check(const hts_sim* sim, float* out) {
   return check.distrusted_mask();
 }
 
+uint32_t hts_motor_lag(const hts_sim* sim, float* out) {
+  const htetro::Controller& ctl = sim->firmware->controller();
+  out[0] = ctl.motor_lag().persistence();
+  out[1] = ctl.motor_lag().engagement();
+  out[2] = ctl.disturbance_gain();
+  return ctl.motor_lag().fits();
+}
+
 }  // extern "C"

@@ -97,6 +97,9 @@ uint32_t hts_eeprom_writes(const hts_sim* sim);
 /* Diagnostics of the hinge encoder cross-check (hinge_check.h): out[0..2] each hinge's disagreement
  * (rad), out[3..5] the disagreement it may have now (rad); returns the distrusted mask. */
 uint8_t hts_hinge_check(const hts_sim* sim, float* out);
+/* The motors' lag as the fast controller estimates it (motor_lag.h): out[0] the persistence per cycle,
+   out[1] the disturbance counter's engagement (0..1), out[2] its gain this cycle; returns the fits taken. */
+uint32_t hts_motor_lag(const hts_sim* sim, float* out);
 
 #ifdef __cplusplus
 }

@@ -230,13 +230,15 @@ TEST_CASE("fast: reshaping with hold_reshape, block 1 is held where the reconfig
 TEST_CASE("fast: fast_kdist counters a hinge rate the wheels measured but the commands did not give") {
   // Holding a shape, the wheels report hinge 1 turning at 0.05 rad/s (a motor's speed noise, say) while
   // its encoder still reads the target. The D term damps it either way; fast_kdist adds the counter to
-  // the disturbance: the measured rate against the rate the commands give through the motor lag.
+  // the disturbance: the measured rate against the rate the commands give through the motor lag, here
+  // set (motor_lag_est 0, motor_tau_s 0.3 s: slow enough for the whole counter).
   const float kdist = 1.0f;
-  const float tau_s = 0.2f;
+  const float tau_s = 0.3f;
   float cmd[2] = {0.0f, 0.0f};
   for (int on = 0; on < 2; ++on) {
     FastRig r(20, 20, 90);
     r.set(kFastKdist, on ? kdist : 0.0f);
+    r.set(kMotorLagEst, 0.0f);
     r.set(kMotorTauS, tau_s);
     r.set(kSettleMs, 5000.0f);  // still settling after the cycles below
     r.boot();
@@ -248,11 +250,13 @@ TEST_CASE("fast: fast_kdist counters a hinge rate the wheels measured but the co
     r.cycle(false);
     cmd[on] = r.ctl.rate_cmd_rad_s()[0];
     CHECK(r.out.scale == 1.0f);  // not at the wheels' limit: the rates are the feedback's
-    if (on) CHECK(r.ctl.config().disturbance_gain == doctest::Approx(kdist * expf(-2.0f * 0.066f / tau_s)));
+    const float rho = expf(-0.066f / tau_s);
+    CHECK(r.ctl.motor_lag().engagement() == 1.0f);
+    CHECK(r.ctl.disturbance_gain() == doctest::Approx(on ? kdist * rho * rho : 0.0f));
   }
   CHECK(cmd[0] < 0.0f);  // the D term alone
   const float gain = kdist * expf(-2.0f * 0.066f / tau_s);
-  CHECK(cmd[1] - cmd[0] == doctest::Approx(-gain * 0.05f).epsilon(0.02));
+  CHECK(fabsf(cmd[1] - cmd[0] + gain * 0.05f) < 0.02f * gain * 0.05f);
 }
 
 TEST_CASE("paper: a waiting hinge knocked off its place is held back while another moves") {
@@ -460,5 +464,79 @@ TEST_CASE("fast: the path-speed bound ranks the wheels by their floats' bits yet
     const float want = plain_wheel_limited_speed(a, b, limit, largest);
     const float got = wheel_limited_speed(a, b, limit, largest);
     CHECK(memcmp(&got, &want, sizeof got) == 0);
+  }
+}
+
+TEST_CASE("fast: the disturbance counter waits after a new twist until the wheels have followed it") {
+  // Slow motors set (motor_lag_est 0, motor_tau_s 0.3 s: persistence 0.80 a cycle): after set_motion the
+  // wheels' acceleration reads as hinge motion, so the counter stays off until 5 % of the twist's step
+  // is left (0.8^k < 0.05: 14 cycles), then comes in.
+  FastRig r(20, 20, 90);
+  r.set(kMotorLagEst, 0.0f);
+  r.set(kMotorTauS, 0.3f);
+  r.set(kSettleMs, 100.0f);
+  r.boot();
+  REQUIRE(r.shape_deg(20, 20, 90) == Status::kOk);
+  r.in.hinge_rate_mask = 0x7;
+  for (int i = 0; i < 40 && r.ctl.state() != RobotState::kIdle; ++i) r.cycle(false);
+  REQUIRE(r.ctl.state() == RobotState::kIdle);
+  REQUIRE(r.ctl.set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  int off = 0;
+  for (int i = 0; i < 30; ++i) {
+    r.cycle(false);
+    if (r.ctl.disturbance_gain() == 0.0f) ++off;
+  }
+  REQUIRE(r.ctl.state() == RobotState::kLocomoting);
+  const float rho = expf(-0.066f / 0.3f);
+  CHECK(off == static_cast<int>(ceilf(logf(0.05f) / logf(rho))));
+  CHECK(r.ctl.disturbance_gain() == doctest::Approx(2.0f * rho * rho));
+}
+
+TEST_CASE("fast: moving on a coarse encoder, the integrator works on the encoder's reading, not on the estimate") {
+  // Moving, the wheels say hinge 1 rises (0.02 rad/s) while its 2 deg encoder reads 20 deg cycle after
+  // cycle: the estimate (hinge_estimate.h) climbs to the top of the reading's cell, 21 deg, which is the
+  // target, and stays there. What the wheels miss (a gain error, the floor) shows only in the reading,
+  // whose cells the hinges' wander dithers while moving: the integrator must see the 1 deg still missing
+  // there, so the command keeps growing. It stays on the estimate at rest (settling) and on the 1 deg
+  // encoder, where the estimate is the finer signal.
+  struct Case {
+    bool moving;
+    float cpr;
+    bool on_reading;
+  };
+  for (const Case k : {Case{true, 180.0f, true}, Case{false, 180.0f, false}, Case{true, 360.0f, false}}) {
+    CAPTURE(k.moving);
+    CAPTURE(k.cpr);
+    const float half_deg = 180.0f / k.cpr;  // half the encoder's step
+    FastRig r(20, 20, 90);
+    r.set(kSettleBandRad, 2.0f * kPi / 180.0f);  // never below the encoder's step
+    r.set(kEncCpr, k.cpr);
+    r.set(kFastKdist, 0.0f);  // no counter: the D term's share stays constant
+    r.set(kSettleMs, k.moving ? 100.0f : 60000.0f);
+    r.boot();
+    REQUIRE(r.shape_deg(20.0f + half_deg, 20, 90) == Status::kOk);
+    r.in.hinge_rate_mask = 0x7;
+    for (int i = 0; i < 10; ++i) r.cycle(false);  // the reference's short leg ends: holding
+    if (k.moving) {
+      REQUIRE(r.ctl.set_motion(0.02f, 0.0f, 0.0f) == Status::kOk);
+      for (int i = 0; i < 40 && r.ctl.state() != RobotState::kLocomoting; ++i) r.cycle(false);
+      REQUIRE(r.ctl.state() == RobotState::kLocomoting);
+    } else {
+      REQUIRE(r.ctl.state() == RobotState::kReconfiguring);
+    }
+    r.in.hinge_rate_rad_s[0] = 0.02f;
+    for (int i = 0; i < 20; ++i) r.cycle(false);  // 20 x 0.02 x 66 ms = 1.5 deg: at the cell's top
+    REQUIRE(r.ctl.estimate_rad()[0] == doctest::Approx((20.0f + half_deg) * kPi / 180.0f));  // the cell's top
+    const float early = r.ctl.rate_cmd_rad_s()[0];
+    for (int i = 0; i < 30; ++i) r.cycle(false);
+    const float growth = r.ctl.rate_cmd_rad_s()[0] - early;
+    // 30 cycles of ki (1/s^2) x half a step x 66 ms on the reading; about nothing on the estimate
+    const float on_reading = 30 * 1.0f * half_deg * kPi / 180.0f * 0.066f;
+    if (k.on_reading) {
+      CHECK(growth > 0.9f * on_reading);
+      CHECK(growth < 1.1f * on_reading);
+    } else {
+      CHECK(fabsf(growth) < 0.2f * on_reading);
+    }
   }
 }

@@ -68,6 +68,7 @@ def load_library() -> ctypes.CDLL:
         "hts_eeprom_set": (ctypes.c_int, [p, ctypes.c_char_p, sz]),
         "hts_eeprom_writes": (u32, [p]),
         "hts_hinge_check": (u8, [p, ctypes.POINTER(ctypes.c_float)]),
+        "hts_motor_lag": (ctypes.c_uint32, [p, ctypes.POINTER(ctypes.c_float)]),
     }
     for name, (res, args) in sigs.items():
         fn = getattr(lib, name)
@@ -250,6 +251,13 @@ class NativeFirmware:
         out = (ctypes.c_float * 6)()
         mask = int(self._lib.hts_hinge_check(self._handle(), out))
         return mask, [float(v) for v in out[:3]], [float(v) for v in out[3:]]
+
+    def motor_lag(self) -> tuple[float, float, float, int]:
+        """The motors' lag as the fast controller estimates it (firmware/core/motor_lag.h):
+        (persistence per cycle, the disturbance counter's engagement 0..1, its gain now, fits taken)."""
+        out = (ctypes.c_float * 3)()
+        fits = int(self._lib.hts_motor_lag(self._handle(), out))
+        return float(out[0]), float(out[1]), float(out[2]), fits
 
     def close(self) -> None:
         if self._h:
