@@ -102,7 +102,7 @@ enum ParamCheck : uint8_t {
   /* fast, holding: the hinge-rate disturbance the wheels measure (the rate the */ \
   /* commands give through a motor lag of motor_tau_s, minus the measured), fed */ \
   /* back at that gain; 0 = off (docs/state_machine.md has the bench figures) */ \
-  X(kFastKdist, "fast_kdist", kFloat, kCheckNone, 2.0f, 0, 5, "1")                   \
+  X(kFastKdist, "fast_kdist", kFloat, kCheckNone, 1.5f, 0, 5, "1")                   \
   X(kMotorTauS, "motor_tau_s", kFloat, kCheckNone, 0.05f, 0.001f, 2.0f, "s")          \
   /* fast: the motors' lag (command to measured hinge rate) estimated online, */    \
   /* from motor_tau_s on (0: motor_tau_s as set); the counter comes in from an */   \

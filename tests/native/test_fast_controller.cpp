@@ -489,7 +489,7 @@ TEST_CASE("fast: the disturbance counter waits after a new twist until the wheel
   REQUIRE(r.ctl.state() == RobotState::kLocomoting);
   const float rho = expf(-0.066f / 0.3f);
   CHECK(off == static_cast<int>(ceilf(logf(0.05f) / logf(rho))));
-  CHECK(r.ctl.disturbance_gain() == doctest::Approx(2.0f * rho * rho));
+  CHECK(r.ctl.disturbance_gain() == doctest::Approx(1.5f * rho * rho));
 }
 
 TEST_CASE("fast: moving on a coarse encoder, the integrator works on the encoder's reading, not on the estimate") {

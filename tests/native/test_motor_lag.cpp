@@ -151,7 +151,7 @@ TEST_CASE("fast: the disturbance counter engages by default only on motors the e
     } else {
       CHECK(r.ctl.motor_lag().engagement() == 1.0f);
       const float p = r.ctl.motor_lag().persistence();
-      CHECK(r.ctl.disturbance_gain() == doctest::Approx(2.0f * p * p));  // fast_kdist's default 2
+      CHECK(r.ctl.disturbance_gain() == doctest::Approx(1.5f * p * p));  // fast_kdist's default 1.5
     }
   }
 }
