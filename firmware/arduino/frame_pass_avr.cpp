@@ -14,6 +14,33 @@
 #error "frame_pass_avr.cpp replaces the core's pass: build with -DHTETRO_BOARD_FRAME_PASS"
 #endif
 
+// One byte of the pass, the register's top byte in `from` and the new top byte to `to` (two registers
+// taking turns, so the pair loop needs no move between bytes), Z's high byte on the low table's page
+// on entry and exit. A zero byte takes its code (the distance from the last code, p - 1 - c) and
+// becomes the last code; `skip` is the local label past that.
+#define HTETRO_FRAME_BYTE(from, to, skip) \
+  "ld   %[b], X+\n\t"                    \
+  "mov  r30, " from "\n\t"               \
+  "eor  r30, %[b]\n\t"                   \
+  "dec  r31\n\t"                         \
+  "lpm  " to ", Z\n\t"                   \
+  "eor  " to ", %[lo]\n\t"               \
+  "inc  r31\n\t"                         \
+  "lpm  %[lo], Z\n\t"                    \
+  "tst  %[b]\n\t"                        \
+  "brne " skip "f\n\t"                   \
+  "movw r30, %[c]\n\t"                   \
+  "mov  %[b], %A[p]\n\t"                 \
+  "sub  %[b], %A[c]\n\t"                 \
+  "dec  %[b]\n\t"                        \
+  "st   Z, %[b]\n\t"                     \
+  "movw %[c], %[p]\n\t"                  \
+  "subi %A[c], 1\n\t"                    \
+  "sbci %B[c], 0\n\t"                    \
+  "mov  r31, %[page]\n\t"                \
+  "inc  r31\n\t"                         \
+  skip ":\n\t"
+
 namespace htetro {
 
 FramePass crc_cobs_pass(uint8_t* code_at, uint8_t* body, uint8_t body_bytes, uint16_t crc_init) {
@@ -27,75 +54,15 @@ FramePass crc_cobs_pass(uint8_t* code_at, uint8_t* body, uint8_t body_bytes, uin
   asm volatile(
       "mov  r31, %[page]\n\t"
       "inc  r31\n\t"
-      "sbrs %[n], 0\n\t"
+      "sbrs %[n], 0\n\t"  // an even count goes straight to the pairs
       "rjmp 5f\n\t"
-      "ld   %[b], X+\n\t"
-      "mov  r30, %[hi]\n\t"
-      "eor  r30, %[b]\n\t"
-      "dec  r31\n\t"
-      "lpm  %[t], Z\n\t"
-      "eor  %[t], %[lo]\n\t"
-      "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"
-      "tst  %[b]\n\t"
-      "brne 6f\n\t"
-      "movw r30, %[c]\n\t"
-      "mov  %[b], %A[p]\n\t"
-      "sub  %[b], %A[c]\n\t"
-      "dec  %[b]\n\t"
-      "st   Z, %[b]\n\t"
-      "movw %[c], %[p]\n\t"
-      "subi %A[c], 1\n\t"
-      "sbci %B[c], 0\n\t"
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "6:\n\t"
+      HTETRO_FRAME_BYTE("%[hi]", "%[t]", "6")
       "mov  %[hi], %[t]\n\t"
       "5:\n\t"
       "lsr  %[n]\n\t"
       "1:\n\t"
-      "ld   %[b], X+\n\t"
-      "mov  r30, %[hi]\n\t"
-      "eor  r30, %[b]\n\t"
-      "dec  r31\n\t"
-      "lpm  %[t], Z\n\t"
-      "eor  %[t], %[lo]\n\t"
-      "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"
-      "tst  %[b]\n\t"
-      "brne 3f\n\t"
-      "movw r30, %[c]\n\t"
-      "mov  %[b], %A[p]\n\t"
-      "sub  %[b], %A[c]\n\t"
-      "dec  %[b]\n\t"
-      "st   Z, %[b]\n\t"
-      "movw %[c], %[p]\n\t"
-      "subi %A[c], 1\n\t"
-      "sbci %B[c], 0\n\t"
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "3:\n\t"
-      "ld   %[b], X+\n\t"
-      "mov  r30, %[t]\n\t"
-      "eor  r30, %[b]\n\t"
-      "dec  r31\n\t"
-      "lpm  %[hi], Z\n\t"
-      "eor  %[hi], %[lo]\n\t"
-      "inc  r31\n\t"
-      "lpm  %[lo], Z\n\t"
-      "tst  %[b]\n\t"
-      "brne 4f\n\t"
-      "movw r30, %[c]\n\t"
-      "mov  %[b], %A[p]\n\t"
-      "sub  %[b], %A[c]\n\t"
-      "dec  %[b]\n\t"
-      "st   Z, %[b]\n\t"
-      "movw %[c], %[p]\n\t"
-      "subi %A[c], 1\n\t"
-      "sbci %B[c], 0\n\t"
-      "mov  r31, %[page]\n\t"
-      "inc  r31\n\t"
-      "4:\n\t"
+      HTETRO_FRAME_BYTE("%[hi]", "%[t]", "3")
+      HTETRO_FRAME_BYTE("%[t]", "%[hi]", "4")
       "dec  %[n]\n\t"
       "brne 1b\n\t"
       : [b] "=&r"(in), [t] "=&r"(t), [hi] "+r"(crc_hi), [lo] "+r"(crc_lo), [c] "+d"(code_at),
@@ -104,5 +71,7 @@ FramePass crc_cobs_pass(uint8_t* code_at, uint8_t* body, uint8_t body_bytes, uin
       : "r30", "r31", "memory");
   return FramePass{static_cast<uint16_t>((static_cast<uint16_t>(crc_hi) << 8) | crc_lo), code_at};
 }
+
+#undef HTETRO_FRAME_BYTE
 
 }  // namespace htetro
