@@ -280,6 +280,31 @@ Status reconfiguration_twists(const Geometry& geom, const float theta_rad[kHinge
   return reconfiguration_twists(geom, chain, theta_rate_rad_s, out);
 }
 
+namespace {
+
+// The RKM's running sums along the chain from block 1 (the comment in
+// reconfiguration_twists() has why): W, the turn rate the hinges so far give,
+// and H, their hinge points weighted by their rates. step() takes hinge j's
+// rate into both and gives block j + 1's centre velocity in frame 1 that the
+// hinges 0..j carry it with, z x (W c - H). The RKM starts W at 0; the
+// one-pass wheels start it at the motion's own turn rate.
+struct HingeSweep {
+  float turn_rad_s;
+  Vec2 moment;  // H
+  Vec2 step(const Geometry& geom, const ChainPoses& chain, uint8_t j, float rate_rad_s) {
+    const float w_rad_s = kin::with_side(geom.hinge_side[j], rate_rad_s);
+    turn_rad_s += w_rad_s;
+    moment.x += w_rad_s * chain.hinge_x_m[j];
+    moment.y += w_rad_s * chain.hinge_y_m[j];
+    const Pose2& c = chain.pose[j + 1];
+    const float rx_m_rad_s = turn_rad_s * c.x_m - moment.x;  // z x r = (-r_y, r_x)
+    const float ry_m_rad_s = turn_rad_s * c.y_m - moment.y;
+    return Vec2{-ry_m_rad_s, rx_m_rad_s};
+  }
+};
+
+}  // namespace
+
 Status reconfiguration_twists(const Geometry& geom, const ChainPoses& chain,
                               const float theta_rate_rad_s[kHingeCount], Twist2 out[kBlockCount]) {
   const Status status = check_geometry(geom);
@@ -294,19 +319,11 @@ Status reconfiguration_twists(const Geometry& geom, const ChainPoses& chain,
   // differences and two products for every (block, hinge) pair (27 float
   // operations instead of 42, ~1.8k AVR cycles a call).
   twists[0] = Twist2{0.0f, 0.0f, 0.0f};
-  float omega_rad_s = 0.0f;
-  Vec2 moment{0.0f, 0.0f};  // H_i
+  HingeSweep sweep{0.0f, Vec2{0.0f, 0.0f}};
   for (uint8_t i = 1; i < kBlockCount; ++i) {
     const uint8_t j = static_cast<uint8_t>(i - 1);
-    const float w_rad_s = kin::with_side(geom.hinge_side[j], theta_rate_rad_s[j]);
-    omega_rad_s += w_rad_s;
-    moment.x += w_rad_s * chain.hinge_x_m[j];
-    moment.y += w_rad_s * chain.hinge_y_m[j];
-    const Pose2& c = chain.pose[i];
-    const float rx_m_rad_s = omega_rad_s * c.x_m - moment.x;  // z x r = (-r_y, r_x)
-    const float ry_m_rad_s = omega_rad_s * c.y_m - moment.y;
-    const Vec2 v{-ry_m_rad_s, rx_m_rad_s};
-    twists[i] = to_own_frame(kin::turn_of(chain, i), v, omega_rad_s);
+    const Vec2 v = sweep.step(geom, chain, j, theta_rate_rad_s[j]);
+    twists[i] = to_own_frame(kin::turn_of(chain, i), v, sweep.turn_rad_s);
   }
   return publish(twists, out);
 }
@@ -373,22 +390,13 @@ __attribute__((noinline)) void chain_wheel_pass(const Geometry& geom, const Whee
   // instead of one for each model and a sum of the twists.
   const float v1x_m_s = motion != nullptr ? motion->vx_m_s : 0.0f;
   const float v1y_m_s = motion != nullptr ? motion->vy_m_s : 0.0f;
-  float turn_rad_s = motion != nullptr ? motion->omega_rad_s : 0.0f;
-  Vec2 moment{0.0f, 0.0f};  // H_i
+  HingeSweep sweep{motion != nullptr ? motion->omega_rad_s : 0.0f, Vec2{0.0f, 0.0f}};
   for (uint8_t i = 0; i < kBlockCount; ++i) {
     float vx_m_s = v1x_m_s;  // block 1: the motion itself
     float vy_m_s = v1y_m_s;
     if (i > 0) {
-      const uint8_t j = static_cast<uint8_t>(i - 1);
-      const float w_rad_s = kin::with_side(geom.hinge_side[j], rate_rad_s[j]);
-      turn_rad_s += w_rad_s;
-      moment.x += w_rad_s * chain.hinge_x_m[j];
-      moment.y += w_rad_s * chain.hinge_y_m[j];
-      const Pose2& c = chain.pose[i];
-      const float rx_m_rad_s = turn_rad_s * c.x_m - moment.x;  // z x r = (-r_y, r_x)
-      const float ry_m_rad_s = turn_rad_s * c.y_m - moment.y;
-      const Vec2 frame1 = motion != nullptr ? Vec2{v1x_m_s - ry_m_rad_s, v1y_m_s + rx_m_rad_s}
-                                            : Vec2{-ry_m_rad_s, rx_m_rad_s};
+      const Vec2 carried = sweep.step(geom, chain, static_cast<uint8_t>(i - 1), rate_rad_s[i - 1]);
+      const Vec2 frame1 = motion != nullptr ? Vec2{v1x_m_s + carried.x, v1y_m_s + carried.y} : carried;
       const Vec2 v = kin::rotate_back(kin::turn_of(chain, i), frame1);
       vx_m_s = v.x;
       vy_m_s = v.y;
@@ -398,7 +406,7 @@ __attribute__((noinline)) void chain_wheel_pass(const Geometry& geom, const Whee
     }
     const float vx_rad_s = vx_m_s * inv_r;
     const float vy_rad_s = vy_m_s * inv_r;
-    const float spin_rad_s = turn_rad_s * spin_per;
+    const float spin_rad_s = sweep.turn_rad_s * spin_per;
     float* w = &wheels_rad_s[i * kWheelsPerBlock];
     w[0] = vy_rad_s - spin_rad_s;
     w[1] = vx_rad_s - spin_rad_s;
