@@ -17,6 +17,7 @@
 #include "config.h"
 #include "controller.h"
 #include "support_controller.h"
+#include "support_random.h"
 #include "support_vectors.h"
 
 using namespace htetro;
@@ -443,11 +444,8 @@ float plain_wheel_limited_speed(const float a[kWheelCount], const float b[kWheel
 }  // namespace
 
 TEST_CASE("fast: the path-speed bound ranks the wheels by their floats' bits yet picks what the plain scan picks") {
-  uint32_t x = 12345u;
-  auto uniform = [&x](float lo, float hi) {
-    x = x * 1664525u + 1013904223u;
-    return lo + (hi - lo) * static_cast<float>(x >> 8) / 16777216.0f;
-  };
+  Lcg rng{12345u};
+  auto uniform = [&rng](float lo, float hi) { return rng.uniform(lo, hi); };
   const float limit = 5.4f;
   for (int n = 0; n < 20000; ++n) {
     float a[kWheelCount];

@@ -12,19 +12,11 @@
 
 #include "kinematics.h"
 #include "kinematics_internal.h"
+#include "support_random.h"
 
 using namespace htetro;
 
 namespace {
-
-// Deterministic uniform floats without <random> state differences across libcs.
-struct Lcg {
-  uint32_t x = 20261213u;
-  float uniform(float lo, float hi) {
-    x = x * 1664525u + 1013904223u;
-    return lo + (hi - lo) * static_cast<float>(x >> 8) / 16777216.0f;
-  }
-};
 
 bool same_bits(const Twist2 a[kBlockCount], const Twist2 b[kBlockCount]) {
   return memcmp(a, b, sizeof(Twist2) * kBlockCount) == 0;
@@ -235,13 +227,12 @@ int32_t round_half_away_by_double(float magnitude, bool negative) {
 TEST_CASE("kinematics: round_half_away_i32 is floor(m + 1/2) saturated, bit pattern by bit pattern") {
   // Every exponent (zero, subnormals, inf and NaN included) with mantissas at both ends, at the
   // half-unit bits and at random, both signs; then the edges by value.
-  uint32_t x = 20261215u;
+  Lcg rng{20261215u};
   uint32_t mismatches = 0;
   uint32_t cases = 0;
   for (uint32_t exponent = 0; exponent < 256; ++exponent) {
     for (uint32_t n = 0; n < 4096; ++n) {
-      x = x * 1664525u + 1013904223u;
-      uint32_t mantissa = x >> 9;
+      uint32_t mantissa = rng.next() >> 9;
       if (n < 24) mantissa = 1u << n;                 // a single bit: the units and half-units
       if (n >= 24 && n < 48) mantissa = (1u << (n - 24)) - 1u;  // the bits below one
       if (n == 48) mantissa = 0x7FFFFFu;

@@ -8,6 +8,7 @@
 
 #include "motor_lag.h"
 #include "support_controller.h"
+#include "support_random.h"
 
 using namespace htetro;
 
@@ -34,12 +35,9 @@ struct LaggedHinges {
   float gain = 1.0f;
   float cmd[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float rate[kHingeCount] = {0.0f, 0.0f, 0.0f};
-  uint32_t seed = 12345u;
+  Lcg rng{12345u};
   int n = 0;
-  float uniform() {
-    seed = seed * 1664525u + 1013904223u;
-    return static_cast<float>(seed >> 8) / 16777216.0f * 2.0f - 1.0f;
-  }
+  float uniform() { return rng.uniform(-1.0f, 1.0f); }
   void step() {
     for (uint8_t h = 0; h < kHingeCount; ++h) {
       rate[h] += (1.0f - rho) * (gain * cmd[h] - rate[h]) + noise_rad_s * uniform();

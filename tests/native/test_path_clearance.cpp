@@ -11,6 +11,7 @@
 
 #include "config.h"
 #include "path.h"
+#include "support_random.h"
 #include "support_vectors.h"
 
 using namespace htetro;
@@ -158,11 +159,8 @@ TEST_CASE("path clearance: a pair grazing mid-leg is refused, the same pair touc
 
 TEST_CASE("path clearance: a margin of 0 checks what collides() checks, sample for sample") {
   const Geometry geom;
-  uint32_t seed = 12345;
-  auto next = [&seed]() {
-    seed = seed * 1664525u + 1013904223u;
-    return static_cast<float>(seed >> 8) / 16777216.0f;
-  };
+  Lcg rng{12345u};
+  auto next = [&rng]() { return rng.uniform(0.0f, 1.0f); };
   int hits = 0;
   for (int i = 0; i < 20000; ++i) {
     const float theta[kHingeCount] = {next() * kPi, next() * kPi, next() * kPi};

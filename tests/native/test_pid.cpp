@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "pid.h"
+#include "support_random.h"
 
 using namespace htetro;
 
@@ -113,11 +114,8 @@ struct FloatComparePid {
 }  // namespace
 
 TEST_CASE("pid: the bit tests decide as the float compares did") {
-  uint32_t x = 777u;
-  auto uniform = [&x](float lo, float hi) {
-    x = x * 1664525u + 1013904223u;
-    return lo + (hi - lo) * static_cast<float>(x >> 8) / 16777216.0f;
-  };
+  Lcg rng{777u};
+  auto uniform = [&rng](float lo, float hi) { return rng.uniform(lo, hi); };
   for (int run = 0; run < 200; ++run) {
     const PidGains g{uniform(0.0f, 10.0f), uniform(0.0f, 5.0f), run % 3 == 0 ? uniform(0.0f, 1.0f) : 0.0f};
     Pid pid;
