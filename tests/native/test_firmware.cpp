@@ -118,6 +118,15 @@ void run(Firmware& fw, FakeBoard& b, uint32_t us) {
   }
 }
 
+// Booted for a second (IDLE), then 0.3 s into a reshape towards [55, 45, 180] deg: the wheels turning.
+void boot_and_start_reshaping(Firmware& fw, FakeBoard& b) {
+  fw.setup(b);
+  run(fw, b, 1000000);
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  REQUIRE(fw.set_shape(target) == Status::kOk);
+  run(fw, b, 300000);
+}
+
 bool all_speed_frames_zero_since(const RoboclawFarm& farm, size_t from) {
   for (size_t i = from; i < farm.speed_frames.size(); ++i) {
     if (be32(&farm.speed_frames[i][2]) != 0 || be32(&farm.speed_frames[i][6]) != 0) return false;
@@ -295,11 +304,7 @@ TEST_CASE("firmware: telemetry's fill writes every byte of the message") {
   // alike after the fill, the link's own fields set as Link::send_telemetry sets them.
   auto b = std::make_unique<FakeBoard>();
   auto fw = std::make_unique<Firmware>();
-  fw->setup(*b);
-  run(*fw, *b, 1000000);
-  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
-  REQUIRE(fw->set_shape(target) == Status::kOk);
-  run(*fw, *b, 300000);
+  boot_and_start_reshaping(*fw, *b);
   struct Collect final : proto::Sink {
     Bytes bytes;
     void put(uint8_t byte) override { bytes.push_back(byte); }
@@ -324,11 +329,7 @@ TEST_CASE("firmware: telemetry's fill writes every byte of the message") {
 TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
   auto b = std::make_unique<FakeBoard>();
   auto fw = std::make_unique<Firmware>();
-  fw->setup(*b);
-  run(*fw, *b, 1000000);
-  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
-  REQUIRE(fw->set_shape(target) == Status::kOk);
-  run(*fw, *b, 300000);
+  boot_and_start_reshaping(*fw, *b);
   REQUIRE_FALSE(all_speed_frames_zero_since(b->roboclaws, 0));
   b->encoders.silent[1] = true;
   run(*fw, *b, 400000);  // enc_stale_cyc = 3 cycles without a reading
