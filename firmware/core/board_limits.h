@@ -10,8 +10,10 @@ namespace htetro {
 namespace board {
 
 // Ring sizes in bytes (powers of two, at most 256: the driver's indices are uint8_t). A ring keeps
-// one slot empty, so it holds size - 1 bytes. The host link carries frames of a few hundred bytes
-// at 250 kBd; the bus drivers put one frame on their bus at a time (Roboclaw <= 50 bytes, Modbus 8).
+// one slot empty, so it holds size - 1 bytes. The host link's frames are at most 207 bytes on the
+// wire (proto::kMaxEncodedFrame; a host command at most 23), at 250 kBd; the TX ring holds a telemetry
+// frame and the largest reply together. The bus drivers put one frame on their bus at a time
+// (Roboclaw <= 50 bytes, Modbus 8).
 constexpr uint16_t kHostRxBytes = 256;
 constexpr uint16_t kHostTxBytes = 256;
 constexpr uint16_t kRoboclawRxBytes = 64;

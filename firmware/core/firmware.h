@@ -8,8 +8,11 @@
 //   run the controller, hand the 16 wheel speeds to the Roboclaw bus and start
 //   its cycle (command 37 to all 8, then speed reads), start the next encoder
 //   cycle, send telemetry if subscribed. The measured angles are therefore one
-//   cycle (66 ms) old when used; at the 0.09 rad/s rate cap that is 0.34 deg,
-//   a third of the encoders' 1 deg resolution.
+//   cycle (66 ms) old when used. Under the paper controller (rate_max_rad_s, default
+//   0.09 rad/s) that is 0.34 deg, a third of the encoders' 1 deg step; the fast
+//   controller moves the hinges several times faster and so does not use the
+//   reading alone: it advances it by the hinge rates the wheels measure
+//   (hinge_estimate.h) and by the reference's way since (controller.cpp).
 #pragma once
 
 #include <stdint.h>

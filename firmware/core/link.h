@@ -11,8 +11,9 @@
 // counted.
 // Static memory: the bytes of one received frame that a host message can use (header, the largest host
 // payload, CRC: 21 bytes; the frame is decoded and checked as it arrives), 4 queued events. A frame is
-// built on the stack (<= 207 bytes) and written into the port's TX ring whole: the link has no ring of
-// its own (the board's UART ring holds a telemetry frame and the largest reply together).
+// built whole where the port offers room for it (reserve_write: the Mega's UART TX ring), else on the
+// stack (<= 207 bytes, a port without reserve_write such as the native twin's) and written in one call:
+// the link has no ring of its own (the board's TX ring holds a telemetry frame and the largest reply).
 #pragma once
 
 #include <stddef.h>
