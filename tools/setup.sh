@@ -41,6 +41,9 @@ PYTHON=${PYTHON:-python3}
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[dev]"
 
+# Commit subjects of at most 72 characters (tools/commit-msg), checked as you commit.
+./tools/install_hooks.sh
+
 # ---- PlatformIO without its registry (tools/pio_local.sh): local platforms and packages -----
 # from the Debian packages above, in .pio-local/ (platformio.ini reads its config when present).
 # Set HTETRO_PIO_REGISTRY=1 to skip this and let PlatformIO fetch its stock packages.
