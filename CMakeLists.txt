@@ -2,17 +2,20 @@
 #   native (default):  cmake -S . -B build/native
 #   ATmega2560:        cmake -S . -B build/avr -DCMAKE_TOOLCHAIN_FILE=firmware/cmake/avr-gcc.cmake
 # The top-level Makefile wraps both; see README.md.
-cmake_minimum_required(VERSION 3.16)
+cmake_minimum_required(VERSION 3.19)  # string(JSON) for firmware/build_flags.json
 project(htetro LANGUAGES C CXX)
 
-set(CMAKE_CXX_STANDARD 14)
+# The compiler flags are written once, in firmware/build_flags.json (PlatformIO reads it too).
+include(${CMAKE_SOURCE_DIR}/firmware/cmake/build_flags.cmake)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${HTETRO_BUILD_FLAGS_FILE})
+htetro_build_flags(CMAKE_CXX_STANDARD cxx_standard)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
-# The portable core: plain C++14, no heap, no exceptions, no RTTI.
+# The portable core: plain C++14, no heap, no exceptions, no RTTI, warnings are errors.
 file(GLOB HTETRO_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/core/*.cpp)
-set(HTETRO_CORE_FLAGS -fno-exceptions -fno-rtti -Wall -Wextra -Wshadow -Wdouble-promotion)
+htetro_build_flags(HTETRO_CORE_FLAGS core cxx)
 
 # Build id in the hello: the commit the firmware is built from (0 outside git).
 # Only firmware.cpp sees it, so a new commit recompiles one file.

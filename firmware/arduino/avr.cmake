@@ -24,6 +24,20 @@ if(NOT ARDUINO_VARIANT_DIR)
 endif()
 message(STATUS "Arduino core: ${ARDUINO_CORE_DIR}")
 
+# Every C and C++ file (the Arduino core's too): the MCU, the clock, the board macros and the size
+# options of firmware/build_flags.json; C++ files its C++ options; the link its link options. Read at
+# every configure (the toolchain file's -mmcu, cached when the build folder was made, comes first:
+# the last -mmcu is the one avr-gcc takes).
+htetro_build_flags(_avr_f_cpu avr f_cpu)
+htetro_build_flags(_avr_defines avr defines)
+list(TRANSFORM _avr_defines PREPEND "-D")
+htetro_build_flags(_avr_common avr common)
+htetro_build_flags(_avr_cxx avr cxx)
+htetro_build_flags(_avr_link avr link)
+add_compile_options("$<$<COMPILE_LANGUAGE:C,CXX>:-mmcu=${AVR_MCU};-DF_CPU=${_avr_f_cpu};${_avr_defines};${_avr_common}>"
+                    "$<$<COMPILE_LANGUAGE:CXX>:${_avr_cxx}>")
+add_link_options(-mmcu=${AVR_MCU} ${_avr_link})
+
 # Only what the firmware uses: init() and micros() (wiring.c, timer 0), the weak hooks
 # they call (hooks.c), and __cxa_pure_virtual (abi.cpp). HardwareSerial is replaced by
 # firmware/arduino/uart.cpp; WString.cpp does not compile with avr-gcc 5.4 and String
@@ -40,15 +54,16 @@ set_target_properties(arduino_core PROPERTIES CXX_EXTENSIONS ON C_STANDARD 11 C_
 # The portable core: no Arduino headers on its include path, warnings are errors.
 add_library(htetro_core STATIC ${HTETRO_CORE_SOURCES})
 target_include_directories(htetro_core PUBLIC ${CMAKE_SOURCE_DIR}/firmware/core)
-target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
+target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS})
 # The board supplies the link's frame pass (firmware/arduino/frame_pass_avr.cpp, frame_pass.h).
-target_compile_definitions(htetro_core PUBLIC HTETRO_BOARD_FRAME_PASS)
+htetro_build_flags(HTETRO_AVR_CORE_DEFINES avr core_defines)
+target_compile_definitions(htetro_core PUBLIC ${HTETRO_AVR_CORE_DEFINES})
 set_target_properties(htetro_core PROPERTIES CXX_EXTENSIONS ON)  # -std=gnu++14
 
 file(GLOB HTETRO_AVR_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/arduino/*.cpp)
 add_executable(firmware ${HTETRO_AVR_SOURCES})
 set_target_properties(firmware PROPERTIES SUFFIX ".elf" CXX_EXTENSIONS ON)
-target_compile_options(firmware PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
+target_compile_options(firmware PRIVATE ${HTETRO_CORE_FLAGS})
 target_link_libraries(firmware PRIVATE htetro_core arduino_core)
 # .noinit (reset cause, warm-start marker) at a fixed address for every build, the end of the
 # 50 % static SRAM budget: what one firmware leaves there the next finds after a flash. Static data

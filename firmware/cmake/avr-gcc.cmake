@@ -17,11 +17,13 @@ set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
 set(CMAKE_FIND_ROOT_PATH_MODE_PROGRAM NEVER)
 
 set(HTETRO_AVR ON CACHE BOOL "Build the firmware for the ATmega2560" FORCE)
-set(AVR_MCU atmega2560 CACHE STRING "avr-gcc -mmcu")
-set(AVR_F_CPU 16000000L CACHE STRING "CPU clock, Hz")
 
-set(_avr_common "-mmcu=${AVR_MCU} -DF_CPU=${AVR_F_CPU} -DARDUINO=10807 -DARDUINO_AVR_MEGA2560 -DARDUINO_ARCH_AVR -Os -ffunction-sections -fdata-sections")
-set(CMAKE_C_FLAGS_INIT "${_avr_common}")
-set(CMAKE_CXX_FLAGS_INIT "${_avr_common} -fno-exceptions -fno-rtti -fno-threadsafe-statics")
+# The MCU, for the compiler checks; every other flag is added by firmware/arduino/avr.cmake at each
+# configure, so an edit of firmware/build_flags.json (which PlatformIO reads too) reaches a build
+# folder that exists (the *_FLAGS_INIT below are read only when a build folder is made).
+include(${CMAKE_CURRENT_LIST_DIR}/build_flags.cmake)
+htetro_build_flags(AVR_MCU avr mcu)
+set(CMAKE_C_FLAGS_INIT "-mmcu=${AVR_MCU}")
+set(CMAKE_CXX_FLAGS_INIT "-mmcu=${AVR_MCU}")
 set(CMAKE_ASM_FLAGS_INIT "-mmcu=${AVR_MCU} -x assembler-with-cpp")
-set(CMAKE_EXE_LINKER_FLAGS_INIT "-mmcu=${AVR_MCU} -Wl,--gc-sections")
+set(CMAKE_EXE_LINKER_FLAGS_INIT "-mmcu=${AVR_MCU}")

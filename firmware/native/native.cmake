@@ -2,7 +2,7 @@
 # that Python loads (htetro.native and the simulated robot), and the unit tests.
 add_library(htetro_core STATIC ${HTETRO_CORE_SOURCES})
 target_include_directories(htetro_core PUBLIC ${CMAKE_SOURCE_DIR}/firmware/core)
-target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -Werror -fno-semantic-interposition)
+target_compile_options(htetro_core PRIVATE ${HTETRO_CORE_FLAGS} -fno-semantic-interposition)
 set_target_properties(htetro_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 # The twin polls the core 40000 times per simulated second: link-time inlining across the core and the
 # simulated board, and no interposition (direct calls inside the library), about a third off its time.

@@ -4,9 +4,11 @@ builds is the same firmware.
 `pio project config --json-output` only parses the file (with .pio-local/platformio.ini when
 tools/pio_local.sh wrote it). The checks pin what a user of `pio run -e mega` / `pio test -e
 native` relies on: both environments exist, their source filters and test folder point at real
-folders with the files CMake builds, and the Mega flags match the CMake toolchain. `make test`
-runs `pio run -e mega` before pytest: its ELF boots in simavr like CMake's and both carry the
-commit as build id; the doctest runner's "pio" reporter is what PlatformIO's reader parses.
+folders with the files CMake builds. The compiler flags are written once, in
+firmware/build_flags.json: both builds' compilation databases carry them. `make test` runs `pio run
+-e mega` before pytest: its ELF boots in simavr like CMake's and both carry the commit as build id,
+and PlatformIO reports its sizes against the budgets `make size` checks; the doctest runner's "pio"
+reporter is what PlatformIO's reader parses.
 """
 
 from __future__ import annotations
@@ -57,16 +59,6 @@ def _filter_dirs(value: object) -> list[str]:
     return re.findall(r"\+<([^>*]+)/\*\.cpp>", " ".join(_as_list(value)))
 
 
-def _toolchain_cxx_flags() -> set[str]:
-    text = (ROOT / "firmware/cmake/avr-gcc.cmake").read_text()
-    common = re.search(r'set\(_avr_common "([^"]*)"\)', text)
-    cxx = re.search(r'set\(CMAKE_CXX_FLAGS_INIT "\$\{_avr_common\} ([^"]*)"\)', text)
-    assert common and cxx, "toolchain file layout changed: update this test"
-    flags = set(common.group(1).split()) | set(cxx.group(1).split())
-    # -mmcu and the -D board macros come from PlatformIO's board definition.
-    return {f for f in flags if not f.startswith(("-mmcu", "-D"))}
-
-
 def problems(config: Config, project_dir: Path) -> list[str]:
     """Everything wrong with the two environments; empty when all is well."""
     found: list[str] = []
@@ -113,11 +105,6 @@ def problems(config: Config, project_dir: Path) -> list[str]:
             if not (project_dir / inc).is_dir():
                 found.append(f"env:{name}: include folder {inc} does not exist")
 
-    mega_flags = {flag for key in ("build_flags", "build_src_flags")
-                  for flag in " ".join(_as_list(mega.get(key))).split()}
-    missing = _toolchain_cxx_flags() - mega_flags
-    if missing:
-        found.append(f"env:mega lacks the CMake toolchain flags {sorted(missing)}")
     if "-std=gnu++11" not in _as_list(mega.get("build_unflags")):
         found.append("env:mega does not unflag the framework's -std=gnu++11")
 
@@ -159,6 +146,89 @@ def test_the_check_catches_core_flags_reaching_the_tests(tmp_path: Path) -> None
     broken = text.replace("test_build_src = yes", "test_build_src = yes\nbuild_src_flags = -fno-exceptions")
     (tmp_path / "platformio.ini").write_text(broken)
     assert any("build_src_flags" in p for p in problems(_load(tmp_path), tmp_path))
+
+
+FLAGS = json.loads((ROOT / "firmware/build_flags.json").read_text())
+
+
+def _compile_flags(database: Path) -> dict[str, set[str]]:
+    """Source file (relative to the checkout, or its absolute path outside it) -> its options."""
+    out: dict[str, set[str]] = {}
+    for entry in json.loads(database.read_text()):
+        source = Path(entry["directory"], entry["file"]).resolve()
+        name = str(source.relative_to(ROOT)) if source.is_relative_to(ROOT) else str(source)
+        out[name] = set(entry.get("arguments") or entry["command"].split())
+    return out
+
+
+def _platformio_database(tmp_path: Path) -> dict[str, set[str]]:
+    """`pio run -e mega -t compiledb` in a scratch project whose folders are the checkout's (the
+    database is written into the project folder, which is not to be the checkout)."""
+    cmd = _pio_command()
+    if cmd is None:
+        skip_unless_strict("PlatformIO is not installed (pip install -e .[dev])")
+    for name in ("firmware", "tests", "tools", "host", ".pio-local"):
+        if (ROOT / name).exists():
+            (tmp_path / name).symlink_to(ROOT / name)
+    shutil.copy(ROOT / "platformio.ini", tmp_path / "platformio.ini")
+    subprocess.run([*cmd, "run", "-d", str(tmp_path), "-e", "mega", "-t", "compiledb", "-s"], check=True,
+                   capture_output=True, text=True, timeout=300)
+    by_tmp = _compile_flags(tmp_path / "compile_commands.json")
+    return {name.replace(str(tmp_path.resolve()) + "/", ""): flags for name, flags in by_tmp.items()}
+
+
+def _check_build(name: str, database: dict[str, set[str]], avr: bool) -> None:
+    core, board = set(FLAGS["core"]["cxx"]), FLAGS["avr"]
+    ours = [f for f in database if f.startswith(("firmware/core/", "firmware/arduino/"))]
+    assert any(f.startswith("firmware/core/") for f in ours), f"{name}: no core source compiled"
+    for source in ours:
+        assert core <= database[source], (name, source, sorted(core - database[source]))
+    if not avr:
+        return
+    mcu = {f"-mmcu={board['mcu']}", *board["common"]}
+    cxx = mcu | set(board["cxx"])
+    framework = [f for f in database if f.endswith(".cpp") and not f.startswith("firmware/")]
+    assert framework, f"{name}: no Arduino core C++ source compiled"
+    for source in ours + framework:
+        assert cxx <= database[source], (name, source, sorted(cxx - database[source]))
+    for source in framework:  # the core's warnings-as-errors are for our sources only
+        assert "-Werror" not in database[source], (name, source)
+    assert all(mcu <= flags for source, flags in database.items() if source.endswith(".c")), name
+
+
+def test_both_builds_compile_with_the_flags_of_build_flags_json(tmp_path: Path) -> None:
+    # Issue 21 item 5: the flags were written in five files and kept equal by a test; now CMake
+    # (firmware/cmake/build_flags.cmake) and PlatformIO (tools/pio_flags.py) read one file.
+    for build, avr in (("avr", True), ("native", False)):
+        database = ROOT / "build" / build / "compile_commands.json"
+        if not database.exists():
+            skip_unless_strict(f"{database} missing (`make build`)")
+        _check_build(f"cmake {build}", _compile_flags(database), avr)
+    _check_build("platformio mega", _platformio_database(tmp_path), True)
+
+
+def test_the_check_catches_a_flag_missing_from_a_build() -> None:
+    database = {"firmware/core/pid.cpp": set(FLAGS["core"]["cxx"]) - {"-Werror"}}
+    with pytest.raises(AssertionError, match="-Werror"):
+        _check_build("broken", database, avr=False)
+
+
+def test_platformio_reports_sizes_against_the_budgets_make_size_checks() -> None:
+    # Issue 21 item 9: `make size` said 3913 B "of 4096" where pio said 47.8 % of 8192 (the chip's
+    # whole SRAM): tools/pio_flags.py gives PlatformIO the budgets of tools/size_report.py.
+    cmd = _pio_command()
+    if cmd is None:
+        skip_unless_strict("PlatformIO is not installed (pip install -e .[dev])")
+    out = subprocess.run([*cmd, "run", "-d", str(ROOT), "-e", "mega", "-t", "checkprogsize"], check=True,
+                         capture_output=True, text=True, timeout=900).stdout
+    pio = {kind: tuple(map(int, m.groups())) for kind in ("RAM", "Flash")
+           if (m := re.search(kind + r":.*used (\d+) bytes from (\d+) bytes", out))}
+    sys.path.insert(0, str(ROOT / "tools"))
+    import size_report
+
+    ours = size_report.report(ROOT / ".pio/build/mega/firmware.elf")
+    assert pio == {"RAM": (ours["sram_static_bytes"], ours["sram_limit_bytes"]),
+                   "Flash": (ours["flash_bytes"], ours["flash_limit_bytes"])}, out[-1500:]
 
 
 def test_the_pio_reporter_is_what_platformios_doctest_reader_parses() -> None:
