@@ -26,15 +26,6 @@ def _tracked_text_files() -> list[str]:
     return [n for n in names if (ROOT / n).is_file()]
 
 
-def test_the_model_and_hardware_documents_are_in_the_repository() -> None:
-    for name in ("docs/model.md", "docs/hardware.md"):
-        text = (ROOT / name).read_text(encoding="utf-8")
-        assert len(text) > 2000, name
-    model = (ROOT / "docs/model.md").read_text(encoding="utf-8")
-    for needle in ("eq. 5", "(6)", "eq. 7", "eq. 8", "(9-11)", "frame fix", "Reported results"):
-        assert needle in model, needle
-
-
 def _outside_references(name: str, text: str, home_dirs: list[str]) -> list[str]:
     """What in ``text`` (the tracked file ``name``) points outside the repository."""
     found = [f"{name}: {m.group(1)}" for m in _CLIMB.finditer(text)

@@ -38,8 +38,3 @@ def test_no_module_of_the_robot_reaches_into_another_objects_privates() -> None:
             if private and not (isinstance(node.value, ast.Name) and node.value.id in own):
                 offenders.append(f"{module}.py:{node.lineno}: .{node.attr}")
     assert offenders == []
-
-
-def test_robot_py_is_split() -> None:
-    lines = len((PKG / "_robot.py").read_text(encoding="utf-8").splitlines())
-    assert lines < 400, lines

@@ -1,8 +1,9 @@
 """The frame format against an independent implementation, and what a damaged frame does.
 
 Expected bytes come from code that is not the codec's: a hand-written COBS and bitwise CRC here, and
-the PyPI ``cobs`` and ``crccheck`` packages. The mutation test damages every shared vector by every
-single-byte insertion, deletion and substitution and checks that no damaged copy decodes as a frame.
+the PyPI ``cobs`` and ``crccheck`` packages. The mutation test damages every shared vector by
+single-byte insertions, deletions and substitutions at every place and checks that no damaged copy
+decodes as a frame (the full census of all 256 byte values: bench/framing_census.py).
 """
 
 from __future__ import annotations
@@ -10,13 +11,13 @@ from __future__ import annotations
 import binascii
 import json
 import threading
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 from cobs import cobs as pypi_cobs
 from crccheck.crc import Crc16Genibus
 
+from _support import load_script
 from htetro import _protocol as p
 from htetro._link import FrameDecoder, FrameError, Link, cobs_decode, decode_frame, encode_frame, frame_crc
 
@@ -70,82 +71,31 @@ def test_vector_frames_equal_an_independent_encoding(vec: dict) -> None:
     assert encode_frame(vec["seq"], p.decode_payload(vec["id"], payload)) == want
 
 
-def mutations(wire: bytes) -> Iterator[tuple[str, bytes]]:
-    """Every single-byte insertion, deletion and substitution of a frame (delimiter included)."""
-    for i in range(len(wire) + 1):
-        for b in range(256):
-            yield "insert", wire[:i] + bytes([b]) + wire[i:]
-    for i in range(len(wire)):
-        yield "delete", wire[:i] + wire[i + 1 :]
-        for b in range(256):
-            if b != wire[i]:
-                yield "substitute", wire[:i] + bytes([b]) + wire[i + 1 :]
-
-
-def v1_frame(seq: int, msg_id: int, payload: bytes) -> bytes:
-    """Version 1 framing, for comparison: no length byte, CRC-16/CCITT-FALSE without final XOR."""
-    raw = bytes([seq, msg_id]) + payload
-    return reference_cobs(raw + binascii.crc_hqx(raw, 0xFFFF).to_bytes(2, "big")) + b"\x00"
-
-
-def v1_decode(encoded: bytes) -> tuple[int, int, bytes]:
-    raw = cobs_decode(encoded)
-    if len(raw) < 4 or binascii.crc_hqx(raw[:-2], 0xFFFF) != int.from_bytes(raw[-2:], "big"):
-        raise FrameError("bad frame")
-    return raw[0], raw[1], raw[2:-2]
-
-
-def stage_of(encoded: bytes) -> str:
-    """How far one damaged frame (without its delimiter) got through the version 2 checks."""
-    try:
-        raw = cobs_decode(encoded)
-    except FrameError:
-        return "cobs"
-    if len(raw) < p.FRAME_HEADER_BYTES + p.FRAME_CRC_BYTES or raw[0] != len(raw) - 5:
-        return "length"
-    return "crc" if frame_crc(raw[:-2]) != int.from_bytes(raw[-2:], "big") else "accepted"
-
-
-def mutation_census(
-    make: Callable[[int, int, bytes], bytes], decode: Callable[[bytes], tuple[int, int, bytes]]
-) -> dict[str, int]:
-    """Counts over all vectors: mutations, damaged frames accepted as something else, and (for the
-    present framing) at which check each damaged frame was refused."""
-    counts = {"mutations": 0, "accepted": 0, "refused_cobs": 0, "refused_length": 0, "refused_crc": 0}
-    for vec in VECTORS:
-        original = (vec["seq"], vec["id"], bytes.fromhex(vec["payload"]))
-        for _kind, damaged in mutations(make(*original)):
-            counts["mutations"] += 1
-            # A trailing 0x00 ends the stream, so a deleted delimiter is judged like a cut line.
-            for piece in (damaged + b"\x00").split(b"\x00"):
-                if not piece:
-                    continue
-                try:
-                    frame = decode(piece)
-                except FrameError:
-                    if decode is decode_frame:
-                        counts["refused_" + stage_of(piece)] += 1
-                    continue
-                # A 0x00 inserted before or after the frame leaves it intact: that copy is the original.
-                counts["accepted"] += frame != original
-    return counts
-
-
 def test_no_single_byte_insertion_deletion_or_substitution_of_a_vector_decodes_as_a_frame() -> None:
-    counts = mutation_census(reference_frame, decode_frame)
-    reached_crc = counts["refused_crc"] + counts["accepted"]
-    print(f"\nmutation census (framing v2): {json.dumps(counts)}; {reached_crc} damaged frames reached "
-          f"the CRC, where an ideal 16-bit check lets {reached_crc / 65536:.2f} through")
-    assert counts["mutations"] > 250_000
+    # Every vector, every place, the byte values where framing breaks if anywhere (0x00, the small
+    # COBS codes, 0xFF, the frame's own neighbouring bytes): the host's decoder accepts no damaged
+    # frame. All 256 values at every place (>250,000 frames, a minute): bench/framing_census.py.
+    census = load_script("bench/framing_census.py")
+    counts = census.census(census.quick_bytes)
+    print(f"\nmutation census (quick): {json.dumps(counts)}")
+    assert counts["mutations"] > 10_000
+    assert counts["refused_cobs"] and counts["refused_length"] and counts["refused_crc"]  # each check works
     assert counts["accepted"] == 0, counts
 
 
-def test_the_census_finds_what_version_1_framing_let_through() -> None:
-    # The same census over version 1 frames: every 0x01 inserted before the delimiter decodes as the
-    # frame plus a 0x00 and passes its CRC (CRC(frame + crc) is 0 without a final XOR).
-    counts = mutation_census(v1_frame, v1_decode)
-    print(f"\nmutation census (framing v1): {json.dumps(counts)}")
-    assert counts["accepted"] >= len(VECTORS)
+def test_the_census_counts_a_damaged_frame_the_decoder_would_accept() -> None:
+    # The census cannot pass by never looking: with a decoder that ignores the CRC, substituted
+    # payload bytes decode as other frames and are counted.
+    census = load_script("bench/framing_census.py")
+
+    def no_crc_check(piece: bytes) -> tuple[int, int, bytes]:
+        raw = cobs_decode(piece)
+        if len(raw) < 5:
+            raise FrameError("short")
+        return raw[1], raw[2], raw[3:-2]
+
+    census.decode_frame = no_crc_check
+    assert census.census(census.quick_bytes)["accepted"] > 0
 
 
 def test_version_1_framing_accepted_a_frame_one_byte_longer() -> None:

@@ -120,7 +120,7 @@ def test_estop_zeroes_the_wheels_refuses_motion_until_cleared(robot: Robot) -> N
 
 
 def test_move_for_a_duration_then_stops(robot: Robot) -> None:
-    robot.move(0.05, 0.0, 0.0, duration=0.3)  # 6 simulated seconds
+    robot.move(0.05, 0.0, 0.0, duration=0.3)  # 0.3 s of the host's clock, then a stop
     t = robot.status()
     assert t.state == "IDLE"
     assert all(w == 0 for w in t.wheel_cmd_qpps)
@@ -195,14 +195,19 @@ def test_a_firmware_with_another_protocol_is_refused_clearly() -> None:
 def test_when_the_host_goes_quiet_the_firmware_stops_the_robot() -> None:
     r = Robot.connect("sim", speed=SPEED, keepalive_s=1000.0)  # no keepalive: a hung host
     try:
-        r.move(0.05, 0.0, 0.0)
+        timeout_s = r.params["host_timeout_ms"] / 1000.0
+        r.move(0.05, 0.0, 0.0)  # the host's last frame
         t0 = r.status()
-        moving = t0.state == "LOCOMOTING" and any(w != 0 for w in t0.wheel_cmd_qpps)
-        time.sleep(0.15)  # 1.5 simulated seconds > host_timeout_ms (500)
-        t = r.status()
-        assert moving
-        assert all(w == 0 for w in t.wheel_cmd_qpps)
-        assert "HOST_LINK_TIMEOUT" in t.faults
+        assert t0.state == "LOCOMOTING" and any(w != 0 for w in t0.wheel_cmd_qpps)
+        # On the firmware's clock (telemetry needs no frame from the host), however fast the twin runs
+        # against the wall: moving until host_timeout_ms (500) has passed, then stopped.
+        for t in r.telemetry(timeout=30.0):
+            if "HOST_LINK_TIMEOUT" in t.faults or t.time_s - t0.time_s > 10 * timeout_s:
+                break
+            assert any(w != 0 for w in t.wheel_cmd_qpps), f"stopped {t.time_s - t0.time_s:.3f} s in"
+        assert "HOST_LINK_TIMEOUT" in t.faults, f"still {t.state} {t.time_s - t0.time_s:.1f} s in"
+        assert t.time_s - t0.time_s <= timeout_s + 0.066 + 1e-3  # the host timeout and a cycle at most
+        assert all(w == 0 for w in r.status().wheel_cmd_qpps)
     finally:
         r.close()
 
@@ -210,8 +215,12 @@ def test_when_the_host_goes_quiet_the_firmware_stops_the_robot() -> None:
 def test_a_shape_that_does_not_settle_in_time_raises_settle_timeout(robot: Robot) -> None:
     from htetro.errors import SettleTimeout
 
+    # The paper controller at its slowest hinge rate needs 1571 simulated s for 90 deg, so the 2 s
+    # wait ends first however fast the twin runs (it would have to run ~800x real time, not 10x).
+    robot.params["controller"] = 0
+    robot.params["rate_max_rad_s"] = robot.params.info("rate_max_rad_s").min
     with pytest.raises(SettleTimeout, match="not settled"):
-        robot.reconfigure([90, 0, 0], timeout=0.2)  # ~2 simulated s for 90 deg at 0.09 rad/s: too short
+        robot.reconfigure([90, 0, 0], timeout=2.0)
     assert robot.status().state == "RECONFIGURING"  # it keeps going
     robot.stop()
 
