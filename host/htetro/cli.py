@@ -142,12 +142,22 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+# Bits of the fault mask that report a condition, not a fault: shown as a note, not among the faults.
+_FAULT_NOTES = {
+    "PARAMS_DEFAULTED": "no saved parameters in the EEPROM, defaults in use: normal on a fresh twin or a "
+                        "new board ('htetro param save' stores the present set); on a board that had "
+                        "saved them, the image was corrupt",
+}
+
+
 def _status_text(t: Any) -> str:
-    faults = ", ".join(t.faults) if t.faults else "none"
+    faults = ", ".join(f for f in t.faults if f not in _FAULT_NOTES) or "none"
+    notes = [f"note       {f}: {_FAULT_NOTES[f]}" for f in t.faults if f in _FAULT_NOTES]
     rc, enc = t.buses["roboclaw"], t.buses["encoder"]
     return "\n".join(
         [
             f"state      {t.state}   faults: {faults}",
+            *notes,
             f"hinges     {_fmt_angles(t.theta_deg)} deg   target {_fmt_angles(t.target_deg)} deg",
             f"block 1    vx {t.block1_twist_cmd[0]:.3f} m/s  vy {t.block1_twist_cmd[1]:.3f} m/s  "
             f"omega {t.block1_twist_cmd[2]:.3f} rad/s",
@@ -320,7 +330,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                     if args.json:
                         _emit(args, t.to_dict())
                     elif not args.quiet:
-                        faults = ",".join(t.faults) or "-"
+                        faults = ",".join(f for f in t.faults if f not in _FAULT_NOTES) or "-"
                         print(f"{t.time_s:10.3f} {t.state:<13} {_fmt_angles(t.theta_deg)}  faults {faults}")
                     if end is not None and time.monotonic() >= end:
                         break
@@ -599,6 +609,7 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ._cli_help import HelpfulParser, describe
     from ._robot import DEFAULT_BAUD, default_port
 
     ap = ca.OneLineParser(prog="htetro", description="Command the hTetro robot or its simulation.")
@@ -613,7 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --port sim: simulated seconds per wall second (default 1)")
     ap.add_argument("--json", action="store_true", help="machine-readable output, one JSON document a line")
     ap.add_argument("--version", action="version", version=f"htetro {__version__}")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=HelpfulParser)
 
     sub.add_parser("ports", help="list serial ports").set_defaults(func=cmd_ports)
     sub.add_parser("info", help="firmware version, protocol, reset cause").set_defaults(func=cmd_info)
@@ -627,9 +638,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_shape)
 
     mp = sub.add_parser("move", help="move as a rigid body: V m/s, PHI rad, OMEGA rad/s")
-    mp.add_argument("v", type=ca.wire_f32)
-    mp.add_argument("phi", type=ca.wire_f32)
-    mp.add_argument("omega", type=ca.wire_f32)
+    mp.add_argument("v", type=ca.wire_f32, help="block 1's speed, m/s")
+    mp.add_argument("phi", type=ca.wire_f32, help="direction of travel in block 1's frame, rad")
+    mp.add_argument("omega", type=ca.wire_f32, help="turn rate, rad/s")
     mp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                     help="seconds, then stop (default: until Ctrl-C)")
     mp.set_defaults(func=cmd_move)
@@ -679,9 +690,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset | "
                                       "dump FILE | restore FILE")
-    pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset", "dump", "restore"])
-    pp.add_argument("name", nargs="?")
-    pp.add_argument("value", nargs="?", type=ca.param_value)
+    pp.add_argument("action", choices=["list", "get", "set", "save", "load", "reset", "dump", "restore"],
+                    help="what to do (each one below)")
+    pp.add_argument("name", nargs="?", help="the parameter (get, set) or the JSON file (dump, restore)")
+    pp.add_argument("value", nargs="?", type=ca.param_value,
+                    help="set: the new value, in the parameter's unit")
     pp.set_defaults(func=cmd_param)
 
     fp = sub.add_parser("flash", help="build and upload the firmware to the Mega on --port (a serial device, "
@@ -697,7 +710,7 @@ def build_parser() -> argparse.ArgumentParser:
     simp = sub.add_parser("sim", help="simulated robot tools: sim serve [--listen HOST:PORT] ...")
     simp.add_argument("action", choices=["serve"])
     simp.add_argument("rest", nargs="*",
-                      help="[--listen 127.0.0.1:PORT] [--realtime] [--avr] [--capture FILE]")
+                      help="serve's options (below)")
     simp.set_defaults(func=_delegate("htetro.sim.serve", "sim serve"))
 
     # add_help=False: "htetro demo --help" is the demo's own help.
@@ -719,6 +732,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="--map MAP.yaml --start X,Y,HEADING --out DIR [--shapes any|I|O|tetrominoes] "
                          "[--seed N] [--plant FILE] [--avr] [--port URL]")
     cp.set_defaults(func=_delegate("htetro.coverage.cli", "cover"))
+    describe(sub.choices)
     return ap
 
 

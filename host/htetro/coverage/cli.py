@@ -86,7 +86,14 @@ def parse_start(text: str) -> tuple[float, float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = OneLineParser(prog="htetro cover", description=__doc__.splitlines()[0])
+    ap = OneLineParser(
+        prog="htetro cover", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Plan a coverage of a ROS map (map_server YAML) and run it on the twin (default) or a\n"
+                    "robot; poses in metres and radians in the map's frame.",
+        epilog="examples:\n"
+               "  htetro cover --map room.yaml --start 0.6,0.6,0 --out cover-out\n"
+               "  htetro cover --map room.yaml --start 0.6,0.6,0 --out out --plan-only\n"
+               "  htetro cover --map room.yaml --start 0.6,0.6,0 --out out --port /dev/ttyACM0")
     ap.add_argument("--map", required=True, help="ROS map_server YAML (image PGM or PNG)")
     ap.add_argument("--start", required=True, type=parse_start,
                     help="block 1's start pose X,Y,HEADING in the map's frame (m, m, rad)")

@@ -53,7 +53,15 @@ PAPER = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="htetro demo", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="htetro demo", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="The paper's experiments (or a scenario file) on the simulated robot: report.md,\n"
+                    "report.json and plots in --out. A reconfiguration's time there is until the firmware\n"
+                    "reports the shape settled: the time to the settle band plus settle_ms (1 s).",
+        epilog="examples:\n"
+               "  htetro demo\n"
+               "  htetro demo --controller both --out demo-out\n"
+               "  htetro demo --plant my_plant.toml --scenarios cases.json --seed 2 --avr")
     ap.add_argument("--out", default="demo-out", help="output directory (default %(default)s)")
     ap.add_argument("--plant", default=None, help="plant file (TOML; default: the packaged plant.toml)")
     ap.add_argument("--scenarios", default=None, help="JSON list of scenarios (default: the paper's set)")

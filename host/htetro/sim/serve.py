@@ -36,14 +36,22 @@ _READ_TIMEOUT_S = 0.02
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="htetro sim serve", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="htetro sim serve", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="The simulated robot's USB port as a TCP socket: every command of this CLI works\n"
+                    "against it (htetro --port socket://HOST:PORT ...). One client at a time; simulated\n"
+                    "time follows the wall clock.",
+        epilog="examples:\n"
+               "  htetro sim serve --listen 127.0.0.1:5760 &\n"
+               "  htetro sim serve --realtime --capture bus.txt     # every byte on every port, timed\n"
+               "  htetro sim serve --avr --bootloader --erased --listen 127.0.0.1:5761 &")
     ap.add_argument("--listen", default=DEFAULT_LISTEN, help="HOST:PORT to listen on (default %(default)s)")
     ap.add_argument("--realtime", action="store_true", help="hold simulated time strictly to the wall clock")
     ap.add_argument("--avr", action="store_true",
                     help="run firmware.elf in simavr instead of the native build")
     ap.add_argument("--bootloader", nargs="?", const="", default=None, metavar="HEX",
                     help="with --avr: the stk500v2 bootloader (default: the Arduino core's) runs first "
-                         "at every reset; flash it with avrdude or `htetro --port socket://... flash`")
+                         "at every reset; flash it with avrdude or 'htetro --port socket://... flash'")
     ap.add_argument("--erased", action="store_true",
                     help="with --bootloader: start with an empty application section")
     ap.add_argument("--capture", default=None, help="write every byte on every port with its time to FILE")

@@ -384,9 +384,9 @@ def write_plots(out: Path, rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
 # --------------------------------------------------------------------------------------------- CLI
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="htetro sweep", description=__doc__.splitlines()[0],
+    ap = argparse.ArgumentParser(prog="htetro sweep", description=__doc__.splitlines()[0].replace("``", ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(__doc__.splitlines()[2:5]))
+                                 epilog="examples:\n" + "\n".join(__doc__.splitlines()[2:5]))
     ap.add_argument("--plants", default=None, help="plant file (TOML) or a directory of them "
                     "(default: the packaged plant.toml)")
     ap.add_argument("--scenarios", default=None, help="JSON list of scenarios (default: the paper's set)")
