@@ -27,8 +27,10 @@ prints JSON (``control_cycle_by_phase``: the control cycle's figures per phase):
 The harness's profiler keeps every call however long the run, so the main-loop load and all
 per-function figures are exact over the whole measured span.
 
-Targets (issue 6): CPU at most 10 % of the period, jitter under 1 ms, at least 1 KB of stack never
-touched. Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--seconds 6]
+Targets (issue 6): CPU at most 10 % of the period, jitter under 1 ms; the SRAM plan
+(``firmware/arduino/sram.ini``): static data within its budget, and the static data's span + the
+deepest stack + the plan's margin (stack never touched, 1.5 KB) within the chip's SRAM.
+Usage: ``python3 bench/avr_bench.py [--elf build/avr/firmware.elf] [--seconds 6]
 [--telemetry-every 1]``.
 """
 
@@ -52,10 +54,13 @@ from htetro.sim.config import load_plant_config
 from htetro.sim.host import SimHost
 from htetro.sim.world import World
 
-STACK_PAINT = 0xC5            # firmware/arduino/board_avr.cpp paints [_end, __stack] with this at boot
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+from size_report import sram_plan  # firmware/arduino/sram.ini: the budget, stated once
+
+STACK_PAINT = 0xC5            # firmware/arduino/board_avr.cpp paints [__bss_end, __stack] with this at boot
+SRAM_START = 0x200            # the ATmega2560's first SRAM byte (below it: registers and I/O)
 TARGET_CPU_SHARE = 0.10
 TARGET_JITTER_MS = 1.0
-TARGET_STACK_FREE_BYTES = 1024
 PORTS = ("host", "roboclaw", "encoder")
 
 FUNCTIONS = {
@@ -209,7 +214,7 @@ def bus_occupancy(fw: RecordingAvr, port: int, starts_s: list[float], period_s: 
 
 
 def stack_figures(fw: AvrFirmware) -> dict[str, Any]:
-    end = fw.elf.symbols["_end"].value & 0xFFFF
+    end = fw.elf.symbols["__bss_end"].value & 0xFFFF   # the static data's end (sram.ini's plan)
     top = fw.ramend
     region = fw.read_sram(end, top - end + 1)
     untouched = 0
@@ -218,9 +223,23 @@ def stack_figures(fw: AvrFirmware) -> dict[str, Any]:
             break
         untouched += 1
     sp_min = fw.sp_min()
-    return {"region_bytes": len(region), "paint_untouched_bytes": untouched,
+    return {"static_span_bytes": end - SRAM_START, "region_bytes": len(region),
+            "paint_untouched_bytes": untouched,
             "deepest_sp": f"0x{sp_min:04x}", "sp_untouched_bytes": sp_min - end + 1,
             "max_depth_bytes": top - sp_min}
+
+
+def sram_budget(static_bytes: int, stack: dict[str, Any], plan: dict[str, int]) -> dict[str, Any]:
+    """The plan's check: static data within its budget, and the static data's span (the bootloader's
+    and .noinit's bytes below it included) + the deepest stack + the margin within the SRAM."""
+    painted_used = int(stack["region_bytes"]) - int(stack["paint_untouched_bytes"])
+    deepest = max(int(stack["max_depth_bytes"]), painted_used)
+    used = int(stack["static_span_bytes"]) + deepest + plan["stack_margin_bytes"]
+    return {"total_bytes": plan["total_bytes"], "static_budget_bytes": plan["static_budget_bytes"],
+            "stack_margin_bytes": plan["stack_margin_bytes"], "static_bytes": static_bytes,
+            "deepest_stack_bytes": deepest, "static_span_plus_stack_plus_margin_bytes": used,
+            "static_room_bytes": plan["static_budget_bytes"] - static_bytes,
+            "ok": static_bytes <= plan["static_budget_bytes"] and used <= plan["total_bytes"]}
 
 
 def _reported(host: SimHost) -> dict[str, Any]:
@@ -330,6 +349,8 @@ def run(elf: Path, seconds: float, telemetry_every: int, morph_on_the_move: bool
     longest = max(profiles["poll"], key=lambda sc: sc[1]) if polls else (0, 0)
     run_cycles = (t_end - t_measure) * freq
     busy_cycles = sum(c - idle_poll for c in polls)
+    plan = sram_plan()
+    stack = stack_figures(fw)
     result: dict[str, Any] = {
         "elf": str(elf),
         "clock_hz": fw.freq_hz,
@@ -355,8 +376,9 @@ def run(elf: Path, seconds: float, telemetry_every: int, morph_on_the_move: bool
         "buses": {PORTS[i]: bus_occupancy(fw, i, starts, period_s) for i in range(3)},
         "memory": {"flash_bytes": fw.elf.flash_bytes, "flash_share": round(fw.elf.flash_bytes / 262144, 4),
                    "static_sram_bytes": fw.elf.static_sram_bytes,
-                   "static_sram_share": round(fw.elf.static_sram_bytes / 8192, 4),
-                   "stack": stack_figures(fw)},
+                   "static_sram_share": round(fw.elf.static_sram_bytes / plan["total_bytes"], 4),
+                   "stack": stack},
+        "sram_budget": sram_budget(fw.elf.static_sram_bytes, stack, plan),
         "run_share": {name: {**stats_cycles([c for _, c in profiles[name]], freq),
                              "share_of_run": round(sum(c for _, c in profiles[name]) / run_cycles, 4)}
                       for name in SHARES if name in profiles},
@@ -373,13 +395,13 @@ def run(elf: Path, seconds: float, telemetry_every: int, morph_on_the_move: bool
         "watchdog_resets": fw.watchdog_resets(),
         "sim_speed_x_realtime": round(world.now_s() / (time.perf_counter() - wall0), 2),
     }
-    stack_free = min(result["memory"]["stack"]["paint_untouched_bytes"],
-                     result["memory"]["stack"]["sp_untouched_bytes"])
+    stack_free = min(stack["paint_untouched_bytes"], stack["sp_untouched_bytes"])
     result["targets"] = {
         "cpu_share_max<=0.10": bool(cc and max(cc_cycles) / period_cycles <= TARGET_CPU_SHARE),
         "main_loop_load<=0.10": bool(run_cycles and busy_cycles / run_cycles <= TARGET_CPU_SHARE),
         "jitter_max<1ms": bool(intervals_ms and result["loop_period"]["jitter_max_ms"] < TARGET_JITTER_MS),
-        "stack_untouched>=1KB": stack_free >= TARGET_STACK_FREE_BYTES,
+        "stack_untouched>=margin": stack_free >= plan["stack_margin_bytes"],
+        "sram_budget": result["sram_budget"]["ok"],
     }
     world.close()
     return result

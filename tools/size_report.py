@@ -12,6 +12,7 @@ Reads the ELF section and symbol tables itself: no binutils needed.
 from __future__ import annotations
 
 import argparse
+import configparser
 import json
 import shutil
 import struct
@@ -20,7 +21,18 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-SRAM_LIMIT_BYTES = 4096  # half of the ATmega2560's 8 KB: the rest is stack
+SRAM_PLAN = Path(__file__).resolve().parents[1] / "firmware/arduino/sram.ini"
+
+
+def sram_plan(path: Path = SRAM_PLAN) -> dict[str, int]:
+    """The SRAM plan's figures (firmware/arduino/sram.ini, which the link and pio read too)."""
+    parser = configparser.ConfigParser()
+    if not parser.read(path):
+        raise OSError(f"cannot read the SRAM plan {path}")
+    return {key: int(value, 0) for key, value in parser["htetro_sram"].items()}
+
+
+SRAM_LIMIT_BYTES = sram_plan()["static_budget_bytes"]
 # Half the 256 KB, and inside the 128 KiB an indirect call reaches without EIND trampolines.
 # Code past 64 KiB is fine on the Mega: only the PROGMEM tables must sit below it (checked).
 FLASH_LIMIT_BYTES = 128 * 1024
@@ -157,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(r))
     flash, sram = int(str(r["flash_bytes"])), int(str(r["sram_static_bytes"]))
     line = (f"{r['elf']}: flash {flash} B ({100.0 * flash / args.flash_limit:.1f}% of {args.flash_limit}), "
-            f"static SRAM {sram} B ({100.0 * sram / args.sram_limit:.1f}% of {args.sram_limit})")
+            f"static SRAM {sram} B ({100.0 * sram / args.sram_limit:.1f}% of {args.sram_limit}, the static "
+            f"budget of firmware/arduino/sram.ini)")
     if args.human or not r["ok"]:
         print(line + ("" if r["ok"] else "  OVER BUDGET"), file=sys.stderr)
     return 0 if r["ok"] else 1

@@ -50,11 +50,19 @@ add_executable(firmware ${HTETRO_AVR_SOURCES})
 set_target_properties(firmware PROPERTIES SUFFIX ".elf" CXX_EXTENSIONS ON)
 target_compile_options(firmware PRIVATE ${HTETRO_CORE_FLAGS} -Werror)
 target_link_libraries(firmware PRIVATE htetro_core arduino_core)
-# .noinit (reset cause, warm-start marker) at a fixed address for every build, the end of the
-# 50 % static SRAM budget: what one firmware leaves there the next finds after a flash. Static data
-# past it makes the link fail (overlapping sections).
+# The SRAM plan (firmware/arduino/sram.ini, also read by platformio.ini and the size report):
+# .noinit (reset cause, warm-start marker) at one address for every build, just above the
+# bootloader's variables, so what one firmware leaves there the next finds after a flash; the
+# static data above it, the stack from the top.
+file(STRINGS ${CMAKE_SOURCE_DIR}/firmware/arduino/sram.ini HTETRO_SRAM_LINES REGEX "^[a-z_]+ *=")
+foreach(line IN LISTS HTETRO_SRAM_LINES)
+  string(REGEX MATCH "^([a-z_]+) *= *([^ ;]+)" _match "${line}")
+  set(HTETRO_SRAM_${CMAKE_MATCH_1} ${CMAKE_MATCH_2})
+endforeach()
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/firmware/arduino/sram.ini)
 target_link_options(firmware PRIVATE -Wl,-Map=${CMAKE_BINARY_DIR}/firmware.map
-                    -Wl,--section-start=.noinit=0x801200)
+                    -Wl,--section-start=.noinit=${HTETRO_SRAM_noinit_address}
+                    -Wl,--section-start=.data=${HTETRO_SRAM_data_address})
 
 find_package(Python3 COMPONENTS Interpreter)
 add_custom_command(TARGET firmware POST_BUILD

@@ -9,9 +9,10 @@
 #include "board_limits.h"
 #include "uart.h"
 
-// Linker-script symbols: the end of the static data (.data, .bss, .noinit) and the
-// top of SRAM. With no heap, everything between them belongs to the stack.
-extern uint8_t _end;
+// Linker-script symbols: the end of the static data (.data then .bss; .noinit lies below them,
+// firmware/arduino/sram.ini) and the top of SRAM. With no heap, everything between them belongs
+// to the stack.
+extern uint8_t __bss_end;
 extern uint8_t __stack;
 
 namespace {
@@ -49,9 +50,9 @@ htetro::avr::Uart uart2({&UCSR2A, &UCSR2B, &UCSR2C, &UBRR2L, &UBRR2H, &UDR2}, en
 }  // namespace
 
 // Survive the C runtime's .bss clearing; written in .init3, before it. The link puts .noinit at a
-// fixed address (0x1200, the end of the 50 % static SRAM budget; avr.cmake, platformio.ini), so
-// that a marker left by one build is found by the next one after a flash, and clear of what the
-// stk500v2 bootloader uses (0x200..0x211 and its stack under RAMEND).
+// fixed address just above the stk500v2 bootloader's variables (0x200..0x211) and below the static
+// data (firmware/arduino/sram.ini), so that a marker left by one build is found by the next one
+// after a flash whatever either's static data, and clear of the bootloader's stack under RAMEND.
 uint8_t htetro_mcusr_at_boot __attribute__((section(".noinit")));
 uint8_t htetro_uart0_at_boot __attribute__((section(".noinit")));
 uint8_t htetro_reset_magic __attribute__((section(".noinit")));
@@ -68,7 +69,7 @@ extern "C" void htetro_early_init() {
   htetro_uart0_at_boot = UCSR0B;
   MCUSR = 0;
   wdt_disable();
-  for (uint8_t* p = &_end; p <= &__stack; ++p) *p = kStackPaint;
+  for (uint8_t* p = &__bss_end; p <= &__stack; ++p) *p = kStackPaint;
 }
 
 // The watchdog runs in interrupt-and-reset mode: a hang's first time-out lands here (the hardware
@@ -173,7 +174,7 @@ void AvrBoard::reboot() {
 uint16_t AvrBoard::stack_unused_bytes() {
   // The stack grows down from RAMEND; the paint left below its deepest point is unused.
   uint16_t n = 0;
-  for (const uint8_t* p = &_end; p <= &__stack && *p == kStackPaint; ++p) ++n;
+  for (const uint8_t* p = &__bss_end; p <= &__stack && *p == kStackPaint; ++p) ++n;
   return n;
 }
 

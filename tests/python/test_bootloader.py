@@ -10,6 +10,7 @@ cause through the bootloader.
 
 from __future__ import annotations
 
+import configparser
 import json
 import re
 import shutil
@@ -23,7 +24,13 @@ import pytest
 from _support import skip_unless_strict
 from htetro import _protocol as p
 from htetro._hexfile import read_hex
-from htetro.sim.avr_fut import AvrFirmware, default_bootloader_path, default_elf_path, simavr_available
+from htetro.sim.avr_fut import (
+    AvrFirmware,
+    default_bootloader_path,
+    default_elf_path,
+    read_elf,
+    simavr_available,
+)
 from htetro.sim.host import SimHost
 from htetro.sim.world import World
 
@@ -86,6 +93,49 @@ def test_without_the_bootloader_mcusr_still_decides() -> None:
         assert host.connect(telemetry_every_cycles=0).reset_cause == p.ResetCause.EXTERNAL
     finally:
         world.close()
+
+
+def _sram_plan() -> dict[str, int]:
+    """firmware/arduino/sram.ini, which the link, make size, pio and the AVR bench read."""
+    parser = configparser.ConfigParser()
+    assert parser.read(ROOT / "firmware/arduino/sram.ini")
+    return {key: int(value, 0) for key, value in parser["htetro_sram"].items()}
+
+
+def test_every_build_links_the_reset_markers_at_the_plans_address_below_the_static_data() -> None:
+    plan = _sram_plan()
+    elves = [path for path in (default_elf_path(), PIO_HEX.with_suffix(".elf")) if path.exists()]
+    if not elves:
+        skip_unless_strict("no firmware.elf built (`make`)")
+    for path in elves:
+        elf = read_elf(path)
+        noinit_at, noinit_size = elf.sections[".noinit"]
+        assert noinit_at == plan["noinit_address"], path
+        assert elf.sections[".data"][0] == plan["data_address"] >= noinit_at + noinit_size, path
+        marker = elf.symbols["htetro_warm_marker"]
+        assert noinit_at <= marker.value and marker.value + marker.size <= noinit_at + noinit_size
+        # Static data may grow to its budget without moving them, and leaves the plan's margin of stack.
+        static_top = (plan["data_address"] & 0xFFFF) + plan["static_budget_bytes"]
+        assert static_top + plan["stack_margin_bytes"] <= 0x200 + plan["total_bytes"]
+
+
+def test_the_bootloader_leaves_the_reset_markers_as_the_firmware_left_them() -> None:
+    boot = _need_simavr_and_bootloader()
+    plan = _sram_plan()
+    noinit = plan["noinit_address"] & 0xFFFF
+    fut = AvrFirmware(bootloader=boot)
+    try:
+        fut.advance(1.5)                                     # through the bootloader into the firmware
+        marker = fut.read_symbol("htetro_warm_marker")
+        assert marker == (0x68746574).to_bytes(4, "little")  # written once the firmware runs
+        fut.reset("external")
+        fut.clear_sp_min()
+        fut.advance(fut.now_s() + 0.5)                       # inside the bootloader's wait for avrdude
+        assert fut.pc() >= 0x3E000
+        assert fut.read_symbol("htetro_warm_marker") == marker
+        assert fut.sp_min() > noinit + 16                    # its stack (~0.3 KB under RAMEND) far above
+    finally:
+        fut.close()
 
 
 # ---- the flash round trip over the served socket, in real time ----

@@ -11,6 +11,7 @@ commit as build id; the doctest runner's "pio" reporter is what PlatformIO's rea
 
 from __future__ import annotations
 
+import configparser
 import json
 import re
 import shutil
@@ -23,6 +24,7 @@ import pytest
 from _support import skip_unless_strict
 
 ROOT = Path(__file__).resolve().parents[2]
+SRAM_PLAN = Path("firmware/arduino/sram.ini")  # read by platformio.ini (extra_configs) and CMake
 Config = dict[str, dict[str, object]]
 
 
@@ -120,6 +122,7 @@ def problems(config: Config, project_dir: Path) -> list[str]:
         found.append(f"env:mega lacks the CMake toolchain flags {sorted(missing)}")
     if "-std=gnu++11" not in _as_list(mega.get("build_unflags")):
         found.append("env:mega does not unflag the framework's -std=gnu++11")
+    found += _sram_plan_problems(mega, mega_flags, project_dir)
 
     # doctest, or offline its runner minus the registry download (tests/native/test_custom_runner.py)
     if native.get("test_framework") not in ("doctest", "custom") or (
@@ -131,6 +134,20 @@ def problems(config: Config, project_dir: Path) -> list[str]:
     return found
 
 
+def _sram_plan_problems(mega: dict[str, object], mega_flags: set[str], project_dir: Path) -> list[str]:
+    """env:mega links by the SRAM plan (firmware/arduino/sram.ini) and reports RAM against its budget."""
+    parser = configparser.ConfigParser()
+    if not parser.read(project_dir / SRAM_PLAN):
+        return [f"no SRAM plan {SRAM_PLAN}"]
+    plan = parser["htetro_sram"]
+    found = [f"env:mega does not link {section} at the plan's {plan[key]}"
+             for section, key in ((".noinit", "noinit_address"), (".data", "data_address"))
+             if f"-Wl,--section-start={section}={plan[key]}" not in mega_flags]
+    if str(mega.get("board_upload.maximum_ram_size")) != plan["static_budget_bytes"]:
+        found.append("env:mega's board_upload.maximum_ram_size is not the plan's static budget")
+    return found
+
+
 def test_both_envs_name_real_sources_tests_and_the_cmake_flags() -> None:
     config = _load(ROOT)
     assert problems(config, ROOT) == []
@@ -139,9 +156,16 @@ def test_both_envs_name_real_sources_tests_and_the_cmake_flags() -> None:
     assert Path(str(top["test_dir"])) == ROOT / "tests/native"
 
 
+def _project_with(tmp_path: Path, platformio_ini: str) -> None:
+    """An otherwise empty project with this platformio.ini and the SRAM plan it reads."""
+    (tmp_path / "platformio.ini").write_text(platformio_ini)
+    (tmp_path / SRAM_PLAN).parent.mkdir(parents=True)
+    shutil.copy(ROOT / SRAM_PLAN, tmp_path / SRAM_PLAN)
+
+
 def test_the_check_catches_a_config_pointing_at_missing_folders(tmp_path: Path) -> None:
     # The same file in an empty project: every folder it names is missing.
-    shutil.copy(ROOT / "platformio.ini", tmp_path / "platformio.ini")
+    _project_with(tmp_path, (ROOT / "platformio.ini").read_text())
     found = problems(_load(tmp_path), tmp_path)
     assert any("has no .cpp files" in p for p in found)
     assert any("test_dir" in p for p in found)
@@ -150,14 +174,24 @@ def test_the_check_catches_a_config_pointing_at_missing_folders(tmp_path: Path) 
 
 def test_the_check_catches_a_missing_env(tmp_path: Path) -> None:
     text = (ROOT / "platformio.ini").read_text()
-    (tmp_path / "platformio.ini").write_text(text.replace("[env:native]", "[env:pc]"))
+    _project_with(tmp_path, text.replace("[env:native]", "[env:pc]"))
     assert any("missing environment" in p for p in problems(_load(tmp_path), tmp_path))
+
+
+def test_the_check_catches_a_link_or_ram_total_off_the_sram_plan(tmp_path: Path) -> None:
+    text = (ROOT / "platformio.ini").read_text()
+    broken = text.replace("${htetro_sram.noinit_address}", "0x801200").replace(
+        "${htetro_sram.static_budget_bytes}", "8192")
+    _project_with(tmp_path, broken)
+    found = problems(_load(tmp_path), tmp_path)
+    assert any(".noinit at the plan's" in p for p in found)
+    assert any("maximum_ram_size" in p for p in found)
 
 
 def test_the_check_catches_core_flags_reaching_the_tests(tmp_path: Path) -> None:
     text = (ROOT / "platformio.ini").read_text()
     broken = text.replace("test_build_src = yes", "test_build_src = yes\nbuild_src_flags = -fno-exceptions")
-    (tmp_path / "platformio.ini").write_text(broken)
+    _project_with(tmp_path, broken)
     assert any("build_src_flags" in p for p in problems(_load(tmp_path), tmp_path))
 
 
