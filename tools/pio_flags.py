@@ -3,8 +3,9 @@
 #   - as a pre: script of platformio.ini, on the project's environment. env:mega: the AVR flags on
 #     every file (the Arduino framework's too), the core's warnings-as-errors on the project's own
 #     sources only (the framework does not build with them); its board must have the file's MCU and
-#     clock; the RAM and flash totals PlatformIO reports against are the budgets `make size` checks
-#     (tools/size_report.py), so both report against the same total. env:native: the C++ standard.
+#     clock; the flash total PlatformIO reports against is the one `make size` checks
+#     (tools/size_report.py; the RAM total is firmware/arduino/sram.ini's). env:native: the C++
+#     standard.
 #   - as the extraScript of firmware/core/library.json, on env:native's core library: the core's flags
 #     for that library only (-fno-exceptions would empty doctest's REQUIRE in the tests).
 import json
@@ -44,10 +45,10 @@ elif "BOARD" in env:  # noqa: F821  (env:mega; env:native has no board)
         CXXFLAGS=avr["cxx"],
         SRC_BUILD_FLAGS=flags["core"]["cxx"],
     )
+    # The flash total `make size` checks (the RAM total is the SRAM plan's, set in platformio.ini).
     sys.path.insert(0, os.path.join(_project, "tools"))
     import size_report
 
-    board.update("upload.maximum_ram_size", size_report.SRAM_LIMIT_BYTES)
     board.update("upload.maximum_size", size_report.FLASH_LIMIT_BYTES)
 else:
     env.Append(BUILD_FLAGS=[f"-std=c++{flags['cxx_standard']}"])  # noqa: F821
