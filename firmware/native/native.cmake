@@ -19,10 +19,14 @@ target_link_options(htetro_native PRIVATE -Wl,-Bsymbolic)
 if(HTETRO_IPO)
   set_target_properties(htetro_core htetro_native PROPERTIES INTERPROCEDURAL_OPTIMIZATION ON)
 endif()
-# Python finds the library inside the package (an editable install sees it at once).
-add_custom_command(TARGET htetro_native POST_BUILD
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native
-  COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:htetro_native> ${CMAKE_SOURCE_DIR}/host/htetro/_native/)
+# Python finds the library inside the package (an editable install sees it at once); a wheel build
+# (setup.py) takes it from its own build folder instead.
+option(HTETRO_COPY_INTO_PACKAGE "copy the shared libraries into host/htetro/_native" ON)
+if(HTETRO_COPY_INTO_PACKAGE)
+  add_custom_command(TARGET htetro_native POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native
+    COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:htetro_native> ${CMAKE_SOURCE_DIR}/host/htetro/_native/)
+endif()
 
 file(GLOB HTETRO_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/native/*.cpp)
 find_path(DOCTEST_INCLUDE_DIR doctest/doctest.h REQUIRED)

@@ -18,6 +18,8 @@ set_target_properties(htetro_simavr PROPERTIES C_STANDARD 11 C_STANDARD_REQUIRED
 target_include_directories(htetro_simavr PRIVATE ${HTETRO_SIMAVR_INCLUDE_DIR} ${HTETRO_SIMAVR_INCLUDE_DIR}/simavr)
 target_link_libraries(htetro_simavr PRIVATE ${HTETRO_SIMAVR_LIBRARY})
 target_compile_options(htetro_simavr PRIVATE -Wall -Wextra -Werror -Wno-unused-parameter)
-add_custom_command(TARGET htetro_simavr POST_BUILD
-  COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native
-  COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:htetro_simavr> ${CMAKE_SOURCE_DIR}/host/htetro/_native/)
+if(HTETRO_COPY_INTO_PACKAGE)
+  add_custom_command(TARGET htetro_simavr POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${CMAKE_SOURCE_DIR}/host/htetro/_native
+    COMMAND ${CMAKE_COMMAND} -E copy $<TARGET_FILE:htetro_simavr> ${CMAKE_SOURCE_DIR}/host/htetro/_native/)
+endif()

@@ -43,6 +43,10 @@ class Step:
     action: Callable[[], None] | None = None      # or something done here
 
 
+# The firmware a wheel carries (setup.py builds it in); a source tree builds its own instead.
+PACKAGED_HEX = Path(__file__).resolve().parent / "firmware" / "firmware.hex"
+
+
 def source_root() -> Path | None:
     """The htetro source tree this package runs from, if it does (editable install / PYTHONPATH)."""
     root = Path(__file__).resolve().parents[2]
@@ -123,9 +127,13 @@ def plan(port: str, hex_path: str | None, use_pio: str, root: Path | None) -> li
     if net is not None and use_pio == "yes":
         raise FlashError("--pio yes uploads to a serial device; for a network port htetro runs avrdude")
     steps: list[Step] = []
+    if hex_path is None and root is None:
+        # An installed package (a wheel): the firmware it was built with.
+        if not PACKAGED_HEX.is_file():
+            raise FlashError("no source tree to build from and no firmware in this package: pass --hex FILE")
+        hex_path = str(PACKAGED_HEX)
     if hex_path is None:
-        if root is None:
-            raise FlashError("no source tree to build from: pass --hex FILE")
+        assert root is not None
         steps.append(Step("make avr", cmd=["make", "avr"]))
         hex_path = str(root / "build" / "avr" / "firmware.hex")
     image = hex_path

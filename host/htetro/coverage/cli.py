@@ -102,7 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="shapes the planner may use: any (default), one fixed shape (I, O) or the seven "
                          "tetrominoes")
     ap.add_argument("--seed", type=int, default=None, help="seed of the twin's disturbances")
-    ap.add_argument("--plant", default=None, help="plant file of the twin (TOML)")
+    from ..sim.config import sample_plants
+
+    ap.add_argument("--plant", default=None,
+                    help=f"plant file of the twin (TOML) or a sample: {', '.join(sample_plants())}")
     ap.add_argument("--avr", action="store_true", help="the twin runs firmware.elf in simavr")
     ap.add_argument("--port", default="sim",
                     help='"sim" (the twin, default) or a real robot: device or pyserial URL')

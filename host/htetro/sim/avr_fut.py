@@ -45,8 +45,13 @@ def repo_root() -> Path:
 
 
 def default_elf_path() -> Path:
+    """$HTETRO_AVR_ELF, else the source tree's build/avr/firmware.elf, else the one a wheel carries."""
     env = os.environ.get("HTETRO_AVR_ELF")
-    return Path(env) if env else repo_root() / "build" / "avr" / "firmware.elf"
+    if env:
+        return Path(env)
+    built = repo_root() / "build" / "avr" / "firmware.elf"
+    packaged = Path(__file__).resolve().parent.parent / "firmware" / "firmware.elf"
+    return packaged if not built.exists() and packaged.exists() else built
 
 
 # The Arduino Mega's stk500v2 bootloader as Debian's arduino-core-avr ships it (also in the Arduino IDE's

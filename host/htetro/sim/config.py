@@ -10,6 +10,20 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_PLANT_FILE = Path(__file__).resolve().parent.parent / "data" / "plant.toml"
+# Sample plants shipped with the package (data/plants/NAME.toml): --plant NAME takes one.
+SAMPLE_PLANTS_DIR = DEFAULT_PLANT_FILE.parent / "plants"
+
+
+def sample_plants() -> list[str]:
+    """The names of the packaged sample plants."""
+    return sorted(p.stem for p in SAMPLE_PLANTS_DIR.glob("*.toml"))
+
+
+def plant_file(spec: str | Path) -> Path:
+    """A plant file's path: ``spec`` itself, or the sample plant of that name when no such file exists."""
+    path = Path(spec)
+    sample = SAMPLE_PLANTS_DIR / f"{spec}.toml"
+    return sample if not path.exists() and sample.is_file() else path
 
 
 class ConfigError(ValueError):
@@ -163,7 +177,7 @@ def _validate(cfg: PlantConfig) -> None:
 
 def load_plant_config(path: str | Path | None = None, **overrides: Any) -> PlantConfig:
     """Read a plant file (the packaged default when ``path`` is None), then apply ``overrides``."""
-    file = Path(path) if path is not None else DEFAULT_PLANT_FILE
+    file = plant_file(path) if path is not None else DEFAULT_PLANT_FILE
     try:
         with open(file, "rb") as f:
             data: dict[str, Any] = tomllib.load(f)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .campaign import CONTROLLERS, Run, default_jobs, execute
-from .config import ConfigError, PlantConfig, load_plant_config
+from .config import ConfigError, PlantConfig, load_plant_config, sample_plants
 from .plant import chain_pose
 from .runner import CaseResult
 from .scenarios import (
@@ -37,6 +37,7 @@ from .scenarios import (
     Scenario,
     ScenarioError,
     load_scenarios,
+    sample_scenarios,
 )
 
 # docs/model.md "Reported results": what the paper measured on the hardware.
@@ -63,8 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
                "  htetro demo --controller both --out demo-out\n"
                "  htetro demo --plant my_plant.toml --scenarios cases.json --seed 2 --avr")
     ap.add_argument("--out", default="demo-out", help="output directory (default %(default)s)")
-    ap.add_argument("--plant", default=None, help="plant file (TOML; default: the packaged plant.toml)")
-    ap.add_argument("--scenarios", default=None, help="JSON list of scenarios (default: the paper's set)")
+    ap.add_argument("--plant", default=None, help="plant file (TOML) or a sample: "
+                    f"{', '.join(sample_plants())} (default: the packaged plant.toml)")
+    ap.add_argument("--scenarios", default=None, help="JSON list of scenarios or a sample: "
+                    f"{', '.join(sample_scenarios())} (default: the paper's set)")
     ap.add_argument("--seed", type=int, default=None, help="seed for the plant's disturbances")
     ap.add_argument("--avr", action="store_true",
                     help="run firmware.elf in simavr instead of the native build")
@@ -303,8 +306,10 @@ def render_markdown(report: dict[str, Any], results: list[CaseResult], cfg: Plan
                  f"({sum(r.kind == 'locomotion' for r in results)} cases) |")
     lines += ["", f"Simulation speed: {s['sim_speed_x_realtime']}x real time "
               f"({sum(r.sim_s for r in results):.0f} simulated seconds).", "", "## Cases", "",
-              "| case | target deg | final deg | RMSE deg | max dev deg | block-1 drift cm | time s | "
-              "path error cm | note |", "|---|---|---|---|---|---|---|---|---|"]
+              "Time: set-shape to the firmware reporting the shape settled (the time to the settle band "
+              "plus settle_ms); report.json's settle_time_s is the time to the 1 deg band.", "",
+              "| case | target deg | final deg | RMSE deg | max dev deg | block-1 drift cm | "
+              "time to settled s | path error cm | note |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         note = "ok" if r.ok else f"FAILED: {r.error}"
         if r.handbacks:

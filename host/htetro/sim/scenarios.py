@@ -160,8 +160,19 @@ def parse_scenarios(data: Any, source: str = "<scenarios>") -> list[Scenario]:
     return out
 
 
+# Sample scenario files shipped with the package (data/scenarios/NAME.json): --scenarios NAME takes one.
+SAMPLE_SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "data" / "scenarios"
+
+
+def sample_scenarios() -> list[str]:
+    """The names of the packaged scenario files."""
+    return sorted(p.stem for p in SAMPLE_SCENARIOS_DIR.glob("*.json"))
+
+
 def load_scenarios(path: str | Path) -> list[Scenario]:
     file = Path(path)
+    if not file.exists() and (SAMPLE_SCENARIOS_DIR / f"{path}.json").is_file():
+        file = SAMPLE_SCENARIOS_DIR / f"{path}.json"
     try:
         text = file.read_text()
     except OSError as exc:

@@ -26,7 +26,7 @@ import threading
 from collections.abc import Sequence
 from typing import IO
 
-from .config import ConfigError, load_plant_config
+from .config import ConfigError, load_plant_config, sample_plants
 from .port import SimSerialPort
 from .serve_paced import PacedServer
 from .world import LIVE_TRACE_SAMPLES, World
@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--erased", action="store_true",
                     help="with --bootloader: start with an empty application section")
     ap.add_argument("--capture", default=None, help="write every byte on every port with its time to FILE")
-    ap.add_argument("--plant", default=None, help="plant file (TOML)")
+    ap.add_argument("--plant", default=None,
+                    help=f"plant file (TOML) or a sample: {', '.join(sample_plants())}")
     ap.add_argument("--seed", type=int, default=None, help="seed for the plant's disturbances")
     return ap
 

@@ -43,8 +43,8 @@ from .campaign import (
     execute,
     parse_settings,
 )
-from .config import ConfigError, PlantConfig, load_plant_config
-from .scenarios import PAPER_SET, Scenario, ScenarioError, load_scenarios
+from .config import ConfigError, PlantConfig, load_plant_config, plant_file, sample_plants
+from .scenarios import PAPER_SET, Scenario, ScenarioError, load_scenarios, sample_scenarios
 
 RESULT_COLUMNS = ("plant", "scenario", "kind", "seed", "controller", "settings", "ok", "settled", "error",
                   "rmse_deg", "final_deg", "reconfig_time_s", "bound_s", "time_vs_bound", "block1_drift_m",
@@ -82,7 +82,7 @@ def load_plants(spec: str | None) -> list[tuple[str, PlantConfig]]:
     """(name, config) of a plant file, or of every ``*.toml`` in a directory (sorted by name)."""
     if spec is None:
         return [("plant", load_plant_config())]
-    path = Path(spec)
+    path = plant_file(spec)
     if path.is_dir():
         files = sorted(path.glob("*.toml"))
         if not files:
@@ -284,9 +284,11 @@ def render_summary(rows: list[dict[str, Any]], plots: list[tuple[str, str]]) -> 
              f"{len(rows)} runs: {len(groups(rows))} plant/controller pairs x {len(scen)} scenarios x "
              f"{len(seeds)} seeds ({', '.join(map(str, seeds[:12]))}{', ...' if len(seeds) > 12 else ''}). "
              "Figures are from the plant's true state; each cell is mean ± std [min, max] over the runs "
-             "(scenarios x seeds) that have the figure.", "",
-             "| plant | controller | runs | ok | settled | time / saturation bound | RMSE deg | max dev deg "
-             "(moving) | block-1 drift cm | path error cm |",
+             "(scenarios x seeds) that have the figure. A reconfiguration's time is until the firmware "
+             "reported the shape settled: the time to the settle band plus the settle confirmation "
+             "(settle_ms, 1 s by default), as reconfig_time_s in results.csv.", "",
+             "| plant | controller | runs | ok | settled | time to settled / saturation bound | RMSE deg "
+             "| max dev deg (moving) | block-1 drift cm | path error cm |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for (plant, ctl), rs in groups(rows).items():
         n = len(rs)
@@ -302,7 +304,7 @@ def render_summary(rows: list[dict[str, Any]], plots: list[tuple[str, str]]) -> 
     if all(r.get("bound_s") is None for r in rows):
         lines += ["", "The saturation bound needs `htetro.sim.bounds` (not in this build): that column is "
                   "empty."]
-    lines += ["", "## Per scenario", "", "| plant | controller | scenario | settled | reconfig time s | "
+    lines += ["", "## Per scenario", "", "| plant | controller | scenario | settled | time to settled s | "
               "RMSE deg | max dev deg | path error cm |", "|---|---|---|---|---|---|---|---|"]
     for (plant, ctl), rs in groups(rows).items():
         for name in scen:
@@ -387,9 +389,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="htetro sweep", description=__doc__.splitlines()[0].replace("``", ""),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="examples:\n" + "\n".join(__doc__.splitlines()[2:5]))
-    ap.add_argument("--plants", default=None, help="plant file (TOML) or a directory of them "
-                    "(default: the packaged plant.toml)")
-    ap.add_argument("--scenarios", default=None, help="JSON list of scenarios (default: the paper's set)")
+    ap.add_argument("--plants", default=None, help="plant file (TOML), a directory of them or a sample: "
+                    f"{', '.join(sample_plants())} (default: the packaged plant.toml)")
+    ap.add_argument("--scenarios", default=None, help="JSON list of scenarios or a sample: "
+                    f"{', '.join(sample_scenarios())} (default: the paper's set)")
     ap.add_argument("--seeds", default="1", help="N (seeds 1..N), a list 1,4,9 or a range 3-7 (default 1)")
     ap.add_argument("--controller", choices=["paper", "fast", "both"], default=None,
                     help="the firmware's controller parameter (default: not set; rows name the firmware's "
