@@ -46,7 +46,8 @@ def venv(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path
 
 def _htetro(venv: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     # Outside the checkout and without its paths: only what the wheel installed can be found.
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "HTETRO_AVR_ELF", "HTETRO_NATIVE_LIB")}
+    hidden = ("PYTHONPATH", "HTETRO_AVR_ELF", "HTETRO_NATIVE_LIB")
+    env = {k: v for k, v in os.environ.items() if k not in hidden}
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     return subprocess.run([str(venv / "bin" / "htetro"), *args], cwd=cwd, env=env, capture_output=True,
                           text=True, check=False, timeout=600)
