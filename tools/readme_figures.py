@@ -59,6 +59,9 @@ def _row(*cells: object) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
+_BOUNDS: dict[str, float] = {}
+
+
 def demo(data: dict[str, Any]) -> str:
     sys.path.insert(0, str(ROOT / "host"))
     from htetro.sim.bounds import saturation_bound_s
@@ -76,7 +79,9 @@ def demo(data: dict[str, Any]) -> str:
     for name, c in fast.items():
         if name not in shapes or c.get("max_dev_deg") is not None:  # the reconfigurations only
             continue
-        bound = saturation_bound_s(*shapes[name])
+        if name not in _BOUNDS:  # the same geometry every time: computed once a process
+            _BOUNDS[name] = saturation_bound_s(*shapes[name])
+        bound = _BOUNDS[name]
         p = paper[name]
         lines.append(_row(name.removeprefix("reconfig "), f"{bound:.2f}", _f(c["settle_time_s"], 2),
                           f"{c['settle_time_s'] / bound:.2f}x", _f(c["reconfig_time_s"], 2),
