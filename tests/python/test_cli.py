@@ -70,10 +70,13 @@ def test_colliding_shape_is_one_line_and_exit_1(capsys: pytest.CaptureFixture[st
 
 @needs_sim
 def test_move_for_and_stop_estop_clear(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([*SIM, "move", "0.05", "-0.785", "0", "--for", "0.2"]) == 0
+    # At 2x, as test_shape_waits_until_settled: moving arms the firmware's 500 ms host timeout, which
+    # at 10x a 50 ms stall of the host's keepalive thread on a busy machine already trips.
+    slow = ["--port", "sim", "--sim-speed", "2"]
+    assert main([*slow, "move", "0.05", "-0.785", "0", "--for", "0.2"]) == 0
     assert "stopped" in capsys.readouterr().out
     for cmd in ("stop", "estop", "clear"):
-        assert main([*SIM, cmd]) == 0
+        assert main([*slow, cmd]) == 0
         assert f"{cmd}: ok" in capsys.readouterr().out
 
 
