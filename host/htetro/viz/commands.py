@@ -3,7 +3,7 @@
 A command is a JSON object; ``command`` names it:
 
     {"command": "shape", "angles_deg": [35, 20, 90]}     # returns once the firmware accepted it
-    {"command": "move", "v": 0.045, "phi": -0.785, "omega": 0, "duration_s": 10}   # duration optional
+    {"command": "move", "v": 0.045, "phi": -0.785, "omega": 0, "duration_s": 10}   # 0 < s <= 600, optional
     {"command": "stop"}  {"command": "estop"}  {"command": "clear"}
     {"command": "reset_pose", "x": 0, "y": 0, "heading": 0}
 
@@ -14,6 +14,7 @@ and changes nothing on the robot.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections.abc import Callable, Mapping
@@ -22,6 +23,10 @@ from typing import Any
 from ..errors import HtetroError
 
 COMMANDS = ("shape", "move", "stop", "estop", "clear", "reset_pose")
+URGENT = ("stop", "estop")
+MAX_MOVE_S = 600.0  # a view's timed move; a longer one is refused, not truncated
+
+_log = logging.getLogger("htetro.viz")
 
 
 class CommandRefused(Exception):
@@ -45,28 +50,60 @@ def _number(req: Mapping[str, Any], key: str, default: float | None = None) -> f
 
 class Commands:
     """Runs view commands on ``robot``. ``on_done(request, result_or_error)`` is told of each one
-    (the views log them as events). Safe to call from several threads."""
+    (the views log them as events). Safe to call from several threads.
 
-    def __init__(self, robot: Any, on_done: Callable[[Mapping[str, Any], str], None] | None = None) -> None:
+    A timed move ends ``duration_s`` after it was accepted unless a later move, stop or e-stop
+    replaced it first (a shape does not: the robot morphs on the move, and the move still ends on
+    time). Each accepted move, stop and e-stop starts a new *motion* (a generation number), and a
+    timer stops only the motion it belongs to. Moves and shapes are sent one at a time
+    (``_motion_lock``); stop and e-stop never take that lock, so they never wait behind one: they
+    end the present motion and go straight to the robot. A move or shape whose send overlapped a
+    stop or e-stop is followed by that stop or e-stop again once its send returns, so the link's
+    order of the two cannot leave the robot moving.
+
+    The timer is a backstop on the host for the move's end (until the firmware times moves
+    itself); a move is limited to MAX_MOVE_S.
+    """
+
+    def __init__(self, robot: Any, on_done: Callable[[Mapping[str, Any], str], None] | None = None, *,
+                 read_only: bool = False) -> None:
         self.robot = robot
         self.on_done = on_done
+        self.read_only = read_only
+        self.error: BaseException | None = None  # the last unexpected failure (also logged)
+        self._state = threading.Lock()  # guards the fields below; never held across a robot call
+        self._motion = 0  # generation of the present motion
+        self._urgent = "stop"  # the last urgent command, to repeat after a send that overlapped it
         self._timer: threading.Timer | None = None
-        self._lock = threading.Lock()
+        self._motion_lock = threading.Lock()  # one motion command on its way at a time
+        self._closed = False
 
     def run(self, request: Any) -> dict[str, Any]:
         """Carry out one command; returns ``{"ok": True, "command": ..., ...}`` or raises
-        :class:`CommandRefused`."""
+        :class:`CommandRefused`. An unexpected error (a bug, not a refusal) is told and logged,
+        then raised."""
         try:
             result = self._run(request)
         except CommandRefused as exc:
             self._tell(request, f"refused: {exc}")
+            raise
+        except Exception as exc:
+            self._failed(request, exc)
             raise
         self._tell(request, "ok")
         return result
 
     def _tell(self, request: Any, outcome: str) -> None:
         if self.on_done is not None and isinstance(request, Mapping):
-            self.on_done(request, outcome)
+            try:
+                self.on_done(request, outcome)
+            except Exception:  # a view's log that fails must not hide the outcome
+                _log.exception("telling the outcome of %r failed", request)
+
+    def _failed(self, request: Any, exc: BaseException) -> None:
+        self.error = exc
+        _log.error("view command %r failed: %s", request, exc, exc_info=exc)
+        self._tell(request, f"failed: {type(exc).__name__}: {exc}")
 
     def _run(self, req: Any) -> dict[str, Any]:
         if not isinstance(req, Mapping):
@@ -74,6 +111,8 @@ class Commands:
         name = req.get("command")
         if name not in COMMANDS:
             raise CommandRefused(f"unknown command {name!r}: one of {', '.join(COMMANDS)}")
+        if self.read_only:
+            raise CommandRefused(f"'{name}' refused: this view is read-only")
         try:
             return {"ok": True, "command": name, **self._dispatch(str(name), req)}
         except HtetroError as exc:
@@ -87,48 +126,88 @@ class Commands:
                 raise CommandRefused(
                     f"'shape' needs 'angles_deg': three hinge angles in degrees, got {angles!r}")
             values = [_number({"a": a}, "a") for a in angles]
-            self._cancel_timer()
-            robot.reconfigure(values, wait=False)
+            self._motion_command(lambda: robot.reconfigure(values, wait=False), is_move=False)
             return {"angles_deg": values}
         if name == "move":
             v, phi, omega = (_number(req, k) for k in ("v", "phi", "omega"))
-            duration = req.get("duration_s")
-            if duration is not None:
-                duration = _number(req, "duration_s")
-                if duration < 0:
-                    raise CommandRefused(f"'duration_s' must not be negative, got {duration:g}")
-            self._cancel_timer()
-            robot.move(v, phi, omega)
-            if duration is not None:
-                self._stop_after(duration)
+            duration = None if req.get("duration_s") is None else _duration(req)
+            self._motion_command(lambda: robot.move(v, phi, omega), duration)
             return {"v": v, "phi": phi, "omega": omega, "duration_s": duration}
         if name == "reset_pose":
             x, y, heading = (_number(req, k, 0.0) for k in ("x", "y", "heading"))
             robot.reset_pose(x, y, heading)
             return {"pose": [x, y, heading]}
-        # stop, estop, clear: a timed move ends here too
-        self._cancel_timer()
+        if name in URGENT:  # never behind a motion command: it ends the present motion at once
+            self._new_motion(urgent=name)
         getattr(robot, name)()
         return {}
 
-    def _stop_after(self, duration_s: float) -> None:
-        def stop() -> None:
-            try:
-                self.robot.stop()
-                self._tell({"command": "stop", "after": "move duration"}, "ok")
-            except HtetroError as exc:
-                self._tell({"command": "stop", "after": "move duration"}, f"refused: {exc}")
+    # ---------------------------------------------------------------------------------- motion
 
-        with self._lock:
-            self._timer = threading.Timer(duration_s, stop)
-            self._timer.daemon = True
-            self._timer.start()
-
-    def _cancel_timer(self) -> None:
-        with self._lock:
+    def _new_motion(self, urgent: str | None = None) -> int:
+        """Start a new motion (the timer of the last one is cancelled); its generation."""
+        with self._state:
+            self._motion += 1
+            if urgent is not None:
+                self._urgent = urgent
             if self._timer is not None:
                 self._timer.cancel()
                 self._timer = None
+            return self._motion
+
+    def _motion_command(self, send: Callable[[], Any], duration_s: float | None = None, *,
+                        is_move: bool = True) -> None:
+        """Send a move (it replaces the present motion and its timer, if it is accepted) or a shape
+        (``is_move=False``: the robot morphs on the move, so a timed move's timer runs on)."""
+        with self._motion_lock:
+            with self._state:
+                before = self._motion
+            send()  # refused: raises, and the present motion (and its timer) is untouched
+            with self._state:
+                overlapped = self._motion != before  # a stop or e-stop came during the send
+                urgent = self._urgent
+            if not overlapped and is_move:
+                self._start_motion(duration_s)
+        if overlapped:  # the link may have carried the stop first: make sure it is the last word
+            getattr(self.robot, urgent)()
+
+    def _start_motion(self, duration_s: float | None) -> None:
+        motion = self._new_motion()
+        if duration_s is None:
+            return
+        with self._state:
+            if self._motion != motion or self._closed:
+                return
+            self._timer = threading.Timer(duration_s, self._timed_stop, args=(motion,))
+            self._timer.name = "htetro-view-move-timer"
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _timed_stop(self, motion: int) -> None:
+        after = {"command": "stop", "after": "move duration"}
+        try:
+            with self._motion_lock:
+                with self._state:
+                    if self._motion != motion:
+                        return  # replaced by a later command meanwhile
+                    self._motion += 1
+                    self._timer = None
+                self.robot.stop()
+            self._tell(after, "ok")
+        except HtetroError as exc:
+            self._tell(after, f"refused: {exc}")
+        except Exception as exc:
+            self._failed(after, exc)
 
     def close(self) -> None:
-        self._cancel_timer()
+        with self._state:
+            self._closed = True
+        self._new_motion()
+
+
+def _duration(req: Mapping[str, Any]) -> float:
+    duration = _number(req, "duration_s")
+    if not 0 < duration <= MAX_MOVE_S:
+        raise CommandRefused(f"'duration_s' must be more than 0 and at most {MAX_MOVE_S:g} s, "
+                             f"got {req.get('duration_s')!r}")
+    return duration
