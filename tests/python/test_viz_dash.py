@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from _support import ROOT, require, sim_available, skip_unless_strict
+from _support import ROOT, import_or_skip, require, sim_available, skip_unless_strict
 from htetro import native
 from htetro.viz.dash import Dashboard
 from htetro.viz.scene import Geometry, Tracker
@@ -269,3 +269,181 @@ def test_the_outline_uses_the_robots_own_block_size() -> None:
     assert np.linalg.norm(corners[1] - corners[0]) == pytest.approx(0.3, abs=1e-5)
     core = native.block_poses(np.radians(frame["theta_deg"]), block_size_m=0.3, hinge_sides=(-1, 1, 1))
     np.testing.assert_allclose(np.array(frame["blocks"]).mean(axis=1), core[:, :2], atol=1e-4)
+
+
+# ------------------------------------------------------------------------ who may use the dashboard
+
+
+def raw(url: str, method: str = "GET", path: str = "/state", body: Any = None,
+        headers: dict[str, str] | None = None) -> tuple[int, dict[str, str], bytes]:
+    """One request with exactly these headers (Host included, as a browser or an attacker sends it)."""
+    import http.client
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url)
+    conn = http.client.HTTPConnection(str(parts.hostname), parts.port, timeout=10)
+    data = None if body is None else json.dumps(body).encode()
+    hdrs = {"Host": f"{parts.hostname}:{parts.port}", **(headers or {})}
+    if data is not None:
+        hdrs.setdefault("Content-Type", "application/json")
+    try:
+        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+        for k, v in hdrs.items():
+            conn.putheader(k, v)
+        if data is not None:
+            conn.putheader("Content-Length", str(len(data)))
+        conn.endheaders(data)
+        r = conn.getresponse()
+        return r.status, dict(r.getheaders()), r.read()
+    finally:
+        conn.close()
+
+
+@needs_sim
+def test_a_rebound_host_and_a_foreign_origin_are_refused_and_run_nothing(dash: Dashboard) -> None:
+    before = wait_for("a frame", lambda: state(dash.url))
+    shape = {"command": "shape", "angles_deg": [40, 0, 0]}
+    # DNS rebinding: evil.example resolves to 127.0.0.1, the browser sends its own name as Host.
+    status, _, body = raw(dash.url, "POST", "/command", shape, {"Host": "evil.example:80"})
+    assert status == 403 and b"Host 'evil.example:80' is not this server" in body
+    assert raw(dash.url, "GET", "/", headers={"Host": "evil.example"})[0] == 403
+    # A page of another local port: the browser says where it comes from.
+    for origin in ("http://127.0.0.1:3000", "http://evil.example", "null"):
+        status, _, body = raw(dash.url, "POST", "/command", shape, {"Origin": origin})
+        assert status == 403 and b"may not use this server" in body, origin
+    time.sleep(0.3)
+    assert state(dash.url)["target_deg"] == before["target_deg"]
+    # The dashboard's own page may.
+    own = dash.url.rstrip("/")
+    status, _, body = raw(dash.url, "POST", "/command", shape, {"Origin": own})
+    assert status == 200 and json.loads(body)["ok"]
+    wait_for("the new target", lambda: state(dash.url)["target_deg"][0] == pytest.approx(40.0))
+
+
+@needs_sim
+def test_a_dashboard_beyond_loopback_needs_a_token(tmp_path: Path) -> None:
+    from htetro import Robot
+    from htetro._access import Access, AccessError
+
+    token = "a-long-secret-0123456789"
+    with Robot.connect("sim", speed=10.0) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with pytest.raises(AccessError, match="--token-file"):
+            Dashboard(robot, "0.0.0.0", 0)
+        with Dashboard(robot, "0.0.0.0", 0, access=Access("0.0.0.0", token=token)) as d:
+            d.publish(robot.status())
+            url = f"http://127.0.0.1:{d.httpd.server_address[1]}/"
+            assert raw(url, path="/state")[0] == 401
+            assert raw(url, "POST", "/command", {"command": "stop"})[0] == 401
+            status, headers, _ = raw(url, path=f"/?token={token}")
+            assert status == 200
+            cookie = headers["Set-Cookie"].split(";")[0]
+            assert raw(url, path="/state", headers={"Cookie": cookie})[0] == 200
+            status, _, body = raw(url, "POST", "/command", {"command": "stop"},
+                                  {"Authorization": f"Bearer {token}"})
+            assert status == 200 and json.loads(body)["ok"]
+
+
+@needs_sim
+def test_a_read_only_dashboard_shows_the_robot_and_takes_no_command() -> None:
+    from htetro import Robot
+    from htetro._access import Access
+
+    with Robot.connect("sim", speed=10.0) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with Dashboard(robot, "127.0.0.1", 0, access=Access("127.0.0.1", read_only=True)) as d:
+            d.publish(robot.status())
+            assert http(d.url + "state")[0] == 200 and http(d.url + "info")[1]["read_only"] is True
+            status, answer = http(d.url + "command", {"command": "shape", "angles_deg": [40, 0, 0]})
+            assert status == 403 and "read-only" in answer["error"]
+            time.sleep(0.3)
+            assert robot.status().target_deg[0] == pytest.approx(0.0)
+
+
+@needs_sim
+def test_requests_are_bounded_in_size_time_and_number(dash: Dashboard,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+
+    from htetro.viz import dash as dash_mod
+
+    assert raw(dash.url, path="/state?" + "x" * 3000)[0] == 414
+    status, _, _ = raw(dash.url, "POST", "/command", {"command": "stop", "pad": "x" * 5000})
+    assert status == 400
+    host, port = dash.httpd.server_address[:2]
+    clients = [socket.create_connection((str(host), port), timeout=5) for _ in range(dash_mod.MAX_CLIENTS)]
+    try:
+        time.sleep(0.3)
+        with socket.create_connection((str(host), port), timeout=5) as extra:
+            answer = extra.recv(100)
+            assert answer.startswith(b"HTTP/1.1 503"), answer
+    finally:
+        for c in clients:
+            c.close()
+    monkeypatch.setattr(dash_mod._Handler, "timeout", 0.5)
+    with socket.create_connection((str(host), port), timeout=5) as silent:
+        silent.sendall(b"GET /state HTTP/1.1\r\n")  # and never the rest of the head
+        t0 = time.monotonic()
+        assert silent.recv(100) == b""  # dropped
+        assert time.monotonic() - t0 < 3.0
+    wait_for("a free slot again", lambda: state(dash.url))
+
+
+class GappyRobot:
+    """A robot whose telemetry stops for a while (a loaded machine, a dropped line), then resumes."""
+
+    def __init__(self, robot: Any, gap_after: int) -> None:
+        self._robot = robot
+        self._gap_after = gap_after
+        self.gaps = 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def telemetry(self, timeout: float = 2.0, every: int = 1) -> Any:
+        from htetro.errors import LinkTimeout
+
+        for n, t in enumerate(self._robot.telemetry(timeout=timeout, every=every), start=1):
+            yield t
+            if n == self._gap_after and self.gaps == 0:
+                self.gaps += 1
+                time.sleep(timeout)
+                raise LinkTimeout(f"no telemetry within {timeout:g} s")
+
+
+@needs_sim
+def test_a_telemetry_gap_is_shown_and_the_dashboard_goes_on() -> None:
+    from htetro import Robot
+
+    with Robot.connect("sim", speed=10.0) as real:
+        real.params["host_timeout_ms"] = 5000
+        robot = GappyRobot(real, gap_after=5)
+        with Dashboard(robot, "127.0.0.1", 0) as d:
+            published: list[int] = []
+            runner = threading.Thread(target=lambda: published.append(d.run(duration_s=3.0, gap_s=0.5)))
+            runner.start()
+            wait_for("the gap told", lambda: any(ev.get("code") == "telemetry" and not ev["telemetry"]
+                                                 for _, ev in list(d.hub.events)))
+            assert http(d.url + "command", {"command": "estop"})[0] == 200  # the E-STOP works throughout
+            wait_for("telemetry again", lambda: d.hub.telemetry_ok and any(
+                ev.get("code") == "telemetry" and ev["telemetry"] for _, ev in list(d.hub.events)))
+            runner.join(10)
+            assert not runner.is_alive() and published and published[0] > 5
+            assert state(d.url)["state"] == "ESTOP"
+
+
+@pytest.mark.parametrize("view", ["dash", "bridge"])
+def test_a_view_beyond_loopback_without_a_token_does_not_start(
+        view: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from htetro.cli import main
+
+    if view == "bridge":
+        import_or_skip("foxglove", "foxglove-sdk (the [viz] extra) is not installed")
+    code = main(["--port", "sim", view, "--listen", "0.0.0.0:0", "--for", "1"])
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 1 and len(lines) == 1 and "--token-file" in lines[0], lines
+    short = tmp_path / "token"
+    short.write_text("abc\n")
+    code = main(["--port", "sim", view, "--listen", "0.0.0.0:0", "--token-file", str(short), "--for", "1"])
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 1 and len(lines) == 1 and "at least 16 characters" in lines[0], lines

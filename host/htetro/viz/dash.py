@@ -5,16 +5,22 @@
     GET  /state     the latest frame as JSON (503 before the first)
     GET  /info      the robot's hello (or the recording played) and the geometry as JSON
     POST /command   a command of :mod:`htetro.viz.commands` (``Content-Type: application/json``);
-                    200 ``{"ok": true, ...}`` or 400 ``{"ok": false, "error": "..."}``
+                    200 ``{"ok": true, ...}`` or 400 ``{"ok": false, "error": "..."}``; 403 on a
+                    read-only dashboard
 
 A frame carries the block outlines (from the kinematic core, :mod:`htetro.viz.scene`), the path
 points the page has not seen yet, hinge angles and targets, state, faults, wheel speeds and bus
-counters. The command endpoint drives the robot: it listens on 127.0.0.1 unless told otherwise, and
-takes only JSON bodies, which a page from another site cannot send without the browser asking first.
+counters. The command endpoint drives the robot: every request passes :mod:`htetro._access`'s
+checks first (a Host naming this server, no foreign Origin, the token when listening beyond
+loopback), takes only JSON bodies of at most MAX_BODY_BYTES, and a client that does not send its
+request within HEADER_TIMEOUT_S is dropped. A gap in telemetry does not end the dashboard: it tells
+the pages "no telemetry" (event ``telemetry``) and waits for frames again; the E-STOP button works
+throughout.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -25,11 +31,17 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from typing import Any
 
+from .._access import Access, Refusal
+from ..errors import LinkTimeout
 from .commands import CommandRefused, Commands
 from .scene import Placement, Tracker
 
 MAX_FRAME_RATE_HZ = 20.0
 MAX_BODY_BYTES = 4096
+MAX_TARGET_CHARS = 2048  # a request's path and query
+MAX_CLIENTS = 32  # connections served at once; more are answered 503 at once
+HEADER_TIMEOUT_S = 10.0  # a client's request line, headers and body must arrive within this
+TELEMETRY_GAP_S = 2.0  # no frame for this long: the pages are told "no telemetry"
 KEEPALIVE_S = 5.0   # an SSE comment this often keeps proxies and the browser from timing out
 EVENT_HISTORY = 50
 
@@ -49,6 +61,7 @@ class _Hub:
         self.events: deque[tuple[int, dict[str, Any]]] = deque(maxlen=EVENT_HISTORY)
         self.event_seq = 0
         self.closed = False
+        self.telemetry_ok = True  # False while frames have stopped coming (a gap)
 
     def put_frame(self, frame: dict[str, Any]) -> None:
         with self.cond:
@@ -93,19 +106,23 @@ class Dashboard:
     (``port=0``: a free one, see :attr:`url`). Feed it telemetry with :meth:`run` or :meth:`publish`."""
 
     def __init__(self, robot: Any, host: str = "127.0.0.1", port: int = 8000, *,
-                 tracker: Tracker | None = None, info: dict[str, Any] | None = None) -> None:
+                 tracker: Tracker | None = None, info: dict[str, Any] | None = None,
+                 access: Access | None = None) -> None:
         self.robot = robot  # None: a recording is played (see play()), there is nothing to command
         self.tracker = tracker if tracker is not None else Tracker()
+        self.access = access if access is not None else Access(host)  # AccessError: no token off loopback
         self.hub = _Hub()
-        self.commands = Commands(robot, on_done=self._command_done) if robot is not None else None
+        self.commands = (Commands(robot, on_done=self._command_done, read_only=self.access.read_only)
+                         if robot is not None else None)
         self._info = info or {}
         self._page = page()
         handler = type("DashHandler", (_Handler,), {"dash": self})
         try:
-            self.httpd = ThreadingHTTPServer((host, port), handler)
+            self.httpd = _Server((host, port), handler)
         except OSError as exc:
             raise OSError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from exc
         self.httpd.daemon_threads = True
+        self.access.port = int(self.httpd.server_address[1])
         self._thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.2},
                                         name="htetro-dash-http", daemon=True)
         self._thread.start()
@@ -121,23 +138,43 @@ class Dashboard:
 
     def info(self) -> dict[str, Any]:
         robot = self.robot.info.to_dict() if self.robot is not None else {}
-        return {**robot, **self._info, "geometry": self.tracker.geometry.to_dict()}
+        return {**robot, **self._info, "geometry": self.tracker.geometry.to_dict(),
+                "read_only": self.access.read_only or self.robot is None}
 
     # ---------------------------------------------------------------------------------- feeding
 
     def publish(self, t: Any) -> None:
         placement = self.tracker.update(t.theta_deg, t.pose)
         self.hub.put_frame(frame_of(t, placement, self.tracker.geometry.block_size_m))
+        if not self.hub.telemetry_ok:
+            self._telemetry(True, "telemetry again")
 
-    def run(self, duration_s: float | None = None) -> int:
+    def run(self, duration_s: float | None = None, gap_s: float = TELEMETRY_GAP_S) -> int:
+        """Publish telemetry until :meth:`close` or ``duration_s``; returns the frames published.
+        A gap of ``gap_s`` without frames is told to the pages, and the dashboard waits on; an error
+        of the port itself (closed, gone) ends it, raised to the caller."""
         end = None if duration_s is None else time.monotonic() + duration_s
         n = 0
-        for t in self.robot.telemetry():
-            self.publish(t)
-            n += 1
-            if self._closed or (end is not None and time.monotonic() >= end):
-                break
+        while not self._done(end):
+            try:
+                for t in self.robot.telemetry(timeout=gap_s if end is None else
+                                              max(0.05, min(gap_s, end - time.monotonic()))):
+                    self.publish(t)
+                    n += 1
+                    if self._done(end):
+                        break
+            except LinkTimeout:
+                if self.hub.telemetry_ok and not self._done(end):
+                    self._telemetry(False, f"no telemetry for {gap_s:g} s; waiting for it")
         return n
+
+    def _done(self, end: float | None) -> bool:
+        return self._closed or (end is not None and time.monotonic() >= end)
+
+    def _telemetry(self, ok: bool, text: str) -> None:
+        self.hub.telemetry_ok = ok
+        self.hub.put_event({"source": "host", "level": "INFO" if ok else "WARNING", "code": "telemetry",
+                            "text": text, "telemetry": ok})
 
     def play(self, recording: Any, speed: float = 1.0) -> int:
         """Publish a recording's frames (:mod:`htetro.viz.replay`) at ``speed`` times their pace;
@@ -193,16 +230,60 @@ class Dashboard:
         self.close()
 
 
+class _Server(ThreadingHTTPServer):
+    """At most MAX_CLIENTS connections at once; the next ones get a 503 and are closed."""
+
+    request_queue_size = MAX_CLIENTS  # the listen backlog: a burst is answered, not left to retry
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self._slots = threading.BoundedSemaphore(MAX_CLIENTS)
+        super().__init__(*args, **kwargs)
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        if not self._slots.acquire(blocking=False):
+            with contextlib.suppress(OSError):
+                request.sendall(b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\n"
+                                b"Connection: close\r\n\r\n")
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
+
+
 class _Handler(BaseHTTPRequestHandler):
     dash: Dashboard
     protocol_version = "HTTP/1.1"
     server_version = "htetro-dash"
+    timeout = HEADER_TIMEOUT_S  # the socket's: a client that sends nothing is dropped
+
+    def parse_request(self) -> bool:
+        if not super().parse_request():
+            return False
+        if len(self.path) > MAX_TARGET_CHARS:
+            self.send_error(HTTPStatus.REQUEST_URI_TOO_LONG)
+            return False
+        refusal = self.dash.access.check(self.path, self.headers)
+        if refusal is not None:
+            self._refuse(refusal)
+            return False
+        return True
+
+    def _refuse(self, refusal: Refusal) -> None:
+        self.close_connection = True
+        self._json(refusal.status, {"ok": False, "error": refusal.reason})
 
     def log_message(self, format: str, *args: Any) -> None:
         pass  # one line per request would drown the terminal
 
-    def _send(self, status: int, body: bytes, content_type: str) -> None:
+    def _send(self, status: int, body: bytes, content_type: str, cookie: str | None = None) -> None:
         self.send_response(status)
+        if cookie is not None:
+            self.send_header("Set-Cookie", cookie)
         self.send_header("Content-Type", content_type)
         self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
@@ -215,7 +296,8 @@ class _Handler(BaseHTTPRequestHandler):
     def do_GET(self) -> None:
         path = self.path.split("?", 1)[0]
         if path in ("/", "/index.html"):
-            self._send(HTTPStatus.OK, self.dash._page, "text/html; charset=utf-8")
+            self._send(HTTPStatus.OK, self.dash._page, "text/html; charset=utf-8",
+                       cookie=self.dash.access.token_cookie(self.path))
         elif path == "/state":
             frame = self.dash.hub.frame
             if frame is None:
@@ -232,6 +314,10 @@ class _Handler(BaseHTTPRequestHandler):
     def do_POST(self) -> None:
         if self.path != "/command":
             self._json(HTTPStatus.NOT_FOUND, {"ok": False, "error": f"no such endpoint: {self.path}"})
+            return
+        read_only = self.dash.access.command_refusal()
+        if read_only is not None:
+            self._refuse(Refusal(HTTPStatus.FORBIDDEN, read_only))
             return
         if self.headers.get_content_type() != "application/json":
             self._json(HTTPStatus.UNSUPPORTED_MEDIA_TYPE,
@@ -275,6 +361,8 @@ class _Handler(BaseHTTPRequestHandler):
         try:
             info = json.dumps(self.dash.info())
             self.wfile.write(f"event: info\ndata: {info}\n\n".encode())
+            if not hub.telemetry_ok:
+                self.wfile.write(b'event: telemetry\ndata: {"telemetry": false}\n\n')
             while True:
                 with hub.cond:
                     hub.cond.wait_for(hub.changed_since(seen_seq, seen_event), timeout=KEEPALIVE_S)
@@ -284,6 +372,8 @@ class _Handler(BaseHTTPRequestHandler):
                     events = [ev for n, ev in hub.events if n > seen_event]
                     seen_event = hub.event_seq
                 chunks = [f"event: log\ndata: {json.dumps(ev)}\n\n" for ev in events]
+                chunks += [f"event: telemetry\ndata: {json.dumps({'telemetry': ev['telemetry']})}\n\n"
+                           for ev in events if ev.get("code") == "telemetry"]
                 if frame is not None and seq != seen_seq:
                     wait = last_sent + 1.0 / MAX_FRAME_RATE_HZ - time.monotonic()
                     if wait > 0 and not chunks:
