@@ -395,14 +395,41 @@ def _open_recorder(path: str, robot: Any) -> Any:
         raise CliError(str(exc)) from None
 
 
+def _access_options(sp: argparse.ArgumentParser) -> None:
+    """Who may use a view: its token, read-only, extra origins and host names."""
+    sp.add_argument("--token-file", metavar="FILE",
+                    help="a secret on one line; needed to listen beyond loopback (clients send it as "
+                         "?token=, 'Authorization: Bearer' or the page's cookie)")
+    sp.add_argument("--read-only", action="store_true", help="observers only: no command is taken")
+    sp.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                    help="a web origin (scheme://host[:port]) whose pages may connect too; repeatable")
+    sp.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                    help="a host name clients may use for this server besides its addresses; repeatable")
+
+
+def _access(args: argparse.Namespace, origins: Sequence[str] = ()) -> Any:
+    """The view's access rules from its options (AccessError, one line, when they cannot be met)."""
+    from ._access import Access, read_token_file
+
+    token = read_token_file(args.token_file) if args.token_file else None
+    return Access(args.listen[0], token=token, read_only=args.read_only,
+                  allowed_origins=[*origins, *args.allow_origin], allowed_hosts=args.allow_host)
+
+
+def _token_hint(access: Any) -> str:
+    return " (add ?token=SECRET, the token file's line)" if access.token is not None else ""
+
+
 def cmd_bridge(args: argparse.Namespace) -> int:
     bridge_mod = _viz("bridge")
     host, port = args.listen
+    access = _access(args, bridge_mod.FOXGLOVE_ORIGINS)
     with _connect(args) as robot:
-        bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap)
+        bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap, access=access)
         try:
-            print(f"bridge: Foxglove WebSocket on {bridge.url} for {robot.info.port} (Foxglove: Open "
-                  "connection > Foxglove WebSocket); Ctrl-C to stop", file=sys.stderr, flush=True)
+            print(f"bridge: Foxglove WebSocket on {bridge.url}{_token_hint(access)} for {robot.info.port} "
+                  f"(Foxglove: Open connection > Foxglove WebSocket){' read-only' * args.read_only}; "
+                  "Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": bridge.url, "topics": list(bridge_mod.ALL_TOPICS)}, bridge.url)
             try:
                 n = bridge.run(args.duration)
@@ -417,13 +444,14 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 def cmd_dash(args: argparse.Namespace) -> int:
     dash_mod = _viz("dash")
     host, port = args.listen
+    access = _access(args)
     if args.mcap:
-        return _dash_recording(args, dash_mod, host, port)
+        return _dash_recording(args, dash_mod, host, port, access)
     with _connect(args) as robot:
-        dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot))
+        dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot), access=access)
         try:
-            print(f"dash: open {dash.url} in a browser ({robot.info.port}); Ctrl-C to stop",
-                  file=sys.stderr, flush=True)
+            print(f"dash: open {dash.url}{_token_hint(access)} in a browser ({robot.info.port})"
+                  f"{' read-only' * args.read_only}; Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": dash.url}, dash.url)
             with contextlib.suppress(KeyboardInterrupt):
                 dash.run(args.duration)
@@ -432,7 +460,7 @@ def cmd_dash(args: argparse.Namespace) -> int:
     return 0
 
 
-def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: int) -> int:
+def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: int, access: Any) -> int:
     """``htetro dash --mcap FILE``: a recording played into the dashboard (no robot)."""
     replay = _viz("replay")
     try:
@@ -442,7 +470,8 @@ def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: in
     scene = _viz("scene")
     info = {**recording.metadata, "recording": recording.path.name, "speed": args.speed,
             "frames": len(recording.frames)}
-    dash = dash_mod.Dashboard(None, host, port, tracker=scene.Tracker(recording.geometry), info=info)
+    dash = dash_mod.Dashboard(None, host, port, tracker=scene.Tracker(recording.geometry), info=info,
+                              access=access)
     try:
         print(f"dash: open {dash.url} in a browser (recording {args.mcap}: {len(recording.frames)} "
               f"frames, {recording.duration_s:.1f} s at {args.speed:g}x); Ctrl-C to stop",
@@ -658,8 +687,9 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Serve the robot's telemetry, scene and events to Foxglove; take "
                                     "shape/move/stop/e-stop commands from its panels.")
     bp.add_argument("--listen", type=_listen_address, default=("127.0.0.1", 8765), metavar="HOST:PORT",
-                    help="address to serve on (default 127.0.0.1:8765; 0.0.0.0 lets others drive the robot)")
+                    help="address to serve on (default 127.0.0.1:8765; beyond loopback needs --token-file)")
     bp.add_argument("--mcap", metavar="FILE", help="also record the topics to an MCAP file")
+    _access_options(bp)
     bp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                     help="seconds (default: until Ctrl-C)")
     _port_after_command(bp)
@@ -667,7 +697,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     dsp = sub.add_parser("dash", help="live dashboard in a browser (needs nothing installed)")
     dsp.add_argument("--listen", type=_listen_address, default=("127.0.0.1", 8000), metavar="HOST:PORT",
-                     help="address to serve on (default 127.0.0.1:8000; 0.0.0.0 lets others drive the robot)")
+                     help="address to serve on (default 127.0.0.1:8000; beyond loopback needs --token-file)")
+    _access_options(dsp)
     dsp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                      help="seconds (default: until Ctrl-C)")
     dsp.add_argument("--mcap", metavar="FILE",

@@ -281,3 +281,168 @@ def test_a_bad_listen_address_is_one_line(listen: str, capsys: pytest.CaptureFix
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("htetro bridge: error: argument --listen: ")
     assert f"{listen!r}: want HOST:PORT" in lines[0]
+
+
+# ------------------------------------------------------------------------ who may use the bridge
+
+
+def handshake(port: int, host: str = "127.0.0.1", origin: str | None = None, path: str = "/") -> bytes:
+    """A WebSocket upgrade sent by hand (any Host, any Origin); the first line of the answer."""
+    import socket
+
+    lines = [f"GET {path} HTTP/1.1", f"Host: {host}", "Upgrade: websocket", "Connection: Upgrade",
+             "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==", "Sec-WebSocket-Version: 13",
+             f"Sec-WebSocket-Protocol: {SUBPROTOCOL}"]
+    if origin is not None:
+        lines.append(f"Origin: {origin}")
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
+        answer = b""
+        while b"\r\n" not in answer:
+            chunk = s.recv(4096)
+            if not chunk:
+                break
+            answer += chunk
+    return answer.split(b"\r\n", 1)[0]
+
+
+@needs_sim
+def test_foreign_pages_and_rebound_hosts_cannot_open_the_bridge(bridge: Bridge) -> None:
+    port = bridge.port
+    assert handshake(port, f"127.0.0.1:{port}").startswith(b"HTTP/1.1 101")  # a program
+    assert handshake(port, f"localhost:{port}", f"http://localhost:{port}").startswith(b"HTTP/1.1 101")
+    assert handshake(port, f"127.0.0.1:{port}", "https://app.foxglove.dev").startswith(b"HTTP/1.1 101")
+    assert handshake(port, "evil.example").startswith(b"HTTP/1.1 403")  # DNS rebinding
+    for origin in ("http://127.0.0.1:3000", "http://evil.example", "null"):  # a page elsewhere
+        assert handshake(port, f"127.0.0.1:{port}", origin).startswith(b"HTTP/1.1 403"), origin
+    # and the WebSocket a browser opens for such a page is refused, not merely ignored
+    with pytest.raises(Exception, match="403"):
+        ws_client.connect(bridge.url, subprotocols=[SUBPROTOCOL], proxy=None, open_timeout=10,
+                          origin="http://127.0.0.1:3000")
+
+
+@needs_sim
+def test_a_bridge_beyond_loopback_takes_only_clients_with_the_token() -> None:
+    from htetro import Robot
+    from htetro._access import Access
+
+    token = "bridge-secret-0123456789"
+    with Robot.connect("sim", speed=SPEED) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with Bridge(robot, "0.0.0.0", 0, access=Access("0.0.0.0", token=token)) as b:
+            assert handshake(b.port, f"127.0.0.1:{b.port}").startswith(b"HTTP/1.1 401")
+            assert handshake(b.port, f"127.0.0.1:{b.port}", path="/?token=nope").startswith(b"HTTP/1.1 401")
+            c = FoxgloveClient(f"ws://127.0.0.1:{b.port}/?token={token}")
+            try:
+                c.wait("server info", lambda *_: bool(c.info))
+            finally:
+                c.close()
+
+
+@needs_sim
+def test_a_read_only_bridge_offers_no_commands_and_runs_none() -> None:
+    from htetro import Robot
+
+    with Robot.connect("sim", speed=SPEED) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with Bridge(robot, "127.0.0.1", 0, read_only=True) as b:
+            runner = threading.Thread(target=b.run, kwargs={"duration_s": 5.0}, daemon=True)
+            runner.start()
+            c = FoxgloveClient(b.url)
+            try:
+                c.wait("advertisement", lambda *_: topics.STATE_TOPIC in c.channels)
+                assert not c.services and "clientPublish" not in c.info["capabilities"]
+                since = c.mark()
+                c.publish(COMMAND_TOPIC, json.dumps({"command": "shape", "angles_deg": [40, 0, 0]}).encode())
+                status = c.wait("status", lambda k, i: k == "text" and i.get("op") == "status", since)
+                assert "does not support clientPublish" in status["message"]  # the SDK says no first
+            finally:
+                c.close()
+                b.close()
+                runner.join(5)
+            assert robot.status().target_deg[0] == pytest.approx(0.0)
+
+
+@needs_sim
+def test_a_stop_discards_the_queued_moves_and_the_queue_is_bounded(client: FoxgloveClient,
+                                                                   bridge: Bridge) -> None:
+    from htetro.viz.bridge import COMMAND_QUEUE_DEPTH
+
+    client.subscribe(topics.STATE_TOPIC, topics.WHEELS_TOPIC, topics.EVENTS_TOPIC)
+    client.publish(COMMAND_TOPIC, b"", channel_id=1)  # advertise the channel once
+    since = client.mark()
+    move = json.dumps({"command": "move", "v": 0.02, "phi": 0, "omega": 0}).encode()
+    frame = b"\x01" + struct.pack("<I", 1) + move
+    for _ in range(2000):
+        client.ws.send(frame)
+    client.ws.send(b"\x01" + struct.pack("<I", 1) + json.dumps({"command": "stop"}).encode())
+    client.wait("the queue full", lambda k, i: k == "text" and i.get("op") == "status"
+                and f"{COMMAND_QUEUE_DEPTH} commands are waiting" in i["message"], since)
+    client.message(topics.EVENTS_TOPIC, lambda m: m.message.startswith("command stop"), since)
+    time.sleep(1.0)  # anything still queued would run now
+    late = client.mark()
+    wheels = client.message(topics.WHEELS_TOPIC, since=late)
+    state = client.message(topics.STATE_TOPIC, since=late)
+    assert state["state"] == "IDLE" and not any(wheels["cmd_qpps"])
+    runs = [m for kind, (topic, _, m) in [(k, i) for k, i in client.items[late:] if k == "message"]
+            if topic == topics.EVENTS_TOPIC and m.message.startswith("command move")]
+    assert runs == []  # no queued move ran after the stop
+
+
+class FlakyRobot:
+    """A robot whose reset_pose fails with something that is not a refusal (a bug, a dead port)."""
+
+    def __init__(self, robot: Any) -> None:
+        self._robot = robot
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def reset_pose(self, *args: Any) -> None:
+        raise RuntimeError("the pose went somewhere")
+
+
+@needs_sim
+def test_the_command_worker_survives_an_unexpected_error_and_says_so() -> None:
+    from htetro import Robot
+
+    with Robot.connect("sim", speed=SPEED) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with Bridge(FlakyRobot(robot), "127.0.0.1", 0) as b:
+            c = FoxgloveClient(b.url)
+            try:
+                c.until_advertised({topics.STATE_TOPIC})
+                since = c.mark()
+                c.publish(COMMAND_TOPIC, json.dumps({"command": "reset_pose"}).encode())
+                status = c.wait("status", lambda k, i: k == "text" and i.get("op") == "status", since)
+                assert "RuntimeError: the pose went somewhere" in status["message"]
+                c.publish(COMMAND_TOPIC, json.dumps({"command": "shape", "angles_deg": [40, 0, 0]}).encode(),
+                          channel_id=2)
+                deadline = time.monotonic() + WAIT_S
+                while robot.status().target_deg[0] != pytest.approx(40.0):
+                    assert time.monotonic() < deadline, "the shape after the failure never ran"
+            finally:
+                c.close()
+
+
+@needs_sim
+def test_the_bridge_goes_on_through_a_telemetry_gap() -> None:
+    from htetro import Robot
+    from htetro.errors import LinkTimeout
+
+    class GappyRobot(FlakyRobot):
+        gaps = 0
+
+        def telemetry(self, timeout: float = 2.0, every: int = 1) -> Any:
+            for n, t in enumerate(self._robot.telemetry(timeout=timeout, every=every), start=1):
+                yield t
+                if n == 5 and GappyRobot.gaps == 0:
+                    GappyRobot.gaps += 1
+                    time.sleep(timeout)
+                    raise LinkTimeout(f"no telemetry within {timeout:g} s")
+
+    with Robot.connect("sim", speed=SPEED) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with Bridge(GappyRobot(robot), "127.0.0.1", 0) as b:
+            n = b.run(duration_s=2.5, gap_s=0.5)
+    assert GappyRobot.gaps == 1 and n > 5

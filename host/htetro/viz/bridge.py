@@ -11,19 +11,33 @@ commands (:mod:`htetro.viz.commands`) two ways, both through ``Robot`` with its 
   ``{"command": "estop"}``; the outcome goes to ``/htetro/events`` and, when refused, to the
   app's problem list as a server status.
 
-Stop and e-stop never wait behind another command.
+Stop and e-stop never wait behind another command, and discard the commands queued on
+``/htetro/command`` before them (a stop means stop, not "stop, then the 20,000 moves queued before
+it"); that queue holds at most COMMAND_QUEUE_DEPTH commands, the next ones are refused.
+
+Who may connect: the SDK's server listens on a loopback address of its own, behind a
+:class:`~htetro.viz.front.Front` on the address asked for, which checks every handshake with
+:mod:`htetro._access` (Host, Origin, the token beyond loopback) and refuses with 403/401.
+``read_only`` serves the topics without the services or client publishing.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import queue
+import random
+import socket
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
-from .commands import COMMANDS, CommandRefused, Commands
+from .._access import Access
+from ..errors import LinkTimeout
+from .commands import COMMANDS, URGENT, CommandRefused, Commands
+from .front import Front
 from .scene import Tracker
 from .topics import ALL_TOPICS, PATH_TOPIC, SCENE_TOPIC, Topics
 
@@ -36,7 +50,13 @@ except ImportError as exc:  # pragma: no cover - topics.py raised already
 
 COMMAND_TOPIC = "/htetro/command"
 SERVICE_PREFIX = "/htetro/"
-_URGENT = ("stop", "estop")
+COMMAND_QUEUE_DEPTH = 64
+TELEMETRY_GAP_S = 2.0
+_GAP_STATUS = "htetro-telemetry-gap"
+# Foxglove's web app (app.foxglove.dev) opens the bridge from its own origin.
+FOXGLOVE_ORIGINS = ("https://app.foxglove.dev",)
+
+_log = logging.getLogger("htetro.viz")
 
 _NUM = {"type": "number"}
 _REQUESTS: dict[str, dict[str, Any]] = {
@@ -93,25 +113,44 @@ class _Listener(ServerListener):
 
 class Bridge:
     """A Foxglove WebSocket server for ``robot`` (an open :class:`htetro.Robot`). ``port=0`` picks
-    a free port (see :attr:`port`). With ``mcap`` the same topics are recorded to that file."""
+    a free port (see :attr:`port`). With ``mcap`` the same topics are recorded to that file.
+    ``access`` decides who may connect (default: this machine's pages and programs, and
+    Foxglove's web app); ``read_only`` offers no commands."""
 
     def __init__(self, robot: Any, host: str = "127.0.0.1", port: int = 8765, *,
-                 tracker: Tracker | None = None, mcap: str | None = None) -> None:
+                 tracker: Tracker | None = None, mcap: str | None = None, access: Access | None = None,
+                 read_only: bool = False) -> None:
         self.robot = robot
+        self.access = access if access is not None else Access(host, allowed_origins=FOXGLOVE_ORIGINS)
+        self.read_only = read_only or self.access.read_only
         self.context = Context()
         self.topics = Topics(self.context, tracker)
-        self.commands = Commands(robot, on_done=self._command_done)
-        self._queue: queue.Queue[Any] = queue.Queue()
+        self.commands = Commands(robot, on_done=self._command_done, read_only=self.read_only)
+        self._queue: queue.Queue[tuple[int, Any]] = queue.Queue(maxsize=COMMAND_QUEUE_DEPTH)
+        self._epoch = 0  # bumped by every stop and e-stop: what was queued before is discarded
+        self._epoch_lock = threading.Lock()
+        self._overflow = 0  # commands refused since the queue filled
+        self._urgent = threading.Condition()
+        self._urgent_pending: set[str] = set()
         self._closed = threading.Event()
+        self.worker_error: BaseException | None = None
         self.listener = _Listener(self)
+        capabilities = [] if self.read_only else [Capability.ClientPublish, Capability.Services]
+        services = [] if self.read_only else [self._service(name) for name in COMMANDS]
+        backend = _backend_host()
         try:
             self.server = foxglove.start_server(
-                name=f"htetro {robot.info.port}", host=host, port=port, context=self.context,
-                capabilities=[Capability.ClientPublish, Capability.Services], supported_encodings=["json"],
-                services=[self._service(name) for name in COMMANDS], server_listener=self.listener,
+                name=f"htetro {robot.info.port}", host=backend, port=0, context=self.context,
+                capabilities=capabilities, supported_encodings=["json"],
+                services=services, server_listener=self.listener,
             )
         except Exception as exc:
-            raise OSError(f"cannot listen on {host}:{port}: {exc}") from exc
+            raise OSError(f"cannot start the Foxglove server on {backend}: {exc}") from exc
+        try:
+            self.front = Front(host, port, (backend, self.server.port), self.access)
+        except OSError:
+            self.server.stop()
+            raise
         self._writer = None
         if mcap is not None:
             from .record import RecordError
@@ -119,6 +158,7 @@ class Bridge:
             try:
                 self._writer = foxglove.open_mcap(mcap, allow_overwrite=True, context=self.context)
             except Exception as exc:
+                self.front.close()
                 self.server.stop()
                 raise RecordError(f"cannot write the recording {mcap}: {exc}") from exc
             self._writer.write_metadata("htetro", {
@@ -126,12 +166,15 @@ class Bridge:
                 "firmware": robot.info.firmware_version})
         self._worker = threading.Thread(target=self._work, name="htetro-bridge-commands", daemon=True)
         self._worker.start()
+        self._urgent_worker = threading.Thread(target=self._work_urgent, name="htetro-bridge-urgent",
+                                               daemon=True)
+        self._urgent_worker.start()
         self.host = host
         robot.on_event(self._on_event)
 
     @property
     def port(self) -> int:
-        return self.server.port
+        return self.front.port
 
     @property
     def url(self) -> str:
@@ -143,17 +186,36 @@ class Bridge:
         """Publish one telemetry frame (time: now)."""
         self.topics.telemetry(t, time.time_ns())
 
-    def run(self, duration_s: float | None = None, every: int = 1) -> int:
+    def run(self, duration_s: float | None = None, every: int = 1, gap_s: float = TELEMETRY_GAP_S) -> int:
         """Publish every ``every``-th telemetry frame until :meth:`close`, ``duration_s`` or
-        Ctrl-C; returns the frames published."""
+        Ctrl-C; returns the frames published. A gap of ``gap_s`` without telemetry is told on
+        ``/htetro/events`` and in the app's problem list, and the bridge waits on (its commands
+        work throughout); an error of the port itself ends it, raised to the caller."""
         end = None if duration_s is None else time.monotonic() + duration_s
         n = 0
-        for t in self.robot.telemetry(every=every):
-            self.publish(t)
-            n += 1
-            if self._closed.is_set() or (end is not None and time.monotonic() >= end):
-                break
+        gap = False
+        while not self._done(end):
+            left = gap_s if end is None else max(0.05, min(gap_s, end - time.monotonic()))
+            try:
+                for t in self.robot.telemetry(timeout=left, every=every):
+                    if gap:
+                        gap = False
+                        self.topics.note("telemetry again", time.time_ns())
+                        self.server.remove_status([_GAP_STATUS])
+                    self.publish(t)
+                    n += 1
+                    if self._done(end):
+                        break
+            except LinkTimeout:
+                if not gap and not self._done(end):
+                    gap = True
+                    why = f"no telemetry for {gap_s:g} s; waiting for it"
+                    self.topics.note(why, time.time_ns(), error=True)
+                    self.server.publish_status(why, StatusLevel.Warning, _GAP_STATUS)
         return n
+
+    def _done(self, end: float | None) -> bool:
+        return self._closed.is_set() or (end is not None and time.monotonic() >= end)
 
     def _on_event(self, e: Any) -> None:
         if not self._closed.is_set():
@@ -169,6 +231,8 @@ class Bridge:
                 raise CommandRefused(f"{SERVICE_PREFIX}{name}: the request is not JSON ({exc})") from None
             if not isinstance(fields, Mapping):
                 raise CommandRefused(f"{SERVICE_PREFIX}{name}: the request must be a JSON object")
+            if name in URGENT:
+                self._discard_queued(name)
             result = self.commands.run({**fields, "command": name})
             return json.dumps(result).encode()
 
@@ -178,26 +242,99 @@ class Bridge:
         return Service(SERVICE_PREFIX + name, schema=schema, handler=handle)
 
     def submit(self, request: Any) -> None:
-        """Carry out a command from a client channel: stop and e-stop at once, others in order."""
-        urgent = isinstance(request, Mapping) and request.get("command") in _URGENT
-        if urgent:
-            threading.Thread(target=self._run_quietly, args=(request,), daemon=True).start()
-        else:
-            self._queue.put(request)
+        """Carry out a command from a client channel: stop and e-stop at once (discarding what is
+        queued), others in order; refused when COMMAND_QUEUE_DEPTH commands are waiting, or when
+        the command worker has stopped."""
+        if self.read_only:
+            self.refused("this bridge is read-only: commands are refused")
+            return
+        name = request.get("command") if isinstance(request, Mapping) else None
+        if name in URGENT:
+            self._discard_queued(str(name))
+            with self._urgent:
+                self._urgent_pending.add(str(name))  # a stop already waiting covers another
+                self._urgent.notify()
+            return
+        if not self._worker.is_alive():
+            self.refused(f"the command worker has stopped ({self.worker_error!r}): command not run")
+            return
+        with self._epoch_lock:
+            try:
+                self._queue.put_nowait((self._epoch, request))
+            except queue.Full:
+                self._overflow += 1
+                first = self._overflow == 1
+            else:
+                self._tell_overflow()
+                return
+        if first:  # once per burst: a status per refused command would flood the app off the server
+            self.refused(f"{COMMAND_QUEUE_DEPTH} commands are waiting already: {name!r} and the commands "
+                         "after it are refused until the queue has room")
+
+    def _tell_overflow(self) -> None:
+        n, self._overflow = self._overflow, 0
+        if n:
+            self.topics.note(f"{n} commands refused: the queue was full", time.time_ns(), error=True)
+
+    def _discard_queued(self, why: str) -> int:
+        with self._epoch_lock:
+            self._epoch += 1
+            n = 0
+            while True:
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                n += 1
+            self._tell_overflow()
+        if n:
+            self.topics.note(f"{why}: {n} queued commands discarded", time.time_ns())
+        return n
 
     def _work(self) -> None:
-        while not self._closed.is_set():
-            try:
-                request = self._queue.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            self._run_quietly(request)
+        try:
+            while not self._closed.is_set():
+                try:
+                    epoch, request = self._queue.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                with self._epoch_lock:
+                    stale = epoch != self._epoch
+                if not stale:  # queued before a stop: discarded
+                    self._run_quietly(request)
+        except BaseException as exc:
+            self._worker_died(exc)
+            raise
+
+    def _work_urgent(self) -> None:
+        try:
+            while True:
+                with self._urgent:
+                    self._urgent.wait_for(lambda: self._urgent_pending or self._closed.is_set())
+                    if self._closed.is_set():
+                        return
+                    name = "estop" if "estop" in self._urgent_pending else "stop"
+                    self._urgent_pending.discard(name)
+                self._run_quietly({"command": name})
+        except BaseException as exc:
+            self._worker_died(exc)
+            raise
+
+    def _worker_died(self, exc: BaseException) -> None:
+        self.worker_error = exc
+        _log.critical("the bridge's command worker stopped: %r", exc, exc_info=exc)
+        with contextlib.suppress(Exception):
+            self.refused(f"the command worker stopped ({exc!r}): commands are refused from now on")
 
     def _run_quietly(self, request: Any) -> None:
+        """Run one command; its refusal or failure goes to the app (never lost, never fatal to
+        the worker: the next command runs)."""
         try:
             self.commands.run(request)
         except CommandRefused as exc:
             self.refused(str(exc), logged=True)
+        except Exception as exc:  # a bug or a dead port: told (Commands logged it), the worker goes on
+            self.refused(f"{type(exc).__name__}: {exc}", logged=True)
 
     def refused(self, why: str, logged: bool = False) -> None:
         """Tell the app a command was refused (its problem list, and the events topic)."""
@@ -218,7 +355,10 @@ class Bridge:
         if self._closed.is_set():
             return
         self._closed.set()
+        with self._urgent:
+            self._urgent.notify_all()
         self.commands.close()
+        self.front.close()
         self.server.stop()
         if self._writer is not None:
             self._writer.close()
@@ -230,4 +370,23 @@ class Bridge:
         self.close()
 
 
-__all__ = ["ALL_TOPICS", "COMMAND_TOPIC", "Bridge"]
+def _backend_host() -> str:
+    """A loopback address for the SDK's own server: a random one of 127.0.0.0/8 where the system
+    has them all (Linux), so a page cannot find it by trying the ports of 127.0.0.1; else
+    127.0.0.1."""
+    candidate = f"127.{random.randrange(1, 255)}.{random.randrange(0, 256)}.{random.randrange(1, 255)}"
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            probe.bind((candidate, 0))
+    except OSError:
+        return "127.0.0.1"
+    return candidate
+
+
+def bridge_origins(extra: Iterable[str] = ()) -> tuple[str, ...]:
+    """The origins a bridge allows by default (Foxglove's web app) and ``extra``."""
+    return (*FOXGLOVE_ORIGINS, *extra)
+
+
+__all__ = ["ALL_TOPICS", "COMMAND_QUEUE_DEPTH", "COMMAND_TOPIC", "FOXGLOVE_ORIGINS", "Bridge",
+           "bridge_origins"]
