@@ -55,6 +55,8 @@ target_link_libraries(firmware PRIVATE htetro_core arduino_core)
 # past it makes the link fail (overlapping sections).
 target_link_options(firmware PRIVATE -Wl,-Map=${CMAKE_BINARY_DIR}/firmware.map
                     -Wl,--section-start=.noinit=0x801200)
+# The chip marker (chip_marker.cpp) is referenced by no code: a root, so --gc-sections keeps it.
+target_link_options(firmware PRIVATE -Wl,--undefined=htetro_chip_marker)
 
 find_package(Python3 COMPONENTS Interpreter)
 add_custom_command(TARGET firmware POST_BUILD

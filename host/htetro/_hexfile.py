@@ -15,6 +15,9 @@ from .errors import HtetroError
 FLASH_BYTES = 256 * 1024
 BOOT_SECTION_START = 0x3E000  # BOOTSZ=00 as the Mega 2560 ships: the stk500v2 bootloader's 8 KB
 VECTORS_2560 = 57             # interrupt vectors of the ATmega2560 (4-byte JMP each)
+# "htetro-chip:", the device name avr-gcc built for, NUL: firmware/arduino/chip_marker.cpp
+CHIP_MARKER = b"htetro-chip:"
+CHIP = "atmega2560"
 
 
 class HexFileError(HtetroError):
@@ -121,3 +124,21 @@ def check_mega2560_application(image: HexImage, name: str) -> None:
         hint = f"; it has {vectors} interrupt vectors" if vectors else ""
         raise HexFileError(f"{name}: not an ATmega2560 image: the 2560's {VECTORS_2560} interrupt vectors "
                            f"(JMP each) are not there{hint}, so it was built for another chip")
+    chip = chip_of(image)
+    if chip is None:
+        raise HexFileError(f"{name}: no htetro chip marker ({CHIP_MARKER.decode()}...): not an htetro "
+                           "firmware image, or one built before the marker; rebuild it (make avr)")
+    if chip != CHIP:
+        raise HexFileError(f"{name}: built for the {chip}, not the ATmega2560 of the Mega 2560 "
+                           "(same vector count, half the flash)")
+
+
+def chip_of(image: HexImage) -> str | None:
+    """The device name the image's chip marker names (an htetro build embeds it), or None."""
+    flat = image.flat()
+    at = flat.find(CHIP_MARKER)
+    if at < 0:
+        return None
+    end = flat.find(b"\0", at, at + 64)
+    raw = flat[at + len(CHIP_MARKER):end if end >= 0 else at + 64]
+    return raw.decode("ascii", "replace")

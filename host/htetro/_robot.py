@@ -17,11 +17,11 @@ keeps the firmware's host-timeout failsafe fed while the robot object is open, a
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from . import _ports
 from . import _protocol as p
 from ._checks import finite_f32, seconds
 from ._link import Link, LinkStats, SerialLike, open_port
@@ -52,7 +52,8 @@ _HOST_TIMEOUT_PARAM = "host_timeout_ms"
 
 
 def default_port() -> str:
-    return os.environ.get("HTETRO_PORT", "sim")
+    """``$HTETRO_PORT``, else the one Mega on USB (never the simulated robot: ask for "sim")."""
+    return _ports.default_port()
 
 
 def _open_sim(options: dict[str, Any]) -> SerialLike:
@@ -97,9 +98,9 @@ class Robot:
     ) -> Robot:
         """Open ``port`` (a device, any pyserial URL, or "sim"), say hello, subscribe to telemetry.
 
-        On a real serial device the Mega resets when the port opens (DTR): we wait up to
-        ``boot_wait_s`` (default 2.5 s) for its boot hello before talking, then ask for a hello with
-        retries until ``timeout_s``; with ``wait_ready`` also until the firmware has left BOOT.
+        On a real serial device (and over ``rfc2217://``) the Mega resets when the port opens (DTR):
+        we wait up to ``boot_wait_s`` (default 2.5 s) for its boot hello before talking, then ask for
+        a hello with retries until ``timeout_s``; with ``wait_ready`` also until the firmware has left BOOT.
         ``keepalive_s`` defaults to a quarter of the firmware's ``host_timeout_ms`` (and follows it
         when it is set through ``params``). ``sim_options`` go to the simulated robot (``port="sim"``;
         ``speed`` is its clock ratio, which the derived keepalive period takes into account).
@@ -111,7 +112,8 @@ class Robot:
             sim_speed = float(speed) if speed else 1.0
         if serial_port is None:
             serial_port = _open_sim(sim_options) if name == "sim" else open_port(name, baudrate=baudrate)
-        real_device = name != "sim" and "://" not in name
+        # A serial device, or a remote one over RFC 2217 (which opens with DTR: the board resets)
+        real_device = name != "sim" and ("://" not in name or name.startswith("rfc2217://"))
         if boot_wait_s is None:
             boot_wait_s = _BOOT_WAIT_REAL_S if real_device else 0.0
         derive = keepalive_s is None

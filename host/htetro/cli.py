@@ -1,6 +1,7 @@
 """The ``htetro`` command line: talk to a robot (or the simulated one) from a shell or a script.
 
-    htetro info                                  # --port defaults to $HTETRO_PORT, else "sim"
+    htetro info                                  # $HTETRO_PORT, else the Mega on USB
+    htetro --port sim info                       # the simulated robot, asked for by name
     htetro --port /dev/ttyACM0 shape 35 20 90    # degrees; waits with a progress bar
     htetro --port socket://127.0.0.1:5760 move 0.045 -0.785 0 --for 10
     htetro --json status                         # includes block 1's odometry pose
@@ -25,10 +26,13 @@ from typing import Any, TextIO
 from . import __version__
 from . import _cli_args as ca
 from ._checks import finite_f32
+from ._ports import NoPortFound
 from .errors import HtetroError, InvalidArgument
 
 EXIT_ERROR = 1
+EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+SIMULATED_NOTE = "htetro: the simulated robot (--port sim): no real robot is driven"
 
 
 class CliError(HtetroError):
@@ -40,6 +44,8 @@ class CliError(HtetroError):
 
 def _emit(args: argparse.Namespace, obj: Any, text: str | None = None, out: TextIO | None = None) -> None:
     out = out or sys.stdout
+    if isinstance(obj, dict) and _simulated(args):
+        obj = {**obj, "simulated": True}  # every answer about the simulated robot says so
     if args.json:
         out.write(json.dumps(obj, default=_json_default) + "\n")
     else:
@@ -62,13 +68,30 @@ def _fmt_angles(a: Sequence[float]) -> str:
 # ------------------------------------------------------------------------------------ connecting
 
 
+def _port(args: argparse.Namespace) -> str:
+    """--port, else $HTETRO_PORT, else the one Mega on USB (NoPortFound: exit 2, naming --port sim)."""
+    if args.port is None:
+        from ._robot import default_port
+
+        args.port = default_port()
+    return str(args.port)
+
+
+def _simulated(args: argparse.Namespace) -> bool:
+    return getattr(args, "port", None) == "sim"
+
+
 def _connect(args: argparse.Namespace) -> Any:
     from ._robot import Robot
 
+    port = _port(args)
     sim: dict[str, Any] = {}
-    if args.port == "sim" and args.sim_speed is not None:
-        sim["speed"] = args.sim_speed  # the keepalive follows the simulated clock
-    robot = Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout, **sim)
+    if port == "sim":
+        print(SIMULATED_NOTE, file=sys.stderr, flush=True)
+        if args.sim_speed is not None:
+            sim["speed"] = args.sim_speed  # the keepalive follows the simulated clock
+    robot = Robot.connect(port, baudrate=args.baud, timeout_s=args.timeout, boot_wait_s=args.boot_wait,
+                          **sim)
     _warn_if_older(robot.info.firmware_version)
     return robot
 
@@ -560,7 +583,10 @@ def _parse_value(raw: str, type_name: str) -> float | int | bool:
 def cmd_flash(args: argparse.Namespace) -> int:
     from ._flash import flash
 
-    port = args.port if args.port != "sim" else None
+    port = _port(args)
+    if port == "sim":
+        raise CliError("flash needs the Mega's port (--port /dev/ttyACM0, socket:// or rfc2217://), "
+                       "not the simulated robot")
     saved = None if args.dry_run or not port or args.no_params else _params_before_flash(args)
     for line in flash(port=port, hex_path=args.hex, dry_run=args.dry_run, use_pio=args.pio):
         _emit(args, {"step": line, "dry_run": args.dry_run}, line)
@@ -628,12 +654,15 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ._robot import DEFAULT_BAUD, default_port
+    from ._robot import DEFAULT_BAUD
 
     ap = ca.OneLineParser(prog="htetro", description="Command the hTetro robot or its simulation.")
-    ap.add_argument("--port", default=default_port(),
-                    help='device, pyserial URL (socket://host:port, loop://) or "sim" '
-                         "(default: $HTETRO_PORT, else sim)")
+    ap.add_argument("--port", default=None,
+                    help='device, pyserial URL (socket://host:port, rfc2217://host:port, loop://) or "sim" '
+                         "for the simulated robot (default: $HTETRO_PORT, else the one Arduino Mega on USB)")
+    ap.add_argument("--boot-wait", type=ca.seconds_or_zero, default=None, metavar="S",
+                    help="seconds to wait for the board's boot after opening the port (default 2.5 on a "
+                         "serial device or rfc2217://, else 0)")
     ap.add_argument("--baud", type=ca.baud, default=DEFAULT_BAUD,
                     help="serial baud rate (default %(default)s)")
     ap.add_argument("--timeout", type=ca.seconds, default=5.0,
@@ -761,9 +790,10 @@ def _port_after_command(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--baud", type=ca.baud, **hidden)
     sp.add_argument("--timeout", type=ca.seconds, **hidden)
     sp.add_argument("--sim-speed", type=ca.sim_speed, **hidden)
+    sp.add_argument("--boot-wait", type=ca.seconds_or_zero, **hidden)
 
 
-_GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")
+_GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed", "--boot-wait")
 _DELEGATED = {"demo": 1, "sweep": 1, "sim": 2, "cover": 1}  # command -> tokens that name it ("sim serve")
 
 
@@ -797,6 +827,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("htetro: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except NoPortFound as exc:  # nothing named and nothing found: a usage matter
+        print(f"htetro: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except HtetroError as exc:
         print(f"htetro: error: {exc}", file=sys.stderr)
         return EXIT_ERROR

@@ -20,8 +20,11 @@ needs_sim = require(sim_available(), "the simulated robot cannot start")
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    """The one error line on stderr (besides the note that the robot is the simulated one)."""
+    from htetro.cli import SIMULATED_NOTE
+
     err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = [ln for ln in err.splitlines() if ln.strip() and ln != SIMULATED_NOTE]
     assert len(lines) == 1, err
     assert "Traceback" not in err
     assert lines[0].startswith("htetro: error: ")
@@ -84,7 +87,7 @@ def test_param_list_get_set(capsys: pytest.CaptureFixture[str]) -> None:
     names = {s["name"]: s for s in specs}
     assert names["loop_period_ms"]["type"] == "INT" and names["loop_period_ms"]["value"] == 66
     assert main([*SIM, "--json", "param", "set", "settle_ms", "500"]) == 0
-    assert json.loads(capsys.readouterr().out) == {"name": "settle_ms", "value": 500}
+    assert json.loads(capsys.readouterr().out) == {"name": "settle_ms", "value": 500, "simulated": True}
     assert main([*SIM, "param", "set", "settle_ms", "1.5"]) == 1
     assert "not an integer" in one_error_line(capsys)
     assert main([*SIM, "param", "set", "rate_max_rad_s", "99"]) == 1
@@ -147,13 +150,87 @@ def test_usage_error_exits_2() -> None:
     assert info.value.code == 2
 
 
-def test_default_port_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
-    from htetro.cli import build_parser
+def fake_usb(monkeypatch: pytest.MonkeyPatch, *ports: tuple[str, int, int]) -> None:
+    """The machine's serial ports as pyserial would list them: (device, USB vendor id, product id)."""
+    from types import SimpleNamespace
 
+    from serial.tools import list_ports
+
+    monkeypatch.setattr(list_ports, "comports", lambda: [
+        SimpleNamespace(device=d, vid=v, pid=p, description="", hwid=f"USB VID:PID={v:04X}:{p:04X}")
+        for d, v, p in ports])
+
+
+def test_default_port_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    from htetro._robot import default_port
+
+    fake_usb(monkeypatch, ("/dev/htetro-test-mega", 0x2341, 0x0042))
     monkeypatch.setenv("HTETRO_PORT", "socket://127.0.0.1:5760")
-    assert build_parser().parse_args(["info"]).port == "socket://127.0.0.1:5760"
+    assert default_port() == "socket://127.0.0.1:5760"
     monkeypatch.delenv("HTETRO_PORT")
-    assert build_parser().parse_args(["info"]).port == "sim"
+    assert default_port() == "/dev/htetro-test-mega"
+
+
+@pytest.mark.parametrize("vid_pid", [(0x2341, 0x0042), (0x2341, 0x0010), (0x2A03, 0x0042),
+                                     (0x1A86, 0x7523), (0x0403, 0x6001)])
+def test_a_mega_or_a_clone_is_found_by_its_usb_id(monkeypatch: pytest.MonkeyPatch,
+                                                 vid_pid: tuple[int, int],
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("HTETRO_PORT", raising=False)
+    fake_usb(monkeypatch, ("/dev/htetro-test-keyboard", 0x046D, 0xC31C), ("/dev/htetro-test-mega", *vid_pid))
+    assert main(["--timeout", "0.2", "--boot-wait", "0", "info"]) == 1  # it tried that device
+    assert "cannot open /dev/htetro-test-mega" in one_error_line(capsys)
+
+
+def test_no_port_and_no_mega_is_one_line_naming_port_sim(monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("HTETRO_PORT", raising=False)
+    fake_usb(monkeypatch, ("/dev/htetro-test-keyboard", 0x046D, 0xC31C))
+    for command in (["info"], ["status"], ["shape", "10", "0", "0"], ["--json", "estop"],
+                    ["flash", "--dry-run"]):
+        assert main(command) == 2, command
+        line = one_error_line(capsys)
+        assert "no robot found" in line and "--port sim" in line, line
+    fake_usb(monkeypatch, ("/dev/htetro-test-a", 0x2341, 0x0042), ("/dev/htetro-test-b", 0x1A86, 0x7523))
+    assert main(["info"]) == 2
+    line = one_error_line(capsys)
+    assert "2 Megas on USB" in line and "/dev/htetro-test-a" in line and "--port" in line
+
+
+@needs_sim
+def test_every_command_on_the_simulated_robot_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    from htetro.cli import SIMULATED_NOTE
+
+    assert main([*SIM, "status"]) == 0
+    captured = capsys.readouterr()
+    assert SIMULATED_NOTE in captured.err and "simulated robot" in SIMULATED_NOTE
+    assert main([*SIM, "--json", "stop"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out) == {"ok": True, "command": "stop", "simulated": True}
+    assert SIMULATED_NOTE in captured.err
+
+
+def test_rfc2217_gets_the_boot_wait_and_boot_wait_sets_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from htetro import _robot
+    from htetro.errors import LinkTimeout
+
+    waits: list[float] = []
+
+    def handshake(self: object, timeout_s: float, boot_wait_s: float) -> None:
+        waits.append(boot_wait_s)
+        raise LinkTimeout("stop here")
+
+    import serial
+
+    monkeypatch.setattr(_robot.Session, "handshake", handshake)
+    loop = serial.serial_for_url("loop://", timeout=0.01)
+    cases = (("rfc2217://127.0.0.1:1", None, 2.5), ("socket://127.0.0.1:1", None, 0.0),
+             ("/dev/ttyACM0", None, 2.5), ("rfc2217://127.0.0.1:1", 4.0, 4.0))
+    for url, boot_wait, expected in cases:
+        with pytest.raises(LinkTimeout):
+            _robot.Robot.connect(url, serial_port=loop, boot_wait_s=boot_wait)
+        assert waits[-1] == expected, url
+        loop = serial.serial_for_url("loop://", timeout=0.01)
 
 
 @needs_sim
@@ -238,3 +315,46 @@ def test_ports_lists_as_json(capsys: pytest.CaptureFixture[str], monkeypatch: py
     monkeypatch.setattr(list_ports, "comports", lambda: [])
     assert main(["ports"]) == 0
     assert "no serial ports found" in capsys.readouterr().out
+
+
+def write_hex(path: Path, flat: bytes) -> None:
+    """``flat`` (from address 0) as Intel HEX: 16-byte data records, extended linear addresses."""
+    lines = []
+
+    def record(kind: int, addr: int, data: bytes) -> str:
+        raw = bytes([len(data), addr >> 8 & 0xFF, addr & 0xFF, kind]) + data
+        return f":{raw.hex().upper()}{(-sum(raw)) & 0xFF:02X}"
+
+    for at in range(0, len(flat), 16):
+        if at % 0x10000 == 0:
+            lines.append(record(4, 0, (at >> 16).to_bytes(2, "big")))
+        lines.append(record(0, at & 0xFFFF, flat[at:at + 16]))
+    path.write_text("\n".join([*lines, ":00000001FF"]) + "\n")
+
+
+def test_flash_refuses_an_image_built_for_the_atmega1280(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from _support import ROOT, skip_unless_strict
+    from htetro._hexfile import CHIP_MARKER, read_hex
+
+    built = ROOT / "build/avr/firmware.hex"
+    if not built.is_file():
+        skip_unless_strict("build/avr/firmware.hex not built (`make avr`)")
+    flat = read_hex(built).flat()
+    assert CHIP_MARKER + b"atmega2560\0" in flat  # the build says which chip it is for
+    # An ATmega1280 image: the same 57 vectors (the 2560's check of old let it through).
+    mega1280 = tmp_path / "mega1280.hex"
+    write_hex(mega1280, flat.replace(CHIP_MARKER + b"atmega2560", CHIP_MARKER + b"atmega1280"))
+    unmarked = tmp_path / "unmarked.hex"
+    write_hex(unmarked, flat.replace(CHIP_MARKER, b"x" * len(CHIP_MARKER)))
+    same = tmp_path / "same.hex"
+    write_hex(same, flat)
+    # the image is checked before the board is touched: a closed port is never reached
+    port = ["--port", "socket://127.0.0.1:9", "flash", "--no-params", "--pio", "no", "--hex"]
+    assert main([*port, str(mega1280)]) == 1
+    line = one_error_line(capsys)
+    assert "refusing to flash" in line and "built for the atmega1280" in line
+    assert main([*port, str(unmarked)]) == 1
+    assert "no htetro chip marker" in one_error_line(capsys)
+    assert main([*port, str(same)]) == 1
+    assert "cannot reset the board" in one_error_line(capsys)  # the check passed: it went on to the reset
