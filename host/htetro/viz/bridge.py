@@ -23,10 +23,7 @@ Who may connect: the SDK's server listens on a loopback address of its own, behi
 
 from __future__ import annotations
 
-import contextlib
 import json
-import logging
-import queue
 import random
 import socket
 import threading
@@ -36,7 +33,7 @@ from typing import Any
 
 from .._access import Access
 from ..errors import LinkTimeout
-from .commands import COMMANDS, URGENT, CommandRefused, Commands
+from .commands import COMMANDS, URGENT, CommandQueue, CommandRefused, Commands
 from .front import Front
 from .scene import Tracker
 from .topics import ALL_TOPICS, PATH_TOPIC, SCENE_TOPIC, Topics
@@ -55,8 +52,6 @@ TELEMETRY_GAP_S = 2.0
 _GAP_STATUS = "htetro-telemetry-gap"
 # Foxglove's web app (app.foxglove.dev) opens the bridge from its own origin.
 FOXGLOVE_ORIGINS = ("https://app.foxglove.dev",)
-
-_log = logging.getLogger("htetro.viz")
 
 _NUM = {"type": "number"}
 _REQUESTS: dict[str, dict[str, Any]] = {
@@ -126,14 +121,7 @@ class Bridge:
         self.context = Context()
         self.topics = Topics(self.context, tracker)
         self.commands = Commands(robot, on_done=self._command_done, read_only=self.read_only)
-        self._queue: queue.Queue[tuple[int, Any]] = queue.Queue(maxsize=COMMAND_QUEUE_DEPTH)
-        self._epoch = 0  # bumped by every stop and e-stop: what was queued before is discarded
-        self._epoch_lock = threading.Lock()
-        self._overflow = 0  # commands refused since the queue filled
-        self._urgent = threading.Condition()
-        self._urgent_pending: set[str] = set()
         self._closed = threading.Event()
-        self.worker_error: BaseException | None = None
         self.listener = _Listener(self)
         capabilities = [] if self.read_only else [Capability.ClientPublish, Capability.Services]
         services = [] if self.read_only else [self._service(name) for name in COMMANDS]
@@ -164,11 +152,9 @@ class Bridge:
             self._writer.write_metadata("htetro", {
                 "geometry": json.dumps(self.topics.tracker.geometry.to_dict()), "port": robot.info.port,
                 "firmware": robot.info.firmware_version})
-        self._worker = threading.Thread(target=self._work, name="htetro-bridge-commands", daemon=True)
-        self._worker.start()
-        self._urgent_worker = threading.Thread(target=self._work_urgent, name="htetro-bridge-urgent",
-                                               daemon=True)
-        self._urgent_worker.start()
+        self.queue = CommandQueue(self.commands, refused=lambda why: self.refused(why, logged=True),
+                                  note=lambda text: self.topics.note(text, time.time_ns()),
+                                  depth=COMMAND_QUEUE_DEPTH, name="htetro-bridge-commands")
         self.host = host
         robot.on_event(self._on_event)
 
@@ -232,7 +218,7 @@ class Bridge:
             if not isinstance(fields, Mapping):
                 raise CommandRefused(f"{SERVICE_PREFIX}{name}: the request must be a JSON object")
             if name in URGENT:
-                self._discard_queued(name)
+                self.queue.discard(name)
             result = self.commands.run({**fields, "command": name})
             return json.dumps(result).encode()
 
@@ -242,99 +228,13 @@ class Bridge:
         return Service(SERVICE_PREFIX + name, schema=schema, handler=handle)
 
     def submit(self, request: Any) -> None:
-        """Carry out a command from a client channel: stop and e-stop at once (discarding what is
-        queued), others in order; refused when COMMAND_QUEUE_DEPTH commands are waiting, or when
-        the command worker has stopped."""
+        """Carry out a command from a client channel (:class:`~htetro.viz.commands.CommandQueue`:
+        stop and e-stop at once, discarding what is queued; others in order, at most
+        COMMAND_QUEUE_DEPTH waiting)."""
         if self.read_only:
             self.refused("this bridge is read-only: commands are refused")
             return
-        name = request.get("command") if isinstance(request, Mapping) else None
-        if name in URGENT:
-            self._discard_queued(str(name))
-            with self._urgent:
-                self._urgent_pending.add(str(name))  # a stop already waiting covers another
-                self._urgent.notify()
-            return
-        if not self._worker.is_alive():
-            self.refused(f"the command worker has stopped ({self.worker_error!r}): command not run")
-            return
-        with self._epoch_lock:
-            try:
-                self._queue.put_nowait((self._epoch, request))
-            except queue.Full:
-                self._overflow += 1
-                first = self._overflow == 1
-            else:
-                self._tell_overflow()
-                return
-        if first:  # once per burst: a status per refused command would flood the app off the server
-            self.refused(f"{COMMAND_QUEUE_DEPTH} commands are waiting already: {name!r} and the commands "
-                         "after it are refused until the queue has room")
-
-    def _tell_overflow(self) -> None:
-        n, self._overflow = self._overflow, 0
-        if n:
-            self.topics.note(f"{n} commands refused: the queue was full", time.time_ns(), error=True)
-
-    def _discard_queued(self, why: str) -> int:
-        with self._epoch_lock:
-            self._epoch += 1
-            n = 0
-            while True:
-                try:
-                    self._queue.get_nowait()
-                except queue.Empty:
-                    break
-                n += 1
-            self._tell_overflow()
-        if n:
-            self.topics.note(f"{why}: {n} queued commands discarded", time.time_ns())
-        return n
-
-    def _work(self) -> None:
-        try:
-            while not self._closed.is_set():
-                try:
-                    epoch, request = self._queue.get(timeout=0.2)
-                except queue.Empty:
-                    continue
-                with self._epoch_lock:
-                    stale = epoch != self._epoch
-                if not stale:  # queued before a stop: discarded
-                    self._run_quietly(request)
-        except BaseException as exc:
-            self._worker_died(exc)
-            raise
-
-    def _work_urgent(self) -> None:
-        try:
-            while True:
-                with self._urgent:
-                    self._urgent.wait_for(lambda: self._urgent_pending or self._closed.is_set())
-                    if self._closed.is_set():
-                        return
-                    name = "estop" if "estop" in self._urgent_pending else "stop"
-                    self._urgent_pending.discard(name)
-                self._run_quietly({"command": name})
-        except BaseException as exc:
-            self._worker_died(exc)
-            raise
-
-    def _worker_died(self, exc: BaseException) -> None:
-        self.worker_error = exc
-        _log.critical("the bridge's command worker stopped: %r", exc, exc_info=exc)
-        with contextlib.suppress(Exception):
-            self.refused(f"the command worker stopped ({exc!r}): commands are refused from now on")
-
-    def _run_quietly(self, request: Any) -> None:
-        """Run one command; its refusal or failure goes to the app (never lost, never fatal to
-        the worker: the next command runs)."""
-        try:
-            self.commands.run(request)
-        except CommandRefused as exc:
-            self.refused(str(exc), logged=True)
-        except Exception as exc:  # a bug or a dead port: told (Commands logged it), the worker goes on
-            self.refused(f"{type(exc).__name__}: {exc}", logged=True)
+        self.queue.submit(request)
 
     def refused(self, why: str, logged: bool = False) -> None:
         """Tell the app a command was refused (its problem list, and the events topic)."""
@@ -355,8 +255,7 @@ class Bridge:
         if self._closed.is_set():
             return
         self._closed.set()
-        with self._urgent:
-            self._urgent.notify_all()
+        self.queue.close()
         self.commands.close()
         self.front.close()
         self.server.stop()

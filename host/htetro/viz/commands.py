@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import threading
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -211,3 +212,133 @@ def _duration(req: Mapping[str, Any]) -> float:
         raise CommandRefused(f"'duration_s' must be more than 0 and at most {MAX_MOVE_S:g} s, "
                              f"got {req.get('duration_s')!r}")
     return duration
+
+
+class CommandQueue:
+    """Commands that arrive as messages (a Foxglove client channel, MQTT), run in order on a worker
+    thread, with stop and e-stop beside the queue:
+
+    - at most ``depth`` commands wait; the next are refused (``refused`` is told once per burst,
+      so a flood of refusals cannot flood the sender too);
+    - a stop or e-stop discards what is queued (a stop means stop, not "stop, then the moves queued
+      before it") and runs at once on its own thread, repeats coalesced (an e-stop first);
+    - a command's refusal or failure is told (``refused``) and the worker goes on with the next;
+      if the worker itself ever ends, :meth:`submit` refuses instead of queueing commands that
+      would never run.
+
+    ``refused(why)`` and ``note(text)`` are the sender's channels for problems and for news.
+    """
+
+    def __init__(self, commands: Commands, refused: Callable[[str], None],
+                 note: Callable[[str], None] | None = None, depth: int = 64,
+                 name: str = "htetro-commands") -> None:
+        self.commands = commands
+        self.depth = depth
+        self._refused = refused
+        self._note = note or (lambda text: None)
+        self._queue: queue.Queue[tuple[int, Any]] = queue.Queue(maxsize=depth)
+        self._epoch = 0  # bumped by every stop and e-stop: what was queued before is discarded
+        self._epoch_lock = threading.Lock()
+        self._overflow = 0  # commands refused since the queue filled
+        self._urgent = threading.Condition()
+        self._urgent_pending: set[str] = set()
+        self._closed = threading.Event()
+        self.worker_error: BaseException | None = None
+        self._worker = threading.Thread(target=self._guarded, args=(self._work,), name=name, daemon=True)
+        self._urgent_worker = threading.Thread(target=self._guarded, args=(self._work_urgent,),
+                                               name=f"{name}-urgent", daemon=True)
+        self._worker.start()
+        self._urgent_worker.start()
+
+    def submit(self, request: Any) -> None:
+        name = request.get("command") if isinstance(request, Mapping) else None
+        if name in URGENT:
+            self.discard(str(name))
+            with self._urgent:
+                self._urgent_pending.add(str(name))  # a stop already waiting covers another
+                self._urgent.notify()
+            return
+        if not self._worker.is_alive():
+            self._refused(f"the command worker has stopped ({self.worker_error!r}): command not run")
+            return
+        with self._epoch_lock:
+            try:
+                self._queue.put_nowait((self._epoch, request))
+            except queue.Full:
+                self._overflow += 1
+                first = self._overflow == 1
+            else:
+                self._tell_overflow()
+                return
+        if first:
+            self._refused(f"{self.depth} commands are waiting already: {name!r} and the commands after it "
+                          "are refused until the queue has room")
+
+    def discard(self, why: str) -> int:
+        """Drop what is queued (a stop or e-stop arrived); how many were dropped."""
+        with self._epoch_lock:
+            self._epoch += 1
+            n = 0
+            while True:
+                try:
+                    self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                n += 1
+            self._tell_overflow()
+        if n:
+            self._note(f"{why}: {n} queued commands discarded")
+        return n
+
+    def _tell_overflow(self) -> None:
+        n, self._overflow = self._overflow, 0
+        if n:
+            self._note(f"{n} commands refused: the queue was full")
+
+    def _guarded(self, work: Callable[[], None]) -> None:
+        try:
+            work()
+        except BaseException as exc:
+            self.worker_error = exc
+            _log.critical("a command worker stopped: %r", exc, exc_info=exc)
+            try:
+                self._refused(f"the command worker stopped ({exc!r}): commands are refused from now on")
+            except Exception:
+                _log.exception("telling that the command worker stopped failed")
+            raise
+
+    def _work(self) -> None:
+        while not self._closed.is_set():
+            try:
+                epoch, request = self._queue.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            with self._epoch_lock:
+                stale = epoch != self._epoch
+            if not stale:  # dequeued before a stop came: discarded all the same
+                self.run(request)
+
+    def _work_urgent(self) -> None:
+        while True:
+            with self._urgent:
+                self._urgent.wait_for(lambda: bool(self._urgent_pending) or self._closed.is_set())
+                if self._closed.is_set():
+                    return
+                name = "estop" if "estop" in self._urgent_pending else "stop"
+                self._urgent_pending.discard(name)
+            self.run({"command": name})
+
+    def run(self, request: Any) -> None:
+        """Run one command now; its refusal or failure goes to ``refused`` (never lost, never fatal
+        to the worker)."""
+        try:
+            self.commands.run(request)
+        except CommandRefused as exc:
+            self._refused(str(exc))
+        except Exception as exc:  # a bug or a dead port: Commands logged it; the next command runs
+            self._refused(f"{type(exc).__name__}: {exc}")
+
+    def close(self) -> None:
+        self._closed.set()
+        with self._urgent:
+            self._urgent.notify_all()
