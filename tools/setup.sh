@@ -36,6 +36,20 @@ if [ ${#viz_missing[@]} -gt 0 ]; then
 fi
 # ---- end of live views
 
+# ---- MQTT (htetro mqtt, the Home Assistant link): Debian's mosquitto broker, which the MQTT tests
+# start on a free loopback port of their own (the system service, if any, is not used).
+MQTT_APT_PACKAGES=(mosquitto)
+mqtt_missing=()
+for pkg in "${MQTT_APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || mqtt_missing+=("$pkg")
+done
+if [ ${#mqtt_missing[@]} -gt 0 ]; then
+  echo "setup: installing ${mqtt_missing[*]} (MQTT tests)"
+  sudo_if_needed apt-get update -qq
+  sudo_if_needed env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${mqtt_missing[@]}"
+fi
+# ---- end of MQTT
+
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip

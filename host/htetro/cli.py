@@ -512,6 +512,42 @@ def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: in
     return 0
 
 
+def _mqtt_module() -> Any:
+    import importlib
+
+    return importlib.import_module("htetro.mqtt")
+
+
+def _pose_arg(text: str) -> tuple[float, float, float]:
+    """argparse type of --start: X,Y,HEADING (m, m, rad)."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: want X,Y,HEADING (m, m, rad), e.g. 0.6,0.6,0")
+    x, y, h = (ca.wire_f32(v) for v in parts)
+    return x, y, h
+
+
+def cmd_mqtt(args: argparse.Namespace) -> int:
+    mqtt = _mqtt_module()
+    mqtt.parse_broker(args.mqtt)  # a wrong address is refused before the robot is opened
+    if (args.map is None) != (args.start is None):
+        raise CliError("a coverage needs both --map MAP.yaml and --start X,Y,HEADING")
+    with _connect(args) as robot:
+        coverage = None if args.map is None else mqtt.CoverageJob(robot, args.map, args.start, args.shapes)
+        link = mqtt.MqttLink(robot, args.mqtt, robot_id=args.id, discovery_prefix=args.discovery_prefix,
+                             coverage=coverage, read_only=args.read_only)
+        try:
+            print(f"mqtt: {robot.info.port} on {args.mqtt} as {link.base}/ (Home Assistant discovery under "
+                  f"{args.discovery_prefix}/){' read-only' * args.read_only}; Ctrl-C to stop",
+                  file=sys.stderr, flush=True)
+            _emit(args, {"broker": args.mqtt, "base": link.base}, link.base)
+            with contextlib.suppress(KeyboardInterrupt):
+                link.run(args.duration)
+        finally:
+            link.close()
+    return 0
+
+
 def cmd_param(args: argparse.Namespace) -> int:
     with _connect(args) as robot:
         params = robot.params
@@ -736,6 +772,25 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --mcap: times the recorded pace (default 1)")
     _port_after_command(dsp)
     dsp.set_defaults(func=cmd_dash)
+
+    mq = sub.add_parser("mqtt", help="the robot on an MQTT broker, Home Assistant discovery (needs [mqtt])",
+                        description="Publish state, shape, battery, faults and coverage progress; take "
+                                    "start, stop, e-stop and shape commands; announce a Home Assistant "
+                                    "vacuum.")
+    mq.add_argument("--mqtt", required=True, metavar="URL", help="the broker: mqtt://[USER:PASS@]HOST[:PORT]")
+    mq.add_argument("--id", default="htetro",
+                    help="the robot's name in topics and Home Assistant (default htetro)")
+    mq.add_argument("--discovery-prefix", default="homeassistant", metavar="PREFIX",
+                    help="Home Assistant's discovery prefix (default homeassistant)")
+    mq.add_argument("--map", metavar="MAP.yaml", help="the ROS map that 'start' covers")
+    mq.add_argument("--start", type=_pose_arg, metavar="X,Y,HEADING",
+                    help="block 1's pose on that map where the robot stands (m, m, rad)")
+    mq.add_argument("--shapes", default="any", help="shapes a coverage may use: any, I, O, tetrominoes")
+    mq.add_argument("--read-only", action="store_true", help="publish only: no command is taken")
+    mq.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
+                    help="seconds (default: until Ctrl-C)")
+    _port_after_command(mq)
+    mq.set_defaults(func=cmd_mqtt)
 
     pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset | "
                                       "dump FILE | restore FILE")

@@ -152,7 +152,7 @@ class Bridge:
             self._writer.write_metadata("htetro", {
                 "geometry": json.dumps(self.topics.tracker.geometry.to_dict()), "port": robot.info.port,
                 "firmware": robot.info.firmware_version})
-        self.queue = CommandQueue(self.commands, refused=lambda why: self.refused(why, logged=True),
+        self.queue = CommandQueue(self.commands, refused=lambda why, told: self.refused(why, logged=told),
                                   note=lambda text: self.topics.note(text, time.time_ns()),
                                   depth=COMMAND_QUEUE_DEPTH, name="htetro-bridge-commands")
         self.host = host

@@ -226,10 +226,12 @@ class CommandQueue:
       if the worker itself ever ends, :meth:`submit` refuses instead of queueing commands that
       would never run.
 
-    ``refused(why)`` and ``note(text)`` are the sender's channels for problems and for news.
+    ``refused(why, told)`` and ``note(text)`` are the sender's channels for problems and for news;
+    ``told`` is True for a command's own refusal or failure, which ``commands.on_done`` was told of
+    already.
     """
 
-    def __init__(self, commands: Commands, refused: Callable[[str], None],
+    def __init__(self, commands: Commands, refused: Callable[[str, bool], None],
                  note: Callable[[str], None] | None = None, depth: int = 64,
                  name: str = "htetro-commands") -> None:
         self.commands = commands
@@ -259,7 +261,7 @@ class CommandQueue:
                 self._urgent.notify()
             return
         if not self._worker.is_alive():
-            self._refused(f"the command worker has stopped ({self.worker_error!r}): command not run")
+            self._refused(f"the command worker has stopped ({self.worker_error!r}): command not run", False)
             return
         with self._epoch_lock:
             try:
@@ -272,7 +274,7 @@ class CommandQueue:
                 return
         if first:
             self._refused(f"{self.depth} commands are waiting already: {name!r} and the commands after it "
-                          "are refused until the queue has room")
+                          "are refused until the queue has room", False)
 
     def discard(self, why: str) -> int:
         """Drop what is queued (a stop or e-stop arrived); how many were dropped."""
@@ -302,7 +304,8 @@ class CommandQueue:
             self.worker_error = exc
             _log.critical("a command worker stopped: %r", exc, exc_info=exc)
             try:
-                self._refused(f"the command worker stopped ({exc!r}): commands are refused from now on")
+                self._refused(f"the command worker stopped ({exc!r}): commands are refused from now on",
+                              False)
             except Exception:
                 _log.exception("telling that the command worker stopped failed")
             raise
@@ -334,9 +337,9 @@ class CommandQueue:
         try:
             self.commands.run(request)
         except CommandRefused as exc:
-            self._refused(str(exc))
+            self._refused(str(exc), True)
         except Exception as exc:  # a bug or a dead port: Commands logged it; the next command runs
-            self._refused(f"{type(exc).__name__}: {exc}")
+            self._refused(f"{type(exc).__name__}: {exc}", True)
 
     def close(self) -> None:
         self._closed.set()
