@@ -446,3 +446,17 @@ def test_the_bridge_goes_on_through_a_telemetry_gap() -> None:
         with Bridge(GappyRobot(robot), "127.0.0.1", 0) as b:
             n = b.run(duration_s=2.5, gap_s=0.5)
     assert GappyRobot.gaps == 1 and n > 5
+
+
+@needs_sim
+def test_a_bridge_that_can_take_no_connection_ends_loudly() -> None:
+    from htetro import Robot
+
+    with Robot.connect("sim", speed=SPEED) as robot:
+        robot.params["host_timeout_ms"] = 5000
+        with Bridge(robot, "127.0.0.1", 0) as b:
+            b.front._sock.close()  # the listening socket fails under the front (as an exhausted fd table would)
+            t0 = time.monotonic()
+            with pytest.raises(OSError, match="stopped taking connections"):
+                b.run(duration_s=10.0)
+            assert time.monotonic() - t0 < 5.0

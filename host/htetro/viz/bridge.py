@@ -201,6 +201,8 @@ class Bridge:
         return n
 
     def _done(self, end: float | None) -> bool:
+        if self.front.error is not None:  # nobody can connect any more: end, and say why
+            raise OSError(f"the bridge stopped taking connections: {self.front.error}")
         return self._closed.is_set() or (end is not None and time.monotonic() >= end)
 
     def _on_event(self, e: Any) -> None:

@@ -308,7 +308,6 @@ class CommandQueue:
                               False)
             except Exception:
                 _log.exception("telling that the command worker stopped failed")
-            raise
 
     def _work(self) -> None:
         while not self._closed.is_set():

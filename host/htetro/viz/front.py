@@ -58,8 +58,16 @@ class Front:
         self._lock = threading.Lock()
         self._closed = threading.Event()
         self.refused = 0  # connections refused by the checks (for the log and the tests)
-        self._thread = threading.Thread(target=self._accept, name="htetro-front", daemon=True)
+        self.error: BaseException | None = None  # why the front stopped taking connections, if it did
+        self._thread = threading.Thread(target=self._accept_guarded, name="htetro-front", daemon=True)
         self._thread.start()
+
+    def _accept_guarded(self) -> None:
+        try:
+            self._accept()
+        except BaseException as exc:  # the server is unreachable from now on: say so, loudly
+            self.error = exc
+            _log.critical("the front of the server stopped taking connections: %r", exc, exc_info=exc)
 
     def _accept(self) -> None:
         while not self._closed.is_set():
