@@ -250,6 +250,10 @@ def test_panel_commands_go_through_the_robots_checks(client: FoxgloveClient) -> 
     client.publish(COMMAND_TOPIC, json.dumps({"command": "launch"}).encode(), channel_id=3)
     status = client.wait("status", lambda k, i: k == "text" and i.get("op") == "status", since)
     assert "unknown command 'launch'" in status["message"]
+    since = client.mark()
+    client.publish(COMMAND_TOPIC, json.dumps({"command": "stop", "pad": "x" * 5000}).encode(), channel_id=4)
+    status = client.wait("status", lambda k, i: k == "text" and i.get("op") == "status", since)
+    assert "at most 4096 bytes" in status["message"]
 
 
 @needs_sim
@@ -455,7 +459,7 @@ def test_a_bridge_that_can_take_no_connection_ends_loudly() -> None:
     with Robot.connect("sim", speed=SPEED) as robot:
         robot.params["host_timeout_ms"] = 5000
         with Bridge(robot, "127.0.0.1", 0) as b:
-            b.front._sock.close()  # the listening socket fails under the front (as an exhausted fd table would)
+            b.front._sock.close()  # the listening socket fails under the front (as no fds left would)
             t0 = time.monotonic()
             with pytest.raises(OSError, match="stopped taking connections"):
                 b.run(duration_s=10.0)

@@ -48,6 +48,7 @@ except ImportError as exc:  # pragma: no cover - topics.py raised already
 COMMAND_TOPIC = "/htetro/command"
 SERVICE_PREFIX = "/htetro/"
 COMMAND_QUEUE_DEPTH = 64
+MAX_COMMAND_BYTES = 4096  # one command on /htetro/command, as the dashboard's
 TELEMETRY_GAP_S = 2.0
 _GAP_STATUS = "htetro-telemetry-gap"
 # Foxglove's web app (app.foxglove.dev) opens the bridge from its own origin.
@@ -97,6 +98,10 @@ class _Listener(ServerListener):
             return  # not ours (the app may publish other topics to a server)
         if channel.encoding != "json":
             self.bridge.refused(f"{COMMAND_TOPIC} takes JSON messages, not {channel.encoding}")
+            return
+        if len(data) > MAX_COMMAND_BYTES:
+            self.bridge.refused(f"{COMMAND_TOPIC}: a command is at most {MAX_COMMAND_BYTES} bytes of JSON, "
+                                f"got {len(data)}")
             return
         try:
             request = json.loads(data)
