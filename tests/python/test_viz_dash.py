@@ -419,9 +419,24 @@ def test_a_telemetry_gap_is_shown_and_the_dashboard_goes_on() -> None:
         real.params["host_timeout_ms"] = 5000
         robot = GappyRobot(real, gap_after=5)
         with Dashboard(robot, "127.0.0.1", 0) as d:
+            opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
+            stream = opener.open(d.url + "events", timeout=10)
             published: list[int] = []
             runner = threading.Thread(target=lambda: published.append(d.run(duration_s=3.0, gap_s=0.5)))
             runner.start()
+            told: list[bool] = []  # what the page hears: "event: telemetry", false then true
+            deadline = time.monotonic() + WAIT_S
+            event = ""
+            while told != [False, True] and time.monotonic() < deadline:
+                line = stream.readline().decode().rstrip("\n")
+                if line.startswith("event: "):
+                    event = line[7:]
+                elif line.startswith("data: ") and event == "telemetry":
+                    told.append(json.loads(line[6:])["telemetry"])
+                elif not line:
+                    event = ""
+            stream.close()
+            assert told == [False, True]
             wait_for("the gap told", lambda: any(ev.get("code") == "telemetry" and not ev["telemetry"]
                                                  for _, ev in list(d.hub.events)))
             assert http(d.url + "command", {"command": "estop"})[0] == 200  # the E-STOP works throughout
