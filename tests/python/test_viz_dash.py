@@ -380,6 +380,7 @@ def test_requests_are_bounded_in_size_time_and_number(dash: Dashboard,
     finally:
         for c in clients:
             c.close()
+    wait_for("a free slot again", lambda: state(dash.url))
     monkeypatch.setattr(dash_mod._Handler, "timeout", 0.5)
     with socket.create_connection((str(host), port), timeout=5) as silent:
         silent.sendall(b"GET /state HTTP/1.1\r\n")  # and never the rest of the head

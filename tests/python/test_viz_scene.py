@@ -115,7 +115,7 @@ class _RecordingRobot:
     ({"command": "shape", "angles_deg": [1, 2, float("nan")]}, "finite"),
     ({"command": "move", "v": 0.1, "phi": 0}, "needs 'omega'"),
     ({"command": "move", "v": 10**400, "phi": 0, "omega": 0}, "too large"),
-    ({"command": "move", "v": 0.1, "phi": 0, "omega": 0, "duration_s": -1}, "not be negative"),
+    ({"command": "move", "v": 0.1, "phi": 0, "omega": 0, "duration_s": -1}, "more than 0 and at most"),
 ])
 def test_a_malformed_command_is_refused_before_it_reaches_the_robot(request_: Any, why: str) -> None:
     robot = _RecordingRobot()
