@@ -281,3 +281,57 @@ def test_the_command_line_serves_the_robot_on_the_broker(broker: str, watcher: W
     assert main(["--port", "sim", "mqtt", "--mqtt", f"mqtt://127.0.0.1:{free_port()}", "--for", "1"]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("htetro: error")]
     assert len(err) == 1 and "cannot reach the MQTT broker" in err[0]
+
+
+@needs_sim
+def test_a_telemetry_gap_is_published_and_the_link_goes_on(broker: str, robot: Any, watcher: Watcher) -> None:
+    from htetro.errors import LinkTimeout
+
+    class GappyRobot:
+        def __init__(self, robot: Any) -> None:
+            self._robot = robot
+            self.gaps = 0
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self._robot, name)
+
+        def telemetry(self, timeout: float = 2.0, every: int = 1) -> Any:
+            for n, t in enumerate(self._robot.telemetry(timeout=timeout, every=every), start=1):
+                yield t
+                if n == 5 and self.gaps == 0:
+                    self.gaps += 1
+                    time.sleep(timeout)
+                    raise LinkTimeout(f"no telemetry within {timeout:g} s")
+
+    base = "htetro/gappy"
+    gappy = GappyRobot(robot)
+    with MqttLink(gappy, broker, robot_id="gappy") as link:
+        since = watcher.mark()
+        runner = threading.Thread(target=link.run, kwargs={"duration_s": 4.0, "gap_s": 0.5}, daemon=True)
+        runner.start()
+        gap = watcher.state(lambda s: not s["telemetry"], base, since)
+        assert gap["robot_state"] == "no telemetry" and gap["state"] == "error"
+        again = watcher.state(lambda s: s["telemetry"] and s["robot_state"] == "IDLE", base, since)
+        assert again["state"] == "idle"
+        runner.join(10)
+        assert not runner.is_alive() and gappy.gaps == 1
+
+
+@needs_sim
+def test_a_link_that_dies_is_offline_by_the_brokers_will(broker: str, watcher: Watcher) -> None:
+    import os
+    import sys
+
+    from _support import ROOT
+
+    proc = subprocess.Popen([sys.executable, "-m", "htetro.cli", "--port", "sim", "mqtt", "--mqtt", broker,
+                             "--id", "doomed"], cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        watcher.wait("online", lambda t, p: t == "htetro/doomed/availability" and p == b"online")
+        since = watcher.mark()
+        proc.kill()  # no goodbye: the broker's will says it
+        watcher.wait("offline", lambda t, p: t == "htetro/doomed/availability" and p == b"offline", since)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
