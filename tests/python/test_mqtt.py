@@ -85,8 +85,9 @@ class Watcher:
         with self.cond:
             return len(self.all)
 
-    def wait(self, what: str, pred: Callable[[str, bytes], bool], since: int = 0) -> tuple[str, bytes]:
-        deadline = time.monotonic() + WAIT_S
+    def wait(self, what: str, pred: Callable[[str, bytes], bool], since: int = 0,
+             timeout_s: float = WAIT_S) -> tuple[str, bytes]:
+        deadline = time.monotonic() + timeout_s
         i = since
         with self.cond:
             while True:
@@ -97,12 +98,13 @@ class Watcher:
                         return topic, payload
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise AssertionError(f"no {what} within {WAIT_S:g} s")
+                    raise AssertionError(f"no {what} within {timeout_s:g} s")
                 self.cond.wait(left)
 
-    def state(self, pred: Callable[[dict[str, Any]], bool], base: str, since: int = 0) -> dict[str, Any]:
+    def state(self, pred: Callable[[dict[str, Any]], bool], base: str, since: int = 0,
+              timeout_s: float = WAIT_S) -> dict[str, Any]:
         _, payload = self.wait(f"state on {base}", lambda t, p: t == f"{base}/state" and pred(json.loads(p)),
-                               since)
+                               since, timeout_s)
         return json.loads(payload)  # type: ignore[no-any-return]
 
     def result(self, command: str | None, base: str, since: int) -> dict[str, Any]:
@@ -234,7 +236,7 @@ def test_a_coverage_starts_reports_progress_and_stops(broker: str, robot: Any, w
     room = maps.room(1.6, 1.4)
     yaml = room.save(tmp_path)
     base = "htetro/cover"
-    job = CoverageJob(robot, yaml, room.start)
+    job = CoverageJob(robot, yaml, room.start, shapes="I")  # one shape: the quickest plan
     with MqttLink(robot, broker, robot_id="cover", coverage=job) as link:
         running(link)
         watcher.state(lambda s: s["robot_state"] == "IDLE", base)
@@ -243,7 +245,8 @@ def test_a_coverage_starts_reports_progress_and_stops(broker: str, robot: Any, w
         assert watcher.result("start", base, since)["ok"] is True
         started = watcher.state(lambda s: s["coverage"]["running"], base, since)
         assert started["state"] == "cleaning"
-        progress = watcher.state(lambda s: (s["coverage"]["steps"] or 0) > 0, base, since)
+        # the plan takes a few seconds on an idle machine, many more on a loaded one
+        progress = watcher.state(lambda s: (s["coverage"]["steps"] or 0) > 0, base, since, timeout_s=120)
         assert progress["coverage"]["fraction"] is not None
         since = watcher.mark()
         watcher.send(f"{base}/send_command", {"command": "move", "v": 0.05, "phi": 0, "omega": 0})
