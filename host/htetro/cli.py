@@ -443,11 +443,59 @@ def _token_hint(access: Any) -> str:
     return " (add ?token=SECRET, the token file's line)" if access.token is not None else ""
 
 
+RECONNECT_EVERY_S = 1.0
+
+
+class _Serving:
+    """The robot a view serves, connected again (same options) whenever its link fails: the view
+    stays up meanwhile, its pages told, its E-STOP answering that the robot is not reachable."""
+
+    def __init__(self, args: argparse.Namespace, name: str) -> None:
+        self.args = args
+        self.name = name
+        self.robot = _connect(args)
+
+    def run(self, view: Any) -> int:
+        """``view.run`` until --for or Ctrl-C (which propagates); returns the frames published."""
+        from .errors import PortError
+
+        end = None if self.args.duration is None else time.monotonic() + self.args.duration
+        frames = 0
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            try:
+                frames += view.run(left)
+                return frames
+            except PortError as exc:
+                print(f"{self.name}: the robot's link failed ({exc}); connecting again", file=sys.stderr,
+                      flush=True)
+                view.link_lost(str(exc))
+                self.robot.close()
+                if not self._reconnect(end):
+                    return frames
+                view.attach(self.robot)
+                print(f"{self.name}: connected again to {self.robot.info.port}", file=sys.stderr, flush=True)
+
+    def _reconnect(self, end: float | None) -> bool:
+        while end is None or time.monotonic() < end:
+            try:
+                self.robot = _connect(self.args)
+                return True
+            except HtetroError:
+                time.sleep(RECONNECT_EVERY_S)
+        return False
+
+    def close(self) -> None:
+        self.robot.close()
+
+
 def cmd_bridge(args: argparse.Namespace) -> int:
     bridge_mod = _viz("bridge")
     host, port = args.listen
     access = _access(args, bridge_mod.FOXGLOVE_ORIGINS)
-    with _connect(args) as robot:
+    serving = _Serving(args, "bridge")
+    try:
+        robot = serving.robot
         bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap, access=access)
         try:
             print(f"bridge: Foxglove WebSocket on {bridge.url}{_token_hint(access)} for {robot.info.port} "
@@ -455,12 +503,14 @@ def cmd_bridge(args: argparse.Namespace) -> int:
                   "Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": bridge.url, "topics": list(bridge_mod.ALL_TOPICS)}, bridge.url)
             try:
-                n = bridge.run(args.duration)
+                n = serving.run(bridge)
             except KeyboardInterrupt:
                 n = bridge.topics.frames
         finally:
             bridge.close()
         print(f"bridge: {n} frames published", file=sys.stderr)
+    finally:
+        serving.close()
     return 0
 
 
@@ -470,16 +520,20 @@ def cmd_dash(args: argparse.Namespace) -> int:
     access = _access(args)
     if args.mcap:
         return _dash_recording(args, dash_mod, host, port, access)
-    with _connect(args) as robot:
+    serving = _Serving(args, "dash")
+    try:
+        robot = serving.robot
         dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot), access=access)
         try:
             print(f"dash: open {dash.url}{_token_hint(access)} in a browser ({robot.info.port})"
                   f"{' read-only' * args.read_only}; Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": dash.url}, dash.url)
             with contextlib.suppress(KeyboardInterrupt):
-                dash.run(args.duration)
+                serving.run(dash)
         finally:
             dash.close()
+    finally:
+        serving.close()
     return 0
 
 
@@ -532,7 +586,9 @@ def cmd_mqtt(args: argparse.Namespace) -> int:
     mqtt.parse_broker(args.mqtt)  # a wrong address is refused before the robot is opened
     if (args.map is None) != (args.start is None):
         raise CliError("a coverage needs both --map MAP.yaml and --start X,Y,HEADING")
-    with _connect(args) as robot:
+    serving = _Serving(args, "mqtt")
+    try:
+        robot = serving.robot
         coverage = None if args.map is None else mqtt.CoverageJob(robot, args.map, args.start, args.shapes)
         link = mqtt.MqttLink(robot, args.mqtt, robot_id=args.id, discovery_prefix=args.discovery_prefix,
                              coverage=coverage, read_only=args.read_only)
@@ -542,9 +598,11 @@ def cmd_mqtt(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
             _emit(args, {"broker": args.mqtt, "base": link.base}, link.base)
             with contextlib.suppress(KeyboardInterrupt):
-                link.run(args.duration)
+                serving.run(link)
         finally:
             link.close()
+    finally:
+        serving.close()
     return 0
 
 

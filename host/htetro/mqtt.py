@@ -526,6 +526,23 @@ class MqttLink:
                         self._send_state(force=True)
         return n
 
+    def link_lost(self, why: str) -> None:
+        """The robot's link failed (run raised PortError): published as no telemetry."""
+        if self.coverage is not None and self.coverage.running:
+            self.coverage.cancel(timeout_s=0)
+        with self._lock:
+            self._telemetry_ok = False
+        self._note(f"the robot's link failed ({why}); reconnecting")
+        self._send_state(force=True)
+
+    def attach(self, robot: Any) -> None:
+        """Serve ``robot`` from now on (a new connection after the old one failed)."""
+        self.robot = robot
+        self.commands.robot = robot
+        if self.coverage is not None:
+            self.coverage.robot = robot
+        robot.on_event(self._on_event)
+
     def _done(self, end: float | None) -> bool:
         return self._closed.is_set() or (end is not None and time.monotonic() >= end)
 

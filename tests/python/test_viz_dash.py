@@ -461,3 +461,68 @@ def test_a_view_beyond_loopback_without_a_token_does_not_start(
     code = main(["--port", "sim", view, "--listen", "0.0.0.0:0", "--token-file", str(short), "--for", "1"])
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert code == 1 and len(lines) == 1 and "at least 16 characters" in lines[0], lines
+
+
+@needs_sim
+def test_the_dashboard_connects_again_when_the_robots_link_fails(tmp_path: Path) -> None:
+    """``htetro dash`` over socket:// to a simulated robot served by another process: that process
+    ends (the link fails), the dashboard stays up and answers; a robot served again on the same
+    address is connected again and its telemetry shown."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+    def serve() -> subprocess.Popen[bytes]:
+        proc = subprocess.Popen([sys.executable, "-m", "htetro.cli", "sim", "serve", "--listen",
+                                 f"127.0.0.1:{port}", "--realtime"], cwd=ROOT, env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + WAIT_S
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                return proc
+            except OSError:
+                assert time.monotonic() < deadline, "sim serve did not start"
+                time.sleep(0.1)
+
+    robot_proc = serve()
+    dash = subprocess.Popen([sys.executable, "-m", "htetro.cli", "--json", "--port", f"socket://127.0.0.1:{port}",
+                             "dash", "--listen", "127.0.0.1:0", "--for", "120"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert dash.stdout is not None and dash.stderr is not None
+        line = dash.stdout.readline()
+        assert line, dash.stderr.read()
+        url = json.loads(line)["url"]
+        first = wait_for("telemetry", lambda: state(url).get("cycle"))
+        robot_proc.kill()
+        robot_proc.wait(10)
+        errors = []
+        deadline = time.monotonic() + WAIT_S
+        while time.monotonic() < deadline:  # the dashboard is up, E-STOP says why it cannot act
+            status, answer = http(url + "command", {"command": "estop"})
+            if status == 400:
+                errors.append(answer["error"])
+                break
+            time.sleep(0.2)
+        assert errors, "the E-STOP of a dashboard without its robot never said so"
+        assert http(url)[0] == 200
+        robot_proc = serve()
+        wait_for("the new robot's telemetry", lambda: 0 < (state(url).get("cycle") or 0) < first
+                 or (state(url).get("cycle") or 0) > first + 200, timeout_s=60)
+        status, answer = http(url + "command", {"command": "stop"})
+        assert status == 200 and answer["ok"], answer
+    finally:
+        dash.terminate()
+        try:
+            dash.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            dash.kill()
+            dash.wait()
+        robot_proc.kill()
+        robot_proc.wait(10)
+    err = dash.stderr.read() if dash.stderr else ""
+    assert "the robot's link failed" in err and "connected again" in err, err

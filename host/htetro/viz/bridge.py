@@ -205,6 +205,19 @@ class Bridge:
                     self.server.publish_status(why, StatusLevel.Warning, _GAP_STATUS)
         return n
 
+    def link_lost(self, why: str) -> None:
+        """The robot's link failed (run raised PortError): told to the app and the events topic."""
+        text = f"the robot's link failed ({why}); reconnecting"
+        self.topics.note(text, time.time_ns(), error=True)
+        self.server.publish_status(text, StatusLevel.Error, _GAP_STATUS)
+
+    def attach(self, robot: Any) -> None:
+        """Serve ``robot`` from now on (a new connection after the old one failed)."""
+        self.robot = robot
+        self.commands.robot = robot
+        robot.on_event(self._on_event)
+        self.server.remove_status([_GAP_STATUS])
+
     def _done(self, end: float | None) -> bool:
         if self.front.error is not None:  # nobody can connect any more: end, and say why
             raise OSError(f"the bridge stopped taking connections: {self.front.error}")

@@ -171,6 +171,17 @@ class Dashboard:
     def _done(self, end: float | None) -> bool:
         return self._closed or (end is not None and time.monotonic() >= end)
 
+    def link_lost(self, why: str) -> None:
+        """The robot's link failed (run raised PortError): the pages show "no telemetry"."""
+        self._telemetry(False, f"the robot's link failed ({why}); reconnecting")
+
+    def attach(self, robot: Any) -> None:
+        """Serve ``robot`` from now on (a new connection after the old one failed)."""
+        self.robot = robot
+        if self.commands is not None:
+            self.commands.robot = robot
+        robot.on_event(self._on_event)
+
     def _telemetry(self, ok: bool, text: str) -> None:
         self.hub.telemetry_ok = ok
         self.hub.put_event({"source": "host", "level": "INFO" if ok else "WARNING", "code": "telemetry",
