@@ -1,6 +1,7 @@
 """The ``htetro`` command line: talk to a robot (or the simulated one) from a shell or a script.
 
-    htetro info                                  # --port defaults to $HTETRO_PORT, else "sim"
+    htetro info                                  # $HTETRO_PORT, else the Mega on USB
+    htetro --port sim info                       # the simulated robot, asked for by name
     htetro --port /dev/ttyACM0 shape 35 20 90    # degrees; waits with a progress bar
     htetro --port socket://127.0.0.1:5760 move 0.045 -0.785 0 --for 10
     htetro --json status                         # includes block 1's odometry pose
@@ -25,10 +26,13 @@ from typing import Any, TextIO
 from . import __version__
 from . import _cli_args as ca
 from ._checks import finite_f32
+from ._ports import NoPortFound
 from .errors import HtetroError, InvalidArgument
 
 EXIT_ERROR = 1
+EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+SIMULATED_NOTE = "htetro: the simulated robot (--port sim): no real robot is driven"
 
 
 class CliError(HtetroError):
@@ -40,6 +44,8 @@ class CliError(HtetroError):
 
 def _emit(args: argparse.Namespace, obj: Any, text: str | None = None, out: TextIO | None = None) -> None:
     out = out or sys.stdout
+    if isinstance(obj, dict) and _simulated(args):
+        obj = {**obj, "simulated": True}  # every answer about the simulated robot says so
     if args.json:
         out.write(json.dumps(obj, default=_json_default) + "\n")
     else:
@@ -62,13 +68,30 @@ def _fmt_angles(a: Sequence[float]) -> str:
 # ------------------------------------------------------------------------------------ connecting
 
 
+def _port(args: argparse.Namespace) -> str:
+    """--port, else $HTETRO_PORT, else the one Mega on USB (NoPortFound: exit 2, naming --port sim)."""
+    if args.port is None:
+        from ._robot import default_port
+
+        args.port = default_port()
+    return str(args.port)
+
+
+def _simulated(args: argparse.Namespace) -> bool:
+    return getattr(args, "port", None) == "sim"
+
+
 def _connect(args: argparse.Namespace) -> Any:
     from ._robot import Robot
 
+    port = _port(args)
     sim: dict[str, Any] = {}
-    if args.port == "sim" and args.sim_speed is not None:
-        sim["speed"] = args.sim_speed  # the keepalive follows the simulated clock
-    robot = Robot.connect(args.port, baudrate=args.baud, timeout_s=args.timeout, **sim)
+    if port == "sim":
+        print(SIMULATED_NOTE, file=sys.stderr, flush=True)
+        if args.sim_speed is not None:
+            sim["speed"] = args.sim_speed  # the keepalive follows the simulated clock
+    robot = Robot.connect(port, baudrate=args.baud, timeout_s=args.timeout, boot_wait_s=args.boot_wait,
+                          **sim)
     _warn_if_older(robot.info.firmware_version)
     return robot
 
@@ -405,44 +428,126 @@ def _open_recorder(path: str, robot: Any) -> Any:
         raise CliError(str(exc)) from None
 
 
+def _access_options(sp: argparse.ArgumentParser) -> None:
+    """Who may use a view: its token, read-only, extra origins and host names."""
+    sp.add_argument("--token-file", metavar="FILE",
+                    help="a secret on one line; needed to listen beyond loopback (clients send it as "
+                         "?token=, 'Authorization: Bearer' or the page's cookie)")
+    sp.add_argument("--read-only", action="store_true", help="observers only: no command is taken")
+    sp.add_argument("--allow-origin", action="append", default=[], metavar="ORIGIN",
+                    help="a web origin (scheme://host[:port]) whose pages may connect too; repeatable")
+    sp.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                    help="a host name clients may use for this server besides its addresses; repeatable")
+
+
+def _access(args: argparse.Namespace, origins: Sequence[str] = ()) -> Any:
+    """The view's access rules from its options (AccessError, one line, when they cannot be met)."""
+    from ._access import Access, read_token_file
+
+    token = read_token_file(args.token_file) if args.token_file else None
+    return Access(args.listen[0], token=token, read_only=args.read_only,
+                  allowed_origins=[*origins, *args.allow_origin], allowed_hosts=args.allow_host)
+
+
+def _token_hint(access: Any) -> str:
+    return " (add ?token=SECRET, the token file's line)" if access.token is not None else ""
+
+
+RECONNECT_EVERY_S = 1.0
+
+
+class _Serving:
+    """The robot a view serves, connected again (same options) whenever its link fails: the view
+    stays up meanwhile, its pages told, its E-STOP answering that the robot is not reachable."""
+
+    def __init__(self, args: argparse.Namespace, name: str) -> None:
+        self.args = args
+        self.name = name
+        self.robot = _connect(args)
+
+    def run(self, view: Any) -> int:
+        """``view.run`` until --for or Ctrl-C (which propagates); returns the frames published."""
+        from .errors import PortError
+
+        end = None if self.args.duration is None else time.monotonic() + self.args.duration
+        frames = 0
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            try:
+                frames += view.run(left)
+                return frames
+            except PortError as exc:
+                print(f"{self.name}: the robot's link failed ({exc}); connecting again", file=sys.stderr,
+                      flush=True)
+                view.link_lost(str(exc))
+                self.robot.close()
+                if not self._reconnect(end):
+                    return frames
+                view.attach(self.robot)
+                print(f"{self.name}: connected again to {self.robot.info.port}", file=sys.stderr, flush=True)
+
+    def _reconnect(self, end: float | None) -> bool:
+        while end is None or time.monotonic() < end:
+            try:
+                self.robot = _connect(self.args)
+                return True
+            except HtetroError:
+                time.sleep(RECONNECT_EVERY_S)
+        return False
+
+    def close(self) -> None:
+        self.robot.close()
+
+
 def cmd_bridge(args: argparse.Namespace) -> int:
     bridge_mod = _viz("bridge")
     host, port = args.listen
-    with _connect(args) as robot:
-        bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap)
+    access = _access(args, bridge_mod.FOXGLOVE_ORIGINS)
+    serving = _Serving(args, "bridge")
+    try:
+        robot = serving.robot
+        bridge = bridge_mod.Bridge(robot, host, port, tracker=_tracker(robot), mcap=args.mcap, access=access)
         try:
-            print(f"bridge: Foxglove WebSocket on {bridge.url} for {robot.info.port} (Foxglove: Open "
-                  "connection > Foxglove WebSocket); Ctrl-C to stop", file=sys.stderr, flush=True)
+            print(f"bridge: Foxglove WebSocket on {bridge.url}{_token_hint(access)} for {robot.info.port} "
+                  f"(Foxglove: Open connection > Foxglove WebSocket){' read-only' * args.read_only}; "
+                  "Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": bridge.url, "topics": list(bridge_mod.ALL_TOPICS)}, bridge.url)
             try:
-                n = bridge.run(args.duration)
+                n = serving.run(bridge)
             except KeyboardInterrupt:
                 n = bridge.topics.frames
         finally:
             bridge.close()
         print(f"bridge: {n} frames published", file=sys.stderr)
+    finally:
+        serving.close()
     return 0
 
 
 def cmd_dash(args: argparse.Namespace) -> int:
     dash_mod = _viz("dash")
     host, port = args.listen
+    access = _access(args)
     if args.mcap:
-        return _dash_recording(args, dash_mod, host, port)
-    with _connect(args) as robot:
-        dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot))
+        return _dash_recording(args, dash_mod, host, port, access)
+    serving = _Serving(args, "dash")
+    try:
+        robot = serving.robot
+        dash = dash_mod.Dashboard(robot, host, port, tracker=_tracker(robot), access=access)
         try:
-            print(f"dash: open {dash.url} in a browser ({robot.info.port}); Ctrl-C to stop",
-                  file=sys.stderr, flush=True)
+            print(f"dash: open {dash.url}{_token_hint(access)} in a browser ({robot.info.port})"
+                  f"{' read-only' * args.read_only}; Ctrl-C to stop", file=sys.stderr, flush=True)
             _emit(args, {"url": dash.url}, dash.url)
             with contextlib.suppress(KeyboardInterrupt):
-                dash.run(args.duration)
+                serving.run(dash)
         finally:
             dash.close()
+    finally:
+        serving.close()
     return 0
 
 
-def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: int) -> int:
+def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: int, access: Any) -> int:
     """``htetro dash --mcap FILE``: a recording played into the dashboard (no robot)."""
     replay = _viz("replay")
     try:
@@ -452,7 +557,8 @@ def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: in
     scene = _viz("scene")
     info = {**recording.metadata, "recording": recording.path.name, "speed": args.speed,
             "frames": len(recording.frames)}
-    dash = dash_mod.Dashboard(None, host, port, tracker=scene.Tracker(recording.geometry), info=info)
+    dash = dash_mod.Dashboard(None, host, port, tracker=scene.Tracker(recording.geometry), info=info,
+                              access=access)
     try:
         print(f"dash: open {dash.url} in a browser (recording {args.mcap}: {len(recording.frames)} "
               f"frames, {recording.duration_s:.1f} s at {args.speed:g}x); Ctrl-C to stop",
@@ -467,6 +573,46 @@ def _dash_recording(args: argparse.Namespace, dash_mod: Any, host: str, port: in
             dash.wait()  # the last frame stays on the page until Ctrl-C or --for
     finally:
         dash.close()
+    return 0
+
+
+def _mqtt_module() -> Any:
+    import importlib
+
+    return importlib.import_module("htetro.mqtt")
+
+
+def _pose_arg(text: str) -> tuple[float, float, float]:
+    """argparse type of --start: X,Y,HEADING (m, m, rad)."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: want X,Y,HEADING (m, m, rad), e.g. 0.6,0.6,0")
+    x, y, h = (ca.wire_f32(v) for v in parts)
+    return x, y, h
+
+
+def cmd_mqtt(args: argparse.Namespace) -> int:
+    mqtt = _mqtt_module()
+    mqtt.parse_broker(args.mqtt)  # a wrong address is refused before the robot is opened
+    if (args.map is None) != (args.start is None):
+        raise CliError("a coverage needs both --map MAP.yaml and --start X,Y,HEADING")
+    serving = _Serving(args, "mqtt")
+    try:
+        robot = serving.robot
+        coverage = None if args.map is None else mqtt.CoverageJob(robot, args.map, args.start, args.shapes)
+        link = mqtt.MqttLink(robot, args.mqtt, robot_id=args.id, discovery_prefix=args.discovery_prefix,
+                             coverage=coverage, read_only=args.read_only)
+        try:
+            print(f"mqtt: {robot.info.port} on {args.mqtt} as {link.base}/ (Home Assistant discovery under "
+                  f"{args.discovery_prefix}/){' read-only' * args.read_only}; Ctrl-C to stop",
+                  file=sys.stderr, flush=True)
+            _emit(args, {"broker": args.mqtt, "base": link.base}, link.base)
+            with contextlib.suppress(KeyboardInterrupt):
+                serving.run(link)
+        finally:
+            link.close()
+    finally:
+        serving.close()
     return 0
 
 
@@ -541,7 +687,10 @@ def _parse_value(raw: str, type_name: str) -> float | int | bool:
 def cmd_flash(args: argparse.Namespace) -> int:
     from ._flash import flash
 
-    port = args.port if args.port != "sim" else None
+    port = _port(args)
+    if port == "sim":
+        raise CliError("flash needs the Mega's port (--port /dev/ttyACM0, socket:// or rfc2217://), "
+                       "not the simulated robot")
     saved = None if args.dry_run or not port or args.no_params else _params_before_flash(args)
     for line in flash(port=port, hex_path=args.hex, dry_run=args.dry_run, use_pio=args.pio):
         _emit(args, {"step": line, "dry_run": args.dry_run}, line)
@@ -610,12 +759,15 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
 
 def build_parser() -> argparse.ArgumentParser:
     from ._cli_help import HelpfulParser, describe
-    from ._robot import DEFAULT_BAUD, default_port
+    from ._robot import DEFAULT_BAUD
 
     ap = ca.OneLineParser(prog="htetro", description="Command the hTetro robot or its simulation.")
-    ap.add_argument("--port", default=default_port(),
-                    help='device, pyserial URL (socket://host:port, loop://) or "sim" '
-                         "(default: $HTETRO_PORT, else sim)")
+    ap.add_argument("--port", default=None,
+                    help='device, pyserial URL (socket://host:port, rfc2217://host:port, loop://) or "sim" '
+                         "for the simulated robot (default: $HTETRO_PORT, else the one Arduino Mega on USB)")
+    ap.add_argument("--boot-wait", type=ca.seconds_or_zero, default=None, metavar="S",
+                    help="seconds to wait for the board's boot after opening the port (default 2.5 on a "
+                         "serial device or rfc2217://, else 0)")
     ap.add_argument("--baud", type=ca.baud, default=DEFAULT_BAUD,
                     help="serial baud rate (default %(default)s)")
     ap.add_argument("--timeout", type=ca.seconds, default=5.0,
@@ -669,8 +821,9 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Serve the robot's telemetry, scene and events to Foxglove; take "
                                     "shape/move/stop/e-stop commands from its panels.")
     bp.add_argument("--listen", type=_listen_address, default=("127.0.0.1", 8765), metavar="HOST:PORT",
-                    help="address to serve on (default 127.0.0.1:8765; 0.0.0.0 lets others drive the robot)")
+                    help="address to serve on (default 127.0.0.1:8765; beyond loopback needs --token-file)")
     bp.add_argument("--mcap", metavar="FILE", help="also record the topics to an MCAP file")
+    _access_options(bp)
     bp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                     help="seconds (default: until Ctrl-C)")
     _port_after_command(bp)
@@ -678,7 +831,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     dsp = sub.add_parser("dash", help="live dashboard in a browser (needs nothing installed)")
     dsp.add_argument("--listen", type=_listen_address, default=("127.0.0.1", 8000), metavar="HOST:PORT",
-                     help="address to serve on (default 127.0.0.1:8000; 0.0.0.0 lets others drive the robot)")
+                     help="address to serve on (default 127.0.0.1:8000; beyond loopback needs --token-file)")
+    _access_options(dsp)
     dsp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
                      help="seconds (default: until Ctrl-C)")
     dsp.add_argument("--mcap", metavar="FILE",
@@ -687,6 +841,25 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --mcap: times the recorded pace (default 1)")
     _port_after_command(dsp)
     dsp.set_defaults(func=cmd_dash)
+
+    mq = sub.add_parser("mqtt", help="the robot on an MQTT broker, Home Assistant discovery (needs [mqtt])",
+                        description="Publish state, shape, battery, faults and coverage progress; take "
+                                    "start, stop, e-stop and shape commands; announce a Home Assistant "
+                                    "vacuum.")
+    mq.add_argument("--mqtt", required=True, metavar="URL", help="the broker: mqtt://[USER:PASS@]HOST[:PORT]")
+    mq.add_argument("--id", default="htetro",
+                    help="the robot's name in topics and Home Assistant (default htetro)")
+    mq.add_argument("--discovery-prefix", default="homeassistant", metavar="PREFIX",
+                    help="Home Assistant's discovery prefix (default homeassistant)")
+    mq.add_argument("--map", metavar="MAP.yaml", help="the ROS map that 'start' covers")
+    mq.add_argument("--start", type=_pose_arg, metavar="X,Y,HEADING",
+                    help="block 1's pose on that map where the robot stands (m, m, rad)")
+    mq.add_argument("--shapes", default="any", help="shapes a coverage may use: any, I, O, tetrominoes")
+    mq.add_argument("--read-only", action="store_true", help="publish only: no command is taken")
+    mq.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
+                    help="seconds (default: until Ctrl-C)")
+    _port_after_command(mq)
+    mq.set_defaults(func=cmd_mqtt)
 
     pp = sub.add_parser("param", help="parameters: list | get NAME | set NAME VALUE | save | load | reset | "
                                       "dump FILE | restore FILE")
@@ -744,9 +917,10 @@ def _port_after_command(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--baud", type=ca.baud, **hidden)
     sp.add_argument("--timeout", type=ca.seconds, **hidden)
     sp.add_argument("--sim-speed", type=ca.sim_speed, **hidden)
+    sp.add_argument("--boot-wait", type=ca.seconds_or_zero, **hidden)
 
 
-_GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed")
+_GLOBAL_WITH_VALUE = ("--port", "--baud", "--timeout", "--sim-speed", "--boot-wait")
 _DELEGATED = {"demo": 1, "sweep": 1, "sim": 2, "cover": 1}  # command -> tokens that name it ("sim serve")
 
 
@@ -780,6 +954,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("htetro: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except NoPortFound as exc:  # nothing named and nothing found: a usage matter
+        print(f"htetro: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except HtetroError as exc:
         print(f"htetro: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
