@@ -15,7 +15,8 @@ class App {
  public:
   // Commands. kOk -> ack; anything else -> nack with that Status as the reason, and no effect.
   virtual Status set_shape(const float theta_rad[3]) = 0;
-  virtual Status set_motion(float v_m_s, float phi_rad, float omega_rad_s) = 0;
+  // duration_ms: stop by itself that long after the ack (0 = until stopped or the host timeout).
+  virtual Status set_motion(float v_m_s, float phi_rad, float omega_rad_s, uint32_t duration_ms) = 0;
   virtual Status stop() = 0;
   virtual Status estop() = 0;
   virtual Status clear_fault() = 0;

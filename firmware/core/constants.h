@@ -32,4 +32,8 @@ constexpr float kNominalWheelDistanceM = 0.095f;
 constexpr uint32_t kNominalWheelCpr = 8256;
 constexpr float kNominalMotorMaxRadS = 5.86f;
 
+// The longest timed set_motion (30 min): the firmware's 32-bit microsecond clock compares times
+// within half its wrap (35.8 min), so a longer deadline would read as passed. The host checks it too.
+constexpr uint32_t kMaxMotionDurationMs = 1800000;
+
 }  // namespace htetro

@@ -263,6 +263,7 @@ void Firmware::control_cycle(uint32_t now_us) {
   const RobotState before = state();
   const uint32_t faults_before = faults();
   update_odometry(now_us);
+  end_timed_motion(now_us);
   controller_.cycle(gather_input(now_us), out_);
   send_outputs(now_us);
   encoders_.start_cycle(now_us);
@@ -414,14 +415,33 @@ Status Firmware::set_shape(const float theta_rad[3]) {
   return s;
 }
 
-Status Firmware::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
+Status Firmware::set_motion(float v_m_s, float phi_rad, float omega_rad_s, uint32_t duration_ms) {
+  if (duration_ms > kMaxMotionDurationMs) return Status::kOutOfRange;
   const RobotState before = state();
   const Status s = controller_.set_motion(v_m_s, phi_rad, omega_rad_s);
+  if (s == Status::kOk) {
+    // A new motion replaces the last one's end, timed or not.
+    motion_duration_ms_ = duration_ms;
+    if (board_ != nullptr) motion_end_us_ = board_->micros() + duration_ms * 1000u;
+  }
   if (board_ != nullptr) report_changes(board_->micros(), before, faults());
   return s;
 }
 
+// A timed motion ends here whatever the host does: a shape sent meanwhile, a hand-back to
+// reconfiguring, or no host at all. The stop holds the shape reached, as the host's stop would.
+void Firmware::end_timed_motion(uint32_t now_us) {
+  if (motion_duration_ms_ == 0 || !time_reached(now_us, motion_end_us_)) return;
+  const uint32_t duration_ms = motion_duration_ms_;
+  motion_duration_ms_ = 0;
+  const RobotState before = state();
+  controller_.stop();
+  event(proto::EventCode::kMotionEnded, proto::EventLevel::kInfo, static_cast<int32_t>(duration_ms), 0);
+  report_changes(now_us, before, faults());
+}
+
 Status Firmware::stop() {
+  motion_duration_ms_ = 0;
   const RobotState before = state();
   const Status s = controller_.stop();
   if (board_ != nullptr) report_changes(board_->micros(), before, faults());
@@ -429,6 +449,7 @@ Status Firmware::stop() {
 }
 
 Status Firmware::estop() {
+  motion_duration_ms_ = 0;
   const RobotState before = state();
   roboclaw_.stop_all();  // the very next command 37 carries zeros
   const Status s = controller_.estop();
@@ -438,6 +459,7 @@ Status Firmware::estop() {
 }
 
 Status Firmware::clear_fault() {
+  motion_duration_ms_ = 0;  // a motion a fault or e-stop ended does not come back to be stopped
   const RobotState before = state();
   const uint32_t cleared = faults();
   encoders_.clear_faults();  // the next good reading is the new jump reference

@@ -105,7 +105,7 @@ class Firmware final : public App {
 
   // App: host commands and reports (called by the link).
   Status set_shape(const float theta_rad[3]) override;
-  Status set_motion(float v_m_s, float phi_rad, float omega_rad_s) override;
+  Status set_motion(float v_m_s, float phi_rad, float omega_rad_s, uint32_t duration_ms) override;
   Status stop() override;
   Status estop() override;
   Status clear_fault() override;
@@ -128,6 +128,7 @@ class Firmware final : public App {
   void apply_params();
   void control_cycle(uint32_t now_us);
   void update_timing(uint32_t now_us);
+  void end_timed_motion(uint32_t now_us);
   ControllerInput gather_input(uint32_t now_us) const;
   void send_outputs(uint32_t now_us);
   void update_odometry(uint32_t now_us);
@@ -160,6 +161,8 @@ class Firmware final : public App {
 
   LoopStats loop_;
   uint32_t next_tick_us_ = 0;
+  uint32_t motion_end_us_ = 0;      // a timed set_motion stops at this time ...
+  uint32_t motion_duration_ms_ = 0;  // ... if this is not 0 (its duration, for the event)
   bool chain_prepared_ = false;     // the controller walked the chain for this cycle's hinge readings
   WheelFit fit_{};                  // the odometry's fit of the readings the next cycle integrates
   bool fit_ready_ = false;          // fit_ holds them (made between cycles, both buses done)

@@ -368,6 +368,20 @@ void Link::dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len)
     send_nack(seq, id, static_cast<uint8_t>(proto::NackReason::kNotACommand), 0);
     return;
   }
+  if (id == static_cast<uint8_t>(proto::MsgId::kEstopUrgent)) {
+    // The urgent lane: run at once, whatever the sequence state or a protocol mismatch, and kept
+    // out of the duplicate window. The main lane's last command and answer stay as they are, so a
+    // retransmission of it is still recognised (replayed, or run if it never arrived) instead of
+    // being taken for an old frame behind a newer seq and acked unseen.
+    // Obeyed even when malformed, like the e-stop: the host clearly wanted the robot stopped.
+    const Status s = app_->estop();
+    if (s == Status::kOk && len == 0) {
+      send_ack(seq, id);
+    } else {
+      send_nack(seq, id, static_cast<uint8_t>(s == Status::kOk ? Status::kBadLength : s), 0);
+    }
+    return;
+  }
   if (id == static_cast<uint8_t>(proto::MsgId::kHelloReq)) {
     // A hello starts a session whatever its sequence number: no duplicate check.
     proto::HelloReq req;
@@ -454,7 +468,7 @@ void Link::execute(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len) 
     case proto::MsgId::kSetMotion: {
       proto::SetMotion m;
       answer(seq, id,
-             decode(payload, len, m) ? app_->set_motion(m.v_m_s, m.phi_rad, m.omega_rad_s)
+             decode(payload, len, m) ? app_->set_motion(m.v_m_s, m.phi_rad, m.omega_rad_s, m.duration_ms)
                                      : bad_length,
              0);
       return;

@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x1F80E8DBul;
+constexpr uint32_t kProtocolHash = 0x1F1BAEAFul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
@@ -123,6 +123,7 @@ enum class EventCode : uint8_t {
   kRoboclawProbed = 11,  // start-up probe; arg0 = address, arg1 = 1 if it answered
   kEstop = 12,  // emergency stop commanded
   kLocomotionAborted = 13,  // a hinge error passed the threshold while moving; arg0 = hinge 1..3
+  kMotionEnded = 14,  // a timed set_motion ran its duration and the firmware stopped; arg0 = duration ms
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).
@@ -166,6 +167,7 @@ enum class MsgId : uint8_t {
   kTelemetry = 0x90,  // report
   kHeartbeat = 0x91,  // report
   kEvent = 0x92,  // report
+  kEstopUrgent = 0x19,  // command
 };
 
 // query 0x01: Start a session: the firmware answers with hello and takes this frame's sequence number as its reference. Frozen layout across versions.
@@ -203,15 +205,17 @@ inline bool decode(const uint8_t* p, size_t n, SetShape& m) {
 // command 0x11: Move the robot as a rigid body once the shape has settled.
 struct SetMotion {
   static constexpr MsgId id() { return MsgId::kSetMotion; }
-  enum : uint8_t { kPayloadBytes = 12 };
+  enum : uint8_t { kPayloadBytes = 16 };
   float v_m_s = 0;  // [m/s] speed of block 1's centre
   float phi_rad = 0;  // [rad] direction of travel in block 1's frame
   float omega_rad_s = 0;  // [rad/s] turn rate
+  uint32_t duration_ms = 0;  // [ms] the firmware stops by itself this long after the ack (event MOTION_ENDED), host or no host; 0 = until stopped (or the host timeout); more than 1800000 (30 min) is refused OUT_OF_RANGE
 };
 inline void encode(const SetMotion& m, Sink& s) {
   put_f32(s, m.v_m_s);
   put_f32(s, m.phi_rad);
   put_f32(s, m.omega_rad_s);
+  put_u32(s, m.duration_ms);
 }
 inline bool decode(const uint8_t* p, size_t n, SetMotion& m) {
   if (n != SetMotion::kPayloadBytes) return false;
@@ -219,6 +223,7 @@ inline bool decode(const uint8_t* p, size_t n, SetMotion& m) {
   m.v_m_s = r.f32();
   m.phi_rad = r.f32();
   m.omega_rad_s = r.f32();
+  m.duration_ms = r.u32();
   return true;
 }
 
@@ -713,6 +718,18 @@ inline bool decode(const uint8_t* p, size_t n, Event& m) {
   return true;
 }
 
+// command 0x19: The urgent lane's e-stop: executed at once whatever the sequence state, also after a protocol mismatch, and kept out of the duplicate window (its seq is the host's urgent-lane count, answered as re_seq); every copy runs the e-stop again. Frozen id and layout across versions.
+struct EstopUrgent {
+  static constexpr MsgId id() { return MsgId::kEstopUrgent; }
+  enum : uint8_t { kPayloadBytes = 0 };
+};
+inline void encode(const EstopUrgent& /*m*/, Sink& /*s*/) {
+}
+inline bool decode(const uint8_t* /*p*/, size_t n, EstopUrgent& /*m*/) {
+  if (n != EstopUrgent::kPayloadBytes) return false;
+  return true;
+}
+
 // Field-by-field access for tests and tools (templates: nothing of this reaches the AVR
 // image unless used). v.scalar(name, ref), v.array(name, ptr, count), v.text(name, ptr, count).
 template <class V> void visit_fields(HelloReq& m, V& v) {
@@ -725,6 +742,7 @@ template <class V> void visit_fields(SetMotion& m, V& v) {
   v.scalar("v_m_s", m.v_m_s);
   v.scalar("phi_rad", m.phi_rad);
   v.scalar("omega_rad_s", m.omega_rad_s);
+  v.scalar("duration_ms", m.duration_ms);
 }
 template <class V> void visit_fields(Stop& /*m*/, V& /*v*/) {}
 template <class V> void visit_fields(Estop& /*m*/, V& /*v*/) {}
@@ -836,6 +854,7 @@ template <class V> void visit_fields(Event& m, V& v) {
   v.scalar("arg0", m.arg0);
   v.scalar("arg1", m.arg1);
 }
+template <class V> void visit_fields(EstopUrgent& /*m*/, V& /*v*/) {}
 
 // Calls f(message) with a default-constructed message of the type named by id; false if none.
 template <class F> bool with_message_type(uint8_t id, F&& f) {
@@ -864,6 +883,7 @@ template <class F> bool with_message_type(uint8_t id, F&& f) {
     case 0x90: { Telemetry m; f(m); return true; }
     case 0x91: { Heartbeat m; f(m); return true; }
     case 0x92: { Event m; f(m); return true; }
+    case 0x19: { EstopUrgent m; f(m); return true; }
     default: return false;
   }
 }

@@ -78,7 +78,7 @@ class FuzzApp final : public App {
   uint8_t mood = 0;
   Status pick() { return static_cast<Status>(mood++ % 9); }
   Status set_shape(const float*) override { return pick(); }
-  Status set_motion(float, float, float) override { return pick(); }
+  Status set_motion(float, float, float, uint32_t) override { return pick(); }
   Status stop() override { return pick(); }
   Status estop() override { return Status::kOk; }
   Status clear_fault() override { return pick(); }

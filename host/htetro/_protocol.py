@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x1F80E8DB
+PROTOCOL_HASH = 0x1F1BAEAF
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -124,6 +124,7 @@ class EventCode(enum.IntEnum):
     ROBOCLAW_PROBED = 11
     ESTOP = 12
     LOCOMOTION_ABORTED = 13
+    MOTION_ENDED = 14
 
 
 class OdomFlag(enum.IntEnum):
@@ -170,6 +171,7 @@ class MsgId(enum.IntEnum):
     TELEMETRY = 0x90
     HEARTBEAT = 0x91
     EVENT = 0x92
+    ESTOP_URGENT = 0x19
 
 
 DESCRIPTIONS: dict[str, dict[int, str]] = {
@@ -251,6 +253,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         11: "start-up probe; arg0 = address, arg1 = 1 if it answered",
         12: "emergency stop commanded",
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
+        14: "a timed set_motion ran its duration and the firmware stopped; arg0 = duration ms",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
@@ -344,16 +347,18 @@ class SetMotion(Message):
     NAME: ClassVar[str] = "set_motion"
     KIND: ClassVar[str] = "command"
     REPLY: ClassVar[str | None] = "ack"
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<fff")
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<fffI")
     FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
         FieldSpec("v_m_s", "f32", 0, "m/s", None),
         FieldSpec("phi_rad", "f32", 0, "rad", None),
         FieldSpec("omega_rad_s", "f32", 0, "rad/s", None),
+        FieldSpec("duration_ms", "u32", 0, "ms", None),
     )
 
     v_m_s: float = 0.0
     phi_rad: float = 0.0
     omega_rad_s: float = 0.0
+    duration_ms: int = 0
 
 
 @dataclass
@@ -792,5 +797,19 @@ class Event(Message):
     arg1: int = 0
 
 
-MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event)}
+@dataclass
+class EstopUrgent(Message):
+    """command 0x19. The urgent lane's e-stop: executed at once whatever the sequence state, also after a
+    protocol mismatch, and kept out of the duplicate window (its seq is the host's urgent-lane count,
+    answered as re_seq); every copy runs the e-stop again. Frozen id and layout across versions."""
+
+    ID: ClassVar[int] = 0x19
+    NAME: ClassVar[str] = "estop_urgent"
+    KIND: ClassVar[str] = "command"
+    REPLY: ClassVar[str | None] = "ack"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = ()
+
+
+MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event, EstopUrgent)}
 BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGES.values()}

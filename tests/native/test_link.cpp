@@ -149,6 +149,77 @@ TEST_CASE("link: an e-stop or stop of any sequence number is executed, never ack
   CHECK(rig.app.shape_calls == 2);
 }
 
+TEST_CASE("link: the urgent e-stop runs at once whatever its seq and leaves the duplicate window alone") {
+  // Issue 18 item 2: an e-stop sent on the main lane with a newer seq moved the window past a command
+  // still being retransmitted, whose next copy was then acked as old without being run. The urgent
+  // lane numbers its frames apart and never touches the window.
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame_of(10, shape_msg(0.1f, 0.1f, 0.1f)));
+  only_reply<proto::Ack>(rig, 10);
+  for (const uint8_t seq : {uint8_t{11}, uint8_t{10}, uint8_t{138}, uint8_t{0}, uint8_t{9}}) {
+    INFO("urgent seq " << int(seq));
+    const int before = rig.app.estop_calls;
+    rig.send(frame_of(seq, proto::EstopUrgent{}));
+    CHECK(rig.app.estop_calls == before + 1);
+    CHECK(only_reply<proto::Ack>(rig, seq).msg_id == static_cast<uint8_t>(proto::MsgId::kEstopUrgent));
+  }
+  // The retransmission of command 10 is still its duplicate: answered again, not run again.
+  rig.send(frame_of(10, shape_msg(0.1f, 0.1f, 0.1f)));
+  only_reply<proto::Ack>(rig, 10);
+  CHECK(rig.app.shape_calls == 1);
+  // Command 11's first copy was lost on the way; the e-stop overtook it (urgent seq 12). Its
+  // retransmission is new to the firmware and runs (nacked here as the App refuses it in ESTOP):
+  // never an ack for a command the firmware did not see.
+  rig.send(frame_of(12, proto::EstopUrgent{}));
+  only_reply<proto::Ack>(rig, 12);
+  rig.app.motion_status = Status::kFaulted;
+  proto::SetMotion motion;
+  motion.v_m_s = 0.05f;
+  rig.send(frame_of(11, motion));
+  CHECK(only_reply<proto::Nack>(rig, 11).reason == static_cast<uint8_t>(proto::NackReason::kFaulted));
+  CHECK(rig.app.motion_calls == 1);
+  CHECK(rig.app.estop_calls == 6);
+}
+
+TEST_CASE("link: after a protocol mismatch the urgent e-stop still runs, any other command is refused") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame_of(1, hello_req(proto::kProtocolHash ^ 1u)));
+  only_reply<proto::Hello>(rig, 1);
+  REQUIRE(rig.link.protocol_mismatch());
+  rig.send(frame_of(2, proto::Estop{}));
+  CHECK(only_reply<proto::Nack>(rig, 2).reason ==
+        static_cast<uint8_t>(proto::NackReason::kProtocolMismatch));
+  CHECK(rig.app.estop_calls == 0);
+  rig.send(frame_of(3, proto::EstopUrgent{}));
+  CHECK(only_reply<proto::Ack>(rig, 3).msg_id == static_cast<uint8_t>(proto::MsgId::kEstopUrgent));
+  CHECK(rig.app.estop_calls == 1);
+}
+
+TEST_CASE("link: an urgent e-stop with a payload is obeyed and nacked BAD_LENGTH") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame(7, static_cast<uint8_t>(proto::MsgId::kEstopUrgent), {0x55}));
+  CHECK(rig.app.estop_calls == 1);
+  CHECK(only_reply<proto::Nack>(rig, 7).reason == static_cast<uint8_t>(proto::NackReason::kBadLength));
+}
+
+TEST_CASE("link: set_motion hands its duration to the App") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  proto::SetMotion motion;
+  motion.v_m_s = 0.05f;
+  motion.duration_ms = 2500;
+  rig.send(frame_of(4, motion));
+  only_reply<proto::Ack>(rig, 4);
+  CHECK(rig.app.motion_duration_ms == 2500);
+}
+
 TEST_CASE("link: a copy damaged by one added byte is dropped unanswered; the retransmission runs once") {
   // Issue 9 item 2: with version 1 framing a 0x01 before the delimiter decoded as the frame plus a
   // 0x00 and passed the CRC; the link nacked BAD_LENGTH and replayed that nack to the good copy.

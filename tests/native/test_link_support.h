@@ -76,8 +76,9 @@ class RecordingApp final : public App {
     for (int i = 0; i < 3; ++i) shape[i] = theta_rad[i];
     return shape_status;
   }
-  Status set_motion(float v, float phi, float omega) override {
+  Status set_motion(float v, float phi, float omega, uint32_t duration_ms) override {
     ++motion_calls;
+    motion_duration_ms = duration_ms;
     motion[0] = v;
     motion[1] = phi;
     motion[2] = omega;
@@ -145,6 +146,7 @@ class RecordingApp final : public App {
   int param_set_calls = 0, save_calls = 0, telemetry_fills = 0;
   float shape[3] = {};
   float motion[3] = {};
+  uint32_t motion_duration_ms = 0;
   proto::Hello hello;
   proto::Telemetry telemetry;
 };
