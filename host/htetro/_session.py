@@ -63,6 +63,10 @@ class Session:
             raise PortError("the robot connection is closed")
         return self.link.request(msg, timeout_s=self.request_timeout_s if timeout_s is None else timeout_s)
 
+    def urgent(self, msg: p.Message) -> p.Message:
+        """An urgent-lane message (the e-stop): out at once, ahead of any request in flight."""
+        return self.link.urgent(msg, timeout_s=self.request_timeout_s)
+
     # ---- handshake ----
     def handshake(self, timeout_s: float, boot_wait_s: float) -> RobotInfo:
         """Wait up to ``boot_wait_s`` for a boot hello, then ask for a hello (retrying until
@@ -127,8 +131,14 @@ class Session:
         return self._keepalive_on.is_set()
 
     def _keepalive_loop(self) -> None:
-        while not self._closed.wait(self.keepalive_s):
+        # A heartbeat is due keepalive_s after the last frame the link sent: commands feed the
+        # firmware's host timeout as well as heartbeats do (the schedule is the link core's).
+        while not self._closed.is_set():
+            wait = self.link.keepalive_wait_s(self.keepalive_s)
             if not self._keepalive_on.is_set():
+                wait = self.keepalive_s
+            if wait > 0:
+                self._closed.wait(wait)
                 continue
             try:
                 if self._resubscribe.is_set():
@@ -139,6 +149,7 @@ class Session:
                 self.keepalive_error = None
             except HtetroError as exc:
                 self.keepalive_error = exc
+                self._closed.wait(self.keepalive_s)
 
     def close(self) -> None:
         if self._closed.is_set():

@@ -595,6 +595,21 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+def _demo(args: argparse.Namespace) -> int:
+    """``htetro demo``: the simulator's demo, with the views' MCAP recorder when they are installed."""
+    import importlib
+
+    try:
+        demo = importlib.import_module("htetro.sim.demo")
+    except ImportError as exc:
+        raise CliError(f"'demo' is not available in this installation ({exc})") from None
+    try:
+        from .viz.record import record_case
+    except ImportError:
+        return int(demo.main(list(args.rest)) or 0)  # says so itself if --mcap was asked for
+    return int(demo.main(list(args.rest), recorder=record_case) or 0)
+
+
 # ---------------------------------------------------------------------------------------- parser
 
 
@@ -631,7 +646,8 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("phi", type=ca.wire_f32)
     mp.add_argument("omega", type=ca.wire_f32)
     mp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
-                    help="seconds, then stop (default: until Ctrl-C)")
+                    help="seconds (at most 1800) on the robot's clock; the firmware stops by itself "
+                         "then, host or no host (default: until Ctrl-C)")
     mp.set_defaults(func=cmd_move)
 
     for name, text in (("stop", "stop moving, hold the shape"), ("estop", "emergency stop"),
@@ -705,7 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
                         add_help=False)
     dp.add_argument("rest", nargs="*",
                     help="[--out DIR] [--plant FILE] [--scenarios FILE] [--seed N] [--avr]")
-    dp.set_defaults(func=_delegate("htetro.sim.demo", "demo"))
+    dp.set_defaults(func=_demo)
     swp = sub.add_parser("sweep", help="run plants x scenarios x seeds x controllers on the twin, on every "
                          "core or a Dask cluster", add_help=False)
     swp.add_argument("rest", nargs="*", help="[--plants FILE|DIR] [--scenarios FILE] [--seeds N|LIST] "

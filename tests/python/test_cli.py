@@ -203,7 +203,7 @@ def test_demo_and_sim_serve_get_their_own_options(monkeypatch: pytest.MonkeyPatc
     seen: dict[str, list[str]] = {}
     for module, key in (("htetro.sim.demo", "demo"), ("htetro.sim.serve", "serve")):
         fake = types.ModuleType(module)
-        fake.main = lambda argv, key=key: seen.setdefault(key, list(argv)) and 0  # type: ignore[attr-defined]
+        fake.main = lambda argv, key=key, **_: seen.setdefault(key, list(argv)) and 0  # type: ignore[attr-defined]
         monkeypatch.setitem(sys.modules, module, fake)
     monkeypatch.setattr(importlib, "import_module", lambda name: sys.modules[name])
     assert main(["--json", "demo", "--out", "d", "--seed", "3", "--help"]) == 0

@@ -116,7 +116,7 @@ def demo_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     scenarios.write_text(json.dumps([SCENARIO]))
     out = tmp / "rec"
     assert demo.main(["--out", str(tmp / "demo"), "--scenarios", str(scenarios), "--no-plots",
-                      "--mcap", str(out)]) == 0
+                      "--mcap", str(out)], recorder=record.record_case) == 0
     files = sorted(out.iterdir())
     assert [f.name for f in files] == ["01-bend-then-drive.mcap"]
     return files[0]
@@ -172,7 +172,8 @@ def test_demo_records_each_controller_in_its_own_folder(tmp_path: Path) -> None:
     scenarios.write_text(json.dumps([{**SCENARIO, "motion": None, "shape_deg": [0, 90, 10]}]))
     out = tmp_path / "rec"
     assert demo.main(["--out", str(tmp_path / "demo"), "--scenarios", str(scenarios), "--no-plots",
-                      "--controller", "both", "--jobs", "1", "--mcap", str(out)]) == 0
+                      "--controller", "both", "--jobs", "1", "--mcap", str(out)],
+                     recorder=record.record_case) == 0
     found = sorted(str(p.relative_to(out)) for p in out.rglob("*.mcap"))
     assert found == ["fast/01-bend-then-drive.mcap", "paper/01-bend-then-drive.mcap"]
     for name in found:
@@ -187,7 +188,7 @@ def test_demo_mcap_into_something_that_is_not_a_folder_is_a_clear_error(
     blocker = tmp_path / "a-file"
     blocker.write_text("")
     code = demo.main(["--out", str(tmp_path / "demo"), "--scenarios", str(scenarios), "--no-plots",
-                      "--mcap", str(blocker)])
+                      "--mcap", str(blocker)], recorder=record.record_case)
     assert code == 2
     assert f"cannot record to {blocker}" in capsys.readouterr().err
 

@@ -19,7 +19,7 @@ import math
 import re
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -96,8 +96,17 @@ def summarise(results: list[CaseResult], sim_s: float, wall_s: float) -> dict[st
     }
 
 
-def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
+# Writes one scenario to an MCAP file, returns its telemetry frames: htetro.viz.record.record_case,
+# handed in by the command line (the simulator does not import the views).
+Recorder = Callable[[Path, CaseResult, PlantConfig], int]
+
+
+def main(args: Sequence[str] | argparse.Namespace | None = None, *, recorder: Recorder | None = None) -> int:
     ns = _args(args)
+    if ns.mcap and recorder is None:
+        print("htetro demo: --mcap needs the recorder of the views (htetro[viz]), which this caller "
+              "did not give; run it as 'htetro demo'", file=sys.stderr)
+        return 2
     try:
         cfg = load_plant_config(ns.plant) if ns.seed is None else load_plant_config(ns.plant, seed=ns.seed)
         scenarios = load_scenarios(ns.scenarios) if ns.scenarios else list(PAPER_SET)
@@ -120,7 +129,7 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     for ctl in controllers:
         where = out / ctl if len(controllers) > 1 else out
         try:
-            report, results = _run_one_controller(ns, cfg, scenarios, ctl, where, backend)
+            report, results = _run_one_controller(ns, cfg, scenarios, ctl, where, backend, recorder)
         except ImportError as exc:
             print(f"htetro demo: the {backend} back end is not available: {exc}", file=sys.stderr)
             return 2
@@ -147,7 +156,8 @@ class _Abort(Exception):
 
 
 def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: list[Scenario], ctl: str,
-                        out: Path, backend: str) -> tuple[dict[str, Any], list[CaseResult]]:
+                        out: Path, backend: str,
+                        recorder: Recorder | None) -> tuple[dict[str, Any], list[CaseResult]]:
     """Every scenario under one controller: DIR/report.json, report.md, traj/<case>.csv and the plots."""
     # The sweep's runner: a sweep of one plant and one seed, every case in order whatever finishes first.
     runs = [Run("plant", cfg, sc, ctl, avr=ns.avr) for sc in scenarios]
@@ -160,7 +170,8 @@ def _run_one_controller(ns: argparse.Namespace, cfg: PlantConfig, scenarios: lis
     wall = time.perf_counter() - wall0
     results = [r for r in done if r is not None]
     mcap = None if not ns.mcap else Path(ns.mcap) / ctl if ns.controller == "both" else Path(ns.mcap)
-    if mcap is not None and not all(_record(mcap, i, r, cfg) for i, r in enumerate(results, 1)):
+    if mcap is not None and recorder is not None and not all(
+            _record(recorder, mcap, i, r, cfg) for i, r in enumerate(results, 1)):
         raise _Abort(2)
     sim_s = sum(r.sim_s for r in results)
     summary = {"controller": ctl, **summarise(results, sim_s, wall)}
@@ -221,15 +232,13 @@ def render_side_by_side(reports: dict[str, dict[str, Any]], cfg: PlantConfig, ba
     return "\n".join(lines) + "\n"
 
 
-def _record(out: Path, i: int, res: CaseResult, cfg: PlantConfig) -> bool:
+def _record(record_case: Recorder, out: Path, i: int, res: CaseResult, cfg: PlantConfig) -> bool:
     """One scenario to ``out/NN-name.mcap`` (same topics as ``htetro bridge``, on simulated time)."""
     try:
-        from ..viz.record import record_case
-
         out.mkdir(parents=True, exist_ok=True)
         path = out / f"{i:02d}-{''.join(c if c.isalnum() else '-' for c in res.name).strip('-')}.mcap"
         frames = record_case(path, res, cfg)
-    except (ImportError, OSError) as exc:
+    except OSError as exc:
         print(f"htetro demo: cannot record to {out}: {exc}", file=sys.stderr)
         return False
     print(f"    recorded {frames} frames -> {path}", file=sys.stderr)

@@ -1,8 +1,9 @@
 """A host on simulated time: drives the firmware through its USB port with the project's own link code.
 
-Frames are built and parsed by :mod:`htetro._link` (COBS, CRC, sequence numbers) and messages by
-:mod:`htetro._protocol`; only the clock differs from :class:`htetro.Robot`: waiting, retransmission and
-heartbeats run on the world's simulated time, so a scenario is deterministic and as fast as the CPU.
+The link is :class:`htetro.linkcore.LinkCore`, the same core :class:`htetro.Robot` drives with a thread:
+framing, sequence numbers, retransmission timers, reply matching and the keepalive's schedule. Only the
+clock differs: waiting, retransmission and heartbeats run on the world's simulated time, so a scenario
+is deterministic and as fast as the CPU.
 
 With a pose sensor in the plant (``pose_sensor_rate_hz`` > 0) the host is also the localisation node:
 while it runs, every reading that has reached it goes to the firmware as ``external_pose``, stamped
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 
 from .. import _protocol as p
 from .._clock import FirmwareClock
-from .._link import FrameDecoder, encode_frame
+from ..linkcore import LinkCore
 from .pose_sensor import PoseReading
 from .world import World
 
@@ -41,15 +42,12 @@ class HostLog:
 
 
 class SimHost:
-    def __init__(self, world: World, *, heartbeat_s: float = 0.2, retransmit_s: float = 0.1) -> None:
+    def __init__(self, world: World, *, heartbeat_s: float = 0.2) -> None:
         self.world = world
         self.heartbeat_s = heartbeat_s
-        self.retransmit_s = retransmit_s
         self.log = HostLog()
-        self._decoder = FrameDecoder()
-        self._seq = 0
-        self._replies: dict[int, p.Message] = {}
-        self._last_sent_s = -1.0
+        # Sequence numbers from 1, not at random as on a port: a scenario runs the same every time.
+        self.core = LinkCore(first_seq=1)
         self.settled_count = 0  # "settled" events seen: a cheap flag for stop conditions
         self.last_state: int | None = None
         self.last_faults = 0
@@ -62,15 +60,10 @@ class SimHost:
 
     # ---- receiving ----
     def _on_bytes(self, data: bytes, times: list[float]) -> None:
-        frames = self._decoder.feed(data)
-        self.log.decode_errors = self._decoder.errors
         t = times[-1]
-        for _seq, msg_id, payload in frames:
-            try:
-                msg = p.decode_payload(msg_id, payload)
-            except p.ProtocolError:
-                self.log.decode_errors += 1
-                continue
+        reports = self.core.receive(data, t)
+        self.log.decode_errors = self.core.stats.rx_errors
+        for msg in reports:
             if isinstance(msg, p.Telemetry):
                 self.log.telemetry.append(TelemetrySample(t, msg))
                 self.last_state, self.last_faults = msg.state, msg.faults
@@ -85,37 +78,35 @@ class SimHost:
             elif isinstance(msg, p.Hello):
                 self.log.hellos.append(msg)
                 self.last_state = msg.state
-                if msg.re_seq:
-                    self._replies[msg.re_seq] = msg
-            else:
-                re_seq = getattr(msg, "re_seq", None)
-                if re_seq is not None:
-                    self._replies[re_seq] = msg
 
     # ---- sending ----
-    def _send(self, seq: int, msg: p.Message) -> None:
-        self.world.write_host(encode_frame(seq, msg))
-        self._last_sent_s = self.world.now_s()
+    def _flush(self) -> None:
+        out = self.core.take_output()
+        if out:
+            self.world.write_host(out)
 
     def request(self, msg: p.Message, timeout_s: float = 2.0) -> p.Message:
         """Send a command or query and run the world until its answer; raises on nack or timeout."""
-        self._seq = self._seq % 255 + 1  # 1..255: 0 is the firmware's unsolicited hello
-        seq = self._seq
-        self._replies.pop(seq, None)
         world = self.world
-        deadline = world.now_s() + timeout_s
-        while True:
-            self._send(seq, msg)
-            resend_at = min(deadline, world.now_s() + self.retransmit_s)
-            world.run_until(resend_at, stop=lambda: seq in self._replies)
-            reply = self._replies.pop(seq, None)
-            if reply is not None:
-                if isinstance(reply, p.Nack):
-                    reason = p.describe("NackReason", reply.reason)
-                    raise SimHostError(f"{msg.NAME} refused: {reason} (detail {reply.detail})")
-                return reply
-            if world.now_s() >= deadline - 1e-9:
-                raise SimHostError(f"{msg.NAME}: no answer within {timeout_s} s of simulated time")
+        core = self.core
+        exchange = core.start(msg, world.now_s(), timeout_s)
+        self._flush()
+        while not exchange.done:
+            due = core.next_deadline_s()
+            assert due is not None  # the exchange is running
+            world.run_until(due, stop=lambda: exchange.done)
+            core.poll(world.now_s())
+            self._flush()
+        reply = exchange.reply
+        if isinstance(reply, p.Nack):
+            reason = p.describe("NackReason", reply.reason)
+            raise SimHostError(f"{msg.NAME} refused: {reason} (detail {reply.detail})")
+        if reply is None:
+            raise SimHostError(f"{exchange.error} (simulated time)")
+        if isinstance(reply, p.Hello):
+            self.log.hellos.append(reply)
+            self.last_state = reply.state
+        return reply
 
     def connect(self, telemetry_every_cycles: int = 1) -> p.Hello:
         hello = self.request(p.HelloReq(protocol_hash=p.PROTOCOL_HASH))
@@ -163,7 +154,7 @@ class SimHost:
                     self.forward_pose(reading)
                 if due:
                     continue
-            beat_at = self._last_sent_s + self.heartbeat_s
+            beat_at = self.core.keepalive_due_s(self.heartbeat_s)
             if world.now_s() >= beat_at - 1e-9:
                 self.request(p.HostHeartbeat())
                 continue
