@@ -49,6 +49,8 @@ _TARGET_MATCH_RAD = 1e-4  # float32 round trip of a target angle
 _BOOT_WAIT_REAL_S = 2.5  # the Mega's bootloader runs ~1-2 s after the DTR reset
 _FALLBACK_HOST_TIMEOUT_MS = 500.0  # the firmware's default, if the parameter cannot be read
 _HOST_TIMEOUT_PARAM = "host_timeout_ms"
+MAX_MOVE_S = 1800.0  # the firmware's longest timed move (kMaxMotionDurationMs, firmware/core/constants.h)
+_MOTION_END_GRACE_S = 1.0  # how long past a timed move's end its MOTION_ENDED event may take
 
 
 def default_port() -> str:
@@ -227,27 +229,38 @@ class Robot:
 
     def move(self, v: float, phi: float, omega: float, duration: float | None = None) -> None:
         """Move as a rigid body: ``v`` m/s along ``phi`` rad (block 1's frame), turning at ``omega``
-        rad/s. With ``duration`` (s) wait that long, then stop; raises FaultError if it faults and
-        StopFailed if the closing stop was refused or lost (the robot may still be moving)."""
+        rad/s. With ``duration`` (s, at most 1800) the firmware stops by itself when it has run that
+        long (on its own clock, host or no host) and this waits for it; raises FaultError if it
+        faults. Should the firmware's word that it ended not come, or the wait be interrupted, a stop
+        is sent: StopFailed if it was refused or lost (the robot may still be moving)."""
         values = (finite_f32("v", v), finite_f32("phi", phi), finite_f32("omega", omega))
-        if duration is not None:
-            seconds("duration", duration)
         if duration is None:
-            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2]))
+            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
+                                             duration_ms=0))
             return
-        with self._reports.subscribe() as sub:
-            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2]))
+        seconds("duration", duration)
+        if duration > MAX_MOVE_S:
+            raise InvalidArgument(f"duration must be at most {MAX_MOVE_S:g} s (the firmware's longest "
+                                  f"timed move), got {duration!r}")
+        duration_ms = max(1, round(duration * 1000))
+        with self._reports.subscribe(with_events=True) as sub:
+            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
+                                             duration_ms=duration_ms))
+            ended = False
             try:
-                end = time.monotonic() + duration
-                while time.monotonic() < end:
+                deadline = time.monotonic() + duration / self._sim_speed + _MOTION_END_GRACE_S
+                while not ended:
                     try:
-                        t = sub.next_telemetry(min(end, time.monotonic() + 0.5), "")
+                        r = sub.next(deadline, "")
                     except TimeoutError:
-                        continue
-                    if t.state in _STOPPED_STATES:
-                        raise FaultError(t.state, t.faults)
+                        break
+                    if isinstance(r, Event):
+                        ended = r.code == "MOTION_ENDED" and r.arg0 == duration_ms
+                    elif r.state in _STOPPED_STATES:
+                        raise FaultError(r.state, r.faults)
             finally:
-                self.stop()  # raises StopFailed; a fault raised above is chained to it
+                if not ended:
+                    self.stop()  # raises StopFailed; a fault raised above is chained to it
 
     def stop(self) -> None:
         """Stop moving and reconfiguring; hold the present shape.
@@ -266,8 +279,10 @@ class Robot:
         self._session.resume_keepalive()
 
     def estop(self) -> None:
-        """Emergency stop: every wheel to zero, state ESTOP until :meth:`clear`."""
-        self._session.request(p.Estop())
+        """Emergency stop: every wheel to zero, state ESTOP until :meth:`clear`. Sent on the urgent
+        lane at once, whatever else is in flight: a request waiting for its answer (from any thread)
+        is abandoned and raises RequestAborted."""
+        self._session.urgent(p.EstopUrgent())
 
     def clear(self) -> None:
         """Leave FAULT / ESTOP (refused while a fault is still active)."""

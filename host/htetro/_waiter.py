@@ -9,6 +9,7 @@ that must deliver that answer. Callbacks run one at a time, in order, on ``htetr
 from __future__ import annotations
 
 import contextlib
+import logging
 import queue
 import threading
 import time
@@ -19,7 +20,9 @@ from types import TracebackType
 from . import _protocol as p
 from ._clock import FirmwareClock
 from ._reports import Event, Telemetry
-from .errors import HtetroError, LinkTimeout, PortError
+from .errors import CallbackFailed, HtetroError, LinkTimeout, PortError
+
+log = logging.getLogger("htetro.events")
 
 EVENT_LOG_SIZE = 200
 SUBSCRIPTION_DEPTH = 10000  # reports a subscriber may fall behind by before the oldest are dropped
@@ -49,6 +52,7 @@ class Subscription:
              timeout_error: type[HtetroError] = LinkTimeout) -> Report:
         """The next report; ``timeout_error(what)`` at ``deadline`` (monotonic), PortError as soon as
         the port fails or the robot is closed."""
+        self._reports.check_alive()
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
@@ -89,7 +93,8 @@ class Reports:
         self._callback_queue: queue.Queue[Event | None] = queue.Queue()
         self._dispatcher: threading.Thread | None = None
         self._closed = threading.Event()
-        self.callback_error: BaseException | None = None
+        self.callback_error: BaseException | None = None  # the last callback failure
+        self._callback_unreported: BaseException | None = None
         self.clock = FirmwareClock()  # the firmware's time_us from the host's monotonic clock
 
     # ---- fed by the link's reader thread ----
@@ -154,6 +159,9 @@ class Reports:
         if self._closed.is_set():
             raise PortError("the robot connection is closed")
         self._check_alive()
+        failed, self._callback_unreported = self._callback_unreported, None
+        if failed is not None:  # said once, to the next wait; the other callbacks run on
+            raise CallbackFailed(f"an on_event callback failed and was removed: {failed!r}") from failed
 
     def close(self, timeout_s: float = 2.0) -> None:
         self._closed.set()
@@ -172,5 +180,11 @@ class Reports:
             for fn in callbacks:
                 try:
                     fn(event)
-                except Exception as exc:  # a callback's bug must not stop the others
-                    self.callback_error = exc
+                except Exception as exc:
+                    # A callback's bug must not stop the others, nor pass unseen: it is logged with
+                    # its traceback, that callback gets no more events, and the robot's next wait
+                    # raises it (CallbackFailed) to the code that registered it.
+                    log.error("htetro: on_event callback %r failed; it is removed", fn, exc_info=exc)
+                    with self._lock, contextlib.suppress(ValueError):
+                        self._callbacks.remove(fn)
+                    self.callback_error = self._callback_unreported = exc

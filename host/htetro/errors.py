@@ -118,3 +118,7 @@ class UnexpectedReply(HtetroError):
 class StopFailed(HtetroError):
     """A stop was refused or not answered: the robot may still be moving (its host-timeout failsafe
     stops it, since the keepalive is held after a failed stop)."""
+
+
+class CallbackFailed(HtetroError):
+    """A callback given to :meth:`htetro.Robot.on_event` raised; it was removed and logged."""

@@ -8,7 +8,8 @@ import ast
 from _support import ROOT
 
 PKG = ROOT / "host" / "htetro"
-ROBOT_MODULES = ["linkcore", "_link", "_session", "_waiter", "_params", "_reports", "_checks", "_robot", "_cli_args"]
+ROBOT_MODULES = ["linkcore", "_link", "_session", "_waiter", "_params", "_reports", "_checks", "_robot",
+                 "_cli_args"]
 # Robot.connect (a classmethod) finishing the object it made is the class using its own privates.
 OWN = {"_robot": {"self", "cls", "robot"}}
 

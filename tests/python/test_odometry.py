@@ -181,7 +181,7 @@ def fresh_pose(robot: Robot) -> tuple[float, float, float]:
 
 def test_robot_pose_moves_with_the_robot_and_resets(robot: Robot) -> None:
     start = fresh_pose(robot)
-    robot.move(0.05, 0.0, 0.0, duration=0.4)  # 4 simulated seconds along block 1's x
+    robot.move(0.05, 0.0, 0.0, duration=4.0)  # 4 seconds of the robot's clock along block 1's x
     time.sleep(0.05)
     x, y, heading = fresh_pose(robot)
     assert x - start[0] == pytest.approx(0.2, abs=0.03)

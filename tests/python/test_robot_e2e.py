@@ -120,7 +120,7 @@ def test_estop_zeroes_the_wheels_refuses_motion_until_cleared(robot: Robot) -> N
 
 
 def test_move_for_a_duration_then_stops(robot: Robot) -> None:
-    robot.move(0.05, 0.0, 0.0, duration=0.3)  # 6 simulated seconds
+    robot.move(0.05, 0.0, 0.0, duration=0.3)  # on the robot's clock: the firmware ends it
     t = robot.status()
     assert t.state == "IDLE"
     assert all(w == 0 for w in t.wheel_cmd_qpps)

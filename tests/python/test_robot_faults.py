@@ -94,11 +94,24 @@ def _deaf_robot() -> tuple[Robot, DeafToStop]:
     return r, port
 
 
-def test_move_for_a_duration_raises_when_the_stop_is_lost_and_the_failsafe_stops_the_robot() -> None:
+def test_a_timed_move_ends_in_the_firmware_though_every_stop_is_lost() -> None:
     r, port = _deaf_robot()
     try:
+        r.move(0.05, 0.0, 0.0, duration=0.5)  # returns: the firmware said it ended the move
+        assert port.lost_stops == 0  # no stop was needed
+        assert any(e.code == "MOTION_ENDED" and e.arg0 == 500 for e in r.events()), r.events()
+        t = r.status()
+        assert t.state == "IDLE" and not any(t.wheel_cmd_qpps), t
+    finally:
+        r.close()
+
+
+def test_a_stop_that_is_lost_raises_and_the_failsafe_stops_the_robot() -> None:
+    r, port = _deaf_robot()
+    try:
+        r.move(0.05, 0.0, 0.0)
         with pytest.raises(StopFailed, match="may still be moving"):
-            r.move(0.05, 0.0, 0.0, duration=0.5)
+            r.stop()
         assert port.lost_stops >= 2  # it was retried
         # The keepalive is held after the failed stop: the firmware's host timeout (500 ms of
         # simulated time) stops the wheels although the host is still connected.
@@ -117,7 +130,8 @@ def test_the_cli_exits_non_zero_saying_the_robot_may_still_be_moving(
     r, _port = _deaf_robot()
     monkeypatch.setattr(cli, "_connect", lambda args: r)
     try:
-        assert cli.main(["--port", "sim", "move", "0.05", "0", "0", "--for", "0.3"]) == 1
+        r.move(0.05, 0.0, 0.0)
+        assert cli.main(["--port", "sim", "stop"]) == 1
         err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
         assert len(err) == 1 and "may still be moving" in err[0], err
     finally:
