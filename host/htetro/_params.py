@@ -11,7 +11,15 @@ from typing import Any
 from . import _protocol as p
 from ._checks import finite_f32
 from ._session import Requester, expect
-from .errors import NoSuchParameter, OutOfRangeError
+from .errors import LinkTimeout, NoSuchParameter, OutOfRangeError
+
+# A description is read again this many times when its answer is lost (each try has the link's own
+# retransmissions): on a line that loses one byte in a hundred, half the 59-byte param_info answers.
+READ_ATTEMPTS = 3
+# Descriptions (names, types, limits; values go stale) of every table read whole in this process,
+# by the firmware's param_table_hash: a second connect to the same firmware reads none of them.
+_TABLES: dict[int, dict[str, ParamSpec]] = {}
+_TABLES_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -45,36 +53,76 @@ def _typed(type_code: int, value: float) -> float | int | bool:
 class Params(MutableMapping[str, float | int | bool]):
     """The firmware's parameter table by name. Reads and writes go to the robot each time;
     ``set`` returns the value now in force, as the firmware answered it. ``specs()`` / ``info()``
-    describe the table as read once (``specs(refresh=True)`` after a reset or load)."""
+    describe the table as read once (``specs(refresh=True)`` after a reset or load).
+
+    Descriptions are read lazily: a name is found by reading descriptions in index order only up to
+    it (or from the descriptions of the same table, by its hash, read before in this process), so a
+    connect reads a few, not the whole table; a lost answer is asked again (READ_ATTEMPTS)."""
 
     def __init__(self, request: Requester, param_count: Callable[[], int], *,
-                 on_set: Callable[[str, float | int | bool], None] | None = None) -> None:
+                 on_set: Callable[[str, float | int | bool], None] | None = None,
+                 table_hash: Callable[[], int] | None = None) -> None:
         self._request = request
         self._param_count = param_count
         self._on_set = on_set
-        self._specs: dict[str, ParamSpec] | None = None
+        self._table_hash = table_hash
+        self._known: dict[str, ParamSpec] = {}  # read in this session, by name
+        self._next_index = 0  # the lazy scan's next description to read
         self._lock = threading.Lock()
 
     def specs(self, refresh: bool = False) -> dict[str, ParamSpec]:
         with self._lock:
-            if self._specs is None or refresh:
-                specs: dict[str, ParamSpec] = {}
-                for i in range(self._param_count()):
-                    m = expect(self._request(p.ParamInfoReq(index=i)), p.ParamInfo)
-                    specs[m.name] = ParamSpec(
-                        name=m.name, index=i, type=p.ParamType(m.type).name, unit=m.unit,
-                        min=_f32(m.min_value), max=_f32(m.max_value),
-                        default=_typed(m.type, m.default_value),
-                        value=_typed(m.type, m.value),
-                    )
-                self._specs = specs
-            return self._specs
+            if refresh:
+                self._known, self._next_index = {}, 0
+            count = self._param_count()
+            while self._next_index < count:
+                self._read_next()
+            self._remember_table()
+            return dict(self._known)
+
+    def _read_next(self) -> ParamSpec:
+        i = self._next_index
+        for attempt in range(READ_ATTEMPTS):
+            try:
+                m = expect(self._request(p.ParamInfoReq(index=i)), p.ParamInfo)
+                break
+            except LinkTimeout:
+                if attempt == READ_ATTEMPTS - 1:
+                    raise
+        spec = ParamSpec(
+            name=m.name, index=i, type=p.ParamType(m.type).name, unit=m.unit,
+            min=_f32(m.min_value), max=_f32(m.max_value),
+            default=_typed(m.type, m.default_value),
+            value=_typed(m.type, m.value),
+        )
+        self._known[spec.name] = spec
+        self._next_index = i + 1
+        return spec
+
+    def _remember_table(self) -> None:
+        if self._table_hash is not None:
+            with _TABLES_LOCK:
+                _TABLES[self._table_hash()] = dict(self._known)
+
+    def _find(self, name: str) -> ParamSpec | None:
+        """The description of ``name`` (None: no such parameter), reading no more than needed."""
+        with self._lock:
+            if name in self._known:
+                return self._known[name]
+            if self._table_hash is not None:
+                with _TABLES_LOCK:
+                    table = _TABLES.get(self._table_hash())
+                if table is not None:
+                    return table.get(name)
+            count = self._param_count()
+            while self._next_index < count:
+                if self._read_next().name == name:
+                    return self._known[name]
+            self._remember_table()
+            return None
 
     def info(self, name: str) -> ParamSpec:
-        try:
-            return self.specs()[name]
-        except KeyError:
-            raise NoSuchParameter("param", p.NackReason.NO_SUCH_ITEM) from None
+        return self._spec(name)
 
     def __getitem__(self, name: str) -> float | int | bool:
         spec = self._spec(name)
@@ -98,8 +146,8 @@ class Params(MutableMapping[str, float | int | bool]):
             raise
         in_force = _typed(m.type, m.value)
         with self._lock:
-            if self._specs is not None:
-                self._specs[name] = replace(spec, value=in_force)
+            if name in self._known:
+                self._known[name] = replace(spec, value=in_force)
         if self._on_set is not None:
             self._on_set(name, in_force)
         return in_force
@@ -126,14 +174,15 @@ class Params(MutableMapping[str, float | int | bool]):
         self._request(p.ParamReset())
 
     def _spec(self, name: str) -> ParamSpec:
-        specs = self.specs()
-        if name not in specs:
+        spec = self._find(name)
+        if spec is None:  # every description has been read to know it: the hint costs nothing more
+            specs = self.specs()
             close = [n for n in specs if name.lower() in n.lower()][:3]
             hint = f" (did you mean {', '.join(close)}?)" if close else ""
             err = NoSuchParameter("param", p.NackReason.NO_SUCH_ITEM)
             err.args = (f"no parameter named {name!r}{hint}",)
             raise err
-        return specs[name]
+        return spec
 
 
 def _why_refused(name: str, value: float, spec: ParamSpec) -> str:

@@ -79,7 +79,8 @@ class Robot:
         self._sim_speed = sim_speed
         self._derive_keepalive = derive_keepalive
         session.link.add_listener(self._reports.on_message)
-        self.params = Params(session.request, lambda: session.info.param_count, on_set=self._param_set)
+        self.params = Params(session.request, lambda: session.info.param_count, on_set=self._param_set,
+                             table_hash=lambda: session.info.param_table_hash)
 
     # ------------------------------------------------------------------------------- connecting
 
