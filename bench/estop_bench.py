@@ -3,12 +3,14 @@
 shows ESTOP with every wheel commanded zero, while two other clients flood the link with requests and
 a parameter save is in flight.
 
-    PYTHONPATH=host python3 bench/estop_bench.py [--trials 20] [--port sim] [--flooders 2]
+    PYTHONPATH=host python3 bench/estop_bench.py [--trials 20] [--port sim] [--flooders 2] [--daemon]
 
 ``--port sim`` (the default) is the twin in this process at real time (its clock follows the wall
 clock, its serial line runs at the firmware's 250000 baud); any other port (``socket://...``,
 ``daemon://...``, a device) is used as given. Each flooder is a client of its own when the port is a
-daemon (``daemon://``), else a thread sharing the one ``Robot``. Each trial: move, wait for the wheels
+daemon (``daemon://``), else a thread sharing the one ``Robot``. ``--daemon`` puts an ``htetro daemon``
+(in this process, on a loopback port) in front of ``--port`` and makes every client, the one that
+e-stops included, a client of its own over TCP. Each trial: move, wait for the wheels
 to turn, start the save and the floods, e-stop at a phase of the control cycle spread evenly over
 the trials, time the telemetry, clear.
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import threading
@@ -113,14 +116,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--port", default="sim")
     ap.add_argument("--flooders", type=int, default=2)
+    ap.add_argument("--daemon", action="store_true", help="serve --port through an htetro daemon")
     ns = ap.parse_args(argv)
     opts: dict[str, Any] = {"speed": 1.0} if ns.port == "sim" else {}
-    robot = Robot.connect(ns.port, **opts)
+    served = None
+    daemon = None
+    port = ns.port
+    if ns.daemon:
+        from htetro._daemon import Daemon
+
+        served = Robot.connect(ns.port, **opts)
+        daemon = Daemon(served, ("127.0.0.1", 0), log=open(os.devnull, "w")).start()  # noqa: SIM115
+        port, opts = f"daemon://127.0.0.1:{daemon.address[1]}", {}
+    robot = Robot.connect(port, **opts)
     extra: list[Robot] = []
     try:
         robot.params["host_timeout_ms"] = 2000
-        if ns.port.startswith("daemon://"):
-            extra = [Robot.connect(ns.port) for _ in range(ns.flooders + 1)]
+        if port.startswith("daemon://"):
+            extra = [Robot.connect(port) for _ in range(ns.flooders + 1)]
             clients, saver = extra[:-1], extra[-1]
         else:
             clients, saver = [robot] * ns.flooders, robot
@@ -131,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         report = {
             "bench": "estop",
             "port": ns.port,
+            "through_daemon": port.startswith("daemon://"),
             "trials": ns.trials,
             "flooding_clients": ns.flooders,
             "param_save_in_flight": True,
@@ -148,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
         for r in extra:
             r.close()
         robot.close()
+        if daemon is not None and served is not None:
+            daemon.close()
+            served.close()
     print(json.dumps(report, indent=2))
     return 0
 

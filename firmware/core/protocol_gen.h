@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x1F1BAEAFul;
+constexpr uint32_t kProtocolHash = 0x11BD7E65ul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
@@ -55,6 +55,7 @@ enum class NackReason : uint8_t {
   kProtocolMismatch = 33,  // the host's protocol hash differs from the firmware's: commands are refused until a hello with the right hash
   kBadFrame = 34,  // a frame failed its COBS decoding or CRC (counted in link stats; never answered, since its sequence number cannot be trusted)
   kNotACommand = 35,  // the id is a firmware-to-host message
+  kAborted = 36,  // (htetro daemon, never the firmware) the command was abandoned before its answer came because an e-stop went out ahead of it: the firmware may or may not have run it; the robot is in ESTOP
 };
 
 // Bit numbers of the fault mask (telemetry 'faults', heartbeat). A latched fault puts the robot in FAULT.
@@ -124,6 +125,7 @@ enum class EventCode : uint8_t {
   kEstop = 12,  // emergency stop commanded
   kLocomotionAborted = 13,  // a hinge error passed the threshold while moving; arg0 = hinge 1..3
   kMotionEnded = 14,  // a timed set_motion ran its duration and the firmware stopped; arg0 = duration ms
+  kClientCommand = 15,  // (htetro daemon, never the firmware) a client's command was run; arg0 = the daemon's client number (its log names the client), arg1 = message id
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).

@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x1F1BAEAF
+PROTOCOL_HASH = 0x11BD7E65
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -52,6 +52,7 @@ class NackReason(enum.IntEnum):
     PROTOCOL_MISMATCH = 33
     BAD_FRAME = 34
     NOT_A_COMMAND = 35
+    ABORTED = 36
 
 
 class FaultBit(enum.IntEnum):
@@ -125,6 +126,7 @@ class EventCode(enum.IntEnum):
     ESTOP = 12
     LOCOMOTION_ABORTED = 13
     MOTION_ENDED = 14
+    CLIENT_COMMAND = 15
 
 
 class OdomFlag(enum.IntEnum):
@@ -196,6 +198,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         33: "the host's protocol hash differs from the firmware's: commands are refused until a hello with the right hash",
         34: "a frame failed its COBS decoding or CRC (counted in link stats; never answered, since its sequence number cannot be trusted)",
         35: "the id is a firmware-to-host message",
+        36: "(htetro daemon, never the firmware) the command was abandoned before its answer came because an e-stop went out ahead of it: the firmware may or may not have run it; the robot is in ESTOP",
     },
     "FaultBit": {
         0: "hinge encoder 1 (Modbus address 1) gave no valid reply in time",
@@ -254,6 +257,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         12: "emergency stop commanded",
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
         14: "a timed set_motion ran its duration and the firmware stopped; arg0 = duration ms",
+        15: "(htetro daemon, never the firmware) a client's command was run; arg0 = the daemon's client number (its log names the client), arg1 = message id",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",

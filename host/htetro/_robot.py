@@ -24,6 +24,7 @@ from typing import Any
 
 from . import _protocol as p
 from ._checks import finite_f32, seconds
+from ._daemon_port import DAEMON_SCHEME, open_daemon_port
 from ._link import Link, LinkStats, SerialLike, open_port
 from ._params import Params, ParamSpec
 from ._reports import Event, RobotInfo, Telemetry
@@ -98,7 +99,8 @@ class Robot:
         serial_port: SerialLike | None = None,
         **sim_options: Any,
     ) -> Robot:
-        """Open ``port`` (a device, any pyserial URL, or "sim"), say hello, subscribe to telemetry.
+        """Open ``port`` (a device, any pyserial URL, "sim", or ``daemon://HOST:PORT`` for a robot that
+        ``htetro daemon`` serves to several clients), say hello, subscribe to telemetry.
 
         On a real serial device the Mega resets when the port opens (DTR): we wait up to
         ``boot_wait_s`` (default 2.5 s) for its boot hello before talking, then ask for a hello with
@@ -112,7 +114,9 @@ class Robot:
         if name == "sim":
             speed = sim_options.get("speed", 1.0)
             sim_speed = float(speed) if speed else 1.0
-        if serial_port is None:
+        if serial_port is None and name.startswith(DAEMON_SCHEME):
+            serial_port = open_daemon_port(name)
+        elif serial_port is None:
             serial_port = _open_sim(sim_options) if name == "sim" else open_port(name, baudrate=baudrate)
         real_device = name != "sim" and "://" not in name
         if boot_wait_s is None:
@@ -159,6 +163,11 @@ class Robot:
     @property
     def link_stats(self) -> LinkStats:
         return self._session.link.stats
+
+    @property
+    def link(self) -> Link:
+        """The link under the robot, for a process that relays it to others (``htetro daemon``)."""
+        return self._session.link
 
     @property
     def resets_seen(self) -> int:

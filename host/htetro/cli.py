@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, TextIO
 
 from . import __version__
@@ -595,6 +596,40 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+def cmd_daemon(args: argparse.Namespace) -> int:
+    from ._daemon import Daemon, DaemonError, check_listen
+
+    host, _, port_text = args.listen.rpartition(":")
+    host = host.strip("[]")
+    if not host or not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise CliError(f"--listen {args.listen}: give HOST:PORT, e.g. 127.0.0.1:7770")
+    token = None
+    if args.token_file is not None:
+        token = Path(args.token_file).read_text(encoding="utf-8").strip()
+        if not token:
+            raise CliError(f"--token-file {args.token_file}: the file is empty")
+    try:
+        check_listen(host, token)  # before the robot is opened: nothing to undo
+    except DaemonError as exc:
+        raise CliError(str(exc)) from None
+    with _connect(args) as robot:
+        try:
+            daemon = Daemon(robot, (host, int(port_text)), token=token)
+        except DaemonError as exc:
+            raise CliError(str(exc)) from None
+        h, p_ = daemon.address
+        try:
+            daemon.serve_forever(on_ready=lambda: print(
+                f"htetro daemon: {args.port} on daemon://{h}:{p_} "
+                f"({'token required' if token else 'no token: this machine only'}); Ctrl-C to stop",
+                file=sys.stderr, flush=True))
+        except KeyboardInterrupt:
+            pass
+        finally:
+            daemon.close()
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     """``htetro demo``: the simulator's demo, with the views' MCAP recorder when they are installed."""
     import importlib
@@ -715,6 +750,21 @@ def build_parser() -> argparse.ArgumentParser:
     simp.add_argument("rest", nargs="*",
                       help="[--listen 127.0.0.1:PORT] [--realtime] [--avr] [--capture FILE]")
     simp.set_defaults(func=_delegate("htetro.sim.serve", "sim serve"))
+
+    dmp = sub.add_parser("daemon", help="own the robot's link and serve it to many clients "
+                                        "(--port daemon://HOST:PORT)",
+                         description="One process owns the robot's link; the CLI, Robot.connect, monitor, "
+                                     "dash, bridge and cover reach it with --port daemon://HOST:PORT. "
+                                     "Telemetry and events go to every client; commands run one at a "
+                                     "time, named in the log; stop and e-stop from any client at any time. "
+                                     "Example: htetro --port /dev/ttyACM0 daemon --listen 127.0.0.1:7770")
+    dmp.add_argument("--listen", default="127.0.0.1:7770", metavar="HOST:PORT",
+                     help="address to listen on (default 127.0.0.1:7770; a non-loopback address "
+                          "needs --token-file)")
+    dmp.add_argument("--token-file", default=None, metavar="F",
+                     help="clients must present the token in this file (?token= or $HTETRO_TOKEN)")
+    _port_after_command(dmp)
+    dmp.set_defaults(func=cmd_daemon)
 
     # add_help=False: "htetro demo --help" is the demo's own help.
     dp = sub.add_parser("demo", help="run the paper's scenarios on the simulated robot, write a report",

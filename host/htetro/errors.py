@@ -60,6 +60,15 @@ class NackError(HtetroError):
         super().__init__(f"{command} refused: {name} ({text})")
 
 
+class RequestAborted(HtetroError):
+    """The request was abandoned before its answer came, because an e-stop went out ahead of it.
+    The firmware may or may not have run it; the robot is in ESTOP either way."""
+
+
+class AbortedNack(NackError, RequestAborted):
+    """``htetro daemon`` abandoned the command for another client's e-stop (nack ABORTED)."""
+
+
 class OutOfRangeError(NackError):
     """An angle, rate or parameter value outside its limits."""
 
@@ -95,6 +104,7 @@ _BY_REASON: dict[int, type[NackError]] = {
     p.NackReason.FAULTED: FaultedError,
     p.NackReason.NO_SUCH_ITEM: NoSuchParameter,
     p.NackReason.STORAGE_CORRUPT: StorageError,
+    p.NackReason.ABORTED: AbortedNack,
 }
 
 

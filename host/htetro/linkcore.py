@@ -36,21 +36,20 @@ import random
 from dataclasses import dataclass
 
 from . import _protocol as p
-from .errors import HtetroError, LinkTimeout, nack_error
+from .errors import HtetroError, LinkTimeout, RequestAborted, nack_error
 
 DELIMITER = 0
 MAX_ENCODED = p.encoded_frame_bytes(p.MAX_PAYLOAD) - 1  # without the delimiter
 FRAME_OVERHEAD = p.encoded_frame_bytes(0)  # bytes a frame adds: COBS, length, seq, id, CRC, 0x00
 URGENT_MESSAGES = ("estop_urgent",)  # what the urgent lane may carry
 
+__all__ = ["DELIMITER", "FRAME_OVERHEAD", "MAX_ENCODED", "URGENT_MESSAGES", "Exchange", "FrameDecoder",
+           "FrameError", "LinkCore", "LinkStats", "RequestAborted", "cobs_decode", "cobs_encode",
+           "decode_frame", "encode_frame", "frame_crc", "reply_matches"]
+
 
 class FrameError(ValueError):
     """Bytes between two delimiters that are not a valid frame."""
-
-
-class RequestAborted(HtetroError):
-    """The request was abandoned before its answer came, because an e-stop went out ahead of it.
-    The firmware may or may not have run it; the robot is in ESTOP either way."""
 
 
 # ---------------------------------------------------------------------------------- framing
