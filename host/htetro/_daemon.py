@@ -29,10 +29,11 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import IO, Any
 
 from . import _protocol as p
-from ._daemon_port import GREETING_VERSION, MAX_GREETING_BYTES
+from ._daemon_port import GREETING_VERSION, MAX_GREETING_BYTES, register_daemon
 from ._robot import Robot
 from .errors import HtetroError, LinkTimeout, NackError, PortError
 from .linkcore import FrameDecoder, RequestAborted, encode_frame
@@ -45,6 +46,7 @@ _HTTP_METHODS = (b"GET ", b"POST ", b"PUT ", b"HEAD ", b"OPTIONS ", b"DELETE ", 
 _LOGGED = {"set_shape", "set_motion", "stop", "estop", "estop_urgent", "clear_fault", "reset_pose",
            "param_set", "param_save", "param_load", "param_reset"}
 _MOTION = {"set_shape", "set_motion"}
+_HOST_TIMEOUT = "host_timeout_ms"
 _FIRST = {"stop", "estop"}  # ahead of every queued command
 
 
@@ -126,7 +128,7 @@ class _Job:
 
 class Daemon:
     def __init__(self, robot: Robot, listen: tuple[str, int], *, token: str | None = None,
-                 log: IO[str] | None = None) -> None:
+                 log: IO[str] | None = None, announce_port: str | None = None) -> None:
         check_listen(listen[0], token)
         self.robot = robot
         self.link = robot.link
@@ -139,13 +141,16 @@ class Daemon:
         self._jobs: queue.PriorityQueue[_Job] = queue.PriorityQueue()
         self._closed = threading.Event()
         self._owner: Client | None = None  # who last commanded a motion
-        self._host_timeout_s = float(robot.params.get_value("host_timeout_ms", 500.0) or 500.0) / 1000.0
+        self._host_timeout_s = float(robot.params.get_value(_HOST_TIMEOUT, 500.0) or 500.0) / 1000.0
+        self._host_timeout_index = robot.params.info(_HOST_TIMEOUT).index
         self._hello: p.Hello | None = None
         try:
             self._server = socket.create_server(listen, reuse_port=False)
         except OSError as exc:
             raise DaemonError(f"cannot listen on {listen[0]}:{listen[1]}: {exc.strerror or exc}") from None
         self.address = self._server.getsockname()[:2]
+        self._announce_port = announce_port
+        self._registry: Path | None = None
         self.allowed_hosts = {listen[0], "127.0.0.1", "localhost", "::1"}
         self.link.add_listener(self._fan_out)
         self._threads = [threading.Thread(target=f, name=n, daemon=True) for f, n in (
@@ -155,9 +160,15 @@ class Daemon:
     # ---------------------------------------------------------------------------------- public
 
     def start(self) -> Daemon:
+        """Serve. With ``announce_port`` (the robot's port name), a CLI call or ``Robot.connect``
+        on this machine for that port is routed here instead of opening it."""
         self._hello = self._fresh_hello()
         for t in self._threads:
             t.start()
+        if self._announce_port is not None:
+            host = self.address[0] if self.address[0] not in ("0.0.0.0", "::") else "127.0.0.1"
+            with contextlib.suppress(OSError):
+                self._registry = register_daemon(self._announce_port, f"daemon://{host}:{self.address[1]}")
         return self
 
     def serve_forever(self, on_ready: Callable[[], None] | None = None) -> None:
@@ -179,6 +190,9 @@ class Daemon:
 
     def close(self) -> None:
         self._closed.set()
+        if self._registry is not None:
+            with contextlib.suppress(OSError):
+                self._registry.unlink()
         with contextlib.suppress(OSError):
             self._server.close()
         for c in self.clients():
@@ -356,7 +370,10 @@ class Daemon:
         client, seq, msg = job.client, job.seq, job.msg
         answer: p.Message
         try:
-            reply = self.link.request(msg)
+            if isinstance(msg, p.ParamSet) and msg.index == self._host_timeout_index:
+                reply = self._set_host_timeout(msg)
+            else:
+                reply = self.link.request(msg)
             answer = dataclasses.replace(reply, re_seq=seq)  # type: ignore[type-var]
         except NackError as exc:
             answer = p.Nack(re_seq=seq, msg_id=msg.ID, reason=exc.reason_code, detail=exc.detail)
@@ -382,6 +399,13 @@ class Daemon:
             self._owner = client
         elif msg.NAME in _FIRST:
             self._owner = None
+
+    def _set_host_timeout(self, msg: p.ParamSet) -> p.Message:
+        """Through the daemon's own Robot, so its keepalive follows the new timeout."""
+        value = self.robot.params.set(_HOST_TIMEOUT, msg.value)
+        self._host_timeout_s = float(value) / 1000.0
+        spec = self.robot.params.info(_HOST_TIMEOUT)
+        return p.ParamValue(index=msg.index, type=p.ParamType[spec.type], value=float(value))
 
     def _announce(self, client: Client, msg: p.Message) -> None:
         latest = self.robot.latest()

@@ -8,10 +8,13 @@ URL's ``token=`` or else ``$HTETRO_TOKEN``.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import socket
 import sys
+import tempfile
+from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 from .errors import PortError
@@ -20,6 +23,43 @@ DAEMON_SCHEME = "daemon://"
 GREETING_VERSION = 1
 MAX_GREETING_BYTES = 4096
 READ_TIMEOUT_S = 0.05
+
+
+def _registry_file(port: str) -> Path:
+    """Where a daemon serving ``port`` says so: one small file per port, in the user's runtime
+    directory (``$XDG_RUNTIME_DIR``, else the system's temporary directory)."""
+    base = Path(os.environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir()) / f"htetro-daemons-{os.getuid()}"
+    key = os.path.realpath(port) if "://" not in port else port
+    return base / (hashlib.sha1(key.encode()).hexdigest()[:16] + ".json")
+
+
+def register_daemon(port: str, url: str) -> Path:
+    """Record that this process serves ``port`` at ``url`` (no token in it); returns the file."""
+    path = _registry_file(port)
+    path.parent.mkdir(mode=0o700, exist_ok=True)
+    path.write_text(json.dumps({"port": port, "url": url, "pid": os.getpid()}), encoding="utf-8")
+    return path
+
+
+def route_to_daemon(port: str) -> str:
+    """``port`` itself, or the ``daemon://`` URL of a running daemon that owns it: a CLI call for a
+    served port goes through the daemon instead of opening (and resetting) the board."""
+    if port == "sim" or port.startswith(DAEMON_SCHEME):
+        return port
+    try:
+        entry = json.loads(_registry_file(port).read_text(encoding="utf-8"))
+        os.kill(int(entry["pid"]), 0)  # still running (signal 0 only checks)
+    except (OSError, ValueError, KeyError, TypeError):
+        return port
+    url = str(entry.get("url", ""))
+    if not url.startswith(DAEMON_SCHEME):
+        return port
+    try:  # a file left by a daemon that died (its pid taken since) must not hide the port
+        host, tcp_port, _ = parse_daemon_url(url)
+        socket.create_connection((host, tcp_port), timeout=0.5).close()
+    except (OSError, PortError):
+        return port
+    return url
 
 
 def parse_daemon_url(url: str) -> tuple[str, int, dict[str, str]]:

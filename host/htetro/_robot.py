@@ -24,7 +24,7 @@ from typing import Any
 
 from . import _protocol as p
 from ._checks import finite_f32, seconds
-from ._daemon_port import DAEMON_SCHEME, open_daemon_port
+from ._daemon_port import DAEMON_SCHEME, open_daemon_port, route_to_daemon
 from ._link import Link, LinkStats, SerialLike, open_port
 from ._params import Params, ParamSpec
 from ._reports import Event, RobotInfo, Telemetry
@@ -114,6 +114,7 @@ class Robot:
         if name == "sim":
             speed = sim_options.get("speed", 1.0)
             sim_speed = float(speed) if speed else 1.0
+        name = route_to_daemon(name) if serial_port is None else name
         if serial_port is None and name.startswith(DAEMON_SCHEME):
             serial_port = open_daemon_port(name)
         elif serial_port is None:

@@ -614,7 +614,8 @@ def cmd_daemon(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     with _connect(args) as robot:
         try:
-            daemon = Daemon(robot, (host, int(port_text)), token=token)
+            daemon = Daemon(robot, (host, int(port_text)), token=token,
+                            announce_port=None if args.port == "sim" else args.port)
         except DaemonError as exc:
             raise CliError(str(exc)) from None
         h, p_ = daemon.address

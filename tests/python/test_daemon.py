@@ -67,6 +67,7 @@ def test_several_clients_share_telemetry_and_events_and_each_command_names_its_c
         assert "(alpha," in log.getvalue() and "set_motion -> ack" in log.getvalue()
         b.params["host_timeout_ms"] = 800
         assert a.params["host_timeout_ms"] == 800  # one robot behind both
+        assert daemon.robot.keepalive_s == pytest.approx(0.8 / 4 / SPEED)  # the daemon's keepalive follows
     finally:
         for r in (a, b, c):
             r.close()
@@ -222,3 +223,20 @@ def test_the_cli_daemon_serves_the_cli(tmp_path: Path) -> None:
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+def test_a_port_that_a_daemon_serves_is_reached_through_it(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    robot = Robot.connect("sim", speed=SPEED)
+    log = io.StringIO()
+    daemon = Daemon(robot, ("127.0.0.1", 0), log=log, announce_port="loop://").start()
+    try:
+        # "loop://" is pyserial's echo port: opened directly it would never answer a hello.
+        with Robot.connect("loop://", timeout_s=5.0) as client:
+            assert client.status().state
+        assert "connected" in log.getvalue()
+    finally:
+        daemon.close()
+        robot.close()
+    assert list(tmp_path.rglob("*.json")) == []  # the daemon said it no longer serves it
