@@ -145,10 +145,13 @@ class Daemon:
         self._host_timeout_index = robot.params.info(_HOST_TIMEOUT).index
         self._hello: p.Hello | None = None
         try:
-            self._server = socket.create_server(listen, reuse_port=False)
+            family = socket.AF_INET6 if ":" in listen[0] else socket.AF_INET
+            self._server = socket.create_server(listen, family=family)
         except OSError as exc:
             raise DaemonError(f"cannot listen on {listen[0]}:{listen[1]}: {exc.strerror or exc}") from None
         self.address = self._server.getsockname()[:2]
+        host = self.address[0] if self.address[0] not in ("0.0.0.0", "::") else "127.0.0.1"
+        self.url = f"daemon://{f'[{host}]' if ':' in host else host}:{self.address[1]}"
         self._announce_port = announce_port
         self._registry: Path | None = None
         self.allowed_hosts = {listen[0], "127.0.0.1", "localhost", "::1"}
@@ -166,9 +169,8 @@ class Daemon:
         for t in self._threads:
             t.start()
         if self._announce_port is not None:
-            host = self.address[0] if self.address[0] not in ("0.0.0.0", "::") else "127.0.0.1"
             with contextlib.suppress(OSError):
-                self._registry = register_daemon(self._announce_port, f"daemon://{host}:{self.address[1]}")
+                self._registry = register_daemon(self._announce_port, self.url)
         return self
 
     def serve_forever(self, on_ready: Callable[[], None] | None = None) -> None:

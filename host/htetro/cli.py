@@ -618,10 +618,9 @@ def cmd_daemon(args: argparse.Namespace) -> int:
                             announce_port=None if args.port == "sim" else args.port)
         except DaemonError as exc:
             raise CliError(str(exc)) from None
-        h, p_ = daemon.address
         try:
             daemon.serve_forever(on_ready=lambda: print(
-                f"htetro daemon: {args.port} on daemon://{h}:{p_} "
+                f"htetro daemon: {args.port} on {daemon.url} "
                 f"({'token required' if token else 'no token: this machine only'}); Ctrl-C to stop",
                 file=sys.stderr, flush=True))
         except KeyboardInterrupt:
