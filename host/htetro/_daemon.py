@@ -156,7 +156,8 @@ class Daemon:
         self._registry: Path | None = None
         self.allowed_hosts = {listen[0], "127.0.0.1", "localhost", "::1"}
         self.link.add_listener(self._fan_out)
-        self._threads = [threading.Thread(target=f, name=n, daemon=True) for f, n in (
+        self.failure: BaseException | None = None
+        self._threads = [threading.Thread(target=self._guarded, args=(f,), name=n, daemon=True) for f, n in (
             (self._accept, "htetro-daemon-accept"), (self._run_jobs, "htetro-daemon-jobs"),
             (self._watch, "htetro-daemon-watch"))]
 
@@ -177,7 +178,9 @@ class Daemon:
         self.start()
         if on_ready is not None:
             on_ready()
-        while not self._closed.wait(0.2):
+        while not self._closed.wait(0.2) or self.failure is not None:
+            if self.failure is not None:
+                raise DaemonError(f"the daemon stopped: {self.failure!r}") from self.failure
             try:
                 self.link.check_alive()
             except PortError as exc:
@@ -185,6 +188,18 @@ class Daemon:
                 raise
             if self.robot.keepalive_error is not None and isinstance(self.robot.keepalive_error, PortError):
                 raise self.robot.keepalive_error
+
+    def _guarded(self, body: Callable[[], None]) -> None:
+        """A daemon thread: a bug in it is logged with its traceback and stops the daemon (its
+        clients would otherwise wait for commands that no thread runs any more)."""
+        try:
+            body()
+        except Exception as exc:
+            import traceback
+
+            self.log(f"thread {threading.current_thread().name} failed:\n{traceback.format_exc().rstrip()}")
+            self.failure = exc
+            self._closed.set()
 
     def clients(self) -> list[Client]:
         with self._clients_lock:
@@ -213,7 +228,7 @@ class Daemon:
                 sock, addr = self._server.accept()
             except OSError:
                 return
-            threading.Thread(target=self._serve, args=(sock, f"{addr[0]}:{addr[1]}"),
+            threading.Thread(target=self._serve_logged, args=(sock, f"{addr[0]}:{addr[1]}"),
                              name="htetro-daemon-client", daemon=True).start()
 
     def _greet(self, sock: socket.socket) -> tuple[dict[str, Any] | None, bytes]:
@@ -255,6 +270,20 @@ class Daemon:
         with contextlib.suppress(OSError):
             sock.sendall(json.dumps({"ok": False, "error": why}).encode() + b"\n")
         self.log(f"refused a connection: {why}")
+
+    def _serve_logged(self, sock: socket.socket, address: str) -> None:
+        try:
+            self._serve(sock, address)
+        except Exception:
+            # A bug in serving one client ends that client (logged with the traceback), not the daemon.
+            import traceback
+
+            self.log(f"serving {address} failed; it is disconnected:\n{traceback.format_exc().rstrip()}")
+            with contextlib.suppress(OSError):
+                sock.close()
+            for c in self.clients():
+                if c.address == address:
+                    self._drop(c, "dropped after the failure above")
 
     def _serve(self, sock: socket.socket, address: str) -> None:
         with sock:

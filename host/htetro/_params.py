@@ -137,8 +137,8 @@ class Params(MutableMapping[str, float | int | bool]):
             return default
 
     def set(self, name: str, value: float | int | bool) -> float | int | bool:
+        v = finite_f32(f"parameter {name}", value)  # refused before anything is sent
         spec = self._spec(name)
-        v = finite_f32(f"parameter {name}", value)
         try:
             m = expect(self._request(p.ParamSet(index=spec.index, value=v)), p.ParamValue)
         except OutOfRangeError as exc:

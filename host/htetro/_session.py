@@ -9,6 +9,7 @@ no heartbeat may keep a robot alive that did not hear the stop.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from typing import TypeVar
@@ -20,6 +21,8 @@ from .errors import HtetroError, LinkTimeout, PortError, ProtocolMismatch, Unexp
 
 Requester = Callable[[p.Message], p.Message]
 M = TypeVar("M", bound=p.Message)
+
+log = logging.getLogger("htetro.session")
 
 KEEPALIVE_PER_HOST_TIMEOUT = 4  # heartbeats per host-timeout period
 KEEPALIVE_MIN_S = 0.005
@@ -146,8 +149,13 @@ class Session:
                     self.refresh_info()
                 else:
                     self.request(p.HostHeartbeat())
+                if self.keepalive_error is not None:
+                    log.warning("htetro: the keepalive got through again")
                 self.keepalive_error = None
             except HtetroError as exc:
+                if self.keepalive_error is None:  # said once per outage, not every period
+                    log.warning("htetro: keepalive failed: %s (the firmware stops a motion after "
+                                "host_timeout_ms without a frame)", exc)
                 self.keepalive_error = exc
                 self._closed.wait(self.keepalive_s)
 

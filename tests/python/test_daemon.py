@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from _support import ROOT, import_or_skip, skip_unless_strict
+from htetro import _protocol as p
 from htetro.errors import BusyError, PortError, RequestAborted
 
 sim = import_or_skip("htetro.sim", "the simulated robot (htetro.sim) is not available")
@@ -240,3 +241,66 @@ def test_a_port_that_a_daemon_serves_is_reached_through_it(
         daemon.close()
         robot.close()
     assert list(tmp_path.rglob("*.json")) == []  # the daemon said it no longer serves it
+
+
+def test_a_bug_in_a_daemon_thread_stops_the_daemon_loudly(monkeypatch: pytest.MonkeyPatch) -> None:
+    robot = Robot.connect("sim", speed=SPEED)
+    log = io.StringIO()
+    daemon = Daemon(robot, ("127.0.0.1", 0), log=log)
+    errors: list[BaseException] = []
+
+    def serve() -> None:
+        try:
+            daemon.serve_forever()
+        except DaemonError as exc:
+            errors.append(exc)
+
+    served = threading.Thread(target=serve)
+    served.start()
+    client = None
+    try:
+        deadline = time.monotonic() + 10
+        while client is None and time.monotonic() < deadline:
+            try:
+                client = Robot.connect(daemon.url, timeout_s=5.0)
+            except PortError:
+                time.sleep(0.05)
+        assert client is not None
+
+        def broken(job: object) -> None:
+            raise RuntimeError("a bug in running a command")
+
+        monkeypatch.setattr(daemon, "_run", broken)
+        with pytest.raises(Exception):  # noqa: B017 - never answered: the daemon is gone
+            client._session.request(p.Stop(), timeout_s=0.5)
+        served.join(10)
+        assert errors and "a bug in running a command" in str(errors[0])
+        assert "Traceback" in log.getvalue() and "htetro-daemon-jobs" in log.getvalue()
+    finally:
+        if client is not None:
+            client.close()
+        daemon.close()
+        robot.close()
+
+
+def test_a_bug_in_serving_one_client_drops_it_and_the_others_go_on(
+        served: tuple[Daemon, str, io.StringIO], monkeypatch: pytest.MonkeyPatch) -> None:
+    daemon, url, log = served
+    other = Robot.connect(url + "?client=other")
+    original = daemon._on_frame
+
+    def on_frame(client: object, seq: int, mid: int, payload: bytes) -> None:
+        if getattr(client, "name", "") == "victim" and mid == p.SetShape.ID:
+            raise ValueError("a bug for this client")
+        original(client, seq, mid, payload)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(daemon, "_on_frame", on_frame)
+    victim = Robot.connect(url + "?client=victim")
+    try:
+        with pytest.raises(PortError):
+            victim.reconfigure([0, 0, 10], wait=False)
+        assert "a bug for this client" in log.getvalue()
+        assert other.ping() >= 0 and other.status().state
+    finally:
+        victim.close()
+        other.close()
