@@ -368,13 +368,15 @@ void Link::dispatch(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len)
     send_nack(seq, id, static_cast<uint8_t>(proto::NackReason::kNotACommand), 0);
     return;
   }
-  if (id == static_cast<uint8_t>(proto::MsgId::kEstopUrgent)) {
+  if (id == static_cast<uint8_t>(proto::MsgId::kEstopUrgent) ||
+      id == static_cast<uint8_t>(proto::MsgId::kStopUrgent)) {
     // The urgent lane: run at once, whatever the sequence state or a protocol mismatch, and kept
     // out of the duplicate window. The main lane's last command and answer stay as they are, so a
     // retransmission of it is still recognised (replayed, or run if it never arrived) instead of
     // being taken for an old frame behind a newer seq and acked unseen.
     // Obeyed even when malformed, like the e-stop: the host clearly wanted the robot stopped.
-    const Status s = app_->estop();
+    const bool emergency = id == static_cast<uint8_t>(proto::MsgId::kEstopUrgent);
+    const Status s = emergency ? app_->estop() : app_->stop();
     if (s == Status::kOk && len == 0) {
       send_ack(seq, id);
     } else {

@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x11BD7E65ul;
+constexpr uint32_t kProtocolHash = 0x99784D9Aul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
@@ -170,6 +170,7 @@ enum class MsgId : uint8_t {
   kHeartbeat = 0x91,  // report
   kEvent = 0x92,  // report
   kEstopUrgent = 0x19,  // command
+  kStopUrgent = 0x1A,  // command
 };
 
 // query 0x01: Start a session: the firmware answers with hello and takes this frame's sequence number as its reference. Frozen layout across versions.
@@ -732,6 +733,18 @@ inline bool decode(const uint8_t* /*p*/, size_t n, EstopUrgent& /*m*/) {
   return true;
 }
 
+// command 0x1A: The urgent lane's stop: like estop_urgent (at once, outside the duplicate window, its own seq), but a stop: motion and reconfiguration end, the shape is held. Answered as stop is. Frozen id and layout across versions.
+struct StopUrgent {
+  static constexpr MsgId id() { return MsgId::kStopUrgent; }
+  enum : uint8_t { kPayloadBytes = 0 };
+};
+inline void encode(const StopUrgent& /*m*/, Sink& /*s*/) {
+}
+inline bool decode(const uint8_t* /*p*/, size_t n, StopUrgent& /*m*/) {
+  if (n != StopUrgent::kPayloadBytes) return false;
+  return true;
+}
+
 // Field-by-field access for tests and tools (templates: nothing of this reaches the AVR
 // image unless used). v.scalar(name, ref), v.array(name, ptr, count), v.text(name, ptr, count).
 template <class V> void visit_fields(HelloReq& m, V& v) {
@@ -857,6 +870,7 @@ template <class V> void visit_fields(Event& m, V& v) {
   v.scalar("arg1", m.arg1);
 }
 template <class V> void visit_fields(EstopUrgent& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(StopUrgent& /*m*/, V& /*v*/) {}
 
 // Calls f(message) with a default-constructed message of the type named by id; false if none.
 template <class F> bool with_message_type(uint8_t id, F&& f) {
@@ -886,6 +900,7 @@ template <class F> bool with_message_type(uint8_t id, F&& f) {
     case 0x91: { Heartbeat m; f(m); return true; }
     case 0x92: { Event m; f(m); return true; }
     case 0x19: { EstopUrgent m; f(m); return true; }
+    case 0x1A: { StopUrgent m; f(m); return true; }
     default: return false;
   }
 }

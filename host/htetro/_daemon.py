@@ -43,8 +43,8 @@ GREETING_TIMEOUT_S = 5.0
 WATCH_PERIOD_S = 0.05
 _HTTP_METHODS = (b"GET ", b"POST ", b"PUT ", b"HEAD ", b"OPTIONS ", b"DELETE ", b"PATCH ", b"CONNECT ")
 # Commands worth a line in the log and a CLIENT_COMMAND event (not queries, heartbeats or subscriptions).
-_LOGGED = {"set_shape", "set_motion", "stop", "estop", "estop_urgent", "clear_fault", "reset_pose",
-           "param_set", "param_save", "param_load", "param_reset"}
+_LOGGED = {"set_shape", "set_motion", "stop", "estop", "estop_urgent", "stop_urgent", "clear_fault",
+           "reset_pose", "param_set", "param_save", "param_load", "param_reset"}
 _MOTION = {"set_shape", "set_motion"}
 _HOST_TIMEOUT = "host_timeout_ms"
 _FIRST = {"stop", "estop"}  # ahead of every queued command
@@ -345,7 +345,7 @@ class Daemon:
         if msg.KIND != "command" and msg.KIND != "query":
             client.send(p.Nack(re_seq=seq, msg_id=mid, reason=p.NackReason.NOT_A_COMMAND))
             return
-        if isinstance(msg, p.EstopUrgent):
+        if isinstance(msg, p.EstopUrgent | p.StopUrgent):
             self._urgent(client, seq, msg)
             return
         if isinstance(msg, p.HelloReq):
@@ -386,6 +386,8 @@ class Daemon:
             return
         client.send(p.Ack(re_seq=seq, msg_id=msg.ID))
         self._announce(client, msg)
+        if self._owner is client or isinstance(msg, p.EstopUrgent):
+            self._owner = None
 
     def _run_jobs(self) -> None:
         while not self._closed.is_set():
@@ -490,6 +492,6 @@ class Daemon:
             return
         self.log(f"stopping the robot: {why} ({client} commanded the motion)")
         try:
-            self.link.request(p.Stop())
+            self.link.urgent(p.StopUrgent())
         except HtetroError as exc:
             self.log(f"the stop failed: {exc}; the firmware's host timeout is the fallback")

@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x11BD7E65
+PROTOCOL_HASH = 0x99784D9A
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -174,6 +174,7 @@ class MsgId(enum.IntEnum):
     HEARTBEAT = 0x91
     EVENT = 0x92
     ESTOP_URGENT = 0x19
+    STOP_URGENT = 0x1A
 
 
 DESCRIPTIONS: dict[str, dict[int, str]] = {
@@ -815,5 +816,19 @@ class EstopUrgent(Message):
     FIELDS: ClassVar[tuple[FieldSpec, ...]] = ()
 
 
-MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event, EstopUrgent)}
+@dataclass
+class StopUrgent(Message):
+    """command 0x1A. The urgent lane's stop: like estop_urgent (at once, outside the duplicate window, its
+    own seq), but a stop: motion and reconfiguration end, the shape is held. Answered as stop is. Frozen id
+    and layout across versions."""
+
+    ID: ClassVar[int] = 0x1A
+    NAME: ClassVar[str] = "stop_urgent"
+    KIND: ClassVar[str] = "command"
+    REPLY: ClassVar[str | None] = "ack"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = ()
+
+
+MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event, EstopUrgent, StopUrgent)}
 BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGES.values()}

@@ -274,14 +274,14 @@ class Robot:
                     self.stop()  # raises StopFailed; a fault raised above is chained to it
 
     def stop(self) -> None:
-        """Stop moving and reconfiguring; hold the present shape.
-
-        The keepalive is held while the stop is sent and retried, and stays held if it fails, so a
-        robot that did not hear the stop is stopped by its own host-timeout failsafe. Raises
-        StopFailed (the robot may still be moving) if the stop was refused or never answered."""
+        """Stop moving and reconfiguring; hold the present shape. Sent at once on the urgent lane
+        like :meth:`estop` (the request in flight is abandoned: RequestAborted). The keepalive is
+        held while the stop is sent and retried, and stays held if it fails, so a robot that did
+        not hear the stop is stopped by its own host-timeout failsafe. Raises StopFailed (the
+        robot may still be moving) if the stop was refused or never answered."""
         self._session.suspend_keepalive()
         try:
-            self._session.request(p.Stop())
+            self._session.urgent(p.StopUrgent())  # never behind another request
         except PortError:
             raise
         except HtetroError as exc:

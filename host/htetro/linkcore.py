@@ -21,10 +21,11 @@ number until its answer arrives, with a timer that starts at ``rto_min_s`` above
 time and doubles on each retry (Karn's rule: retried exchanges do not update the RTT).
 
 Urgent lane (protocol/README.md, "Urgent lane"): :meth:`LinkCore.start_urgent` sends an
-``estop_urgent`` at once, whatever the main lane is doing. It first aborts the main request in flight
-(its caller gets :class:`RequestAborted`) so that no copy of that request follows the e-stop on the
-wire, and it numbers its frames in a sequence of its own that the firmware keeps out of its duplicate
-window: the main lane's retransmissions are recognised as before, never acked unseen.
+``estop_urgent`` or a ``stop_urgent`` at once, whatever the main lane is doing. It first aborts the
+main request in flight (its caller gets :class:`RequestAborted`) so that no copy of that request
+follows the stop on the wire, and it numbers its frames in a sequence of its own that the firmware
+keeps out of its duplicate window: the main lane's retransmissions are recognised as before, never
+acked unseen.
 
 Wire format: ``COBS(length, seq, msg_id, payload..., crc_hi, crc_lo) 0x00`` (protocol/README.md).
 """
@@ -41,7 +42,7 @@ from .errors import HtetroError, LinkTimeout, RequestAborted, nack_error
 DELIMITER = 0
 MAX_ENCODED = p.encoded_frame_bytes(p.MAX_PAYLOAD) - 1  # without the delimiter
 FRAME_OVERHEAD = p.encoded_frame_bytes(0)  # bytes a frame adds: COBS, length, seq, id, CRC, 0x00
-URGENT_MESSAGES = ("estop_urgent",)  # what the urgent lane may carry
+URGENT_MESSAGES = ("estop_urgent", "stop_urgent")  # what the urgent lane may carry
 
 __all__ = ["DELIMITER", "FRAME_OVERHEAD", "MAX_ENCODED", "URGENT_MESSAGES", "Exchange", "FrameDecoder",
            "FrameError", "LinkCore", "LinkStats", "RequestAborted", "cobs_decode", "cobs_encode",
@@ -257,7 +258,7 @@ class LinkCore:
         self._rx_seq: int | None = None
         self._out = bytearray()
         self._main: Exchange | None = None
-        self._urgent: Exchange | None = None
+        self._urgent: dict[str, Exchange] = {}  # by message: a stop and an e-stop may both be running
         self._failed: HtetroError | None = None
         self.last_sent_s: float | None = None  # when a frame last went out (the keepalive's clock)
         self.stats = LinkStats()
@@ -300,12 +301,12 @@ class LinkCore:
                 f"{main.request.NAME} abandoned: an e-stop went out before its answer came "
                 "(the firmware may or may not have run it; the robot is in ESTOP)")
             self.stats.aborted += 1
-        ex = self._urgent
-        if ex is None or ex.done or ex.request.NAME != msg.NAME:
+        ex = self._urgent.get(msg.NAME)
+        if ex is None or ex.done:
             self._urgent_seq = self._urgent_seq % 255 + 1
             ex = Exchange(self._urgent_seq, msg, encode_frame(self._urgent_seq, msg), now_s, timeout_s,
                           self._rto_min_s, urgent=True)
-            self._urgent = ex
+            self._urgent[msg.NAME] = ex
         else:
             ex.deadline_s = max(ex.deadline_s, now_s + timeout_s)
             ex.tries += 1
@@ -326,8 +327,8 @@ class LinkCore:
 
     def poll(self, now_s: float) -> None:
         """Retransmit what is due and end what is late (:class:`LinkTimeout`)."""
-        for ex in (self._urgent, self._main):
-            if ex is None or ex.done:
+        for ex in self._exchanges():
+            if ex.done:
                 continue
             if now_s >= ex.deadline_s - 1e-9:
                 ex.error = LinkTimeout(
@@ -345,8 +346,7 @@ class LinkCore:
 
     def next_deadline_s(self) -> float | None:
         """When :meth:`poll` next has something to do (None: nothing in flight)."""
-        times = [min(ex.next_send_s, ex.deadline_s) for ex in (self._urgent, self._main)
-                 if ex is not None and not ex.done]
+        times = [min(ex.next_send_s, ex.deadline_s) for ex in self._exchanges() if not ex.done]
         return min(times) if times else None
 
     def keepalive_due_s(self, period_s: float) -> float:
@@ -362,8 +362,8 @@ class LinkCore:
     def fail(self, error: HtetroError) -> None:
         """The port failed: every exchange in flight ends with ``error``; later ones are refused."""
         self._failed = error
-        for ex in (self._urgent, self._main):
-            if ex is not None and not ex.done:
+        for ex in self._exchanges():
+            if not ex.done:
                 ex.error = error
 
     # ---------------------------------------------------------------------------- receiving
@@ -392,6 +392,10 @@ class LinkCore:
 
     # ------------------------------------------------------------------------------ private
 
+    def _exchanges(self) -> list[Exchange]:
+        """Urgent first: an answer is matched to the urgent lane before the main one."""
+        return [*self._urgent.values(), *([self._main] if self._main is not None else [])]
+
     def _check_not_failed(self) -> None:
         if self._failed is not None:
             raise self._failed
@@ -416,8 +420,8 @@ class LinkCore:
 
     def _on_reply(self, msg: p.Message, now_s: float) -> None:
         re_seq = getattr(msg, "re_seq", None)
-        for ex in (self._urgent, self._main):
-            if ex is None or ex.done or re_seq != ex.seq:
+        for ex in self._exchanges():
+            if ex.done or re_seq != ex.seq:
                 continue
             if reply_matches(ex.request, ex.seq, msg):
                 ex.reply = msg

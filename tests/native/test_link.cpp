@@ -199,6 +199,29 @@ TEST_CASE("link: after a protocol mismatch the urgent e-stop still runs, any oth
   CHECK(rig.app.estop_calls == 1);
 }
 
+TEST_CASE("link: the urgent stop runs at once whatever its seq, also after a mismatch, window untouched") {
+  Rig rig;
+  rig.pump();
+  rig.take();
+  rig.send(frame_of(30, shape_msg(0.1f, 0.1f, 0.1f)));
+  only_reply<proto::Ack>(rig, 30);
+  for (const uint8_t seq : {uint8_t{31}, uint8_t{30}, uint8_t{200}}) {
+    const int before = rig.app.stop_calls;
+    rig.send(frame_of(seq, proto::StopUrgent{}));
+    CHECK(rig.app.stop_calls == before + 1);
+    CHECK(only_reply<proto::Ack>(rig, seq).msg_id == static_cast<uint8_t>(proto::MsgId::kStopUrgent));
+  }
+  CHECK(rig.app.estop_calls == 0);
+  rig.send(frame_of(30, shape_msg(0.1f, 0.1f, 0.1f)));  // still the duplicate of the last command
+  only_reply<proto::Ack>(rig, 30);
+  CHECK(rig.app.shape_calls == 1);
+  rig.send(frame_of(31, hello_req(proto::kProtocolHash ^ 1u)));
+  only_reply<proto::Hello>(rig, 31);
+  rig.send(frame_of(32, proto::StopUrgent{}));
+  only_reply<proto::Ack>(rig, 32);
+  CHECK(rig.app.stop_calls == 4);
+}
+
 TEST_CASE("link: an urgent e-stop with a payload is obeyed and nacked BAD_LENGTH") {
   Rig rig;
   rig.pump();

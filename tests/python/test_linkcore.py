@@ -138,3 +138,12 @@ def test_the_keepalive_is_due_a_period_after_the_last_frame_sent() -> None:
     assert core.keepalive_due_s(0.2) == float("-inf")
     core.start(p.SetShape(), 3.0, 2.0)
     assert core.keepalive_due_s(0.2) == pytest.approx(3.2)
+
+
+def test_an_urgent_stop_and_an_urgent_estop_run_side_by_side() -> None:
+    core = LinkCore(first_seq=1)
+    stop = core.start_urgent(p.StopUrgent(), 0.0, 2.0)
+    estop = core.start_urgent(p.EstopUrgent(), 0.001, 2.0)
+    assert stop is not estop and stop.seq != estop.seq
+    core.receive(ack(estop.seq, p.EstopUrgent()) + ack(stop.seq, p.StopUrgent()), 0.01)
+    assert stop.result().NAME == estop.result().NAME == "ack"

@@ -77,7 +77,7 @@ class DeafToStop:
 
     def write(self, data: bytes) -> int:
         frames = self._decoder.feed(data)
-        if self.lose_stops and any(mid == p.MsgId.STOP for _seq, mid, _pl in frames):
+        if self.lose_stops and any(mid in (p.MsgId.STOP, p.MsgId.STOP_URGENT) for _seq, mid, _pl in frames):
             self.lost_stops += 1
             return len(data)
         return int(self.inner.write(data) or 0)

@@ -102,6 +102,34 @@ def test_an_estop_goes_out_past_an_unanswered_request_which_is_aborted() -> None
         robot.close()
 
 
+def test_a_stop_goes_out_past_an_unanswered_request_too() -> None:
+    port = SwallowsSaves(sim.open_sim_port(speed=SPEED, timeout=0.05))
+    robot = Robot.connect("sim", serial_port=port, speed=SPEED)
+    try:
+        robot.params["host_timeout_ms"] = 5000
+        robot.move(0.05, 0.0, 0.0)
+        port.swallow = True
+        outcome: list[BaseException] = []
+
+        def save() -> None:
+            try:
+                robot.params.save()
+            except BaseException as exc:  # the test looks at what it was
+                outcome.append(exc)
+
+        saver = threading.Thread(target=save)
+        saver.start()
+        while p.ParamSave.ID not in port.sent:
+            time.sleep(0.005)
+        robot.stop()  # before the urgent lane: behind the save's 2 s of retries, then its own
+        saver.join(10)
+        assert outcome and isinstance(outcome[0], RequestAborted)
+        t = robot.status()
+        assert t.state == "IDLE" and not any(t.wheel_cmd_qpps), t
+    finally:
+        robot.close()
+
+
 def _host(**params: float) -> SimHost:
     world = World()
     host = SimHost(world)
