@@ -24,6 +24,7 @@ from typing import Any
 from . import _ports
 from . import _protocol as p
 from ._checks import finite_f32, seconds
+from ._daemon_port import DAEMON_SCHEME, open_daemon_port, route_to_daemon
 from ._link import Link, LinkStats, SerialLike, open_port
 from ._params import Params, ParamSpec
 from ._reports import Event, RobotInfo, Telemetry
@@ -49,6 +50,8 @@ _TARGET_MATCH_RAD = 1e-4  # float32 round trip of a target angle
 _BOOT_WAIT_REAL_S = 2.5  # the Mega's bootloader runs ~1-2 s after the DTR reset
 _FALLBACK_HOST_TIMEOUT_MS = 500.0  # the firmware's default, if the parameter cannot be read
 _HOST_TIMEOUT_PARAM = "host_timeout_ms"
+MAX_MOVE_S = 1800.0  # the firmware's longest timed move (kMaxMotionDurationMs, firmware/core/constants.h)
+_MOTION_END_GRACE_S = 1.0  # how long past a timed move's end its MOTION_ENDED event may take
 
 
 def default_port() -> str:
@@ -78,7 +81,8 @@ class Robot:
         self._sim_speed = sim_speed
         self._derive_keepalive = derive_keepalive
         session.link.add_listener(self._reports.on_message)
-        self.params = Params(session.request, lambda: session.info.param_count, on_set=self._param_set)
+        self.params = Params(session.request, lambda: session.info.param_count, on_set=self._param_set,
+                             table_hash=lambda: session.info.param_table_hash)
 
     # ------------------------------------------------------------------------------- connecting
 
@@ -96,7 +100,8 @@ class Robot:
         serial_port: SerialLike | None = None,
         **sim_options: Any,
     ) -> Robot:
-        """Open ``port`` (a device, any pyserial URL, or "sim"), say hello, subscribe to telemetry.
+        """Open ``port`` (a device, any pyserial URL, "sim", or ``daemon://HOST:PORT`` for a robot that
+        ``htetro daemon`` serves to several clients), say hello, subscribe to telemetry.
 
         On a real serial device (and over ``rfc2217://``) the Mega resets when the port opens (DTR):
         we wait up to ``boot_wait_s`` (default 2.5 s) for its boot hello before talking, then ask for
@@ -110,7 +115,10 @@ class Robot:
         if name == "sim":
             speed = sim_options.get("speed", 1.0)
             sim_speed = float(speed) if speed else 1.0
-        if serial_port is None:
+        name = route_to_daemon(name) if serial_port is None else name
+        if serial_port is None and name.startswith(DAEMON_SCHEME):
+            serial_port = open_daemon_port(name)
+        elif serial_port is None:
             serial_port = _open_sim(sim_options) if name == "sim" else open_port(name, baudrate=baudrate)
         # A serial device, or a remote one over RFC 2217 (which opens with DTR: the board resets)
         real_device = name != "sim" and ("://" not in name or name.startswith("rfc2217://"))
@@ -158,6 +166,11 @@ class Robot:
     @property
     def link_stats(self) -> LinkStats:
         return self._session.link.stats
+
+    @property
+    def link(self) -> Link:
+        """The link under the robot, for a process that relays it to others (``htetro daemon``)."""
+        return self._session.link
 
     @property
     def resets_seen(self) -> int:
@@ -229,37 +242,48 @@ class Robot:
 
     def move(self, v: float, phi: float, omega: float, duration: float | None = None) -> None:
         """Move as a rigid body: ``v`` m/s along ``phi`` rad (block 1's frame), turning at ``omega``
-        rad/s. With ``duration`` (s) wait that long, then stop; raises FaultError if it faults and
-        StopFailed if the closing stop was refused or lost (the robot may still be moving)."""
+        rad/s. With ``duration`` (s, at most 1800) the firmware stops by itself when it has run that
+        long (on its own clock, host or no host) and this waits for it; raises FaultError if it
+        faults. Should the firmware's word that it ended not come, or the wait be interrupted, a stop
+        is sent: StopFailed if it was refused or lost (the robot may still be moving)."""
         values = (finite_f32("v", v), finite_f32("phi", phi), finite_f32("omega", omega))
-        if duration is not None:
-            seconds("duration", duration)
         if duration is None:
-            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2]))
+            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
+                                             duration_ms=0))
             return
-        with self._reports.subscribe() as sub:
-            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2]))
+        seconds("duration", duration)
+        if duration > MAX_MOVE_S:
+            raise InvalidArgument(f"duration must be at most {MAX_MOVE_S:g} s (the firmware's longest "
+                                  f"timed move), got {duration!r}")
+        duration_ms = max(1, round(duration * 1000))
+        with self._reports.subscribe(with_events=True) as sub:
+            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
+                                             duration_ms=duration_ms))
+            ended = False
             try:
-                end = time.monotonic() + duration
-                while time.monotonic() < end:
+                deadline = time.monotonic() + duration / self._sim_speed + _MOTION_END_GRACE_S
+                while not ended:
                     try:
-                        t = sub.next_telemetry(min(end, time.monotonic() + 0.5), "")
+                        r = sub.next(deadline, "")
                     except TimeoutError:
-                        continue
-                    if t.state in _STOPPED_STATES:
-                        raise FaultError(t.state, t.faults)
+                        break
+                    if isinstance(r, Event):
+                        ended = r.code == "MOTION_ENDED" and r.arg0 == duration_ms
+                    elif r.state in _STOPPED_STATES:
+                        raise FaultError(r.state, r.faults)
             finally:
-                self.stop()  # raises StopFailed; a fault raised above is chained to it
+                if not ended:
+                    self.stop()  # raises StopFailed; a fault raised above is chained to it
 
     def stop(self) -> None:
-        """Stop moving and reconfiguring; hold the present shape.
-
-        The keepalive is held while the stop is sent and retried, and stays held if it fails, so a
-        robot that did not hear the stop is stopped by its own host-timeout failsafe. Raises
-        StopFailed (the robot may still be moving) if the stop was refused or never answered."""
+        """Stop moving and reconfiguring; hold the present shape. Sent at once on the urgent lane
+        like :meth:`estop` (the request in flight is abandoned: RequestAborted). The keepalive is
+        held while the stop is sent and retried, and stays held if it fails, so a robot that did
+        not hear the stop is stopped by its own host-timeout failsafe. Raises StopFailed (the
+        robot may still be moving) if the stop was refused or never answered."""
         self._session.suspend_keepalive()
         try:
-            self._session.request(p.Stop())
+            self._session.urgent(p.StopUrgent())  # never behind another request
         except PortError:
             raise
         except HtetroError as exc:
@@ -268,8 +292,10 @@ class Robot:
         self._session.resume_keepalive()
 
     def estop(self) -> None:
-        """Emergency stop: every wheel to zero, state ESTOP until :meth:`clear`."""
-        self._session.request(p.Estop())
+        """Emergency stop: every wheel to zero, state ESTOP until :meth:`clear`. Sent on the urgent
+        lane at once, whatever else is in flight: a request waiting for its answer (from any thread)
+        is abandoned and raises RequestAborted."""
+        self._session.urgent(p.EstopUrgent())
 
     def clear(self) -> None:
         """Leave FAULT / ESTOP (refused while a fault is still active)."""

@@ -9,6 +9,7 @@ no heartbeat may keep a robot alive that did not hear the stop.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from typing import TypeVar
@@ -20,6 +21,8 @@ from .errors import HtetroError, LinkTimeout, PortError, ProtocolMismatch, Unexp
 
 Requester = Callable[[p.Message], p.Message]
 M = TypeVar("M", bound=p.Message)
+
+log = logging.getLogger("htetro.session")
 
 KEEPALIVE_PER_HOST_TIMEOUT = 4  # heartbeats per host-timeout period
 KEEPALIVE_MIN_S = 0.005
@@ -62,6 +65,10 @@ class Session:
         if self._closed.is_set():
             raise PortError("the robot connection is closed")
         return self.link.request(msg, timeout_s=self.request_timeout_s if timeout_s is None else timeout_s)
+
+    def urgent(self, msg: p.Message) -> p.Message:
+        """An urgent-lane message (the e-stop): out at once, ahead of any request in flight."""
+        return self.link.urgent(msg, timeout_s=self.request_timeout_s)
 
     # ---- handshake ----
     def handshake(self, timeout_s: float, boot_wait_s: float) -> RobotInfo:
@@ -127,8 +134,14 @@ class Session:
         return self._keepalive_on.is_set()
 
     def _keepalive_loop(self) -> None:
-        while not self._closed.wait(self.keepalive_s):
+        # A heartbeat is due keepalive_s after the last frame the link sent: commands feed the
+        # firmware's host timeout as well as heartbeats do (the schedule is the link core's).
+        while not self._closed.is_set():
+            wait = self.link.keepalive_wait_s(self.keepalive_s)
             if not self._keepalive_on.is_set():
+                wait = self.keepalive_s
+            if wait > 0:
+                self._closed.wait(wait)
                 continue
             try:
                 if self._resubscribe.is_set():
@@ -136,9 +149,15 @@ class Session:
                     self.refresh_info()
                 else:
                     self.request(p.HostHeartbeat())
+                if self.keepalive_error is not None:
+                    log.warning("htetro: the keepalive got through again")
                 self.keepalive_error = None
             except HtetroError as exc:
+                if self.keepalive_error is None:  # said once per outage, not every period
+                    log.warning("htetro: keepalive failed: %s (the firmware stops a motion after "
+                                "host_timeout_ms without a frame)", exc)
                 self.keepalive_error = exc
+                self._closed.wait(self.keepalive_s)
 
     def close(self) -> None:
         if self._closed.is_set():

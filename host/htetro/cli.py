@@ -21,6 +21,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, TextIO
 
 from . import __version__
@@ -754,6 +755,55 @@ def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+def cmd_daemon(args: argparse.Namespace) -> int:
+    from ._daemon import Daemon, DaemonError, check_listen
+
+    host, _, port_text = args.listen.rpartition(":")
+    host = host.strip("[]")
+    if not host or not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise CliError(f"--listen {args.listen}: give HOST:PORT, e.g. 127.0.0.1:7770")
+    token = None
+    if args.token_file is not None:
+        token = Path(args.token_file).read_text(encoding="utf-8").strip()
+        if not token:
+            raise CliError(f"--token-file {args.token_file}: the file is empty")
+    try:
+        check_listen(host, token)  # before the robot is opened: nothing to undo
+    except DaemonError as exc:
+        raise CliError(str(exc)) from None
+    with _connect(args) as robot:
+        try:
+            daemon = Daemon(robot, (host, int(port_text)), token=token,
+                            announce_port=None if args.port == "sim" else args.port)
+        except DaemonError as exc:
+            raise CliError(str(exc)) from None
+        try:
+            daemon.serve_forever(on_ready=lambda: print(
+                f"htetro daemon: {args.port} on {daemon.url} "
+                f"({'token required' if token else 'no token: this machine only'}); Ctrl-C to stop",
+                file=sys.stderr, flush=True))
+        except KeyboardInterrupt:
+            pass
+        finally:
+            daemon.close()
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    """``htetro demo``: the simulator's demo, with the views' MCAP recorder when they are installed."""
+    import importlib
+
+    try:
+        demo = importlib.import_module("htetro.sim.demo")
+    except ImportError as exc:
+        raise CliError(f"'demo' is not available in this installation ({exc})") from None
+    try:
+        from .viz.record import record_case
+    except ImportError:
+        return int(demo.main(list(args.rest)) or 0)  # says so itself if --mcap was asked for
+    return int(demo.main(list(args.rest), recorder=record_case) or 0)
+
+
 # ---------------------------------------------------------------------------------------- parser
 
 
@@ -794,7 +844,8 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("phi", type=ca.wire_f32, help="direction of travel in block 1's frame, rad")
     mp.add_argument("omega", type=ca.wire_f32, help="turn rate, rad/s")
     mp.add_argument("--for", dest="duration", type=ca.seconds_or_zero, default=None,
-                    help="seconds, then stop (default: until Ctrl-C)")
+                    help="seconds (at most 1800) on the robot's clock; the firmware stops by itself "
+                         "then, host or no host (default: until Ctrl-C)")
     mp.set_defaults(func=cmd_move)
 
     for name, text in (("stop", "stop moving, hold the shape"), ("estop", "emergency stop"),
@@ -886,12 +937,27 @@ def build_parser() -> argparse.ArgumentParser:
                       help="serve's options (below)")
     simp.set_defaults(func=_delegate("htetro.sim.serve", "sim serve"))
 
+    dmp = sub.add_parser("daemon", help="own the robot's link and serve it to many clients "
+                                        "(--port daemon://HOST:PORT)",
+                         description="One process owns the robot's link; the CLI, Robot.connect, monitor, "
+                                     "dash, bridge and cover reach it with --port daemon://HOST:PORT. "
+                                     "Telemetry and events go to every client; commands run one at a "
+                                     "time, named in the log; stop and e-stop from any client at any time. "
+                                     "Example: htetro --port /dev/ttyACM0 daemon --listen 127.0.0.1:7770")
+    dmp.add_argument("--listen", default="127.0.0.1:7770", metavar="HOST:PORT",
+                     help="address to listen on (default 127.0.0.1:7770; a non-loopback address "
+                          "needs --token-file)")
+    dmp.add_argument("--token-file", default=None, metavar="F",
+                     help="clients must present the token in this file (?token= or $HTETRO_TOKEN)")
+    _port_after_command(dmp)
+    dmp.set_defaults(func=cmd_daemon)
+
     # add_help=False: "htetro demo --help" is the demo's own help.
     dp = sub.add_parser("demo", help="run the paper's scenarios on the simulated robot, write a report",
                         add_help=False)
     dp.add_argument("rest", nargs="*",
                     help="[--out DIR] [--plant FILE] [--scenarios FILE] [--seed N] [--avr]")
-    dp.set_defaults(func=_delegate("htetro.sim.demo", "demo"))
+    dp.set_defaults(func=_demo)
     swp = sub.add_parser("sweep", help="run plants x scenarios x seeds x controllers on the twin, on every "
                          "core or a Dask cluster", add_help=False)
     swp.add_argument("rest", nargs="*", help="[--plants FILE|DIR] [--scenarios FILE] [--seeds N|LIST] "

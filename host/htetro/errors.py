@@ -60,6 +60,15 @@ class NackError(HtetroError):
         super().__init__(f"{command} refused: {name} ({text})")
 
 
+class RequestAborted(HtetroError):
+    """The request was abandoned before its answer came, because an e-stop went out ahead of it.
+    The firmware may or may not have run it; the robot is in ESTOP either way."""
+
+
+class AbortedNack(NackError, RequestAborted):
+    """``htetro daemon`` abandoned the command for another client's e-stop (nack ABORTED)."""
+
+
 class OutOfRangeError(NackError):
     """An angle, rate or parameter value outside its limits."""
 
@@ -95,6 +104,7 @@ _BY_REASON: dict[int, type[NackError]] = {
     p.NackReason.FAULTED: FaultedError,
     p.NackReason.NO_SUCH_ITEM: NoSuchParameter,
     p.NackReason.STORAGE_CORRUPT: StorageError,
+    p.NackReason.ABORTED: AbortedNack,
 }
 
 
@@ -118,3 +128,7 @@ class UnexpectedReply(HtetroError):
 class StopFailed(HtetroError):
     """A stop was refused or not answered: the robot may still be moving (its host-timeout failsafe
     stops it, since the keepalive is held after a failed stop)."""
+
+
+class CallbackFailed(HtetroError):
+    """A callback given to :meth:`htetro.Robot.on_event` raised; it was removed and logged."""
