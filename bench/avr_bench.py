@@ -107,7 +107,7 @@ CONTROL_CYCLE_PARTS = {
     "update_odometry": "_ZN6htetro8Firmware15update_odometryEm",
     "chain_wheel_speeds": "_ZN6htetro18chain_wheel_speeds",
     "wheel_limited_speed": "_ZN6htetro19wheel_limited_speed",
-    "controller_send": "_ZN6htetro10Controller4sendE",
+    "controller_send": "_ZN6htetro11send_outputE",
     "roboclaw_start_cycle": "_ZN6htetro11RoboclawBus11start_cycleEm",
     "link_on_control_cycle": "_ZN6htetro4Link16on_control_cycleEm",
 }

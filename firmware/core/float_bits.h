@@ -58,5 +58,16 @@ inline float clamp_to(float v, float lo, float hi) {
   return key < order_key(lo) ? lo : (key > order_key(hi) ? hi : v);
 }
 
+// The largest magnitude of n finite values (finite floats without their sign
+// bit order as their unsigned integers); +0 for n = 0.
+inline float max_abs_finite(const float* v, uint8_t n) {
+  uint32_t largest_bits = 0;
+  for (uint8_t k = 0; k < n; ++k) {
+    const uint32_t bits = bits_of(v[k]) & 0x7FFFFFFFu;
+    if (bits > largest_bits) largest_bits = bits;
+  }
+  return from_bits(largest_bits);
+}
+
 }  // namespace fbits
 }  // namespace htetro
