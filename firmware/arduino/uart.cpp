@@ -7,8 +7,8 @@ namespace htetro {
 namespace avr {
 namespace {
 
-// n bytes (n < 256: a ring holds at most 255) four at a time: 4.75 cycles a byte against avr-libc
-// memcpy's 8 (a telemetry frame's copy ~1.8k -> ~1.0k cycles).
+// n bytes (n < 256: a ring holds at most 255) four at a time, quicker than avr-libc's memcpy
+// (bench/avr_costs.md).
 void copy_ring_bytes(uint8_t* to, const uint8_t* from, uint8_t n) {
   uint8_t quads = static_cast<uint8_t>(n >> 2);
   if (quads != 0) {

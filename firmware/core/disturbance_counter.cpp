@@ -2,8 +2,6 @@
 
 #include <string.h>
 
-#include "float_bits.h"
-
 namespace htetro {
 namespace {
 
@@ -26,7 +24,7 @@ void DisturbanceCounter::update(const ControllerConfig& config, const float cmd_
   // hinges (on the combined plant 2.5 -> 3.4 deg right after a move began). So
   // the counter waits until the wheels are within kTwistSettled of the twist.
   const float rho = lag_.persistence();
-  const bool twist_settled = fbits::less(twist_left_, kTwistSettled);
+  const bool twist_settled = twist_left_ < kTwistSettled;
   if (!twist_settled) twist_left_ *= rho;
   on_ = lag_.engaged() && twist_settled && config.kdist > 0.0f;
   if (on_) {

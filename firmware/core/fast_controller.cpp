@@ -3,7 +3,6 @@
 #include <math.h>
 #include <string.h>
 
-#include "float_bits.h"
 #include "wheel_limit.h"
 #include "wheel_output.h"
 
@@ -85,9 +84,9 @@ void FastController::finish_cycle(const ControllerConfig& config, const float fe
     }
     speed_rad_s = path_speed(config, out.wheel_rad_s, *unit, feedback_rad_s);
     // Block 1's four wheels (and any other that b leaves still) have b = 0:
-    // nothing to add (a -0 stays -0, which every use reads as 0).
+    // nothing to add.
     for (uint8_t k = 0; k < kWheelCount; ++k) {
-      if (!fbits::is_zero(unit->rad_s[k])) out.wheel_rad_s[k] += speed_rad_s * unit->rad_s[k];
+      if (unit->rad_s[k] != 0.0f) out.wheel_rad_s[k] += speed_rad_s * unit->rad_s[k];
     }
   }
   send_output(config, out);
@@ -165,7 +164,7 @@ __attribute__((noinline)) float FastController::path_speed(const ControllerConfi
   // margin, the output's common scaling brings every wheel to the motor limit
   // and the PIDs see what was achieved (docs/state_machine.md).
   const float along = ref_.along_leg(feedback_rad_s);
-  const float catching_up = fbits::sign_set(along) ? 0.0f : along;
+  const float catching_up = along < 0.0f ? 0.0f : along;
   const float bound =
       fminf(wheel_limited_speed(a_rad_s, unit.rad_s, config.wheel_limit_rad_s, unit.largest_rad_s) + catching_up,
             unit.unloaded_rad_s);
@@ -178,11 +177,11 @@ __attribute__((noinline)) float FastController::path_speed(const ControllerConfi
   const float a_dt = accel * config.dt_s;
   const float one_step = remaining * config.per_cycle_1_s;
   float stop = one_step;
-  if (!fbits::is_zero(unit.stop_gain)) {
+  if (unit.stop_gain != 0.0f) {
     stop = fminf(a_dt * (sqrtf(0.25f + remaining * unit.stop_gain) - 0.5f), one_step);
   }
   const float speed_rad_s = fminf(fminf(ref_.speed_rad_s() + accel * config.dt_s, bound), stop);
-  return fbits::positive(speed_rad_s) ? speed_rad_s : 0.0f;
+  return speed_rad_s > 0.0f ? speed_rad_s : 0.0f;
 }
 
 }  // namespace htetro

@@ -1,6 +1,9 @@
 // Tests, |x| and order of floats read from their bits (IEEE 754 binary32, as
 // on both targets): a few instructions on the AVR, where a float compare is a
-// library call (~45 cycles) and the control cycle makes dozens of them.
+// library call (~45 cycles) and the control cycle makes dozens of them. The one
+// place these tricks live (tests/native/test_float_bits.cpp checks each against
+// the float operation it stands for); the code uses them only where the AVR
+// bench shows the cycle needs them.
 #pragma once
 
 #include <stdint.h>
@@ -23,9 +26,11 @@ inline float from_bits(uint32_t bits) {
   return x;
 }
 
+inline uint32_t magnitude_bits(float x) { return bits_of(x) & 0x7FFFFFFFu; }  // |x|'s bits
 inline bool is_zero(float x) { return (bits_of(x) << 1) == 0; }         // +-0
 inline bool sign_set(float x) { return (bits_of(x) >> 31) != 0; }      // negatives and -0
 inline bool is_nan(float x) { return (bits_of(x) & 0x7FFFFFFFu) > 0x7F800000u; }
+inline bool is_finite(float x) { return (bits_of(x) & 0x7F800000u) != 0x7F800000u; }  // not inf, not NaN
 inline float abs_of(float x) { return from_bits(bits_of(x) & 0x7FFFFFFFu); }
 
 // Non-NaN floats in the order of their values, as integers (-0 and +0 alike):
@@ -47,8 +52,9 @@ inline float clamp_sym(float v, float limit) {
   return key > top ? limit : (key < -top ? -limit : v);
 }
 
-// x > 0, false for NaN and +-0.
+// x > 0 and x < 0, false for NaN and +-0.
 inline bool positive(float x) { return static_cast<int32_t>(bits_of(x)) > 0 && !is_nan(x); }
+inline bool negative(float x) { return sign_set(x) && !is_zero(x) && !is_nan(x); }
 
 // v < lo ? lo : (v > hi ? hi : v) for non-NaN lo <= hi, exactly (a NaN v
 // comes back as it is, as from the float compares).

@@ -5,31 +5,15 @@
 
 #include <string.h>
 
+#include "float_bits.h"
 #include "kinematics_internal.h"
 
 namespace htetro {
 namespace kin {
 
-namespace {
-constexpr uint32_t kFloatExponentMask = 0x7F800000u;
-constexpr uint32_t kFloatSignMask = 0x80000000u;
-}  // namespace
+bool is_finite(float x) { return fbits::is_finite(x); }
 
-bool is_finite(float x) {
-  // Exponent bits all ones means inf or NaN (IEEE 754 binary32, as on both
-  // targets). Reading the bits is a few instructions on the AVR, a float
-  // subtraction or compare is a library call.
-  static_assert(sizeof(float) == sizeof(uint32_t), "binary32 float expected");
-  uint32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  return (bits & kFloatExponentMask) != kFloatExponentMask;
-}
-
-bool sign_bit(float x) {
-  uint32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  return (bits & kFloatSignMask) != 0;
-}
+bool sign_bit(float x) { return fbits::sign_set(x); }
 
 bool all_finite(const float* values, uint8_t count) {
   for (uint8_t k = 0; k < count; ++k) {
@@ -45,8 +29,7 @@ int32_t round_half_away_i32(float magnitude, bool negative) {
   constexpr uint8_t kHalfExponent = 126;   // 2^-1: below it (zero, subnormals) rounds to 0
   constexpr uint8_t kUnitExponent = 150;   // 2^23: an integer already
   constexpr uint8_t kInt32Exponent = 158;  // 2^31 and up (inf included) is past int32
-  uint32_t bits;
-  memcpy(&bits, &magnitude, sizeof bits);
+  const uint32_t bits = fbits::bits_of(magnitude);
   // The biased exponent from the two top bytes (the sign bit is clear): byte
   // moves and one shift each, where a 23-bit shift of the word is a loop of
   // single-bit steps on the AVR (~120 cycles, 16 conversions a cycle).
@@ -142,13 +125,8 @@ using kin::Vec2;
 
 namespace {
 
-// x > 0 for a finite x is "sign bit clear and not zero": bit tests, where a
-// float compare is a library call on the AVR.
-bool positive_finite(float x) {
-  uint32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  return kin::is_finite(x) && !kin::sign_bit(x) && bits != 0;
-}
+// x > 0 for a finite x (float_bits.h: a float compare is a library call on the AVR).
+bool positive_finite(float x) { return fbits::is_finite(x) && fbits::positive(x); }
 
 // Finite inputs can still overflow (a huge speed times a lever arm); such a
 // result is refused as out of range instead of handing inf to the wheels. On
@@ -435,25 +413,12 @@ Status chain_wheel_speeds(const Geometry& geom, const WheelFactors& factors, con
 }
 
 float scale_to_limit(float wheel_rad_s[kWheelCount], float limit_rad_s) {
-  // The largest magnitude by its bits: finite floats without their sign bit
-  // order as their unsigned integers (an integer compare instead of a float
-  // compare call on the AVR).
-  uint32_t largest_bits = 0;
-  bool usable = positive_finite(limit_rad_s);
-  for (uint8_t k = 0; k < kWheelCount && usable; ++k) {
-    usable = kin::is_finite(wheel_rad_s[k]);
-    uint32_t bits;
-    memcpy(&bits, &wheel_rad_s[k], sizeof bits);
-    bits &= 0x7FFFFFFFu;
-    if (bits > largest_bits) largest_bits = bits;
-  }
-  float largest_rad_s;
-  memcpy(&largest_rad_s, &largest_bits, sizeof largest_rad_s);
-  if (!usable) {
+  if (!positive_finite(limit_rad_s) || !kin::all_finite(wheel_rad_s, kWheelCount)) {
     // Garbage in: stop every wheel rather than scale NaN or trust a bad limit.
     for (uint8_t k = 0; k < kWheelCount; ++k) wheel_rad_s[k] = 0.0f;
     return 0.0f;
   }
+  const float largest_rad_s = fbits::max_abs_finite(wheel_rad_s, kWheelCount);
   if (largest_rad_s <= limit_rad_s) return 1.0f;
   const float factor = limit_rad_s / largest_rad_s;
   for (uint8_t k = 0; k < kWheelCount; ++k) {

@@ -1,5 +1,7 @@
 #include "morph.h"
 
+#include <math.h>
+
 #include "float_bits.h"
 
 namespace htetro {
@@ -21,14 +23,12 @@ uint8_t off_path_hinge(const Reference& ref, const float theta_rad[kHingeCount],
   // leg began), clamped to the segment; a zero-length line is its end (the
   // plain error rule).
   const float inv_len2 = ref.leg_inv_len2();
-  float f = fbits::is_zero(inv_len2) ? 1.0f : along * inv_len2;
-  f = fbits::sign_set(f) ? 0.0f : (fbits::greater(f, 1.0f) ? 1.0f : f);
-  const uint32_t band_bits = fbits::bits_of(band_rad);
+  float f = inv_len2 == 0.0f ? 1.0f : along * inv_len2;
+  f = f < 0.0f ? 0.0f : (f > 1.0f ? 1.0f : f);
   for (uint8_t h = 0; h < kHingeCount; ++h) {
-    // The deviation from the nearest point from + f delta; |x| > band for a
-    // finite x and band >= 0: magnitudes order as their bits.
+    // The deviation from the nearest point, from + f delta.
     const float off_line_rad = from_start_rad[h] - f * delta_rad[h];
-    if ((fbits::bits_of(off_line_rad) & 0x7FFFFFFFu) > band_bits) return h;
+    if (fbits::abs_of(off_line_rad) > band_rad) return h;
   }
   return kHingeCount;
 }

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "crc.h"
+#include "float_bits.h"
 #include "progmem.h"
 
 namespace htetro {
@@ -54,8 +55,7 @@ void put_u16(Eeprom& e, uint16_t addr, uint16_t v, uint16_t& crc) {
 }
 
 uint16_t crc_float_le(uint16_t crc, float v) {
-  uint32_t bits;
-  memcpy(&bits, &v, sizeof bits);
+  const uint32_t bits = fbits::bits_of(v);
   for (uint8_t k = 0; k < 4; ++k) crc = crc16_1021_byte(crc, static_cast<uint8_t>(bits >> (8 * k)));
   return crc;
 }
@@ -246,8 +246,7 @@ Status Params::save(Eeprom& eeprom) const {
   put_u16(eeprom, addr, param_table_hash(), crc);
   addr += 2;
   for (uint8_t id = 0; id < kParamCount; ++id) {
-    uint32_t bits;
-    memcpy(&bits, &values_[id], sizeof(float));
+    const uint32_t bits = fbits::bits_of(values_[id]);
     for (uint8_t k = 0; k < 4; ++k) {
       const uint8_t b = static_cast<uint8_t>(bits >> (8 * k));
       eeprom.update(addr++, b);

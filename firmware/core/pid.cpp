@@ -7,28 +7,8 @@
 namespace htetro {
 namespace {
 
-// Tests on the floats' bits: a float compare (and isfinite) is a library call
-// on the AVR, three PIDs a cycle make ~30 of them.
-uint32_t bits_of(float x) {
-  uint32_t b;
-  memcpy(&b, &x, sizeof b);
-  return b;
-}
-bool finite(float x) { return (bits_of(x) & 0x7F800000u) != 0x7F800000u; }
-bool is_zero(float x) { return (bits_of(x) << 1) == 0; }
-bool positive(float x) { return (bits_of(x) >> 31) == 0 && !is_zero(x); }  // x > 0, x not NaN
-bool negative(float x) { return (bits_of(x) >> 31) != 0 && !is_zero(x); }  // x < 0, x not NaN
-// Non-NaN floats ordered as integers (-0 and +0 equal): the sign-magnitude
-// bits made two's complement.
-int32_t order_key(float x) {
-  const int32_t b = static_cast<int32_t>(bits_of(x));
-  return b < 0 ? INT32_MIN - b : b;
-}
 // For lo <= hi and v not NaN (the gains are finite, the inputs checked).
-float clampf(float v, float lo, float hi) {
-  const int32_t k = order_key(v);
-  return k < order_key(lo) ? lo : (k > order_key(hi) ? hi : v);
-}
+float clampf(float v, float lo, float hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
 }  // namespace
 
@@ -41,8 +21,8 @@ void Pid::reset() {
 }
 
 bool Pid::inputs_ok(float a, float b, float dt_s, float out_max_rad_s) {
-  if (!finite(a) || !finite(b) || !finite(dt_s) || !positive(dt_s) || !finite(out_max_rad_s) ||
-      !positive(out_max_rad_s)) {
+  if (!isfinite(a) || !isfinite(b) || !isfinite(dt_s) || !(dt_s > 0.0f) || !isfinite(out_max_rad_s) ||
+      !(out_max_rad_s > 0.0f)) {
     reset();
     return false;
   }
@@ -55,7 +35,7 @@ float Pid::update(float error_rad, float measured_rad, float dt_s, const PidGain
   const float p = gains.kp * error_rad;
   // Derivative on measurement: d(error)/dt = -d(measured)/dt for a fixed target.
   // (No D gain: no term, and no division, ~500 AVR cycles.)
-  const float d = has_prev_ && !is_zero(gains.kd) ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
+  const float d = has_prev_ && gains.kd != 0.0f ? -gains.kd * (measured_rad - prev_measured_rad_) / dt_s : 0.0f;
   prev_measured_rad_ = measured_rad;
   has_prev_ = true;
   return finish(p, d, gains.ki * error_rad * dt_s, out_max_rad_s);
@@ -75,12 +55,11 @@ float Pid::update_with_rate(float error_rad, float rate_error_rad_s, float integ
 }
 
 float Pid::finish(float p, float d, float step, float out_max_rad_s) {
-  const bool with_d = !is_zero(d);  // no addition of a zero (no D gain, or no D this step)
+  const bool with_d = d != 0.0f;  // no addition of a zero (no D gain, or no D this step)
   const float unsat = with_d ? p + integral_rad_s_ + d : p + integral_rad_s_;
   // Integrate only while unsaturated, or when the step pulls the output back in.
-  const int32_t unsat_key = order_key(unsat);
-  const bool saturated_high = unsat_key >= order_key(out_max_rad_s) && positive(step);
-  const bool saturated_low = unsat_key <= order_key(-out_max_rad_s) && negative(step);
+  const bool saturated_high = unsat >= out_max_rad_s && step > 0.0f;
+  const bool saturated_low = unsat <= -out_max_rad_s && step < 0.0f;
   last_step_rad_s_ = 0.0f;
   float sum = unsat;  // the integrator unchanged: the output is the unsaturated sum, clamped
   if (!saturated_high && !saturated_low) {

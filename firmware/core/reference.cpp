@@ -70,7 +70,7 @@ void Reference::advance(float speed_rad_s, float dt_s) {
     return;
   }
   along_rad_ += speed_rad_s * dt_s;
-  if (!fbits::less(along_rad_, leg_len_rad_)) {  // along >= len (both finite)
+  if (along_rad_ >= leg_len_rad_) {
     for (uint8_t h = 0; h < kHingeCount; ++h) at[h] = to_[h];
     ++leg_;
     begin_leg();

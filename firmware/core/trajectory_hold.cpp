@@ -47,8 +47,7 @@ void TrajectoryHold::turn_reference_to(float heading_rad) {
 // The midpoint rule of integrate_pose() with the reference's cached (cos, sin)
 // turned by half a step, then by the other half: a step turns by well under
 // kSeriesLimitRad, so the rotations come from the series (a few multiplies)
-// instead of two sinf/cosf pairs a cycle (the hold turning: max 20.4k -> 17.3k
-// AVR cycles, bench/avr_bench.py).
+// instead of two sinf/cosf pairs a cycle (bench/avr_costs.md).
 void TrajectoryHold::advance_turning(const BodyCommand& motion, float dt_s) {
   // The half step's rotation is the same every cycle of a turn at one rate:
   // made when the half step's bits change.
