@@ -69,6 +69,16 @@ PLANTS: dict[str, tuple[dict[str, Any], dict[str, float]]] = {
     "combined": ({"motor_gain_error_std": 0.05, "wheel_slip_std": 0.08, "motor_time_constant_s": 0.2,
                   "hinge_encoder_resolution_deg": 2.0, "encoder_counts_per_rev": 180,
                   "wheel_speed_noise_std": 0.2}, ENCODER_2DEG_PARAMS),
+    # issue 19's plants: slow motors, a rough floor, both with the harsh plant's errors, and an
+    # encoder coarser than the firmware is told (enc_cpr left at 360: it must notice by itself)
+    "tau 0.3 s": ({"motor_time_constant_s": 0.3}, {}),
+    "noise 0.3": ({"wheel_speed_noise_std": 0.3}, {}),
+    "combined tau 0.3": ({"motor_gain_error_std": 0.05, "wheel_slip_std": 0.08, "motor_time_constant_s": 0.3,
+                          "wheel_speed_noise_std": 0.2, "hinge_friction": 0.01}, {}),
+    "encoder 2 deg untold": ({"hinge_encoder_resolution_deg": 2.0, "encoder_counts_per_rev": 360}, {}),
+    "combined encoder untold": ({"motor_gain_error_std": 0.05, "wheel_slip_std": 0.08,
+                                 "motor_time_constant_s": 0.2, "hinge_encoder_resolution_deg": 2.0,
+                                 "encoder_counts_per_rev": 360, "wheel_speed_noise_std": 0.2}, {}),
 }
 
 SCENARIOS: tuple[Scenario, ...] = (RECONFIG_CASES[0], RECONFIG_CASES[1], RECONFIG_CASES[3], RECONFIG_CASES[4],

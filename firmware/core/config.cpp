@@ -74,6 +74,12 @@ constexpr float kLagFullOverEngage = 1.25f;
 // estimate is the finer signal, and the reading's made no difference there).
 constexpr float kFineEncoderCpr = 360.0f;
 
+void apply_measured_encoder_step(ControllerConfig& c, uint8_t hinge, float step_rad) {
+  if (hinge >= kHingeCount || !(step_rad > 0.0f)) return;
+  c.estimate.measured_step_rad[hinge] = step_rad;
+  if (step_rad > kTwoPi / kFineEncoderCpr) c.integrate_reading = true;
+}
+
 bool make_controller_config(const Params& p, ControllerConfig& c) {
   make_geometry(p, c.geom);
   c.kind = p.get_int(kController) == 0 ? ControllerKind::kPaper : ControllerKind::kFast;

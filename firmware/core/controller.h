@@ -169,6 +169,12 @@ class Controller {
   uint16_t settle_count(uint8_t hinge) const { return settle_[hinge]; }
   const ControllerConfig& config() const { return config_; }
 
+  // A hinge encoder found to step by step_rad, not as enc_cpr says
+  // (encoder_step.h); configure() forgets it.
+  void set_measured_encoder_step(uint8_t hinge, float step_rad) {
+    apply_measured_encoder_step(config_, hinge, step_rad);
+  }
+
   // The pose estimate changed frame (a first external fix): the held
   // trajectory moves with it.
   void reframe_pose(const PoseCorrection& c) { hold_.reframe(c); }

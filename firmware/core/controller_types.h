@@ -86,6 +86,11 @@ struct ControllerConfig {
   HingeEstimateConfig estimate{0.0f};  // fast: the hinges between the encoder's steps
 };
 
+// A hinge encoder found to step by step_rad rather than 2 pi / enc_cpr
+// (encoder_step.h; config.cpp, beside make_controller_config): the estimate's cell for that hinge, and the integrator on
+// the reading while moving as for an encoder that coarse.
+void apply_measured_encoder_step(ControllerConfig& c, uint8_t hinge, float step_rad);
+
 // The hinges' PIDs: the feedback both controllers drive (each with its own
 // gains), reset on every transition of the state machine.
 struct HingePids {

@@ -158,6 +158,13 @@ void Firmware::begin_encoders() {
 void Firmware::apply_params() {
   make_firmware_config(params_, config_);
   controller_.configure(params_);
+  EncoderConfig ec;
+  make_encoder_config(params_, ec);
+  if (ec.counts_per_rev != encoder_cpr_) {  // other counts: what was measured no longer holds
+    encoder_cpr_ = ec.counts_per_rev;
+    encoder_steps_.reset(encoder_cpr_);
+  }
+  apply_encoder_steps();
   OdometryConfig oc;
   make_odometry_config(params_, oc);
   odometry_.configure(oc);
@@ -235,6 +242,30 @@ void Firmware::update_timing(uint32_t now_us) {
   next_tick_us_ += period;
 }
 
+void Firmware::check_encoder_steps() {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (encoders_.valid(h)) encoder_steps_.observe(h, encoders_.raw_counts(h));
+  }
+  const uint8_t found = encoder_steps_.take_new_mismatches();
+  if (found == 0) return;
+  apply_encoder_steps();
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (found & (1u << h)) {
+      event(proto::EventCode::kEncoderStepMismatch, proto::EventLevel::kWarning, h + 1,
+            static_cast<int32_t>(encoder_steps_.step_counts(h)));
+    }
+  }
+}
+
+void Firmware::apply_encoder_steps() {
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    const uint16_t step = encoder_steps_.step_counts(h);
+    if (step > 1) {
+      controller_.set_measured_encoder_step(h, static_cast<float>(step) * kTwoPi / static_cast<float>(encoder_cpr_));
+    }
+  }
+}
+
 ControllerInput Firmware::gather_input(uint32_t now_us) const {
   ControllerInput in;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
@@ -263,6 +294,7 @@ void Firmware::control_cycle(uint32_t now_us) {
   const RobotState before = state();
   const uint32_t faults_before = faults();
   update_odometry(now_us);
+  check_encoder_steps();
   controller_.cycle(gather_input(now_us), out_);
   send_outputs(now_us);
   encoders_.start_cycle(now_us);

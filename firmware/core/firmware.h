@@ -18,6 +18,7 @@
 #include "config.h"
 #include "controller.h"
 #include "encoder_modbus.h"
+#include "encoder_step.h"
 #include "hal.h"
 #include "hinge_check.h"
 #include "hinge_encoder.h"
@@ -131,6 +132,11 @@ class Firmware final : public App {
   ControllerInput gather_input(uint32_t now_us) const;
   void send_outputs(uint32_t now_us);
   void update_odometry(uint32_t now_us);
+  // Each hinge encoder's readings against the step enc_cpr says (encoder_step.h):
+  // a coarser one is reported once (ENCODER_STEP_MISMATCH) and its step given to
+  // the controller's estimate.
+  void check_encoder_steps();
+  void apply_encoder_steps();
   HingeMotion hinge_motion() const;
   float body_motion() const;  // block 1's commanded motion for the cross-check (rad/s)
   void fit_wheels(uint32_t tick_us);
@@ -155,6 +161,8 @@ class Firmware final : public App {
   RoboclawBus roboclaw_;
   ModbusEncoderProtocol modbus_;
   HingeEncoderBus encoders_;
+  EncoderStepMonitor encoder_steps_;
+  uint32_t encoder_cpr_ = 0;  // the enc_cpr encoder_steps_ counts in
   HeldPort host_port_;
   Link link_;
 

@@ -19,9 +19,10 @@ constexpr float kCrossingSlack = 1.5f;
 void HingeEstimate::update(const HingeEstimateConfig& config, const float reading_rad[kHingeCount],
                            const float previous_rad[kHingeCount], const float rate_rad_s[kHingeCount],
                            uint8_t rate_mask, float dt_s) {
-  const float half = 0.5f * config.step_rad;
   for (uint8_t h = 0; h < kHingeCount; ++h) {
     const uint8_t bit = static_cast<uint8_t>(1u << h);
+    const float step_rad = config.measured_step_rad[h] != 0.0f ? config.measured_step_rad[h] : config.step_rad;
+    const float half = 0.5f * step_rad;
     const float y = reading_rad[h];
     if (!(rate_mask & bit) || !(known_mask_ & bit)) {
       // Start (or fall back) on the reading; the rates join from the next cycle.
@@ -42,7 +43,7 @@ void HingeEstimate::update(const HingeEstimateConfig& config, const float readin
     const float reach = kCrossingSlack * fbits::abs_of(rate) * dt_s;
     const bool up = y > previous_rad[h];
     const float edge = up ? -half : half;
-    const float inner = reach < config.step_rad ? (up ? edge + reach : edge - reach) : -edge;
+    const float inner = reach < step_rad ? (up ? edge + reach : edge - reach) : -edge;
     const float lo = up ? edge : inner;
     const float hi = up ? inner : edge;
     angle_rad_[h] = y + (off < lo ? lo : (off > hi ? hi : off));

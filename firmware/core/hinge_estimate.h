@@ -35,6 +35,9 @@ namespace htetro {
 
 struct HingeEstimateConfig {
   float step_rad;  // the encoder's step, 2 pi / enc_cpr
+  // A hinge whose readings were found to step coarser (encoder_step.h): its
+  // measured step; 0 = step_rad.
+  float measured_step_rad[kHingeCount] = {0.0f, 0.0f, 0.0f};
 };
 
 class HingeEstimate {
