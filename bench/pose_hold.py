@@ -14,7 +14,10 @@ drives ``--seconds`` s of a move (straight V = 0.045 m/s, or an arc), the shape 
 Cases: the target plant (5 % floor gain error, sensor 5 Hz / 1 cm / 1 deg / 100 ms), then one factor
 changed at a time (gain error 10 %, slip 8 %, speed noise 0.2, sensor noise 3 cm / 3 deg, latency
 0.3 s, sensor at 1, 2 and 10 Hz), all of them at once, an arc, and no sensor (odometry alone) for
-comparison. Prints JSON. Usage: ``python3 bench/pose_hold.py [--seeds 3] [--seconds 300] [--still 20]``.
+comparison. Prints JSON. Usage: ``python3 bench/pose_hold.py [--seeds 3] [--seconds 300] [--still 20]
+[--move-wait-rad R] [--cases target]``; ``--move-wait-rad`` sets the firmware's move_wait_rad (a move
+begun from rest waits, standing, for the heading estimate's std to be at most R; the wait is inside
+``--seconds``), ``--cases target`` runs the first case only.
 """
 
 from __future__ import annotations
@@ -57,13 +60,16 @@ CASES: dict[str, tuple[dict[str, Any], float]] = {  # plant changes, omega
 }
 
 
-def run(plant: dict[str, Any], omega: float, seed: int, seconds: float, still_s: float) -> dict[str, float]:
+def run(plant: dict[str, Any], omega: float, seed: int, seconds: float, still_s: float,
+        move_wait_rad: float = 0.0) -> dict[str, float]:
     world = World(load_plant_config().replace(**{**TARGET, **plant, "seed": seed}))
     try:
         host = SimHost(world)
         host.connect(telemetry_every_cycles=15)
         host.set_param("move_correct", 1)
         host.set_param("simultaneous", 1)
+        if move_wait_rad > 0.0:
+            host.set_param("move_wait_rad", move_wait_rad)
         host.run(still_s)
         pose0 = world.plant.pose.copy()
         host.request(p.SetMotion(v_m_s=V_M_S, phi_rad=0.0, omega_rad_s=omega))
@@ -90,17 +96,23 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--still", type=float, default=20.0, help="standing time with the sensor before moving")
+    ap.add_argument("--move-wait-rad", type=float, default=0.0,
+                    help="the firmware's move_wait_rad (0, the default: a move sets off at once)")
+    ap.add_argument("--cases", choices=("all", "target"), default="all")
     args = ap.parse_args()
     wall0 = time.perf_counter()
     cases: dict[str, Any] = {}
-    for name, (plant, omega) in CASES.items():
-        runs = [run(plant, omega, seed, args.seconds, args.still) for seed in range(1, args.seeds + 1)]
+    chosen = list(CASES.items()) if args.cases == "all" else list(CASES.items())[:1]
+    for name, (plant, omega) in chosen:
+        runs = [run(plant, omega, seed, args.seconds, args.still, args.move_wait_rad)
+                for seed in range(1, args.seeds + 1)]
         summary: dict[str, Any] = {}
         for key in runs[0]:
             values = [abs(r[key]) for r in runs]
             summary[key] = {"worst": round(max(values), 2), "mean": round(sum(values) / len(values), 2)}
         cases[name] = summary
     print(json.dumps({"seconds": args.seconds, "still_s": args.still, "seeds": args.seeds,
+                      "move_wait_rad": args.move_wait_rad,
                       "v_m_s": V_M_S, "cases": cases,
                       "wall_s": round(time.perf_counter() - wall0, 1)}, indent=2))
 

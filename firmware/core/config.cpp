@@ -131,6 +131,8 @@ bool make_controller_config(const Params& p, ControllerConfig& c) {
   c.v_max_m_s = p.get(kVMaxMS);
   c.w_max_rad_s = p.get(kWMaxRadS);
   c.hold_reshaping = p.get_bool(kHoldReshape);
+  c.move_wait_var_rad2 = p.get(kMoveWaitRad) * p.get(kMoveWaitRad);
+  c.move_wait_max_cycles = static_cast<uint16_t>(p.get(kMoveWaitMaxS) * c.per_cycle_1_s);
   c.hold = make_hold_config(p.get(kHoldKp), p.get(kHoldKh), p.get(kHoldVMax), p.get(kHoldVMax) / c.geom.block_size_m,
                             c.dt_s);
   c.wheel_counts_per_rad = p.get(kWheelCpr) / kTwoPi;

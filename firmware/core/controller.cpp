@@ -124,7 +124,10 @@ Status Controller::set_motion(float v_m_s, float phi_rad, float omega_rad_s) {
   }
   // A move begun from rest holds the trajectory from where the robot is; one
   // changed on the move chains on from the old one's reference.
-  if (!motion_.active) hold_.cancel();
+  if (!motion_.active) {
+    hold_.cancel();
+    move_wait_cycles_ = 0;
+  }
   motion_.v_m_s = v_m_s;
   motion_.phi_rad = phi_rad;
   motion_.omega_rad_s = omega_rad_s;
@@ -400,6 +403,17 @@ bool Controller::paper_twists(const float error_rad[kHingeCount], Twist2 twists[
 // reference paused: the RKM keeps block 1 still only as far as the wheels do
 // what they are told (docs/state_machine.md).
 BodyCommand Controller::held_command(const ControllerInput& in, bool moving) {
+  if (moving && !hold_.active()) {
+    // A move about to anchor its line: with move_wait_rad, not before the
+    // estimate's heading is that sure (a line anchored to the first fixes'
+    // heading carries their error for the whole move); the robot stands meanwhile.
+    if (waits_for_pose(in)) {
+      ++move_wait_cycles_;
+      return BodyCommand{0.0f, 0.0f, 0.0f};
+    }
+    if (move_wait_cycles_ != 0) push_event(ControllerEvent::kMoveWaited, move_wait_cycles_);
+    move_wait_cycles_ = 0;
+  }
   const BodyCommand motion =
       moving ? BodyCommand{motion_.vx_m_s, motion_.vy_m_s, motion_.omega_rad_s} : BodyCommand{0.0f, 0.0f, 0.0f};
   return hold_.command(config_.hold, motion, in.pose, in.pose_valid, config_.dt_s);
@@ -411,6 +425,11 @@ BodyCommand Controller::held_command(const ControllerInput& in, bool moving) {
 // would correct, and holding it moved block 1 more, not less (docs/state_machine.md).
 bool Controller::holds_place(const ControllerInput& in) const {
   return config_.hold_reshaping && in.pose_valid && config_.hold.kp_per_s > 0.0f;
+}
+
+bool Controller::waits_for_pose(const ControllerInput& in) const {
+  return config_.move_wait_var_rad2 > 0.0f && config_.hold.kp_per_s > 0.0f && in.pose_valid &&
+         in.pose_var_rad2 > config_.move_wait_var_rad2 && move_wait_cycles_ < config_.move_wait_max_cycles;
 }
 
 bool Controller::locomotion_command_twists(const ControllerInput& in, Twist2 twists[kBlockCount]) {

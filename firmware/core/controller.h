@@ -64,6 +64,7 @@ enum class ControllerEvent : uint8_t {
   kHandBack = 2,      // a hinge error passed handback_rad while moving; detail = hinge 1..3
   kPathRefused = 3,   // the path to the target collides; detail = Status
   kHostTimeout = 4,   // motion stopped: no valid host frame in time
+  kMoveWaited = 5,    // a move began after waiting for the pose estimate; detail = cycles waited
 };
 
 struct EventRecord {
@@ -227,6 +228,7 @@ class Controller {
   bool locomotion_command_twists(const ControllerInput& in, Twist2 twists[kBlockCount]);
   BodyCommand held_command(const ControllerInput& in, bool moving);
   bool holds_place(const ControllerInput& in) const;
+  bool waits_for_pose(const ControllerInput& in) const;
   void drive(const Twist2 twists[kBlockCount], ControllerOutput& out);
 
   ControllerConfig config_;
@@ -244,6 +246,7 @@ class Controller {
   uint16_t settle_[kHingeCount] = {0, 0, 0};
   float rate_cmd_rad_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   Motion motion_;
+  uint16_t move_wait_cycles_ = 0;  // cycles the present move has waited for the pose estimate
   PathCheck path_;   // checked, then (RECONFIGURING, morph) executed
   TrajectoryHold hold_;
 

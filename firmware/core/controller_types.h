@@ -33,6 +33,7 @@ struct ControllerInput {
   uint8_t hinge_rate_mask = 0;       // bit i: hinge i's rate was measured (chain odometry)
   Pose2 pose{0.0f, 0.0f, 0.0f};      // block 1's pose estimate (odometry + external fixes)
   bool pose_valid = false;           // the estimate tracked this cycle
+  float pose_var_rad2 = 0.0f;        // its heading's variance (Odometry::variance_rad2)
 };
 
 struct ControllerOutput {
@@ -83,6 +84,10 @@ struct ControllerConfig {
   bool routes_ok = false;
   HoldConfig hold{0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};  // position and heading feedback of a move
   bool hold_reshaping = false;     // fast: block 1 held in place while reshaping too (hold_reshape)
+  // A move begun from rest waits until the heading's variance is at most this
+  // (move_wait_rad squared; 0 = never), for at most move_wait_max_cycles.
+  float move_wait_var_rad2 = 0.0f;
+  uint16_t move_wait_max_cycles = 0;
   HingeEstimateConfig estimate{0.0f};  // fast: the hinges between the encoder's steps
 };
 

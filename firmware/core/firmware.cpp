@@ -284,6 +284,7 @@ ControllerInput Firmware::gather_input(uint32_t now_us) const {
   in.hinge_rate_mask = odometry_.hinges_observed();
   in.pose = odometry_.pose();
   in.pose_valid = odometry_.valid();
+  in.pose_var_rad2 = odometry_.variance_rad2();
   return in;
 }
 
@@ -415,6 +416,10 @@ void Firmware::report_changes(uint32_t now_us, RobotState before, uint32_t fault
       case ControllerEvent::kHostTimeout:
         event(proto::EventCode::kHostTimeout, proto::EventLevel::kError,
               static_cast<int32_t>((now_us - link_.last_valid_frame_us()) / kUsPerMs), 0);
+        break;
+      case ControllerEvent::kMoveWaited:
+        event(proto::EventCode::kMoveWaited, proto::EventLevel::kInfo,
+              static_cast<int32_t>(e.detail * (period_us() / kUsPerMs)), 0);
         break;
       case ControllerEvent::kNone:
         break;

@@ -158,6 +158,9 @@ class Odometry {
   Status fuse(const Pose2& measured, uint32_t time_us, uint32_t now_us, PoseCorrection* applied);
 
   const Pose2& pose() const { return pose_; }
+  // The estimate's heading variance: the sensor's after a first fix, shrinking
+  // with each fix, growing with the way moved (0 before any fix, at rest).
+  float variance_rad2() const { return var_rad2_; }
   uint8_t flags() const;
   bool valid() const { return integrated_; }  // flags()'s kOdomValid, without the other flags' work
   uint32_t skipped_cycles() const { return skipped_cycles_; }

@@ -165,7 +165,11 @@ enum ParamCheck : uint8_t {
   HTETRO_WHEEL_MAP_ROW(X, 3, 1) HTETRO_WHEEL_MAP_ROW(X, 3, 2)                        \
   HTETRO_WHEEL_MAP_ROW(X, 3, 3) HTETRO_WHEEL_MAP_ROW(X, 3, 4)                        \
   HTETRO_WHEEL_MAP_ROW(X, 4, 1) HTETRO_WHEEL_MAP_ROW(X, 4, 2)                        \
-  HTETRO_WHEEL_MAP_ROW(X, 4, 3) HTETRO_WHEEL_MAP_ROW(X, 4, 4)
+  HTETRO_WHEEL_MAP_ROW(X, 4, 3) HTETRO_WHEEL_MAP_ROW(X, 4, 4)                        \
+  /* a move begun from rest waits, standing, until the pose estimate's heading */    \
+  /* std is at most move_wait_rad (0 = never), at most move_wait_max_s */            \
+  X(kMoveWaitRad, "move_wait_rad", kFloat, kCheckNone, 0, 0, 0.2f, "rad")            \
+  X(kMoveWaitMaxS, "move_wait_max_s", kFloat, kCheckNone, 30.0f, 0, 300.0f, "s")
 
 #define HTETRO_PARAM_ENUM(id, name, type, check, def, lo, hi, unit) id,
 enum ParamId : uint8_t { HTETRO_PARAM_TABLE(HTETRO_PARAM_ENUM) kParamCount };

@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x17BC3531ul;
+constexpr uint32_t kProtocolHash = 0xBEC336B3ul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
@@ -124,6 +124,7 @@ enum class EventCode : uint8_t {
   kEstop = 12,  // emergency stop commanded
   kLocomotionAborted = 13,  // a hinge error passed the threshold while moving; arg0 = hinge 1..3
   kEncoderStepMismatch = 14,  // a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)
+  kMoveWaited = 15,  // a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).

@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x17BC3531
+PROTOCOL_HASH = 0xBEC336B3
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -125,6 +125,7 @@ class EventCode(enum.IntEnum):
     ESTOP = 12
     LOCOMOTION_ABORTED = 13
     ENCODER_STEP_MISMATCH = 14
+    MOVE_WAITED = 15
 
 
 class OdomFlag(enum.IntEnum):
@@ -253,6 +254,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         12: "emergency stop commanded",
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
         14: "a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)",
+        15: "a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
