@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x99784D9A
+PROTOCOL_HASH = 0x8A3BC65F
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -127,6 +127,8 @@ class EventCode(enum.IntEnum):
     LOCOMOTION_ABORTED = 13
     MOTION_ENDED = 14
     CLIENT_COMMAND = 15
+    ENCODER_STEP_MISMATCH = 16
+    MOVE_WAITED = 17
 
 
 class OdomFlag(enum.IntEnum):
@@ -259,6 +261,8 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
         14: "a timed set_motion ran its duration and the firmware stopped; arg0 = duration ms",
         15: "(htetro daemon, never the firmware) a client's command was run; arg0 = the daemon's client number (its log names the client), arg1 = message id",
+        16: "a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)",
+        17: "a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
