@@ -233,6 +233,7 @@ uint32_t hts_twin_counter(const hts_twin* twin, int which) {
     case 3: return twin->encoders.bad_frames;
     case 4: return twin->roboclaws.baud_mismatch ? 1u : 0u;
     case 5: return twin->encoders.baud_mismatch ? 1u : 0u;
+    case 6: return twin->roboclaws.speed_cycles;
     default: return 0;
   }
 }

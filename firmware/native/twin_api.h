@@ -98,7 +98,8 @@ double* hts_twin_counts(hts_twin* twin);
 void hts_twin_set_silent(hts_twin* twin, uint32_t roboclaw_mask, uint32_t encoder_mask);
 
 /* Counters: 0 Roboclaw bad packets, 1 Roboclaw good packets, 2 encoder good requests,
- * 3 encoder bad frames, 4 Roboclaw baud mismatch, 5 encoder baud mismatch. */
+ * 3 encoder bad frames, 4 Roboclaw baud mismatch, 5 encoder baud mismatch, 6 control cycles seen on
+ * the Roboclaw bus (command 37 rounds). */
 uint32_t hts_twin_counter(const hts_twin* twin, int which);
 
 /* Recorded bus bytes since the last take, in the order the Python world records them: time, port,

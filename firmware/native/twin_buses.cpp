@@ -156,10 +156,17 @@ void RoboclawBus::write(uint8_t index, uint8_t cmd, const uint8_t* data) {
   switch (cmd) {
     case 35: cmd_qpps[0] = be_i32(data); break;
     case 36: cmd_qpps[1] = be_i32(data); break;
-    case 37:
+    case 37: {
       cmd_qpps[0] = be_i32(data);
       cmd_qpps[1] = be_i32(data + 4);
+      const uint32_t bit = 1u << index;
+      if (speeds_mask_ == 0 || (speeds_mask_ & bit) != 0) {
+        ++speed_cycles;
+        speeds_mask_ = 0;
+      }
+      speeds_mask_ |= bit;
       break;
+    }
     case 38: case 39: cmd_qpps[cmd - 38] = be_i32(data + 4); break;  // (accel, speed)
     case 40:
       cmd_qpps[0] = be_i32(data + 4);

@@ -58,6 +58,9 @@ class RoboclawBus {
   bool baud_mismatch = false;
   uint32_t bad_packets = 0;
   uint32_t ok_packets = 0;
+  // Control cycles seen (roboclaw.py speed_cycles): a command 37 to a controller that already had one
+  // since the last mark starts the next.
+  uint32_t speed_cycles = 0;
 
  private:
   struct Controller {
@@ -85,6 +88,7 @@ class RoboclawBus {
   uint8_t buf_[32];
   size_t buf_len_ = 0;
   size_t need_ = 0;
+  uint32_t speeds_mask_ = 0;
   double last_byte_s_ = -1.0;
   double alpha_dt_ = -1.0;
   double alpha_ = 1.0;

@@ -106,7 +106,7 @@ class NativeRoboclaws(_Counters):
     ``counts`` (views of the C++ state), ``silent`` (addresses), the packet counters."""
 
     def __init__(self, twin: NativeTwin, n: int) -> None:
-        super().__init__(twin, {"bad_packets": 0, "ok_packets": 1, "baud_mismatch": 4})
+        super().__init__(twin, {"bad_packets": 0, "ok_packets": 1, "baud_mismatch": 4, "speed_cycles": 6})
         self.silent: set[int] = set()
         lib, h = twin.lib, twin.handle()
         self.speed_qpps = np.ctypeslib.as_array(lib.hts_twin_speeds(h), shape=(8, 2))[:n]

@@ -88,6 +88,10 @@ class RoboclawBusEmulator:
         self._alpha_dt = -1.0  # the step the first-order factor below was worked out for
         self._alpha = 1.0
         self._crc_head: dict[int, int] = {}  # CRC of (address, command), where every read reply starts
+        # Control cycles seen on the bus: every cycle the firmware sends each answering controller one
+        # command 37, so a 37 to a controller that already had one since the last mark starts a cycle.
+        self.speed_cycles = 0
+        self._speeds_mask = 0
 
     # ---- bytes ----
     def feed(self, data: list[tuple[float, int]]) -> None:
@@ -197,6 +201,11 @@ class RoboclawBusEmulator:
         elif cmd == 37:
             m1, m2 = struct.unpack(">ii", data)
             ctrl.cmd_qpps[:] = [float(m1), float(m2)]
+            bit = 1 << i
+            if self._speeds_mask == 0 or self._speeds_mask & bit:
+                self.speed_cycles += 1
+                self._speeds_mask = 0
+            self._speeds_mask |= bit
         elif cmd in (38, 39):
             _accel, speed = struct.unpack(">Ii", data)
             ctrl.cmd_qpps[cmd - 38] = float(speed)

@@ -1,7 +1,7 @@
 """``htetro sim serve``: the simulated robot's USB port as a TCP socket.
 
     htetro sim serve [--listen 127.0.0.1:5760] [--realtime] [--avr [--bootloader [--erased]]] [--capture FILE]
-                     [--plant FILE] [--seed N]
+                     [--truth FILE] [--plant FILE] [--seed N]
 
 Every command of the CLI then works against it: ``htetro --port socket://127.0.0.1:5760 shape 35 20 90``.
 One client at a time: another one is refused at once and told which client is connected. The robot keeps
@@ -14,12 +14,17 @@ machine is made up (and the lag reported). Without it, time lost is dropped and 
 ``--avr --bootloader`` puts the Mega's stock stk500v2 bootloader in front of the firmware and serves it
 from one thread, RFC 2217 included, so that avrdude can flash it as a real board
 (:mod:`htetro.sim.serve_paced`).
+
+``--truth FILE`` writes the plant's truth (block 1's true pose, the true hinge angles) as CSV, a row per
+control cycle, with the header ``t_s,x_m,y_m,heading_rad,theta1_deg,theta2_deg,theta3_deg``
+(:mod:`htetro.sim.truth`).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import signal
 import socket
 import sys
 import threading
@@ -29,6 +34,7 @@ from typing import IO
 from .config import ConfigError, load_plant_config
 from .port import SimSerialPort
 from .serve_paced import PacedServer
+from .truth import TruthRecorder
 from .world import LIVE_TRACE_SAMPLES, World
 
 DEFAULT_LISTEN = "127.0.0.1:5760"
@@ -47,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--erased", action="store_true",
                     help="with --bootloader: start with an empty application section")
     ap.add_argument("--capture", default=None, help="write every byte on every port with its time to FILE")
+    ap.add_argument("--truth", default=None, metavar="FILE",
+                    help="the plant's true pose and hinge angles to FILE (CSV, a row per control cycle)")
     ap.add_argument("--plant", default=None, help="plant file (TOML)")
     ap.add_argument("--seed", type=int, default=None, help="seed for the plant's disturbances")
     return ap
@@ -223,6 +231,16 @@ def open_paced_server(listen: str, *, bootloader: str = "", erased: bool = False
     return PacedServer(World(cfg, fut=fut, capture=capture, trace_limit=LIVE_TRACE_SAMPLES), sock)
 
 
+def _stop_on_sigterm() -> None:
+    """A SIGTERM (a service manager, a test's terminate()) ends the server as Ctrl-C does: the capture and
+    truth files are flushed and closed."""
+    def handler(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
+
+
 def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     if isinstance(args, argparse.Namespace):
         ns = build_parser().parse_args([])
@@ -231,22 +249,29 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     else:
         ns = build_parser().parse_args(list(args) if args is not None else None)
     capture: IO[str] | None = None
+    truth: IO[str] | None = None
     try:
         if ns.capture:
             capture = open(ns.capture, "w")  # noqa: SIM115 - lives as long as the server
+        if ns.truth:
+            truth = open(ns.truth, "w")  # noqa: SIM115 - lives as long as the server
         if ns.bootloader is not None or ns.erased:
             if not ns.avr or ns.bootloader is None:
                 raise ValueError("--bootloader needs --avr, and --erased needs --bootloader")
             paced = open_paced_server(ns.listen, bootloader=ns.bootloader, erased=ns.erased, capture=capture,
                                       plant=ns.plant, seed=ns.seed)
-            return _serve_paced(paced, capture, erased=ns.erased)
+            recorder = TruthRecorder(paced.world, truth) if truth is not None else None
+            return _serve_paced(paced, capture, erased=ns.erased, truth=(recorder, truth))
         server = open_server(ns.listen, realtime=ns.realtime, avr=ns.avr, capture=capture, plant=ns.plant,
                              seed=ns.seed)
+        recorder = TruthRecorder(server.port.world, truth) if truth is not None else None
     except (ValueError, OSError, ConfigError, ImportError, RuntimeError) as exc:
         print(f"htetro sim serve: {exc}", file=sys.stderr)
-        if capture:
-            capture.close()
+        for f in (capture, truth):
+            if f:
+                f.close()
         return 2
+    _stop_on_sigterm()
     host, port = server.address
     mode = "realtime" if ns.realtime else "wall-clock paced"
     print(f"htetro sim: simulated robot ({'avr' if ns.avr else 'native'} firmware, {mode}) on "
@@ -258,12 +283,23 @@ def main(args: Sequence[str] | argparse.Namespace | None = None) -> int:
     finally:
         server.stop()
         server.port.close()
+        _close_truth(recorder, truth)
         if capture:
             capture.close()
     return 0
 
 
-def _serve_paced(server: PacedServer, capture: IO[str] | None, *, erased: bool) -> int:
+def _close_truth(recorder: TruthRecorder | None, out: IO[str] | None) -> None:
+    """The truth file's last rows flushed and the file closed, once the world stands still."""
+    if recorder is not None:
+        recorder.close()
+    if out is not None:
+        out.close()
+
+
+def _serve_paced(server: PacedServer, capture: IO[str] | None, *, erased: bool,
+                 truth: tuple[TruthRecorder | None, IO[str] | None] = (None, None)) -> int:
+    _stop_on_sigterm()
     host, port = server.address
     app = "an erased application" if erased else "firmware.elf"
     print(f"htetro sim: simulated robot (avr firmware behind the stk500v2 bootloader, {app}, realtime) on "
@@ -274,6 +310,7 @@ def _serve_paced(server: PacedServer, capture: IO[str] | None, *, erased: bool) 
         pass
     finally:
         server.close()
+        _close_truth(*truth)
         if capture:
             capture.close()
     return 0
