@@ -196,6 +196,35 @@ void make_roboclaw_config(const Params& p, RoboclawConfig& rc) {
       static_cast<uint8_t>((static_cast<uint32_t>(p.get_int(kRcFailsafeMs)) + kMsPer100Ms - 1) / kMsPer100Ms);
 }
 
+namespace {
+
+// A wheel commanded below this share of the motor's top speed is not judged for a stall: near zero a
+// reading's noise and the motor's lag are as large as the command.
+constexpr float kStallMinShare = 0.1f;
+constexpr float kDeciPerUnit = 10.0f;
+
+uint16_t deci_of(const Params& p, ParamId id) {
+  return static_cast<uint16_t>(lroundf(p.get(id) * kDeciPerUnit));
+}
+
+}  // namespace
+
+void make_device_health_config(const Params& p, DeviceHealthConfig& hc) {
+  hc.battery_warn_dv = deci_of(p, kBatteryWarnV);
+  hc.battery_stop_dv = deci_of(p, kBatteryStopV);
+  hc.battery_hyst_dv = deci_of(p, kBatteryHystV);
+  const uint32_t period_ms = static_cast<uint32_t>(p.get_int(kLoopPeriodMs));
+  const uint32_t stall_ms = static_cast<uint32_t>(p.get_int(kStallMs));
+  // Whole cycles, rounded up so that a stall is never named sooner than asked (0 stays off).
+  const uint32_t cycles = (stall_ms + period_ms - 1u) / period_ms;
+  hc.stall_cycles = static_cast<uint8_t>(cycles > 0xFFu ? 0xFFu : cycles);
+  const uint16_t amps_da = deci_of(p, kStallAmps);
+  hc.stall_current_da = static_cast<uint8_t>(amps_da > 0xFFu ? 0xFFu : amps_da);
+  const float top_qpps = p.get(kMotorMaxRadS) * static_cast<float>(p.get_int(kWheelCpr)) / (2.0f * kPi);
+  const long min_qpps = lroundf(kStallMinShare * top_qpps);
+  hc.stall_min_qpps = static_cast<uint16_t>(min_qpps > 0xFFFF ? 0xFFFF : min_qpps);
+}
+
 void make_firmware_config(const Params& p, FirmwareConfig& fc) {
   fc.period_us = us_of_ms(p, kLoopPeriodMs);
   fc.host_timeout_us = us_of_ms(p, kHostTimeoutMs);

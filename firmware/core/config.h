@@ -18,6 +18,7 @@
 #include <stdint.h>
 
 #include "controller.h"
+#include "device_health.h"
 #include "hinge_check.h"
 #include "hinge_encoder.h"
 #include "kinematics.h"
@@ -62,6 +63,8 @@ void make_hinge_check_config(const Params& params, HingeCheckConfig& out);
 void make_encoder_config(const Params& params, EncoderConfig& out);
 void make_modbus_config(const Params& params, ModbusConfig& out);
 void make_roboclaw_config(const Params& params, RoboclawConfig& out);
+// Battery limits, stall time (in control cycles) and current, stall speed floor.
+void make_device_health_config(const Params& params, DeviceHealthConfig& out);
 void make_firmware_config(const Params& params, FirmwareConfig& out);
 void make_port_config(const Params& params, PortConfig& out);
 

@@ -588,6 +588,7 @@ void Controller::update_faults(const ControllerInput& in) {
             << static_cast<uint8_t>(proto::FaultBit::kRoboclaw80Missing);
   }
   if (in.overrun_fault) live |= kFaultOverrun;
+  live |= in.device_faults & kFaultDeviceMask;
   // The host link matters only while something moves (the host may be away in IDLE).
   const RobotState s = state();
   if (in.host_timeout && (s == RobotState::kReconfiguring || s == RobotState::kLocomoting)) {

@@ -64,8 +64,16 @@ constexpr uint32_t kFaultRoboclawMask = 0xFFul << static_cast<uint8_t>(proto::Fa
 constexpr uint32_t kFaultHostTimeout = proto::mask_of(proto::FaultBit::kHostLinkTimeout);
 constexpr uint32_t kFaultOverrun = proto::mask_of(proto::FaultBit::kLoopOverrun);
 constexpr uint32_t kFaultHingeDisagreeMask = 0x7ul << static_cast<uint8_t>(proto::FaultBit::kHinge1Disagrees);
+// The Roboclaws' own reports (device_health.h); a stall is not among the persistent causes: with the
+// wheels at zero it shows no more.
+constexpr uint32_t kFaultDeviceMask = proto::mask_of(proto::FaultBit::kRoboclawError) |
+                                      proto::mask_of(proto::FaultBit::kBatteryLow) |
+                                      proto::mask_of(proto::FaultBit::kWheelStalled);
+constexpr uint32_t kFaultDevicePersistentMask =
+    proto::mask_of(proto::FaultBit::kRoboclawError) | proto::mask_of(proto::FaultBit::kBatteryLow);
 // Causes that clear() waits out: still there means still faulted.
-constexpr uint32_t kFaultPersistentMask = kFaultHingeStaleMask | kFaultRoboclawMask | kFaultHingeDisagreeMask;
+constexpr uint32_t kFaultPersistentMask =
+    kFaultHingeStaleMask | kFaultRoboclawMask | kFaultHingeDisagreeMask | kFaultDevicePersistentMask;
 
 // Things the host should hear about beyond state and fault changes (which the
 // Firmware reports by comparing before and after).
@@ -92,6 +100,7 @@ struct ControllerInput {
   bool host_timeout = false;         // no valid host frame for host_timeout_ms
   bool overrun_fault = false;        // overrun_limit late cycles in a row
   uint8_t hinge_disagree_mask = 0;   // bit i: hinge i's encoder disagrees with the wheels (HingeCheck)
+  uint32_t device_faults = 0;        // DeviceHealth's live faults (kFaultDeviceMask bits)
   float hinge_rate_rad_s[kHingeCount] = {0.0f, 0.0f, 0.0f};  // the hinge rates the wheels measured
   uint8_t hinge_rate_mask = 0;       // bit i: hinge i's rate was measured (chain odometry)
   Pose2 pose{0.0f, 0.0f, 0.0f};      // block 1's pose estimate (odometry + external fixes)

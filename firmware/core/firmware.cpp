@@ -165,6 +165,9 @@ void Firmware::apply_params() {
   HingeCheckConfig hc;
   make_hinge_check_config(params_, hc);
   hinge_check_.configure(hc);
+  DeviceHealthConfig dc;
+  make_device_health_config(params_, dc);
+  health_.configure(dc);
   PortConfig ports;
   make_port_config(params_, ports);
   link_.set_heartbeat_period_us(ports.heartbeat_period_us);
@@ -249,6 +252,7 @@ ControllerInput Firmware::gather_input(uint32_t now_us) const {
   in.host_timeout = link_.host_seen() && now_us - link_.last_valid_frame_us() > config_.host_timeout_us;
   in.overrun_fault = config_.overrun_limit != 0 && loop_.late_in_row >= config_.overrun_limit;
   in.hinge_disagree_mask = hinge_check_.distrusted_mask();
+  in.device_faults = health_.live_faults();
   for (uint8_t h = 0; h < kHingeCount; ++h) in.hinge_rate_rad_s[h] = odometry_.hinge_rate_rad_s()[h];
   in.hinge_rate_mask = odometry_.hinges_observed();
   in.pose = odometry_.pose();
@@ -263,6 +267,7 @@ void Firmware::control_cycle(uint32_t now_us) {
   const RobotState before = state();
   const uint32_t faults_before = faults();
   update_odometry(now_us);
+  update_health(now_us);
   controller_.cycle(gather_input(now_us), out_);
   send_outputs(now_us);
   encoders_.start_cycle(now_us);
@@ -344,6 +349,17 @@ void Firmware::fit_wheels(uint32_t tick_us) {
   fit_ready_ = true;
 }
 
+// The Roboclaws' health readings against the speeds the last cycle sent (out_ still holds them; they
+// drove the wheels only if that cycle was moving, i.e. the state before this cycle runs).
+void Firmware::update_health(uint32_t now_us) {
+  health_.update(roboclaw_, controller_.config().route, out_.speed_qpps, moving(), now_us, 2u * period_us());
+  if (health_.take_warning()) {
+    event(proto::EventCode::kBatteryWarning, proto::EventLevel::kWarning,
+          static_cast<int32_t>(health_.battery_dv()) * 100,
+          static_cast<int32_t>(roboclaw_.first_address() + health_.battery_controller()));
+  }
+}
+
 void Firmware::send_outputs(uint32_t now_us) {
   // The controller zeroes the output outside RECONFIGURING/LOCOMOTING; the
   // explicit stop makes FAULT/ESTOP independent of that.
@@ -364,7 +380,7 @@ void Firmware::report_changes(uint32_t now_us, RobotState before, uint32_t fault
   // loop on the AVR, and 32 of them cost ~4.5k cycles every cycle for nothing.
   uint32_t raised = controller_.faults() & ~faults_before & ~info_flags_;
   for (uint8_t bit = 0; raised != 0; ++bit, raised >>= 1) {
-    if (raised & 1u) event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, bit, 0);
+    if (raised & 1u) event(proto::EventCode::kFaultRaised, proto::EventLevel::kError, bit, fault_detail(bit));
   }
   EventRecord e;
   while (controller_.pop_event(e)) {
@@ -394,6 +410,24 @@ void Firmware::report_changes(uint32_t now_us, RobotState before, uint32_t fault
   }
   reported_state_ = state();
   reported_faults_ = faults();
+}
+
+// Which device a health fault is about (the protocol's FAULT_RAISED arg1).
+int32_t Firmware::fault_detail(uint8_t bit) const {
+  constexpr int32_t kAddressShift = 65536;
+  const uint8_t first = roboclaw_.first_address();
+  if (bit == static_cast<uint8_t>(proto::FaultBit::kRoboclawError)) {
+    const uint8_t errors = roboclaw_.error_mask();
+    for (uint8_t c = 0; c < kRoboclawMax; ++c) {
+      if ((errors >> c) & 1u) return (first + c) * kAddressShift + roboclaw_.health(c).error_bits;
+    }
+    return 0;
+  }
+  if (bit == static_cast<uint8_t>(proto::FaultBit::kBatteryLow)) {
+    return (first + health_.battery_controller()) * kAddressShift + static_cast<int32_t>(health_.battery_dv()) * 10;
+  }
+  if (bit == static_cast<uint8_t>(proto::FaultBit::kWheelStalled)) return health_.stalled_wheel();
+  return 0;
 }
 
 uint32_t Firmware::faults() const {
@@ -444,6 +478,7 @@ Status Firmware::clear_fault() {
   const Status s = controller_.clear();
   if (s == Status::kOk) {
     info_flags_ = 0;
+    health_.forget_stall();
     loop_.late_in_row = 0;
     event(proto::EventCode::kFaultsCleared, proto::EventLevel::kInfo, static_cast<int32_t>(cleared), 0);
   }
@@ -529,6 +564,10 @@ void Firmware::fill_telemetry(proto::Telemetry& out) {
     out.bus_crc_errors[b] = bus[b]->crc_errors;
     out.bus_timeouts[b] = bus[b]->timeouts;
   }
+  const uint16_t battery_dv = health_.battery_dv();
+  out.battery_dv = static_cast<uint8_t>(battery_dv > 0xFFu ? 0xFFu : battery_dv);
+  out.rc_error_mask = roboclaw_.error_mask();
+  out.stalled_wheel = health_.stalled_wheel();
 }
 
 // ---------------------------------------------------------------- App: parameters

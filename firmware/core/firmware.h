@@ -17,6 +17,7 @@
 #include "app.h"
 #include "config.h"
 #include "controller.h"
+#include "device_health.h"
 #include "encoder_modbus.h"
 #include "hal.h"
 #include "hinge_check.h"
@@ -100,6 +101,7 @@ class Firmware final : public App {
   const ControllerOutput& last_output() const { return out_; }
   const Odometry& odometry() const { return odometry_; }
   const HingeCheck& hinge_check() const { return hinge_check_; }
+  const DeviceHealth& device_health() const { return health_; }
   // The odometry's fit of the next cycle's readings is made (between cycles, both buses done).
   bool wheel_fit_ready() const { return fit_ready_; }
 
@@ -135,6 +137,8 @@ class Firmware final : public App {
   float body_motion() const;  // block 1's commanded motion for the cross-check (rad/s)
   void fit_wheels(uint32_t tick_us);
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);
+  int32_t fault_detail(uint8_t bit) const;  // FAULT_RAISED arg1
+  void update_health(uint32_t now_us);
   void event(proto::EventCode code, proto::EventLevel level, int32_t arg0, int32_t arg1);
   uint32_t period_us() const;
   bool time_to_spare(uint32_t now_us) const;  // room before the tick for a command or a path sample
@@ -152,6 +156,7 @@ class Firmware final : public App {
   ControllerOutput out_{};
   Odometry odometry_;
   HingeCheck hinge_check_;
+  DeviceHealth health_;
   RoboclawBus roboclaw_;
   ModbusEncoderProtocol modbus_;
   HingeEncoderBus encoders_;

@@ -165,7 +165,14 @@ enum ParamCheck : uint8_t {
   HTETRO_WHEEL_MAP_ROW(X, 3, 1) HTETRO_WHEEL_MAP_ROW(X, 3, 2)                        \
   HTETRO_WHEEL_MAP_ROW(X, 3, 3) HTETRO_WHEEL_MAP_ROW(X, 3, 4)                        \
   HTETRO_WHEEL_MAP_ROW(X, 4, 1) HTETRO_WHEEL_MAP_ROW(X, 4, 2)                        \
-  HTETRO_WHEEL_MAP_ROW(X, 4, 3) HTETRO_WHEEL_MAP_ROW(X, 4, 4)
+  HTETRO_WHEEL_MAP_ROW(X, 4, 3) HTETRO_WHEEL_MAP_ROW(X, 4, 4)                        \
+  /* device health (device_health.h); battery defaults for a 2S LiPo (docs/hardware.md */ \
+  /* gives the 3S values); stall_ms 0 turns the stall check off */                  \
+  X(kBatteryWarnV, "battery_warn_v", kFloat, kCheckNone, 7.0f, 0, 40.0f, "V")         \
+  X(kBatteryStopV, "battery_stop_v", kFloat, kCheckNone, 6.6f, 0, 40.0f, "V")         \
+  X(kBatteryHystV, "battery_hyst_v", kFloat, kCheckNone, 0.2f, 0, 5.0f, "V")          \
+  X(kStallMs, "stall_ms", kU16, kCheckNone, 500, 0, 10000, "ms")                      \
+  X(kStallAmps, "stall_amps", kFloat, kCheckNone, 5.0f, 0.1f, 25.0f, "A")
 
 #define HTETRO_PARAM_ENUM(id, name, type, check, def, lo, hi, unit) id,
 enum ParamId : uint8_t { HTETRO_PARAM_TABLE(HTETRO_PARAM_ENUM) kParamCount };

@@ -10,9 +10,9 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x1F80E8DBul;
+constexpr uint32_t kProtocolHash = 0xEB5657FEul;
 constexpr uint8_t kProtocolVersion = 2;
-// Largest payload the firmware accepts or sends; the largest defined message has 186.
+// Largest payload the firmware accepts or sends; the largest defined message has 189.
 constexpr uint8_t kMaxPayload = 200;
 constexpr uint8_t kFrameHeaderBytes = 3;  // payload length, seq, msg id
 constexpr uint8_t kFrameCrcBytes = 2;     // big-endian, over header and payload
@@ -81,6 +81,9 @@ enum class FaultBit : uint8_t {  // values are bit numbers
   kHinge1Disagrees = 19,  // hinge encoder 1 disagrees with the hinge rate the 16 wheels measure (stuck or offset encoder); persists until the encoder is recalibrated (enc1_* parameters) or the firmware restarts
   kHinge2Disagrees = 20,  // hinge encoder 2 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES
   kHinge3Disagrees = 21,  // hinge encoder 3 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES
+  kRoboclawError = 22,  // a Roboclaw reports error bits in its status (command 90: E-stop, temperature, voltage, driver or current error); telemetry rc_error_mask and the FAULT_RAISED detail name it; persists while it reports them
+  kBatteryLow = 23,  // the lowest main battery voltage a Roboclaw reads is below battery_stop_v; persists until it is back above battery_stop_v + battery_hyst_v
+  kWheelStalled = 24,  // a wheel was commanded but did not turn (or its motor was at its current limit) for stall_ms; telemetry stalled_wheel and the FAULT_RAISED detail name it
 };
 constexpr uint32_t mask_of(FaultBit bit) { return 1ul << static_cast<uint8_t>(bit); }
 
@@ -112,7 +115,7 @@ enum class EventLevel : uint8_t {
 enum class EventCode : uint8_t {
   kBooted = 1,  // firmware started; arg0 = reset cause, arg1 = parameter table hash low 16 bits
   kStateChanged = 2,  // arg0 = new RobotState, arg1 = previous RobotState
-  kFaultRaised = 3,  // arg0 = FaultBit number, arg1 = detail (e.g. bus address)
+  kFaultRaised = 3,  // arg0 = FaultBit number, arg1 = detail: ROBOCLAW_ERROR address * 65536 + error bits, BATTERY_LOW address * 65536 + centivolts, WHEEL_STALLED 10 * block + wheel, else 0
   kFaultsCleared = 4,  // arg0 = fault mask that was cleared
   kParamsDefaulted = 5,  // EEPROM image blank or corrupt, defaults loaded; arg0 = Status
   kParamsSaved = 6,  // parameters written to EEPROM
@@ -123,6 +126,7 @@ enum class EventCode : uint8_t {
   kRoboclawProbed = 11,  // start-up probe; arg0 = address, arg1 = 1 if it answered
   kEstop = 12,  // emergency stop commanded
   kLocomotionAborted = 13,  // a hinge error passed the threshold while moving; arg0 = hinge 1..3
+  kBatteryWarning = 14,  // the lowest main battery voltage fell below battery_warn_v (the robot drives on); arg0 = millivolts, arg1 = the Roboclaw's address
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).
@@ -578,7 +582,7 @@ inline bool decode(const uint8_t* p, size_t n, ParamValue& m) {
 // report 0x90: One control cycle's state, sent at the subscribed rate.
 struct Telemetry {
   static constexpr MsgId id() { return MsgId::kTelemetry; }
-  enum : uint8_t { kPayloadBytes = 186 };
+  enum : uint8_t { kPayloadBytes = 189 };
   uint32_t time_us = 0;  // [us] firmware clock, wraps at 2^32
   uint32_t cycle = 0;  // [cycles] control cycles since boot
   uint8_t state = 0;
@@ -604,6 +608,9 @@ struct Telemetry {
   uint32_t link_tx_frames = 0;
   uint32_t link_tx_dropped = 0;  // reports not sent for lack of TX room
   uint32_t link_rx_overruns = 0;  // bytes lost to a full UART RX buffer
+  uint8_t battery_dv = 0;  // [0.1 V] lowest main battery voltage the answering Roboclaws read (command 24), in 0.1 V, saturated at 25.5 V (a 6S pack); 0 before the first reading
+  uint8_t rc_error_mask = 0;  // bit c: Roboclaw 0x80 + c reports error bits (command 90)
+  uint8_t stalled_wheel = 0;  // the wheel WHEEL_STALLED names, 10 * block + wheel (e.g. 32 = b3w2); 0 = none
 };
 inline void encode(const Telemetry& m, Sink& s) {
   put_u32(s, m.time_us);
@@ -631,6 +638,9 @@ inline void encode(const Telemetry& m, Sink& s) {
   put_u32(s, m.link_tx_frames);
   put_u32(s, m.link_tx_dropped);
   put_u32(s, m.link_rx_overruns);
+  put_u8(s, m.battery_dv);
+  put_u8(s, m.rc_error_mask);
+  put_u8(s, m.stalled_wheel);
 }
 inline bool decode(const uint8_t* p, size_t n, Telemetry& m) {
   if (n != Telemetry::kPayloadBytes) return false;
@@ -660,6 +670,9 @@ inline bool decode(const uint8_t* p, size_t n, Telemetry& m) {
   m.link_tx_frames = r.u32();
   m.link_tx_dropped = r.u32();
   m.link_rx_overruns = r.u32();
+  m.battery_dv = r.u8();
+  m.rc_error_mask = r.u8();
+  m.stalled_wheel = r.u8();
   return true;
 }
 
@@ -823,6 +836,9 @@ template <class V> void visit_fields(Telemetry& m, V& v) {
   v.scalar("link_tx_frames", m.link_tx_frames);
   v.scalar("link_tx_dropped", m.link_tx_dropped);
   v.scalar("link_rx_overruns", m.link_rx_overruns);
+  v.scalar("battery_dv", m.battery_dv);
+  v.scalar("rc_error_mask", m.rc_error_mask);
+  v.scalar("stalled_wheel", m.stalled_wheel);
 }
 template <class V> void visit_fields(Heartbeat& m, V& v) {
   v.scalar("time_us", m.time_us);

@@ -12,9 +12,19 @@ constexpr uint8_t kCmdSetSerialTimeout = 14;
 constexpr uint8_t kCmdReadVersion = 21;
 constexpr uint8_t kCmdSpeedM1M2 = 37;
 constexpr uint8_t kCmdReadSpeeds = 79;
+constexpr uint8_t kCmdReadBattery = 24;   // main battery, u16 in 0.1 V
+constexpr uint8_t kCmdReadCurrents = 49;  // M1, M2 currents, two s16 in 10 mA
+constexpr uint8_t kCmdReadTemp = 82;      // board temperature, u16 in 0.1 deg C
+constexpr uint8_t kCmdReadError = 90;     // status / error word, u32 (firmware 4.1.34 and later)
 constexpr uint8_t kAck = 0xFF;
 constexpr uint8_t kCrcBytes = 2;
 constexpr uint8_t kReadSpeedsData = 8;                      // two s32
+constexpr uint8_t kReadErrorData = 4;                       // u32
+constexpr uint8_t kReadBatteryData = 2;                     // u16
+constexpr uint8_t kReadCurrentsData = 4;                    // two s16
+constexpr uint8_t kReadTempData = 2;                        // u16
+constexpr uint8_t kHealthKinds = 3;                         // 24, 49, 82 in turn
+constexpr uint16_t kErrorBitsMask = 0xFFFF;                 // command 90: errors below 0x10000
 constexpr uint8_t kVersionReplyMax = 50;                    // text, LF, NUL, CRC
 constexpr uint8_t kLenSpeeds = 12;
 constexpr uint8_t kLenSetTimeout = 5;
@@ -41,6 +51,18 @@ void put_be32(uint8_t* out, int32_t value) {
   out[3] = static_cast<uint8_t>(u);
 }
 
+uint16_t get_be16(const uint8_t* in) {
+  return static_cast<uint16_t>((static_cast<uint16_t>(in[0]) << 8) | in[1]);
+}
+
+// A current of command 49 (s16, 10 mA) as |I| in 0.1 A, saturated to a byte.
+uint8_t current_da(const uint8_t* in) {
+  int32_t ma10 = static_cast<int16_t>(get_be16(in));
+  if (ma10 < 0) ma10 = -ma10;
+  const int32_t da = (ma10 + 5) / 10;
+  return static_cast<uint8_t>(da > kU8Max ? kU8Max : da);
+}
+
 int32_t get_be32(const uint8_t* in) {
   const uint32_t u = (static_cast<uint32_t>(in[0]) << 24) | (static_cast<uint32_t>(in[1]) << 16) |
                      (static_cast<uint32_t>(in[2]) << 8) | static_cast<uint32_t>(in[3]);
@@ -62,6 +84,7 @@ void RoboclawBus::begin(BytePort& port, const RoboclawConfig& config) {
   config_ = config;
   if (config_.count > kRoboclawMax) config_.count = kRoboclawMax;
   read_next_ = recover_next_ = 0;  // the round-robin cursors stay below count (next_in_round)
+  error_next_ = health_next_ = health_kind_ = 0;
   state_ = State::kIdle;
   job_count_ = job_index_ = 0;
   retry_pending_ = false;
@@ -71,8 +94,8 @@ void RoboclawBus::begin(BytePort& port, const RoboclawConfig& config) {
     const Op op = static_cast<Op>(i);
     const uint32_t wire_us =
         wire_time_us(static_cast<uint32_t>(request_length(op) + reply_max(op)), config_.baud);
-    exchange_us_[i] = wire_us + config_.turnaround_us;
-    wait_us_[i] = wire_us + config_.reply_timeout_us;
+    exchange_us_[timing_slot(op)] = wire_us + config_.turnaround_us;
+    wait_us_[timing_slot(op)] = wire_us + config_.reply_timeout_us;
   }
 }
 
@@ -163,14 +186,38 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
       bit = static_cast<uint8_t>(bit << 1);
     }
   }
+  add_health_jobs(jobs_, n);
   job_count_ = n;
   return true;
+}
+
+// The cycle's two health reads, last (lowest priority: they go only if the budget allows): the error
+// word of the next answering controller, and the next of battery, currents, temperature.
+void RoboclawBus::add_health_jobs(Job* jobs, uint8_t& n) {
+  const uint8_t count = config_.count;
+  const uint8_t missing = missing_mask_;
+  if (missing == static_cast<uint8_t>((1u << count) - 1u)) return;  // nobody answers
+  uint8_t c = error_next_;
+  while (missing & bit_of(c)) c = next_in_round(c, count);
+  if (n < kMaxJobs) jobs[n++] = Job{c, Op::kReadError};
+  c = health_next_;
+  uint8_t kind = health_kind_;
+  while (missing & bit_of(c)) {
+    c = next_in_round(c, count);
+    kind = 0;
+  }
+  const Op op = kind == 0 ? Op::kReadBattery : (kind == 1 ? Op::kReadCurrents : Op::kReadTemp);
+  if (n < kMaxJobs) jobs[n++] = Job{c, op};
 }
 
 uint8_t RoboclawBus::reply_max(Op op) const {
   switch (op) {
     case Op::kVersion: return kVersionReplyMax;
     case Op::kReadSpeeds: return kReadSpeedsData + kCrcBytes;
+    case Op::kReadError:
+    case Op::kReadCurrents: return kReadErrorData + kCrcBytes;
+    case Op::kReadBattery:
+    case Op::kReadTemp: return kReadBatteryData + kCrcBytes;
     default: return 1;
   }
 }
@@ -219,6 +266,17 @@ bool RoboclawBus::take_next_job(uint32_t now_us) {
       ++rstats_.skipped_reads;
       continue;
     }
+    if (is_health_read(job.op)) {
+      if ((missing_mask_ & b) || !fits_budget(now_us, job.op)) continue;  // again next cycle
+      if (job.op == Op::kReadError) {
+        error_next_ = next_in_round(job.controller, config_.count);
+      } else if (++health_kind_ >= kHealthKinds) {
+        health_kind_ = 0;
+        health_next_ = next_in_round(job.controller, config_.count);
+      } else {
+        health_next_ = job.controller;
+      }
+    }
     if (job.op == Op::kReadSpeeds) read_next_ = next_in_round(job.controller, config_.count);
     current_ = job;
     attempt_ = 0;
@@ -236,6 +294,18 @@ uint8_t RoboclawBus::build_request(uint8_t* out) const {
       return kLenRead;
     case Op::kReadSpeeds:
       out[1] = kCmdReadSpeeds;
+      return kLenRead;
+    case Op::kReadError:
+      out[1] = kCmdReadError;
+      return kLenRead;
+    case Op::kReadBattery:
+      out[1] = kCmdReadBattery;
+      return kLenRead;
+    case Op::kReadCurrents:
+      out[1] = kCmdReadCurrents;
+      return kLenRead;
+    case Op::kReadTemp:
+      out[1] = kCmdReadTemp;
       return kLenRead;
     case Op::kSetTimeout:
       out[1] = kCmdSetSerialTimeout;
@@ -277,7 +347,7 @@ void RoboclawBus::send() {
   version_nul_seen_ = false;
   reply_crc_ = crc16_xmodem(request, kLenRead);  // reads: CRC starts over addr, cmd
   // len is request_length(op), so the wait worked out at begin() for op applies
-  reply_deadline_.prepare(wait_us_[static_cast<uint8_t>(current_.op)]);
+  reply_deadline_.prepare(wait_us_[timing_slot(current_.op)]);
   state_ = State::kAwaitReply;
 }
 
@@ -308,11 +378,17 @@ RoboclawBus::Progress RoboclawBus::take_byte(uint8_t byte) {
       ++rstats_.bad_acks;
       return Progress::kBadFrame;
     case Op::kReadSpeeds:
+    case Op::kReadError:
+    case Op::kReadBattery:
+    case Op::kReadCurrents:
+    case Op::kReadTemp: {
+      // A fixed-length read: data, then the CRC over addr, cmd and the data.
       reply_[reply_len_++] = byte;
-      if (reply_len_ < kReadSpeedsData + kCrcBytes) return Progress::kMore;
-      return crc_matches(crc16_1021(reply_crc_, reply_, kReadSpeedsData), reply_ + kReadSpeedsData)
-                 ? Progress::kDone
-                 : Progress::kBadFrame;
+      const uint8_t data = static_cast<uint8_t>(reply_max(current_.op) - kCrcBytes);
+      if (reply_len_ < data + kCrcBytes) return Progress::kMore;
+      return crc_matches(crc16_1021(reply_crc_, reply_, data), reply_ + data) ? Progress::kDone
+                                                                                : Progress::kBadFrame;
+    }
     case Op::kVersion:
       return take_version_byte(byte);
   }
@@ -354,7 +430,11 @@ void RoboclawBus::finish(uint32_t now_us, bool ok) {
   }
   if (failures_[c] < kU16Max) ++failures_[c];
   if (consecutive_failures_[c] < kU8Max) ++consecutive_failures_[c];
-  if (consecutive_failures_[c] >= config_.fault_after_failures) missing_mask_ |= b;
+  if (consecutive_failures_[c] >= config_.fault_after_failures) {
+    missing_mask_ |= b;
+    // Its error word is unknown now (the missing fault covers it); read afresh when it is back.
+    error_mask_ = static_cast<uint8_t>(error_mask_ & ~b);
+  }
   quiet_ = true;
   quiet_until_us_ = now_us + config_.retry_gap_us;
   const bool budget_ok = in_probe_ || fits_budget(now_us, current_.op);
@@ -385,7 +465,43 @@ void RoboclawBus::apply_reply(uint32_t now_us) {
     case Op::kSpeeds:
       unacked_mask_ = static_cast<uint8_t>(unacked_mask_ & ~b);
       break;
+    default:
+      apply_health(c);
+      break;
   }
+}
+
+void RoboclawBus::apply_health(uint8_t c) {
+  RoboclawHealth& h = health_[c];
+  const uint8_t b = bit_of(c);
+  switch (current_.op) {
+    case Op::kReadError:
+      // The word is big-endian: its low 16 bits, the errors, are the last two data bytes.
+      h.error_bits = static_cast<uint16_t>(get_be16(reply_ + 2) & kErrorBitsMask);
+      error_mask_ = h.error_bits != 0 ? static_cast<uint8_t>(error_mask_ | b)
+                                      : static_cast<uint8_t>(error_mask_ & ~b);
+      break;
+    case Op::kReadBattery:
+      h.battery_dv = get_be16(reply_);
+      battery_mask_ |= b;
+      break;
+    case Op::kReadCurrents:
+      h.current_da[0] = current_da(reply_);
+      h.current_da[1] = current_da(reply_ + 2);
+      break;
+    case Op::kReadTemp: {
+      const uint16_t dc = get_be16(reply_);
+      const uint16_t whole = static_cast<uint16_t>((dc + 5u) / 10u);
+      h.temp_c = static_cast<uint8_t>(whole > kU8Max ? kU8Max : whole);
+      break;
+    }
+    default:
+      break;
+  }
+}
+
+const RoboclawHealth& RoboclawBus::health(uint8_t controller) const {
+  return health_[controller < kRoboclawMax ? controller : 0];
 }
 
 int32_t RoboclawBus::measured_qpps(uint8_t controller, uint8_t channel) const {

@@ -32,13 +32,23 @@ struct RoboclawConfig {
   uint8_t count = kRoboclawMax;       // controllers on the bus, 1..8
   uint8_t first_address = 0x80;       // packet-serial address of controller 0
   uint32_t baud = 115200;             // the port's baud rate, for wire-time estimates
-  uint32_t reply_timeout_us = 5000;   // wait beyond the request+reply wire time
+  uint32_t reply_timeout_us = 10000;  // wait beyond the request+reply wire time (manual: 10 ms)
   uint32_t turnaround_us = 1000;      // expected controller latency, for the budget only
   uint32_t retry_gap_us = 10000;      // bus silence after a failed exchange (>= 10 ms)
   uint32_t cycle_budget_us = 50000;   // bus time a cycle may use after start_cycle()
   uint8_t retries = 2;                // extra attempts of a failed exchange, budget allowing
   uint8_t fault_after_failures = 3;   // consecutive failed exchanges -> controller missing
   uint8_t serial_timeout_100ms = 5;   // command 14 value: motors stop after this silence
+};
+
+// What a controller last said about itself (health reads, round-robin). The error word of command 90
+// keeps its low 16 bits, the errors (a unit with one has stopped or limited its motors); the warnings
+// above them do not stop anything and are not kept.
+struct RoboclawHealth {
+  uint16_t error_bits;    // command 90 & 0xFFFF
+  uint16_t battery_dv;    // command 24, main battery in 0.1 V (0: not read yet)
+  uint8_t current_da[2];  // command 49, |M1|, |M2| in 0.1 A, saturated at 25.5 A
+  uint8_t temp_c;         // command 82, board temperature in whole deg C, saturated to 0..255
 };
 
 // Driver-specific counters beside the common BusStats.
@@ -86,6 +96,7 @@ class RoboclawBus {
     return probe_finished_ && state_ == State::kIdle && !retry_pending_ && job_index_ >= job_count_;
   }
   bool probe_done() const { return probe_finished_; }
+  uint8_t first_address() const { return config_.first_address; }
 
   // Bit c set: controller c failed fault_after_failures exchanges in a row.
   uint8_t missing_mask() const { return missing_mask_; }
@@ -104,22 +115,52 @@ class RoboclawBus {
   uint32_t measurement_age_us(uint8_t controller, uint32_t now_us) const;
 
   uint16_t failures(uint8_t controller) const;  // failed exchanges since begin()
+
+  // Health of controller c (zeros until read). Every cycle, budget allowing after the speed reads,
+  // one command 90 (the error word: each controller's every count cycles, within 1 s with 8 at 66 ms)
+  // and one of 24, 49, 82 (each controller's every 3 * count cycles) go to the answering controllers
+  // in turn.
+  const RoboclawHealth& health(uint8_t controller) const;
+  // All of them, controller by controller, for a caller that reads many and checks the indices itself.
+  const RoboclawHealth* health_table() const { return health_; }
+  // Bit c: controller c's speed reading is at most max_age_us old (measurement_age_us()).
+  uint8_t fresh_mask(uint32_t now_us, uint32_t max_age_us) const {
+    uint8_t mask = 0;
+    for (uint8_t c = 0, bit = 1; c < kRoboclawMax; ++c, bit = static_cast<uint8_t>(bit << 1)) {
+      if ((measured_mask_ & bit) && now_us - measured_at_us_[c] <= max_age_us) mask = static_cast<uint8_t>(mask | bit);
+    }
+    return mask;
+  }
+  // Bit c: controller c's last command 90 had error bits set.
+  uint8_t error_mask() const { return error_mask_; }
+  // Bit c: controller c's battery has been read (health(c).battery_dv is a reading).
+  uint8_t battery_mask() const { return battery_mask_; }
   const BusStats& stats() const { return stats_; }
   const RoboclawStats& roboclaw_stats() const { return rstats_; }
 
  private:
-  enum class Op : uint8_t { kVersion, kSetTimeout, kSpeeds, kReadSpeeds };
+  // The health reads last, in pairs of one frame size (timing_slot()).
+  enum class Op : uint8_t { kVersion, kSetTimeout, kSpeeds, kReadSpeeds, kReadError, kReadCurrents,
+                            kReadBattery, kReadTemp };
   struct Job {
     uint8_t controller;
     Op op;
   };
   enum class State : uint8_t { kIdle, kAwaitReply };
   enum class Progress : uint8_t { kMore, kDone, kBadFrame };
-  // Probe: 2 per controller; cycle: re-setup + speeds + read per controller.
-  static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax;
+  // Probe: 2 per controller; cycle: re-setup + speeds + read per controller, two health reads.
+  static constexpr uint8_t kHealthJobs = 2;
+  static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax + kHealthJobs;
   static constexpr uint8_t kMaxRequest = 12;
 
-  static constexpr uint8_t kOpCount = 4;
+  static constexpr uint8_t kOpCount = 8;
+  // Ops with the same request and reply sizes share their wire times: 90 and 49 (2 + 6 bytes), 24 and
+  // 82 (2 + 4 bytes).
+  static constexpr uint8_t kTimingSlots = 6;
+  static uint8_t timing_slot(Op op) {
+    const uint8_t i = static_cast<uint8_t>(op);
+    return i < 4 ? i : static_cast<uint8_t>(4u + ((i - 4u) >> 1));
+  }
 
   // What poll_step() would do nothing about: no exchange, gap, retry, job or probe end.
   bool idle_with_nothing_due() const {
@@ -134,8 +175,11 @@ class RoboclawBus {
   void poll_step(uint32_t now_us);
   void queue(uint8_t controller, Op op);
   bool take_next_job(uint32_t now_us);
+  static bool is_health_read(Op op) { return op >= Op::kReadError; }
+  void add_health_jobs(Job* jobs, uint8_t& n);
+  void apply_health(uint8_t controller);
   bool fits_budget(uint32_t now_us, Op op) const;
-  uint32_t exchange_us(Op op) const { return exchange_us_[static_cast<uint8_t>(op)]; }
+  uint32_t exchange_us(Op op) const { return exchange_us_[timing_slot(op)]; }
   static uint8_t request_length(Op op);
   uint8_t reply_max(Op op) const;
   uint8_t build_request(uint8_t* out) const;
@@ -166,8 +210,8 @@ class RoboclawBus {
   uint32_t cycle_end_us_ = 0;     // start_cycle time + budget
   ReplyDeadline reply_deadline_;
   // Per Op, worked out at begin() so that no pass divides by the baud rate:
-  uint32_t exchange_us_[kOpCount] = {};    // both frames' wire time + turnaround (budget)
-  uint32_t wait_us_[kOpCount] = {};        // both frames' wire time + reply timeout
+  uint32_t exchange_us_[kTimingSlots] = {};    // both frames' wire time + turnaround (budget)
+  uint32_t wait_us_[kTimingSlots] = {};        // both frames' wire time + reply timeout
   uint32_t quiet_until_us_ = 0;   // no request before this (post-error gap)
   bool quiet_ = false;
 
@@ -189,6 +233,12 @@ class RoboclawBus {
   uint8_t unacked_mask_ = 0;
   uint8_t needs_setup_mask_ = 0;  // serial timeout still to (re-)send
   uint8_t read_next_ = 0;         // round-robin cursor of the speed reads
+  RoboclawHealth health_[kRoboclawMax] = {};
+  uint8_t error_mask_ = 0;
+  uint8_t battery_mask_ = 0;
+  uint8_t error_next_ = 0;        // round-robin cursor of the command 90 reads
+  uint8_t health_next_ = 0;       // controller of the next other health read
+  uint8_t health_kind_ = 0;       // which one: 0 battery (24), 1 currents (49), 2 temperature (82)
   uint8_t recover_next_ = 0;      // round-robin cursor of the missing controllers' retries
 };
 

@@ -122,6 +122,18 @@ hts_twin* hts_twin_create(hts_sim* sim, const double* c, size_t count, const cha
   rc.time_constant_s = c[HTS_TWIN_RC_TIME_CONSTANT_S];
   rc.battery_v = c[HTS_TWIN_RC_BATTERY_V];
   rc.version = version != nullptr ? version : "";
+  rc.battery_drain_v_per_s = c[HTS_TWIN_RC_BATTERY_DRAIN_V_PER_S];
+  rc.rc_error_address = c[HTS_TWIN_RC_ERROR_ADDRESS];
+  rc.rc_error_bits = c[HTS_TWIN_RC_ERROR_BITS];
+  rc.rc_error_at_s = c[HTS_TWIN_RC_ERROR_AT_S];
+  rc.stall_index = static_cast<int>(c[HTS_TWIN_RC_STALL_INDEX]);
+  rc.stall_at_s = c[HTS_TWIN_RC_STALL_AT_S];
+  rc.free_current_a = c[HTS_TWIN_RC_FREE_CURRENT_A];
+  rc.stall_current_a = c[HTS_TWIN_RC_STALL_CURRENT_A];
+  rc.ambient_c = c[HTS_TWIN_RC_AMBIENT_C];
+  rc.heat_c_per_a2 = c[HTS_TWIN_RC_HEAT_C_PER_A2];
+  rc.thermal_tau_s = c[HTS_TWIN_RC_THERMAL_TAU_S];
+  if (!(rc.thermal_tau_s > 0.0) || !(rc.top_qpps > 0.0)) return nullptr;
   if (rc.count < 1 || rc.count > RoboclawBus::kMaxControllers) return nullptr;
   EncoderBusConfig enc;
   enc.baud = static_cast<uint32_t>(c[HTS_TWIN_ENC_BAUD]);

@@ -54,7 +54,7 @@ int write_data_bytes(uint8_t cmd) {
 bool is_read_command(uint8_t cmd) {
   switch (cmd) {
     case 16: case 17: case 18: case 19: case 21: case 24: case 49: case 55: case 56: case 78: case 79:
-    case 90:
+    case 82: case 90:
       return true;
     default:
       return false;
@@ -69,6 +69,7 @@ double clamp(double x, double lo, double hi) { return x < lo ? lo : x > hi ? hi 
 
 RoboclawBus::RoboclawBus(const RoboclawBusConfig& cfg, ReplySink& sink) : cfg_(cfg), sink_(sink) {
   if (cfg_.count > kMaxControllers) cfg_.count = kMaxControllers;
+  for (double& t : temp_c_) t = cfg_.ambient_c;
   for (Controller& c : controllers_) {
     for (auto& ch : c.pid) {
       ch[0] = 0x00010000u;
@@ -208,7 +209,7 @@ void RoboclawBus::read(uint8_t index, uint8_t cmd, double t_s) {
     }
     case 18: case 19: {
       const int ch = cmd - 18;
-      p = put_u32(p, static_cast<uint32_t>(speeds[ch] < 0 ? -speeds[ch] : speeds[ch]));
+      p = put_u32(p, static_cast<uint32_t>(speeds[ch]));  // signed, then the direction byte
       *p++ = speeds[ch] < 0 ? 1 : 0;
       break;
     }
@@ -216,15 +217,26 @@ void RoboclawBus::read(uint8_t index, uint8_t cmd, double t_s) {
       p = put_u32(p, counts[0]);
       p = put_u32(p, counts[1]);
       break;
-    case 24: p = put_u16(p, static_cast<uint16_t>(round_even(cfg_.battery_v * 10))); break;
-    case 49:
+    case 24: p = put_u16(p, static_cast<uint16_t>(round_even(battery_v(t_s) * 10))); break;
+    case 49: {
+      double amps[2];
+      currents_a(index, amps);
       for (int ch = 0; ch < 2; ++ch) {
-        const double s = static_cast<double>(speeds[ch] < 0 ? -speeds[ch] : speeds[ch]);
-        const double amps = s / cfg_.top_qpps * 50;
-        p = put_u16(p, static_cast<uint16_t>(static_cast<int16_t>(amps < 750 ? amps : 750)));
+        const int64_t ma10 = round_even(amps[ch] * 100);
+        p = put_u16(p, static_cast<uint16_t>(ma10 < 32767 ? ma10 : 32767));
       }
       break;
-    case 90: p = put_u32(p, 0); break;
+    }
+    case 82: {
+      const int64_t dc = round_even(temp_c_[index] * 10);
+      p = put_u16(p, static_cast<uint16_t>(dc < 0 ? 0 : (dc > 65535 ? 65535 : dc)));
+      break;
+    }
+    case 90: {
+      const bool errored = cfg_.first_address + index == cfg_.rc_error_address && t_s >= cfg_.rc_error_at_s;
+      p = put_u32(p, errored ? static_cast<uint32_t>(cfg_.rc_error_bits) : 0u);
+      break;
+    }
     case 21: {
       const size_t n = cfg_.version.size() < 47 ? cfg_.version.size() : 47;
       memcpy(p, cfg_.version.data(), n);
@@ -251,7 +263,37 @@ void RoboclawBus::send_read(uint8_t index, uint8_t cmd, const uint8_t* data, siz
   sink_.reply(kPort, out, len + 2, t_s + cfg_.reply_latency_s);
 }
 
+double RoboclawBus::battery_v(double t_s) const {
+  const double v = cfg_.battery_v - cfg_.battery_drain_v_per_s * t_s;
+  return v > 0.0 ? v : 0.0;
+}
+
+void RoboclawBus::currents_a(uint8_t index, double out[2]) const {
+  const double top = cfg_.top_qpps;
+  for (int ch = 0; ch < 2; ++ch) {
+    const double s = speed_qpps_[2 * index + ch];
+    const double target = clamp(cmd_qpps_[2 * index + ch], -top, top);
+    const double err = fabs(target - s) * 4.0 / top;
+    out[ch] = cfg_.free_current_a * fabs(s) / top + cfg_.stall_current_a * (err < 1.0 ? err : 1.0);
+  }
+}
+
+void RoboclawBus::heat(double t_s) {
+  const double elapsed = t_s - heat_t_s_;
+  heat_t_s_ = t_s;
+  if (elapsed <= 0.0) return;
+  const double k = 1.0 - exp(-elapsed / cfg_.thermal_tau_s);
+  for (uint8_t i = 0; i < cfg_.count; ++i) {
+    double a[2];
+    currents_a(i, a);
+    const double target = cfg_.ambient_c + cfg_.heat_c_per_a2 * (a[0] * a[0] + a[1] * a[1]);
+    temp_c_[i] = temp_c_[i] + (target - temp_c_[i]) * k;
+  }
+}
+
 bool RoboclawBus::prepare_step(double t_s) {
+  heat(t_s);
+  now_s_ = t_s;
   bool any = false;
   for (uint8_t i = 0; i < cfg_.count; ++i) {
     Controller& c = controllers_[i];
@@ -285,6 +327,7 @@ void RoboclawBus::step(double dt_s, const double* noise) {
     double v = s + clamp(dv, -step_max, step_max);
     if (noise != nullptr) v = target == 0.0 && fabs(v) < noise_std ? 0.0 : v + noise[k];
     v = clamp(v, -top, top);
+    if (static_cast<int>(k) == cfg_.stall_index && now_s_ >= cfg_.stall_at_s) v = 0.0;  // jammed
     counts_[k] = counts_[k] + (s + v) * half_dt;
     speed_qpps_[k] = v;
   }

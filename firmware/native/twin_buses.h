@@ -36,6 +36,18 @@ struct RoboclawBusConfig {
   double time_constant_s;
   double battery_v;
   std::string version;
+  // roboclaw.py's health model (plant keys of the same names)
+  double battery_drain_v_per_s;
+  double rc_error_address;     // 0: none
+  double rc_error_bits;
+  double rc_error_at_s;
+  int stall_index;             // flat (controller * 2 + channel) of the wheel_stall motor, -1 none
+  double stall_at_s;
+  double free_current_a;
+  double stall_current_a;
+  double ambient_c;
+  double heat_c_per_a2;
+  double thermal_tau_s;
 };
 
 class RoboclawBus {
@@ -78,6 +90,9 @@ class RoboclawBus {
   void write(uint8_t index, uint8_t cmd, const uint8_t* data);
   void read(uint8_t index, uint8_t cmd, double t_s);
   void send_read(uint8_t index, uint8_t cmd, const uint8_t* data, size_t len, double t_s);
+  double battery_v(double t_s) const;
+  void currents_a(uint8_t index, double out[2]) const;
+  void heat(double t_s);
 
   RoboclawBusConfig cfg_;
   ReplySink& sink_;
@@ -85,6 +100,9 @@ class RoboclawBus {
   double speed_qpps_[kMaxControllers * 2] = {};
   double counts_[kMaxControllers * 2] = {};
   double cmd_qpps_[kMaxControllers * 2] = {};
+  double temp_c_[kMaxControllers] = {};
+  double heat_t_s_ = 0.0;
+  double now_s_ = 0.0;  // the plant step's time (prepare_step), for the stall
   uint8_t buf_[32];
   size_t buf_len_ = 0;
   size_t need_ = 0;

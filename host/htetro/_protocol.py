@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x1F80E8DB
+PROTOCOL_HASH = 0xEB5657FE
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -79,6 +79,9 @@ class FaultBit(enum.IntEnum):
     HINGE1_DISAGREES = 19
     HINGE2_DISAGREES = 20
     HINGE3_DISAGREES = 21
+    ROBOCLAW_ERROR = 22
+    BATTERY_LOW = 23
+    WHEEL_STALLED = 24
 
 
 class ResetCause(enum.IntEnum):
@@ -124,6 +127,7 @@ class EventCode(enum.IntEnum):
     ROBOCLAW_PROBED = 11
     ESTOP = 12
     LOCOMOTION_ABORTED = 13
+    BATTERY_WARNING = 14
 
 
 class OdomFlag(enum.IntEnum):
@@ -218,6 +222,9 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         19: "hinge encoder 1 disagrees with the hinge rate the 16 wheels measure (stuck or offset encoder); persists until the encoder is recalibrated (enc1_* parameters) or the firmware restarts",
         20: "hinge encoder 2 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES",
         21: "hinge encoder 3 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES",
+        22: "a Roboclaw reports error bits in its status (command 90: E-stop, temperature, voltage, driver or current error); telemetry rc_error_mask and the FAULT_RAISED detail name it; persists while it reports them",
+        23: "the lowest main battery voltage a Roboclaw reads is below battery_stop_v; persists until it is back above battery_stop_v + battery_hyst_v",
+        24: "a wheel was commanded but did not turn (or its motor was at its current limit) for stall_ms; telemetry stalled_wheel and the FAULT_RAISED detail name it",
     },
     "ResetCause": {
         0: "power applied",
@@ -240,7 +247,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
     "EventCode": {
         1: "firmware started; arg0 = reset cause, arg1 = parameter table hash low 16 bits",
         2: "arg0 = new RobotState, arg1 = previous RobotState",
-        3: "arg0 = FaultBit number, arg1 = detail (e.g. bus address)",
+        3: "arg0 = FaultBit number, arg1 = detail: ROBOCLAW_ERROR address * 65536 + error bits, BATTERY_LOW address * 65536 + centivolts, WHEEL_STALLED 10 * block + wheel, else 0",
         4: "arg0 = fault mask that was cleared",
         5: "EEPROM image blank or corrupt, defaults loaded; arg0 = Status",
         6: "parameters written to EEPROM",
@@ -251,6 +258,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         11: "start-up probe; arg0 = address, arg1 = 1 if it answered",
         12: "emergency stop commanded",
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
+        14: "the lowest main battery voltage fell below battery_warn_v (the robot drives on); arg0 = millivolts, arg1 = the Roboclaw's address",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
@@ -691,7 +699,7 @@ class Telemetry(Message):
     NAME: ClassVar[str] = "telemetry"
     KIND: ClassVar[str] = "report"
     REPLY: ClassVar[str | None] = None
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IIBI3f3f3ffffB16h16hIII2I2I2IIIIIII")
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IIBI3f3f3ffffB16h16hIII2I2I2IIIIIIIBBB")
     FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
         FieldSpec("time_us", "u32", 0, "us", None),
         FieldSpec("cycle", "u32", 0, "cycles", None),
@@ -718,6 +726,9 @@ class Telemetry(Message):
         FieldSpec("link_tx_frames", "u32", 0, "", None),
         FieldSpec("link_tx_dropped", "u32", 0, "", None),
         FieldSpec("link_rx_overruns", "u32", 0, "", None),
+        FieldSpec("battery_dv", "u8", 0, "0.1 V", None),
+        FieldSpec("rc_error_mask", "u8", 0, "", None),
+        FieldSpec("stalled_wheel", "u8", 0, "", None),
     )
 
     time_us: int = 0
@@ -745,6 +756,9 @@ class Telemetry(Message):
     link_tx_frames: int = 0
     link_tx_dropped: int = 0
     link_rx_overruns: int = 0
+    battery_dv: int = 0
+    rc_error_mask: int = 0
+    stalled_wheel: int = 0
 
 
 @dataclass

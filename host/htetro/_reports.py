@@ -36,6 +36,11 @@ class Telemetry:
     # wheel not driven). odom_flags names the OdomFlag bits set (e.g. GAP: motion was missed).
     pose: tuple[float, float, float] | None = None
     odom_flags: list[str] = field(default_factory=list)
+    # Device health: the lowest main battery voltage the Roboclaws read (V, 0.0 before a reading), the
+    # addresses of the Roboclaws reporting error bits, and the wheel WHEEL_STALLED names ("b2w1").
+    battery_v: float = 0.0
+    roboclaw_errors: list[int] = field(default_factory=list)
+    stalled_wheel: str | None = None
     received_s: float = 0.0  # host monotonic clock
     raw: p.Telemetry | None = field(default=None, repr=False, compare=False)
 
@@ -76,6 +81,9 @@ class Telemetry:
             link=link,
             pose=_pose_of(m),
             odom_flags=p.flag_names(p.OdomFlag, m.odom_flags),
+            battery_v=round(m.battery_dv * 0.1, 1),
+            roboclaw_errors=[0x80 + c for c in range(8) if m.rc_error_mask >> c & 1],
+            stalled_wheel=f"b{m.stalled_wheel // 10}w{m.stalled_wheel % 10}" if m.stalled_wheel else None,
             received_s=received_s,
             raw=m,
         )
@@ -90,6 +98,33 @@ def _pose_of(m: p.Telemetry) -> tuple[float, float, float] | None:
     if not m.odom_flags & (1 << p.OdomFlag.VALID):
         return None
     return (m.odom_x_m, m.odom_y_m, m.odom_heading_rad)
+
+
+# Command 90's error bits (the low 16 of the status word), as Basicmicro's manual names them.
+ROBOCLAW_ERROR_BITS = {
+    0x0001: "E-stop", 0x0002: "temperature error", 0x0004: "temperature 2 error",
+    0x0008: "main voltage high", 0x0010: "logic voltage high", 0x0020: "logic voltage low",
+    0x0040: "M1 driver fault", 0x0080: "M2 driver fault", 0x0100: "M1 speed error",
+    0x0200: "M2 speed error", 0x0400: "M1 position error", 0x0800: "M2 position error",
+    0x1000: "M1 current error", 0x2000: "M2 current error",
+}
+
+
+def roboclaw_error_names(bits: int) -> list[str]:
+    """The names of a command-90 error word's error bits (unknown ones in hex)."""
+    return [ROBOCLAW_ERROR_BITS.get(1 << i, f"0x{1 << i:04x}") for i in range(16) if bits >> i & 1]
+
+
+def _fault_detail(bit: str | int, detail: int) -> str:
+    """FAULT_RAISED's arg1 in words, for the faults that name a device."""
+    address, low = detail >> 16, detail & 0xFFFF
+    if bit == "ROBOCLAW_ERROR":
+        return f"Roboclaw 0x{address:02x}: {', '.join(roboclaw_error_names(low)) or 'no error bits'}"
+    if bit == "BATTERY_LOW":
+        return f"battery {low / 100:.1f} V at Roboclaw 0x{address:02x}"
+    if bit == "WHEEL_STALLED":
+        return f"wheel b{detail // 10}w{detail % 10}"
+    return f"detail {detail}"
 
 
 @dataclass(frozen=True)
@@ -113,7 +148,9 @@ class Event:
             bit: str | int = self.arg0
             if self.arg0 in {b.value for b in p.FaultBit}:
                 bit = p.FaultBit(self.arg0).name
-            return f"{bit} (detail {self.arg1})"
+            return f"{bit} ({_fault_detail(bit, self.arg1)})"
+        if self.code == "BATTERY_WARNING":
+            return f"battery {self.arg0 / 1000:.1f} V at Roboclaw 0x{self.arg1:02x}, driving on"
         if self.code in ("PARAMS_DEFAULTED", "SHAPE_REFUSED"):
             return f"{name('NackReason', self.arg0)}"
         if self.code == "FAULTS_CLEARED":

@@ -154,6 +154,7 @@ def _status_text(t: Any) -> str:
             _pose_text(t),
             f"wheels     cmd {list(t.wheel_cmd_qpps)}",
             f"           meas {list(t.wheel_meas_qpps)}",
+            _health_text(t),
             f"loop       last {t.loop_last_us} us  max {t.loop_max_us} us  overruns {t.overruns}",
             f"roboclaws  {rc['transactions']} transactions, {rc['crc_errors']} CRC errors, "
             f"{rc['timeouts']} timeouts",
@@ -164,6 +165,16 @@ def _status_text(t: Any) -> str:
             f"time       {t.time_s:.3f} s, cycle {t.cycle}",
         ]
     )
+
+
+def _health_text(t: Any) -> str:
+    battery = f"battery {t.battery_v:.1f} V" if t.battery_v > 0 else "battery not read yet"
+    parts = [battery]
+    if t.roboclaw_errors:
+        parts.append("error bits from Roboclaw " + ", ".join(f"0x{a:02x}" for a in t.roboclaw_errors))
+    if t.stalled_wheel:
+        parts.append(f"wheel {t.stalled_wheel} stalled")
+    return "health     " + "   ".join(parts)
 
 
 def _pose_text(t: Any) -> str:

@@ -18,6 +18,10 @@ inline void put_be32(std::vector<uint8_t>& out, int32_t v) {
   const uint32_t u = static_cast<uint32_t>(v);
   for (int s = 24; s >= 0; s -= 8) out.push_back(static_cast<uint8_t>(u >> s));
 }
+inline void put_be16(std::vector<uint8_t>& out, uint16_t v) {
+  out.push_back(static_cast<uint8_t>(v >> 8));
+  out.push_back(static_cast<uint8_t>(v));
+}
 // Appends the CRC-16/XMODEM of everything in `out` so far.
 inline void put_xmodem(std::vector<uint8_t>& out) {
   const uint16_t crc = crc16_xmodem(out.data(), out.size());

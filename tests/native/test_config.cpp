@@ -38,6 +38,7 @@ struct AllConfigs {
     add<RoboclawConfig>("roboclaw", [&](RoboclawConfig& c) { make_roboclaw_config(p, c); });
     add<FirmwareConfig>("firmware", [&](FirmwareConfig& c) { make_firmware_config(p, c); });
     add<PortConfig>("ports", [&](PortConfig& c) { make_port_config(p, c); });
+    add<DeviceHealthConfig>("device_health", [&](DeviceHealthConfig& c) { make_device_health_config(p, c); });
   }
 };
 

@@ -32,6 +32,12 @@ struct RoboclawFarm {
     int speed_commands = 0;
     uint8_t serial_timeout = 0xEE;
     int32_t m1 = 0, m2 = 0;
+    // health, as commands 90, 24, 49 and 82 report it
+    uint32_t status = 0;
+    uint16_t battery_dv = 74;
+    int16_t current_ma10[2] = {10, 10};
+    uint16_t temp_dc = 250;
+    int health_reads = 0;
   } units[8];
   std::vector<Bytes> speed_frames;  // every command 37 received, whole
 
@@ -65,6 +71,18 @@ struct RoboclawFarm {
       reply = {f[0], f[1]};
       put_be32(reply, u.m1);
       put_be32(reply, u.m2);
+      put_xmodem(reply);
+      reply.erase(reply.begin(), reply.begin() + 2);
+    } else if ((f[1] == 90 || f[1] == 24 || f[1] == 49 || f[1] == 82) && f.size() == 2) {
+      ++u.health_reads;
+      reply = {f[0], f[1]};
+      if (f[1] == 90) put_be32(reply, static_cast<int32_t>(u.status));
+      if (f[1] == 24) put_be16(reply, u.battery_dv);
+      if (f[1] == 49) {
+        put_be16(reply, static_cast<uint16_t>(u.current_ma10[0]));
+        put_be16(reply, static_cast<uint16_t>(u.current_ma10[1]));
+      }
+      if (f[1] == 82) put_be16(reply, u.temp_dc);
       put_xmodem(reply);
       reply.erase(reply.begin(), reply.begin() + 2);
     } else {
@@ -489,4 +507,92 @@ TEST_CASE("firmware: a parameter set through the link reaches the loop and the c
   const uint32_t cycles = fw->loop_stats().cycles;
   run(*fw, *b, 1000000);
   CHECK(fw->loop_stats().cycles - cycles == doctest::Approx(10).epsilon(0.11));
+}
+
+// ---------------------------------------------------------------- device health (issue 22 item 1)
+
+TEST_CASE("firmware: a Roboclaw's error bits are a named FAULT within a second, lifted once they are gone") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  boot_and_start_reshaping(*fw, *b);
+  REQUIRE(fw->state() == RobotState::kReconfiguring);
+  b->roboclaws.units[3].status = 0x00010080;  // M2 driver fault, with an over-current warning
+  const uint32_t t0 = b->clock.now_us;
+  while (fw->state() != RobotState::kFault && b->clock.now_us - t0 < 2000000) run(*fw, *b, 1000);
+  const uint32_t detect_us = b->clock.now_us - t0;
+  MESSAGE("ROBOCLAW_ERROR detected after " << detect_us / 1000 << " ms");
+  CHECK(detect_us < 1000000);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kRoboclawError)) != 0);
+  CHECK(fw->roboclaw().error_mask() == 0x08);           // 0x83 named
+  CHECK(fw->roboclaw().health(3).error_bits == 0x0080);  // the warning is not an error bit
+  const size_t mark = b->roboclaws.speed_frames.size();
+  run(*fw, *b, 300000);
+  CHECK(all_speed_frames_zero_since(b->roboclaws, mark));
+  CHECK(fw->clear_fault() == Status::kFaulted);  // still reported
+  b->roboclaws.units[3].status = 0x00010000;     // a warning only: nothing stopped
+  run(*fw, *b, 1000000);
+  CHECK(fw->roboclaw().error_mask() == 0);
+  CHECK(fw->clear_fault() == Status::kOk);
+  CHECK(fw->state() == RobotState::kIdle);
+}
+
+TEST_CASE("firmware: a low battery warns and drives on, below battery_stop_v it is a FAULT with hysteresis") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 2000000);
+  CHECK(fw->device_health().battery_dv() == 74);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  b->roboclaws.units[5].battery_dv = 69;  // below battery_warn_v 7.0
+  run(*fw, *b, 2000000);                  // every battery is read within 3 * 8 cycles (1.6 s)
+  CHECK(fw->device_health().battery_dv() == 69);
+  CHECK(fw->device_health().battery_controller() == 5);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kBatteryLow)) == 0);
+  CHECK(fw->state() == RobotState::kLocomoting);  // a warning: the robot drives on
+  b->roboclaws.units[5].battery_dv = 65;     // below battery_stop_v 6.6
+  run(*fw, *b, 2500000);
+  CHECK(fw->state() == RobotState::kFault);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kBatteryLow)) != 0);
+  b->roboclaws.units[5].battery_dv = 67;  // above 6.6 but inside the 0.2 V hysteresis
+  run(*fw, *b, 2500000);
+  CHECK(fw->clear_fault() == Status::kFaulted);
+  b->roboclaws.units[5].battery_dv = 68;
+  run(*fw, *b, 2500000);
+  CHECK(fw->clear_fault() == Status::kOk);
+}
+
+TEST_CASE("firmware: a wheel commanded but not turning for stall_ms is WHEEL_STALLED, named, wheels to zero") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  b->roboclaws.units[2].hold_readings = true;  // controller 0x82 M1: wheel b2w1 reads 0 whatever it is told
+  b->roboclaws.units[2].m1 = 0;
+  proto::SetMotion motion;
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  const uint32_t t0 = b->clock.now_us;
+  while (fw->state() != RobotState::kFault && b->clock.now_us - t0 < 3000000) run(*fw, *b, 1000);
+  const uint32_t detect_us = b->clock.now_us - t0;
+  MESSAGE("WHEEL_STALLED detected after " << detect_us / 1000 << " ms (stall_ms 500)");
+  CHECK(detect_us >= 500000);
+  CHECK(detect_us < 800000);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kWheelStalled)) != 0);
+  CHECK(fw->device_health().stalled_wheel() == 21);
+  const size_t mark = b->roboclaws.speed_frames.size();
+  run(*fw, *b, 300000);
+  CHECK(all_speed_frames_zero_since(b->roboclaws, mark));
+  // With the wheels at zero nothing shows a stall: clear lifts it (a jam still there is found again).
+  CHECK(fw->clear_fault() == Status::kOk);
+  CHECK(fw->device_health().stalled_wheel() == 0);
+}
+
+TEST_CASE("firmware: wheels that follow their commands raise no stall, however long they drive") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.2f) == Status::kOk);
+  run(*fw, *b, 3000000);
+  CHECK(fw->state() == RobotState::kLocomoting);
+  CHECK((fw->faults() & kFaultDeviceMask) == 0);
 }

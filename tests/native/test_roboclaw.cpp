@@ -29,6 +29,12 @@ struct EmulatedRoboclaw {
   int speed_commands = 0;
   int reads = 0;
   int versions = 0;
+  // health, as commands 90, 24, 49 and 82 report it
+  uint32_t status = 0;
+  uint16_t battery_dv = 74;
+  int16_t current_ma10[2] = {10, -20};
+  uint16_t temp_dc = 251;
+  int health_reads[4] = {0, 0, 0, 0};  // 90, 24, 49, 82
 };
 
 // Eight controllers on one bus; answers after latency_us.
@@ -67,6 +73,24 @@ struct EmulatedBus {
       const char text[] = "USB Roboclaw 2x7a v4.1.34\n";
       reply = {f[0], f[1]};
       reply.insert(reply.end(), text, text + sizeof text);  // includes the NUL
+      put_xmodem(reply);
+      reply.erase(reply.begin(), reply.begin() + 2);
+    } else if ((cmd == 90 || cmd == 24 || cmd == 49 || cmd == 82) && f.size() == 2) {
+      reply = {f[0], f[1]};
+      if (cmd == 90) {
+        ++u.health_reads[0];
+        put_be32(reply, static_cast<int32_t>(u.status));
+      } else if (cmd == 24) {
+        ++u.health_reads[1];
+        put_be16(reply, u.battery_dv);
+      } else if (cmd == 49) {
+        ++u.health_reads[2];
+        put_be16(reply, static_cast<uint16_t>(u.current_ma10[0]));
+        put_be16(reply, static_cast<uint16_t>(u.current_ma10[1]));
+      } else {
+        ++u.health_reads[3];
+        put_be16(reply, u.temp_dc);
+      }
       put_xmodem(reply);
       reply.erase(reply.begin(), reply.begin() + 2);
     } else {
@@ -464,7 +488,7 @@ TEST_CASE("passes with nothing due change nothing: an idle bus sends nothing unt
   CHECK(rig.driver.stats().transactions == transactions);
   CHECK(rig.driver.cycle_done());
   REQUIRE(rig.cycle());
-  CHECK(rig.port.log().size() == sent + 4);  // speeds and a read for each of the two
+  CHECK(rig.port.log().size() == sent + 6);  // speeds and a read for each of the two, two health reads
 }
 
 TEST_CASE("a reading never renewed is not fresh again when the microsecond clock wraps (71.6 min)") {
@@ -491,4 +515,66 @@ TEST_CASE("a reading never renewed is not fresh again when the microsecond clock
   rig.bus.units[1].fault = Fault::kNone;
   REQUIRE(rig.cycle(400000));
   CHECK(rig.driver.measurement_age_us(1, rig.clock.now_us) < 400000);
+}
+
+TEST_CASE("health reads: each controller's error word every 8 cycles, battery, currents, temperature every 24") {
+  Rig rig;
+  rig.probe();
+  rig.bus.units[6].status = 0x00020100;       // M1 speed error and an M2 over-current warning
+  rig.bus.units[6].battery_dv = 71;
+  rig.bus.units[6].current_ma10[0] = -523;    // 5.23 A backwards
+  rig.bus.units[6].temp_dc = 412;
+  for (int i = 0; i < 8; ++i) {
+    REQUIRE(rig.cycle());
+    rig.clock.advance(66000);
+  }
+  for (const auto& u : rig.bus.units) CHECK(u.health_reads[0] == 1);
+  CHECK(rig.driver.error_mask() == 0x40);
+  CHECK(rig.driver.health(6).error_bits == 0x0100);  // warnings (>= 0x10000) are not kept
+  for (int i = 0; i < 16; ++i) {
+    REQUIRE(rig.cycle());
+    rig.clock.advance(66000);
+  }
+  for (const auto& u : rig.bus.units) {
+    CHECK(u.health_reads[0] == 3);
+    CHECK(u.health_reads[1] == 1);
+    CHECK(u.health_reads[2] == 1);
+    CHECK(u.health_reads[3] == 1);
+  }
+  CHECK(rig.driver.battery_mask() == 0xFF);
+  CHECK(rig.driver.health(6).battery_dv == 71);
+  CHECK(rig.driver.health(6).current_da[0] == 52);  // |I| in 0.1 A
+  CHECK(rig.driver.health(6).current_da[1] == 2);
+  CHECK(rig.driver.health(6).temp_c == 41);
+  CHECK(rig.driver.health(0).temp_c == 25);
+  CHECK(rig.driver.stats().timeouts == 0);
+  CHECK(rig.driver.roboclaw_stats().skipped_reads == 0);
+  rig.bus.units[6].status = 0;
+  for (int i = 0; i < 8; ++i) {
+    REQUIRE(rig.cycle());
+    rig.clock.advance(66000);
+  }
+  CHECK(rig.driver.error_mask() == 0);
+}
+
+TEST_CASE("health reads skip a missing controller and fit after the speed reads at 115200") {
+  Rig rig;
+  rig.config.reply_timeout_us = 10000;
+  rig.probe();
+  rig.bus.units[2].present = false;
+  for (int i = 0; i < 6; ++i) REQUIRE(rig.cycle(200000));  // until it is missing
+  for (auto& u : rig.bus.units) u.health_reads[0] = u.health_reads[1] = 0;
+  for (int i = 0; i < 24; ++i) {
+    const uint32_t t0 = rig.clock.now_us;
+    REQUIRE(rig.cycle(66000));
+    CHECK(rig.clock.now_us - t0 <= rig.config.cycle_budget_us);
+    rig.clock.now_us = t0 + 66000;
+  }
+  REQUIRE(rig.driver.missing_mask() == 0x04);
+  for (uint8_t c = 0; c < 8; ++c) {
+    if (c == 2) continue;
+    CHECK(rig.bus.units[c].health_reads[0] >= 3);
+    CHECK(rig.bus.units[c].health_reads[1] >= 1);
+  }
+  CHECK((rig.driver.battery_mask() & 0x04) == 0);
 }

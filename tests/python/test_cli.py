@@ -45,6 +45,16 @@ def test_status_text(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 @needs_sim
+def test_status_has_the_battery_voltage_under_battery_v(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([*SIM, "--json", "status"]) == 0
+    status = json.loads(capsys.readouterr().out)
+    assert status["battery_v"] == 7.4  # the plant's 2S pack, as the Roboclaws read it (command 24)
+    assert status["roboclaw_errors"] == [] and status["stalled_wheel"] is None
+    assert main([*SIM, "status"]) == 0
+    assert "health     battery 7.4 V" in capsys.readouterr().out
+
+
+@needs_sim
 def test_shape_waits_until_settled(capsys: pytest.CaptureFixture[str]) -> None:
     # A short move (about 10 simulated seconds, hinge by hinge) at 2x: the firmware's 500 ms host
     # timeout is armed meanwhile, and 250 ms of wall clock is a safe margin for the keepalive on a

@@ -59,7 +59,7 @@ def test_the_definition_in_the_repository_is_valid() -> None:
         (lambda d: message(d, "ack")["fields"].append({"name": "msg_id", "type": "u8"}),
          r"ack\.msg_id: field defined twice"),
         (lambda d: message(d, "telemetry")["fields"].append({"name": "pad", "type": "u8", "count": 40}),
-         r"telemetry: 226 bytes > max_payload 200"),
+         r"telemetry: 229 bytes > max_payload 200"),
         (lambda d: message(d, "stop").update(id=0x90), r"stop: firmware messages have ids 0x80"),
         (lambda d: message(d, "stop").update(reply="nothing"), r"stop: unknown reply nothing"),
     ],

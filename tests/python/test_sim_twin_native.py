@@ -32,6 +32,10 @@ PLANTS = {
     "quiet-miswired": {"wheel_speed_noise_std": 0.0, "wheel_slip_std": 0.0, "motor_time_constant_s": 0.0,
                      "encoder_counts_per_rev": 4096, "encoder_direction": [1, -1, 1],
                      "encoder_zero_counts": [100, 2000, 4095], "hinge_encoder_resolution_deg": 0.0},
+    # the health model: a draining pack, a controller's error word, a jammed wheel, quick heat
+    "unhealthy": {"battery_drain_v_per_s": 0.05, "rc_error_address": 0x85, "rc_error_bits": 0x00012000,
+                  "rc_error_at_s": 1.5, "wheel_stall": "b2w3", "wheel_stall_at_s": 1.0,
+                  "roboclaw_thermal_tau_s": 1.0, "roboclaw_heat_c_per_a2": 3.0},
 }
 
 
@@ -47,7 +51,7 @@ def test_native_buses_give_the_reference_bytes_at_the_reference_times(plant):
     ref, ref_report = _captured("python", PLANTS[plant], seed)
     nat, nat_report = _captured("native", PLANTS[plant], seed)
     assert ref.count("\n") > 5_000  # both buses busy for seconds
-    assert ref_report["ok"] == (plant != "quiet-miswired")
+    assert ref_report["ok"] == (plant not in ("quiet-miswired", "unhealthy"))
     assert nat == ref
     assert nat_report == ref_report
 

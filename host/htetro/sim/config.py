@@ -44,6 +44,17 @@ class PlantConfig:
     roboclaw_gap_discard_s: float = 0.010
     roboclaw_version: str = "USB Roboclaw 2x7a v4.1.34"
     roboclaw_battery_v: float = 7.4
+    battery_drain_v_per_s: float = 0.0
+    rc_error_address: int = 0
+    rc_error_bits: int = 0
+    rc_error_at_s: float = 0.0
+    wheel_stall: str = ""
+    wheel_stall_at_s: float = 0.0
+    motor_free_current_a: float = 0.3
+    motor_stall_current_a: float = 6.0
+    roboclaw_ambient_c: float = 25.0
+    roboclaw_heat_c_per_a2: float = 0.5
+    roboclaw_thermal_tau_s: float = 30.0
     encoder_baud: int = 38400
     encoder_addresses: tuple[int, int, int] = (1, 2, 3)
     encoder_register: int = 0
@@ -92,6 +103,15 @@ _RANGES: dict[str, tuple[float, float]] = {
     "roboclaw_reply_latency_s": (0.0, 0.05),
     "roboclaw_gap_discard_s": (0.001, 1.0),
     "roboclaw_battery_v": (0.0, 40.0),
+    "battery_drain_v_per_s": (0.0, 10.0),
+    "rc_error_bits": (0, 0xFFFFFFFF),
+    "rc_error_at_s": (0.0, 1e6),
+    "wheel_stall_at_s": (0.0, 1e6),
+    "motor_free_current_a": (0.0, 50.0),
+    "motor_stall_current_a": (0.0, 50.0),
+    "roboclaw_ambient_c": (-40.0, 100.0),
+    "roboclaw_heat_c_per_a2": (0.0, 100.0),
+    "roboclaw_thermal_tau_s": (0.1, 1e5),
     "encoder_baud": (1200, 1_000_000),
     "encoder_register": (0, 65535),
     "encoder_counts_per_rev": (2, 65536),
@@ -150,6 +170,12 @@ def _validate(cfg: PlantConfig) -> None:
             if (controller, channel) in seen:
                 raise ConfigError(f"wheel_map[{b}][{w}] = {code}: motor already used by another wheel")
             seen.add((controller, channel))
+    first = cfg.roboclaw_first_address
+    if cfg.rc_error_address != 0 and not first <= cfg.rc_error_address < first + cfg.roboclaw_count:
+        raise ConfigError(f"rc_error_address = {cfg.rc_error_address}: expected 0 (none) or the address of a "
+                          "controller on the bus")
+    if cfg.wheel_stall:
+        stalled_motor(cfg)  # raises on a bad wheel name
     if len(set(cfg.encoder_addresses)) != 3 or any(not 1 <= a <= 247 for a in cfg.encoder_addresses):
         raise ConfigError(f"encoder_addresses must be three distinct Modbus addresses 1..247, got "
                           f"{cfg.encoder_addresses}")
@@ -159,6 +185,22 @@ def _validate(cfg: PlantConfig) -> None:
     for i, t in enumerate(cfg.start_theta_deg):
         if not cfg.theta_min_deg <= t <= cfg.theta_max_deg:
             raise ConfigError(f"start_theta_deg[{i}] = {t} is outside the hinge range")
+
+
+def stalled_motor(cfg: PlantConfig) -> tuple[int, int] | None:
+    """(controller index, channel 0/1) of the motor ``wheel_stall`` ("b3w2": block 3, wheel 2) names, per
+    the plant's wheel_map; None when no wheel is named."""
+    name = cfg.wheel_stall
+    if not name:
+        return None
+    ok = len(name) == 4 and name[0] == "b" and name[2] == "w" and name[1] in "1234" and name[3] in "1234"
+    if not ok:
+        raise ConfigError(f"wheel_stall = {name!r}: expected a wheel name like \"b3w2\" "
+                          "(block 1..4, wheel 1..4)")
+    code = cfg.wheel_map[int(name[1]) - 1][int(name[3]) - 1]
+    if code == 0:
+        raise ConfigError(f"wheel_stall = {name!r}: no motor drives that wheel (wheel_map code 0)")
+    return abs(code) // 10, abs(code) % 10 - 1
 
 
 def load_plant_config(path: str | Path | None = None, **overrides: Any) -> PlantConfig:

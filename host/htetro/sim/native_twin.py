@@ -13,14 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from .config import PlantConfig
+from .config import PlantConfig, stalled_motor
 from .native_fut import NativeFirmware, load_library
 from .roboclaw import motor_constants
 
 DONE, PLANT, HOST, STUCK = 0, 1, 2, 3
 HOST_BUFFER_BYTES = 1 << 16  # far more than one exchange can bring (the board's take is 4096 bytes)
 _CAPTURE_CHUNK = 4096
-_CONFIG_COUNT = 24
+_CONFIG_COUNT = 35
 
 
 class TwinIo(ctypes.Structure):
@@ -85,6 +85,12 @@ def _config(cfg: PlantConfig) -> list[float]:
            float(cfg.encoder_counts_per_rev), cfg.hinge_encoder_resolution_deg,
            *(float(z) for z in cfg.encoder_zero_counts), *(float(d) for d in cfg.encoder_direction),
            cfg.encoder_reply_latency_s]
+    stall = stalled_motor(cfg)
+    stall_index = float(stall[0] * 2 + stall[1]) if stall is not None else -1.0
+    out += [cfg.battery_drain_v_per_s, float(cfg.rc_error_address), float(cfg.rc_error_bits),
+            cfg.rc_error_at_s, stall_index, cfg.wheel_stall_at_s,
+            cfg.motor_free_current_a, cfg.motor_stall_current_a, cfg.roboclaw_ambient_c,
+            cfg.roboclaw_heat_c_per_a2, cfg.roboclaw_thermal_tau_s]
     assert len(out) == _CONFIG_COUNT
     return out
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import PlantConfig
+from .config import PlantConfig, stalled_motor
 
 
 def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
@@ -36,7 +36,7 @@ _PACK_II = struct.Struct(">ii").pack
 
 # Write commands: data bytes between (addr, cmd) and the CRC.
 WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 28: 16, 29: 16}
-READ_COMMANDS = frozenset({16, 17, 18, 19, 21, 24, 49, 55, 56, 78, 79, 90})
+READ_COMMANDS = frozenset({16, 17, 18, 19, 21, 24, 49, 55, 56, 78, 79, 82, 90})
 
 
 def motor_constants(cfg: PlantConfig) -> tuple[float, float, float]:
@@ -88,6 +88,10 @@ class RoboclawBusEmulator:
         self._alpha_dt = -1.0  # the step the first-order factor below was worked out for
         self._alpha = 1.0
         self._crc_head: dict[int, int] = {}  # CRC of (address, command), where every read reply starts
+        # Board temperatures (deg C), moved on towards the load's heat at every plant step.
+        self.temp_c = [cfg.roboclaw_ambient_c] * n
+        self._heat_t = 0.0
+        self._stall = stalled_motor(cfg)  # plant key wheel_stall: (controller, channel) from wheel_stall_at_s
         # Control cycles seen on the bus: every cycle the firmware sends each answering controller one
         # command 37, so a 37 to a controller that already had one since the last mark starts a cycle.
         self.speed_cycles = 0
@@ -233,17 +237,22 @@ class RoboclawBusEmulator:
             data = struct.pack(">IB", counts[ch], status)
         elif cmd in (18, 19):
             ch = cmd - 18
-            data = struct.pack(">IB", abs(speeds[ch]), 1 if speeds[ch] < 0 else 0)
+            # signed, as Basicmicro's libraries read it, and the direction byte (1 = backwards) after it
+            data = struct.pack(">iB", speeds[ch], 1 if speeds[ch] < 0 else 0)
         elif cmd == 78:
             data = struct.pack(">II", *counts)
         elif cmd == 79:
             data = struct.pack(">ii", *speeds)
         elif cmd == 24:
-            data = struct.pack(">H", round(self.cfg.roboclaw_battery_v * 10))
+            data = struct.pack(">H", round(self.battery_v(t) * 10))
         elif cmd == 49:
-            data = struct.pack(">hh", *(int(min(750, abs(s) / self.top_qpps * 50)) for s in speeds))
+            data = struct.pack(">hh", *(min(32767, round(a * 100)) for a in self.currents_a(i)))
+        elif cmd == 82:
+            data = struct.pack(">H", min(65535, max(0, round(self.temp_c[i] * 10))))
         elif cmd == 90:
-            data = struct.pack(">I", 0)
+            cfg = self.cfg
+            errored = ctrl.address == cfg.rc_error_address and t >= cfg.rc_error_at_s
+            data = struct.pack(">I", cfg.rc_error_bits if errored else 0)
         elif cmd == 21:
             data = self.cfg.roboclaw_version.encode("ascii")[:47] + b"\n\x00"
         else:  # 55, 56: P, I, D, QPPS
@@ -258,12 +267,47 @@ class RoboclawBusEmulator:
         crc = crc16_xmodem(data, start)
         self.reply(data + crc.to_bytes(2, "big"), t + self._latency_s)
 
+    # ---- health: battery, currents, temperature ----
+    def battery_v(self, t: float) -> float:
+        """The pack's voltage at t: roboclaw_battery_v drained at battery_drain_v_per_s."""
+        v = self.cfg.roboclaw_battery_v - self.cfg.battery_drain_v_per_s * t
+        return v if v > 0.0 else 0.0
+
+    def currents_a(self, i: int) -> list[float]:
+        """Controller i's motor currents: the free current at speed plus the stall current times the
+        speed error as a share of a quarter of top speed (a jammed motor draws the stall current)."""
+        cfg = self.cfg
+        top = self.top_qpps
+        out = []
+        for ch in range(2):
+            s = float(self.speed_qpps[i, ch])
+            cmd = float(self._cmd[i, ch])
+            target = -top if cmd < -top else top if cmd > top else cmd
+            err = abs(target - s) * 4.0 / top
+            load = err if err < 1.0 else 1.0
+            out.append(cfg.motor_free_current_a * abs(s) / top + cfg.motor_stall_current_a * load)
+        return out
+
+    def _heat(self, t: float) -> None:
+        """Board temperatures from the last plant step to t: first order towards ambient + heat * sum I^2."""
+        elapsed = t - self._heat_t
+        self._heat_t = t
+        if elapsed <= 0.0:
+            return
+        cfg = self.cfg
+        k = 1.0 - math.exp(-elapsed / cfg.roboclaw_thermal_tau_s)
+        for i in range(len(self.controllers)):
+            a1, a2 = self.currents_a(i)
+            target = cfg.roboclaw_ambient_c + cfg.roboclaw_heat_c_per_a2 * (a1 * a1 + a2 * a2)
+            self.temp_c[i] = self.temp_c[i] + (target - self.temp_c[i]) * k
+
     # ---- motors ----
     def commanded_qpps(self) -> np.ndarray:
         return self._cmd.copy()
 
     def step(self, t: float, dt: float) -> None:
         """Velocity loops and failsafe from t - dt to t."""
+        self._heat(t)
         for i, ctrl in enumerate(self.controllers):
             if ctrl.timeout_s > 0.0 and not ctrl.failsafe_tripped and t - ctrl.last_packet_s > ctrl.timeout_s:
                 ctrl.failsafe_tripped = True
@@ -294,6 +338,8 @@ class RoboclawBusEmulator:
             new.append(-top if v < -top else top if v > top else v)
         for index, channel in self.stalled:
             new[index * 2 + channel] = 0.0
+        if self._stall is not None and t >= self.cfg.wheel_stall_at_s:
+            new[self._stall[0] * 2 + self._stall[1]] = 0.0
         half_dt = 0.5 * dt
         counts = self.counts.ravel().tolist()
         self.counts = np.array([c + (s + v) * half_dt for c, s, v in zip(counts, speed, new, strict=True)]
