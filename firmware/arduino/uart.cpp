@@ -3,6 +3,8 @@
 #include <avr/io.h>
 #include <util/atomic.h>
 
+#include "board_limits.h"
+
 namespace htetro {
 namespace avr {
 namespace {
@@ -35,9 +37,10 @@ void copy_ring_bytes(uint8_t* to, const uint8_t* from, uint8_t n) {
 
 void Uart::begin(uint32_t baud) {
   if (baud == 0) return;
-  // U2X: UBRR = F_CPU / (8 baud) - 1, rounded to the nearest divisor.
-  const uint32_t divisor = (F_CPU + 4UL * baud) / (8UL * baud);
-  const uint16_t ubrr = static_cast<uint16_t>(divisor > 0 ? divisor - 1 : 0);
+  // U2X: UBRR = F_CPU / (8 baud) - 1, rounded to the nearest divisor (board_limits.h, which the
+  // parameter check of rc_baud uses too).
+  static_assert(F_CPU == board::kCpuHz, "board_limits.h works the divisors out for 16 MHz");
+  const uint16_t ubrr = board::uart_ubrr(baud);
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     *regs_.ucsrb = 0;  // stop the port while it is reconfigured
     *regs_.ucsra = _BV(U2X0);

@@ -26,5 +26,22 @@ constexpr uint16_t kWatchdogTimeoutMs = 250;
 
 constexpr uint16_t kEepromBytes = 4096;  // ATmega2560
 
+constexpr uint32_t kCpuHz = 16000000ul;
+// The UART's divisor in double-speed mode (U2X): UBRR = F_CPU / (8 baud) - 1, rounded to the nearest
+// (firmware/arduino/uart.cpp sets it so), and the rate that divisor really makes.
+inline uint16_t uart_ubrr(uint32_t baud) {
+  const uint32_t divisor = (kCpuHz + 4ul * baud) / (8ul * baud);
+  return static_cast<uint16_t>(divisor > 0 ? divisor - 1 : 0);
+}
+inline uint32_t uart_actual_baud(uint32_t baud) { return kCpuHz / (8ul * (uart_ubrr(baud) + 1ul)); }
+// True when the UART makes `baud` within max_permille (a receiver's sampling tolerates about 2-3 %
+// between both ends).
+inline bool uart_makes(uint32_t baud, uint32_t max_permille) {
+  if (baud == 0) return false;
+  const uint32_t actual = uart_actual_baud(baud);
+  const uint32_t off = actual > baud ? actual - baud : baud - actual;
+  return off * 1000ul <= max_permille * baud;
+}
+
 }  // namespace board
 }  // namespace htetro

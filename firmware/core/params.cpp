@@ -4,6 +4,7 @@
 #include <math.h>
 #include <string.h>
 
+#include "board_limits.h"
 #include "crc.h"
 #include "progmem.h"
 
@@ -34,6 +35,16 @@ bool check_order(float v) {
   return decode_hinge_order(v, order);
 }
 
+bool check_roboclaw_baud(float v) {
+  constexpr uint32_t kMaxErrorPermille = 25;  // 2.5 %
+  const uint32_t baud = static_cast<uint32_t>(v);
+  switch (baud) {
+    case 2400: case 9600: case 19200: case 38400: case 57600: case 115200: case 230400: case 460800:
+      return board::uart_makes(baud, kMaxErrorPermille);
+    default: return false;
+  }
+}
+
 bool check_extra(uint8_t check, float v) {
   switch (check) {
     case kCheckSign: return v == 1.0f || v == -1.0f;
@@ -42,6 +53,7 @@ bool check_extra(uint8_t check, float v) {
       WheelRoute r;
       return decode_wheel_map(v, r);
     }
+    case kCheckRoboclawBaud: return check_roboclaw_baud(v);
     default: return true;
   }
 }

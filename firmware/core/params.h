@@ -35,6 +35,9 @@ enum ParamCheck : uint8_t {
   kCheckOrder = 2,     // three digits, a permutation of 1, 2, 3 (e.g. 123, 312)
   kCheckWheelMap = 3,  // sign * (10 * controller + channel), controller 0..7, channel 1..2;
                        // 0 = wheel not driven. No two wheels may share a (controller, channel).
+  kCheckRoboclawBaud = 4,  // a packet-serial rate a Roboclaw takes (2400, 9600, 19200, 38400, 57600,
+                           // 115200, 230400, 460800) that the Mega's UART makes within 2.5 %: all
+                           // up to 115200 (+2.1 %); 230400 is -3.5 % off, 460800 out of reach
 };
 
 // X(id, name, type, check, default, min, max, unit). Names are at most 15
@@ -48,7 +51,7 @@ enum ParamCheck : uint8_t {
   /* timing and ports (ports take effect after a reboot) */                          \
   X(kLoopPeriodMs, "loop_period_ms", kU16, kCheckNone, 66, 10, 1000, "ms")           \
   X(kHostBaud, "host_baud", kU32, kCheckNone, 250000, 9600, 1000000, "baud")         \
-  X(kRoboclawBaud, "rc_baud", kU32, kCheckNone, 115200, 2400, 460800, "baud")        \
+  X(kRoboclawBaud, "rc_baud", kU32, kCheckRoboclawBaud, 115200, 2400, 460800, "baud") \
   X(kEncoderBaud, "enc_baud", kU32, kCheckNone, 38400, 1200, 115200, "baud")         \
   X(kHostTimeoutMs, "host_timeout_ms", kU16, kCheckNone, 500, 50, 10000, "ms")       \
   X(kOverrunLimit, "overrun_limit", kU8, kCheckNone, 3, 0, 255, "cycles")            \
@@ -150,7 +153,7 @@ enum ParamCheck : uint8_t {
   X(kVMaxMS, "v_max_m_s", kFloat, kCheckNone, 0.2f, 0, 2.0f, "m/s")                  \
   X(kWMaxRadS, "w_max_rad_s", kFloat, kCheckNone, 1.0f, 0, 10.0f, "rad/s")           \
   /* Roboclaw bus */                                                                 \
-  X(kRcTimeoutMs, "rc_timeout_ms", kU8, kCheckNone, 5, 1, 100, "ms")                 \
+  X(kRcTimeoutMs, "rc_timeout_ms", kU8, kCheckNone, 10, 1, 100, "ms")                \
   X(kRcRetries, "rc_retries", kU8, kCheckNone, 2, 0, 5, "count")                     \
   X(kRcBudgetMs, "rc_budget_ms", kU16, kCheckNone, 50, 5, 1000, "ms")                \
   X(kRcFailsafeMs, "rc_failsafe_ms", kU16, kCheckNone, 500, 0, 25500, "ms")          \

@@ -7,6 +7,7 @@
 
 #include <vector>
 
+#include "board_limits.h"
 #include "crc.h"
 #include "params.h"
 #include "support_board.h"
@@ -45,6 +46,24 @@ TEST_CASE("params: defaults are the documented values") {
   CHECK(r.controller == 5);
   CHECK(r.channel == 1);
   CHECK(r.sign == 1);
+}
+
+TEST_CASE("params: rc_baud takes only the Roboclaw's rates that the Mega's UART makes within 2.5 %") {
+  CHECK(Params().get_int(kRcTimeoutMs) == 10);  // the reply wait the Roboclaw manual suggests
+  for (float ok : {2400.0f, 9600.0f, 19200.0f, 38400.0f, 57600.0f, 115200.0f}) {
+    CAPTURE(ok);
+    CHECK(Params::validate(kRoboclawBaud, ok) == Status::kOk);
+  }
+  // 230400 is a Roboclaw rate but -3.5 % at 16 MHz, 460800 cannot be made; the rest no Roboclaw takes.
+  for (float bad : {230400.0f, 460800.0f, 250000.0f, 100000.0f, 4800.0f, 115201.0f}) {
+    CAPTURE(bad);
+    CHECK(Params::validate(kRoboclawBaud, bad) == Status::kOutOfRange);
+  }
+  CHECK(board::uart_actual_baud(115200) == 117647);  // +2.1 %
+  CHECK(board::uart_actual_baud(230400) == 222222);  // -3.5 %
+  Params p;
+  CHECK(p.set(kRoboclawBaud, 230400.0f) == Status::kOutOfRange);
+  CHECK(p.get_int(kRoboclawBaud) == 115200);  // nothing half-applied
 }
 
 TEST_CASE("params: every row is valid at its default and names are unique") {
