@@ -56,6 +56,18 @@ class App {
   virtual Status param_load() = 0;   // kStorageCorrupt leaves the values in force unchanged
   virtual Status param_reset() = 0;  // defaults, not saved
 
+  // Bus scan (protocol scan_req / scan_version_req): fills every field but re_seq.
+  virtual Status scan(uint8_t device, proto::ScanResult& out) {
+    (void)device;
+    (void)out;
+    return Status::kNoSuchItem;
+  }
+  virtual Status scan_version(uint8_t device, proto::ScanVersion& out) {
+    (void)device;
+    (void)out;
+    return Status::kNoSuchItem;
+  }
+
  protected:
   ~App() = default;
 };

@@ -627,6 +627,59 @@ Status Firmware::param_load() {
   return Status::kOk;
 }
 
+// ---------------------------------------------------------------- App: bus scan
+
+namespace {
+constexpr uint8_t kScanEncoderFirst = kRoboclawMax;  // devices 8..10: hinge encoders 1..3
+}  // namespace
+
+Status Firmware::scan(uint8_t device, proto::ScanResult& out) {
+  if (device >= kScanEncoderFirst + kHingeCount) return Status::kOutOfRange;
+  if (moving()) return Status::kBusy;
+  out.device = device;
+  if (device >= kScanEncoderFirst) {
+    const uint8_t h = static_cast<uint8_t>(device - kScanEncoderFirst);
+    EncoderConfig ec;
+    make_encoder_config(params_, ec);
+    out.done = 1;
+    out.present = encoders_.valid(h) ? 1 : 0;
+    out.address = ec.address[h];
+    out.angle_rad = encoders_.angle_rad(h);
+    return Status::kOk;
+  }
+  out.address = static_cast<uint8_t>(roboclaw_.first_address() + device);
+  const bool mine = roboclaw_.scan_controller() == device;
+  if (!(mine && roboclaw_.scan_done())) {
+    // Not this device's finished scan: start one, unless one runs (its own goes on; another's ends
+    // within a cycle, and the host asks again).
+    if (!roboclaw_.scan_running()) roboclaw_.start_scan(device);
+    out.done = 0;
+    return Status::kOk;
+  }
+  out.done = 1;
+  out.present = roboclaw_.scan_present() ? 1 : 0;
+  if (out.present) {
+    const RoboclawHealth& h = roboclaw_.health(device);
+    out.battery_dv = h.battery_dv;
+    out.error_bits = h.error_bits;
+    out.temp_c = h.temp_c;
+    out.current_da[0] = h.current_da[0];
+    out.current_da[1] = h.current_da[1];
+  }
+  scanned_present_ = out.present != 0;
+  roboclaw_.end_scan();  // handed over once; the version stays until the next scan starts
+  return Status::kOk;
+}
+
+Status Firmware::scan_version(uint8_t device, proto::ScanVersion& out) {
+  if (device >= kRoboclawMax || roboclaw_.scan_controller() != device || !scanned_present_) {
+    return Status::kOutOfRange;
+  }
+  out.device = device;
+  copy_text(out.text, sizeof(out.text), roboclaw_.scan_version(), RoboclawBus::kVersionTextMax);
+  return Status::kOk;
+}
+
 Status Firmware::param_reset() {
   if (moving()) return Status::kBusy;
   params_.reset_defaults();

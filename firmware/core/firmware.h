@@ -123,6 +123,8 @@ class Firmware final : public App {
   Status param_save() override;
   Status param_load() override;
   Status param_reset() override;
+  Status scan(uint8_t device, proto::ScanResult& out) override;
+  Status scan_version(uint8_t device, proto::ScanVersion& out) override;
 
  private:
   void begin_buses(uint32_t now_us);
@@ -170,6 +172,7 @@ class Firmware final : public App {
   bool fit_ready_ = false;          // fit_ holds them (made between cycles, both buses done)
   RobotState reported_state_ = RobotState::kBoot;
   uint32_t reported_faults_ = 0;
+  bool scanned_present_ = false;  // the last finished Roboclaw scan found its controller
 };
 
 }  // namespace htetro

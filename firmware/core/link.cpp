@@ -58,7 +58,9 @@ bool is_stop(uint8_t id) {
 bool is_query(uint8_t id) {
   return id == static_cast<uint8_t>(proto::MsgId::kHelloReq) ||
          id == static_cast<uint8_t>(proto::MsgId::kParamInfoReq) ||
-         id == static_cast<uint8_t>(proto::MsgId::kParamGet);
+         id == static_cast<uint8_t>(proto::MsgId::kParamGet) ||
+         id == static_cast<uint8_t>(proto::MsgId::kScanReq) ||
+         id == static_cast<uint8_t>(proto::MsgId::kScanVersionReq);
 }
 
 }  // namespace
@@ -563,6 +565,28 @@ bool Link::run_query(uint8_t seq, uint8_t id, const uint8_t* payload, size_t len
         return false;
       }
       return send_param_value(seq, id, m.index, nullptr);
+    }
+    case proto::MsgId::kScanReq: {
+      proto::ScanReq m;
+      proto::ScanResult r;
+      const Status s = decode(payload, len, m) ? app_->scan(m.device, r) : Status::kBadLength;
+      if (s != Status::kOk) {
+        send_nack(seq, id, static_cast<uint8_t>(s), m.device);
+        return false;
+      }
+      r.re_seq = seq;
+      return send(r);
+    }
+    case proto::MsgId::kScanVersionReq: {
+      proto::ScanVersionReq m;
+      proto::ScanVersion r;
+      const Status s = decode(payload, len, m) ? app_->scan_version(m.device, r) : Status::kBadLength;
+      if (s != Status::kOk) {
+        send_nack(seq, id, static_cast<uint8_t>(s), m.device);
+        return false;
+      }
+      r.re_seq = seq;
+      return send(r);
     }
     case proto::MsgId::kParamInfoReq: {
       proto::ParamInfoReq m;

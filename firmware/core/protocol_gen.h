@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0xEB5657FEul;
+constexpr uint32_t kProtocolHash = 0x35FF58DDul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 189.
 constexpr uint8_t kMaxPayload = 200;
@@ -170,6 +170,10 @@ enum class MsgId : uint8_t {
   kTelemetry = 0x90,  // report
   kHeartbeat = 0x91,  // report
   kEvent = 0x92,  // report
+  kScanReq = 0x27,  // query
+  kScanVersionReq = 0x28,  // query
+  kScanResult = 0x86,  // reply
+  kScanVersion = 0x87,  // reply
 };
 
 // query 0x01: Start a session: the firmware answers with hello and takes this frame's sequence number as its reference. Frozen layout across versions.
@@ -726,6 +730,103 @@ inline bool decode(const uint8_t* p, size_t n, Event& m) {
   return true;
 }
 
+// query 0x27: Bus scan of one device: 0..7 the Roboclaw at 0x80 + device, 8..10 hinge encoder 1..3. For a Roboclaw the first ask starts the scan (its version, error word, battery, currents and temperature read on the bus in the next cycle, even if it is missing) and is answered done = 0; ask again until done = 1 (the result is then handed over once). An encoder is answered at once from its latest reading. Nack BUSY while the robot moves, OUT_OF_RANGE for another device.
+struct ScanReq {
+  static constexpr MsgId id() { return MsgId::kScanReq; }
+  enum : uint8_t { kPayloadBytes = 1 };
+  uint8_t device = 0;
+};
+inline void encode(const ScanReq& m, Sink& s) {
+  put_u8(s, m.device);
+}
+inline bool decode(const uint8_t* p, size_t n, ScanReq& m) {
+  if (n != ScanReq::kPayloadBytes) return false;
+  Reader r(p);
+  m.device = r.u8();
+  return true;
+}
+
+// query 0x28: The version text the last finished Roboclaw scan read (command 21). Nack OUT_OF_RANGE when device is not that scan's.
+struct ScanVersionReq {
+  static constexpr MsgId id() { return MsgId::kScanVersionReq; }
+  enum : uint8_t { kPayloadBytes = 1 };
+  uint8_t device = 0;
+};
+inline void encode(const ScanVersionReq& m, Sink& s) {
+  put_u8(s, m.device);
+}
+inline bool decode(const uint8_t* p, size_t n, ScanVersionReq& m) {
+  if (n != ScanVersionReq::kPayloadBytes) return false;
+  Reader r(p);
+  m.device = r.u8();
+  return true;
+}
+
+// reply 0x86:
+struct ScanResult {
+  static constexpr MsgId id() { return MsgId::kScanResult; }
+  enum : uint8_t { kPayloadBytes = 16 };
+  uint8_t re_seq = 0;
+  uint8_t device = 0;
+  uint8_t done = 0;  // 1: the fields below are the scan's; 0: still on the bus, ask again
+  uint8_t present = 0;  // 1: the device answered
+  uint8_t address = 0;  // its bus address (Roboclaw 0x80.., Modbus 1..247)
+  uint16_t battery_dv = 0;  // [0.1 V] Roboclaw: main battery (command 24)
+  uint16_t error_bits = 0;  // Roboclaw: the error bits of its status word (command 90, low 16 bits)
+  uint8_t temp_c = 0;  // [degC] Roboclaw: board temperature (command 82), whole degrees
+  uint8_t current_da[2] = {};  // [0.1 A] Roboclaw: |M1|, |M2| current (command 49)
+  float angle_rad = 0;  // [rad] encoder: the hinge angle it reads (calibrated)
+};
+inline void encode(const ScanResult& m, Sink& s) {
+  put_u8(s, m.re_seq);
+  put_u8(s, m.device);
+  put_u8(s, m.done);
+  put_u8(s, m.present);
+  put_u8(s, m.address);
+  put_u16(s, m.battery_dv);
+  put_u16(s, m.error_bits);
+  put_u8(s, m.temp_c);
+  for (uint8_t i = 0; i < 2; ++i) put_u8(s, m.current_da[i]);
+  put_f32(s, m.angle_rad);
+}
+inline bool decode(const uint8_t* p, size_t n, ScanResult& m) {
+  if (n != ScanResult::kPayloadBytes) return false;
+  Reader r(p);
+  m.re_seq = r.u8();
+  m.device = r.u8();
+  m.done = r.u8();
+  m.present = r.u8();
+  m.address = r.u8();
+  m.battery_dv = r.u16();
+  m.error_bits = r.u16();
+  m.temp_c = r.u8();
+  for (uint8_t i = 0; i < 2; ++i) m.current_da[i] = r.u8();
+  m.angle_rad = r.f32();
+  return true;
+}
+
+// reply 0x87:
+struct ScanVersion {
+  static constexpr MsgId id() { return MsgId::kScanVersion; }
+  enum : uint8_t { kPayloadBytes = 50 };
+  uint8_t re_seq = 0;
+  uint8_t device = 0;
+  char text[48] = {};  // NUL-padded ASCII, the line feed removed
+};
+inline void encode(const ScanVersion& m, Sink& s) {
+  put_u8(s, m.re_seq);
+  put_u8(s, m.device);
+  for (uint8_t i = 0; i < 48; ++i) put_u8(s, static_cast<uint8_t>(m.text[i]));
+}
+inline bool decode(const uint8_t* p, size_t n, ScanVersion& m) {
+  if (n != ScanVersion::kPayloadBytes) return false;
+  Reader r(p);
+  m.re_seq = r.u8();
+  m.device = r.u8();
+  for (uint8_t i = 0; i < 48; ++i) m.text[i] = static_cast<char>(r.u8());
+  return true;
+}
+
 // Field-by-field access for tests and tools (templates: nothing of this reaches the AVR
 // image unless used). v.scalar(name, ref), v.array(name, ptr, count), v.text(name, ptr, count).
 template <class V> void visit_fields(HelloReq& m, V& v) {
@@ -852,6 +953,29 @@ template <class V> void visit_fields(Event& m, V& v) {
   v.scalar("arg0", m.arg0);
   v.scalar("arg1", m.arg1);
 }
+template <class V> void visit_fields(ScanReq& m, V& v) {
+  v.scalar("device", m.device);
+}
+template <class V> void visit_fields(ScanVersionReq& m, V& v) {
+  v.scalar("device", m.device);
+}
+template <class V> void visit_fields(ScanResult& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("device", m.device);
+  v.scalar("done", m.done);
+  v.scalar("present", m.present);
+  v.scalar("address", m.address);
+  v.scalar("battery_dv", m.battery_dv);
+  v.scalar("error_bits", m.error_bits);
+  v.scalar("temp_c", m.temp_c);
+  v.array("current_da", m.current_da, 2);
+  v.scalar("angle_rad", m.angle_rad);
+}
+template <class V> void visit_fields(ScanVersion& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("device", m.device);
+  v.text("text", m.text, 48);
+}
 
 // Calls f(message) with a default-constructed message of the type named by id; false if none.
 template <class F> bool with_message_type(uint8_t id, F&& f) {
@@ -880,6 +1004,10 @@ template <class F> bool with_message_type(uint8_t id, F&& f) {
     case 0x90: { Telemetry m; f(m); return true; }
     case 0x91: { Heartbeat m; f(m); return true; }
     case 0x92: { Event m; f(m); return true; }
+    case 0x27: { ScanReq m; f(m); return true; }
+    case 0x28: { ScanVersionReq m; f(m); return true; }
+    case 0x86: { ScanResult m; f(m); return true; }
+    case 0x87: { ScanVersion m; f(m); return true; }
     default: return false;
   }
 }

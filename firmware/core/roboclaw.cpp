@@ -164,6 +164,7 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
   for (uint8_t c = 0; c < count; ++c, bit = static_cast<uint8_t>(bit << 1)) {
     if (!(missing & bit)) add(c, Op::kSpeeds);
   }
+  add_scan_jobs(jobs_, n);
   // One missing controller per cycle, in turn, is tried again (budget allowing).
   if (missing != 0) {
     uint8_t c = recover_next_;
@@ -189,6 +190,35 @@ bool RoboclawBus::start_cycle(uint32_t now_us) {
   add_health_jobs(jobs_, n);
   job_count_ = n;
   return true;
+}
+
+bool RoboclawBus::start_scan(uint8_t controller) {
+  if (controller >= config_.count || scan_running()) return false;
+  scan_controller_ = controller;
+  scan_present_ = false;
+  scan_text_[0] = '\0';
+  scan_state_ = ScanState::kQueued;
+  return true;
+}
+
+// A queued scan's five exchanges, right after the speed commands (the robot stands still during a
+// scan: it is a bring-up tool), marked as the scan's so that no round-robin cursor moves for them.
+void RoboclawBus::add_scan_jobs(Job* jobs, uint8_t& n) {
+  if (scan_state_ != ScanState::kQueued || n + kScanJobs > kMaxJobs) return;
+  const uint8_t c = static_cast<uint8_t>(scan_controller_ | kScanJob);
+  jobs[n++] = Job{c, Op::kVersion};
+  jobs[n++] = Job{c, Op::kReadError};
+  jobs[n++] = Job{c, Op::kReadBattery};
+  jobs[n++] = Job{c, Op::kReadCurrents};
+  jobs[n++] = Job{c, Op::kReadTemp};
+  scan_state_ = ScanState::kRunning;
+}
+
+// One of the scan's exchanges ended: a version that did not answer ends it (absent: the others would
+// only time out), the temperature is its last.
+void RoboclawBus::scan_step_done(bool ok) {
+  if (current_.op == Op::kVersion) scan_present_ = ok;
+  if (current_.op == Op::kReadTemp || (current_.op == Op::kVersion && !ok)) scan_state_ = ScanState::kDone;
 }
 
 // The cycle's two health reads, last (lowest priority: they go only if the budget allows): the error
@@ -256,7 +286,17 @@ void RoboclawBus::poll_step(uint32_t now_us) {
 // Moves the next job worth doing into current_; false when the list is used up.
 bool RoboclawBus::take_next_job(uint32_t now_us) {
   while (job_index_ < job_count_) {
-    const Job job = jobs_[job_index_++];
+    Job job = jobs_[job_index_++];
+    if (job.controller & kScanJob) {
+      job.controller = static_cast<uint8_t>(job.controller & ~kScanJob);
+      // after a version that did not answer the scan is over: its other reads are dropped
+      if (scan_state_ != ScanState::kRunning) continue;
+      current_ = job;
+      attempt_ = 0;
+      scanning_ = true;
+      return true;
+    }
+    scanning_ = false;
     const uint8_t b = bit_of(job.controller);
     if (job.op == Op::kSetTimeout && in_probe_ && !(probed_mask_ & b)) continue;  // absent
     if (job.op == Op::kSetTimeout && !(needs_setup_mask_ & b)) continue;
@@ -402,6 +442,7 @@ RoboclawBus::Progress RoboclawBus::take_version_byte(uint8_t byte) {
     reply_crc_ = crc16_1021_byte(reply_crc_, byte);
     version_nul_seen_ = (byte == 0);
     reply_tail_ = 0;
+    if (scanning_) keep_version_byte(byte);
   } else {
     reply_[reply_tail_++] = byte;
     if (reply_tail_ == kCrcBytes) {
@@ -409,6 +450,16 @@ RoboclawBus::Progress RoboclawBus::take_version_byte(uint8_t byte) {
     }
   }
   return reply_len_ < kVersionReplyMax ? Progress::kMore : Progress::kBadFrame;
+}
+
+// The scan's copy of the text (the line feed left out, always NUL-terminated).
+void RoboclawBus::keep_version_byte(uint8_t byte) {
+  uint8_t at = 0;
+  while (at < kVersionTextMax - 1 && scan_text_[at] != '\0') ++at;
+  if (reply_len_ == 1) at = 0;  // a new reply (a retry) starts the text afresh
+  if (byte == '\n' || at >= kVersionTextMax - 1) return;
+  scan_text_[at] = static_cast<char>(byte);
+  scan_text_[at + 1] = '\0';
 }
 
 bool RoboclawBus::crc_matches(uint16_t crc, const uint8_t* wire) {
@@ -426,6 +477,7 @@ void RoboclawBus::finish(uint32_t now_us, bool ok) {
       needs_setup_mask_ |= b;  // it may have reset and forgotten its serial timeout
     }
     apply_reply(now_us);
+    if (scanning_) scan_step_done(true);
     return;
   }
   if (failures_[c] < kU16Max) ++failures_[c];
@@ -441,6 +493,8 @@ void RoboclawBus::finish(uint32_t now_us, bool ok) {
   retry_pending_ = attempt_ < config_.retries && !(missing_mask_ & b) && budget_ok;
   if (retry_pending_) {
     ++attempt_;
+  } else if (scanning_) {
+    scan_step_done(false);
   } else if (current_.op == Op::kSpeeds) {
     unacked_mask_ |= b;  // its motors may not be doing what this cycle asked
   }

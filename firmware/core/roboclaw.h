@@ -131,6 +131,19 @@ class RoboclawBus {
     }
     return mask;
   }
+  // Bus scan of one controller (htetro scan): the next cycle reads its version (command 21, even if it
+  // is missing), then its error word, battery, currents and temperature (health()), after the speed
+  // commands. False while another scan runs.
+  bool start_scan(uint8_t controller);
+  // The scan has run (scan_present(): its version answered; scan_version(): the text, LF removed).
+  bool scan_done() const { return scan_state_ == ScanState::kDone; }
+  bool scan_running() const { return scan_state_ == ScanState::kQueued || scan_state_ == ScanState::kRunning; }
+  uint8_t scan_controller() const { return scan_controller_; }
+  bool scan_present() const { return scan_present_; }
+  const char* scan_version() const { return scan_text_; }
+  void end_scan() { scan_state_ = ScanState::kIdle; }
+  static constexpr uint8_t kVersionTextMax = 48;  // the manual's limit, LF and NUL included
+
   // Bit c: controller c's last command 90 had error bits set.
   uint8_t error_mask() const { return error_mask_; }
   // Bit c: controller c's battery has been read (health(c).battery_dv is a reading).
@@ -150,7 +163,10 @@ class RoboclawBus {
   enum class Progress : uint8_t { kMore, kDone, kBadFrame };
   // Probe: 2 per controller; cycle: re-setup + speeds + read per controller, two health reads.
   static constexpr uint8_t kHealthJobs = 2;
-  static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax + kHealthJobs;
+  static constexpr uint8_t kScanJobs = 5;  // version, error, battery, currents, temperature
+  static constexpr uint8_t kMaxJobs = 3 * kRoboclawMax + kHealthJobs + kScanJobs;
+  static constexpr uint8_t kScanJob = 0x80;  // Job::controller flag: a scan's exchange
+  enum class ScanState : uint8_t { kIdle, kQueued, kRunning, kDone };
   static constexpr uint8_t kMaxRequest = 12;
 
   static constexpr uint8_t kOpCount = 8;
@@ -177,6 +193,8 @@ class RoboclawBus {
   bool take_next_job(uint32_t now_us);
   static bool is_health_read(Op op) { return op >= Op::kReadError; }
   void add_health_jobs(Job* jobs, uint8_t& n);
+  void add_scan_jobs(Job* jobs, uint8_t& n);
+  void scan_step_done(bool ok);
   void apply_health(uint8_t controller);
   bool fits_budget(uint32_t now_us, Op op) const;
   uint32_t exchange_us(Op op) const { return exchange_us_[timing_slot(op)]; }
@@ -188,6 +206,7 @@ class RoboclawBus {
   void receive(uint32_t now_us);
   Progress take_byte(uint8_t byte);
   Progress take_version_byte(uint8_t byte);
+  void keep_version_byte(uint8_t byte);
   static bool crc_matches(uint16_t crc, const uint8_t* wire);
   void finish(uint32_t now_us, bool ok);
   void apply_reply(uint32_t now_us);
@@ -239,6 +258,11 @@ class RoboclawBus {
   uint8_t error_next_ = 0;        // round-robin cursor of the command 90 reads
   uint8_t health_next_ = 0;       // controller of the next other health read
   uint8_t health_kind_ = 0;       // which one: 0 battery (24), 1 currents (49), 2 temperature (82)
+  ScanState scan_state_ = ScanState::kIdle;
+  uint8_t scan_controller_ = 0;
+  bool scan_present_ = false;
+  bool scanning_ = false;         // current_ is a scan's exchange
+  char scan_text_[kVersionTextMax] = {};
   uint8_t recover_next_ = 0;      // round-robin cursor of the missing controllers' retries
 };
 

@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0xEB5657FE
+PROTOCOL_HASH = 0x35FF58DD
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -174,6 +174,10 @@ class MsgId(enum.IntEnum):
     TELEMETRY = 0x90
     HEARTBEAT = 0x91
     EVENT = 0x92
+    SCAN_REQ = 0x27
+    SCAN_VERSION_REQ = 0x28
+    SCAN_RESULT = 0x86
+    SCAN_VERSION = 0x87
 
 
 DESCRIPTIONS: dict[str, dict[int, str]] = {
@@ -806,5 +810,96 @@ class Event(Message):
     arg1: int = 0
 
 
-MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event)}
+@dataclass
+class ScanReq(Message):
+    """query 0x27. Bus scan of one device: 0..7 the Roboclaw at 0x80 + device, 8..10 hinge encoder 1..3.
+    For a Roboclaw the first ask starts the scan (its version, error word, battery, currents and
+    temperature read on the bus in the next cycle, even if it is missing) and is answered done = 0; ask
+    again until done = 1 (the result is then handed over once). An encoder is answered at once from its
+    latest reading. Nack BUSY while the robot moves, OUT_OF_RANGE for another device."""
+
+    ID: ClassVar[int] = 0x27
+    NAME: ClassVar[str] = "scan_req"
+    KIND: ClassVar[str] = "query"
+    REPLY: ClassVar[str | None] = "scan_result"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("device", "u8", 0, "", None),
+    )
+
+    device: int = 0
+
+
+@dataclass
+class ScanVersionReq(Message):
+    """query 0x28. The version text the last finished Roboclaw scan read (command 21). Nack OUT_OF_RANGE
+    when device is not that scan's."""
+
+    ID: ClassVar[int] = 0x28
+    NAME: ClassVar[str] = "scan_version_req"
+    KIND: ClassVar[str] = "query"
+    REPLY: ClassVar[str | None] = "scan_version"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("device", "u8", 0, "", None),
+    )
+
+    device: int = 0
+
+
+@dataclass
+class ScanResult(Message):
+    """reply 0x86."""
+
+    ID: ClassVar[int] = 0x86
+    NAME: ClassVar[str] = "scan_result"
+    KIND: ClassVar[str] = "reply"
+    REPLY: ClassVar[str | None] = None
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBBBBHHB2Bf")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("re_seq", "u8", 0, "", None),
+        FieldSpec("device", "u8", 0, "", None),
+        FieldSpec("done", "u8", 0, "", None),
+        FieldSpec("present", "u8", 0, "", None),
+        FieldSpec("address", "u8", 0, "", None),
+        FieldSpec("battery_dv", "u16", 0, "0.1 V", None),
+        FieldSpec("error_bits", "u16", 0, "", None),
+        FieldSpec("temp_c", "u8", 0, "degC", None),
+        FieldSpec("current_da", "u8", 2, "0.1 A", None),
+        FieldSpec("angle_rad", "f32", 0, "rad", None),
+    )
+
+    re_seq: int = 0
+    device: int = 0
+    done: int = 0
+    present: int = 0
+    address: int = 0
+    battery_dv: int = 0
+    error_bits: int = 0
+    temp_c: int = 0
+    current_da: tuple[int, ...] = (0, 0)
+    angle_rad: float = 0.0
+
+
+@dataclass
+class ScanVersion(Message):
+    """reply 0x87."""
+
+    ID: ClassVar[int] = 0x87
+    NAME: ClassVar[str] = "scan_version"
+    KIND: ClassVar[str] = "reply"
+    REPLY: ClassVar[str | None] = None
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BB48s")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("re_seq", "u8", 0, "", None),
+        FieldSpec("device", "u8", 0, "", None),
+        FieldSpec("text", "char", 48, "", None),
+    )
+
+    re_seq: int = 0
+    device: int = 0
+    text: str = ""
+
+
+MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event, ScanReq, ScanVersionReq, ScanResult, ScanVersion)}
 BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGES.values()}

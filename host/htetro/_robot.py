@@ -27,6 +27,8 @@ from ._checks import finite_f32, seconds
 from ._link import Link, LinkStats, SerialLike, open_port
 from ._params import Params, ParamSpec
 from ._reports import Event, RobotInfo, Telemetry
+from ._scan import ScanReport
+from ._scan import scan as _scan_buses
 from ._session import Session, expect, keepalive_period_s
 from ._waiter import Reports
 from .errors import (
@@ -180,6 +182,12 @@ class Robot:
         t0 = time.perf_counter()
         self._session.request(p.HostHeartbeat())
         return time.perf_counter() - t0
+
+    def scan(self) -> ScanReport:
+        """Every Roboclaw address 0x80..0x87 and every hinge encoder, scanned by the firmware on its
+        buses (refused while the robot moves): who answers, its version, battery, error bits, temperature
+        and currents, each encoder's reading. ``.to_dict()`` for JSON, ``.text()`` to read."""
+        return _scan_buses(self._session)
 
     # ---------------------------------------------------------------------------------- commands
 

@@ -121,6 +121,13 @@ def cmd_ports(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scan(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        report = robot.scan()
+        _emit(args, report.to_dict(), report.text())
+    return 0
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     with _connect(args) as robot:
         info = robot.info
@@ -628,6 +635,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("ports", help="list serial ports").set_defaults(func=cmd_ports)
     sub.add_parser("info", help="firmware version, protocol, reset cause").set_defaults(func=cmd_info)
+    sub.add_parser("scan", help="every Roboclaw address and hinge encoder on the buses, and what to check "
+                   "for a missing one").set_defaults(func=cmd_scan)
     sub.add_parser("status", help="one telemetry frame, readable").set_defaults(func=cmd_status)
 
     sp = sub.add_parser("shape", help="reconfigure to three hinge angles (degrees)")

@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "crc.h"
@@ -595,4 +596,73 @@ TEST_CASE("firmware: wheels that follow their commands raise no stall, however l
   run(*fw, *b, 3000000);
   CHECK(fw->state() == RobotState::kLocomoting);
   CHECK((fw->faults() & kFaultDeviceMask) == 0);
+}
+
+// ---------------------------------------------------------------- bus scan (issue 22 item 4)
+
+namespace {
+
+proto::ScanResult scan_until_done(Firmware& fw, FakeBoard& b, uint8_t device) {
+  proto::ScanResult r;
+  for (int i = 0; i < 20; ++i) {
+    REQUIRE(fw.scan(device, r) == Status::kOk);
+    if (r.done) return r;
+    run(fw, b, 66000);
+  }
+  FAIL("the scan never finished");
+  return r;
+}
+
+}  // namespace
+
+TEST_CASE("firmware: a bus scan reads a Roboclaw's version and health on the bus, and finds an absent one") {
+  auto b = std::make_unique<FakeBoard>();
+  b->roboclaws.units[6].present = false;
+  b->roboclaws.units[2].battery_dv = 81;
+  b->roboclaws.units[2].temp_dc = 333;
+  b->roboclaws.units[2].current_ma10[1] = -150;
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  const int versions_before = b->roboclaws.units[2].versions;
+  proto::ScanResult r;
+  REQUIRE(fw->scan(2, r) == Status::kOk);
+  CHECK(r.done == 0);  // on the bus in the next cycle
+  r = scan_until_done(*fw, *b, 2);
+  CHECK(b->roboclaws.units[2].versions == versions_before + 1);  // really asked
+  CHECK(r.present == 1);
+  CHECK(r.address == 0x82);
+  CHECK(r.battery_dv == 81);
+  CHECK(r.temp_c == 33);
+  CHECK(r.current_da[1] == 15);
+  proto::ScanVersion v;
+  REQUIRE(fw->scan_version(2, v) == Status::kOk);
+  CHECK(std::string(v.text) == "USB Roboclaw 2x7a v4.1.34");
+  CHECK(fw->scan_version(3, v) == Status::kOutOfRange);
+  r = scan_until_done(*fw, *b, 6);
+  CHECK(r.present == 0);
+  CHECK(r.address == 0x86);
+  CHECK(fw->scan_version(6, v) == Status::kOutOfRange);
+  // encoders: their latest reading, at once
+  REQUIRE(fw->scan(8, r) == Status::kOk);
+  CHECK(r.done == 1);
+  CHECK(r.present == 1);
+  CHECK(r.address == 1);
+  CHECK(r.angle_rad == doctest::Approx(45 * kDeg));
+  b->encoders.silent[2] = true;
+  run(*fw, *b, 400000);
+  REQUIRE(fw->scan(10, r) == Status::kOk);
+  CHECK(r.present == 0);
+  CHECK(fw->scan(11, r) == Status::kOutOfRange);
+}
+
+TEST_CASE("firmware: a bus scan is refused while the robot moves") {
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  run(*fw, *b, 200000);
+  proto::ScanResult r;
+  CHECK(fw->scan(0, r) == Status::kBusy);
 }
