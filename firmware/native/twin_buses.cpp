@@ -16,6 +16,13 @@ constexpr double kRadToDeg = 180.0 / kPi;       // what Python's math.degrees mu
 constexpr double kGapMarginS = 1e-8;            // as encoders.py: far above ns rounding, below any gap
 constexpr double kTimeoutStepS = 0.1;           // command 14: the timeout in tenths of a second
 constexpr uint8_t kAck = 0xFF;
+constexpr double kFixedSilenceS = 0.00175;     // encoders.py FIXED_SILENCE_S
+constexpr uint32_t kFixedSilenceAboveBaud = 19200;
+constexpr uint16_t kMaxReadQuantity = 125;     // encoders.py MAX_READ_QUANTITY
+constexpr double kRawSpeedStepQpps = 300.0;  // roboclaw.py RAW_SPEED_STEP_QPPS
+constexpr double kAverageSpeedTauS = 1.0;    // roboclaw.py AVERAGE_SPEED_TAU_S
+constexpr uint8_t kBufferEmpty = 0x80;       // roboclaw.py BUFFER_EMPTY
+constexpr size_t kVersionMaxBytes = 48;      // roboclaw.py VERSION_MAX_BYTES
 
 // Python's round(): to nearest, ties to even (the default FP rounding mode).
 int64_t round_even(double x) { return static_cast<int64_t>(nearbyint(x)); }
@@ -46,6 +53,7 @@ int write_data_bytes(uint8_t cmd) {
     case 37: case 38: case 39: return 8;
     case 40: return 12;
     case 14: return 1;
+    case 20: return 0;
     case 28: case 29: return 16;
     default: return -1;
   }
@@ -53,8 +61,8 @@ int write_data_bytes(uint8_t cmd) {
 
 bool is_read_command(uint8_t cmd) {
   switch (cmd) {
-    case 16: case 17: case 18: case 19: case 21: case 24: case 49: case 55: case 56: case 78: case 79:
-    case 82: case 90:
+    case 15: case 16: case 17: case 18: case 19: case 21: case 24: case 25: case 30: case 31: case 47:
+    case 48: case 49: case 55: case 56: case 73: case 78: case 79: case 82: case 90: case 108:
       return true;
     default:
       return false;
@@ -174,6 +182,10 @@ void RoboclawBus::write(uint8_t index, uint8_t cmd, const uint8_t* data) {
       cmd_qpps[1] = be_i32(data + 8);
       break;
     case 14: controllers_[index].timeout_s = static_cast<double>(data[0]) * kTimeoutStepS; break;
+    case 20:
+      counts_[2 * index] = 0.0;
+      counts_[2 * index + 1] = 0.0;
+      break;
     case 28: case 29: {  // D, P, I, QPPS on the wire; kept as P, I, D, QPPS
       uint32_t* pid = controllers_[index].pid[cmd - 28];
       pid[0] = be_u32(data + 4);
@@ -238,13 +250,39 @@ void RoboclawBus::read(uint8_t index, uint8_t cmd, double t_s) {
       break;
     }
     case 21: {
-      const size_t n = cfg_.version.size() < 47 ? cfg_.version.size() : 47;
+      const size_t keep = kVersionMaxBytes - 2;
+      const size_t n = cfg_.version.size() < keep ? cfg_.version.size() : keep;
       memcpy(p, cfg_.version.data(), n);
       p += n;
       *p++ = '\n';
       *p++ = 0;
       break;
     }
+    case 15: *p++ = static_cast<uint8_t>(round_even(controllers_[index].timeout_s * 10)); break;
+    case 25: p = put_u16(p, static_cast<uint16_t>(round_even(battery_v(t_s) * 10))); break;
+    case 30: case 31: {
+      const int ch = cmd - 30;
+      const int64_t raw = static_cast<int64_t>(kRawSpeedStepQpps) * round_even(speed[ch] / kRawSpeedStepQpps);
+      p = put_u32(p, static_cast<uint32_t>(raw));
+      *p++ = raw < 0 ? 1 : 0;
+      break;
+    }
+    case 47:
+      *p++ = kBufferEmpty;
+      *p++ = kBufferEmpty;
+      break;
+    case 48: {
+      int64_t pwm[2];
+      pwms(index, pwm);
+      p = put_u16(p, static_cast<uint16_t>(pwm[0]));
+      p = put_u16(p, static_cast<uint16_t>(pwm[1]));
+      break;
+    }
+    case 108:
+      p = put_u32(p, static_cast<uint32_t>(round_even(average_qpps_[2 * index])));
+      p = put_u32(p, static_cast<uint32_t>(round_even(average_qpps_[2 * index + 1])));
+      break;
+    case 73: p = status(p, index, t_s, speeds, counts); break;
     default: {  // 55, 56: P, I, D, QPPS
       const uint32_t* pid = controllers_[index].pid[cmd - 55];
       for (int k = 0; k < 4; ++k) p = put_u32(p, pid[k]);
@@ -261,6 +299,57 @@ void RoboclawBus::send_read(uint8_t index, uint8_t cmd, const uint8_t* data, siz
   memcpy(out, data, len);
   put_u16(out + len, crc);
   sink_.reply(kPort, out, len + 2, t_s + cfg_.reply_latency_s);
+}
+
+// Command 73 in the order roboclaw.py _status() packs it.
+uint8_t* RoboclawBus::status(uint8_t* p, uint8_t index, double t_s, const int64_t speeds[2],
+                             const uint32_t counts[2]) const {
+  const bool errored = cfg_.first_address + index == cfg_.rc_error_address && t_s >= cfg_.rc_error_at_s;
+  const int64_t dc = round_even(temp_c_[index] * 10);
+  const uint16_t temp = static_cast<uint16_t>(dc < 0 ? 0 : (dc > 65535 ? 65535 : dc));
+  const uint16_t battery = static_cast<uint16_t>(round_even(battery_v(t_s) * 10));
+  double amps[2];
+  currents_a(index, amps);
+  int64_t pwm[2];
+  pwms(index, pwm);
+  p = put_u32(p, static_cast<uint32_t>(round_even(t_s * 1000) & 0xFFFFFFFF));
+  p = put_u32(p, errored ? static_cast<uint32_t>(cfg_.rc_error_bits) : 0u);
+  p = put_u16(p, temp);
+  p = put_u16(p, temp);
+  p = put_u16(p, battery);
+  p = put_u16(p, battery);
+  p = put_u16(p, static_cast<uint16_t>(pwm[0]));
+  p = put_u16(p, static_cast<uint16_t>(pwm[1]));
+  for (int ch = 0; ch < 2; ++ch) {
+    const int64_t ma10 = round_even(amps[ch] * 100);
+    p = put_u16(p, static_cast<uint16_t>(ma10 < 32767 ? ma10 : 32767));
+  }
+  p = put_u32(p, counts[0]);
+  p = put_u32(p, counts[1]);
+  int64_t setpoint[2];
+  for (int ch = 0; ch < 2; ++ch) {
+    setpoint[ch] = round_even(cmd_qpps_[2 * index + ch]);
+    p = put_u32(p, static_cast<uint32_t>(setpoint[ch]));
+  }
+  p = put_u32(p, static_cast<uint32_t>(speeds[0]));
+  p = put_u32(p, static_cast<uint32_t>(speeds[1]));
+  for (int ch = 0; ch < 2; ++ch) {
+    const int64_t e = setpoint[ch] > speeds[ch] ? setpoint[ch] - speeds[ch] : speeds[ch] - setpoint[ch];
+    p = put_u16(p, static_cast<uint16_t>(e < 65535 ? e : 65535));
+  }
+  p = put_u16(p, 0);
+  p = put_u16(p, 0);
+  return p;
+}
+
+void RoboclawBus::pwms(uint8_t index, int64_t out[2]) const {
+  const double top = cfg_.top_qpps;
+  for (int ch = 0; ch < 2; ++ch) {
+    const double s = speed_qpps_[2 * index + ch];
+    const double target = clamp(cmd_qpps_[2 * index + ch], -top, top);
+    const double duty = clamp((s + 4.0 * (target - s)) / top, -1.0, 1.0);
+    out[ch] = round_even(duty * 32767);
+  }
 }
 
 double RoboclawBus::battery_v(double t_s) const {
@@ -283,11 +372,16 @@ void RoboclawBus::heat(double t_s) {
   heat_t_s_ = t_s;
   if (elapsed <= 0.0) return;
   const double k = 1.0 - exp(-elapsed / cfg_.thermal_tau_s);
+  const double k_avg = 1.0 - exp(-elapsed / kAverageSpeedTauS);
   for (uint8_t i = 0; i < cfg_.count; ++i) {
     double a[2];
     currents_a(i, a);
     const double target = cfg_.ambient_c + cfg_.heat_c_per_a2 * (a[0] * a[0] + a[1] * a[1]);
     temp_c_[i] = temp_c_[i] + (target - temp_c_[i]) * k;
+    for (int ch = 0; ch < 2; ++ch) {
+      const double avg = average_qpps_[2 * i + ch];
+      average_qpps_[2 * i + ch] = avg + (speed_qpps_[2 * i + ch] - avg) * k_avg;
+    }
   }
 }
 
@@ -336,7 +430,11 @@ void RoboclawBus::step(double dt_s, const double* noise) {
 // ---------------------------------------------------------------- hinge encoders
 
 EncoderBus::EncoderBus(const EncoderBusConfig& cfg, ReplySink& sink)
-    : cfg_(cfg), sink_(sink), char_s_(10.0 / cfg.baud), frame_gap_s_(3.5 * char_s_) {}
+    : cfg_(cfg), sink_(sink), char_s_(10.0 / cfg.baud), frame_gap_s_(3.5 * char_s_) {
+  // encoders.py: the slave's own wait before it answers (the silence; 1.75 ms above 19200 baud)
+  const double silence_s = cfg.baud > kFixedSilenceAboveBaud ? kFixedSilenceS : frame_gap_s_;
+  reply_after_s_ = silence_s > cfg.reply_latency_s ? silence_s : cfg.reply_latency_s;
+}
 
 int32_t EncoderBus::counts(uint8_t hinge) const {
   double deg = theta_rad[hinge] * kRadToDeg;
@@ -393,15 +491,15 @@ void EncoderBus::answer(const uint8_t* frame, double t_s) {
   if (hinge < 0 || (silent_mask >> hinge & 1u)) return;  // another slave's, or unplugged: no answer
   const uint16_t reg = static_cast<uint16_t>(frame[2] << 8 | frame[3]);
   const uint16_t count = static_cast<uint16_t>(frame[4] << 8 | frame[5]);
-  const double at = t_s + cfg_.reply_latency_s;
+  const double at = t_s + reply_after_s_;
   if (func != 0x03) {
     const uint8_t out[3] = {addr, static_cast<uint8_t>(func | 0x80), 0x01};
     send(out, 3, at);
-  } else if (reg != cfg_.register_address) {
-    const uint8_t out[3] = {addr, 0x83, 0x02};
-    send(out, 3, at);
-  } else if (count != 1) {
+  } else if (count < 1 || count > kMaxReadQuantity) {
     const uint8_t out[3] = {addr, 0x83, 0x03};
+    send(out, 3, at);
+  } else if (reg != cfg_.register_address || count != 1) {
+    const uint8_t out[3] = {addr, 0x83, 0x02};
     send(out, 3, at);
   } else {
     ++requests_ok;

@@ -93,6 +93,8 @@ class RoboclawBus {
   double battery_v(double t_s) const;
   void currents_a(uint8_t index, double out[2]) const;
   void heat(double t_s);
+  void pwms(uint8_t index, int64_t out[2]) const;
+  uint8_t* status(uint8_t* p, uint8_t index, double t_s, const int64_t speeds[2], const uint32_t counts[2]) const;
 
   RoboclawBusConfig cfg_;
   ReplySink& sink_;
@@ -101,6 +103,7 @@ class RoboclawBus {
   double counts_[kMaxControllers * 2] = {};
   double cmd_qpps_[kMaxControllers * 2] = {};
   double temp_c_[kMaxControllers] = {};
+  double average_qpps_[kMaxControllers * 2] = {};  // command 108
   double heat_t_s_ = 0.0;
   double now_s_ = 0.0;  // the plant step's time (prepare_step), for the stall
   uint8_t buf_[32];
@@ -147,6 +150,7 @@ class EncoderBus {
   ReplySink& sink_;
   double char_s_;
   double frame_gap_s_;
+  double reply_after_s_;
   uint8_t buf_[kRequestBytes];
   size_t buf_len_ = 0;
   double last_byte_s_ = -1.0;

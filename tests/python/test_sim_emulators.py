@@ -143,7 +143,9 @@ def test_encoder_reads_quantised_angle_and_checks_frames():
     for d, _ in replies:
         assert d[:3] in (b"\x01\x03\x02", b"\x02\x03\x02", b"\x03\x03\x02")
         assert crc16_modbus(d[:-2]) == int.from_bytes(d[-2:], "little")
-    assert replies[0][1] == pytest.approx(8 * byte_s + cfg.encoder_reply_latency_s)
+    # above 19200 baud a slave keeps the standard's fixed 1.75 ms of silence before it answers
+    assert cfg.encoder_reply_latency_s < 0.00175
+    assert replies[0][1] == pytest.approx(8 * byte_s + 0.00175)
     replies.clear()
     ask(4, 0.3)                         # no such slave
     frame = bytearray(with_crc(bytes.fromhex("010300000001")))
@@ -153,6 +155,11 @@ def test_encoder_reads_quantised_angle_and_checks_frames():
     ask(1, 0.5, reg=7)
     ask(1, 0.6, func=4)
     assert [d[1:3] for d, _ in replies] == [b"\x83\x02", b"\x84\x01"]
+    # the quantity: 1..125 is a valid request (beyond the one-register map: 02), 0 or over 125 is 03
+    replies.clear()
+    for t0, count in ((0.62, 2), (0.64, 0), (0.66, 126), (0.68, 125)):
+        enc.feed(timed(with_crc(bytes((1, 3, 0, 0)) + count.to_bytes(2, "big")), t0, byte_s))
+    assert [d[1:3] for d, _ in replies] == [b"\x83\x02", b"\x83\x03", b"\x83\x03", b"\x83\x02"]
     # a 3.5-character silence inside a frame starts a new frame
     replies.clear()
     req = with_crc(bytes.fromhex("010300000001"))

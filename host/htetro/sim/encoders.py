@@ -3,8 +3,11 @@
 Function 0x03 (read holding registers) of the position register, one register: request
 ``addr 03 reg_hi reg_lo 00 01 crc_lo crc_hi``, reply ``addr 03 02 val_hi val_lo crc_lo crc_hi``,
 CRC-16/MODBUS sent low byte first. A frame ends with 3.5 characters of silence; a gap that long inside
-a frame starts a new one. A bad CRC or another slave's address: no answer. A wrong function, register
-or count: a Modbus exception (function | 0x80, code 1, 2 or 3). The value is the hinge's true angle at
+a frame starts a new one. A bad CRC or another slave's address: no answer. A wrong function, count or
+register: a Modbus exception (function | 0x80), checked in the standard's order: code 1 for a function
+other than 0x03, 3 for a quantity outside 1..125, 2 for a register range outside the map (one register).
+A reply starts no sooner than the frame's end plus its silence (3.5 characters; a fixed 1.75 ms above
+19200 baud, as the standard sets it) and ``encoder_reply_latency_s``. The value is the hinge's true angle at
 the moment the request ends, quantised to ``hinge_encoder_resolution_deg``, in counts of
 ``encoder_counts_per_rev`` with the model's zero offset and direction.
 """
@@ -40,6 +43,9 @@ def crc16_modbus(data: bytes | bytearray) -> int:
 
 
 _GAP_MARGIN_S = 1e-8  # far above the ns rounding of wire times, far below any frame gap
+FIXED_SILENCE_S = 0.00175      # Modbus over serial line: the inter-frame silence above 19200 baud
+FIXED_SILENCE_ABOVE_BAUD = 19200
+MAX_READ_QUANTITY = 125        # function 0x03: 1..125 registers
 
 
 def with_crc(frame: bytes) -> bytes:
@@ -58,6 +64,10 @@ class EncoderBusEmulator:
         self.reply = reply
         self._char_s = 10.0 / cfg.encoder_baud
         self._frame_gap_s = 3.5 * self._char_s
+        # the slave's own wait before it answers: the frame's end is only known after the silence
+        silence_s = FIXED_SILENCE_S if cfg.encoder_baud > FIXED_SILENCE_ABOVE_BAUD else self._frame_gap_s
+        latency_s = cfg.encoder_reply_latency_s
+        self._reply_after_s = silence_s if silence_s > latency_s else latency_s
         self._buf = bytearray()
         self._last_byte_s = -1.0
         self.baud_mismatch = False
@@ -120,13 +130,13 @@ class EncoderBusEmulator:
         hinge = self.cfg.encoder_addresses.index(addr)
         reg = int.from_bytes(frame[2:4], "big")
         count = int.from_bytes(frame[4:6], "big")
-        at = t + self.cfg.encoder_reply_latency_s
+        at = t + self._reply_after_s
         if func != 0x03:
-            self.reply(with_crc(bytes((addr, func | 0x80, 0x01))), at)
-        elif reg != self.cfg.encoder_register:
-            self.reply(with_crc(bytes((addr, 0x83, 0x02))), at)
-        elif count != 1:
+            self.reply(with_crc(bytes((addr, (func | 0x80) & 0xFF, 0x01))), at)
+        elif not 1 <= count <= MAX_READ_QUANTITY:
             self.reply(with_crc(bytes((addr, 0x83, 0x03))), at)
+        elif reg != self.cfg.encoder_register or count != 1:
+            self.reply(with_crc(bytes((addr, 0x83, 0x02))), at)
         else:
             self.requests_ok += 1
             value = self.counts(hinge)

@@ -35,8 +35,14 @@ def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
 _PACK_II = struct.Struct(">ii").pack
 
 # Write commands: data bytes between (addr, cmd) and the CRC.
-WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 28: 16, 29: 16}
-READ_COMMANDS = frozenset({16, 17, 18, 19, 21, 24, 49, 55, 56, 78, 79, 82, 90})
+WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 20: 0, 28: 16, 29: 16}
+READ_COMMANDS = frozenset({15, 16, 17, 18, 19, 21, 24, 25, 30, 31, 47, 48, 49, 55, 56, 73, 78, 79, 82, 90,
+                           108})
+# Commands 30/31: pulses counted in the last 1/300 s, times 300 (Basicmicro's manual): steps of 300.
+RAW_SPEED_STEP_QPPS = 300
+AVERAGE_SPEED_TAU_S = 1.0   # command 108: "average speed over the last second", as a 1 s first-order mean
+BUFFER_EMPTY = 0x80         # command 47: no buffered command waiting
+VERSION_MAX_BYTES = 48      # the manual's limit for command 21, line feed and NUL included
 
 
 def motor_constants(cfg: PlantConfig) -> tuple[float, float, float]:
@@ -90,6 +96,7 @@ class RoboclawBusEmulator:
         self._crc_head: dict[int, int] = {}  # CRC of (address, command), where every read reply starts
         # Board temperatures (deg C), moved on towards the load's heat at every plant step.
         self.temp_c = [cfg.roboclaw_ambient_c] * n
+        self.average_qpps = np.zeros((n, 2))  # command 108
         self._heat_t = 0.0
         self._stall = stalled_motor(cfg)  # plant key wheel_stall: (controller, channel) from wheel_stall_at_s
         # Control cycles seen on the bus: every cycle the firmware sends each answering controller one
@@ -221,6 +228,8 @@ class RoboclawBusEmulator:
         elif cmd in (28, 29):
             d, p, i_gain, qpps = struct.unpack(">IIII", data)
             ctrl.pid[cmd - 28] = (p, i_gain, d, qpps)
+        elif cmd == 20:
+            self.counts[i] = 0.0
         self._cmd[i] = ctrl.cmd_qpps
 
     def _read(self, ctrl: Controller, cmd: int, t: float) -> None:
@@ -254,7 +263,23 @@ class RoboclawBusEmulator:
             errored = ctrl.address == cfg.rc_error_address and t >= cfg.rc_error_at_s
             data = struct.pack(">I", cfg.rc_error_bits if errored else 0)
         elif cmd == 21:
-            data = self.cfg.roboclaw_version.encode("ascii")[:47] + b"\n\x00"
+            data = self.cfg.roboclaw_version.encode("ascii")[:VERSION_MAX_BYTES - 2] + b"\n\x00"
+        elif cmd == 15:
+            data = struct.pack(">B", round(ctrl.timeout_s * 10))
+        elif cmd == 25:  # logic battery: powered from the main pack (no separate logic supply)
+            data = struct.pack(">H", round(self.battery_v(t) * 10))
+        elif cmd in (30, 31):
+            ch = cmd - 30
+            raw = RAW_SPEED_STEP_QPPS * round(float(self.speed_qpps[i, ch]) / RAW_SPEED_STEP_QPPS)
+            data = struct.pack(">iB", raw, 1 if raw < 0 else 0)
+        elif cmd == 47:
+            data = struct.pack(">BB", BUFFER_EMPTY, BUFFER_EMPTY)
+        elif cmd == 48:
+            data = struct.pack(">hh", *self.pwms(i))
+        elif cmd == 108:
+            data = struct.pack(">ii", *(round(a) for a in self.average_qpps[i].tolist()))
+        elif cmd == 73:
+            data = self._status(ctrl, i, t, speeds, counts)
         else:  # 55, 56: P, I, D, QPPS
             data = struct.pack(">IIII", *ctrl.pid[cmd - 55])
         self._send_read(ctrl.address, cmd, data, t)
@@ -266,6 +291,35 @@ class RoboclawBusEmulator:
             start = self._crc_head[key] = crc16_xmodem(bytes((address, cmd)))
         crc = crc16_xmodem(data, start)
         self.reply(data + crc.to_bytes(2, "big"), t + self._latency_s)
+
+    def _status(self, ctrl: Controller, i: int, t: float, speeds: list[int], counts: list[int]) -> bytes:
+        """Command 73, in the order Basicmicro's library reads it: tick, status word, temperatures 1 and 2,
+        main and logic battery, PWMs, currents, encoders, speed set-points, speeds, speed and position
+        errors."""
+        cfg = self.cfg
+        errored = ctrl.address == cfg.rc_error_address and t >= cfg.rc_error_at_s
+        temp = min(65535, max(0, round(self.temp_c[i] * 10)))
+        battery = round(self.battery_v(t) * 10)
+        currents = [min(32767, round(a * 100)) for a in self.currents_a(i)]
+        setpoints = [round(c) for c in self._cmd[i].tolist()]
+        errors = [min(65535, abs(s - v)) for s, v in zip(setpoints, speeds, strict=True)]
+        return struct.pack(">IIHHHHhhhhIIiiiiHHHH", round(t * 1000) & 0xFFFFFFFF,
+                           cfg.rc_error_bits if errored else 0, temp, temp, battery, battery, *self.pwms(i),
+                           *currents, *counts, *setpoints, *speeds, *errors, 0, 0)
+
+    def pwms(self, i: int) -> list[int]:
+        """Controller i's motor duty cycles (command 48, +-32767): what the speed takes plus what the
+        speed error pushes, as the currents (an assumed model, not the unit's PID)."""
+        top = self.top_qpps
+        out = []
+        for ch in range(2):
+            s = float(self.speed_qpps[i, ch])
+            cmd = float(self._cmd[i, ch])
+            target = -top if cmd < -top else top if cmd > top else cmd
+            duty = (s + 4.0 * (target - s)) / top
+            duty = -1.0 if duty < -1.0 else 1.0 if duty > 1.0 else duty
+            out.append(round(duty * 32767))
+        return out
 
     # ---- health: battery, currents, temperature ----
     def battery_v(self, t: float) -> float:
@@ -296,10 +350,14 @@ class RoboclawBusEmulator:
             return
         cfg = self.cfg
         k = 1.0 - math.exp(-elapsed / cfg.roboclaw_thermal_tau_s)
+        k_avg = 1.0 - math.exp(-elapsed / AVERAGE_SPEED_TAU_S)
         for i in range(len(self.controllers)):
             a1, a2 = self.currents_a(i)
             target = cfg.roboclaw_ambient_c + cfg.roboclaw_heat_c_per_a2 * (a1 * a1 + a2 * a2)
             self.temp_c[i] = self.temp_c[i] + (target - self.temp_c[i]) * k
+            for ch in range(2):
+                avg = float(self.average_qpps[i, ch])
+                self.average_qpps[i, ch] = avg + (float(self.speed_qpps[i, ch]) - avg) * k_avg
 
     # ---- motors ----
     def commanded_qpps(self) -> np.ndarray:
