@@ -77,8 +77,15 @@ def test_sim_serve_writes_the_truth_file_while_running_and_on_exit(tmp_path: Pat
                 break
             except OSError:
                 time.sleep(0.1)
+        time.sleep(0.3)  # the probe's connection has left the server (one client at a time)
         url = f"socket://127.0.0.1:{port}"
-        assert main(["--port", url, "--json", "status"]) == 0
+        ok = False
+        for _ in range(5):  # a busy machine may still hold the probe's client
+            ok = main(["--port", url, "--json", "status"]) == 0
+            if ok:
+                break
+            time.sleep(0.5)
+        assert ok
         time.sleep(2.5)
         # flushed while running: rows are there before the server stops
         running = truth.read_text().splitlines()
