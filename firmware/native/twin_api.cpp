@@ -133,6 +133,7 @@ hts_twin* hts_twin_create(hts_sim* sim, const double* c, size_t count, const cha
   rc.ambient_c = c[HTS_TWIN_RC_AMBIENT_C];
   rc.heat_c_per_a2 = c[HTS_TWIN_RC_HEAT_C_PER_A2];
   rc.thermal_tau_s = c[HTS_TWIN_RC_THERMAL_TAU_S];
+  rc.ispeed_step_qpps = c[HTS_TWIN_RC_ISPEED_STEP_QPPS];
   if (!(rc.thermal_tau_s > 0.0) || !(rc.top_qpps > 0.0)) return nullptr;
   if (rc.count < 1 || rc.count > RoboclawBus::kMaxControllers) return nullptr;
   EncoderBusConfig enc;

@@ -57,6 +57,7 @@ enum {
   HTS_TWIN_RC_AMBIENT_C,
   HTS_TWIN_RC_HEAT_C_PER_A2,
   HTS_TWIN_RC_THERMAL_TAU_S,
+  HTS_TWIN_RC_ISPEED_STEP_QPPS,     /* command 79's quantum (0: the speed rounded to a count) */
   HTS_TWIN_CONFIG_COUNT
 };
 

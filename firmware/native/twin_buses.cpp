@@ -204,8 +204,15 @@ void RoboclawBus::read(uint8_t index, uint8_t cmd, double t_s) {
   uint8_t data[64];
   uint8_t* p = data;
   if (cmd == 79) {  // the firmware's every-cycle read first
-    p = put_u32(p, static_cast<uint32_t>(speeds[0]));
-    p = put_u32(p, static_cast<uint32_t>(speeds[1]));
+    const double step = cfg_.ispeed_step_qpps;
+    int64_t out[2] = {speeds[0], speeds[1]};
+    if (step > 0.0) {  // roboclaw.py: pulses in the last 1/300 s, times 300
+      for (int ch = 0; ch < 2; ++ch) {
+        out[ch] = static_cast<int64_t>(step * static_cast<double>(round_even(speed[ch] / step)));
+      }
+    }
+    p = put_u32(p, static_cast<uint32_t>(out[0]));
+    p = put_u32(p, static_cast<uint32_t>(out[1]));
     send_read(index, cmd, data, static_cast<size_t>(p - data), t_s);
     return;
   }

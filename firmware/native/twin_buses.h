@@ -48,6 +48,7 @@ struct RoboclawBusConfig {
   double ambient_c;
   double heat_c_per_a2;
   double thermal_tau_s;
+  double ispeed_step_qpps;     // command 79's quantum, 0: rounded to a count
 };
 
 class RoboclawBus {

@@ -35,7 +35,8 @@ PLANTS = {
     # the health model: a draining pack, a controller's error word, a jammed wheel, quick heat
     "unhealthy": {"battery_drain_v_per_s": 0.05, "rc_error_address": 0x85, "rc_error_bits": 0x00012000,
                   "rc_error_at_s": 1.5, "wheel_stall": "b2w3", "wheel_stall_at_s": 1.0,
-                  "roboclaw_thermal_tau_s": 1.0, "roboclaw_heat_c_per_a2": 3.0},
+                  "roboclaw_thermal_tau_s": 1.0, "roboclaw_heat_c_per_a2": 3.0,
+                  "roboclaw_ispeed_step_qpps": 300.0},
 }
 
 

@@ -139,6 +139,15 @@ def test_basicmicro_reads_what_a_unit_reports_command_by_command() -> None:
     assert lib.GetTimeout(a) == (True, 0.7)                                        # 15
 
 
+def test_command_79_quantised_as_the_vendor_documents_when_the_plant_says_so() -> None:
+    cfg = load_plant_config(wheel_speed_noise_std=0.0, roboclaw_ispeed_step_qpps=300.0)
+    emu, port, lib = _roboclaws(cfg)
+    assert lib.SpeedM1M2(0x80, 1234, -777) is True
+    _run(emu, port, 1.0)
+    ok, i1, i2 = lib.GetISpeeds(0x80)
+    assert ok and (_s32(i1), _s32(i2)) == (1200, -900)  # steps of 300 counts/s
+
+
 def test_the_version_fits_the_48_bytes_basicmicro_reads() -> None:
     cfg = load_plant_config(roboclaw_version="X" * 60)
     _emu, _port, lib = _roboclaws(cfg)

@@ -55,6 +55,7 @@ class PlantConfig:
     roboclaw_ambient_c: float = 25.0
     roboclaw_heat_c_per_a2: float = 0.5
     roboclaw_thermal_tau_s: float = 30.0
+    roboclaw_ispeed_step_qpps: float = 0.0
     encoder_baud: int = 38400
     encoder_addresses: tuple[int, int, int] = (1, 2, 3)
     encoder_register: int = 0
@@ -112,6 +113,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "roboclaw_ambient_c": (-40.0, 100.0),
     "roboclaw_heat_c_per_a2": (0.0, 100.0),
     "roboclaw_thermal_tau_s": (0.1, 1e5),
+    "roboclaw_ispeed_step_qpps": (0.0, 10000.0),
     "encoder_baud": (1200, 1_000_000),
     "encoder_register": (0, 65535),
     "encoder_counts_per_rev": (2, 65536),

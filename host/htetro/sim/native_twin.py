@@ -20,7 +20,7 @@ from .roboclaw import motor_constants
 DONE, PLANT, HOST, STUCK = 0, 1, 2, 3
 HOST_BUFFER_BYTES = 1 << 16  # far more than one exchange can bring (the board's take is 4096 bytes)
 _CAPTURE_CHUNK = 4096
-_CONFIG_COUNT = 35
+_CONFIG_COUNT = 36
 
 
 class TwinIo(ctypes.Structure):
@@ -90,7 +90,7 @@ def _config(cfg: PlantConfig) -> list[float]:
     out += [cfg.battery_drain_v_per_s, float(cfg.rc_error_address), float(cfg.rc_error_bits),
             cfg.rc_error_at_s, stall_index, cfg.wheel_stall_at_s,
             cfg.motor_free_current_a, cfg.motor_stall_current_a, cfg.roboclaw_ambient_c,
-            cfg.roboclaw_heat_c_per_a2, cfg.roboclaw_thermal_tau_s]
+            cfg.roboclaw_heat_c_per_a2, cfg.roboclaw_thermal_tau_s, cfg.roboclaw_ispeed_step_qpps]
     assert len(out) == _CONFIG_COUNT
     return out
 

@@ -237,6 +237,9 @@ class RoboclawBusEmulator:
         m1, m2 = self.speed_qpps[i].tolist()
         speeds = [round(m1), round(m2)]
         if cmd == 79:  # the firmware's every-cycle read first
+            step = self.cfg.roboclaw_ispeed_step_qpps
+            if step > 0.0:  # pulses in the last 1/300 s, times 300
+                speeds = [int(step * round(m1 / step)), int(step * round(m2 / step))]
             self._send_read(ctrl.address, cmd, _PACK_II(*speeds), t)
             return
         counts = [round(c) & 0xFFFFFFFF for c in self.counts[i].tolist()]
