@@ -29,6 +29,7 @@ struct ControllerInput {
   bool host_timeout = false;         // no valid host frame for host_timeout_ms
   bool overrun_fault = false;        // overrun_limit late cycles in a row
   uint8_t hinge_disagree_mask = 0;   // bit i: hinge i's encoder disagrees with the wheels (HingeCheck)
+  uint32_t device_faults = 0;        // DeviceHealth's live faults (kFaultDeviceMask bits)
   float hinge_rate_rad_s[kHingeCount] = {0.0f, 0.0f, 0.0f};  // the hinge rates the wheels measured
   uint8_t hinge_rate_mask = 0;       // bit i: hinge i's rate was measured (chain odometry)
   Pose2 pose{0.0f, 0.0f, 0.0f};      // block 1's pose estimate (odometry + external fixes)

@@ -10,9 +10,9 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x8A3BC65Ful;
+constexpr uint32_t kProtocolHash = 0xA36D6AC3ul;
 constexpr uint8_t kProtocolVersion = 2;
-// Largest payload the firmware accepts or sends; the largest defined message has 186.
+// Largest payload the firmware accepts or sends; the largest defined message has 189.
 constexpr uint8_t kMaxPayload = 200;
 constexpr uint8_t kFrameHeaderBytes = 3;  // payload length, seq, msg id
 constexpr uint8_t kFrameCrcBytes = 2;     // big-endian, over header and payload
@@ -82,6 +82,9 @@ enum class FaultBit : uint8_t {  // values are bit numbers
   kHinge1Disagrees = 19,  // hinge encoder 1 disagrees with the hinge rate the 16 wheels measure (stuck or offset encoder); persists until the encoder is recalibrated (enc1_* parameters) or the firmware restarts
   kHinge2Disagrees = 20,  // hinge encoder 2 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES
   kHinge3Disagrees = 21,  // hinge encoder 3 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES
+  kRoboclawError = 22,  // a Roboclaw reports error bits in its status (command 90: E-stop, temperature, voltage, driver or current error); telemetry rc_error_mask and the FAULT_RAISED detail name it; persists while it reports them
+  kBatteryLow = 23,  // the lowest main battery voltage a Roboclaw reads is below battery_stop_v; persists until it is back above battery_stop_v + battery_hyst_v
+  kWheelStalled = 24,  // a wheel was commanded but did not turn (or its motor was at its current limit) for stall_ms; telemetry stalled_wheel and the FAULT_RAISED detail name it
 };
 constexpr uint32_t mask_of(FaultBit bit) { return 1ul << static_cast<uint8_t>(bit); }
 
@@ -113,7 +116,7 @@ enum class EventLevel : uint8_t {
 enum class EventCode : uint8_t {
   kBooted = 1,  // firmware started; arg0 = reset cause, arg1 = parameter table hash low 16 bits
   kStateChanged = 2,  // arg0 = new RobotState, arg1 = previous RobotState
-  kFaultRaised = 3,  // arg0 = FaultBit number, arg1 = detail (e.g. bus address)
+  kFaultRaised = 3,  // arg0 = FaultBit number, arg1 = detail: ROBOCLAW_ERROR address * 65536 + error bits, BATTERY_LOW address * 65536 + centivolts, WHEEL_STALLED 10 * block + wheel, else 0
   kFaultsCleared = 4,  // arg0 = fault mask that was cleared
   kParamsDefaulted = 5,  // EEPROM image blank or corrupt, defaults loaded; arg0 = Status
   kParamsSaved = 6,  // parameters written to EEPROM
@@ -128,6 +131,7 @@ enum class EventCode : uint8_t {
   kClientCommand = 15,  // (htetro daemon, never the firmware) a client's command was run; arg0 = the daemon's client number (its log names the client), arg1 = message id
   kEncoderStepMismatch = 16,  // a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)
   kMoveWaited = 17,  // a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms
+  kBatteryWarning = 18,  // the lowest main battery voltage fell below battery_warn_v (the robot drives on); arg0 = millivolts, arg1 = the Roboclaw's address
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).
@@ -173,6 +177,10 @@ enum class MsgId : uint8_t {
   kEvent = 0x92,  // report
   kEstopUrgent = 0x19,  // command
   kStopUrgent = 0x1A,  // command
+  kScanReq = 0x27,  // query
+  kScanVersionReq = 0x28,  // query
+  kScanResult = 0x86,  // reply
+  kScanVersion = 0x87,  // reply
 };
 
 // query 0x01: Start a session: the firmware answers with hello and takes this frame's sequence number as its reference. Frozen layout across versions.
@@ -588,7 +596,7 @@ inline bool decode(const uint8_t* p, size_t n, ParamValue& m) {
 // report 0x90: One control cycle's state, sent at the subscribed rate.
 struct Telemetry {
   static constexpr MsgId id() { return MsgId::kTelemetry; }
-  enum : uint8_t { kPayloadBytes = 186 };
+  enum : uint8_t { kPayloadBytes = 189 };
   uint32_t time_us = 0;  // [us] firmware clock, wraps at 2^32
   uint32_t cycle = 0;  // [cycles] control cycles since boot
   uint8_t state = 0;
@@ -614,6 +622,9 @@ struct Telemetry {
   uint32_t link_tx_frames = 0;
   uint32_t link_tx_dropped = 0;  // reports not sent for lack of TX room
   uint32_t link_rx_overruns = 0;  // bytes lost to a full UART RX buffer
+  uint8_t battery_dv = 0;  // [0.1 V] lowest main battery voltage the answering Roboclaws read (command 24), in 0.1 V, saturated at 25.5 V (a 6S pack); 0 before the first reading
+  uint8_t rc_error_mask = 0;  // bit c: Roboclaw 0x80 + c reports error bits (command 90)
+  uint8_t stalled_wheel = 0;  // the wheel WHEEL_STALLED names, 10 * block + wheel (e.g. 32 = b3w2); 0 = none
 };
 inline void encode(const Telemetry& m, Sink& s) {
   put_u32(s, m.time_us);
@@ -641,6 +652,9 @@ inline void encode(const Telemetry& m, Sink& s) {
   put_u32(s, m.link_tx_frames);
   put_u32(s, m.link_tx_dropped);
   put_u32(s, m.link_rx_overruns);
+  put_u8(s, m.battery_dv);
+  put_u8(s, m.rc_error_mask);
+  put_u8(s, m.stalled_wheel);
 }
 inline bool decode(const uint8_t* p, size_t n, Telemetry& m) {
   if (n != Telemetry::kPayloadBytes) return false;
@@ -670,6 +684,9 @@ inline bool decode(const uint8_t* p, size_t n, Telemetry& m) {
   m.link_tx_frames = r.u32();
   m.link_tx_dropped = r.u32();
   m.link_rx_overruns = r.u32();
+  m.battery_dv = r.u8();
+  m.rc_error_mask = r.u8();
+  m.stalled_wheel = r.u8();
   return true;
 }
 
@@ -744,6 +761,103 @@ inline void encode(const StopUrgent& /*m*/, Sink& /*s*/) {
 }
 inline bool decode(const uint8_t* /*p*/, size_t n, StopUrgent& /*m*/) {
   if (n != StopUrgent::kPayloadBytes) return false;
+  return true;
+}
+
+// query 0x27: Bus scan of one device: 0..7 the Roboclaw at 0x80 + device, 8..10 hinge encoder 1..3. For a Roboclaw the first ask starts the scan (its version, error word, battery, currents and temperature read on the bus in the next cycle, even if it is missing) and is answered done = 0; ask again until done = 1 (the result is then handed over once). An encoder is answered at once from its latest reading. Nack BUSY while the robot moves, OUT_OF_RANGE for another device.
+struct ScanReq {
+  static constexpr MsgId id() { return MsgId::kScanReq; }
+  enum : uint8_t { kPayloadBytes = 1 };
+  uint8_t device = 0;
+};
+inline void encode(const ScanReq& m, Sink& s) {
+  put_u8(s, m.device);
+}
+inline bool decode(const uint8_t* p, size_t n, ScanReq& m) {
+  if (n != ScanReq::kPayloadBytes) return false;
+  Reader r(p);
+  m.device = r.u8();
+  return true;
+}
+
+// query 0x28: The version text the last finished Roboclaw scan read (command 21). Nack OUT_OF_RANGE when device is not that scan's.
+struct ScanVersionReq {
+  static constexpr MsgId id() { return MsgId::kScanVersionReq; }
+  enum : uint8_t { kPayloadBytes = 1 };
+  uint8_t device = 0;
+};
+inline void encode(const ScanVersionReq& m, Sink& s) {
+  put_u8(s, m.device);
+}
+inline bool decode(const uint8_t* p, size_t n, ScanVersionReq& m) {
+  if (n != ScanVersionReq::kPayloadBytes) return false;
+  Reader r(p);
+  m.device = r.u8();
+  return true;
+}
+
+// reply 0x86:
+struct ScanResult {
+  static constexpr MsgId id() { return MsgId::kScanResult; }
+  enum : uint8_t { kPayloadBytes = 16 };
+  uint8_t re_seq = 0;
+  uint8_t device = 0;
+  uint8_t done = 0;  // 1: the fields below are the scan's; 0: still on the bus, ask again
+  uint8_t present = 0;  // 1: the device answered
+  uint8_t address = 0;  // its bus address (Roboclaw 0x80.., Modbus 1..247)
+  uint16_t battery_dv = 0;  // [0.1 V] Roboclaw: main battery (command 24)
+  uint16_t error_bits = 0;  // Roboclaw: the error bits of its status word (command 90, low 16 bits)
+  uint8_t temp_c = 0;  // [degC] Roboclaw: board temperature (command 82), whole degrees
+  uint8_t current_da[2] = {};  // [0.1 A] Roboclaw: |M1|, |M2| current (command 49)
+  float angle_rad = 0;  // [rad] encoder: the hinge angle it reads (calibrated)
+};
+inline void encode(const ScanResult& m, Sink& s) {
+  put_u8(s, m.re_seq);
+  put_u8(s, m.device);
+  put_u8(s, m.done);
+  put_u8(s, m.present);
+  put_u8(s, m.address);
+  put_u16(s, m.battery_dv);
+  put_u16(s, m.error_bits);
+  put_u8(s, m.temp_c);
+  for (uint8_t i = 0; i < 2; ++i) put_u8(s, m.current_da[i]);
+  put_f32(s, m.angle_rad);
+}
+inline bool decode(const uint8_t* p, size_t n, ScanResult& m) {
+  if (n != ScanResult::kPayloadBytes) return false;
+  Reader r(p);
+  m.re_seq = r.u8();
+  m.device = r.u8();
+  m.done = r.u8();
+  m.present = r.u8();
+  m.address = r.u8();
+  m.battery_dv = r.u16();
+  m.error_bits = r.u16();
+  m.temp_c = r.u8();
+  for (uint8_t i = 0; i < 2; ++i) m.current_da[i] = r.u8();
+  m.angle_rad = r.f32();
+  return true;
+}
+
+// reply 0x87:
+struct ScanVersion {
+  static constexpr MsgId id() { return MsgId::kScanVersion; }
+  enum : uint8_t { kPayloadBytes = 50 };
+  uint8_t re_seq = 0;
+  uint8_t device = 0;
+  char text[48] = {};  // NUL-padded ASCII, the line feed removed
+};
+inline void encode(const ScanVersion& m, Sink& s) {
+  put_u8(s, m.re_seq);
+  put_u8(s, m.device);
+  for (uint8_t i = 0; i < 48; ++i) put_u8(s, static_cast<uint8_t>(m.text[i]));
+}
+inline bool decode(const uint8_t* p, size_t n, ScanVersion& m) {
+  if (n != ScanVersion::kPayloadBytes) return false;
+  Reader r(p);
+  m.re_seq = r.u8();
+  m.device = r.u8();
+  for (uint8_t i = 0; i < 48; ++i) m.text[i] = static_cast<char>(r.u8());
   return true;
 }
 
@@ -858,6 +972,9 @@ template <class V> void visit_fields(Telemetry& m, V& v) {
   v.scalar("link_tx_frames", m.link_tx_frames);
   v.scalar("link_tx_dropped", m.link_tx_dropped);
   v.scalar("link_rx_overruns", m.link_rx_overruns);
+  v.scalar("battery_dv", m.battery_dv);
+  v.scalar("rc_error_mask", m.rc_error_mask);
+  v.scalar("stalled_wheel", m.stalled_wheel);
 }
 template <class V> void visit_fields(Heartbeat& m, V& v) {
   v.scalar("time_us", m.time_us);
@@ -873,6 +990,29 @@ template <class V> void visit_fields(Event& m, V& v) {
 }
 template <class V> void visit_fields(EstopUrgent& /*m*/, V& /*v*/) {}
 template <class V> void visit_fields(StopUrgent& /*m*/, V& /*v*/) {}
+template <class V> void visit_fields(ScanReq& m, V& v) {
+  v.scalar("device", m.device);
+}
+template <class V> void visit_fields(ScanVersionReq& m, V& v) {
+  v.scalar("device", m.device);
+}
+template <class V> void visit_fields(ScanResult& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("device", m.device);
+  v.scalar("done", m.done);
+  v.scalar("present", m.present);
+  v.scalar("address", m.address);
+  v.scalar("battery_dv", m.battery_dv);
+  v.scalar("error_bits", m.error_bits);
+  v.scalar("temp_c", m.temp_c);
+  v.array("current_da", m.current_da, 2);
+  v.scalar("angle_rad", m.angle_rad);
+}
+template <class V> void visit_fields(ScanVersion& m, V& v) {
+  v.scalar("re_seq", m.re_seq);
+  v.scalar("device", m.device);
+  v.text("text", m.text, 48);
+}
 
 // Calls f(message) with a default-constructed message of the type named by id; false if none.
 template <class F> bool with_message_type(uint8_t id, F&& f) {
@@ -903,6 +1043,10 @@ template <class F> bool with_message_type(uint8_t id, F&& f) {
     case 0x92: { Event m; f(m); return true; }
     case 0x19: { EstopUrgent m; f(m); return true; }
     case 0x1A: { StopUrgent m; f(m); return true; }
+    case 0x27: { ScanReq m; f(m); return true; }
+    case 0x28: { ScanVersionReq m; f(m); return true; }
+    case 0x86: { ScanResult m; f(m); return true; }
+    case 0x87: { ScanVersion m; f(m); return true; }
     default: return false;
   }
 }

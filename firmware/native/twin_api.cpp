@@ -122,6 +122,19 @@ hts_twin* hts_twin_create(hts_sim* sim, const double* c, size_t count, const cha
   rc.time_constant_s = c[HTS_TWIN_RC_TIME_CONSTANT_S];
   rc.battery_v = c[HTS_TWIN_RC_BATTERY_V];
   rc.version = version != nullptr ? version : "";
+  rc.battery_drain_v_per_s = c[HTS_TWIN_RC_BATTERY_DRAIN_V_PER_S];
+  rc.rc_error_address = c[HTS_TWIN_RC_ERROR_ADDRESS];
+  rc.rc_error_bits = c[HTS_TWIN_RC_ERROR_BITS];
+  rc.rc_error_at_s = c[HTS_TWIN_RC_ERROR_AT_S];
+  rc.stall_index = static_cast<int>(c[HTS_TWIN_RC_STALL_INDEX]);
+  rc.stall_at_s = c[HTS_TWIN_RC_STALL_AT_S];
+  rc.free_current_a = c[HTS_TWIN_RC_FREE_CURRENT_A];
+  rc.stall_current_a = c[HTS_TWIN_RC_STALL_CURRENT_A];
+  rc.ambient_c = c[HTS_TWIN_RC_AMBIENT_C];
+  rc.heat_c_per_a2 = c[HTS_TWIN_RC_HEAT_C_PER_A2];
+  rc.thermal_tau_s = c[HTS_TWIN_RC_THERMAL_TAU_S];
+  rc.ispeed_step_qpps = c[HTS_TWIN_RC_ISPEED_STEP_QPPS];
+  if (!(rc.thermal_tau_s > 0.0) || !(rc.top_qpps > 0.0)) return nullptr;
   if (rc.count < 1 || rc.count > RoboclawBus::kMaxControllers) return nullptr;
   EncoderBusConfig enc;
   enc.baud = static_cast<uint32_t>(c[HTS_TWIN_ENC_BAUD]);
@@ -233,6 +246,7 @@ uint32_t hts_twin_counter(const hts_twin* twin, int which) {
     case 3: return twin->encoders.bad_frames;
     case 4: return twin->roboclaws.baud_mismatch ? 1u : 0u;
     case 5: return twin->encoders.baud_mismatch ? 1u : 0u;
+    case 6: return twin->roboclaws.speed_cycles;
     default: return 0;
   }
 }

@@ -46,6 +46,18 @@ enum {
   HTS_TWIN_ENC_DIRECTION_1,
   HTS_TWIN_ENC_DIRECTION_2,
   HTS_TWIN_ENC_REPLY_LATENCY_S,
+  HTS_TWIN_RC_BATTERY_DRAIN_V_PER_S, /* the health model of roboclaw.py, plant keys of these names */
+  HTS_TWIN_RC_ERROR_ADDRESS,
+  HTS_TWIN_RC_ERROR_BITS,
+  HTS_TWIN_RC_ERROR_AT_S,
+  HTS_TWIN_RC_STALL_INDEX,          /* controller * 2 + channel of wheel_stall's motor, -1 none */
+  HTS_TWIN_RC_STALL_AT_S,
+  HTS_TWIN_RC_FREE_CURRENT_A,
+  HTS_TWIN_RC_STALL_CURRENT_A,
+  HTS_TWIN_RC_AMBIENT_C,
+  HTS_TWIN_RC_HEAT_C_PER_A2,
+  HTS_TWIN_RC_THERMAL_TAU_S,
+  HTS_TWIN_RC_ISPEED_STEP_QPPS,     /* command 79's quantum (0: the speed rounded to a count) */
   HTS_TWIN_CONFIG_COUNT
 };
 
@@ -98,7 +110,8 @@ double* hts_twin_counts(hts_twin* twin);
 void hts_twin_set_silent(hts_twin* twin, uint32_t roboclaw_mask, uint32_t encoder_mask);
 
 /* Counters: 0 Roboclaw bad packets, 1 Roboclaw good packets, 2 encoder good requests,
- * 3 encoder bad frames, 4 Roboclaw baud mismatch, 5 encoder baud mismatch. */
+ * 3 encoder bad frames, 4 Roboclaw baud mismatch, 5 encoder baud mismatch, 6 control cycles seen on
+ * the Roboclaw bus (command 37 rounds). */
 uint32_t hts_twin_counter(const hts_twin* twin, int which);
 
 /* Recorded bus bytes since the last take, in the order the Python world records them: time, port,

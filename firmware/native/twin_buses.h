@@ -36,6 +36,19 @@ struct RoboclawBusConfig {
   double time_constant_s;
   double battery_v;
   std::string version;
+  // roboclaw.py's health model (plant keys of the same names)
+  double battery_drain_v_per_s;
+  double rc_error_address;     // 0: none
+  double rc_error_bits;
+  double rc_error_at_s;
+  int stall_index;             // flat (controller * 2 + channel) of the wheel_stall motor, -1 none
+  double stall_at_s;
+  double free_current_a;
+  double stall_current_a;
+  double ambient_c;
+  double heat_c_per_a2;
+  double thermal_tau_s;
+  double ispeed_step_qpps;     // command 79's quantum, 0: rounded to a count
 };
 
 class RoboclawBus {
@@ -58,6 +71,9 @@ class RoboclawBus {
   bool baud_mismatch = false;
   uint32_t bad_packets = 0;
   uint32_t ok_packets = 0;
+  // Control cycles seen (roboclaw.py speed_cycles): a command 37 to a controller that already had one
+  // since the last mark starts the next.
+  uint32_t speed_cycles = 0;
 
  private:
   struct Controller {
@@ -75,6 +91,11 @@ class RoboclawBus {
   void write(uint8_t index, uint8_t cmd, const uint8_t* data);
   void read(uint8_t index, uint8_t cmd, double t_s);
   void send_read(uint8_t index, uint8_t cmd, const uint8_t* data, size_t len, double t_s);
+  double battery_v(double t_s) const;
+  void currents_a(uint8_t index, double out[2]) const;
+  void heat(double t_s);
+  void pwms(uint8_t index, int64_t out[2]) const;
+  uint8_t* status(uint8_t* p, uint8_t index, double t_s, const int64_t speeds[2], const uint32_t counts[2]) const;
 
   RoboclawBusConfig cfg_;
   ReplySink& sink_;
@@ -82,9 +103,14 @@ class RoboclawBus {
   double speed_qpps_[kMaxControllers * 2] = {};
   double counts_[kMaxControllers * 2] = {};
   double cmd_qpps_[kMaxControllers * 2] = {};
+  double temp_c_[kMaxControllers] = {};
+  double average_qpps_[kMaxControllers * 2] = {};  // command 108
+  double heat_t_s_ = 0.0;
+  double now_s_ = 0.0;  // the plant step's time (prepare_step), for the stall
   uint8_t buf_[32];
   size_t buf_len_ = 0;
   size_t need_ = 0;
+  uint32_t speeds_mask_ = 0;
   double last_byte_s_ = -1.0;
   double alpha_dt_ = -1.0;
   double alpha_ = 1.0;
@@ -125,6 +151,7 @@ class EncoderBus {
   ReplySink& sink_;
   double char_s_;
   double frame_gap_s_;
+  double reply_after_s_;
   uint8_t buf_[kRequestBytes];
   size_t buf_len_ = 0;
   double last_byte_s_ = -1.0;

@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x8A3BC65F
+PROTOCOL_HASH = 0xA36D6AC3
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -80,6 +80,9 @@ class FaultBit(enum.IntEnum):
     HINGE1_DISAGREES = 19
     HINGE2_DISAGREES = 20
     HINGE3_DISAGREES = 21
+    ROBOCLAW_ERROR = 22
+    BATTERY_LOW = 23
+    WHEEL_STALLED = 24
 
 
 class ResetCause(enum.IntEnum):
@@ -129,6 +132,7 @@ class EventCode(enum.IntEnum):
     CLIENT_COMMAND = 15
     ENCODER_STEP_MISMATCH = 16
     MOVE_WAITED = 17
+    BATTERY_WARNING = 18
 
 
 class OdomFlag(enum.IntEnum):
@@ -177,6 +181,10 @@ class MsgId(enum.IntEnum):
     EVENT = 0x92
     ESTOP_URGENT = 0x19
     STOP_URGENT = 0x1A
+    SCAN_REQ = 0x27
+    SCAN_VERSION_REQ = 0x28
+    SCAN_RESULT = 0x86
+    SCAN_VERSION = 0x87
 
 
 DESCRIPTIONS: dict[str, dict[int, str]] = {
@@ -226,6 +234,9 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         19: "hinge encoder 1 disagrees with the hinge rate the 16 wheels measure (stuck or offset encoder); persists until the encoder is recalibrated (enc1_* parameters) or the firmware restarts",
         20: "hinge encoder 2 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES",
         21: "hinge encoder 3 disagrees with the wheels (stuck or offset); persists like HINGE1_DISAGREES",
+        22: "a Roboclaw reports error bits in its status (command 90: E-stop, temperature, voltage, driver or current error); telemetry rc_error_mask and the FAULT_RAISED detail name it; persists while it reports them",
+        23: "the lowest main battery voltage a Roboclaw reads is below battery_stop_v; persists until it is back above battery_stop_v + battery_hyst_v",
+        24: "a wheel was commanded but did not turn (or its motor was at its current limit) for stall_ms; telemetry stalled_wheel and the FAULT_RAISED detail name it",
     },
     "ResetCause": {
         0: "power applied",
@@ -248,7 +259,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
     "EventCode": {
         1: "firmware started; arg0 = reset cause, arg1 = parameter table hash low 16 bits",
         2: "arg0 = new RobotState, arg1 = previous RobotState",
-        3: "arg0 = FaultBit number, arg1 = detail (e.g. bus address)",
+        3: "arg0 = FaultBit number, arg1 = detail: ROBOCLAW_ERROR address * 65536 + error bits, BATTERY_LOW address * 65536 + centivolts, WHEEL_STALLED 10 * block + wheel, else 0",
         4: "arg0 = fault mask that was cleared",
         5: "EEPROM image blank or corrupt, defaults loaded; arg0 = Status",
         6: "parameters written to EEPROM",
@@ -263,6 +274,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         15: "(htetro daemon, never the firmware) a client's command was run; arg0 = the daemon's client number (its log names the client), arg1 = message id",
         16: "a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)",
         17: "a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms",
+        18: "the lowest main battery voltage fell below battery_warn_v (the robot drives on); arg0 = millivolts, arg1 = the Roboclaw's address",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
@@ -705,7 +717,7 @@ class Telemetry(Message):
     NAME: ClassVar[str] = "telemetry"
     KIND: ClassVar[str] = "report"
     REPLY: ClassVar[str | None] = None
-    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IIBI3f3f3ffffB16h16hIII2I2I2IIIIIII")
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IIBI3f3f3ffffB16h16hIII2I2I2IIIIIIIBBB")
     FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
         FieldSpec("time_us", "u32", 0, "us", None),
         FieldSpec("cycle", "u32", 0, "cycles", None),
@@ -732,6 +744,9 @@ class Telemetry(Message):
         FieldSpec("link_tx_frames", "u32", 0, "", None),
         FieldSpec("link_tx_dropped", "u32", 0, "", None),
         FieldSpec("link_rx_overruns", "u32", 0, "", None),
+        FieldSpec("battery_dv", "u8", 0, "0.1 V", None),
+        FieldSpec("rc_error_mask", "u8", 0, "", None),
+        FieldSpec("stalled_wheel", "u8", 0, "", None),
     )
 
     time_us: int = 0
@@ -759,6 +774,9 @@ class Telemetry(Message):
     link_tx_frames: int = 0
     link_tx_dropped: int = 0
     link_rx_overruns: int = 0
+    battery_dv: int = 0
+    rc_error_mask: int = 0
+    stalled_wheel: int = 0
 
 
 @dataclass
@@ -834,5 +852,96 @@ class StopUrgent(Message):
     FIELDS: ClassVar[tuple[FieldSpec, ...]] = ()
 
 
-MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event, EstopUrgent, StopUrgent)}
+@dataclass
+class ScanReq(Message):
+    """query 0x27. Bus scan of one device: 0..7 the Roboclaw at 0x80 + device, 8..10 hinge encoder 1..3.
+    For a Roboclaw the first ask starts the scan (its version, error word, battery, currents and
+    temperature read on the bus in the next cycle, even if it is missing) and is answered done = 0; ask
+    again until done = 1 (the result is then handed over once). An encoder is answered at once from its
+    latest reading. Nack BUSY while the robot moves, OUT_OF_RANGE for another device."""
+
+    ID: ClassVar[int] = 0x27
+    NAME: ClassVar[str] = "scan_req"
+    KIND: ClassVar[str] = "query"
+    REPLY: ClassVar[str | None] = "scan_result"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("device", "u8", 0, "", None),
+    )
+
+    device: int = 0
+
+
+@dataclass
+class ScanVersionReq(Message):
+    """query 0x28. The version text the last finished Roboclaw scan read (command 21). Nack OUT_OF_RANGE
+    when device is not that scan's."""
+
+    ID: ClassVar[int] = 0x28
+    NAME: ClassVar[str] = "scan_version_req"
+    KIND: ClassVar[str] = "query"
+    REPLY: ClassVar[str | None] = "scan_version"
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("device", "u8", 0, "", None),
+    )
+
+    device: int = 0
+
+
+@dataclass
+class ScanResult(Message):
+    """reply 0x86."""
+
+    ID: ClassVar[int] = 0x86
+    NAME: ClassVar[str] = "scan_result"
+    KIND: ClassVar[str] = "reply"
+    REPLY: ClassVar[str | None] = None
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBBBBHHB2Bf")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("re_seq", "u8", 0, "", None),
+        FieldSpec("device", "u8", 0, "", None),
+        FieldSpec("done", "u8", 0, "", None),
+        FieldSpec("present", "u8", 0, "", None),
+        FieldSpec("address", "u8", 0, "", None),
+        FieldSpec("battery_dv", "u16", 0, "0.1 V", None),
+        FieldSpec("error_bits", "u16", 0, "", None),
+        FieldSpec("temp_c", "u8", 0, "degC", None),
+        FieldSpec("current_da", "u8", 2, "0.1 A", None),
+        FieldSpec("angle_rad", "f32", 0, "rad", None),
+    )
+
+    re_seq: int = 0
+    device: int = 0
+    done: int = 0
+    present: int = 0
+    address: int = 0
+    battery_dv: int = 0
+    error_bits: int = 0
+    temp_c: int = 0
+    current_da: tuple[int, ...] = (0, 0)
+    angle_rad: float = 0.0
+
+
+@dataclass
+class ScanVersion(Message):
+    """reply 0x87."""
+
+    ID: ClassVar[int] = 0x87
+    NAME: ClassVar[str] = "scan_version"
+    KIND: ClassVar[str] = "reply"
+    REPLY: ClassVar[str | None] = None
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BB48s")
+    FIELDS: ClassVar[tuple[FieldSpec, ...]] = (
+        FieldSpec("re_seq", "u8", 0, "", None),
+        FieldSpec("device", "u8", 0, "", None),
+        FieldSpec("text", "char", 48, "", None),
+    )
+
+    re_seq: int = 0
+    device: int = 0
+    text: str = ""
+
+
+MESSAGES: dict[int, type[Message]] = {cls.ID: cls for cls in (HelloReq, SetShape, SetMotion, Stop, Estop, ClearFault, HostHeartbeat, TelemetrySubscribe, ResetPose, ExternalPose, ParamInfoReq, ParamGet, ParamSet, ParamSave, ParamLoad, ParamReset, Hello, Ack, Nack, ParamInfo, ParamValue, Telemetry, Heartbeat, Event, EstopUrgent, StopUrgent, ScanReq, ScanVersionReq, ScanResult, ScanVersion)}
 BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGES.values()}

@@ -145,6 +145,13 @@ def cmd_ports(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scan(args: argparse.Namespace) -> int:
+    with _connect(args) as robot:
+        report = robot.scan()
+        _emit(args, report.to_dict(), report.text())
+    return 0
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     with _connect(args) as robot:
         info = robot.info
@@ -188,6 +195,7 @@ def _status_text(t: Any) -> str:
             _pose_text(t),
             f"wheels     cmd {list(t.wheel_cmd_qpps)}",
             f"           meas {list(t.wheel_meas_qpps)}",
+            _health_text(t),
             f"loop       last {t.loop_last_us} us  max {t.loop_max_us} us  overruns {t.overruns}",
             f"roboclaws  {rc['transactions']} transactions, {rc['crc_errors']} CRC errors, "
             f"{rc['timeouts']} timeouts",
@@ -198,6 +206,16 @@ def _status_text(t: Any) -> str:
             f"time       {t.time_s:.3f} s, cycle {t.cycle}",
         ]
     )
+
+
+def _health_text(t: Any) -> str:
+    battery = f"battery {t.battery_v:.1f} V" if t.battery_v > 0 else "battery not read yet"
+    parts = [battery]
+    if t.roboclaw_errors:
+        parts.append("error bits from Roboclaw " + ", ".join(f"0x{a:02x}" for a in t.roboclaw_errors))
+    if t.stalled_wheel:
+        parts.append(f"wheel {t.stalled_wheel} stalled")
+    return "health     " + "   ".join(parts)
 
 
 def _pose_text(t: Any) -> str:
@@ -830,6 +848,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("ports", help="list serial ports").set_defaults(func=cmd_ports)
     sub.add_parser("info", help="firmware version, protocol, reset cause").set_defaults(func=cmd_info)
+    sub.add_parser("scan", help="every Roboclaw address and hinge encoder on the buses, and what to check "
+                   "for a missing one").set_defaults(func=cmd_scan)
     sub.add_parser("status", help="one telemetry frame, readable").set_defaults(func=cmd_status)
 
     sp = sub.add_parser("shape", help="reconfigure to three hinge angles (degrees)")

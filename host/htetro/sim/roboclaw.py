@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import PlantConfig
+from .config import PlantConfig, stalled_motor
 
 
 def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
@@ -35,8 +35,14 @@ def crc16_xmodem(data: bytes | bytearray, crc: int = 0) -> int:
 _PACK_II = struct.Struct(">ii").pack
 
 # Write commands: data bytes between (addr, cmd) and the CRC.
-WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 28: 16, 29: 16}
-READ_COMMANDS = frozenset({16, 17, 18, 19, 21, 24, 49, 55, 56, 78, 79, 90})
+WRITE_DATA_BYTES = {35: 4, 36: 4, 37: 8, 38: 8, 39: 8, 40: 12, 14: 1, 20: 0, 28: 16, 29: 16}
+READ_COMMANDS = frozenset({15, 16, 17, 18, 19, 21, 24, 25, 30, 31, 47, 48, 49, 55, 56, 73, 78, 79, 82, 90,
+                           108})
+# Commands 30/31: pulses counted in the last 1/300 s, times 300 (Basicmicro's manual): steps of 300.
+RAW_SPEED_STEP_QPPS = 300
+AVERAGE_SPEED_TAU_S = 1.0   # command 108: "average speed over the last second", as a 1 s first-order mean
+BUFFER_EMPTY = 0x80         # command 47: no buffered command waiting
+VERSION_MAX_BYTES = 48      # the manual's limit for command 21, line feed and NUL included
 
 
 def motor_constants(cfg: PlantConfig) -> tuple[float, float, float]:
@@ -88,6 +94,15 @@ class RoboclawBusEmulator:
         self._alpha_dt = -1.0  # the step the first-order factor below was worked out for
         self._alpha = 1.0
         self._crc_head: dict[int, int] = {}  # CRC of (address, command), where every read reply starts
+        # Board temperatures (deg C), moved on towards the load's heat at every plant step.
+        self.temp_c = [cfg.roboclaw_ambient_c] * n
+        self.average_qpps = np.zeros((n, 2))  # command 108
+        self._heat_t = 0.0
+        self._stall = stalled_motor(cfg)  # plant key wheel_stall: (controller, channel) from wheel_stall_at_s
+        # Control cycles seen on the bus: every cycle the firmware sends each answering controller one
+        # command 37, so a 37 to a controller that already had one since the last mark starts a cycle.
+        self.speed_cycles = 0
+        self._speeds_mask = 0
 
     # ---- bytes ----
     def feed(self, data: list[tuple[float, int]]) -> None:
@@ -197,6 +212,11 @@ class RoboclawBusEmulator:
         elif cmd == 37:
             m1, m2 = struct.unpack(">ii", data)
             ctrl.cmd_qpps[:] = [float(m1), float(m2)]
+            bit = 1 << i
+            if self._speeds_mask == 0 or self._speeds_mask & bit:
+                self.speed_cycles += 1
+                self._speeds_mask = 0
+            self._speeds_mask |= bit
         elif cmd in (38, 39):
             _accel, speed = struct.unpack(">Ii", data)
             ctrl.cmd_qpps[cmd - 38] = float(speed)
@@ -208,6 +228,8 @@ class RoboclawBusEmulator:
         elif cmd in (28, 29):
             d, p, i_gain, qpps = struct.unpack(">IIII", data)
             ctrl.pid[cmd - 28] = (p, i_gain, d, qpps)
+        elif cmd == 20:
+            self.counts[i] = 0.0
         self._cmd[i] = ctrl.cmd_qpps
 
     def _read(self, ctrl: Controller, cmd: int, t: float) -> None:
@@ -215,6 +237,9 @@ class RoboclawBusEmulator:
         m1, m2 = self.speed_qpps[i].tolist()
         speeds = [round(m1), round(m2)]
         if cmd == 79:  # the firmware's every-cycle read first
+            step = self.cfg.roboclaw_ispeed_step_qpps
+            if step > 0.0:  # pulses in the last 1/300 s, times 300
+                speeds = [int(step * round(m1 / step)), int(step * round(m2 / step))]
             self._send_read(ctrl.address, cmd, _PACK_II(*speeds), t)
             return
         counts = [round(c) & 0xFFFFFFFF for c in self.counts[i].tolist()]
@@ -224,19 +249,40 @@ class RoboclawBusEmulator:
             data = struct.pack(">IB", counts[ch], status)
         elif cmd in (18, 19):
             ch = cmd - 18
-            data = struct.pack(">IB", abs(speeds[ch]), 1 if speeds[ch] < 0 else 0)
+            # signed, as Basicmicro's libraries read it, and the direction byte (1 = backwards) after it
+            data = struct.pack(">iB", speeds[ch], 1 if speeds[ch] < 0 else 0)
         elif cmd == 78:
             data = struct.pack(">II", *counts)
         elif cmd == 79:
             data = struct.pack(">ii", *speeds)
         elif cmd == 24:
-            data = struct.pack(">H", round(self.cfg.roboclaw_battery_v * 10))
+            data = struct.pack(">H", round(self.battery_v(t) * 10))
         elif cmd == 49:
-            data = struct.pack(">hh", *(int(min(750, abs(s) / self.top_qpps * 50)) for s in speeds))
+            data = struct.pack(">hh", *(min(32767, round(a * 100)) for a in self.currents_a(i)))
+        elif cmd == 82:
+            data = struct.pack(">H", min(65535, max(0, round(self.temp_c[i] * 10))))
         elif cmd == 90:
-            data = struct.pack(">I", 0)
+            cfg = self.cfg
+            errored = ctrl.address == cfg.rc_error_address and t >= cfg.rc_error_at_s
+            data = struct.pack(">I", cfg.rc_error_bits if errored else 0)
         elif cmd == 21:
-            data = self.cfg.roboclaw_version.encode("ascii")[:47] + b"\n\x00"
+            data = self.cfg.roboclaw_version.encode("ascii")[:VERSION_MAX_BYTES - 2] + b"\n\x00"
+        elif cmd == 15:
+            data = struct.pack(">B", round(ctrl.timeout_s * 10))
+        elif cmd == 25:  # logic battery: powered from the main pack (no separate logic supply)
+            data = struct.pack(">H", round(self.battery_v(t) * 10))
+        elif cmd in (30, 31):
+            ch = cmd - 30
+            raw = RAW_SPEED_STEP_QPPS * round(float(self.speed_qpps[i, ch]) / RAW_SPEED_STEP_QPPS)
+            data = struct.pack(">iB", raw, 1 if raw < 0 else 0)
+        elif cmd == 47:
+            data = struct.pack(">BB", BUFFER_EMPTY, BUFFER_EMPTY)
+        elif cmd == 48:
+            data = struct.pack(">hh", *self.pwms(i))
+        elif cmd == 108:
+            data = struct.pack(">ii", *(round(a) for a in self.average_qpps[i].tolist()))
+        elif cmd == 73:
+            data = self._status(ctrl, i, t, speeds, counts)
         else:  # 55, 56: P, I, D, QPPS
             data = struct.pack(">IIII", *ctrl.pid[cmd - 55])
         self._send_read(ctrl.address, cmd, data, t)
@@ -249,12 +295,80 @@ class RoboclawBusEmulator:
         crc = crc16_xmodem(data, start)
         self.reply(data + crc.to_bytes(2, "big"), t + self._latency_s)
 
+    def _status(self, ctrl: Controller, i: int, t: float, speeds: list[int], counts: list[int]) -> bytes:
+        """Command 73, in the order Basicmicro's library reads it: tick, status word, temperatures 1 and 2,
+        main and logic battery, PWMs, currents, encoders, speed set-points, speeds, speed and position
+        errors."""
+        cfg = self.cfg
+        errored = ctrl.address == cfg.rc_error_address and t >= cfg.rc_error_at_s
+        temp = min(65535, max(0, round(self.temp_c[i] * 10)))
+        battery = round(self.battery_v(t) * 10)
+        currents = [min(32767, round(a * 100)) for a in self.currents_a(i)]
+        setpoints = [round(c) for c in self._cmd[i].tolist()]
+        errors = [min(65535, abs(s - v)) for s, v in zip(setpoints, speeds, strict=True)]
+        return struct.pack(">IIHHHHhhhhIIiiiiHHHH", round(t * 1000) & 0xFFFFFFFF,
+                           cfg.rc_error_bits if errored else 0, temp, temp, battery, battery, *self.pwms(i),
+                           *currents, *counts, *setpoints, *speeds, *errors, 0, 0)
+
+    def pwms(self, i: int) -> list[int]:
+        """Controller i's motor duty cycles (command 48, +-32767): what the speed takes plus what the
+        speed error pushes, as the currents (an assumed model, not the unit's PID)."""
+        top = self.top_qpps
+        out = []
+        for ch in range(2):
+            s = float(self.speed_qpps[i, ch])
+            cmd = float(self._cmd[i, ch])
+            target = -top if cmd < -top else top if cmd > top else cmd
+            duty = (s + 4.0 * (target - s)) / top
+            duty = -1.0 if duty < -1.0 else 1.0 if duty > 1.0 else duty
+            out.append(round(duty * 32767))
+        return out
+
+    # ---- health: battery, currents, temperature ----
+    def battery_v(self, t: float) -> float:
+        """The pack's voltage at t: roboclaw_battery_v drained at battery_drain_v_per_s."""
+        v = self.cfg.roboclaw_battery_v - self.cfg.battery_drain_v_per_s * t
+        return v if v > 0.0 else 0.0
+
+    def currents_a(self, i: int) -> list[float]:
+        """Controller i's motor currents: the free current at speed plus the stall current times the
+        speed error as a share of a quarter of top speed (a jammed motor draws the stall current)."""
+        cfg = self.cfg
+        top = self.top_qpps
+        out = []
+        for ch in range(2):
+            s = float(self.speed_qpps[i, ch])
+            cmd = float(self._cmd[i, ch])
+            target = -top if cmd < -top else top if cmd > top else cmd
+            err = abs(target - s) * 4.0 / top
+            load = err if err < 1.0 else 1.0
+            out.append(cfg.motor_free_current_a * abs(s) / top + cfg.motor_stall_current_a * load)
+        return out
+
+    def _heat(self, t: float) -> None:
+        """Board temperatures from the last plant step to t: first order towards ambient + heat * sum I^2."""
+        elapsed = t - self._heat_t
+        self._heat_t = t
+        if elapsed <= 0.0:
+            return
+        cfg = self.cfg
+        k = 1.0 - math.exp(-elapsed / cfg.roboclaw_thermal_tau_s)
+        k_avg = 1.0 - math.exp(-elapsed / AVERAGE_SPEED_TAU_S)
+        for i in range(len(self.controllers)):
+            a1, a2 = self.currents_a(i)
+            target = cfg.roboclaw_ambient_c + cfg.roboclaw_heat_c_per_a2 * (a1 * a1 + a2 * a2)
+            self.temp_c[i] = self.temp_c[i] + (target - self.temp_c[i]) * k
+            for ch in range(2):
+                avg = float(self.average_qpps[i, ch])
+                self.average_qpps[i, ch] = avg + (float(self.speed_qpps[i, ch]) - avg) * k_avg
+
     # ---- motors ----
     def commanded_qpps(self) -> np.ndarray:
         return self._cmd.copy()
 
     def step(self, t: float, dt: float) -> None:
         """Velocity loops and failsafe from t - dt to t."""
+        self._heat(t)
         for i, ctrl in enumerate(self.controllers):
             if ctrl.timeout_s > 0.0 and not ctrl.failsafe_tripped and t - ctrl.last_packet_s > ctrl.timeout_s:
                 ctrl.failsafe_tripped = True
@@ -285,6 +399,8 @@ class RoboclawBusEmulator:
             new.append(-top if v < -top else top if v > top else v)
         for index, channel in self.stalled:
             new[index * 2 + channel] = 0.0
+        if self._stall is not None and t >= self.cfg.wheel_stall_at_s:
+            new[self._stall[0] * 2 + self._stall[1]] = 0.0
         half_dt = 0.5 * dt
         counts = self.counts.ravel().tolist()
         self.counts = np.array([c + (s + v) * half_dt for c, s, v in zip(counts, speed, new, strict=True)]
