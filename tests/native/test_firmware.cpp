@@ -543,7 +543,7 @@ TEST_CASE("firmware: a low battery warns and drives on, below battery_stop_v it 
   fw->setup(*b);
   run(*fw, *b, 2000000);
   CHECK(fw->device_health().battery_dv() == 74);
-  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f, 0) == Status::kOk);
   b->roboclaws.units[5].battery_dv = 69;  // below battery_warn_v 7.0
   run(*fw, *b, 2000000);                  // every battery is read within 3 * 8 cycles (1.6 s)
   CHECK(fw->device_health().battery_dv() == 69);
@@ -570,7 +570,7 @@ TEST_CASE("firmware: a wheel commanded but not turning for stall_ms is WHEEL_STA
   b->roboclaws.units[2].hold_readings = true;  // controller 0x82 M1: wheel b2w1 reads 0 whatever it is told
   b->roboclaws.units[2].m1 = 0;
   proto::SetMotion motion;
-  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f, 0) == Status::kOk);
   const uint32_t t0 = b->clock.now_us;
   while (fw->state() != RobotState::kFault && b->clock.now_us - t0 < 3000000) run(*fw, *b, 1000);
   const uint32_t detect_us = b->clock.now_us - t0;
@@ -592,7 +592,7 @@ TEST_CASE("firmware: wheels that follow their commands raise no stall, however l
   auto fw = std::make_unique<Firmware>();
   fw->setup(*b);
   run(*fw, *b, 1000000);
-  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.2f) == Status::kOk);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.2f, 0) == Status::kOk);
   run(*fw, *b, 3000000);
   CHECK(fw->state() == RobotState::kLocomoting);
   CHECK((fw->faults() & kFaultDeviceMask) == 0);
@@ -661,7 +661,7 @@ TEST_CASE("firmware: a bus scan is refused while the robot moves") {
   auto fw = std::make_unique<Firmware>();
   fw->setup(*b);
   run(*fw, *b, 1000000);
-  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f) == Status::kOk);
+  REQUIRE(fw->set_motion(0.05f, 0.0f, 0.0f, 0) == Status::kOk);
   run(*fw, *b, 200000);
   proto::ScanResult r;
   CHECK(fw->scan(0, r) == Status::kBusy);
