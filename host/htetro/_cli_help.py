@@ -108,6 +108,28 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "this CLI (htetro --port socket://HOST:PORT ...); its options follow the examples.",
         "htetro sim serve --listen 127.0.0.1:5760 &\nhtetro --port socket://127.0.0.1:5760 shape 35 20 90",
     ),
+    "scan": (
+        "Scan both buses through the firmware: every Roboclaw address 0x80..0x87 (version, error bits, "
+        "main battery in V, temperature in degC, motor currents in A) and every hinge encoder (angle in "
+        "deg). An absent device is listed as not present, with what to check: power, address, "
+        "multi-unit mode, the pull-up, the baud rate. Refused while the robot moves.",
+        "htetro --port sim scan\nhtetro --port /dev/ttyACM0 --json scan",
+    ),
+    "daemon": (
+        "One process owns the robot's link; the CLI, Robot.connect, monitor, dash, bridge and cover "
+        "reach it with --port daemon://HOST:PORT, so opening a client never resets the board. Telemetry "
+        "and events go to every client; commands run one at a time, named in the log; stop and e-stop "
+        "from any client at any time, ahead of everything else.",
+        "htetro --port /dev/ttyACM0 daemon --listen 127.0.0.1:7770 &\n"
+        "htetro --port daemon://127.0.0.1:7770 status",
+    ),
+    "mqtt": (
+        "Put the robot on an MQTT broker: state, shape, battery, faults and coverage progress published; "
+        "start (a coverage of --map), stop, e-stop and shape commands taken; a Home Assistant vacuum "
+        "announced by MQTT discovery. Needs the [mqtt] extra.",
+        "htetro --port daemon://127.0.0.1:7770 mqtt --mqtt mqtt://127.0.0.1:1883\n"
+        "htetro --port sim mqtt --mqtt mqtt://127.0.0.1:1883 --map room.yaml --start 0.5,0.5,0",
+    ),
 }
 
 

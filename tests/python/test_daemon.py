@@ -302,6 +302,10 @@ def test_a_bug_in_serving_one_client_drops_it_and_the_others_go_on(
     try:
         with pytest.raises(PortError):
             victim.reconfigure([0, 0, 10], wait=False)
+        # The victim may see its connection end before the daemon's thread has written the log.
+        deadline = time.monotonic() + 10.0
+        while "a bug for this client" not in log.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.02)
         assert "a bug for this client" in log.getvalue()
         assert other.ping() >= 0 and other.status().state
     finally:

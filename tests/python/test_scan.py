@@ -27,7 +27,7 @@ ROBOCLAW_KEYS = ["address", "present", "version", "battery_v", "error", "temp_c"
 def test_scan_json_lists_every_address_with_what_the_bus_says(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--port", "sim", "--sim-speed", "10", "--json", "scan"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert list(out) == ["roboclaws", "encoders"]
+    assert list(out) == ["roboclaws", "encoders", "simulated"] and out["simulated"] is True
     assert [r["address"] for r in out["roboclaws"]] == list(range(0x80, 0x88))
     for r in out["roboclaws"]:
         assert list(r) == ROBOCLAW_KEYS
