@@ -105,8 +105,10 @@ void Firmware::setup(Board& board) {
   board_ = &board;
   reset_cause_ = board.reset_cause();
   if (reset_cause_ == ResetCause::kWatchdog) info_flags_ |= proto::mask_of(proto::FaultBit::kWatchdogReset);
-  param_load_ = params_.load(board.eeprom());
-  if (param_load_ != ParamLoad::kLoaded) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
+  ParamMerge merge;
+  param_load_ = params_.load(board.eeprom(), &merge);
+  const bool params_kept = param_load_ == ParamLoad::kLoaded || param_load_ == ParamLoad::kMerged;
+  if (!params_kept) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
   apply_params();
 
   // The ports' baud rates take effect here only (a change waits for the next boot).
@@ -126,9 +128,13 @@ void Firmware::setup(Board& board) {
   link_.begin(host_port_, *this);  // its heartbeat period: apply_params() above
   event(proto::EventCode::kBooted, proto::EventLevel::kInfo, static_cast<int32_t>(reset_cause_),
         static_cast<int32_t>(param_table_hash()));
-  if (param_load_ != ParamLoad::kLoaded) {
+  if (!params_kept) {
     event(proto::EventCode::kParamsDefaulted, proto::EventLevel::kWarning,
           static_cast<int32_t>(Status::kStorageCorrupt), static_cast<int32_t>(param_load_));
+  }
+  if (param_load_ == ParamLoad::kMerged) {
+    event(proto::EventCode::kParamsMerged, merge.reset != 0 ? proto::EventLevel::kWarning : proto::EventLevel::kInfo,
+          static_cast<int32_t>(merge.reset), static_cast<int32_t>(merge.added));
   }
   next_tick_us_ = now_us + period_us();
   board.feed_watchdog();
@@ -580,7 +586,8 @@ Status Firmware::param_load() {
   if (board_ == nullptr) return Status::kBusy;
   if (moving()) return Status::kBusy;
   Params loaded;
-  if (loaded.load(board_->eeprom()) != ParamLoad::kLoaded) return Status::kStorageCorrupt;
+  const ParamLoad result = loaded.load(board_->eeprom());
+  if (result != ParamLoad::kLoaded && result != ParamLoad::kMerged) return Status::kStorageCorrupt;
   params_ = loaded;
   begin_encoders();
   apply_params();

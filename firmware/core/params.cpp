@@ -186,9 +186,71 @@ void Params::reset_defaults() {
   ++generation_;
 }
 
-// Image: magic(2, big-endian) version(1) count(1) table hash(2) values(4 each,
-// little-endian IEEE-754) CRC-16/CCITT-FALSE over all of it (2, big-endian).
-ParamLoad Params::load(const Eeprom& eeprom) {
+uint32_t param_key(uint8_t id) {
+  ParamInfo row;
+  if (!param_info(id, row)) return 0;
+  uint32_t hash = 2166136261u;  // FNV-1a, 32 bits: the table's names are far from a collision
+  for (uint8_t i = 0; i < sizeof row.name && row.name[i] != '\0'; ++i) {
+    hash = (hash ^ static_cast<uint8_t>(row.name[i])) * 16777619u;
+  }
+  return hash;
+}
+
+namespace {
+
+float float_le(const uint8_t b[4]) {
+  const uint32_t bits = static_cast<uint32_t>(b[0]) | static_cast<uint32_t>(b[1]) << 8 |
+                        static_cast<uint32_t>(b[2]) << 16 | static_cast<uint32_t>(b[3]) << 24;
+  float v;
+  memcpy(&v, &bits, sizeof v);
+  return v;
+}
+
+// CRC-16/CCITT-FALSE over `len` bytes of the EEPROM from `addr`, compared with the two that follow.
+bool image_crc_ok(const Eeprom& eeprom, uint16_t addr, uint16_t len) {
+  uint16_t crc = kCrcCcittFalseInit;
+  for (uint16_t i = 0; i < len; ++i) crc = crc16_1021_byte(crc, eeprom.read(static_cast<uint16_t>(addr + i)));
+  const uint16_t end = static_cast<uint16_t>(addr + len);
+  const uint16_t stored = static_cast<uint16_t>(eeprom.read(end) << 8 | eeprom.read(static_cast<uint16_t>(end + 1)));
+  return stored == crc;
+}
+
+}  // namespace
+
+bool Params::consistent() const {
+  bool ok = values_[kThetaMinRad] < values_[kThetaMaxRad] &&
+            conflict(kSettleBandRad, values_[kSettleBandRad]) == kParamCount;
+  for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) ok = ok && conflict(w, values_[w]) == kParamCount;
+  return ok;
+}
+
+// After a merge: each group of values that contradict each other back to its defaults (which agree),
+// the rest kept. Returns how many values that changed.
+uint8_t Params::reset_inconsistent() {
+  uint8_t reset = 0;
+  const auto to_default = [&](uint8_t id) {
+    const float def = default_of(id);
+    if (values_[id] != def) ++reset;
+    values_[id] = def;
+  };
+  if (values_[kThetaMinRad] >= values_[kThetaMaxRad]) {
+    to_default(kThetaMinRad);
+    to_default(kThetaMaxRad);
+  }
+  if (conflict(kSettleBandRad, values_[kSettleBandRad]) != kParamCount) to_default(kSettleBandRad);
+  if (conflict(kSettleBandRad, values_[kSettleBandRad]) != kParamCount) to_default(kEncCpr);
+  bool clash = false;
+  for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) clash = clash || conflict(w, values_[w]) != kParamCount;
+  if (clash) {
+    for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) to_default(w);
+  }
+  return reset;
+}
+
+// Image (layout 2): magic(2, big-endian) version(1) count(1) table hash(2), then `count` records
+// key(4, big-endian) type(1) value(4, little-endian IEEE-754), CRC-16/CCITT-FALSE over all of it
+// (2, big-endian). Layout 1 (values by index, no keys) is still read when its table is this one.
+ParamLoad Params::load(const Eeprom& eeprom, ParamMerge* merge) {
   reset_defaults();
   if (eeprom.size() < kParamImageAddr + kParamImageSize) return ParamLoad::kTooSmall;
   uint8_t head[kParamImageHeader];
@@ -200,38 +262,87 @@ ParamLoad Params::load(const Eeprom& eeprom) {
   if (blank) return ParamLoad::kBlank;
   const uint16_t magic = static_cast<uint16_t>(head[0] << 8 | head[1]);
   if (magic != kParamMagic) return ParamLoad::kCorrupt;
-  const uint16_t hash = static_cast<uint16_t>(head[4] << 8 | head[5]);
-  if (head[2] != kParamLayoutVersion || hash != param_table_hash()) return ParamLoad::kOldVersion;
-  if (head[3] != kParamCount) return ParamLoad::kCorrupt;
+  if (head[2] == 1) return load_by_index(eeprom, head);
+  if (head[2] != kParamLayoutVersion) return ParamLoad::kOldVersion;
+  ParamMerge counts;
+  const ParamLoad result = load_records(eeprom, head, counts);
+  if (result != ParamLoad::kLoaded && result != ParamLoad::kMerged) reset_defaults();
+  if (merge != nullptr) *merge = counts;
+  ++generation_;
+  return result;
+}
 
-  uint16_t crc = crc16_1021(kCrcCcittFalseInit, head, kParamImageHeader);
+ParamLoad Params::load_by_index(const Eeprom& eeprom, const uint8_t head[kParamImageHeader]) {
+  const uint16_t hash = static_cast<uint16_t>(head[4] << 8 | head[5]);
+  if (hash != param_table_hash()) return ParamLoad::kOldVersion;  // no names: nothing to match by
+  if (head[3] != kParamCount) return ParamLoad::kCorrupt;
+  const uint16_t values_len = static_cast<uint16_t>(kParamImageHeader + 4u * kParamCount);
+  if (!image_crc_ok(eeprom, kParamImageAddr, values_len)) return ParamLoad::kCorrupt;
   float loaded[kParamCount];
   uint16_t addr = kParamImageAddr + kParamImageHeader;
-  for (uint8_t id = 0; id < kParamCount; ++id) {
+  for (uint8_t id = 0; id < kParamCount; ++id, addr = static_cast<uint16_t>(addr + 4)) {
     uint8_t b[4];
-    for (uint8_t k = 0; k < 4; ++k) b[k] = eeprom.read(addr++);
-    crc = crc16_1021(crc, b, 4);
-    const uint32_t bits = static_cast<uint32_t>(b[0]) | static_cast<uint32_t>(b[1]) << 8 |
-                          static_cast<uint32_t>(b[2]) << 16 | static_cast<uint32_t>(b[3]) << 24;
-    memcpy(&loaded[id], &bits, sizeof(float));
-  }
-  const uint16_t stored = static_cast<uint16_t>(eeprom.read(addr) << 8 | eeprom.read(addr + 1));
-  if (stored != crc) return ParamLoad::kCorrupt;
-  for (uint8_t id = 0; id < kParamCount; ++id) {
+    for (uint8_t k = 0; k < 4; ++k) b[k] = eeprom.read(static_cast<uint16_t>(addr + k));
+    loaded[id] = float_le(b);
     if (validate(id, loaded[id]) != Status::kOk) return ParamLoad::kCorrupt;
   }
   memcpy(values_, loaded, sizeof(values_));
-  bool consistent = values_[kThetaMinRad] < values_[kThetaMaxRad] &&
-                    conflict(kSettleBandRad, values_[kSettleBandRad]) == kParamCount;
-  for (uint8_t w = kWheelMapB1W1; w < kWheelMapB1W1 + 16; ++w) {
-    consistent = consistent && conflict(w, values_[w]) == kParamCount;
-  }
-  if (!consistent) {
+  if (!consistent()) {
     reset_defaults();
     return ParamLoad::kCorrupt;
   }
   ++generation_;
   return ParamLoad::kLoaded;
+}
+
+// Every record checked under the CRC before any value is taken. The same table (hash and count)
+// must load whole, as before; another table's records are matched by key, each kept if it fits.
+ParamLoad Params::load_records(const Eeprom& eeprom, const uint8_t head[kParamImageHeader], ParamMerge& merge) {
+  const uint8_t count = head[3];
+  const uint16_t size = param_image_size(count);
+  if (kParamImageAddr + static_cast<uint32_t>(size) > eeprom.size()) return ParamLoad::kCorrupt;
+  if (!image_crc_ok(eeprom, kParamImageAddr, static_cast<uint16_t>(size - 2))) return ParamLoad::kCorrupt;
+  const bool same_table = count == kParamCount &&
+                          static_cast<uint16_t>(head[4] << 8 | head[5]) == param_table_hash();
+  uint8_t found[(kParamCount + 7) / 8] = {};
+  uint8_t next = 0;  // a table changes by rows added or removed: the next record is most likely the next row
+  for (uint8_t i = 0; i < count; ++i) {
+    uint8_t rec[kParamRecordSize];
+    for (uint8_t k = 0; k < kParamRecordSize; ++k) rec[k] = eeprom.read(static_cast<uint16_t>(param_record_addr(i) + k));
+    const uint32_t key = static_cast<uint32_t>(rec[0]) << 24 | static_cast<uint32_t>(rec[1]) << 16 |
+                         static_cast<uint32_t>(rec[2]) << 8 | rec[3];
+    uint8_t id = kParamCount;
+    for (uint8_t n = 0; id == kParamCount && n < kParamCount; ++n) {
+      const uint8_t j = static_cast<uint8_t>((next + n) % kParamCount);
+      if (param_key(j) == key) id = j;
+    }
+    if (same_table && id != i) return ParamLoad::kCorrupt;
+    if (id == kParamCount) continue;  // a parameter this firmware no longer has
+    next = static_cast<uint8_t>(id + 1);
+    const uint8_t bit = static_cast<uint8_t>(1u << (id & 7));
+    if (found[id >> 3] & bit) return ParamLoad::kCorrupt;  // one key twice
+    found[id >> 3] = static_cast<uint8_t>(found[id >> 3] | bit);
+    const float value = float_le(rec + kParamRecordValue);
+    if (validate(id, value) == Status::kOk) {
+      values_[id] = value;
+      ++merge.kept;
+    } else if (same_table) {
+      return ParamLoad::kCorrupt;
+    } else {
+      ++merge.reset;
+    }
+  }
+  if (same_table) {
+    merge = ParamMerge{};
+    return consistent() ? ParamLoad::kLoaded : ParamLoad::kCorrupt;
+  }
+  const uint8_t reset = reset_inconsistent();
+  merge.kept = static_cast<uint8_t>(merge.kept - reset);
+  merge.reset = static_cast<uint8_t>(merge.reset + reset);
+  for (uint8_t id = 0; id < kParamCount; ++id) {
+    if (!(found[id >> 3] & (1u << (id & 7)))) ++merge.added;
+  }
+  return ParamLoad::kMerged;
 }
 
 Status Params::save(Eeprom& eeprom) const {
@@ -245,7 +356,15 @@ Status Params::save(Eeprom& eeprom) const {
   crc = crc16_1021(crc, vc, 2);
   put_u16(eeprom, addr, param_table_hash(), crc);
   addr += 2;
+  ParamInfo row;
   for (uint8_t id = 0; id < kParamCount; ++id) {
+    copy_row(id, row);
+    const uint32_t key = param_key(id);
+    put_u16(eeprom, addr, static_cast<uint16_t>(key >> 16), crc);
+    put_u16(eeprom, static_cast<uint16_t>(addr + 2), static_cast<uint16_t>(key), crc);
+    addr = static_cast<uint16_t>(addr + 4);
+    eeprom.update(addr++, static_cast<uint8_t>(row.type));
+    crc = crc16_1021_byte(crc, static_cast<uint8_t>(row.type));
     uint32_t bits;
     memcpy(&bits, &values_[id], sizeof(float));
     for (uint8_t k = 0; k < 4; ++k) {

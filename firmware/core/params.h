@@ -3,9 +3,13 @@
 // Every parameter has a name, a display type, a default, a range and a unit,
 // all kept in flash (one row of HTETRO_PARAM_TABLE below). The values in force
 // sit in one float array in SRAM (integers up to 2^24 are exact in float32).
-// The store persists that array in EEPROM with a magic, a layout version, the
-// table hash, the count and a CRC; anything else found there loads defaults and
-// is reported. The EEPROM is written only on an explicit save().
+// The store persists that array in EEPROM as one record per parameter, keyed by
+// the parameter's stable id (a 32-bit hash of its name, param_key()) with its type,
+// behind a magic, a layout version, the table hash, the count and a CRC. An image
+// of another table (a firmware that added, removed or changed rows) keeps every
+// value whose key is still in the table and that still fits its row's type, range
+// and checks; the rest load their defaults (ParamLoad::kMerged). A broken image
+// loads defaults and is reported. The EEPROM is written only on an explicit save().
 #pragma once
 
 #include <stddef.h>
@@ -38,8 +42,9 @@ enum ParamCheck : uint8_t {
 };
 
 // X(id, name, type, check, default, min, max, unit). Names are at most 15
-// characters, units at most 7. Changing a row changes the table hash, which
-// makes an EEPROM image of the old table load defaults (reported).
+// characters, units at most 7. A name is the parameter's identity in the EEPROM:
+// renaming a row makes it a new parameter (its saved value then loads as gone),
+// so give a changed meaning a new name rather than reusing an old one.
 #define HTETRO_WHEEL_MAP_ROW(X, b, w) \
   X(kWheelMapB##b##W##w, "wheel_b" #b "w" #w, kI8, kCheckWheelMap,    \
     ((b) - 1) * 20 + (((w) - 1) / 2) * 10 + ((w) - 1) % 2 + 1, -72, 72, "code")
@@ -192,6 +197,9 @@ uint8_t param_find(const char* name);
 // CRC-16 over every row (names, units, types, checks, defaults, ranges): the
 // host and the EEPROM image use it to notice a different table.
 uint16_t param_table_hash();
+// The stable id of row `id` in the EEPROM: the 32-bit FNV-1a hash of its name (the
+// table's names give distinct keys, tests/native/test_params.cpp checks it).
+uint32_t param_key(uint8_t id);
 
 // Why the values in force are what they are after load().
 enum class ParamLoad : uint8_t {
@@ -200,14 +208,33 @@ enum class ParamLoad : uint8_t {
   kCorrupt = 2,     // bad CRC, bad count or a value out of range: defaults
   kOldVersion = 3,  // written by a firmware with another layout or table: defaults
   kTooSmall = 4,    // the EEPROM cannot hold the image: defaults
+  kMerged = 5,      // an image of another table: values kept by key where they fit (ParamMerge)
+};
+
+// What a load of another table's image kept: values matched by key that fit their
+// row, values found that did not (type, range, check, or a clash with another kept
+// value: default instead), and rows of this table the image did not hold (default).
+struct ParamMerge {
+  uint8_t kept = 0;
+  uint8_t reset = 0;
+  uint8_t added = 0;
 };
 
 // Where the image lives in the EEPROM and how big it is.
 constexpr uint16_t kParamImageAddr = 0;
-constexpr uint8_t kParamLayoutVersion = 1;
+constexpr uint8_t kParamLayoutVersion = 2;     // 1: values by index, loaded for the same table only
 constexpr uint16_t kParamMagic = 0x4854;  // "HT"
 constexpr uint16_t kParamImageHeader = 6;  // magic(2) version(1) count(1) hash(2)
-constexpr uint16_t kParamImageSize = kParamImageHeader + 4u * kParamCount + 2u;  // + CRC
+constexpr uint16_t kParamRecordSize = 9;   // key(4, big-endian) type(1) value(4, little-endian)
+constexpr uint16_t kParamRecordValue = 5;  // offset of the value in its record
+constexpr uint16_t param_image_size(uint8_t count) {
+  return static_cast<uint16_t>(kParamImageHeader + kParamRecordSize * count + 2u);  // + CRC
+}
+constexpr uint16_t kParamImageSize = param_image_size(kParamCount);
+// EEPROM address of record `index` of an image (the current table's records are in table order).
+constexpr uint16_t param_record_addr(uint8_t index) {
+  return static_cast<uint16_t>(kParamImageAddr + kParamImageHeader + kParamRecordSize * index);
+}
 
 class Params {
  public:
@@ -237,7 +264,9 @@ class Params {
   uint8_t wheel_map_clash(uint8_t id, float code) const;
 
   void reset_defaults();
-  ParamLoad load(const Eeprom& eeprom);  // always leaves valid, consistent values in force
+  // Always leaves valid, consistent values in force; with kMerged, `merge` (if given)
+  // says how many values were kept, reset and new.
+  ParamLoad load(const Eeprom& eeprom, ParamMerge* merge = nullptr);
   Status save(Eeprom& eeprom) const;     // kOutOfRange when the EEPROM is too small
 
   // Bumped on every change of a value (set, load, reset) so users of derived
@@ -245,6 +274,11 @@ class Params {
   uint16_t generation() const { return generation_; }
 
  private:
+  ParamLoad load_by_index(const Eeprom& eeprom, const uint8_t head[kParamImageHeader]);
+  ParamLoad load_records(const Eeprom& eeprom, const uint8_t head[kParamImageHeader], ParamMerge& merge);
+  bool consistent() const;
+  uint8_t reset_inconsistent();
+
   float values_[kParamCount];
   uint16_t generation_ = 0;
 };

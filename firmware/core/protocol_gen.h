@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0x1F80E8DBul;
+constexpr uint32_t kProtocolHash = 0x6E94DE4Aul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 186.
 constexpr uint8_t kMaxPayload = 200;
@@ -123,6 +123,7 @@ enum class EventCode : uint8_t {
   kRoboclawProbed = 11,  // start-up probe; arg0 = address, arg1 = 1 if it answered
   kEstop = 12,  // emergency stop commanded
   kLocomotionAborted = 13,  // a hinge error passed the threshold while moving; arg0 = hinge 1..3
+  kParamsMerged = 14,  // the EEPROM image was saved by another parameter table: every value whose parameter is still in the table and fits its type and range is kept, the rest are defaults; arg0 = values found that did not fit (reset), arg1 = parameters new to this table
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).

@@ -13,6 +13,8 @@ from ._checks import finite_f32
 from ._session import Requester, expect
 from .errors import NoSuchParameter, OutOfRangeError
 
+SAVE_TIMEOUT_S = 10.0  # ~1 KB image at 3.4 ms a byte, with room
+
 
 @dataclass(frozen=True)
 class ParamSpec:
@@ -117,7 +119,8 @@ class Params(MutableMapping[str, float | int | bool]):
         return len(self.specs())
 
     def save(self) -> None:
-        self._request(p.ParamSave())
+        # The first save after a table change rewrites the whole image, 3.4 ms an EEPROM byte.
+        self._request(p.ParamSave(), timeout_s=SAVE_TIMEOUT_S)
 
     def load(self) -> None:
         self._request(p.ParamLoad())

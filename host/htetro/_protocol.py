@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0x1F80E8DB
+PROTOCOL_HASH = 0x6E94DE4A
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -124,6 +124,7 @@ class EventCode(enum.IntEnum):
     ROBOCLAW_PROBED = 11
     ESTOP = 12
     LOCOMOTION_ABORTED = 13
+    PARAMS_MERGED = 14
 
 
 class OdomFlag(enum.IntEnum):
@@ -251,6 +252,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         11: "start-up probe; arg0 = address, arg1 = 1 if it answered",
         12: "emergency stop commanded",
         13: "a hinge error passed the threshold while moving; arg0 = hinge 1..3",
+        14: "the EEPROM image was saved by another parameter table: every value whose parameter is still in the table and fits its type and range is kept, the rest are defaults; arg0 = values found that did not fit (reset), arg1 = parameters new to this table",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",

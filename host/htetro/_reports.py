@@ -116,6 +116,8 @@ class Event:
             return f"{bit} (detail {self.arg1})"
         if self.code in ("PARAMS_DEFAULTED", "SHAPE_REFUSED"):
             return f"{name('NackReason', self.arg0)}"
+        if self.code == "PARAMS_MERGED":
+            return f"saved by another parameter table: {self.arg0} values reset to default, {self.arg1} new"
         if self.code == "FAULTS_CLEARED":
             return ", ".join(p.flag_names(p.FaultBit, self.arg0 & 0xFFFFFFFF)) or "none"
         if self.code == "BOOTED":

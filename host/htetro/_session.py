@@ -10,15 +10,20 @@ no heartbeat may keep a robot alive that did not hear the stop.
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
-from typing import TypeVar
+from typing import Protocol, TypeVar
 
 from . import _protocol as p
 from ._link import Link
 from ._reports import RobotInfo
 from .errors import HtetroError, LinkTimeout, PortError, ProtocolMismatch, UnexpectedReply
 
-Requester = Callable[[p.Message], p.Message]
+
+class Requester(Protocol):
+    """Send a request, wait for its answer (up to `timeout_s`, or the session's own timeout)."""
+
+    def __call__(self, msg: p.Message, timeout_s: float | None = None) -> p.Message: ...
+
+
 M = TypeVar("M", bound=p.Message)
 
 KEEPALIVE_PER_HOST_TIMEOUT = 4  # heartbeats per host-timeout period

@@ -493,14 +493,11 @@ def cmd_param(args: argparse.Namespace) -> int:
             _emit(args, {"file": path, "count": len(dump["params"])},
                   f"param dump: {len(dump['params'])} parameters -> {path}")
         elif args.action == "restore":
-            from ._param_file import ParamFileError, read_dump, restore
+            from ._param_file import read_dump, restore
 
             path = _need(args.name, "param restore FILE")
-            result = restore(robot, read_dump(path))
-            if not result.table_matches:
-                raise ParamFileError(f"{path} is for another parameter table ({result.differences()}); "
-                                     "nothing restored")
-            _emit(args, {"file": path, "written": result.written},
+            result = restore(robot, read_dump(path), where=f"param restore {path}")
+            _emit(args, {"file": path, "written": result.written, "not_in_file": result.added},
                   f"param restore: {len(result.written)} changed and saved"
                   + (f" ({', '.join(result.written)})" if result.written else ""))
     return 0
@@ -560,25 +557,25 @@ def _params_before_flash(args: argparse.Namespace) -> dict[str, Any] | None:
 
 
 def _params_after_flash(args: argparse.Namespace, saved: dict[str, Any]) -> None:
-    from ._param_file import restore
+    from ._param_file import keep_after_flash
 
     deadline = time.monotonic() + FLASH_REBOOT_TIMEOUT_S
     while True:
         try:
             with _connect(args) as robot:
-                result = restore(robot, saved)
+                keep = keep_after_flash(robot, saved)
             break
         except HtetroError as exc:
             if time.monotonic() > deadline:
                 raise CliError(f"the new firmware did not answer after the flash: {exc}") from None
             time.sleep(0.2)
-    if not result.table_matches:
-        print(f"htetro flash: the new firmware has another parameter table ({result.differences()}); "
-              "parameters not restored: set them again (`htetro param list`)", file=sys.stderr)
-        return
-    written = ", ".join(result.written) if result.written else "none needed"
-    _emit(args, {"step": "params restored", "written": result.written},
-          f"parameters restored (same table): {written}")
+    put_back = f" ({len(keep.written)} of them put back: {', '.join(keep.written)})" if keep.written else ""
+    lines = [f"parameters kept: {len(keep.kept)}{put_back}"]
+    for label, names in (("reset to default (the old value does not fit)", keep.reset),
+                         ("new (default)", keep.new), ("gone", keep.gone)):
+        if names:
+            lines.append(f"parameters {label}: {', '.join(names)}")
+    _emit(args, {"step": "params kept", **keep.to_dict()}, "\n".join(lines))
 
 
 def _delegate(module: str, what: str) -> Callable[[argparse.Namespace], int]:

@@ -389,6 +389,28 @@ TEST_CASE("firmware: parameters survive a reboot only when saved; watchdog reset
   CHECK(fw->params().get_int(kSettleMs) == 1500);
 }
 
+TEST_CASE("firmware: an image saved by another parameter table keeps its values, no defaults fault") {
+  auto b = std::make_unique<FakeBoard>();
+  {
+    auto fw = std::make_unique<Firmware>();
+    fw->setup(*b);
+    float in_force = 0;
+    REQUIRE(fw->param_set(kEnc2Zero, 271.0f, &in_force) == Status::kOk);
+    REQUIRE(fw->param_save() == Status::kOk);
+  }
+  b->rom.bytes_[kParamImageAddr + 5] ^= 0xFF;  // as a firmware with another table hash saved it
+  const uint16_t crc = crc16_ccitt_false(&b->rom.bytes_[kParamImageAddr], kParamImageSize - 2);
+  b->rom.bytes_[kParamImageAddr + kParamImageSize - 2] = static_cast<uint8_t>(crc >> 8);
+  b->rom.bytes_[kParamImageAddr + kParamImageSize - 1] = static_cast<uint8_t>(crc);
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  CHECK(fw->param_load_result() == ParamLoad::kMerged);
+  CHECK(fw->params().get_int(kEnc2Zero) == 271);
+  CHECK((fw->faults() & proto::mask_of(proto::FaultBit::kParamsDefaulted)) == 0);
+  CHECK(fw->param_load() == Status::kOk);  // the load command takes it too
+  CHECK(fw->params().get_int(kEnc2Zero) == 271);
+}
+
 TEST_CASE("firmware: the loop keeps its period without drift and counts missed ticks") {
   auto b = std::make_unique<FakeBoard>();
   auto fw = std::make_unique<Firmware>();

@@ -5,6 +5,7 @@
 #include <math.h>
 #include <string.h>
 
+#include <algorithm>
 #include <vector>
 
 #include "crc.h"
@@ -152,7 +153,7 @@ TEST_CASE("params: a corrupt image (flipped bit, bad magic, bad count) loads def
 
   SUBCASE("a flipped bit in a value") {
     RamEeprom e = good;
-    e.bytes_[kParamImageHeader + 4 * kSettleMs] ^= 0x10;
+    e.bytes_[param_record_addr(kSettleMs) + kParamRecordValue] ^= 0x10;
     Params p;
     CHECK(p.load(e) == ParamLoad::kCorrupt);
     CHECK(p.get_int(kSettleMs) == 1000);
@@ -181,7 +182,7 @@ TEST_CASE("params: a corrupt image (flipped bit, bad magic, bad count) loads def
     const float bad = 5.0f;  // loop_period_ms below its minimum of 10
     uint32_t bits;
     memcpy(&bits, &bad, 4);
-    for (int k = 0; k < 4; ++k) e.bytes_[kParamImageHeader + 4 * kLoopPeriodMs + k] = static_cast<uint8_t>(bits >> (8 * k));
+    for (int k = 0; k < 4; ++k) e.bytes_[param_record_addr(kLoopPeriodMs) + kParamRecordValue + k] = static_cast<uint8_t>(bits >> (8 * k));
     fix_crc(e);
     Params p;
     CHECK(p.load(e) == ParamLoad::kCorrupt);
@@ -192,7 +193,7 @@ TEST_CASE("params: a corrupt image (flipped bit, bad magic, bad count) loads def
     const float code = 1.0f;  // b1w2 onto b1w1's output
     uint32_t bits;
     memcpy(&bits, &code, 4);
-    for (int k = 0; k < 4; ++k) e.bytes_[kParamImageHeader + 4 * kWheelMapB1W2 + k] = static_cast<uint8_t>(bits >> (8 * k));
+    for (int k = 0; k < 4; ++k) e.bytes_[param_record_addr(kWheelMapB1W2) + kParamRecordValue + k] = static_cast<uint8_t>(bits >> (8 * k));
     fix_crc(e);
     Params p;
     CHECK(p.load(e) == ParamLoad::kCorrupt);
@@ -200,25 +201,30 @@ TEST_CASE("params: a corrupt image (flipped bit, bad magic, bad count) loads def
   }
 }
 
-TEST_CASE("params: an image of another layout version or table loads defaults as old") {
+TEST_CASE("params: an image of an unknown layout loads defaults as old; another table merges") {
   RamEeprom good;
   Params a;
   REQUIRE(a.set(kSettleMs, 1500.0f) == Status::kOk);
   REQUIRE(a.save(good) == Status::kOk);
-  SUBCASE("older layout version") {
+  SUBCASE("a layout this firmware does not know") {
     RamEeprom e = good;
-    e.bytes_[2] = kParamLayoutVersion - 1;
+    e.bytes_[2] = kParamLayoutVersion + 1;
     fix_crc(e);
     Params p;
     CHECK(p.load(e) == ParamLoad::kOldVersion);
     CHECK(p.get_int(kSettleMs) == 1000);
   }
-  SUBCASE("same layout, different table (hash)") {
+  SUBCASE("same layout, different table (hash): the records are kept by key") {
     RamEeprom e = good;
     e.bytes_[5] ^= 0xFF;
     fix_crc(e);
     Params p;
-    CHECK(p.load(e) == ParamLoad::kOldVersion);
+    ParamMerge merge;
+    CHECK(p.load(e, &merge) == ParamLoad::kMerged);
+    CHECK(p.get_int(kSettleMs) == 1500);
+    CHECK(merge.kept == kParamCount);
+    CHECK(merge.reset == 0);
+    CHECK(merge.added == 0);
   }
 }
 
@@ -235,4 +241,156 @@ TEST_CASE("params: reset_defaults restores the table") {
   REQUIRE(p.set(kPid1Kp, 3.0f) == Status::kOk);
   p.reset_defaults();
   CHECK(p.get(kPid1Kp) == doctest::Approx(1.2f));
+}
+
+// ---- the image of another table: records matched by each parameter's stable key ----
+
+namespace {
+
+struct Record {
+  uint32_t key;
+  ParamType type;
+  float value;
+};
+
+uint32_t key_of(const char* name) {  // FNV-1a, as the firmware's param_key()
+  uint32_t h = 2166136261u;
+  for (const char* c = name; *c != '\0'; ++c) h = (h ^ static_cast<uint8_t>(*c)) * 16777619u;
+  return h;
+}
+
+// A layout-2 image as another firmware (another table hash) would have saved it.
+void write_image(RamEeprom& e, const std::vector<Record>& records, uint16_t hash) {
+  std::vector<uint8_t> img = {static_cast<uint8_t>(kParamMagic >> 8), static_cast<uint8_t>(kParamMagic & 0xFF),
+                              kParamLayoutVersion, static_cast<uint8_t>(records.size()),
+                              static_cast<uint8_t>(hash >> 8), static_cast<uint8_t>(hash & 0xFF)};
+  for (const Record& r : records) {
+    uint32_t bits;
+    memcpy(&bits, &r.value, 4);
+    for (int k = 3; k >= 0; --k) img.push_back(static_cast<uint8_t>(r.key >> (8 * k)));
+    img.push_back(static_cast<uint8_t>(r.type));
+    for (int k = 0; k < 4; ++k) img.push_back(static_cast<uint8_t>(bits >> (8 * k)));
+  }
+  const uint16_t crc = crc16_ccitt_false(img.data(), img.size());
+  img.push_back(static_cast<uint8_t>(crc >> 8));
+  img.push_back(static_cast<uint8_t>(crc & 0xFF));
+  for (size_t i = 0; i < img.size(); ++i) e.bytes_[kParamImageAddr + i] = img[i];
+}
+
+const uint16_t kOtherHash = 0x1234;
+
+}  // namespace
+
+TEST_CASE("params: every parameter has its own stable key, a 32-bit hash of its name") {
+  for (uint8_t id = 0; id < kParamCount; ++id) {
+    ParamInfo row;
+    REQUIRE(param_info(id, row));
+    CAPTURE(row.name);
+    CHECK(param_key(id) == key_of(row.name));
+    for (uint8_t other = 0; other < id; ++other) CHECK(param_key(other) != param_key(id));
+  }
+}
+
+TEST_CASE("params: another table's image keeps every value that fits, defaults the rest, counts both") {
+  REQUIRE(kOtherHash != param_table_hash());
+  RamEeprom e;
+  // Another order, a parameter this firmware lacks, one value out of today's range, a float where
+  // an integer is kept (it is integral), one that is not, a type change that still fits.
+  write_image(e,
+              {{key_of("enc2_zero"), ParamType::kU32, 271.0f},
+               {key_of("old_gone_param"), ParamType::kFloat, 9.0f},
+               {key_of("enc2_dir"), ParamType::kI8, -1.0f},
+               {key_of("loop_period_ms"), ParamType::kU16, 5.0f},         // below today's minimum 10
+               {key_of("settle_ms"), ParamType::kFloat, 1500.0f},         // was a float: integral, fits
+               {key_of("overrun_limit"), ParamType::kFloat, 2.5f},        // not an integer any more
+               {key_of("wheel_b2w3"), ParamType::kI8, -31.0f},
+               {key_of("wheel_b2w4"), ParamType::kI8, -32.0f},
+               {key_of("block_size_m"), ParamType::kFloat, 0.3f}},
+              kOtherHash);
+  Params p;
+  REQUIRE(p.set(kPid1Kp, 9.0f) == Status::kOk);  // a value in force before the load is not kept
+  ParamMerge merge;
+  CHECK(p.load(e, &merge) == ParamLoad::kMerged);
+  CHECK(p.get_int(kEnc2Zero) == 271);
+  CHECK(p.get_int(kEnc2Dir) == -1);
+  CHECK(p.get_int(kSettleMs) == 1500);
+  CHECK(p.get_int(kWheelMapB2W3) == -31);
+  CHECK(p.get_int(kWheelMapB2W4) == -32);
+  CHECK(p.get(kBlockSizeM) == 0.3f);
+  CHECK(p.get_int(kLoopPeriodMs) == 66);   // default: 5 no longer fits
+  CHECK(p.get_int(kOverrunLimit) == 3);    // default: 2.5 is no integer
+  CHECK(p.get(kPid1Kp) == doctest::Approx(1.2f));
+  CHECK(merge.kept == 6);
+  CHECK(merge.reset == 2);
+  CHECK(merge.added == kParamCount - 8);
+  CHECK(e.writes == 0);  // loading never writes
+
+  // Saved again, the image is this table's and loads whole.
+  RamEeprom again;
+  REQUIRE(p.save(again) == Status::kOk);
+  Params q;
+  CHECK(q.load(again) == ParamLoad::kLoaded);
+  CHECK(q.get_int(kEnc2Zero) == 271);
+}
+
+TEST_CASE("params: a merged image whose kept values contradict each other defaults that group only") {
+  RamEeprom e;
+  write_image(e,
+              {{key_of("enc1_zero"), ParamType::kU32, 90.0f},
+               {key_of("wheel_b1w1"), ParamType::kI8, 2.0f},   // onto b1w2's default output: a clash
+               {key_of("theta_min_rad"), ParamType::kFloat, 2.0f},
+               {key_of("theta_max_rad"), ParamType::kFloat, 1.0f}},
+              kOtherHash);
+  Params p;
+  ParamMerge merge;
+  CHECK(p.load(e, &merge) == ParamLoad::kMerged);
+  CHECK(p.get_int(kEnc1Zero) == 90);
+  CHECK(p.get_int(kWheelMapB1W1) == 1);
+  CHECK(p.get(kThetaMinRad) < p.get(kThetaMaxRad));
+  CHECK(merge.kept == 1);
+  CHECK(merge.reset == 3);
+}
+
+TEST_CASE("params: a merged image with a key twice, or cut short, is corrupt: defaults, nothing kept") {
+  SUBCASE("a key twice") {
+    RamEeprom e;
+    write_image(e, {{key_of("enc1_zero"), ParamType::kU32, 90.0f}, {key_of("enc1_zero"), ParamType::kU32, 91.0f}},
+                kOtherHash);
+    Params p;
+    CHECK(p.load(e) == ParamLoad::kCorrupt);
+    CHECK(p.get_int(kEnc1Zero) == 0);
+  }
+  SUBCASE("a count past the end of the EEPROM") {
+    RamEeprom e(kParamImageSize + 8);
+    write_image(e, {{key_of("enc1_zero"), ParamType::kU32, 90.0f}}, kOtherHash);
+    e.bytes_[3] = 250;
+    Params p;
+    CHECK(p.load(e) == ParamLoad::kCorrupt);
+    CHECK(p.get_int(kEnc1Zero) == 0);
+  }
+}
+
+TEST_CASE("params: a layout-1 image (values by index) of this very table still loads") {
+  RamEeprom e;
+  Params a;
+  REQUIRE(a.set(kEnc3Zero, 123.0f) == Status::kOk);
+  std::vector<uint8_t> img = {static_cast<uint8_t>(kParamMagic >> 8), static_cast<uint8_t>(kParamMagic & 0xFF), 1,
+                              kParamCount, static_cast<uint8_t>(param_table_hash() >> 8),
+                              static_cast<uint8_t>(param_table_hash() & 0xFF)};
+  for (uint8_t id = 0; id < kParamCount; ++id) {
+    const float v = a.get(static_cast<ParamId>(id));
+    uint32_t bits;
+    memcpy(&bits, &v, 4);
+    for (int k = 0; k < 4; ++k) img.push_back(static_cast<uint8_t>(bits >> (8 * k)));
+  }
+  const uint16_t crc = crc16_ccitt_false(img.data(), img.size());
+  img.push_back(static_cast<uint8_t>(crc >> 8));
+  img.push_back(static_cast<uint8_t>(crc & 0xFF));
+  std::copy(img.begin(), img.end(), e.bytes_.begin());
+  Params p;
+  CHECK(p.load(e) == ParamLoad::kLoaded);
+  CHECK(p.get_int(kEnc3Zero) == 123);
+  e.bytes_[5] ^= 0x01;  // another table's layout-1 image has no names to match: defaults, reported
+  CHECK(p.load(e) == ParamLoad::kOldVersion);
+  CHECK(p.get_int(kEnc3Zero) == 0);
 }

@@ -81,7 +81,7 @@ class RamEeprom final : public Eeprom {
 void store_float(RamEeprom& e, ParamId id, float v) {
   uint32_t bits;
   memcpy(&bits, &v, sizeof bits);
-  for (int k = 0; k < 4; ++k) e.bytes[kParamImageAddr + kParamImageHeader + 4 * id + k] = static_cast<uint8_t>(bits >> (8 * k));
+  for (int k = 0; k < 4; ++k) e.bytes[param_record_addr(id) + kParamRecordValue + k] = static_cast<uint8_t>(bits >> (8 * k));
 }
 
 void fix_image_crc(RamEeprom& e) {

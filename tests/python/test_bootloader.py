@@ -170,7 +170,7 @@ def test_a_second_flash_over_a_running_firmware_keeps_its_parameters(served: str
     out = _htetro("--port", addr, "param", "get", "settle_ms")
     assert out.returncode == 0 and "1500" in out.stdout
 
-    # param restore puts the dump back; a dump of another table is refused and names the changes
+    # param restore puts the dump back; a dump naming a parameter this firmware lacks is refused whole
     assert _htetro("--port", addr, "param", "set", "settle_ms", "900").returncode == 0
     out = _htetro("--port", addr, "param", "restore", str(dump))
     assert out.returncode == 0 and "settle_ms" in out.stdout, out.stderr
@@ -180,6 +180,6 @@ def test_a_second_flash_over_a_running_firmware_keeps_its_parameters(served: str
     other["params"]["settle_ms_v2"] = other["params"].pop("settle_ms")
     (tmp_path / "other.json").write_text(json.dumps(other))
     out = _htetro("--port", addr, "param", "restore", str(tmp_path / "other.json"))
-    assert out.returncode == 1 and "another parameter table" in out.stderr
-    assert "new: settle_ms" in out.stderr and "gone: settle_ms_v2" in out.stderr
+    assert out.returncode == 1 and "nothing applied" in out.stderr and "Traceback" not in out.stderr
+    assert "settle_ms_v2: no such parameter in this firmware" in out.stderr
 
