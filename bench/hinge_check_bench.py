@@ -10,8 +10,14 @@ Stuck runs (python emulators, the fault injection ``encoders.stuck``): the robot
 hinge's encoder keeps reporting a fixed angle (its reading then, or that plus an offset); figures: the
 time to HINGEn_DISAGREES (or none), and how far the true hinge had gone from its target by then.
 
+Trust runs (issue 22, ``--trust`` for these only): the false alarms over random collision-free changes
+(controller_bench's ``random_changes``) on each plant, both controllers, counted as the changes that end
+with a HINGEn_DISAGREES; and how soon an encoder frozen during a reshape is named (the python
+emulators' ``encoders.stuck``, from the I shape to [35,20,90] and to [90,90,90], frozen 0.5 s and 1.5 s
+into the reshape), with the hinge's rate by the plant's truth when it froze and how far it went on.
+
 Prints JSON. Usage: ``python3 bench/hinge_check_bench.py [--seeds 2] [--quick] [--duration-scale 1]
-[--plants NAME ...]``.
+[--plants NAME ...] [--trust] [--changes 16]``.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -27,12 +34,14 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "host"))
 
 from htetro import _protocol as p
+from htetro.sim.campaign import execute
 from htetro.sim.config import load_plant_config
 from htetro.sim.host import SimHost
 from htetro.sim.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from controller_bench import PLANTS as MATRIX
+from controller_bench import build_runs, random_changes
 
 # The plant matrix is controller_bench's (one definition), plus the combined plant at 10 % gain error:
 # the check's allowance must hold on the harshest floor too.
@@ -127,14 +136,87 @@ def stuck(hinge: int, offset_deg: float, seed: int, plant: str = "default") -> d
         world.close()
 
 
+def false_alarms(plant: str, controller: str, changes: int, draw: int) -> dict[str, Any]:
+    """Random changes on ``plant``: how many end with a HINGEn_DISAGREES (none of them is a fault)."""
+    runs = build_runs([plant], random_changes(changes, draw), [1], (controller,))
+    alarms, unsettled = 0, 0
+    disagree_mask = sum(DISAGREES)
+    for _, outcome in execute(runs, jobs=1):
+        row = outcome.row
+        found = re.search(r"faults 0x([0-9a-f]+)", row["error"] or "")
+        faults = int(found[1], 16) if found else 0
+        alarms += bool(faults & disagree_mask)
+        unsettled += not row["settled"]
+    return {"changes": len(runs), "false_alarms": alarms, "not_settled": unsettled}
+
+
+def reshape_frozen(hinge: int, target: tuple[float, float, float], after_s: float, plant: str = "default",
+                   seed: int = 1) -> dict[str, Any]:
+    """Hinge ``hinge``'s encoder frozen ``after_s`` into a reshape from I: seconds until named."""
+    overrides, params = PLANTS[plant]
+    world = World(load_plant_config(seed=seed, **overrides), emulators="python")
+    try:
+        host = SimHost(world)
+        host.connect(telemetry_every_cycles=1)
+        for k, val in params.items():
+            host.set_param(k, val)
+        host.run(1.5)
+        host.request(p.SetShape(theta_rad=tuple(math.radians(x) for x in target)))
+        host.run(after_s - 0.066)
+        before = float(world.plant.theta[hinge])
+        host.run(0.066)
+        frozen_at = float(world.plant.theta[hinge])
+        rate = math.degrees(frozen_at - before) / 0.066
+        world.encoders.stuck = {hinge: math.degrees(frozen_at)}
+        t0 = world.now_s()
+        host.run(10.0, until=lambda: bool(host.last_faults & DISAGREES[hinge]))
+        hit = bool(host.last_faults & DISAGREES[hinge])
+        return {"named": hit, "after_s": round(world.now_s() - t0, 3) if hit else None,
+                "rate_deg_s": round(rate, 1),
+                "went_on_deg": round(abs(math.degrees(float(world.plant.theta[hinge]) - frozen_at)), 1)}
+    finally:
+        world.close()
+
+
+def trust(plants: list[str], changes: int) -> dict[str, Any]:
+    out: dict[str, Any] = {"false_alarms": {}, "frozen_in_a_reshape": {}}
+    for plant in plants:
+        for controller in ("fast", "paper"):
+            n = changes if controller == "fast" else max(changes // 2, 1)
+            runs = [false_alarms(plant, controller, n, draw) for draw in (1, 2)]
+            out["false_alarms"][f"{plant}, {controller}"] = {
+                k: sum(r[k] for r in runs) for k in ("changes", "false_alarms", "not_settled")}
+            print(plant, controller, out["false_alarms"][f"{plant}, {controller}"], file=sys.stderr,
+                  flush=True)
+    times = []
+    for target in ((35.0, 20.0, 90.0), (90.0, 90.0, 90.0)):
+        for hinge in range(3):
+            for after in (0.5, 1.5):
+                r = reshape_frozen(hinge, target, after)
+                out["frozen_in_a_reshape"][f"I->{list(target)} hinge {hinge + 1} at {after:g} s"] = r
+                if r["named"]:
+                    times.append(r["after_s"])
+    out["frozen_named_s"] = {"max": max(times, default=None), "median": sorted(times)[len(times) // 2]
+                             if times else None, "named": len(times),
+                             "runs": len(out["frozen_in_a_reshape"])}
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="default and combined plants only, no stuck runs")
     ap.add_argument("--duration-scale", type=float, default=1.0, help="longer moves (the morph at half)")
     ap.add_argument("--plants", nargs="*", choices=list(PLANTS), help="these plants only")
+    ap.add_argument("--trust", action="store_true", help="the trust runs only (false alarms, frozen times)")
+    ap.add_argument("--changes", type=int, default=16, help="random changes per draw (two draws), trust runs")
     ns = ap.parse_args()
     t0 = time.monotonic()
+    if ns.trust:
+        result = trust([n for n in (ns.plants or list(MATRIX)) if n in MATRIX], ns.changes)
+        result["wall_s"] = round(time.monotonic() - t0, 1)
+        print(json.dumps(result, indent=1))
+        return 0
     plants = ns.plants or (["default", "combined"] if ns.quick else list(PLANTS))
     out: dict[str, Any] = {"healthy": {}, "stuck": {}}
     for plant in plants:

@@ -164,7 +164,12 @@ void make_odometry_config(const Params& p, OdometryConfig& oc) {
   oc.gate_rad = p.get(kPoseGateRad);
 }
 
-void make_hinge_check_config(const Params& p, HingeCheckConfig& hc) { hc.base_rad = p.get(kHingeCheckRad); }
+void make_hinge_check_config(const Params& p, HingeCheckConfig& hc) {
+  hc.base_rad = p.get(kHingeCheckRad);
+  hc.step_rad = kTwoPi / p.get(kEncCpr);
+  hc.stop_low_rad = p.get(kThetaMinRad);
+  hc.stop_high_rad = p.get(kThetaMaxRad);
+}
 
 void make_encoder_config(const Params& p, EncoderConfig& ec) {
   for (uint8_t h = 0; h < kHingeCount; ++h) {

@@ -304,9 +304,13 @@ void Firmware::update_odometry(uint32_t now_us) {
   // The same interval in seconds as the odometry's step, converted once: float(int32) and
   // float(uint32) of one positive count are one float. With no step (+0) it is converted here.
   const float dt_s = fbits::bits_of(step_s) != 0 ? step_s : static_cast<float>(now_us - before_us) * 1.0e-6f;
+  uint8_t jumped = 0;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (encoders_.fault_bits(h) & kHingeFaultJump) jumped = static_cast<uint8_t>(jumped | (1u << h));
+  }
   const bool fresh = odometry_.chain_fresh();
   hinge_check_.update(theta_rad, encoder_ok, odometry_.hinge_rate_rad_s(), fresh ? odometry_.hinges_observed() : 0,
-                      dt_s, hinge_motion(), body_motion());
+                      dt_s, hinge_motion(), body_motion(), jumped, driven_hinges());
 }
 
 // What the encoder cross-check compares (hinge_check.h): reshaping, locomoting with the
@@ -315,6 +319,12 @@ HingeMotion Firmware::hinge_motion() const {
   if (state() == RobotState::kReconfiguring) return HingeMotion::kReshaping;
   if (state() == RobotState::kLocomoting && controller_.config().move_correct) return HingeMotion::kLocomoting;
   return HingeMotion::kRest;
+}
+
+// The hinges a reshape drives now: the paper controller's one at a time (the others held), else all.
+uint8_t Firmware::driven_hinges() const {
+  const uint8_t active = controller_.active_hinge();
+  return active < kHingeCount ? static_cast<uint8_t>(1u << active) : static_cast<uint8_t>(0x7);
 }
 
 float Firmware::body_motion() const {
@@ -355,6 +365,15 @@ void Firmware::send_outputs(uint32_t now_us) {
   // explicit stop makes FAULT/ESTOP independent of that.
   if (!moving()) {
     roboclaw_.stop_all();
+  } else if (hinge_check_.rechecking_mask() != 0) {
+    // A hinge under re-check (hinge_check.h): the same motion, slower, until it is decided.
+    int32_t slowed[kRoboclawCount][kRoboclawChannelCount];
+    for (uint8_t c = 0; c < kRoboclawCount; ++c) {
+      for (uint8_t m = 0; m < kRoboclawChannelCount; ++m) {
+        slowed[c][m] = out_.speed_qpps[c][m] * kRecheckSpeedNum / (1 << kRecheckSpeedShift);
+      }
+    }
+    roboclaw_.set_speeds(slowed);
   } else {
     roboclaw_.set_speeds(out_.speed_qpps);
   }

@@ -132,6 +132,7 @@ class Firmware final : public App {
   void send_outputs(uint32_t now_us);
   void update_odometry(uint32_t now_us);
   HingeMotion hinge_motion() const;
+  uint8_t driven_hinges() const;
   float body_motion() const;  // block 1's commanded motion for the cross-check (rad/s)
   void fit_wheels(uint32_t tick_us);
   void report_changes(uint32_t now_us, RobotState before, uint32_t faults_before);

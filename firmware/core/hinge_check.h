@@ -7,13 +7,40 @@
 // slip: a few per cent of the motion) fades, while a stuck encoder (the wheels
 // turn the hinge, the reading stays) or an offset (the reading steps, the
 // wheels saw no turn) builds it up. A hinge whose difference passes its
-// allowance is distrusted: the controller raises HINGEn_DISAGREES, a persistent
-// fault that a `clear` does not lift. Only recalibrating that encoder (its enc
-// parameters) or a restart trusts it again.
+// allowance, or whose reading stays frozen while the wheels turn it (below), is
+// not distrusted at once: it is re-checked first (rechecking_mask(); the
+// Firmware slows the wheels meanwhile, kRecheckSpeedNum) and only a re-check
+// that confirms it latches: the controller raises HINGEn_DISAGREES, a persistent
+// fault that a `clear` does not lift. Recalibrating (any encoder parameter set,
+// `param load` / `param reset`, `htetro calibrate hinges --apply`) trusts the
+// encoders again without a restart (Firmware::begin_encoders() -> trust_all()).
+//
+// A disagreement's re-check latches when the wheels turn the hinge and its encoder
+// follows less than kFollowShare of that turn, or, with neither moving, when the
+// disagreement is still there after kRecheckMaxS (an offset step under the jump
+// check); it ends without a latch (that hinge's comparison starts afresh) when the
+// encoder follows, or turns while the wheels' fit does not see it (friction).
+//
+// A frozen reading: the encoder's angle the same, bit for bit, while the wheels
+// say the hinge turned more than kFrozenSteps encoder steps + kFrozenRad, plus
+// kChainShare of what the other hinges turned meanwhile (a stiff hinge's motion
+// shows in the wheels partly as its neighbours': the least squares does not
+// know the friction). A hinge pushed against its stop (theta_min_rad /
+// theta_max_rad) is not compared at all that cycle: the stop holds it. Named within a few cycles of a reshape
+// (bench/hinge_check_bench.py has the times).
+//
+// A jump (the encoder bus refused a reading as implausible, HINGEn_IMPLAUSIBLE):
+// the last accepted reading before it is kept as an anchor and the wheels' turn
+// of that hinge integrated from then on. The next accepted reading must be the
+// anchor plus that turn within base_rad: a hinge really moved while its readings
+// were refused. Otherwise (a slipped coupling: the reading stepped, the wheels saw
+// no turn) the hinge is distrusted at once, so `clear` lifts the IMPLAUSIBLE
+// fault but not the disagreement; a shape is never reported settled on it.
 //
 // The allowance depends on what the robot does:
 //   - reshaping (RECONFIGURING: block 1 held, the hinges driven): base_rad +
-//     kTravelShare * the hinge's leaky travel by the wheels;
+//     kTravelShare * the hinge's leaky travel by the wheels + kChainShare * the
+//     other hinges' leaky travel (the stiff-hinge share again);
 //   - locomoting with the shape held (move_correct): the hinges should stand
 //     still, but the floor pulls the moving chain (gain errors, slip) and the
 //     hinge feedback's answer shows in the wheels as a hinge rate the encoder
@@ -42,7 +69,15 @@ namespace htetro {
 
 struct HingeCheckConfig {
   float base_rad = 0.1f;  // disagreement always allowed; 0 turns the check off
+  float step_rad = 0.0174533f;       // one encoder count (2 pi / enc_cpr)
+  float stop_low_rad = 0.0f;         // the hinges' mechanical stops (theta_min_rad, theta_max_rad)
+  float stop_high_rad = 3.14159265f;
 };
+
+// While a hinge is re-checked the wheels run at this share of their command: a real
+// fault does less harm, and the check sees the hinge turn at a known, gentle rate.
+constexpr int32_t kRecheckSpeedNum = 5;   // 5/16 = 0.31
+constexpr uint8_t kRecheckSpeedShift = 4;
 
 // A turn moves the chain's far blocks up to about this many block sizes from block 1.
 constexpr float kTurnReachBlocks = 3.0f;
@@ -83,19 +118,47 @@ class HingeCheck {
   // One control cycle: encoder angles (bit j of encoder_ok: a good reading),
   // the wheels' hinge rates (bit j of observed: measured this cycle), dt_s,
   // what the robot does and, locomoting, block 1's commanded motion (body_motion_rad_s).
+  // jumped: bit j, the encoder bus refused hinge j's last reading as an implausible jump; driven:
+  // bit j, the reshape drives hinge j now (the paper controller holds the others: a held hinge's
+  // reading rightly stays, it is never frozen).
   void update(const float theta_rad[kHingeCount], uint8_t encoder_ok, const float rate_rad_s[kHingeCount],
-              uint8_t observed, float dt_s, HingeMotion motion, float body_rad_s);
+              uint8_t observed, float dt_s, HingeMotion motion, float body_rad_s, uint8_t jumped = 0,
+              uint8_t driven = 0x7);
   // Encoder recalibrated: start it afresh, trusted.
   void trust_all();
   uint8_t distrusted_mask() const { return distrusted_; }
+  // Bit j: hinge j's disagreement passed its allowance this cycle (a re-check follows).
+  uint8_t tripped_mask() const { return tripped_; }
+  // Bit j: hinge j is being re-checked (the wheels slowed) before a latch.
+  uint8_t rechecking_mask() const { return rechecking_; }
+  // Bit j: hinge j jumped and its new reading is not yet confirmed by the wheels.
+  uint8_t jumped_mask() const { return jumped_; }
   float disagreement_rad(uint8_t hinge) const { return disagreement_rad_[hinge]; }
   // The disagreement hinge j may have now (the mode last seen); diagnostics.
   float allowance_rad(uint8_t hinge) const;
 
  private:
   void restart();
+  void restart_hinge(uint8_t j);
+  bool pushed_into_stop(float theta_rad, float wheels_rad) const;
+  bool frozen_too_long(uint8_t j) const;
+  void follow_jump(uint8_t j, float theta_rad, bool have_reading, bool jumped, float wheels_rad);
+  void recheck(uint8_t j, float encoder_rad, float wheels_rad, float dt_s, bool tripped, bool frozen);
 
   float base_rad_ = 0.0f;
+  float step_rad_ = 0.0174533f;
+  float stop_low_rad_ = 0.0f;
+  float stop_high_rad_ = 3.14159265f;
+  float frozen_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};         // wheels' signed turn, reading unchanged
+  float frozen_others_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};  // the other hinges' turn meanwhile
+  float anchor_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};         // jumped: reading before, plus wheels since
+  float recheck_s_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float recheck_wheels_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  float recheck_encoder_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
+  uint8_t rechecking_ = 0;
+  uint8_t tripped_ = 0;
+  uint8_t recheck_frozen_ = 0;  // bit j: the re-check is of a frozen reading
+  uint8_t jumped_ = 0;
   float last_theta_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float disagreement_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};
   float travel_rad_[kHingeCount] = {0.0f, 0.0f, 0.0f};

@@ -329,7 +329,15 @@ TEST_CASE("firmware: telemetry's fill writes every byte of the message") {
 TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to zero") {
   auto b = std::make_unique<FakeBoard>();
   auto fw = std::make_unique<Firmware>();
-  boot_and_start_reshaping(*fw, *b);
+  fw->setup(*b);
+  // The fake board's encoders stand still while its Roboclaws report the wheels turning: to the
+  // encoder cross-check a frozen reading (HINGEn_DISAGREES, hinge_check.h). Off: this is the silence.
+  float in_force = 0.0f;
+  REQUIRE(fw->param_set(kHingeCheckRad, 0.0f, &in_force) == Status::kOk);
+  run(*fw, *b, 1000000);
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  REQUIRE(fw->set_shape(target) == Status::kOk);
+  run(*fw, *b, 300000);
   REQUIRE_FALSE(all_speed_frames_zero_since(b->roboclaws, 0));
   b->encoders.silent[1] = true;
   run(*fw, *b, 400000);  // enc_stale_cyc = 3 cycles without a reading

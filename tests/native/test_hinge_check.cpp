@@ -93,7 +93,7 @@ TEST_CASE("hinge check: locomoting, a morph's travel is allowed, a stuck encoder
   Rig reshaping;
   reshaping.run(1.0f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.0f);
   reshaping.theta[0] += 0.15f;
-  CHECK(reshaping.run(0.2f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.0f) > 0.0f);
+  CHECK(reshaping.run(1.5f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.0f) > 0.0f);  // after its re-check
 }
 
 TEST_CASE("hinge check: nothing is compared at rest or without shape holding, and a new mode starts afresh") {
@@ -102,7 +102,7 @@ TEST_CASE("hinge check: nothing is compared at rest or without shape holding, an
   CHECK(r.run(20.0f, HingeMotion::kRest, 0.0f, 0.05f, 0.0f) < 0.0f);
   CHECK(r.check.disagreement_rad(0) == 0.0f);
   // 0.08 rad built up reshaping does not carry into the move that follows.
-  r.run(1.0f, HingeMotion::kReshaping, 0.0f, 0.0f, 0.08f);
+  r.run(1.0f, HingeMotion::kReshaping, 0.0f, 0.03f, 0.11f);
   CHECK(r.check.disagreement_rad(0) < -0.05f);
   r.run(0.07f, HingeMotion::kLocomoting, kBody, 0.0f, 0.0f);
   CHECK(r.check.disagreement_rad(0) == 0.0f);
@@ -151,11 +151,12 @@ TEST_CASE("hinge check: body_motion_rad_s is the plain formula bit for bit, powe
 
 namespace {
 
-// HingeCheck::update as it was written with float compares, |x| by branches, 1u << j and the
-// allowance always summed: the bit tests and the short cut must decide and keep the same values.
+// HingeCheck::update's disagreement as it was written with float compares, |x| by branches, 1u << j
+// and the allowance always summed: the bit tests and the short cut must trip (tripped_mask(), a
+// re-check follows) and keep the same values.
 struct PlainCheck {
   float base = 0.1f, last[3] = {}, dis[3] = {}, travel[3] = {}, motion_rad = 0.0f;
-  uint8_t have_last = 0, distrusted = 0;
+  uint8_t have_last = 0, distrusted = 0, tripped = 0;
   HingeMotion motion = HingeMotion::kRest;
   static float mag(float v) { return v < 0.0f ? -v : v; }
   void update(const float theta[3], uint8_t ok, const float rate[3], uint8_t observed, float dt, HingeMotion m,
@@ -169,16 +170,22 @@ struct PlainCheck {
     const float keep = dt < 5.0f ? 1.0f - dt * (1.0f / 5.0f) : 0.0f;
     const bool loco = m == HingeMotion::kLocomoting;
     if (loco) motion_rad = keep * motion_rad + body * dt;
-    const float allowed = base + (loco ? 0.3f * motion_rad : 0.0f);
     const float share = loco ? 0.75f : 0.5f;
+    const float travel_sum = 0.0f + travel[0] + travel[1] + travel[2];
+    tripped = 0;
     for (uint8_t j = 0; j < 3; ++j) {
       const uint8_t bit = static_cast<uint8_t>(1u << j);
       if (m != HingeMotion::kRest && (ok & bit) && (observed & bit) && (have_last & bit)) {
         const float wheels = rate[j] * dt;
         const float enc = theta[j] - last[j];
         dis[j] = keep * dis[j] + enc - wheels;
+        const float others = travel_sum - travel[j];
         travel[j] = keep * travel[j] + (loco ? mag(enc) : mag(wheels));
-        if (mag(dis[j]) > allowed + share * travel[j]) distrusted = static_cast<uint8_t>(distrusted | bit);
+        const float allowed = base + (loco ? 0.3f * motion_rad : 0.25f * others);
+        if (mag(dis[j]) > allowed + share * travel[j]) {
+          distrusted = static_cast<uint8_t>(distrusted | bit);
+          tripped = static_cast<uint8_t>(tripped | bit);
+        }
       }
       if (ok & bit) {
         last[j] = theta[j];
@@ -207,7 +214,8 @@ TEST_CASE("hinge check: update decides and keeps exactly what the plain float fo
   int differ = 0;
   for (int run = 0; run < 300; ++run) {
     HingeCheck check;
-    check.configure(HingeCheckConfig{run % 7 == 0 ? 0.02f : 0.1f});
+    // Stops far outside the angles drawn: the plain form knows none.
+    check.configure(HingeCheckConfig{run % 7 == 0 ? 0.02f : 0.1f, 0.0174533f, -10.0f, 10.0f});
     PlainCheck plain;
     plain.base = run % 7 == 0 ? 0.02f : 0.1f;
     float theta[3] = {uniform(-2, 2), uniform(-2, 2), uniform(-2, 2)};
@@ -226,15 +234,133 @@ TEST_CASE("hinge check: update decides and keeps exactly what the plain float fo
       const float body = uniform(0.0f, 1.0f);
       check.update(theta, ok, rate, observed, dt, m, body);
       plain.update(theta, ok, rate, observed, dt, m, body);
-      if (check.distrusted_mask() != plain.distrusted) ++differ;
+      if (check.tripped_mask() != plain.tripped) ++differ;
       for (uint8_t j = 0; j < 3; ++j) {
         const float a = check.disagreement_rad(j);
         if (memcmp(&a, &plain.dis[j], sizeof a) != 0) ++differ;
       }
+      if (plain.tripped != 0) break;  // a re-check follows: what it decides is tested above
     }
     if (plain.distrusted != 0) ++alarms;
   }
   CHECK(differ == 0);
   CHECK(alarms > 30);   // the runs reach the alarm, both ways of deciding it are exercised
   CHECK(alarms < 300);
+}
+
+// ---- encoder trust (issue 22): jumps, frozen readings, the re-check before a latch ----
+
+namespace {
+
+// Three hinges; hinge j's encoder moves at enc[j], the wheels say wheel[j] (rad/s). Counts cycles.
+struct Chain {
+  HingeCheck check;
+  float theta[kHingeCount] = {1.0f, 1.0f, 1.0f};
+  float t = 0.0f;
+  Chain() {
+    HingeCheckConfig c;
+    c.base_rad = 0.1f;
+    check.configure(c);
+  }
+  // Runs until hinge `watch` is distrusted (returns the seconds) or `seconds` pass (-1).
+  float run(float seconds, const float enc[3], const float wheel[3], uint8_t watch = 0, uint8_t jumped = 0,
+            uint8_t encoder_ok = 0x7, HingeMotion motion = HingeMotion::kReshaping) {
+    const float start = t;
+    while (t < start + seconds) {
+      for (int j = 0; j < 3; ++j) theta[j] += enc[j] * kDt;
+      check.update(theta, encoder_ok, wheel, 0x7, kDt, motion, 0.0f, jumped);
+      t += kDt;
+      if (check.distrusted_mask() & (1u << watch)) return t - start;
+    }
+    return -1.0f;
+  }
+};
+
+}  // namespace
+
+TEST_CASE("hinge check: a frozen reading under a reshape is named within 0.5 s, after a slowed re-check") {
+  Chain c;
+  const float moving[3] = {0.2f, 0.0f, 0.0f};
+  CHECK(c.run(2.0f, moving, moving) < 0.0f);  // healthy: the encoder follows the wheels
+  const float frozen[3] = {0.0f, 0.0f, 0.0f};
+  bool rechecked = false;
+  float named = -1.0f;
+  for (int k = 0; k < 30 && named < 0.0f; ++k) {
+    named = c.run(kDt, frozen, moving);
+    rechecked = rechecked || (c.check.rechecking_mask() & 1u) != 0;
+    if (named >= 0.0f) named = static_cast<float>(k + 1) * kDt;
+  }
+  CHECK(rechecked);             // slowed and re-checked first
+  CHECK(named > 0.0f);
+  CHECK(named <= 0.5f);         // 0.2 rad/s: 0.046 rad of turn, then two cycles of re-check
+  CHECK(c.check.distrusted_mask() == 0x1);
+}
+
+TEST_CASE("hinge check: a held hinge whose wheels show a share of its neighbours' turn is not frozen") {
+  // The least squares knows no hinge friction: a stiff hinge 1 held while hinge 3 turns 1 rad/s shows
+  // ~10 % of that in its wheels, its encoder rightly unchanged.
+  Chain c;
+  const float enc[3] = {0.0f, 0.0f, 1.0f};
+  const float wheel[3] = {0.1f, 0.0f, 1.0f};
+  CHECK(c.run(3.0f, enc, wheel) < 0.0f);
+  CHECK(c.check.distrusted_mask() == 0);
+}
+
+TEST_CASE("hinge check: a hinge at its stop reads the same while the wheels push it: no alarm") {
+  Chain c;
+  HingeCheckConfig cfg;
+  cfg.stop_low_rad = 0.0f;
+  c.check.configure(cfg);
+  c.theta[0] = 0.0f;
+  const float enc[3] = {0.0f, 0.0f, 0.0f};
+  const float pushing[3] = {-0.2f, 0.0f, 0.0f};
+  CHECK(c.run(3.0f, enc, pushing) < 0.0f);
+  const float away[3] = {0.2f, 0.0f, 0.0f};  // driven off the stop and not moving: frozen
+  CHECK(c.run(1.0f, enc, away) > 0.0f);
+}
+
+TEST_CASE("hinge check: a disagreement whose encoder follows the wheels is re-checked and dropped") {
+  // A stiff hinge: the wheels claim twice the turn the encoder sees (a disagreement of half the
+  // travel plus), but the encoder does follow: the re-check ends without a latch and starts afresh.
+  Chain c;
+  const float enc[3] = {0.15f, 0.0f, 0.0f};
+  const float wheel[3] = {0.4f, 0.0f, 0.0f};
+  bool rechecked = false;
+  for (int k = 0; k < 150; ++k) {
+    c.run(kDt, enc, wheel);
+    rechecked = rechecked || c.check.rechecking_mask() != 0;
+  }
+  CHECK(rechecked);
+  CHECK(c.check.distrusted_mask() == 0);
+}
+
+TEST_CASE("hinge check: a jump the wheels did not see is distrusted; one they saw is trusted") {
+  const float still[3] = {0.0f, 0.0f, 0.0f};
+  SUBCASE("a slipped coupling: +30 deg, no turn by the wheels") {
+    Chain c;
+    c.run(1.0f, still, still, 0, 0, 0x7, HingeMotion::kRest);
+    const float before = c.theta[0];
+    c.theta[0] = before + 0.5236f;  // the reading the bus refused
+    float refused[3] = {before, c.theta[1], c.theta[2]};
+    c.check.update(refused, 0x6, still, 0x7, kDt, HingeMotion::kRest, 0.0f, 0x1);  // jump: refused
+    CHECK(c.check.jumped_mask() == 0x1);
+    CHECK(c.check.distrusted_mask() == 0);
+    c.check.update(c.theta, 0x7, still, 0x7, kDt, HingeMotion::kRest, 0.0f, 0x0);  // accepted: 30 deg off
+    CHECK(c.check.distrusted_mask() == 0x1);
+    CHECK(c.check.jumped_mask() == 0);
+    c.check.trust_all();  // recalibrated
+    CHECK(c.check.distrusted_mask() == 0);
+  }
+  SUBCASE("a real turn while the readings were refused") {
+    Chain c;
+    c.run(1.0f, still, still, 0, 0, 0x7, HingeMotion::kRest);
+    const float before = c.theta[0];
+    const float turning[3] = {0.5236f / (3 * kDt), 0.0f, 0.0f};  // 30 deg in three cycles
+    float held[3] = {before, c.theta[1], c.theta[2]};
+    for (int k = 0; k < 2; ++k) c.check.update(held, 0x6, turning, 0x7, kDt, HingeMotion::kRest, 0.0f, 0x1);
+    c.theta[0] = before + 0.5236f;
+    c.check.update(c.theta, 0x7, turning, 0x7, kDt, HingeMotion::kRest, 0.0f, 0x0);
+    CHECK(c.check.distrusted_mask() == 0);
+    CHECK(c.check.jumped_mask() == 0);
+  }
 }

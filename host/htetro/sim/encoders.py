@@ -67,10 +67,14 @@ class EncoderBusEmulator:
         # Fault injection: hinge 0..2 -> the angle (deg) its encoder keeps reporting (a slipped or
         # seized shaft coupling: the encoder answers, the hinge turns, the reading stays).
         self.stuck: dict[int, float] = {}
+        # Fault injection: hinge 0..2 -> degrees added to its reading from now on (a coupling that
+        # slipped: the reading jumps once and stays off by that much).
+        self.offset_deg: dict[int, float] = {}
 
     def counts(self, hinge: int) -> int:
         cfg = self.cfg
         deg = self.stuck[hinge] if hinge in self.stuck else math.degrees(self.angle_rad(hinge))
+        deg += self.offset_deg.get(hinge, 0.0)
         res = cfg.hinge_encoder_resolution_deg
         if res > 0.0:
             deg = math.floor(deg / res + 0.5) * res
