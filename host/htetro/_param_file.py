@@ -297,6 +297,13 @@ def _apply(robot: Any, changes: dict[str, float | int | bool], current: dict[str
     return sorted(changes)
 
 
+def apply_values(robot: Any, changes: dict[str, Value]) -> list[str]:
+    """Set `changes` by name, all or nothing: a refusal puts back what was set and raises
+    ParamFileError. The names whose value changed."""
+    current = {n: float(s.value) for n, s in robot.params.specs(refresh=True).items()}
+    return _apply(robot, {n: v for n, v in changes.items() if current.get(n) != float(v)}, current)
+
+
 def _changes(wanted: dict[str, float | int | bool], now: dict[str, Any]) -> dict[str, float | int | bool]:
     return {n: v for n, v in wanted.items() if float(now["params"][n]["value"]) != float(v)}
 

@@ -525,6 +525,22 @@ def _parse_value(raw: str, type_name: str) -> float | int | bool:
     return v
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from . import _calibrate as cal
+
+    if args.here is None:
+        raise CliError("usage: htetro calibrate hinges --here A B C [--apply]: the angles (deg) the robot's "
+                       "hinges are placed at")
+    with _connect(args) as robot:
+        zeros = cal.zeros_here(robot, tuple(args.here))
+        changes = cal.proposed(zeros)
+        applied = bool(args.apply and changes)
+        if applied:
+            cal.apply(robot, changes)
+        _emit(args, cal.report(zeros, changes, applied), cal.text(zeros, changes, applied))
+    return 0
+
+
 def cmd_flash(args: argparse.Namespace) -> int:
     from ._flash import flash
 
@@ -680,6 +696,15 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("name", nargs="?")
     pp.add_argument("value", nargs="?", type=ca.param_value)
     pp.set_defaults(func=cmd_param)
+
+    cp = sub.add_parser("calibrate", help="calibrate hinges --here A B C [--apply]: the hinge encoders' "
+                                          "zeros from the robot placed at known angles (deg)")
+    cp.add_argument("what", choices=["hinges"])
+    cp.add_argument("--here", nargs=3, type=ca.angle_deg, metavar=("A", "B", "C"),
+                    help="the angles (deg) hinges 1, 2, 3 are placed at")
+    cp.add_argument("--apply", action="store_true", help="set the zeros found (all three or none) and save")
+    _port_after_command(cp)
+    cp.set_defaults(func=cmd_calibrate)
 
     fp = sub.add_parser("flash", help="build and upload the firmware to the Mega on --port (a serial device, "
                                       "socket:// or rfc2217://), keeping its parameters")
