@@ -5,6 +5,7 @@
 #include <math.h>
 #include <string.h>
 
+#include <algorithm>
 #include <memory>
 #include <vector>
 
@@ -352,6 +353,53 @@ TEST_CASE("firmware: a silent hinge encoder is a FAULT and every wheel goes to z
   run(*fw, *b, 300000);
   CHECK(fw->clear_fault() == Status::kOk);
   CHECK(fw->state() == RobotState::kIdle);
+}
+
+TEST_CASE("firmware: a hinge under re-check drives the wheels slowed; a confirmed one stops them") {
+  // The fake board's encoders stand still while its Roboclaws report the wheels turning: to the cross-
+  // check (hinge_check.h) a frozen reading under a reshape. It is re-checked with the wheels at 5/16 of
+  // their command, then latched (HINGEn_DISAGREES), the wheels to zero.
+  auto b = std::make_unique<FakeBoard>();
+  auto fw = std::make_unique<Firmware>();
+  fw->setup(*b);
+  run(*fw, *b, 1000000);
+  const float target[3] = {55 * kDeg, 45 * kDeg, 180 * kDeg};
+  REQUIRE(fw->set_shape(target) == Status::kOk);
+  const auto largest_since = [&](size_t from) {
+    int32_t most = 0;
+    for (size_t i = from; i < b->roboclaws.speed_frames.size(); ++i) {
+      for (const size_t at : {size_t{2}, size_t{6}}) {
+        const int32_t v = static_cast<int32_t>(be32(&b->roboclaws.speed_frames[i][at]));
+        most = std::max(most, v < 0 ? -v : v);
+      }
+    }
+    return most;
+  };
+  int32_t before = 0;
+  int32_t during = -1;
+  bool latched = false;
+  for (int k = 0; k < 60 && !latched; ++k) {
+    const size_t mark = b->roboclaws.speed_frames.size();
+    run(*fw, *b, 66000);
+    const bool rechecking = fw->hinge_check().rechecking_mask() != 0;
+    latched = (fw->faults() & kFaultHingeDisagreeMask) != 0;
+    if (latched) break;
+    if (rechecking && during < 0) {
+      run(*fw, *b, 66000);  // the next cycle's commands go out slowed
+      during = largest_since(b->roboclaws.speed_frames.size() - 8);
+    } else if (!rechecking && during < 0) {
+      before = largest_since(mark);
+    }
+  }
+  REQUIRE(during >= 0);
+  CHECK(before > 0);
+  CHECK(during < before / 2);
+  run(*fw, *b, 1000000);
+  CHECK((fw->faults() & kFaultHingeDisagreeMask) != 0);
+  CHECK(fw->state() == RobotState::kFault);
+  const size_t mark = b->roboclaws.speed_frames.size();
+  run(*fw, *b, 300000);
+  CHECK(all_speed_frames_zero_since(b->roboclaws, mark));
 }
 
 TEST_CASE("firmware: a Roboclaw that never answers is a named fault after the probe") {
