@@ -105,8 +105,10 @@ void Firmware::setup(Board& board) {
   board_ = &board;
   reset_cause_ = board.reset_cause();
   if (reset_cause_ == ResetCause::kWatchdog) info_flags_ |= proto::mask_of(proto::FaultBit::kWatchdogReset);
-  param_load_ = params_.load(board.eeprom());
-  if (param_load_ != ParamLoad::kLoaded) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
+  ParamMerge merge;
+  param_load_ = params_.load(board.eeprom(), &merge);
+  const bool params_kept = param_load_ == ParamLoad::kLoaded || param_load_ == ParamLoad::kMerged;
+  if (!params_kept) info_flags_ |= proto::mask_of(proto::FaultBit::kParamsDefaulted);
   apply_params();
 
   // The ports' baud rates take effect here only (a change waits for the next boot).
@@ -126,9 +128,13 @@ void Firmware::setup(Board& board) {
   link_.begin(host_port_, *this);  // its heartbeat period: apply_params() above
   event(proto::EventCode::kBooted, proto::EventLevel::kInfo, static_cast<int32_t>(reset_cause_),
         static_cast<int32_t>(param_table_hash()));
-  if (param_load_ != ParamLoad::kLoaded) {
+  if (!params_kept) {
     event(proto::EventCode::kParamsDefaulted, proto::EventLevel::kWarning,
           static_cast<int32_t>(Status::kStorageCorrupt), static_cast<int32_t>(param_load_));
+  }
+  if (param_load_ == ParamLoad::kMerged) {
+    event(proto::EventCode::kParamsMerged, merge.reset != 0 ? proto::EventLevel::kWarning : proto::EventLevel::kInfo,
+          static_cast<int32_t>(merge.reset), static_cast<int32_t>(merge.added));
   }
   next_tick_us_ = now_us + period_us();
   board.feed_watchdog();
@@ -337,9 +343,13 @@ void Firmware::update_odometry(uint32_t now_us) {
   // The same interval in seconds as the odometry's step, converted once: float(int32) and
   // float(uint32) of one positive count are one float. With no step (+0) it is converted here.
   const float dt_s = fbits::bits_of(step_s) != 0 ? step_s : static_cast<float>(now_us - before_us) * 1.0e-6f;
+  uint8_t jumped = 0;
+  for (uint8_t h = 0; h < kHingeCount; ++h) {
+    if (encoders_.fault_bits(h) & kHingeFaultJump) jumped = static_cast<uint8_t>(jumped | (1u << h));
+  }
   const bool fresh = odometry_.chain_fresh();
   hinge_check_.update(theta_rad, encoder_ok, odometry_.hinge_rate_rad_s(), fresh ? odometry_.hinges_observed() : 0,
-                      dt_s, hinge_motion(), body_motion());
+                      dt_s, hinge_motion(), body_motion(), jumped, driven_hinges());
 }
 
 // What the encoder cross-check compares (hinge_check.h): reshaping, locomoting with the
@@ -348,6 +358,12 @@ HingeMotion Firmware::hinge_motion() const {
   if (state() == RobotState::kReconfiguring) return HingeMotion::kReshaping;
   if (state() == RobotState::kLocomoting && controller_.config().move_correct) return HingeMotion::kLocomoting;
   return HingeMotion::kRest;
+}
+
+// The hinges a reshape drives now: the paper controller's one at a time (the others held), else all.
+uint8_t Firmware::driven_hinges() const {
+  const uint8_t active = controller_.active_hinge();
+  return active < kHingeCount ? static_cast<uint8_t>(1u << active) : static_cast<uint8_t>(0x7);
 }
 
 float Firmware::body_motion() const {
@@ -399,6 +415,15 @@ void Firmware::send_outputs(uint32_t now_us) {
   // explicit stop makes FAULT/ESTOP independent of that.
   if (!moving()) {
     roboclaw_.stop_all();
+  } else if (hinge_check_.rechecking_mask() != 0) {
+    // A hinge under re-check (hinge_check.h): the same motion, slower, until it is decided.
+    int32_t slowed[kRoboclawCount][kRoboclawChannelCount];
+    for (uint8_t c = 0; c < kRoboclawCount; ++c) {
+      for (uint8_t m = 0; m < kRoboclawChannelCount; ++m) {
+        slowed[c][m] = out_.speed_qpps[c][m] * kRecheckSpeedNum / (1 << kRecheckSpeedShift);
+      }
+    }
+    roboclaw_.set_speeds(slowed);
   } else {
     roboclaw_.set_speeds(out_.speed_qpps);
   }
@@ -678,7 +703,8 @@ Status Firmware::param_load() {
   if (board_ == nullptr) return Status::kBusy;
   if (moving()) return Status::kBusy;
   Params loaded;
-  if (loaded.load(board_->eeprom()) != ParamLoad::kLoaded) return Status::kStorageCorrupt;
+  const ParamLoad result = loaded.load(board_->eeprom());
+  if (result != ParamLoad::kLoaded && result != ParamLoad::kMerged) return Status::kStorageCorrupt;
   params_ = loaded;
   begin_encoders();
   apply_params();

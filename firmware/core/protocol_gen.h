@@ -10,7 +10,7 @@
 namespace htetro {
 namespace proto {
 
-constexpr uint32_t kProtocolHash = 0xA36D6AC3ul;
+constexpr uint32_t kProtocolHash = 0xA4BBCD83ul;
 constexpr uint8_t kProtocolVersion = 2;
 // Largest payload the firmware accepts or sends; the largest defined message has 189.
 constexpr uint8_t kMaxPayload = 200;
@@ -132,6 +132,7 @@ enum class EventCode : uint8_t {
   kEncoderStepMismatch = 16,  // a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)
   kMoveWaited = 17,  // a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms
   kBatteryWarning = 18,  // the lowest main battery voltage fell below battery_warn_v (the robot drives on); arg0 = millivolts, arg1 = the Roboclaw's address
+  kParamsMerged = 19,  // the EEPROM image was saved by another parameter table: every value whose parameter is still in the table and fits its type and range is kept, the rest are defaults; arg0 = values found that did not fit (reset), arg1 = parameters new to this table
 };
 
 // Bit numbers of telemetry 'odom_flags' (block-1 wheel odometry).

@@ -21,6 +21,8 @@ READ_ATTEMPTS = 3
 _TABLES: dict[int, dict[str, ParamSpec]] = {}
 _TABLES_LOCK = threading.Lock()
 
+SAVE_TIMEOUT_S = 10.0  # ~1 KB image at 3.4 ms a byte, with room
+
 
 @dataclass(frozen=True)
 class ParamSpec:
@@ -165,7 +167,8 @@ class Params(MutableMapping[str, float | int | bool]):
         return len(self.specs())
 
     def save(self) -> None:
-        self._request(p.ParamSave())
+        # The first save after a table change rewrites the whole image, 3.4 ms an EEPROM byte.
+        self._request(p.ParamSave(), timeout_s=SAVE_TIMEOUT_S)
 
     def load(self) -> None:
         self._request(p.ParamLoad())

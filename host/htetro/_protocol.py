@@ -16,7 +16,7 @@ from ._protocol_runtime import FieldSpec, Message, ProtocolError, flag_names, va
 
 __all__ = ["FieldSpec", "Message", "ProtocolError", "flag_names", "value_name"]
 
-PROTOCOL_HASH = 0xA36D6AC3
+PROTOCOL_HASH = 0xA4BBCD83
 PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 200
 FRAME_HEADER_BYTES = 3  # payload length, seq, msg id
@@ -133,6 +133,7 @@ class EventCode(enum.IntEnum):
     ENCODER_STEP_MISMATCH = 16
     MOVE_WAITED = 17
     BATTERY_WARNING = 18
+    PARAMS_MERGED = 19
 
 
 class OdomFlag(enum.IntEnum):
@@ -275,6 +276,7 @@ DESCRIPTIONS: dict[str, dict[int, str]] = {
         16: "a hinge encoder's readings step coarser than enc_cpr says (check enc_cpr and the encoder's resolution); arg0 = hinge 1..3, arg1 = the step measured, in counts of enc_cpr (the hinge estimate uses it from then on)",
         17: "a move begun from rest waited, standing, for the pose estimate's heading to be as sure as move_wait_rad (or move_wait_max_s passed); arg0 = the wait, ms",
         18: "the lowest main battery voltage fell below battery_warn_v (the robot drives on); arg0 = millivolts, arg1 = the Roboclaw's address",
+        19: "the EEPROM image was saved by another parameter table: every value whose parameter is still in the table and fits its type and range is kept, the rest are defaults; arg0 = values found that did not fit (reset), arg1 = parameters new to this table",
     },
     "OdomFlag": {
         0: "the pose is tracked: this cycle's block-1 wheel readings were fresh and integrated",
