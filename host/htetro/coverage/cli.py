@@ -1,5 +1,6 @@
 """``htetro cover``: plan a coverage of a ROS map and run it on the twin (default) or a robot.
 
+    htetro cover --example room --out cover-out        # a sample map: cover-out/room.yaml + room.pgm
     htetro cover --map room.yaml --start 0.6,0.6,0 --out cover-out
     htetro cover --map room.yaml --start 0.6,0.6,0 --out out-O --shapes O --seed 3 --plant harsh.toml
     htetro cover --map room.yaml --start 0.6,0.6,0 --out out --port /dev/ttyACM0
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from .._cli_args import OneLineParser, sim_speed, wire_f32
+from . import maps
 from .execute import (
     ExecOptions,
     Executor,
@@ -35,8 +37,8 @@ from .execute import (
     TwinPoseSensor,
 )
 from .footprint import RobotGeometry
-from .mapfile import MapError, OccupancyMap, load_map
-from .planner import MODES, Plan, PlanError, Planner, PlannerOptions, Start
+from .mapfile import MapError, OccupancyMap, crop_to_free, load_map
+from .planner import MAX_CLEARANCE_M, MAX_SPEED_M_S, MODES, Plan, PlanError, Planner, PlannerOptions, Start
 from .regions import region_figures
 from .report import plot_coverage, write_json, write_trajectory
 
@@ -48,21 +50,11 @@ class _BadInput(ValueError):
     pass
 
 
-def _positive(name: str) -> Any:
-    def parse(text: str) -> float:
-        v = wire_f32(text)  # finite, and fits what the robot is sent
-        if v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be more than 0, got {text!r}")
-        return v
-
-    return parse
-
-
-def _non_negative(name: str) -> Any:
+def _bounded(name: str, low: float, high: float, unit: str) -> Any:
     def parse(text: str) -> float:
         v = wire_f32(text)
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{name} cannot be negative, got {text!r}")
+        if not low <= v <= high:
+            raise argparse.ArgumentTypeError(f"{name} is {low:g} .. {high:g} {unit}, got {text!r}")
         return v
 
     return parse
@@ -87,9 +79,13 @@ def parse_start(text: str) -> tuple[float, float, float]:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = OneLineParser(prog="htetro cover", description=__doc__.splitlines()[0])
-    ap.add_argument("--map", required=True, help="ROS map_server YAML (image PGM or PNG)")
-    ap.add_argument("--start", required=True, type=parse_start,
-                    help="block 1's start pose X,Y,HEADING in the map's frame (m, m, rad)")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--map", help="ROS map_server YAML (image PGM or PNG)")
+    src.add_argument("--example", choices=sorted(maps.EXAMPLES),
+                     help="a sample map shipped with htetro: written as OUT/NAME.yaml + OUT/NAME.pgm and "
+                          "used (the start defaults to the sample's)")
+    ap.add_argument("--start", type=parse_start, default=None,
+                    help="block 1's start pose X,Y,HEADING in the map's frame (m, m, rad); needed with --map")
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--shapes", choices=MODES, default="any",
                     help="shapes the planner may use: any (default), one fixed shape (I, O) or the seven "
@@ -99,9 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--avr", action="store_true", help="the twin runs firmware.elf in simavr")
     ap.add_argument("--port", default="sim",
                     help='"sim" (the twin, default) or a real robot: device or pyserial URL')
-    ap.add_argument("--clearance", type=_non_negative("--clearance"), default=0.02,
+    ap.add_argument("--clearance", type=_bounded("--clearance", 0.0, MAX_CLEARANCE_M, "m"), default=0.02,
                     help="metres every planned pose keeps from obstacles (default %(default)s)")
-    ap.add_argument("--speed", type=_positive("--speed"), default=0.08,
+    ap.add_argument("--speed", type=_bounded("--speed", 1e-3, MAX_SPEED_M_S, "m/s"), default=0.08,
                     help="block 1's speed along lanes and in travel, m/s (default %(default)s)")
     ap.add_argument("--pose", choices=("sensor", "odometry", "truth"), default=None,
                     help="pose feedback: sensor (odometry fused with the twin's pose sensor; default on the "
@@ -127,15 +123,23 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(ns: argparse.Namespace) -> int:
-    try:
-        occ = load_map(ns.map)
-    except MapError as exc:
-        raise _BadInput(str(exc)) from None
     out = Path(ns.out)
+    if ns.example is None and ns.start is None:
+        raise _BadInput("--start X,Y,HEADING is needed with --map (an --example has its own)")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _BadInput(f"cannot create {out}: {exc.strerror}") from None
+    if ns.example is not None:
+        sample = maps.EXAMPLES[ns.example]()
+        ns.map = str(sample.save(out))
+        ns.start = ns.start or sample.start
+        print(f"htetro cover: sample map {ns.example} ({sample.note}) -> {ns.map}, start "
+              f"{maps.start_text(sample)}", file=sys.stderr)
+    try:
+        occ = crop_to_free(load_map(ns.map))
+    except MapError as exc:
+        raise _BadInput(str(exc)) from None
     x, y, h = ns.start
     if ns.plan_only:
         return _plan_only(ns, occ, out, Start(x, y, h))

@@ -18,6 +18,13 @@ two ends, in between a grey level (``1 + 98 (p - free) / (occ - free)``) that th
 unknown, or unknown when the pixel is fully transparent. ``raw``: the value (after ``negate``) is the
 occupancy value itself: 0 free, 1..100 compared with the thresholds as percent, anything else unknown.
 
+**Limits** (checked before anything the value implies is allocated; each refused with one line): the
+YAML file at most ``MAX_YAML_BYTES`` of UTF-8 text, no anchors or aliases (map_server files have none;
+an alias bomb is refused before it is expanded), at most ``MAX_YAML_EVENTS`` parser events; the image at
+most ``MAX_IMAGE_PIXELS`` pixels and ``MAX_IMAGE_BYTES`` on disk (read from its header, before decoding);
+``resolution`` from ``MIN_RESOLUTION_M`` to ``MAX_RESOLUTION_M``; what the planner works on (the free
+cells' bounding box, :func:`crop_to_free`) at most ``MAX_PLAN_CELLS`` cells.
+
 The image's top row is the map's highest ``y``: row 0 of :attr:`OccupancyMap.state` is the bottom row
 (map_server's convention), so ``state[j, i]`` is the cell whose centre is at
 ``origin + R(yaw) ((i + 0.5) res, (j + 0.5) res)``.
@@ -38,6 +45,15 @@ OCCUPIED = 100
 UNKNOWN = -1
 MODES = ("trinary", "scale", "raw")
 _REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+
+MAX_YAML_BYTES = 64 * 1024
+MAX_YAML_EVENTS = 2000
+MAX_IMAGE_PIXELS = 4096 * 4096
+MAX_IMAGE_BYTES = 64 * 1024 * 1024
+MIN_RESOLUTION_M = 0.01
+MAX_RESOLUTION_M = 0.10
+#: 800 m^2 at 5 cm, 128 m^2 at 2 cm: the bench holds 200 m^2 at 5 cm (80,000 cells) to 60 s and 1 GB.
+MAX_PLAN_CELLS = 320_000
 
 
 class MapError(ValueError):
@@ -119,6 +135,11 @@ def _parse_yaml(text: str, path: Path) -> dict[str, Any]:
     except ImportError:  # an environment set up before PyYAML became a dependency
         return _parse_flat_yaml(text, path)
     try:
+        for n, event in enumerate(yaml.parse(text, Loader=yaml.SafeLoader)):
+            if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+                raise MapError(f"{path}: YAML anchors and aliases are not accepted in a map file")
+            if n > MAX_YAML_EVENTS:
+                raise MapError(f"{path}: more than {MAX_YAML_EVENTS} YAML items; a map file has a few keys")
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise MapError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
@@ -156,13 +177,31 @@ def _scalar(val: str) -> Any:
     return val
 
 
+def _read_yaml_text(path: Path) -> str:
+    """The YAML file as text: a regular file of at most MAX_YAML_BYTES, UTF-8, no control characters."""
+    try:
+        if not path.is_file():
+            raise MapError(f"cannot read map {path}: not a regular file" if path.exists()
+                           else f"cannot read map {path}: No such file or directory")
+        size = path.stat().st_size
+        if size > MAX_YAML_BYTES:
+            raise MapError(f"{path}: {size} bytes is too big for a map YAML (at most {MAX_YAML_BYTES})")
+        raw = path.read_bytes()[:MAX_YAML_BYTES + 1]
+    except OSError as exc:
+        raise MapError(f"cannot read map {path}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise MapError(f"{path}: not a text file (a map YAML is UTF-8 text)") from None
+    if any(ord(ch) < 32 and ch not in "\t\n\r" for ch in text):
+        raise MapError(f"{path}: not a text file (control characters in a map YAML)")
+    return text
+
+
 def load_map(yaml_path: str | Path) -> OccupancyMap:
     """Read a map_server YAML and its image. Raises :class:`MapError` with the file and the problem."""
     path = Path(yaml_path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise MapError(f"cannot read map {path}: {exc.strerror or exc}") from None
+    text = _read_yaml_text(path)
     meta = _parse_yaml(text, path)
     missing = [k for k in _REQUIRED if k not in meta]
     if missing:
@@ -170,6 +209,9 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
     res = _number(meta, "resolution", path)
     if res <= 0:
         raise MapError(f"{path}: resolution must be positive, got {res:g}")
+    if not MIN_RESOLUTION_M <= res <= MAX_RESOLUTION_M:
+        raise MapError(f"{path}: resolution {res:g} m is outside {MIN_RESOLUTION_M:g} .. "
+                       f"{MAX_RESOLUTION_M:g} m (cells of 1-10 cm for a robot of 25 cm blocks)")
     origin = meta["origin"]
     if not (isinstance(origin, list) and len(origin) == 3):
         raise MapError(f"{path}: origin must be [x, y, yaw], got {origin!r}")
@@ -185,7 +227,9 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
     mode = str(meta.get("mode", "trinary")).lower()
     if mode not in MODES:
         raise MapError(f"{path}: mode must be one of {', '.join(MODES)}, got {mode!r}")
-    image = Path(str(meta["image"]))
+    if not isinstance(meta["image"], str) or not meta["image"]:
+        raise MapError(f"{path}: image must be a file name, got {meta['image']!r}")
+    image = Path(meta["image"])
     if not image.is_absolute():
         image = path.parent / image
     all_mean, colour_mean, alpha = read_image(image)
@@ -216,12 +260,26 @@ def read_image(image: Path) -> _Pixels:
     except ImportError as exc:  # pragma: no cover - Pillow is a dependency
         raise MapError(f"reading map images needs Pillow: {exc}") from None
     try:
+        if image.is_file() and image.stat().st_size > MAX_IMAGE_BYTES:
+            raise MapError(f"map image {image}: {image.stat().st_size} bytes, more than {MAX_IMAGE_BYTES}")
+        if image.exists() and not image.is_file():
+            raise MapError(f"map image {image}: not a regular file")
         with Image.open(image) as img:
+            w, h = img.size  # from the header, before any pixel is decoded
+            if w * h > MAX_IMAGE_PIXELS:
+                raise MapError(f"map image {image}: {w} x {h} pixels is more than {MAX_IMAGE_PIXELS} "
+                               f"({math.isqrt(MAX_IMAGE_PIXELS)} x {math.isqrt(MAX_IMAGE_PIXELS)})")
+            if w == 0 or h == 0:
+                raise MapError(f"map image {image}: empty ({w} x {h} pixels)")
             img.load()
             return _pixels(img)
     except FileNotFoundError:
         raise MapError(f"map image {image} not found") from None
-    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+    except Image.DecompressionBombError as exc:  # Pillow's own header check, for the very biggest
+        raise MapError(f"map image {image}: more than {MAX_IMAGE_PIXELS} pixels ({exc})") from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        if isinstance(exc, MapError):
+            raise
         raise MapError(f"map image {image}: cannot decode ({exc})") from None
 
 
@@ -295,3 +353,32 @@ def save_map(yaml_path: str | Path, state: NDArray[np.int8], resolution_m: float
         "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
     )
     return path
+
+
+def crop_to_free(occ: OccupancyMap, border_cells: int = 1) -> OccupancyMap:
+    """The map cut to the bounding box of its free cells plus ``border_cells`` (a SLAM map is mostly
+    unknown around the explored floor; nothing outside the box can be entered). The origin moves so that
+    every cell keeps its place in the world. Raises :class:`MapError` when there is no free cell or the
+    box has more than ``MAX_PLAN_CELLS`` cells."""
+    rows = np.flatnonzero(occ.free.any(axis=1))
+    cols = np.flatnonzero(occ.free.any(axis=0))
+    where = occ.source or "the map"
+    if rows.size == 0:
+        raise MapError(f"{where}: no free cell (nothing to clean)")
+    j0 = max(0, int(rows[0]) - border_cells)
+    j1 = min(occ.height, int(rows[-1]) + 1 + border_cells)
+    i0 = max(0, int(cols[0]) - border_cells)
+    i1 = min(occ.width, int(cols[-1]) + 1 + border_cells)
+    cells = (j1 - j0) * (i1 - i0)
+    if cells > MAX_PLAN_CELLS:
+        raise MapError(f"{where}: the free floor spans {i1 - i0} x {j1 - j0} cells, more than the planner's "
+                       f"{MAX_PLAN_CELLS} (coarser cells, or a map of one floor at a time)")
+    if (j0, i0, j1, i1) == (0, 0, occ.height, occ.width):
+        return occ
+    ox, oy, yaw = occ.origin
+    gx, gy = i0 * occ.resolution_m, j0 * occ.resolution_m
+    c, s = math.cos(yaw), math.sin(yaw)
+    origin = (ox + c * gx - s * gy, oy + s * gx + c * gy, yaw)
+    return OccupancyMap(state=np.ascontiguousarray(occ.state[j0:j1, i0:i1]),
+                        value=np.ascontiguousarray(occ.value[j0:j1, i0:i1]),
+                        resolution_m=occ.resolution_m, origin=origin, source=occ.source)

@@ -160,6 +160,79 @@ def random_room(seed: int) -> GeneratedMap:
                         f"random room seed {seed}, {W} x {H} m")
 
 
+def hall(width_m: float = 8.0, height_m: float = 5.0, name: str = "hall") -> GeneratedMap:
+    """An open hall (8 x 5 m = 40 m^2 by default): the floor the 1.3x time target is stated for."""
+    w = WALL_M
+    c = _Canvas(width_m + 2 * w, height_m + 2 * w)
+    c.free(w, w, w + width_m, w + height_m)
+    return GeneratedMap(name, c.grid, RES_M, (w + 0.5, w + 0.5, 0.0),
+                        f"{width_m:g} x {height_m:g} m open hall")
+
+
+def big_hall() -> GeneratedMap:
+    """A 20 x 10 m hall (200 m^2) with four 0.4 m pillars: the big-floor planning case."""
+    g = hall(20.0, 10.0, "big_hall")
+    grid = g.state.copy()
+    r = RES_M
+    for x, y in ((5.0, 3.0), (15.0, 3.0), (5.0, 7.0), (15.0, 7.0)):
+        grid[round((WALL_M + y) / r):round((WALL_M + y + 0.4) / r),
+             round((WALL_M + x) / r):round((WALL_M + x + 0.4) / r)] = OCCUPIED
+    return GeneratedMap("big_hall", grid, RES_M, g.start, "20 x 10 m hall, four 0.4 m pillars")
+
+
+def narrow() -> GeneratedMap:
+    """Two 2.4 m rooms joined by a 0.30 m corridor: 5 cm wider than the I shape (0.25 m)."""
+    g = two_rooms(0.30)
+    return GeneratedMap("narrow", g.state, g.resolution_m, g.start,
+                        "two 2.4 m rooms, 0.30 m x 1.5 m corridor")
+
+
+def office() -> GeneratedMap:
+    """A 5 x 4 m office: two desks on four 5 cm legs, a round table's centre post, a cabinet."""
+    w = WALL_M
+    W, H = 5.0, 4.0
+    c = _Canvas(W + 2 * w, H + 2 * w)
+    c.free(w, w, w + W, w + H)
+    for x, y, dx, dy in ((0.4, 2.6, 1.6, 0.8), (2.8, 2.6, 1.6, 0.8)):
+        for lx in (x, x + dx - 0.05):
+            for ly in (y, y + dy - 0.05):
+                c.block(w + lx, w + ly, w + lx + 0.05, w + ly + 0.05)
+    yy, xx = np.mgrid[0:c.h, 0:c.w]
+    cx, cy = (w + 2.5) / RES_M, (w + 1.2) / RES_M
+    c.grid[(xx + 0.5 - cx) ** 2 + (yy + 0.5 - cy) ** 2 <= (0.15 / RES_M) ** 2] = OCCUPIED
+    c.block(w + W - 0.5, w, w + W, w + 0.9)
+    return GeneratedMap("office", c.grid, RES_M, (w + 0.5, w + 0.5, 0.0),
+                        "5 x 4 m office, two desks on legs, a round post, a cabinet")
+
+
+def round_room(radius_m: float = 1.8) -> GeneratedMap:
+    """A round room with a round table (0.5 m) in the middle: curved walls on a square grid."""
+    w = WALL_M
+    size = 2 * (radius_m + w)
+    c = _Canvas(size, size)
+    yy, xx = np.mgrid[0:c.h, 0:c.w]
+    d = np.hypot((xx + 0.5) * RES_M - size / 2, (yy + 0.5) * RES_M - size / 2)
+    c.grid[(d <= radius_m) & (d > 0.25)] = FREE
+    return GeneratedMap("round_room", c.grid, RES_M, (size / 2 - 0.5, size / 2 - 1.2, 0.0),
+                        f"round room r {radius_m:g} m, a 0.5 m round table")
+
+
+def diagonal(angle_deg: float = 30.0) -> GeneratedMap:
+    """A 3.5 x 2.5 m room turned by 30 degrees on the grid: every wall is diagonal to the cells."""
+    w = WALL_M
+    W, H = 3.5, 2.5
+    a = np.radians(angle_deg)
+    size = (W + H) + 2 * w
+    c = _Canvas(size, size)
+    yy, xx = np.mgrid[0:c.h, 0:c.w]
+    px, py = (xx + 0.5) * RES_M - size / 2, (yy + 0.5) * RES_M - size / 2
+    u = np.cos(a) * px + np.sin(a) * py
+    v = -np.sin(a) * px + np.cos(a) * py
+    c.grid[(np.abs(u) < W / 2) & (np.abs(v) < H / 2)] = FREE
+    return GeneratedMap("diagonal", c.grid, RES_M, (size / 2, size / 2, 0.0),
+                        f"{W:g} x {H:g} m room turned {angle_deg:g} deg on the grid")
+
+
 BENCHMARK: dict[str, Callable[[], GeneratedMap]] = {
     "room": room,
     "two_rooms": two_rooms,
@@ -167,6 +240,19 @@ BENCHMARK: dict[str, Callable[[], GeneratedMap]] = {
     "furniture": furniture,
     "l_room": l_room,
 }
+
+
+#: Maps that do not take part in the benchmark table but test what it claims carries over.
+NEW_MAPS: dict[str, Callable[[], GeneratedMap]] = {
+    "hall": hall,
+    "office": office,
+    "round_room": round_room,
+    "diagonal": diagonal,
+    "narrow": narrow,
+}
+
+#: Every map ``htetro cover --example NAME`` can write (the benchmark's, the new ones, the big hall).
+EXAMPLES: dict[str, Callable[[], GeneratedMap]] = {**BENCHMARK, **NEW_MAPS, "big_hall": big_hall}
 
 
 def benchmark_maps() -> list[GeneratedMap]:

@@ -40,7 +40,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..reference import TETROMINOES_DEG
 from .footprint import BoolGrid, KernelMaker, RobotGeometry
-from .mapfile import FREE, OccupancyMap
+from .mapfile import FREE, MAX_PLAN_CELLS, OccupancyMap
 
 Shape = tuple[float, float, float]
 
@@ -49,6 +49,11 @@ TETROMINOES: dict[str, Shape] = {
 }
 MODES = ("any", "I", "O", "tetrominoes")
 _ANGLES = (0.0, 90.0, 180.0)
+
+
+#: Upper limits of the options (the kernels grow with the clearance; faster than the wheels allow is no plan).
+MAX_CLEARANCE_M = 0.30
+MAX_SPEED_M_S = 1.0
 
 
 class PlanError(ValueError):
@@ -102,6 +107,10 @@ class PlannerOptions:
             if not (math.isfinite(v) and v >= 0) or (name in ("speed_m_s", "turn_rate_rad_s",
                                                              "hinge_rate_rad_s") and v <= 0):
                 raise PlanError(f"planner option {name} must be a positive number, got {v!r}")
+        if self.clearance_m > MAX_CLEARANCE_M:
+            raise PlanError(f"clearance {self.clearance_m:g} m is more than {MAX_CLEARANCE_M:g} m")
+        if self.speed_m_s > MAX_SPEED_M_S:
+            raise PlanError(f"speed {self.speed_m_s:g} m/s is more than {MAX_SPEED_M_S:g} m/s")
 
 
 @dataclass(frozen=True)
@@ -204,6 +213,9 @@ class Lattice:
 
     def __init__(self, occ: OccupancyMap, geometry: RobotGeometry, options: PlannerOptions) -> None:
         options.check()
+        if occ.height * occ.width > MAX_PLAN_CELLS:
+            raise PlanError(f"the map has {occ.width} x {occ.height} cells, more than the planner's "
+                            f"{MAX_PLAN_CELLS} (crop it to the floor: mapfile.crop_to_free)")
         self.map = occ
         self.geometry = geometry
         self.options = options
