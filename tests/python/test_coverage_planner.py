@@ -38,13 +38,13 @@ def two_small_rooms(corridor_m: float = 0.45) -> OccupancyMap:
 
 @cache
 def closet_room() -> OccupancyMap:
-    """A 2 x 1.5 m room with a 0.95 x 0.8 m closet behind a 0.45 m neck."""
-    neck, closet = 0.3, 0.8
+    """A 2 x 1.5 m room with a 0.9 x 0.7 m closet behind a 0.35 m neck (0.3 m long)."""
+    neck, closet = 0.3, 0.7
     c = _Canvas(2.0 + 2 * W, 1.5 + 2 * W + neck + closet)
     y0 = W + neck + closet
     c.free(W, y0, W + 2.0, y0 + 1.5)
-    c.free(W + 0.55, y0 - neck, W + 1.0, y0)
-    c.free(W + 0.3, W, W + 1.25, W + closet)
+    c.free(W + 0.55, y0 - neck, W + 0.9, y0)
+    c.free(W + 0.3, W, W + 1.2, W + closet)
     return _map(c)
 
 

@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 
 from .._cli_args import OneLineParser, sim_speed, wire_f32
-from . import maps
+from . import maps, udp_pose
+from . import zones as zones_mod
+from .edges import why_unreached
 from .execute import (
     ExecOptions,
     Executor,
@@ -40,7 +42,7 @@ from .footprint import RobotGeometry
 from .mapfile import MapError, OccupancyMap, crop_to_free, load_map
 from .planner import MAX_CLEARANCE_M, MAX_SPEED_M_S, MODES, Plan, PlanError, Planner, PlannerOptions, Start
 from .regions import region_figures
-from .report import plot_coverage, write_json, write_trajectory
+from .report import plot_coverage, unreached_report, write_json, write_trajectory
 
 EXIT_BAD_INPUT = 2
 DEFAULT_SIM_SPEED = 25.0
@@ -58,6 +60,27 @@ def _bounded(name: str, low: float, high: float, unit: str) -> Any:
         return v
 
     return parse
+
+
+def _rect_arg(name: str) -> Any:
+    def parse(text: str) -> tuple[float, float, float, float]:
+        try:
+            return zones_mod.parse_rect(text, name)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return parse
+
+
+def _pose_arg(text: str) -> str:
+    if text in ("sensor", "odometry", "truth"):
+        return text
+    try:
+        udp_pose.parse_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"sensor, odometry, truth or udp:PORT, got {text!r} ({exc})",
+                                         ) from None
+    return text
 
 
 def _replans(text: str) -> int:
@@ -97,15 +120,25 @@ def build_parser() -> argparse.ArgumentParser:
                     help='"sim" (the twin, default) or a real robot: device or pyserial URL')
     ap.add_argument("--clearance", type=_bounded("--clearance", 0.0, MAX_CLEARANCE_M, "m"), default=0.02,
                     help="metres every planned pose keeps from obstacles (default %(default)s)")
+    ap.add_argument("--zone", action="append", type=_rect_arg("--zone"), default=[], metavar="X0,Y0,X1,Y1",
+                    help="clean only inside this rectangle (map frame, m; repeatable)")
+    ap.add_argument("--no-go", action="append", type=_rect_arg("--no-go"), default=[], metavar="X0,Y0,X1,Y1",
+                    help="no block may ever overlap this rectangle (map frame, m; repeatable); also from "
+                         "NAME.zones.yaml next to the map")
     ap.add_argument("--speed", type=_bounded("--speed", 1e-3, MAX_SPEED_M_S, "m/s"), default=0.08,
                     help="block 1's speed along lanes and in travel, m/s (default %(default)s)")
-    ap.add_argument("--pose", choices=("sensor", "odometry", "truth"), default=None,
+    ap.add_argument("--pose", type=_pose_arg, default=None,
                     help="pose feedback: sensor (odometry fused with the twin's pose sensor; default on the "
-                         "twin), odometry (the firmware's alone; the only one on a real robot), truth (the "
-                         "plant's, for measuring)")
+                         "twin), odometry (the firmware's alone), udp:PORT (poses from a localisation system "
+                         "as JSON lines {\"t\", \"x\", \"y\", \"heading\"} forwarded to the firmware's "
+                         "fusion with Robot.send_pose; a real robot or the twin), truth (the plant's, for "
+                         "measuring)")
     ap.add_argument("--sim-speed", type=sim_speed, default=DEFAULT_SIM_SPEED,
                     help="twin: simulated seconds per wall second (default %(default)s; it runs slower "
                          "when the machine cannot keep up, which changes nothing but the wall time)")
+    ap.add_argument("--mcap", default=None, metavar="FILE",
+                    help="record the run for Foxglove: the views' topics, the map as a grid, the covered "
+                         "cells as they grow, the plans (needs the [viz] extra)")
     ap.add_argument("--plan-only", action="store_true", help="plan and write the plan's figures, no robot")
     ap.add_argument("--max-replans", type=_replans, default=20,
                     help="re-plans before giving up (default %(default)s)")
@@ -138,8 +171,14 @@ def _run(ns: argparse.Namespace) -> int:
               f"{maps.start_text(sample)}", file=sys.stderr)
     try:
         occ = crop_to_free(load_map(ns.map))
+        layer = zones_mod.load_layer(ns.map)
+        given = zones_mod.Zones(tuple(ns.zone), tuple(ns.no_go)).merged(layer)
+        occ, ns.forbidden, ns.zone_cells = zones_mod.apply(occ, given)
     except MapError as exc:
         raise _BadInput(str(exc)) from None
+    ns.zones_given = given
+    if ns.zone_cells is not None and not ns.zone_cells.any():
+        raise _BadInput("no free cell of the map lies in any --zone")
     x, y, h = ns.start
     if ns.plan_only:
         return _plan_only(ns, occ, out, Start(x, y, h))
@@ -157,20 +196,38 @@ def _options(ns: argparse.Namespace, hinge_rate: float | None = None) -> Planner
     return o
 
 
+def _planning_progress() -> Any:
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        print(f"htetro cover: planning ({time.perf_counter() - t0:5.1f} s): {msg}", file=sys.stderr)
+
+    return say
+
+
 def _plan_only(ns: argparse.Namespace, occ: OccupancyMap, out: Path, start: Start) -> int:
-    planner = Planner(occ, RobotGeometry(), _options(ns))
+    planner = Planner(occ, RobotGeometry(), _options(ns), progress=_planning_progress(),
+                      targets=ns.zone_cells)
     try:
         plan = planner.plan(start, ns.shapes)
     except PlanError as exc:
         raise _BadInput(str(exc)) from None
+    area = occ.free if ns.zone_cells is None else ns.zone_cells
+    fraction = float((plan.predicted_covered & area).sum()) / max(1, int(area.sum()))
     report = {"map": str(ns.map), "shapes": ns.shapes, "backend": "plan only", **plan.summary(),
+              "coverage_fraction": round(fraction, 4),
+              **_zone_report(ns, occ, plan, start, RobotGeometry()),
               "regions": region_figures(occ, plan.reachable_any, plan.predicted_covered),
+              "unreached": _unreached(occ, ns.clearance, RobotGeometry(), plan.reachable_any,
+                                      plan.predicted_covered),
               "plan": [s.to_dict() for s in plan.steps]}
     write_json(out / "report.json", report)
     xy = np.array([(start.x_m, start.y_m)] + [(s.x_m, s.y_m) for s in plan.steps])
+    lane_ends = [(s.x_m, s.y_m, s.heading_rad, s.shape_deg) for s in plan.steps if s.purpose == "lane"]
     plot_coverage(out / "coverage.png", occ, plan.predicted_covered, plan.reachable_any, xy,
-                  _outlines(plan, start), title=f"plan ({ns.shapes}): "
-                  f"{plan.summary()['predicted_coverage_of_reachable'] * 100:.1f}% of the reachable area")
+                  _outlines(plan, start), footprints=lane_ends, no_go=ns.forbidden,
+                  title=f"plan ({ns.shapes}): {fraction * 100:.1f}% of the free area"
+                        + ("" if ns.zone_cells is None else " in the zones"))
     s = plan.summary()
     print(f"htetro cover: plan {ns.shapes}: {s['predicted_coverage_of_reachable'] * 100:.1f}% of the "
           f"reachable {s['reachable_area_m2']} m^2 ({s['predicted_coverage_of_free'] * 100:.1f}% of the free "
@@ -180,6 +237,27 @@ def _plan_only(ns: argparse.Namespace, occ: OccupancyMap, out: Path, start: Star
 
 
 Outline = tuple[float, float, float, tuple[float, float, float]]
+
+
+def _zone_report(ns: argparse.Namespace, occ: OccupancyMap, plan: Plan, start: Start,
+                 geometry: RobotGeometry) -> dict[str, Any]:
+    z = ns.zones_given
+    if not z:
+        return {}
+    cell = occ.cell_area_m2
+    out: dict[str, Any] = {"zones": [list(r) for r in z.clean], "no_go": [list(r) for r in z.no_go],
+                           "no_go_area_m2": round(float(ns.forbidden.sum()) * cell, 3),
+                           "plan_no_go_overlaps": zones_mod.plan_enters(occ, ns.forbidden, plan.steps, start,
+                                                                        geometry)}
+    if ns.zone_cells is not None:
+        out["zone_free_area_m2"] = round(float(ns.zone_cells.sum()) * cell, 3)
+    return out
+
+
+def _unreached(occ: OccupancyMap, clearance_m: float, geometry: RobotGeometry, reachable: np.ndarray,
+               covered: np.ndarray) -> dict[str, Any]:
+    return unreached_report(occ, why_unreached(occ.free, occ.resolution_m, clearance_m,
+                                               geometry.block_size_m, reachable, covered))
 
 
 def _outlines(plan: Plan, start: Start, n: int = 8) -> list[Outline]:
@@ -244,8 +322,8 @@ def _run_twin(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
     source: PoseSource
     if pose_kind == "truth":
         source = TruthPose(world)
-    elif pose_kind == "odometry":
-        source = OdometryPose()
+    elif pose_kind == "odometry" or pose_kind.startswith("udp:"):
+        source = OdometryPose()  # with udp: the firmware's odometry fused with the forwarded poses
     else:
         source = FusedPose(TwinPoseSensor(world, **_sensor_settings(cfg), seed=cfg.seed))
     # The keepalive follows host_timeout_ms and the clock ratio (Robot derives it).
@@ -255,10 +333,32 @@ def _run_twin(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
         # time) would be a few wall milliseconds. For the twin run only it is set to its longest.
         robot.params.set("host_timeout_ms", 10000)
         backend = "avr" if ns.avr else "native"
-        return _execute(ns, occ, out, robot, geometry, source, recorder, backend=backend, plant=cfg,
-                        hold=port.hold, pacer=pacer)
+        with _forwarder(ns, robot, source):
+            return _execute(ns, occ, out, robot, geometry, source, recorder, backend=backend, plant=cfg,
+                            hold=port.hold, pacer=pacer)
     finally:
         robot.close()
+
+
+@contextlib.contextmanager
+def _forwarder(ns: argparse.Namespace, robot: Any, source: Any) -> Any:
+    """With ``--pose udp:PORT``: the forwarder of the localisation's poses, for the run's length."""
+    ns.udp = None
+    if not (ns.pose or "").startswith("udp:"):
+        yield None
+        return
+    try:
+        fwd = udp_pose.UdpPoseForwarder(ns.pose, robot.send_pose)
+    except ValueError as exc:
+        raise _BadInput(str(exc)) from None
+    source.name = f"odometry fused with poses from {ns.pose}"
+    print(f"htetro cover: forwarding poses from udp port {fwd.port} to the robot", file=sys.stderr)
+    with fwd:
+        ns.udp = fwd
+        try:
+            yield fwd
+        finally:
+            ns.udp = None
 
 
 def _sensor_settings(cfg: Any) -> dict[str, float]:
@@ -283,7 +383,9 @@ def _run_robot(ns: argparse.Namespace, occ: OccupancyMap, out: Path) -> int:
         geometry = RobotGeometry(float(p["block_size_m"]),
                                  (int(p["hinge1_side"]), int(p["hinge2_side"]), int(p["hinge3_side"])),
                                  float(p["path_margin_m"]))
-        return _execute(ns, occ, out, robot, geometry, OdometryPose(), None, backend=ns.port, plant=None)
+        source = OdometryPose()
+        with _forwarder(ns, robot, source):
+            return _execute(ns, occ, out, robot, geometry, source, None, backend=ns.port, plant=None)
     finally:
         robot.close()
 
@@ -309,6 +411,19 @@ def _hinge_rate(robot: Any) -> float | None:
         return None
 
 
+def _recording(ns: argparse.Namespace, occ: OccupancyMap) -> Any:
+    if ns.mcap is None:
+        return None
+    try:
+        from .record import CoverRecording
+
+        return CoverRecording(ns.mcap, occ, metadata={"map": str(ns.map), "shapes": ns.shapes})
+    except ImportError as exc:
+        raise _BadInput(f"--mcap needs the viz extra (foxglove-sdk): {exc}") from None
+    except OSError as exc:
+        raise _BadInput(f"--mcap: {exc}") from None
+
+
 def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, geometry: RobotGeometry,
              source: PoseSource, recorder: TruthRecorder | None, backend: str, plant: Any,
              hold: Any = None, pacer: TwinPacer | None = None) -> int:
@@ -324,7 +439,8 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
         with contextlib.suppress(HtetroError, KeyError):
             saved[name] = robot.params[name]
             robot.params.set(name, value)
-    planner = Planner(occ, geometry, _options(ns, hinge_rate))
+    planner = Planner(occ, geometry, _options(ns, hinge_rate), progress=_planning_progress(),
+                      targets=ns.zone_cells)
     robot.reset_pose(x, y, h)
     t = robot.status()
     shape = tuple(round(a, 1) for a in t.theta_deg)
@@ -340,8 +456,12 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
           f"steps (planned in {s['planning_s']} s); running on {backend} with {source.name} pose feedback",
           file=sys.stderr)
     bar = _Bar(sys.stderr.isatty())
+    rec = _recording(ns, occ)
     ex = Executor(robot, planner, ns.shapes, source,
                   ExecOptions(speed_m_s=ns.speed, max_replans=ns.max_replans), progress=bar, hold=hold,
+                  forbidden=ns.forbidden,
+                  observer=None if rec is None else (lambda t: rec.frame(t, ex.result.believed_covered)),
+                  on_plan=None if rec is None else (lambda p: rec.plan(p.steps)),
                   on_frame=None if pacer is None else pacer.mark,
                   in_call=None if pacer is None else pacer.call)
     if recorder is not None:
@@ -354,6 +474,8 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
         res = ex.run(start)
     finally:
         bar.done()
+        if rec is not None:
+            rec.close(ex.result.believed_covered)
         if recorder is not None:
             recorder.active = False
         if pacer is not None:
@@ -363,11 +485,14 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
                 robot.params.set(name, value)
     wall = time.perf_counter() - wall0
     reach = first.reachable_any
-    free = occ.free
+    free = occ.free if ns.zone_cells is None else ns.zone_cells
+    no_go_contacts: int | None = None
     if recorder is not None:
         covered = recorder.covered
         rows = recorder.rows
-        contacts: int | None = int(recorder.touched.sum())
+        # the no-go cells are obstacles of the planned map: their overlaps are counted apart
+        contacts: int | None = int((recorder.touched & ~ns.forbidden).sum())
+        no_go_contacts = int((recorder.touched & ns.forbidden).sum())
         path = np.array([(r[1], r[2]) for r in rows]) if rows else np.zeros((0, 2))
         path_len = float(np.hypot(*np.diff(path, axis=0).T).sum()) if len(path) > 1 else 0.0
         truth = "plant truth"
@@ -401,6 +526,9 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
         "rotations": res.rotations,
         "wall_contacts": contacts,
         "wall_contact_events": None if recorder is None else recorder.contact_events,
+        **({"pose_udp": ns.udp.figures()} if getattr(ns, "udp", None) is not None else {}),
+        **({"no_go_contacts": no_go_contacts, "no_go_stops": res.no_go_stops,
+            **_zone_report(ns, occ, first, start, geometry)} if ns.zones_given else {}),
         "replans": res.replans,
         "replan_reasons": res.replan_reasons,
         "finished": res.finished,
@@ -408,6 +536,7 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
         "wall_time_s": round(wall, 1),
         "seed": None if plant is None else plant.seed,
         "regions": region_figures(occ, reach, covered),
+        "unreached": _unreached(occ, ns.clearance, geometry, reach, covered),
         "plan": first.summary(),
         "plans": res.plans,
     }
@@ -416,8 +545,10 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
     if recorder is not None:  # what the robot believed, beside the truth (for diagnosing the feedback)
         write_trajectory(out / "believed.csv", [tuple(r) for r in res.believed_rows])  # type: ignore[misc]
     outlines = _outlines(first, start)
-    plot_coverage(out / "coverage.png", occ, covered, reach, path, outlines, geometry,
-                  contacts=None if recorder is None else recorder.touched,
+    every = max(1, len(rows) // 400, 30)  # a footprint every 3 s (rows are 0.1 s apart), at most 400
+    prints = [(r[1], r[2], r[3], (r[4], r[5], r[6])) for r in rows[::every]]
+    plot_coverage(out / "coverage.png", occ, covered, reach, path, outlines, geometry, no_go=ns.forbidden,
+                  contacts=None if recorder is None else recorder.touched & ~ns.forbidden, footprints=prints,
                   title=f"{ns.shapes} on {backend}: {report['coverage_of_reachable'] * 100:.1f}% of the "
                         f"reachable area, {report['time_s']} s, contacts {contacts}")
     print(f"htetro cover: covered {report['coverage_of_reachable'] * 100:.1f}% of the reachable "

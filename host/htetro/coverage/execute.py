@@ -30,9 +30,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import FaultError, HtetroError, LinkTimeout, NackError, SettleTimeout
+from .edges import squares_overlap
 from .footprint import RobotGeometry
 from .mapfile import FREE, OCCUPIED, OccupancyMap
 from .planner import Plan, PlanError, Planner, Start, Step
+from .zones import footprint_overlaps
 
 Pose = tuple[float, float, float]
 
@@ -216,8 +218,8 @@ class TwinPacer:
 
 class TruthRecorder:
     """What the plant really did (the twin): block 1's pose and hinge angles, the covered cells (a free
-    cell whose centre a block's square passed over) and the wall contacts (an occupied cell whose centre
-    is inside a block's square), sampled every plant step."""
+    cell whose centre a block's square passed over) and the wall contacts (an occupied cell whose square
+    overlaps a block's square by any amount, :func:`squares_overlap`), sampled every plant step."""
 
     def __init__(self, world: Any, occ: OccupancyMap, every_s: float = 0.1) -> None:
         self.world = world
@@ -282,7 +284,7 @@ class TruthRecorder:
             inside = (np.abs(c * dx + s * dy) <= half) & (np.abs(-s * dx + c * dy) <= half)
             win = occ.state[j0:j1, i0:i1]
             self.covered[j0:j1, i0:i1] |= inside & (win == FREE)
-            touch = inside & (win == OCCUPIED)
+            touch = squares_overlap(dx, dy, c, s, half, res / 2.0) & (win == OCCUPIED)
             if touch.any():
                 self.touched[j0:j1, i0:i1] |= touch
                 hit = True
@@ -321,6 +323,7 @@ class RunResult:
     finished: bool = False
     error: str | None = None
     plans: list[dict[str, Any]] = field(default_factory=list)
+    no_go_stops: int = 0
 
 
 class _Deviation(Exception):
@@ -337,7 +340,16 @@ class Executor:
                  progress: Callable[[dict[str, Any]], None] | None = None,
                  hold: Callable[[], contextlib.AbstractContextManager[Any]] | None = None,
                  on_frame: Callable[[float], None] | None = None,
-                 in_call: Callable[[], contextlib.AbstractContextManager[Any]] | None = None) -> None:
+                 in_call: Callable[[], contextlib.AbstractContextManager[Any]] | None = None,
+                 forbidden: NDArray[np.bool_] | None = None,
+                 observer: Callable[[Any], None] | None = None,
+                 on_plan: Callable[[Plan], None] | None = None) -> None:
+        # observer: every telemetry frame (a recording); on_plan: every plan, the first and re-plans
+        self.observer = observer
+        self.on_plan = on_plan
+        # forbidden: no-go cells (zones.py): the run stops and re-plans when a block is believed over one
+        self.forbidden = forbidden if forbidden is not None and forbidden.any() else None
+        self._was_over_no_go = False
         # on_frame: called whenever the executor acts (a frame handled, a command sent) -- the twin's pacer
         self.on_frame = on_frame
         self.robot = robot if on_frame is None else _Marking(robot, on_frame,
@@ -364,6 +376,8 @@ class Executor:
     def _tick(self, t: Any) -> Pose | None:
         if self.on_frame is not None:
             self.on_frame(t.time_s)
+        if self.observer is not None:
+            self.observer(t)
         if self._t0 is None:
             self._t0 = t.time_s
         self._t_now = t.time_s
@@ -425,6 +439,8 @@ class Executor:
             self._plan = plan
             self._target_cells = max(1, int(plan.reachable_any.sum()))
             r.plans.append(plan.summary())
+            if self.on_plan is not None:
+                self.on_plan(plan)
             try:
                 self._run_steps(plan.steps)
                 r.finished = True
@@ -496,8 +512,22 @@ class Executor:
             p = self._tick(t)
             if t.state in ("FAULT", "ESTOP"):
                 raise _Deviation(f"robot in {t.state}: {', '.join(t.faults)}")
+            if p is not None and self.forbidden is not None:
+                # entering is what stops the run; a re-plan that starts over one may drive out of it
+                over, was = self._over_no_go(p), self._was_over_no_go
+                self._was_over_no_go = over
+                if over and not was:
+                    self.result.no_go_stops += 1
+                    raise _Deviation(f"a block over a no-go zone at ({p[0]:.2f}, {p[1]:.2f})")
             if p is not None:
                 yield t, p
+
+    def _over_no_go(self, pose: Pose) -> bool:
+        assert self.forbidden is not None
+        blocks = self.geometry.blocks(self._theta_deg, pose[2])
+        blocks[:, 0] += pose[0]
+        blocks[:, 1] += pose[1]
+        return footprint_overlaps(self.occ, self.forbidden, blocks, self.geometry.block_size_m / 2.0)
 
     def _frames(self) -> Any:
         """Telemetry frames, skipping any that a newer one has overtaken (acting on a stale pose when the

@@ -5,9 +5,10 @@ frame. On the grid, block 1 sits at a cell centre and the kernels below are inde
 from it, ``kernel[R + dy, R + dx]``:
 
 - the **cover** kernel: offsets whose cell centre lies inside a block's square (what a pose covers);
-- the **body** kernel: offsets whose cell (a square of the map resolution) comes within ``margin`` of a
-  block's square (what must be free for the pose to be clear): exact for blocks square to the grid,
-  with the cell's half diagonal otherwise.
+- the **body** kernel: offsets whose cell (a square of the map resolution) comes closer than ``margin``
+  to a block's square (what must be free for the pose to be clear): exact for blocks square to the grid
+  (every lattice pose: the lattice's headings are the map's axes and its hinge angles 0, 90, 180), with
+  the cell's half diagonal otherwise (the sweeps of turns and shape changes).
 
 Swept kernels are unions of body kernels over a motion (a reconfiguration along the straight line in
 angle space, or a rotation about block 1), sampled finely enough that no point of the robot is further
@@ -145,6 +146,14 @@ class KernelMaker:
                        to_rad: float) -> BoolGrid:
         return self._rotation_sweep(theta_deg, from_rad, to_rad)
 
+    def body_shifted(self, theta_deg: tuple[float, float, float], quarter: int, dx_m: float,
+                     dy_m: float) -> BoolGrid:
+        """The body kernel with block 1 moved (dx, dy) off its cell centre (exact: square to the grid)."""
+        blocks = self.geometry.blocks(theta_deg, quarter * math.pi / 2.0)
+        blocks[:, 0] += dx_m
+        blocks[:, 1] += dy_m
+        return self._mask(blocks)
+
     def body_at(self, theta_deg: tuple[float, float, float], heading_rad: float) -> BoolGrid:
         return self._mask(self.geometry.blocks(theta_deg, heading_rad))
 
@@ -178,7 +187,11 @@ class KernelMaker:
         s = np.sin(blocks[:, 2])[:, None, None]
         lx = np.abs(c * dx + s * dy) - half
         ly = np.abs(-s * dx + c * dy) - half
-        hit = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)) <= limit + 1e-9
+        dist = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0))
+        # Square to the grid the distance is exact and a cell exactly ``margin`` away is clear (with no
+        # margin, a cell that only touches the block); otherwise the half diagonal makes it an upper bound.
+        overlapping = (lx < -1e-9) & (ly < -1e-9)
+        hit = (dist < limit - 1e-9) | overlapping if square else dist <= limit + 1e-9
         hit &= (np.abs(ii) <= r) & (np.abs(jj) <= r)
         out = np.zeros((2 * r + 1, 2 * r + 1), dtype=bool)
         out[jj[hit] + r, ii[hit] + r] = True

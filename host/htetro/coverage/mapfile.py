@@ -198,6 +198,11 @@ def _read_yaml_text(path: Path) -> str:
     return text
 
 
+def read_yaml_mapping(path: Path) -> dict[str, Any]:
+    """A small YAML mapping file read under the limits of a map YAML (size, text, no aliases)."""
+    return _parse_yaml(_read_yaml_text(path), path)
+
+
 def load_map(yaml_path: str | Path) -> OccupancyMap:
     """Read a map_server YAML and its image. Raises :class:`MapError` with the file and the problem."""
     path = Path(yaml_path)

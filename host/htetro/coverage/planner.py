@@ -3,13 +3,13 @@
 The planner works on a lattice of configurations: block 1 at a cell centre, a heading that is a
 multiple of 90 degrees in the map's frame, and a shape from the library of the chosen ``--shapes`` mode.
 
-**Clear poses.** A configuration is clear at a cell when no non-free cell (occupied, unknown or off the
-map) comes within ``margin = clearance + sqrt(2) * resolution`` of a block's square: ``clearance`` is the
-user's parameter, one half cell diagonal covers the extent of an obstacle cell and one more covers every
-pose that rounds to that lattice cell, so that any continuous path whose points all round to clear cells
-keeps the clearance. Reconfigurations (straight line in angle space, checked for self-collision as
-the firmware does) and quarter turns about block 1 are checked along their whole sweep with
-``margin + chord/2`` (:mod:`.footprint`).
+**Clear poses.** A configuration is clear at a cell when no non-free cell square (occupied, unknown or
+off the map) comes closer than ``clearance`` to a block's square: the clearance is the only margin, and
+the check is exact (lattice poses are square to the grid). A move between 4-neighbours sweeps the union
+of its two ends' bodies, so a path over clear cells keeps the clearance. Reconfigurations (straight line
+in angle space, checked for self-collision as the firmware does) and quarter turns about block 1 are
+checked along their whole sweep with ``margin + chord/2`` (:mod:`.footprint`). Lanes may then be moved
+off the lattice toward the walls by just under ``resolution - clearance`` (:mod:`.edges`).
 
 **Reachable.** A (configuration, cell) is reachable when it is clear and joined to the start through
 clear moves between neighbouring cells, reconfigurations and quarter turns. A free cell is *reachable by
@@ -28,17 +28,18 @@ import itertools
 import math
 import time
 from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage, signal
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from ..reference import TETROMINOES_DEG
+from .edges import LaneGeometry, Nudge, RectChecker, nudge_lanes, nudge_shift, swept_rects
 from .footprint import BoolGrid, KernelMaker, RobotGeometry
 from .mapfile import FREE, MAX_PLAN_CELLS, OccupancyMap
 
@@ -208,6 +209,18 @@ def _dilate(cells: BoolGrid, kernel: BoolGrid, r: int) -> BoolGrid:
     return np.asarray(full[r:r + h, r:r + w] > 0.5)
 
 
+@dataclass(frozen=True)
+class Bridge:
+    """A straight way between two lattice poses of one configuration with block 1 half a cell off the
+    lattice line: how a shape one block wide passes a gap a little wider than a block (a 0.30 m corridor
+    at 5 cm cells: 2.5 cm a side), which no lattice pose fits."""
+
+    config: Config
+    a: tuple[int, int]              # (j, i) of the two lattice ends, on one row or column
+    b: tuple[int, int]
+    shift: tuple[float, float]      # block 1's offset from the lattice line while crossing (grid m)
+
+
 class Lattice:
     """Clear masks, transitions and reachability of a set of shapes on one map (cached by shape)."""
 
@@ -220,7 +233,9 @@ class Lattice:
         self.geometry = geometry
         self.options = options
         self.res = occ.resolution_m
-        self.margin = options.clearance_m + self.res / 2.0
+        # The clearance is the only margin: lattice poses are square to the grid, so the body kernel is
+        # exact, and a move to a 4-neighbour sweeps exactly the union of its two ends' bodies.
+        self.margin = options.clearance_m
         self.kernels = KernelMaker(geometry, self.res, self.margin)
         r = self.kernels.radius
         self.r = r
@@ -230,6 +245,7 @@ class Lattice:
         self.free = occ.state == FREE
         self._clear: dict[Config, BoolGrid] = {}
         self._trans: dict[tuple[Config, Config], BoolGrid] = {}
+        self._bridges: dict[Config, list[Bridge]] = {}
         self.banned: set[tuple[Shape, Shape]] = set()
         # The exact start pose only has to be free of contact (the clearance is for the plan).
         self.contact_kernels = KernelMaker(geometry, self.res, 0.0)
@@ -273,6 +289,40 @@ class Lattice:
     def cover_kernel(self, c: Config) -> BoolGrid:
         return self.kernels.cover(c.shape, c.quarter)
 
+    def bridges(self, c: Config) -> list[Bridge]:
+        """The bridges of a configuration one block wide across a lane axis (the I shape along it):
+        runs of poses half a cell off a row (column) that are clear and join two lattice poses of that
+        row the lattice itself cannot join along it. The half-cell steps on and off are translations
+        shorter than a block: they sweep the union of their ends' bodies, both checked."""
+        cached = self._bridges.get(c)
+        if cached is not None:
+            return cached
+        out: list[Bridge] = []
+        cover = self.cover_kernel(c)
+        block_cells = round(self.geometry.block_size_m / self.res)
+        clear = self.clear(c)
+        for axis in (0, 1):
+            across = int((cover.any(axis=1) if axis == 0 else cover.any(axis=0)).sum())
+            if across != block_cells:
+                continue
+            for sign in (1.0, -1.0):
+                d = sign * self.res / 2.0
+                shift = (0.0, d) if axis == 0 else (d, 0.0)
+                body = self.kernels.body_shifted(c.shape, c.quarter, *shift)
+                off = ~_correlate_any(self._padded, body, self.r, self.h, self.w)
+                ports = off & clear
+                lines_off = off if axis == 0 else off.T
+                lines_port = ports if axis == 0 else ports.T
+                lines_clear = clear if axis == 0 else clear.T
+                for line, lo, hi in _all_runs(lines_off):
+                    idx = np.flatnonzero(lines_port[line, lo:hi + 1]) + lo
+                    for p, q in itertools.pairwise(idx.tolist()):
+                        if q - p > 1 and not lines_clear[line, p:q + 1].all():
+                            a, b = ((line, p), (line, q)) if axis == 0 else ((p, line), (q, line))
+                            out.append(Bridge(c, a, b, shift))
+        self._bridges[c] = out
+        return out
+
     def cell_xy(self, j: int, i: int) -> tuple[float, float]:
         return ((i + 0.5) * self.res, (j + 0.5) * self.res)
 
@@ -312,7 +362,11 @@ def reachable(lat: Lattice, shapes: Sequence[Shape], seeds: dict[Config, BoolGri
     labels: dict[Config, tuple[NDArray[np.int32], int]] = {}
     for c in configs:
         lab, n = ndimage.label(lat.clear(c))
-        labels[c] = (lab.astype(np.int32), n)
+        lab = lab.astype(np.int32)
+        bridges = lat.bridges(c)
+        if bridges:  # components a bridge joins are one
+            lab = _merged(lab, n, [(int(lab[br.a]), int(lab[br.b])) for br in bridges])
+        labels[c] = (lab, n)
     reach = {c: np.zeros((lat.h, lat.w), dtype=bool) for c in configs}
     done = {c: np.zeros(labels[c][1] + 1, dtype=bool) for c in configs}
     todo: deque[tuple[Config, BoolGrid]] = deque(
@@ -338,12 +392,47 @@ def reachable(lat: Lattice, shapes: Sequence[Shape], seeds: dict[Config, BoolGri
     return Reach(configs, reach, edges)
 
 
+def _merged(lab: NDArray[np.int32], n: int, pairs: list[tuple[int, int]]) -> NDArray[np.int32]:
+    """Component labels with each pair of components made one (union-find)."""
+    root = list(range(n + 1))
+
+    def find(x: int) -> int:
+        while root[x] != x:
+            x = root[x]
+        return x
+
+    for a, b in pairs:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            root[max(ra, rb)] = min(ra, rb)
+    return np.array([find(x) for x in range(n + 1)], dtype=np.int32)[lab]
+
+
 def covered_by(lat: Lattice, reach: Reach) -> BoolGrid:
     out = np.zeros((lat.h, lat.w), dtype=bool)
     for c in reach.configs:
-        if reach.reach[c].any():
-            out |= _dilate(reach.reach[c], lat.cover_kernel(c), lat.r)
+        m = reach.reach[c]
+        if m.any():
+            out |= _dilate(m, lat.cover_kernel(c), lat.r)
+            for br in lat.bridges(c):
+                if m[br.a] and m[br.b]:
+                    _paint(out, bridge_cover(lat, br))
     return out & lat.free
+
+
+def bridge_cover(lat: Lattice, br: Bridge) -> tuple[int, int, BoolGrid]:
+    """What crossing a bridge covers (a window of the map, as edges.RectChecker.cover)."""
+    half = lat.geometry.block_size_m / 2.0
+    blocks = lat.geometry.blocks(br.config.shape, br.config.heading_rad)[:, :2]
+    a, b = lat.cell_xy(*br.a), lat.cell_xy(*br.b)
+    sa = (a[0] + br.shift[0], a[1] + br.shift[1])
+    sb = (b[0] + br.shift[0], b[1] + br.shift[1])
+    return RectChecker(lat.free, lat.res, lat.options.clearance_m).cover(swept_rects(blocks, half, sa, sb))
+
+
+def _paint(out: BoolGrid, window: tuple[int, int, BoolGrid]) -> None:
+    j0, i0, m = window
+    out[j0:j0 + m.shape[0], i0:i0 + m.shape[1]] |= m
 
 
 # ------------------------------------------------------------------------------------ the lanes
@@ -365,11 +454,13 @@ class Lane:
         return [(j, self.line) for j in range(self.lo, self.hi + step, step)]
 
 
-def _runs(mask_line: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    d = np.diff(np.concatenate(([0], mask_line.astype(np.int8), [0])))
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1) - 1
-    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+def _all_runs(mask: NDArray[np.bool_]) -> list[tuple[int, int, int]]:
+    """(row, first, last) of every run of True cells along the rows of a 2D mask, row by row."""
+    z = np.zeros((mask.shape[0], 1), dtype=np.int8)
+    d = np.diff(np.concatenate((z, mask.astype(np.int8), z), axis=1), axis=1)
+    rs, starts = np.nonzero(d == 1)   # both in row-major order: the k-th start goes with the k-th end
+    _, ends = np.nonzero(d == -1)
+    return list(zip(rs.tolist(), starts.tolist(), (ends - 1).tolist(), strict=True))
 
 
 class _LaneSet:
@@ -400,11 +491,22 @@ class _LaneSet:
                 kid[(c, axis)] = len(self.kernel_rows)
                 self.kernel_rows.append(np.array(spec, dtype=np.int64))
                 lines = m if axis == 0 else m.T
-                for line in np.flatnonzero(lines.any(axis=1)):
-                    for lo, hi in _runs(lines[line]):
-                        self.lanes.append(Lane(c, axis, int(line), lo, hi))
-                        rows.append((kid[(c, axis)], axis, int(line), lo, hi))
+                for line, lo, hi in _all_runs(lines):
+                    self.lanes.append(Lane(c, axis, line, lo, hi))
+                    rows.append((kid[(c, axis)], axis, line, lo, hi))
         self.table = np.array(rows, dtype=np.int64).reshape(-1, 5)
+
+    def ends(self, graph: _Graph) -> NDArray[np.int64]:
+        """Graph nodes of both ends of every lane (computed once)."""
+        cached: NDArray[np.int64] | None = getattr(self, "_ends", None)
+        if cached is None:
+            cached = np.zeros((len(self.lanes), 2), dtype=np.int64)
+            for k, ln in enumerate(self.lanes):
+                cells = ln.cells()
+                cached[k, 0] = graph.node(ln.config, *cells[0])
+                cached[k, 1] = graph.node(ln.config, *cells[-1])
+            self._ends = cached
+        return cached
 
     def gains(self, target: BoolGrid) -> NDArray[np.float64]:
         """New target cells each whole lane would sweep (interval approximation)."""
@@ -435,30 +537,72 @@ class _LaneSet:
         lane = _sorted(lane)
         k = self.lat.cover_kernel(lane.config)
         r = self.lat.r
-        useful = _dilate(target, k[::-1, ::-1], r)  # poses whose footprint holds a target cell
-        line = useful[lane.line] if lane.axis == 0 else useful[:, lane.line]
-        idx = np.flatnonzero(line[lane.lo:lane.hi + 1])
+        n = lane.hi - lane.lo + 1
+        # the target around the lane, rows across it: t[a, b] = target at (line + a - r, lo + b - r)
+        t = _window(target if lane.axis == 0 else target.T, lane.line - r, lane.lo - r, 2 * r + 1, n + 2 * r)
+        kk = k if lane.axis == 0 else k.T
+        useful = np.zeros(n, dtype=bool)  # poses whose footprint holds a target cell
+        for a, b in zip(*np.nonzero(kk), strict=True):
+            useful |= t[a, b:b + n]
+        idx = np.flatnonzero(useful)
         if idx.size == 0:
             return None
         return Lane(lane.config, lane.axis, lane.line, lane.lo + int(idx[0]), lane.lo + int(idx[-1]))
 
 
+def _window(grid: BoolGrid, j0: int, i0: int, h: int, w: int) -> BoolGrid:
+    """grid[j0:j0 + h, i0:i0 + w], False outside the grid."""
+    out = np.zeros((h, w), dtype=bool)
+    gh, gw = grid.shape
+    a0, a1 = max(j0, 0), min(j0 + h, gh)
+    b0, b1 = max(i0, 0), min(i0 + w, gw)
+    if a0 < a1 and b0 < b1:
+        out[a0 - j0:a1 - j0, b0 - i0:b1 - i0] = grid[a0:a1, b0:b1]
+    return out
+
+
+def _stamp(lat: Lattice, c: Config, jj: NDArray[np.int64], ii: NDArray[np.int64], out: BoolGrid) -> None:
+    """Marks in ``out`` the cells the poses (jj, ii) of configuration c cover (free or not)."""
+    dj, di = np.nonzero(lat.cover_kernel(c))
+    y = (jj[:, None] + dj[None, :] - lat.r).ravel()
+    x = (ii[:, None] + di[None, :] - lat.r).ravel()
+    ok = (y >= 0) & (y < lat.h) & (x >= 0) & (x < lat.w)
+    out[y[ok], x[ok]] = True
+
+
 def _lane_cover(lat: Lattice, lane: Lane) -> BoolGrid:
     lane = _sorted(lane)
-    poses = np.zeros((lat.h, lat.w), dtype=bool)
+    along = np.arange(lane.lo, lane.hi + 1)
+    across = np.full(along.size, lane.line)
+    out = np.zeros((lat.h, lat.w), dtype=bool)
     if lane.axis == 0:
-        poses[lane.line, lane.lo:lane.hi + 1] = True
+        _stamp(lat, lane.config, across, along, out)
     else:
-        poses[lane.lo:lane.hi + 1, lane.line] = True
-    return _dilate(poses, lat.cover_kernel(lane.config), lat.r) & lat.free
+        _stamp(lat, lane.config, along, across, out)
+    return out & lat.free
 
 
 # ------------------------------------------------------------------------------ travel and order
 
 
+#: Inside a region where a transition is clear, the graph keeps it on every third cell of each axis
+#: (a shape change or a turn at most a cell or two from the best place); on the region's border, and so
+#: in every narrow place, on every cell. A fifth of the edges on an open floor.
+TRANSITION_STRIDE = 3
+
+
+def _thin(t: BoolGrid) -> BoolGrid:
+    if not t.any():
+        return t
+    inner = ndimage.binary_erosion(t, structure=np.ones((3, 3), dtype=bool))
+    jj, ii = np.ogrid[: t.shape[0], : t.shape[1]]
+    on_grid = (jj % TRANSITION_STRIDE == 0) & (ii % TRANSITION_STRIDE == 0)
+    return np.asarray(t & (~inner | on_grid))
+
+
 class _Graph:
     """The reachable lattice as one graph, node = (configuration, cell), for shortest times. Moves are
-    between 4-neighbours (the margin's half cell covers exactly those), transitions in place."""
+    between 4-neighbours (each sweeps the union of its two ends' bodies), transitions in place."""
 
     def __init__(self, lat: Lattice, reach: Reach, configs: Sequence[Config]) -> None:
         self.lat = lat
@@ -468,49 +612,81 @@ class _Graph:
         self.n_cells = n_cells
         cell_s = lat.res / lat.options.speed_m_s
         # Compressed numbering: only reachable (config, cell) pairs are nodes.
-        full = np.full(len(self.configs) * n_cells, -1, dtype=np.int64)
+        full = np.full(len(self.configs) * n_cells, -1, dtype=np.int32)
         flat = np.concatenate([reach.reach[c].reshape(-1) for c in self.configs]) if self.configs else \
             np.zeros(0, bool)
         self.full_of = np.flatnonzero(flat)
-        full[self.full_of] = np.arange(self.full_of.size)
+        full[self.full_of] = np.arange(self.full_of.size, dtype=np.int32)
         self.node_of = full
-        rows: list[NDArray[np.int64]] = []
-        cols: list[NDArray[np.int64]] = []
-        vals: list[NDArray[np.float64]] = []
+        self.full_of = self.full_of.astype(np.int32)
+        self.bridge_at: dict[tuple[int, int], Bridge] = {}
+        # Edges by configuration: the moves between 4-neighbours, the transitions (thinned, _thin) to
+        # other configurations, the bridges. Counted first, then written straight into the CSR arrays
+        # (a big floor has tens of millions of edges: no COO copy of them).
+        in_lib = set(self.configs)
+        touching: dict[Config, list[tuple[Config, Config]]] = {c: [] for c in self.configs}
+        for ea, eb in reach.edges:
+            if ea in in_lib and eb in in_lib:
+                touching[ea].append((ea, eb))
+                touching[eb].append((ea, eb))
+        thin: dict[tuple[Config, Config], NDArray[np.int64]] = {}
+        for ea, eb in {e for es in touching.values() for e in es}:
+            t = _thin(lat.transition(ea, eb) & reach.reach[ea] & reach.reach[eb])
+            thin[(ea, eb)] = np.flatnonzero(t.reshape(-1))
+        bridges = {c: [br for br in lat.bridges(c) if reach.reach[c][br.a] and reach.reach[c][br.b]]
+                   for c in self.configs}
+        n = self.full_of.size
+        sizes = np.zeros(len(self.configs), dtype=np.int64)
+        for k, c in enumerate(self.configs):
+            m = reach.reach[c]
+            sizes[k] = 2 * (int((m[:, :-1] & m[:, 1:]).sum()) + int((m[:-1, :] & m[1:, :]).sum()))
+            sizes[k] += sum(thin[e].size for e in touching[c]) + 2 * len(bridges[c])
+        nnz = int(sizes.sum())
+        indices = np.empty(nnz, dtype=np.int32)
+        data = np.empty(nnz, dtype=np.float64)
+        indptr = np.zeros(n + 1, dtype=np.int64)
         idx = np.arange(n_cells).reshape(lat.h, lat.w)
+        at = 0
         for k, c in enumerate(self.configs):
             m = reach.reach[c]
             base = k * n_cells
+            src: list[NDArray[np.int32]] = []
+            dst: list[NDArray[np.int32]] = []
+            val: list[NDArray[np.float64]] = []
             for dj, di in ((0, 1), (1, 0)):
                 ok = m[: lat.h - dj, : lat.w - di] & m[dj:, di:]
                 ia = full[idx[: lat.h - dj, : lat.w - di][ok] + base]
                 ib = full[idx[dj:, di:][ok] + base]
-                rows += [ia, ib]
-                cols += [ib, ia]
-                vals += [np.full(ia.size, cell_s)] * 2
-        in_lib = set(self.configs)
-        for a, b in reach.edges:
-            if a not in in_lib or b not in in_lib:
+                src += [ia, ib]
+                dst += [ib, ia]
+                val += [np.full(ia.size, cell_s)] * 2
+            for ea, eb in touching[c]:
+                cells = thin[(ea, eb)]
+                other = eb if ea == c else ea
+                src.append(full[cells + base])
+                dst.append(full[cells + self.cindex[other] * n_cells])
+                val.append(np.full(cells.size, lat.transition_cost_s(ea, eb)))
+            for br in bridges[c]:  # a straight crossing half a cell off the lattice (Lattice.bridges)
+                na, nb = self.node(c, *br.a), self.node(c, *br.b)
+                span = abs(br.a[0] - br.b[0]) + abs(br.a[1] - br.b[1]) + 1  # + the steps off and on
+                src.append(np.array([na, nb], dtype=np.int32))
+                dst.append(np.array([nb, na], dtype=np.int32))
+                val.append(np.full(2, span * cell_s))
+                self.bridge_at[(na, nb)] = self.bridge_at[(nb, na)] = br
+            if not src:
                 continue
-            t = lat.transition(a, b) & reach.reach[a] & reach.reach[b]
-            cells = np.flatnonzero(t.reshape(-1))
-            if cells.size == 0:
-                continue
-            cost = lat.transition_cost_s(a, b)
-            ia = full[cells + self.cindex[a] * n_cells]
-            ib = full[cells + self.cindex[b] * n_cells]
-            rows += [ia, ib]
-            cols += [ib, ia]
-            vals += [np.full(cells.size, cost)] * 2
-        n = self.full_of.size
-        if rows:
-            r_ = np.concatenate(rows)
-            c_ = np.concatenate(cols)
-            v_ = np.concatenate(vals)
-        else:
-            r_ = c_ = np.zeros(0, np.int64)
-            v_ = np.zeros(0)
-        self.matrix = coo_matrix((v_, (r_, c_)), shape=(n, n)).tocsr()
+            s_ = np.concatenate(src)
+            order = np.argsort(s_, kind="stable")
+            count = s_.size
+            indices[at:at + count] = np.concatenate(dst)[order]
+            data[at:at + count] = np.concatenate(val)[order]
+            first = int(np.searchsorted(self.full_of, base))  # this configuration's nodes: contiguous
+            last = int(np.searchsorted(self.full_of, base + n_cells))
+            indptr[1 + first:1 + last] += np.bincount(s_ - first, minlength=last - first)
+            at += count
+        assert at == nnz
+        np.cumsum(indptr, out=indptr)
+        self.matrix = csr_matrix((data, indices, indptr), shape=(n, n))
 
     def node(self, c: Config, j: int, i: int) -> int:
         n = int(self.node_of[self.cindex[c] * self.n_cells + j * self.lat.w + i])
@@ -526,8 +702,10 @@ class _Graph:
         j, i = divmod(cell, self.lat.w)
         return self.configs[k], j, i
 
-    def from_node(self, src: int) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
-        d, pred = dijkstra(self.matrix, directed=False, indices=src, return_predecessors=True)
+    def from_node(self, src: int, limit_s: float = np.inf) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+        """Shortest times from ``src`` (inf beyond ``limit_s``). The matrix holds both directions of
+        every edge, so the directed search gives the same as an undirected one without converting it."""
+        d, pred = dijkstra(self.matrix, directed=True, indices=src, return_predecessors=True, limit=limit_s)
         return d, pred
 
     def path(self, pred: NDArray[np.int32], src: int, dst: int) -> list[int]:
@@ -541,60 +719,83 @@ class _Graph:
 
 
 def _pose_cover(lat: Lattice, poses: list[tuple[Config, int, int]]) -> BoolGrid:
-    by_config: dict[Config, BoolGrid] = {}
+    by_config: dict[Config, list[tuple[int, int]]] = {}
     for c, j, i in poses:
-        m = by_config.setdefault(c, np.zeros((lat.h, lat.w), dtype=bool))
-        m[j, i] = True
+        by_config.setdefault(c, []).append((j, i))
     out = np.zeros((lat.h, lat.w), dtype=bool)
-    for c, m in by_config.items():
-        out |= _dilate(m, lat.cover_kernel(c), lat.r)
+    for c, cells in by_config.items():
+        a = np.array(cells, dtype=np.int64)
+        _stamp(lat, c, a[:, 0], a[:, 1], out)
+    return out & lat.free
+
+
+#: Travel searches look this far (s) first; only when no lane is worth it within, the whole lattice.
+TRAVEL_LIMIT_S = 30.0
+
+
+@dataclass
+class Tour:
+    legs: list[tuple[Lane, list[int]]]   # (lane in sweep direction, travel nodes to its start)
+    end: int                             # the graph node where the last lane ends
+    remaining: BoolGrid                  # target cells the tour leaves
+
+
+def _travel_cover(lat: Lattice, graph: _Graph, nodes: list[int]) -> BoolGrid:
+    out = _pose_cover(lat, [graph.unpack(n) for n in nodes])
+    for a, b in itertools.pairwise(nodes):
+        br = graph.bridge_at.get((a, b))
+        if br is not None:
+            _paint(out, bridge_cover(lat, br))
     return out & lat.free
 
 
 def greedy_tour(lat: Lattice, graph: _Graph, ls: _LaneSet, target: BoolGrid, start: int,
-                ) -> list[tuple[Lane, list[int]]]:
+                allowed: NDArray[np.bool_] | None = None) -> Tour:
     """From where the robot is, again and again the lane with the most new target cells per second of
     travel to it plus sweeping it; travel is the lattice's shortest time (transitions included) and what
-    the travel itself covers is counted too. Returns (lane in sweep direction, travel nodes) pairs."""
+    the travel itself covers is counted too. ``allowed`` restricts the lanes (a boustrophedon's lines)."""
     o = lat.options
     remaining = target.copy()
     total = int(target.sum())
     out: list[tuple[Lane, list[int]]] = []
     if total == 0 or not ls.lanes:
-        return out
+        return Tour(out, start, remaining)
     cell_s = lat.res / o.speed_m_s
     tab = ls.table
-    lane_cfg = [ln.config for ln in ls.lanes]
-    # graph nodes of both ends of every lane
-    ends = np.zeros((len(ls.lanes), 2), dtype=np.int64)
-    for k, ln in enumerate(ls.lanes):
-        cells = ln.cells()
-        ends[k, 0] = graph.node(lane_cfg[k], *cells[0])
-        ends[k, 1] = graph.node(lane_cfg[k], *cells[-1])
+    ends = ls.ends(graph)
     lengths = (tab[:, 4] - tab[:, 3] + 1) * cell_s
+    ok = np.ones(len(ls.lanes), dtype=bool) if allowed is None else allowed
     cur = start
     while remaining.sum() > (1.0 - o.target_fraction) * total:
-        d, pred = graph.from_node(cur)
         gains = ls.gains(remaining)
-        travel = np.minimum(d[ends[:, 0]], d[ends[:, 1]])
-        score = np.where(np.isfinite(travel) & (gains > 0), gains / (travel + lengths + 1.0), -1.0)
-        order = np.argsort(-score)[:25]
+        gains[~ok] = 0.0
+        if not (gains > 0).any():
+            break
         best: tuple[float, Lane, list[int]] | None = None
-        for k in order:
-            if score[k] <= 0:
+        for limit in (TRAVEL_LIMIT_S, np.inf):
+            d, pred = graph.from_node(cur, limit)
+            travel = np.minimum(d[ends[:, 0]], d[ends[:, 1]])
+            score = np.where(np.isfinite(travel) & (gains > 0), gains / (travel + lengths + 1.0), -1.0)
+            order = np.argsort(-score)[:25]
+            for k in order:
+                if score[k] <= 0:
+                    break
+                t = ls.trim(ls.lanes[k], remaining)
+                if t is None:
+                    continue
+                cells = t.cells()
+                a = graph.node(t.config, *cells[0])
+                b = graph.node(t.config, *cells[-1])
+                if d[b] < d[a]:
+                    a, b = b, a
+                if not np.isfinite(d[a]):
+                    continue
+                new = int((_lane_cover(lat, t) & remaining).sum())
+                sc = new / (d[a] + len(cells) * cell_s + 1.0)
+                if new > 0 and (best is None or sc > best[0]):
+                    best = (sc, t, [a, b])
+            if best is not None and best[0] >= o.min_rate_cells_s:
                 break
-            t = ls.trim(ls.lanes[k], remaining)
-            if t is None:
-                continue
-            cells = t.cells()
-            a = graph.node(t.config, *cells[0])
-            b = graph.node(t.config, *cells[-1])
-            if d[b] < d[a]:
-                a, b = b, a
-            new = int((_lane_cover(lat, t) & remaining).sum())
-            sc = new / (d[a] + len(cells) * cell_s + 1.0)
-            if new > 0 and (best is None or sc > best[0]):
-                best = (sc, t, [a, b])
         if best is None or best[0] < o.min_rate_cells_s:
             break
         _, lane, (a, b) = best
@@ -602,11 +803,70 @@ def greedy_tour(lat: Lattice, graph: _Graph, ls: _LaneSet, target: BoolGrid, sta
         if graph.unpack(a)[1:] != lane.cells()[0]:
             lane = Lane(lane.config, lane.axis, lane.line, lane.hi, lane.lo)  # reversed sweep
         swept = _lane_cover(lat, _sorted(lane))
-        travel_cover = _pose_cover(lat, [graph.unpack(n) for n in travel_nodes])
+        travel_cover = _travel_cover(lat, graph, travel_nodes)
         remaining &= ~(swept | travel_cover)
         out.append((lane, travel_nodes))
         cur = b
+    return Tour(out, cur, remaining)
+
+
+def _boustrophedon_lanes(lat: Lattice, ls: _LaneSet, reach: Reach,
+                         ) -> list[tuple[str, NDArray[np.bool_]]]:
+    """Per lane direction, the lanes of a boustrophedon: the configuration whose swept width across
+    that direction is the widest (the I shape sideways: four blocks, 1 m), on lines one swath apart
+    from its first reachable line, and its last line."""
+    out = []
+    for axis in (0, 1):
+        best: tuple[int, int, Config] | None = None
+        for c in reach.configs:
+            m = reach.reach[c]
+            if not m.any():
+                continue
+            cov = lat.cover_kernel(c)
+            width = int((cov.any(axis=1) if axis == 0 else cov.any(axis=0)).sum())  # rows / columns
+            key = (width, int(m.sum()), c)
+            if best is None or key[:2] > best[:2]:
+                best = key
+        if best is None:
+            continue
+        width, _, c = best
+        m = reach.reach[c]
+        lines = np.flatnonzero(m.any(axis=1) if axis == 0 else m.any(axis=0))
+        # The first lane is nudged a cell toward the wall where the clearance allows (.edges): the
+        # next lines are one swath from where its cover then ends.
+        first, last = int(lines[0]), int(lines[-1])
+        phase = first - 1 if nudge_shift(lat.res, lat.options.clearance_m) is not None else first
+        chosen = {first, last} | set(range(phase + width, last, max(1, width)))
+        tab = ls.table
+        cfg_ok = np.array([ln.config == c for ln in ls.lanes], dtype=bool)
+        allowed = cfg_ok & (tab[:, 1] == axis) & np.isin(tab[:, 2], sorted(chosen))
+        if allowed.any():
+            name = f"boustrophedon {'x' if axis == 0 else 'y'} {list(c.shape)} q{c.quarter} {width} cells"
+            out.append((name, allowed))
     return out
+
+
+def _nudged(lat: Lattice, graph: _Graph, tour: list[tuple[Lane, list[int]]], already: BoolGrid,
+            ) -> tuple[list[Nudge | None], NDArray[np.int32]]:
+    """The tour's lanes moved off the lattice toward the walls where that covers more (:mod:`.edges`),
+    and per cell how many of the plan's items (lanes, travels, what was covered before) cover it."""
+    checker = RectChecker(lat.free, lat.res, lat.options.clearance_m)
+    half = lat.geometry.block_size_m / 2.0
+    count = already.astype(np.int32)
+    for _, travel in tour:
+        count += _travel_cover(lat, graph, travel).astype(np.int32)
+    lanes: list[LaneGeometry] = []
+    for lane, _ in tour:
+        cells = lane.cells()
+        blocks = lat.geometry.blocks(lane.config.shape, lane.config.heading_rad)[:, :2]
+        a, b = lat.cell_xy(*cells[0]), lat.cell_xy(*cells[-1])
+        sign = 1.0 if lane.hi >= lane.lo else -1.0
+        along = (sign, 0.0) if lane.axis == 0 else (0.0, sign)
+        cover = checker.cover(swept_rects(blocks, half, a, b))
+        j0, i0, m = cover
+        count[j0:j0 + m.shape[0], i0:i0 + m.shape[1]] += m.astype(np.int32)
+        lanes.append(LaneGeometry(blocks, a, b, along, cover))
+    return nudge_lanes(lanes, count, checker, half)
 
 
 def _sorted(lane: Lane) -> Lane:
@@ -662,6 +922,7 @@ class _StepWriter:
         self.occ = occ
         self.steps: list[Step] = []
         self.poses: list[tuple[Config, int, int]] = []
+        self.extra_cover = np.zeros((lat.h, lat.w), dtype=bool)  # off the lattice: bridges
 
     def world(self, j: int, i: int, quarter: int) -> tuple[float, float, float]:
         gx, gy = self.lat.cell_xy(j, i)
@@ -676,6 +937,39 @@ class _StepWriter:
             self.steps.append(Step("move", x, y, hd, c.shape, purpose, dist / o.speed_m_s))
         self.poses.extend((c, j, i) for j, i in cells)
 
+    def bridge(self, br: Bridge, a: tuple[int, int], b: tuple[int, int]) -> None:
+        """Across a bridge from lattice cell a to b: half a cell sideways, along, and back."""
+        ax, ay = self.lat.cell_xy(*a)
+        bx, by = self.lat.cell_xy(*b)
+        dx, dy = br.shift
+        c = br.config
+        o = self.lat.options
+        prev = (ax, ay)
+        for x, y in ((ax + dx, ay + dy), (bx + dx, by + dy), (bx, by)):
+            wx, wy, hd = self.occ.grid_to_world(x, y, c.heading_rad)
+            dist = math.hypot(x - prev[0], y - prev[1])
+            self.steps.append(Step("move", wx, wy, hd, c.shape, "travel", dist / o.speed_m_s))
+            prev = (x, y)
+        self.poses.append((c, *b))
+        _paint(self.extra_cover, bridge_cover(self.lat, br))
+
+    def nudged_lane(self, c: Config, cells: list[tuple[int, int]], nudge: Nudge) -> None:
+        """A lane off the lattice: from its first lattice pose to the nudged start, the lane, and back to
+        its last lattice pose (where the next travel begins)."""
+        sx, sy = self.lat.cell_xy(*cells[0])
+        ex, ey = self.lat.cell_xy(*cells[-1])
+        prev = (sx, sy)
+        o = self.lat.options
+        for x, y, purpose in ((sx + nudge.start[0], sy + nudge.start[1], "travel"),
+                              (ex + nudge.end[0], ey + nudge.end[1], "lane"), (ex, ey, "travel")):
+            dist = math.hypot(x - prev[0], y - prev[1])
+            if dist < 1e-6:
+                continue
+            wx, wy, hd = self.occ.grid_to_world(x, y, c.heading_rad)
+            self.steps.append(Step("move", wx, wy, hd, c.shape, purpose, dist / o.speed_m_s))
+            prev = (x, y)
+        self.poses.append((c, *cells[-1]))
+
     def transition(self, a: Config, b: Config, j: int, i: int, purpose: str = "travel") -> None:
         x, y, hd = self.world(j, i, b.quarter)
         kind = "rotate" if a.quarter != b.quarter else "reconfigure"
@@ -686,8 +980,17 @@ class _StepWriter:
         """Lattice nodes as steps: runs in one configuration become moves, changes transitions."""
         run: list[tuple[int, int]] = []
         run_c: Config | None = None
+        prev: int | None = None
         for n in nodes:
             c, j, i = graph.unpack(n)
+            br = graph.bridge_at.get((prev, n)) if prev is not None else None
+            prev = n
+            if br is not None and run_c is not None:
+                if len(run) > 1:
+                    self.move(run_c, run, purpose, graph_mask(graph, run_c))
+                self.bridge(br, run[-1], (j, i))
+                run = [(j, i)]
+                continue
             if run_c is None or c == run_c:
                 run.append((j, i))
                 run_c = c
@@ -729,11 +1032,18 @@ class Planner:
     """Plans coverage on one map; keeps its kernels and clear masks between calls (re-planning)."""
 
     def __init__(self, occ: OccupancyMap, geometry: RobotGeometry | None = None,
-                 options: PlannerOptions | None = None) -> None:
+                 options: PlannerOptions | None = None,
+                 progress: Callable[[str], None] | None = None, targets: BoolGrid | None = None) -> None:
+        """``progress`` is told, in a few words, each stage of planning as it starts (for a big floor
+        that takes a while). ``targets``: the only cells to clean (the zones; default all)."""
+        self.progress = progress or (lambda _msg: None)
+        self.targets = targets
         self.map = occ
         self.geometry = geometry or RobotGeometry()
         self.options = options or PlannerOptions()
         self.lattice = Lattice(occ, self.geometry, self.options)
+        # the last start's way onto the lattice (the libraries of one plan() share it)
+        self._entry_cache: tuple[Any, Any] | None = None
 
     def ban(self, a_deg: Sequence[float], b_deg: Sequence[float]) -> None:
         """Never plan the change between these two shapes again (the robot refused it)."""
@@ -760,14 +1070,17 @@ class Planner:
         The greedy tour is short-sighted (a cheap shape change can lure it into a worse tour), so a
         library is also planned restricted to the smaller modes it contains (``any`` -> tetrominoes, I,
         O; ``tetrominoes`` -> I, O) and the best plan is kept: the most coverage (to 0.5 %), then the
-        shortest time. A mode's plan is therefore never worse than a smaller mode's."""
+        shortest time. The library itself is also planned as boustrophedons of its widest swath along
+        either axis (the I shape sideways: 1 m), whose leftovers the greedy tour fills; the smaller
+        modes get the greedy tour alone (their widest swath is in the library)."""
         t0 = time.perf_counter()
         subs = {"any": ["any", "tetrominoes", "I", "O"], "tetrominoes": ["tetrominoes", "I", "O"]}
         best: Plan | None = None
         error: PlanError | None = None
         for sub in subs.get(mode, [mode]):
             try:
-                cand = self._plan_library(start, mode, shape_library(sub, self.geometry), covered, escape)
+                cand = self._plan_library(start, mode, shape_library(sub, self.geometry), covered, escape,
+                                          sweeps=sub == mode)
             except PlanError as exc:
                 error = error or exc
                 if sub == mode and not isinstance(exc, _NoEntry):
@@ -783,12 +1096,16 @@ class Planner:
         return best
 
     def _plan_library(self, start: Start, mode: str, lib: list[Shape], covered: BoolGrid | None,
-                      escape: bool) -> Plan:
+                      escape: bool, sweeps: bool = True) -> Plan:
         t0 = time.perf_counter()
         lat = self.lattice
         occ = self.map
         union = union_library(self.geometry)
-        head, entry = self._entry(start, union, escape)
+        key = (start, escape)
+        if self._entry_cache is None or self._entry_cache[0] != key:
+            self._entry_cache = (key, self._entry(start, union, escape))
+        head, entry = self._entry_cache[1]
+        self.progress(f"{len(lib)} shape(s): what every shape can reach from the start")
         sj, si, q0, start_steps = head
         # Reachable by some shape (union library) and by this mode's library, from the same entry.
         seeds_union = {Config(s, q0): _cell_mask(lat, sj, si) for s in entry}
@@ -804,43 +1121,62 @@ class Planner:
         reachable_mode = covered_by(lat, reach_mode)
         already = np.zeros_like(lat.free) if covered is None else covered.copy()
         target = reachable_mode & ~already
+        if self.targets is not None:
+            target &= self.targets
         configs = [c for c in reach_mode.configs if reach_mode.reach[c].any()]
         graph = _Graph(lat, reach_mode, configs)
         masks = graph_masks_cache(graph)
         for c in configs:
             masks[c] = reach_mode.reach[c]
-        writer = _StepWriter(lat, occ)
-        writer.steps.extend(start_steps)
         first = _first_config(self._start_shape, entry_mode, q0)
         cur = graph.node(first, sj, si)
-        if first.shape != self._start_shape:
-            x, y, hd = writer.world(sj, si, q0)
-            span = max(abs(math.radians(a - b)) for a, b in zip(first.shape, self._start_shape, strict=True))
-            o = self.options
-            writer.steps.append(Step("reconfigure", x, y, hd, first.shape, "start",
-                                     span / o.hinge_rate_rad_s + o.settle_s))
-        writer.poses.append((first, sj, si))
         lanes = _LaneSet(lat, reach_mode, configs)
-        tour = greedy_tour(lat, graph, lanes, target, cur)
-        for lane, travel in tour:
-            writer.nodes(graph, travel)
-            cells = lane.cells()
-            if len(cells) > 1:
-                writer.move(lane.config, cells, "lane", reach_mode.reach[lane.config])
-        predicted = np.zeros_like(lat.free)
-        by_config: dict[Config, BoolGrid] = {}
-        for c, j, i in writer.poses:
-            m = by_config.setdefault(c, np.zeros_like(lat.free))
-            m[j, i] = True
-        for c, m in by_config.items():
-            predicted |= _dilate(m, lat.cover_kernel(c), lat.r)
-        predicted &= lat.free
-        predicted |= already & lat.free
         regions, _ = ndimage.label(lat.free)
-        return Plan(steps=writer.steps, mode=mode, reachable_any=reachable_any, reachable_mode=reachable_mode,
-                    predicted_covered=predicted, free=lat.free.copy(), cell_area_m2=occ.cell_area_m2,
-                    planning_s=time.perf_counter() - t0, regions=regions.astype(np.int32),
-                    stats={"lanes": len(tour), "library_shapes": len(lib)})
+        # Candidate tours: the greedy one, and for each lane direction a boustrophedon of the widest
+        # swath (its lanes first, then the greedy fills what it left); the best is kept.
+        say = self.progress
+        say(f"{len(lib)} shape(s): {len(configs)} configurations, {graph.full_of.size} poses, "
+            f"{len(lanes.lanes)} lanes; the greedy tour")
+        tours = [("greedy", greedy_tour(lat, graph, lanes, target, cur))]
+        for name, allowed in _boustrophedon_lanes(lat, lanes, reach_mode) if sweeps else []:
+            say(f"{len(lib)} shape(s): the {name}")
+            sweep = greedy_tour(lat, graph, lanes, target, cur, allowed)
+            rest = greedy_tour(lat, graph, lanes, sweep.remaining, sweep.end)
+            tours.append((name, Tour(sweep.legs + rest.legs, rest.end, rest.remaining)))
+        best: Plan | None = None
+        for name, tour in tours:
+            writer = _StepWriter(lat, occ)
+            writer.steps.extend(start_steps)
+            if first.shape != self._start_shape:
+                x, y, hd = writer.world(sj, si, q0)
+                span = max(abs(math.radians(a - b)) for a, b in zip(first.shape, self._start_shape,
+                                                                    strict=True))
+                o = self.options
+                writer.steps.append(Step("reconfigure", x, y, hd, first.shape, "start",
+                                         span / o.hinge_rate_rad_s + o.settle_s))
+            writer.poses.append((first, sj, si))
+            nudges, counts = _nudged(lat, graph, tour.legs, already)
+            for (lane, travel), nudge in zip(tour.legs, nudges, strict=True):
+                writer.nodes(graph, travel)
+                cells = lane.cells()
+                if nudge is not None:
+                    writer.nudged_lane(lane.config, cells, nudge)
+                elif len(cells) > 1:
+                    writer.move(lane.config, cells, "lane", reach_mode.reach[lane.config])
+            predicted = counts > 0
+            predicted |= _pose_cover(lat, writer.poses) | writer.extra_cover
+            predicted &= lat.free
+            predicted |= already & lat.free
+            cand = Plan(steps=writer.steps, mode=mode, reachable_any=reachable_any,
+                        reachable_mode=reachable_mode, predicted_covered=predicted, free=lat.free.copy(),
+                        cell_area_m2=occ.cell_area_m2, planning_s=time.perf_counter() - t0,
+                        regions=regions.astype(np.int32),
+                        stats={"lanes": len(tour.legs), "library_shapes": len(lib), "tour": name,
+                               "nudged_lanes": sum(1 for n in nudges if n is not None)})
+            if best is None or _better(cand, best):
+                best = cand
+        assert best is not None
+        return best
 
     def _entry(self, start: Start, union: list[Shape], escape: bool = False,
                ) -> tuple[tuple[int, int, int, list[Step]], list[Shape]]:
@@ -875,7 +1211,8 @@ class Planner:
                else None)
         last_error = "no cell near the start is clear of obstacles by the clearance"
         # Candidate cells by distance from block 1; the first whose move, turn and a shape change work.
-        span = 4
+        # A robot found overlapping an obstacle (pushed, or into a no-go) may have to go further.
+        span = 4 if not touching else max(4, math.ceil(self.geometry.reach_m() / lat.res))
         cand = [(math.hypot((i + 0.5) * lat.res - gx, (j + 0.5) * lat.res - gy), j, i)
                 for j in range(j0 - span, j0 + span + 1) for i in range(i0 - span, i0 + span + 1)
                 if 0 <= i < lat.w and 0 <= j < lat.h]
