@@ -716,8 +716,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser("cover", help="plan and run an area coverage of a ROS map (twin by default)",
                         add_help=False)
     cp.add_argument("rest", nargs="*",
-                    help="--map MAP.yaml --start X,Y,HEADING (or --example NAME) --out DIR [--shapes any|I|O|tetrominoes] "
-                         "[--seed N] [--plant FILE] [--avr] [--port URL]")
+                    help="--map MAP.yaml --start X,Y,HEADING (or --example NAME) --out DIR "
+                         "[--shapes any|I|O|tetrominoes] [--seed N] [--plant FILE] [--avr] [--port URL] "
+                         "[--zone|--no-go X0,Y0,X1,Y1] [--pose udp:PORT] [--mcap FILE]")
     cp.set_defaults(func=_delegate("htetro.coverage.cli", "cover"))
     return ap
 
