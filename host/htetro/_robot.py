@@ -248,12 +248,14 @@ class Robot:
                 if on_target and r.state in _SETTLED_STATES:
                     return r
 
-    def move(self, v: float, phi: float, omega: float, duration: float | None = None) -> None:
+    def move(self, v: float, phi: float, omega: float, duration: float | None = None, *,
+             wait: bool = True) -> None:
         """Move as a rigid body: ``v`` m/s along ``phi`` rad (block 1's frame), turning at ``omega``
         rad/s. With ``duration`` (s, at most 1800) the firmware stops by itself when it has run that
-        long (on its own clock, host or no host) and this waits for it; raises FaultError if it
-        faults. Should the firmware's word that it ended not come, or the wait be interrupted, a stop
-        is sent: StopFailed if it was refused or lost (the robot may still be moving)."""
+        long (on its own clock, host or no host) and this waits for it (``wait=False``: returns once
+        the move is accepted); raises FaultError if it faults. Should the firmware's word that it
+        ended not come, or the wait be interrupted, a stop is sent: StopFailed if it was refused or
+        lost (the robot may still be moving)."""
         values = (finite_f32("v", v), finite_f32("phi", phi), finite_f32("omega", omega))
         if duration is None:
             self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
@@ -264,6 +266,10 @@ class Robot:
             raise InvalidArgument(f"duration must be at most {MAX_MOVE_S:g} s (the firmware's longest "
                                   f"timed move), got {duration!r}")
         duration_ms = max(1, round(duration * 1000))
+        if not wait:
+            self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
+                                             duration_ms=duration_ms))
+            return
         with self._reports.subscribe(with_events=True) as sub:
             self._motion_command(p.SetMotion(v_m_s=values[0], phi_rad=values[1], omega_rad_s=values[2],
                                              duration_ms=duration_ms))

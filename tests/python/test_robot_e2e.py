@@ -126,6 +126,26 @@ def test_move_for_a_duration_then_stops(robot: Robot) -> None:
     assert all(w == 0 for w in t.wheel_cmd_qpps)
 
 
+def test_a_timed_move_not_waited_for_is_ended_by_the_firmware(robot: Robot) -> None:
+    robot.move(0.05, 0.0, 0.0, duration=0.5, wait=False)  # returns once accepted
+    moving = robot.status()
+    assert any(w != 0 for w in moving.wheel_cmd_qpps)
+    ended = [e for e in _events_until(robot, "MOTION_ENDED", 30.0) if e.code == "MOTION_ENDED"]
+    assert ended and ended[0].arg0 == 500
+    t = robot.status()
+    assert all(w == 0 for w in t.wheel_cmd_qpps)
+
+
+def _events_until(robot: Robot, code: str, timeout_s: float) -> list[Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        seen = robot.events()
+        if any(e.code == code for e in seen):
+            return seen
+        time.sleep(0.02)
+    return robot.events()
+
+
 def test_telemetry_every_cycle_without_loss(robot: Robot) -> None:
     cycles = []
     for t in robot.telemetry():

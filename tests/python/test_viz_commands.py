@@ -34,7 +34,9 @@ class RecordingRobot:
         with self.lock:
             return [c[1] for c in self.calls]
 
-    def move(self, v: float, phi: float, omega: float, duration: float | None = None) -> None:
+    def move(self, v: float, phi: float, omega: float, duration: float | None = None, *,
+             wait: bool = True) -> None:
+        assert duration is None or not wait  # a view never blocks on a timed move
         if self.move_gate is not None:
             self.move_gate.wait(10)
         self._log("move", v, phi, omega, duration)
@@ -95,6 +97,13 @@ def test_a_timed_move_ends_on_time_though_a_shape_is_sent_during_it(robot: Recor
     stopped_at = next(t for t, name, _ in robot.calls if name == "stop")
     assert 0.28 <= stopped_at - start <= 10.0  # on time; the upper bound is only for a loaded machine
     assert robot.names() == ["move", "shape", "stop"]
+
+
+def test_the_robot_is_told_the_duration_so_it_ends_the_move_if_the_host_dies(
+        robot: RecordingRobot, commands: Commands) -> None:
+    commands.run(move(0.3))
+    commands.run(move(None))
+    assert [c[2][3] for c in robot.calls if c[1] == "move"] == [0.3, None]
 
 
 def test_a_refused_shape_leaves_the_timed_move_to_end_on_time(robot: RecordingRobot,

@@ -62,8 +62,8 @@ class Commands:
     stop or e-stop is followed by that stop or e-stop again once its send returns, so the link's
     order of the two cannot leave the robot moving.
 
-    The timer is a backstop on the host for the move's end (until the firmware times moves
-    itself); a move is limited to MAX_MOVE_S.
+    The firmware is told the duration and ends the move itself, host or no host; the timer is the
+    host's backstop for the move's end and what tells the view; a move is limited to MAX_MOVE_S.
     """
 
     def __init__(self, robot: Any, on_done: Callable[[Mapping[str, Any], str], None] | None = None, *,
@@ -132,7 +132,9 @@ class Commands:
         if name == "move":
             v, phi, omega = (_number(req, k) for k in ("v", "phi", "omega"))
             duration = None if req.get("duration_s") is None else _duration(req)
-            self._motion_command(lambda: robot.move(v, phi, omega), duration)
+            # The firmware times the move itself (it ends even if this host dies); the timer here
+            # is the backstop that also tells the view the move ended.
+            self._motion_command(lambda: robot.move(v, phi, omega, duration, wait=False), duration)
             return {"v": v, "phi": phi, "omega": omega, "duration_s": duration}
         if name == "reset_pose":
             x, y, heading = (_number(req, k, 0.0) for k in ("x", "y", "heading"))
