@@ -35,6 +35,8 @@ SOURCES: dict[str, tuple[str, str]] = {
                        "--seeds 3 --out bench/results/random_changes.json"),
     "coverage-twin": ("coverage_twin.json",
                       "python3 bench/coverage_bench.py --twin > bench/results/coverage_twin.json"),
+    "coverage-plans": ("coverage_plans.json", "python3 bench/coverage_bench.py --modes any,I --big "
+                       "> bench/results/coverage_plans.json"),
 }
 
 MAP_LABELS = {
@@ -137,8 +139,9 @@ def random_changes(data: dict[str, Any]) -> str:
 def coverage_twin(data: dict[str, Any]) -> str:
     rows, modes = data["rows"], list(data["summary"])
     lines = [
-        _para(f"From `{SOURCES['coverage-twin'][1]}`. Each cell: coverage of the area some shape can reach "
-        "(plant truth), the run's time (the firmware's clock: simulated s on the twin), wall contacts."),
+        _para(f"From `{SOURCES['coverage-twin'][1]}`. Each cell: coverage of the free area (the report's "
+        "coverage_fraction, plant truth), the run's time (the firmware's clock: simulated s on the twin), "
+        "wall contacts (any overlap of a block with a non-free cell)."),
         "",
         "| map | free m² | reachable m² | " + " | ".join(modes) + " |",
         "|---|---|---|" + "---|" * len(modes),
@@ -146,14 +149,36 @@ def coverage_twin(data: dict[str, Any]) -> str:
     for name in dict.fromkeys(r["map"] for r in rows):
         mine = {r["mode"]: r for r in rows if r["map"] == name}
         first = next(iter(mine.values()))
-        cells = [f"{mine[m]['coverage_of_reachable'] * 100:.1f} %, {mine[m]['time_s']:.0f} s, "
+        cells = [f"{mine[m]['coverage_of_free'] * 100:.1f} %, {mine[m]['time_s']:.0f} s, "
                  f"{mine[m].get('wall_contacts', '-')}" for m in modes]
         lines.append(f"| {MAP_LABELS.get(name, name)} | {first['free_area_m2']:.2f} | "
                      f"{first['reachable_area_m2']:.2f} | " + " | ".join(cells) + " |")
-    means = [f"{data['summary'][m]['mean_coverage_of_reachable'] * 100:.1f} %, "
-             f"{data['summary'][m]['mean_time_s']:.0f} s" for m in modes]
+    means = []
+    for m in modes:
+        mine_m = [r for r in rows if r["mode"] == m]
+        means.append(f"{sum(r['coverage_of_free'] for r in mine_m) / len(mine_m) * 100:.1f} %, "
+                     f"{data['summary'][m]['mean_time_s']:.0f} s")
     lines.append("| mean | | | " + " | ".join(means) + " |")
     return "\n".join(lines)
+
+
+def coverage_plans(data: dict[str, Any]) -> str:
+    """The planner's figures: the table bench/coverage_bench.py --markdown prints, from the JSON."""
+    bench = _load_bench("coverage_bench.py")
+    modes = list(dict.fromkeys(r["mode"] for r in data["rows"]))
+    return (_para(f"From `{SOURCES['coverage-plans'][1]}`. Times are the planner's estimates of the run "
+                  "on the firmware's clock at the plan's speed (no twin run); coverage is of the free area.")
+            + "\n\n" + bench.markdown(data["rows"], modes))
+
+
+def _load_bench(name: str) -> Any:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"_bench_{name[:-3]}", ROOT / "bench" / name)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 RENDER: dict[str, Callable[[dict[str, Any]], str]] = {
@@ -161,6 +186,7 @@ RENDER: dict[str, Callable[[dict[str, Any]], str]] = {
     "controller-plants": controller_plants,
     "random-changes": random_changes,
     "coverage-twin": coverage_twin,
+    "coverage-plans": coverage_plans,
 }
 
 

@@ -802,22 +802,77 @@ def cmd_daemon(args: argparse.Namespace) -> int:
         check_listen(host, token)  # before the robot is opened: nothing to undo
     except DaemonError as exc:
         raise CliError(str(exc)) from None
+    if args.mqtt is not None:
+        _mqtt_module().parse_broker(args.mqtt)  # a wrong address is refused before the robot is opened
     with _connect(args) as robot:
         try:
             daemon = Daemon(robot, (host, int(port_text)), token=token,
                             announce_port=None if args.port == "sim" else args.port)
         except DaemonError as exc:
             raise CliError(str(exc)) from None
+        mqtt = _DaemonMqtt(args, daemon.url, token) if args.mqtt is not None else None
+
+        def ready() -> None:
+            print(f"htetro daemon: {args.port} on {daemon.url} "
+                  f"({'token required' if token else 'no token: this machine only'}); Ctrl-C to stop",
+                  file=sys.stderr, flush=True)
+            if mqtt is not None:
+                mqtt.start()
+
         try:
-            daemon.serve_forever(on_ready=lambda: print(
-                f"htetro daemon: {args.port} on {daemon.url} "
-                f"({'token required' if token else 'no token: this machine only'}); Ctrl-C to stop",
-                file=sys.stderr, flush=True))
+            daemon.serve_forever(on_ready=ready)
         except KeyboardInterrupt:
             pass
         finally:
+            if mqtt is not None:
+                mqtt.stop()
             daemon.close()
     return 0
+
+
+class _DaemonMqtt:
+    """``daemon --mqtt``: the MQTT link as one more client of the daemon (named ``mqtt`` in its log),
+    in a thread of its own. A failure is printed with its traceback and ends the MQTT link only: the
+    daemon and its other clients go on."""
+
+    def __init__(self, args: argparse.Namespace, daemon_url: str, token: str | None) -> None:
+        from urllib.parse import quote
+
+        self._args = args
+        self._url = daemon_url + "?client=mqtt" + (f"&token={quote(token)}" if token else "")
+        self._stopping = threading.Event()
+        self._link: Any = None
+        self._thread = threading.Thread(target=self._run, name="htetro-daemon-mqtt", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stopping.set()
+        link = self._link
+        if link is not None:
+            link.close()
+        self._thread.join(5.0)
+
+    def _run(self) -> None:
+        import traceback
+
+        from ._robot import Robot
+
+        mqtt = _mqtt_module()
+        try:
+            with Robot.connect(self._url) as robot:
+                self._link = mqtt.MqttLink(robot, self._args.mqtt, robot_id=self._args.mqtt_id)
+                print(f"htetro daemon: on {self._args.mqtt} as {self._link.base}/ (Home Assistant "
+                      "discovery)", file=sys.stderr, flush=True)
+                if not self._stopping.is_set():
+                    self._link.run()  # until stop() closes it
+        except mqtt.MqttError as exc:  # the broker's address or answer: one line, the daemon goes on
+            print(f"htetro daemon: no MQTT link: {exc}", file=sys.stderr, flush=True)
+        except Exception:
+            if not self._stopping.is_set():
+                print("htetro daemon: the MQTT link failed and is ended (the daemon goes on):\n"
+                      + traceback.format_exc(), file=sys.stderr, flush=True)
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -991,6 +1046,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "needs --token-file)")
     dmp.add_argument("--token-file", default=None, metavar="F",
                      help="clients must present the token in this file (?token= or $HTETRO_TOKEN)")
+    dmp.add_argument("--mqtt", default=None, metavar="URL",
+                     help="also put the robot on this MQTT broker (mqtt://[USER:PASS@]HOST[:PORT]), with "
+                          "Home Assistant discovery, as 'htetro mqtt' does (needs [mqtt])")
+    dmp.add_argument("--mqtt-id", default="htetro",
+                     help="with --mqtt: the robot's name in topics and Home Assistant (default htetro)")
     _port_after_command(dmp)
     dmp.set_defaults(func=cmd_daemon)
 

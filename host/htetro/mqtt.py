@@ -28,9 +28,10 @@ button, all of one device. They are sent again when Home Assistant announces its
 
 Stop and e-stop never wait: they go beside the command queue (:class:`~htetro.viz.commands.
 CommandQueue`), discard what is queued and end a running coverage. While a coverage runs, other
-motion commands are refused. The battery: telemetry carries no battery reading yet, so
-``battery_level`` is None; :func:`battery_level_of` is the hook (pass ``battery=`` to read it
-from elsewhere).
+motion commands are refused. The battery: ``battery_level`` is the charge in % that
+:func:`battery_level_of` makes of the lowest Roboclaw's main battery voltage (telemetry's
+``battery_v``) for a LiPo pack, None before the first reading; pass ``battery=`` to read it
+another way.
 
 Needs the ``mqtt`` extra (``pip install 'htetro[mqtt]'``: paho-mqtt).
 """
@@ -90,11 +91,23 @@ def parse_broker(url: str) -> Broker:
                   unquote(parts.password) if parts.password else None)
 
 
+LIPO_CELL_EMPTY_V = 3.3  # a LiPo cell under load: empty ...
+LIPO_CELL_FULL_V = 4.2   # ... and full; the charge is taken as linear between them
+LIPO_CELL_NOMINAL_V = 3.7  # what tells the cell count from the pack's voltage (2S 7.4 V, 3S 11.1 V)
+
+
 def battery_level_of(t: Any) -> float | None:
-    """The battery hook: the charge in % from a telemetry frame, or None while telemetry carries
-    none (today's firmware). A field ``battery_pct`` is read once the firmware reports it."""
-    value = getattr(t, "battery_pct", None)
-    return None if value is None else float(value)
+    """The charge in % of a LiPo pack from a telemetry frame's ``battery_v`` (the lowest
+    Roboclaw's main battery), or None before the firmware has read one (0.0). The cell count is
+    the pack's voltage over 3.7 V, rounded; the charge is linear from 3.3 V a cell (0 %) to
+    4.2 V (100 %): a gauge for a dashboard, not a fuel model."""
+    volts = float(getattr(t, "battery_v", 0.0) or 0.0)
+    if volts <= 0.0:
+        return None
+    cells = max(1, round(volts / LIPO_CELL_NOMINAL_V))
+    per_cell = volts / cells
+    fraction = (per_cell - LIPO_CELL_EMPTY_V) / (LIPO_CELL_FULL_V - LIPO_CELL_EMPTY_V)
+    return round(100.0 * min(1.0, max(0.0, fraction)), 1)
 
 
 def _vacuum_state(robot_state: str | None, coverage_running: bool) -> str:

@@ -6,9 +6,11 @@ a coverage started and stopped, availability."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import socket
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -17,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from _support import import_or_skip, require, sim_available, skip_unless_strict
+from _support import ROOT, import_or_skip, require, sim_available, skip_unless_strict
 
 paho = import_or_skip("paho.mqtt.client", "paho-mqtt (the [mqtt] extra) is not installed")
 
@@ -154,7 +156,9 @@ def test_home_assistant_discovers_a_vacuum_and_its_sensors(broker: str, robot: A
         runner = running(link)
         state = watcher.state(lambda s: s["robot_state"] == "IDLE", "htetro/hall")
         assert state["state"] == "idle" and isinstance(state["faults"], list) and len(state["theta_deg"]) == 3
-        assert state["battery_level"] is None  # telemetry has no battery yet: published as unknown
+        # the twin's 2S pack at 7.4 V, once the firmware has read it (its health round, ~1.6 s)
+        charged = watcher.state(lambda s: s["battery_level"] is not None, "htetro/hall")
+        assert charged["battery_level"] == pytest.approx(44.4, abs=2.0)
         assert state["coverage"]["running"] is False and state["telemetry"] is True
         vacuum = json.loads(watcher.last["homeassistant/vacuum/htetro_hall/vacuum/config"])
         assert vacuum["schema"] == "state" and vacuum["state_topic"] == "htetro/hall/state"
@@ -284,6 +288,40 @@ def test_the_command_line_serves_the_robot_on_the_broker(broker: str, watcher: W
     assert main(["--port", "sim", "mqtt", "--mqtt", f"mqtt://127.0.0.1:{free_port()}", "--for", "1"]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("htetro: error")]
     assert len(err) == 1 and "cannot reach the MQTT broker" in err[0]
+
+
+def test_the_battery_level_is_the_lipo_packs_charge_from_the_lowest_roboclaws_voltage() -> None:
+    from types import SimpleNamespace
+
+    from htetro.mqtt import battery_level_of
+
+    assert battery_level_of(SimpleNamespace(battery_v=0.0)) is None  # no reading yet
+    assert battery_level_of(SimpleNamespace(battery_v=8.4)) == 100.0  # 2S full
+    assert battery_level_of(SimpleNamespace(battery_v=6.6)) == 0.0  # 2S empty
+    assert battery_level_of(SimpleNamespace(battery_v=7.5)) == 50.0
+    assert battery_level_of(SimpleNamespace(battery_v=11.25)) == 50.0  # 3S, the paper's pack
+    assert battery_level_of(SimpleNamespace(battery_v=6.0)) == 0.0  # 2S below empty
+
+
+@needs_sim
+def test_the_daemon_puts_the_robot_on_the_broker_as_one_of_its_clients(broker: str, watcher: Watcher) -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "host"))
+    proc = subprocess.Popen([sys.executable, "-m", "htetro.cli", "--port", "sim", "--sim-speed", "5",
+                             "daemon", "--listen", "127.0.0.1:0", "--mqtt", broker, "--mqtt-id", "viad"],
+                            env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        watcher.wait("the vacuum's discovery", lambda t, p: t.startswith("homeassistant/vacuum/")
+                     and "viad" in t and t.endswith("/config"))
+        state = watcher.state(lambda st: st["robot_state"] in ("IDLE", "BOOT"), "htetro/viad")
+        assert state["robot_state"]
+        mark = watcher.mark()
+        watcher.send("htetro/viad/command", {"command": "stop"})
+        assert watcher.result("stop", "htetro/viad", mark)["ok"] is True
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=20)
+    assert "client 1 (mqtt" in err, err  # the daemon's log names the MQTT link as its client
 
 
 @needs_sim
