@@ -130,6 +130,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "htetro --port daemon://127.0.0.1:7770 mqtt --mqtt mqtt://127.0.0.1:1883\n"
         "htetro --port sim mqtt --mqtt mqtt://127.0.0.1:1883 --map room.yaml --start 0.5,0.5,0",
     ),
+    "calibrate": (
+        "Calibrate the hinge encoders: with the robot placed at known hinge angles A B C (deg), work out "
+        "each encoder's zero (encN_zero, counts) so that its reading is the placed angle; prints the "
+        "zeros that change. --apply sets all three or none and saves them to EEPROM, which also makes "
+        "a distrusted encoder trusted again (HINGEn_DISAGREES can then be cleared).",
+        "htetro --port sim calibrate hinges --here 90 90 90\n"
+        "htetro --port /dev/ttyACM0 calibrate hinges --here 0 0 0 --apply",
+    ),
 }
 
 
