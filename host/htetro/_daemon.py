@@ -329,7 +329,7 @@ class Daemon:
             client.sock.shutdown(socket.SHUT_RDWR)
         self.log(f"{client} {why}")
         if self._owner is client:
-            self._stop_if_moving(client, "its client is gone")
+            self._stop_owners_motion(client, "its client is gone")
 
     # ------------------------------------------------------------------------------- frames
 
@@ -480,16 +480,16 @@ class Daemon:
                 continue
             silent = time.monotonic() - owner.last_seen
             if silent > self._host_timeout_s:
-                self._stop_if_moving(owner, f"its client has been silent {silent:.1f} s")
+                self._stop_owners_motion(owner, f"its client has been silent {silent:.1f} s")
 
-    def _stop_if_moving(self, client: Client, why: str) -> None:
+    def _stop_owners_motion(self, client: Client, why: str) -> None:
         """The firmware's host-timeout rule for the client that commanded the motion: the daemon
         keeps the firmware fed, so it must stop what a gone or silent client left running."""
         if self._owner is client:
             self._owner = None
-        latest = self.robot.latest()
-        if latest is None or latest.state not in ("LOCOMOTING", "RECONFIGURING"):
-            return
+        # Always stopped, not only when the last telemetry shows motion: that frame may predate the
+        # client's last command (seen under load: IDLE in the latest frame, LOCOMOTING a cycle later),
+        # and a stop of a robot at rest changes nothing.
         self.log(f"stopping the robot: {why} ({client} commanded the motion)")
         try:
             self.link.urgent(p.StopUrgent())

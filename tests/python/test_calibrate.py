@@ -13,7 +13,7 @@ import pytest
 from _support import require, sim_available
 from htetro import Robot
 from htetro import _calibrate as cal
-from htetro.cli import main
+from htetro.cli import SIMULATED_NOTE, main
 
 SIM = ["--port", "sim", "--sim-speed", "10"]
 needs_sim = require(sim_available(), "the simulated robot cannot start")
@@ -88,4 +88,5 @@ def test_cli_calibrate_refuses_with_one_line(argv: list[str], says: str,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     assert main([*SIM, *argv]) == 1
     err = capsys.readouterr().err
-    assert "Traceback" not in err and says in err and len(err.strip().splitlines()) == 1
+    lines = [ln for ln in err.strip().splitlines() if ln != SIMULATED_NOTE]
+    assert "Traceback" not in err and says in err and len(lines) == 1

@@ -25,7 +25,7 @@ from htetro._param_file import (
     write_dump,
 )
 from htetro._params import ParamSpec
-from htetro.cli import main
+from htetro.cli import SIMULATED_NOTE, main
 from htetro.errors import OutOfRangeError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -50,7 +50,7 @@ def _file(tmp_path: Path, params: Any, **extra: Any) -> Path:
 def _error_lines(capsys: pytest.CaptureFixture[str]) -> list[str]:
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    lines = [ln for ln in err.splitlines() if ln.strip() and ln != SIMULATED_NOTE]
     assert lines and lines[0].startswith("htetro: error: ")
     return lines
 
