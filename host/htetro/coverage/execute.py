@@ -34,7 +34,7 @@ from .edges import squares_overlap
 from .footprint import RobotGeometry
 from .mapfile import FREE, OCCUPIED, OccupancyMap
 from .planner import Plan, PlanError, Planner, Start, Step
-from .zones import footprint_overlaps
+from .zones import block_windows, footprint_overlaps
 
 Pose = tuple[float, float, float]
 
@@ -398,21 +398,11 @@ class Executor:
         blocks = self.geometry.blocks(self._theta_deg, pose[2])
         blocks[:, 0] += pose[0]
         blocks[:, 1] += pose[1]
-        occ = self.occ
-        res = occ.resolution_m
-        g = occ.world_to_grid_many(blocks[:, :2].copy())
         half = self.geometry.block_size_m / 2.0
-        n = math.ceil(half * math.sqrt(2.0) / res) + 1
-        for (gx, gy), a in zip(g, blocks[:, 2] - occ.origin[2], strict=True):
-            ci, cj = int(gx // res), int(gy // res)
-            i0, i1 = max(0, ci - n), min(occ.width, ci + n + 1)
-            j0, j1 = max(0, cj - n), min(occ.height, cj + n + 1)
-            if i0 >= i1 or j0 >= j1:
-                continue
-            dx, dy = np.meshgrid((np.arange(i0, i1) + 0.5) * res - gx, (np.arange(j0, j1) + 0.5) * res - gy)
-            c, s = math.cos(a), math.sin(a)
-            inside = (np.abs(c * dx + s * dy) <= half) & (np.abs(-s * dx + c * dy) <= half)
-            self.result.believed_covered[j0:j1, i0:i1] |= inside & occ.free[j0:j1, i0:i1]
+        for w in block_windows(self.occ, blocks, half):
+            c, s = math.cos(w.angle_rad), math.sin(w.angle_rad)
+            inside = (np.abs(c * w.dx + s * w.dy) <= half) & (np.abs(-s * w.dx + c * w.dy) <= half)
+            self.result.believed_covered[w.rows, w.cols] |= inside & self.occ.free[w.rows, w.cols]
 
     def _report_progress(self, step_i: int, n_steps: int) -> None:
         if self.progress is None or self._plan is None:

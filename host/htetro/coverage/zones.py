@@ -20,7 +20,7 @@ inside a zone rectangle: only they are planned for, and coverage figures are sha
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -147,11 +147,21 @@ def apply(occ: OccupancyMap, zones: Zones,
     return planned, forbidden, zone_mask(planned, zones)
 
 
-def footprint_overlaps(occ: OccupancyMap, forbidden: NDArray[np.bool_], blocks: NDArray[np.float64],
-                       half_m: float) -> bool:
-    """Does any block square (world frame, (n, 3): x, y, heading) overlap a forbidden cell square?"""
-    if not forbidden.any():
-        return False
+@dataclass(frozen=True)
+class BlockWindow:
+    """The cells around one block square: rows j0:j1 and columns i0:i1 of the grid, each cell
+    centre's offset from the block's centre (dx, dy, m) and the block's heading in the grid (rad)."""
+
+    rows: slice
+    cols: slice
+    dx: NDArray[np.float64]
+    dy: NDArray[np.float64]
+    angle_rad: float
+
+
+def block_windows(occ: OccupancyMap, blocks: NDArray[np.float64], half_m: float) -> Iterator[BlockWindow]:
+    """The grid window of every block square (world frame, (n, 3): x, y, heading) that lies on the
+    map, wide enough for the square at any heading."""
     res = occ.resolution_m
     g = occ.world_to_grid_many(np.asarray(blocks[:, :2], dtype=np.float64))
     n = math.ceil(half_m * math.sqrt(2.0) / res) + 1
@@ -161,11 +171,19 @@ def footprint_overlaps(occ: OccupancyMap, forbidden: NDArray[np.bool_], blocks: 
         j0, j1 = max(0, cj - n), min(occ.height, cj + n + 1)
         if i0 >= i1 or j0 >= j1:
             continue
-        win = forbidden[j0:j1, i0:i1]
-        if not win.any():
-            continue
         dx, dy = np.meshgrid((np.arange(i0, i1) + 0.5) * res - gx, (np.arange(j0, j1) + 0.5) * res - gy)
-        if (squares_overlap(dx, dy, math.cos(a), math.sin(a), half_m, res / 2.0) & win).any():
+        yield BlockWindow(slice(j0, j1), slice(i0, i1), dx, dy, float(a))
+
+
+def footprint_overlaps(occ: OccupancyMap, forbidden: NDArray[np.bool_], blocks: NDArray[np.float64],
+                       half_m: float) -> bool:
+    """Does any block square (world frame, (n, 3): x, y, heading) overlap a forbidden cell square?"""
+    if not forbidden.any():
+        return False
+    for w in block_windows(occ, blocks, half_m):
+        win = forbidden[w.rows, w.cols]
+        if win.any() and (squares_overlap(w.dx, w.dy, math.cos(w.angle_rad), math.sin(w.angle_rad), half_m,
+                                          occ.resolution_m / 2.0) & win).any():
             return True
     return False
 
