@@ -221,6 +221,12 @@ void Firmware::poll() {
              time_to_spare(board_->micros())) {
     // Both buses are done: every reading the next cycle integrates is in. Its fit now (~1.6 ms).
     fit_wheels(next_tick_us_);
+  } else if (room && health_due_ && roboclaw_.cycle_done() && time_to_spare(board_->micros())) {
+    // The period's Roboclaw replies are in: their health judged now (~3k AVR cycles), not in the
+    // next cycle, which was over its 10 % budget with it (bench/avr_costs.md); the faults reach
+    // the controller at that cycle as before.
+    update_health(board_->micros());
+    health_due_ = false;
   } else if (room && controller_.checking_path() && time_to_spare(board_->micros())) {
     const RobotState before = state();
     controller_.background(kPathSamplesPerPass);
@@ -307,7 +313,8 @@ void Firmware::control_cycle(uint32_t now_us) {
   update_odometry(now_us);
   end_timed_motion(now_us);
   check_encoder_steps();
-  update_health(now_us);
+  if (health_due_) update_health(now_us);  // not judged between cycles (a bus still busy): now
+  health_due_ = true;
   controller_.cycle(gather_input(now_us), out_);
   send_outputs(now_us);
   encoders_.start_cycle(now_us);

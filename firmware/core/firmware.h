@@ -185,6 +185,7 @@ class Firmware final : public App {
   bool chain_prepared_ = false;     // the controller walked the chain for this cycle's hinge readings
   WheelFit fit_{};                  // the odometry's fit of the readings the next cycle integrates
   bool fit_ready_ = false;          // fit_ holds them (made between cycles, both buses done)
+  bool health_due_ = false;         // the Roboclaws' health not yet judged since the last cycle
   RobotState reported_state_ = RobotState::kBoot;
   uint32_t reported_faults_ = 0;
   bool scanned_present_ = false;  // the last finished Roboclaw scan found its controller
