@@ -34,7 +34,8 @@ SOURCES: dict[str, tuple[str, str]] = {
     "random-changes": ("random_changes.json", "python3 bench/controller_bench.py --random-changes 100 "
                        "--seeds 3 --out bench/results/random_changes.json"),
     "coverage-twin": ("coverage_twin.json",
-                      "python3 bench/coverage_bench.py --twin > bench/results/coverage_twin.json"),
+                      "python3 bench/coverage_bench.py --twin --maps room,two_rooms,alcoves,furniture,l_room "
+                      "> bench/results/coverage_twin.json"),
     "coverage-plans": ("coverage_plans.json", "python3 bench/coverage_bench.py --modes any,I --big "
                        "> bench/results/coverage_plans.json"),
 }
