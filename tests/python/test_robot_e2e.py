@@ -312,11 +312,13 @@ class MegaAfterDtrReset:
 def test_connect_waits_out_the_dtr_reset_before_talking() -> None:
     port = MegaAfterDtrReset(boot_s=0.6)
     t0 = time.monotonic()
-    r = Robot.connect("/dev/ttyACM0", serial_port=port, keepalive_s=KEEPALIVE_S)
+    # A fallback far longer than the boot: going on at the hello is told from waiting the fallback
+    # out by a margin no loaded machine eats up.
+    r = Robot.connect("/dev/ttyACM0", serial_port=port, keepalive_s=KEEPALIVE_S, boot_wait_s=60.0)
     try:
         took = time.monotonic() - t0
-        # it waited for the boot hello, and went on when it came (not after the 2.5 s fallback)
-        assert 0.6 <= took < 2.4
+        # it waited for the boot hello, and went on when it came (not after the 60 s fallback)
+        assert 0.6 <= took < 30.0
         assert port.written_during_boot == 0  # nothing was sent into the bootloader
         assert r.info.protocol_hash == p.PROTOCOL_HASH
         assert r.status().state == "IDLE"
