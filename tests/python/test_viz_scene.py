@@ -88,7 +88,9 @@ class _RecordingRobot:
     def reconfigure(self, angles: list[float], wait: bool = True) -> None:
         self._call("reconfigure", angles, wait)
 
-    def move(self, v: float, phi: float, omega: float) -> None:
+    def move(self, v: float, phi: float, omega: float, duration: float | None = None, *,
+             wait: bool = True) -> None:
+        assert duration is None or not wait  # a view never blocks on a timed move
         self._call("move", v, phi, omega)
 
     def stop(self) -> None:
