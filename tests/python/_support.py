@@ -53,6 +53,17 @@ def import_or_skip(module: str, reason: str) -> ModuleType:
         skip_unless_strict(f"{reason} ({exc})", module=True)
 
 
+def require_sim_module() -> ModuleType:
+    """``htetro.sim``, for a test module that needs the simulated robot: the whole module skips
+    (fails in strict mode) when it cannot be imported or cannot start (native library not built)."""
+    sim = import_or_skip("htetro.sim", "the simulated robot (htetro.sim) is not available")
+    try:
+        sim.open_sim_port(speed=None, timeout=0.01).close()
+    except Exception as exc:  # the native library is not built
+        skip_unless_strict(f"the simulated robot cannot start: {exc}", module=True)
+    return sim
+
+
 def sim_available() -> bool:
     """Whether the in-process simulated robot starts (the native library is built and loads)."""
     try:

@@ -18,15 +18,11 @@ from pathlib import Path
 
 import pytest
 
-from _support import ROOT, import_or_skip, skip_unless_strict
+from _support import ROOT, require_sim_module
 from htetro import _protocol as p
 from htetro.errors import BusyError, PortError, RequestAborted
 
-sim = import_or_skip("htetro.sim", "the simulated robot (htetro.sim) is not available")
-try:
-    sim.open_sim_port(speed=None, timeout=0.01).close()
-except Exception as exc:  # the native library is not built
-    skip_unless_strict(f"the simulated robot cannot start: {exc}", module=True)
+sim = require_sim_module()
 
 from htetro import Robot  # noqa: E402
 from htetro._daemon import Daemon, DaemonError, check_listen  # noqa: E402
