@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hmac
-import ipaddress
 import itertools
 import json
 import queue
@@ -33,6 +32,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from . import _protocol as p
+from ._access import is_loopback
 from ._daemon_port import GREETING_VERSION, MAX_GREETING_BYTES, register_daemon
 from ._robot import Robot
 from .errors import HtetroError, LinkTimeout, NackError, PortError
@@ -52,15 +52,6 @@ _FIRST = {"stop", "estop"}  # ahead of every queued command
 
 class DaemonError(HtetroError):
     """The daemon cannot start (bad address, no token for a public address, port busy)."""
-
-
-def is_loopback(host: str) -> bool:
-    if host in ("localhost", ""):
-        return host == "localhost"
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def check_listen(host: str, token: str | None) -> None:
