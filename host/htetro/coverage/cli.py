@@ -483,11 +483,11 @@ def _execute(ns: argparse.Namespace, occ: OccupancyMap, out: Path, robot: Any, g
     try:
         res = ex.run(start)
     finally:
+        if recorder is not None:  # the truth ends with the run, not after the recording is written
+            recorder.active = False
         bar.done()
         if rec is not None:
             rec.close(ex.result.believed_covered)
-        if recorder is not None:
-            recorder.active = False
         if pacer is not None:
             pacer.active = False
         for name, value in saved.items():
